@@ -1,0 +1,1 @@
+"""Joint controllers (PSMC, PID) as a pure library, and the controller node."""

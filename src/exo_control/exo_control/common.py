@@ -1,0 +1,165 @@
+"""Shared pieces of the joint controllers (pure Python, no rclpy).
+
+Everything here is used by :mod:`exo_control.psmc` and :mod:`exo_control.pid`
+so that the controller node can swap the controllers without knowing which
+one it drives.
+
+Units and signs (same for every controller in this package)
+-----------------------------------------------------------
+* angles in rad, time in s, the output ΔP in bar;
+* error ``e = q_ref − q_meas`` (rad);
+* a positive ΔP inflates the flexor muscle (a) and deflates the extensor (b),
+  i.e. it produces a flexing (positive) joint torque, so a positive error
+  gives a positive output.
+
+Gain names follow MODEL.md §1.7 and the config keys
+``controller.joints.<joint>.{K_bar_per_rad, B_bar_s_per_rad, L_bar_per_rad_s,
+H_s, F_bar}``:
+
+===== ================ ============================================
+name  unit             meaning
+===== ================ ============================================
+K     bar/rad          proportional gain (paper kp)
+B     bar·s/rad        derivative gain (paper kd)
+L     bar/(rad·s)      integral gain (paper ki)
+H     s                sliding-surface time constant (paper λ)
+F     bar              output bound, |ΔP| ≤ F
+T     s                sample time
+===== ================ ============================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from numbers import Real
+from typing import NamedTuple, Protocol
+
+
+class Fault(str, Enum):
+    """Why the last :meth:`update` did (not) produce a control output.
+
+    A ``str`` enum, so ``ctrl.fault == "bad_measurement"`` works and the
+    value can be copied into a string field of a ROS message as is.
+    """
+
+    OK = "ok"
+    #: q_meas was NaN, ±inf or not a number; the output was 0.0 bar.
+    BAD_MEASUREMENT = "bad_measurement"
+    #: q_ref was NaN, ±inf or not a number; the output was 0.0 bar.
+    BAD_REFERENCE = "bad_reference"
+
+
+#: Output commanded when an input is bad: ΔP = 0 leaves both muscles at their
+#: nominal pressure P0 (MODEL.md §1.2), the passive state of the rig.
+SAFE_OUTPUT_BAR = 0.0
+
+
+class Gains(NamedTuple):
+    """Controller gains in the units of the module docstring."""
+
+    K: float  # bar/rad
+    B: float  # bar·s/rad
+    L: float  # bar/(rad·s)
+    H: float  # s
+    F: float  # bar
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """Snapshot of a controller after its last :meth:`update` (for a
+    ControllerState message / logging).
+
+    Attributes:
+        output_bar: last commanded ΔP (bar); 0.0 after a faulted update.
+        error_rad: last valid error q_ref − q_meas (rad).
+        proxy_position_rad: PSMC proxy position q_meas + ∇a (rad); for the
+            PID it is q_ref (an unsaturated PSMC keeps its proxy on q_ref).
+        sliding_variable_rad: σ = e + H·∇e (rad) of the last valid update.
+        saturated: True if the unbounded output exceeded ±F (|τ*| > F).
+        fault: :class:`Fault` value of the last update, as a string.
+        integral_rad_s: integral state (PSMC ``a``, PID ``Σ T e``) in rad·s.
+    """
+
+    output_bar: float
+    error_rad: float
+    proxy_position_rad: float
+    sliding_variable_rad: float
+    saturated: bool
+    fault: str
+    integral_rad_s: float
+
+
+class JointController(Protocol):
+    """The interface shared by every controller of this package."""
+
+    kind: str
+
+    def update(self, q_ref_rad: float, q_meas_rad: float) -> float: ...
+
+    def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
+              output_bar: float = 0.0) -> float: ...
+
+    def set_gains(self, K: float | None = None, B: float | None = None,
+                  L: float | None = None, H: float | None = None,
+                  F: float | None = None) -> None: ...
+
+    def state(self) -> ControllerState: ...
+
+
+def _number(name: str, value: object) -> float:
+    """Return ``value`` as a finite float or raise ValueError naming it."""
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise ValueError(f"{name} must be a real number (got {value!r})")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be finite (got {x!r})")
+    return x
+
+
+def validate_gains(K: object, B: object, L: object, H: object,
+                   F: object) -> Gains:
+    """Check a complete gain set; return it as floats.
+
+    Rules: all finite; K, B, L ≥ 0; H > 0; F > 0; and K, B, L not all zero
+    (B + K·T + L·T² is a divisor of the PSMC closed form).
+
+    Raises:
+        ValueError: with the offending gain and the reason.
+    """
+    k = _number("K (bar/rad)", K)
+    b = _number("B (bar*s/rad)", B)
+    l_ = _number("L (bar/(rad*s))", L)
+    h = _number("H (s)", H)
+    f = _number("F (bar)", F)
+    for name, v in (("K (bar/rad)", k), ("B (bar*s/rad)", b),
+                    ("L (bar/(rad*s))", l_)):
+        if v < 0.0:
+            raise ValueError(f"{name} must be >= 0 (got {v!r})")
+    if h <= 0.0:
+        raise ValueError(f"H (s) must be > 0 (got {h!r})")
+    if f <= 0.0:
+        raise ValueError(f"F (bar) must be > 0 (got {f!r})")
+    if k == 0.0 and b == 0.0 and l_ == 0.0:
+        raise ValueError("K, B and L must not all be zero")
+    return Gains(k, b, l_, h, f)
+
+
+def validate_sample_time(T: object) -> float:
+    """Return the sample time T (s) as a float; it must be finite and > 0."""
+    t = _number("T (s)", T)
+    if t <= 0.0:
+        raise ValueError(f"T (s) must be > 0 (got {t!r})")
+    return t
+
+
+def is_finite_number(x: object) -> bool:
+    """True for a finite real number; False for NaN, ±inf and non-numbers.
+
+    Used on the per-tick path: bad inputs must not raise there.
+    """
+    try:
+        return math.isfinite(x)  # type: ignore[arg-type]
+    except TypeError:
+        return False

@@ -1,0 +1,1 @@
+"""Trajectories, bags, offline simulation, replay and identification, and the tool nodes."""

@@ -1,0 +1,115 @@
+"""The workspace layout: interfaces build, ROS executables where `ros2 run` looks,
+and a two-process round trip of exo_msgs/ValveCommand."""
+import os
+import stat
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from ros_fixtures import spin_until, start_python, stop_process, wait_for_publishers
+
+PREFIX = Path(sys.prefix)
+ROOT = Path(__file__).resolve().parents[1]
+EXECUTABLES = {
+    "exo_sim": ["plant"],
+    "exo_control": ["controller"],
+    "exo_tools": ["reference", "recorder"],
+}
+
+
+@pytest.mark.parametrize("package,name", [(p, n) for p, names in EXECUTABLES.items() for n in names])
+def test_executable_is_where_ros2_run_looks(package, name):
+    # ros2 run needs the marker, exactly one executable file lib/PKG/EXE with a shebang.
+    assert (PREFIX / "share/ament_index/resource_index/packages" / package).is_file()
+    assert (PREFIX / "share" / package / "package.xml").is_file()
+    exe = PREFIX / "lib" / package / name
+    assert exe.is_file(), f"{exe} missing: run make setup"
+    assert exe.stat().st_mode & stat.S_IXUSR
+    assert exe.read_bytes().startswith(b"#!")
+
+
+def test_wrapper_starts_the_node_entry_point():
+    # The wrapper must start an existing console script of the venv, whatever python is on PATH.
+    for package, names in EXECUTABLES.items():
+        for name in names:
+            text = (PREFIX / "lib" / package / name).read_text()
+            target = text.strip().splitlines()[-1].split('"')[1]
+            assert Path(target).is_file() and os.access(target, os.X_OK)
+
+
+def test_interfaces_are_installed_for_ros2_interface_show():
+    share = PREFIX / "share" / "exo_msgs"
+    for msg in ("ValveCommand", "ControllerState", "PlantDiagnostics"):
+        text = (share / "msg" / f"{msg}.msg").read_text()
+        assert "bar" in text or "rad" in text  # units are documented in the definition
+        assert (share / "msg" / f"{msg}.json").is_file()  # type hash for bags
+    index = PREFIX / "share/ament_index/resource_index/rosidl_interfaces/exo_msgs"
+    assert "msg/ValveCommand.msg" in index.read_text()
+
+
+def test_config_is_installed_with_exo_sim():
+    assert (PREFIX / "share/exo_sim/config").resolve() == (ROOT / "config").resolve()
+
+
+PUBLISHER = textwrap.dedent(
+    """
+    import sys, time, rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+    from exo_msgs.msg import ValveCommand
+    rclpy.init()
+    node = rclpy.create_node("valve_command_sender")
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+    pub = node.create_publisher(ValveCommand, "valve_command_test", qos)
+    deadline = time.monotonic() + 20
+    while pub.get_subscription_count() < 1:
+        if time.monotonic() > deadline:
+            sys.exit("no subscriber")
+        rclpy.spin_once(node, timeout_sec=0.01)
+    for i in range({count}):
+        msg = ValveCommand()
+        msg.header.stamp.sec = i
+        msg.header.stamp.nanosec = 500000 * i
+        msg.name = ["hip", "knee"]
+        msg.delta_p = [0.25 * i, -0.5 * i]
+        msg.pressure_a = [4.0 + 0.25 * i, 4.0 - 0.5 * i]
+        msg.pressure_b = [4.0 - 0.25 * i, 4.0 + 0.5 * i]
+        pub.publish(msg)
+        time.sleep(0.001)
+    # keep the writer alive until the reader has acknowledged everything
+    pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+    time.sleep(0.5)
+    node.destroy_node()
+    rclpy.shutdown()
+    """
+)
+
+
+def test_valve_command_crosses_processes_intact(executor):
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from exo_msgs.msg import ValveCommand
+
+    count = 300
+    import rclpy
+
+    node = rclpy.create_node("valve_command_receiver", context=executor.context)
+    executor.add_node(node)
+    received = []
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+    sub = node.create_subscription(ValveCommand, "valve_command_test", received.append, qos)
+    proc = start_python(PUBLISHER.format(count=count))
+    try:
+        wait_for_publishers(executor, sub, timeout_s=20)
+        spin_until(executor, lambda: len(received) >= count, 30, f"{count} ValveCommand messages")
+        # the sender exits by itself once everything is acknowledged
+        assert proc.wait(timeout=30) == 0
+    finally:
+        stop_process(proc)
+    assert len(received) == count
+    for i, msg in enumerate(received):
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (i, 500000 * i)
+        assert list(msg.name) == ["hip", "knee"]
+        assert list(msg.delta_p) == [0.25 * i, -0.5 * i]
+        assert list(msg.pressure_a) == [4.0 + 0.25 * i, 4.0 - 0.5 * i]
+        assert list(msg.pressure_b) == [4.0 - 0.25 * i, 4.0 + 0.5 * i]
