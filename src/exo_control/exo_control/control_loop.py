@@ -1,0 +1,141 @@
+"""The joint-space control law of one tick, shared by the controller node and the
+offline closed loop (`exo simulate`), so that both compute the same numbers.
+
+A :class:`ControlLoop` owns one controller per joint (PSMC or PID, see
+:mod:`exo_control.factory`) and the rules around them:
+
+* before ``control_start_s`` the output is ΔP = 0 (mode ``WAITING``), as in the paper's
+  experiment where control starts after 5 s;
+* the first tick at or after the start, and the first tick after any safe hold, resets
+  every controller on the measured leg (proxy on the object, output 0 bar), so that a
+  large error is closed slowly and without overshoot (PSMC);
+* a NaN or infinite measurement or reference never reaches the output: that joint's ΔP
+  is 0 bar for the tick and the mode says ``SAFE_BAD_INPUT``;
+* :meth:`hold_safe` outputs ΔP = 0 for the caller's reasons (stale feedback, stale
+  reference) and re-arms the reset.
+
+Units: angles rad, time s, ΔP bar (positive = flexing). Plain floats on the per-tick path.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from enum import IntEnum
+
+from .common import SAFE_OUTPUT_BAR, Fault, is_finite_number
+from .factory import GAIN_KEYS, KINDS, make_controller
+
+
+class Mode(IntEnum):
+    """Controller modes; the values are those of exo_msgs/msg/ControllerState MODE_*."""
+
+    INACTIVE = 0
+    TRACKING = 1
+    SAFE_STALE_FEEDBACK = 2
+    SAFE_STALE_REFERENCE = 3
+    SAFE_BAD_INPUT = 4
+    WAITING = 5
+
+
+class ControlLoop:
+    """Per-joint controllers plus the start, reset and safe-output rules.
+
+    Args:
+        kind: "psmc", "pid" or "pid_antiwindup".
+        gains: per joint, a mapping with the config keys K_bar_per_rad,
+            B_bar_s_per_rad, L_bar_per_rad_s, H_s, F_bar. Its order is the joint order.
+        sample_time_s: controller sample time T (s).
+        control_start_s: time from which control is on (s); earlier ticks output 0 bar.
+    """
+
+    def __init__(self, kind: str, gains: Mapping[str, Mapping[str, float]],
+                 sample_time_s: float, control_start_s: float = 0.0):
+        if kind not in KINDS:
+            raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(KINDS)}")
+        self.kind = kind
+        self.joint_names: tuple[str, ...] = tuple(gains)
+        self.sample_time_s = float(sample_time_s)
+        self.control_start_s = float(control_start_s)
+        self._gains = {j: {key: float(g[key]) for key in GAIN_KEYS} for j, g in gains.items()}
+        self.controllers = [self._build(kind, j) for j in self.joint_names]
+        self._armed = False  # False: reset the controllers on the next valid tick
+        self.mode = Mode.WAITING
+        self.delta_p_bar = [SAFE_OUTPUT_BAR] * len(self.joint_names)
+
+    def _build(self, kind: str, joint: str):
+        g = self._gains[joint]
+        return make_controller(kind, *(g[key] for key in GAIN_KEYS), self.sample_time_s)
+
+    # ---------------------------------------------------------------- per tick
+    def compute(self, t_s: float, q_meas_rad: Sequence[float], q_ref_rad: Sequence[float]) -> list[float]:
+        """ΔP per joint (bar) for the sample at time t_s, to hold until the next sample."""
+        out = self.delta_p_bar
+        # Half a sample of tolerance: t_s comes from integer nanosecond stamps or k*T.
+        if t_s + 0.5 * self.sample_time_s < self.control_start_s:
+            self.mode = Mode.WAITING
+            self._armed = False
+            for i in range(len(out)):
+                out[i] = SAFE_OUTPUT_BAR
+            return out
+        mode = Mode.TRACKING
+        if not self._armed:
+            if all(map(is_finite_number, q_meas_rad)) and all(map(is_finite_number, q_ref_rad)):
+                for ctrl, q, qr in zip(self.controllers, q_meas_rad, q_ref_rad):
+                    ctrl.reset(q, qr, 0.0)
+                self._armed = True
+        for i, ctrl in enumerate(self.controllers):
+            out[i] = ctrl.update(q_ref_rad[i], q_meas_rad[i])
+            if ctrl.fault is not Fault.OK:
+                mode = Mode.SAFE_BAD_INPUT
+        self.mode = mode
+        return out
+
+    def hold_safe(self, mode: Mode) -> list[float]:
+        """Output ΔP = 0 on every joint for `mode` and reset on the next valid tick."""
+        self.mode = Mode(mode)
+        self._armed = False
+        out = self.delta_p_bar
+        for i in range(len(out)):
+            out[i] = SAFE_OUTPUT_BAR
+        return out
+
+    # ---------------------------------------------------------- run-time changes
+    def gains(self, joint: str) -> dict[str, float]:
+        """The gains of `joint`, by config key."""
+        return dict(self._gains[joint])
+
+    def set_gains(self, joint: str, **values: float) -> None:
+        """Change gains of one joint (config keys, e.g. K_bar_per_rad=50.0).
+
+        Validates the whole new set first; on error nothing changes (ValueError).
+        """
+        unknown = set(values) - set(GAIN_KEYS)
+        if unknown:
+            raise ValueError(f"unknown gain(s) {sorted(unknown)}; expected {list(GAIN_KEYS)}")
+        index = self.joint_names.index(joint)
+        ctrl = self.controllers[index]
+        ctrl.set_gains(**{GAIN_KEYS[key]: float(v) for key, v in values.items()})
+        self._gains[joint].update({key: float(v) for key, v in values.items()})
+
+    def set_kind(self, kind: str) -> None:
+        """Switch the control law; the new controllers start from the measured leg."""
+        if kind not in KINDS:
+            raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(KINDS)}")
+        self.kind = kind
+        self.controllers = [self._build(kind, j) for j in self.joint_names]
+        self._armed = False
+
+
+def control_loop_from_config(controller_section, control_start_s: float) -> ControlLoop:
+    """Build a ControlLoop from the `controller` section of a loaded config.
+
+    Accepts a plain mapping ({type, sample_time_s, joints: {joint: {gains}}}) or an object
+    with the same attributes (the dataclasses of exo_sim.config).
+    """
+    def get(obj, key):
+        return obj[key] if isinstance(obj, Mapping) else getattr(obj, key)
+
+    joints = get(controller_section, "joints")
+    names = list(joints) if isinstance(joints, Mapping) else list(vars(joints))
+    gains = {j: {key: get(get(joints, j), key) for key in GAIN_KEYS} for j in names}
+    return ControlLoop(get(controller_section, "type"), gains,
+                       get(controller_section, "sample_time_s"), control_start_s)
