@@ -1,0 +1,275 @@
+"""Discrete PID baselines for one joint, with and without anti-windup.
+
+Pure Python floats on the per-tick path, no rclpy.  Same interface as
+:class:`exo_control.psmc.ProxySlidingModeController` (``update``, ``reset``,
+``set_gains``, state attributes, fault handling), so the controller node can
+swap them; see :func:`exo_control.factory.make_controller`.
+
+The law (MODEL.md §1.7, Kikuuwe's comparison baseline)::
+
+    e(k)   = q_ref(k) − q_meas(k)                         (rad)
+    I(k)   = I(k−1) + T e(k)                              (rad·s)
+    u*(k)  = K e(k) + B (e(k) − e(k−1))/T + L I(k)        (bar)
+    u(k)   = F sat(u*(k)/F)                               (bar, the output)
+
+Units and signs as in :mod:`exo_control.common`: positive ΔP = flexing
+torque, positive error = reference ahead of the joint in flexion.  H is not
+part of the PID law; it is validated like the PSMC's and used only for the
+informational sliding variable σ = e + H ∇e reported in :meth:`state`.
+
+* ``anti_windup=False`` (kind ``"pid"``): the plain clipped PID of the
+  paper's comparison.  The integral keeps accumulating while the output is
+  clipped (windup), which produces the overshoot that the PSMC avoids.
+* ``anti_windup=True`` (kind ``"pid_antiwindup"``): *conditional
+  integration* (clamping).  The increment T e(k) is not added when the
+  output would be saturated with the increment and the increment has the
+  sign of the saturation (it would drive the output further into the
+  bound); integration that pulls the output out of saturation is always
+  allowed.  No extra tuning parameter.  It limits, but does not remove, the
+  overshoot after a large step (the integral still accumulates during the
+  unsaturated part of the approach).
+
+The PID has no proxy; as the ControllerState message defines, it reports
+``proxy_position_rad = q_meas`` (proxy offset 0).
+
+Reset, start and bad inputs behave as for the PSMC: ``reset`` sets
+I = u0/L (bumpless start from ``output_bar``) and e(k−1) = q_ref − q_meas
+(no derivative kick); a NaN/±inf input gives 0.0 bar, leaves the state
+untouched and sets :attr:`fault`; the first valid update after n rejected
+samples takes its difference over the n + 1 sample gap.
+"""
+
+from __future__ import annotations
+
+from .common import (SAFE_OUTPUT_BAR, ControllerState, Fault, Gains,
+                     is_finite_number, validate_gains, validate_sample_time)
+
+__all__ = ["PIDController"]
+
+
+class PIDController:
+    """Clipped discrete PID, optionally with conditional-integration
+    anti-windup.
+
+    Args:
+        K: proportional gain, bar/rad (≥ 0).
+        B: derivative gain, bar·s/rad (≥ 0).
+        L: integral gain, bar/(rad·s) (≥ 0).
+        H: s (> 0); not used by the law, only for the reported σ.
+        F: output bound, bar (> 0).
+        T: sample time, s (> 0).
+        anti_windup: False = no anti-windup (Kikuuwe's baseline),
+            True = conditional integration.
+
+    Raises:
+        ValueError: for an invalid gain or sample time.
+    """
+
+    __slots__ = (
+        "_T", "_gains", "_K", "_B_over_T", "_L", "_F", "_H_over_T",
+        "_anti_windup",
+        "_I", "_e_prev", "_initialised", "_missed",
+        "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
+    )
+
+    def __init__(self, K: float, B: float, L: float, H: float, F: float,
+                 T: float, anti_windup: bool = False) -> None:
+        self._T = validate_sample_time(T)
+        self._anti_windup = bool(anti_windup)
+        self._I = 0.0
+        self._e_prev = 0.0
+        self._initialised = False
+        self._missed = 0
+        self._out = 0.0
+        self._err = 0.0
+        self._sigma = 0.0
+        self._proxy = 0.0
+        self._sat = False
+        self._fault = Fault.OK
+        self._apply_gains(validate_gains(K, B, L, H, F))
+
+    @property
+    def kind(self) -> str:
+        """"pid" or "pid_antiwindup"."""
+        return "pid_antiwindup" if self._anti_windup else "pid"
+
+    @property
+    def anti_windup(self) -> bool:
+        return self._anti_windup
+
+    # ------------------------------------------------------------------ gains
+    def _apply_gains(self, g: Gains) -> None:
+        self._gains = g
+        self._K = g.K
+        self._B_over_T = g.B / self._T
+        self._L = g.L
+        self._F = g.F
+        self._H_over_T = g.H / self._T
+
+    def set_gains(self, K: float | None = None, B: float | None = None,
+                  L: float | None = None, H: float | None = None,
+                  F: float | None = None, *, bumpless: bool = True) -> None:
+        """Change gains at run time; ``None`` keeps a gain.
+
+        Validation and the bumpless rescaling of the integral (L·I kept
+        when L changes) are as in the PSMC.
+
+        Raises:
+            ValueError: naming the invalid gain; the old gains stay active.
+        """
+        old = self._gains
+        new = validate_gains(old.K if K is None else K,
+                             old.B if B is None else B,
+                             old.L if L is None else L,
+                             old.H if H is None else H,
+                             old.F if F is None else F)
+        if bumpless and new.L != old.L:
+            self._I = self._I * old.L / new.L if new.L > 0.0 else 0.0
+        self._apply_gains(new)
+
+    @property
+    def gains(self) -> Gains:
+        return self._gains
+
+    @property
+    def sample_time_s(self) -> float:
+        return self._T
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
+              output_bar: float = 0.0) -> float:
+        """Restart: I = u0/L (u0 = ``output_bar`` clipped to ±F; 0 if L = 0),
+        e(k−1) = q_ref − q_meas; clears the fault.
+
+        Returns:
+            The integral part of the output after the reset, L·I (bar).
+
+        Raises:
+            ValueError: if an argument is not a finite number.
+        """
+        q = _finite("q_meas_rad", q_meas_rad)
+        qr = q if q_ref_rad is None else _finite("q_ref_rad", q_ref_rad)
+        u0 = _finite("output_bar", output_bar)
+        F = self._F
+        u0 = F if u0 > F else (-F if u0 < -F else u0)
+        L = self._L
+        self._I = u0 / L if L > 0.0 else 0.0
+        e = qr - q
+        self._e_prev = e
+        self._initialised = True
+        self._missed = 0
+        self._err = e
+        self._sigma = e
+        self._proxy = q
+        self._out = L * self._I
+        self._sat = False
+        self._fault = Fault.OK
+        return self._out
+
+    # ----------------------------------------------------------------- update
+    def update(self, q_ref_rad: float, q_meas_rad: float) -> float:
+        """One control sample: return ΔP (bar) to hold for the next T.
+
+        Returns 0.0 if an input is bad (see :attr:`fault`).
+        """
+        if not is_finite_number(q_meas_rad):
+            return self._reject(Fault.BAD_MEASUREMENT)
+        if not is_finite_number(q_ref_rad):
+            return self._reject(Fault.BAD_REFERENCE)
+        q = float(q_meas_rad)
+        qr = float(q_ref_rad)
+        if not self._initialised:
+            self.reset(q, qr, 0.0)
+        e = qr - q
+        de = e - self._e_prev
+        if self._missed:
+            de /= self._missed + 1  # difference over the gap, no kick
+            self._missed = 0
+        I_new = self._I + self._T * e
+        pd = self._K * e + self._B_over_T * de
+        u = pd + self._L * I_new
+        F = self._F
+        if self._anti_windup and ((u > F and e > 0.0) or (u < -F and e < 0.0)):
+            # Conditional integration: this increment would only push the
+            # output further into the bound, so it is not integrated.
+            u = pd + self._L * self._I
+        else:
+            self._I = I_new
+        if u >= F:
+            out = F
+            sat = True
+        elif u <= -F:
+            out = -F
+            sat = True
+        else:
+            out = u
+            sat = False
+        self._e_prev = e
+        self._out = out
+        self._err = e
+        self._sigma = e + self._H_over_T * de
+        self._proxy = q
+        self._sat = sat
+        self._fault = Fault.OK
+        return out
+
+    def _reject(self, why: Fault) -> float:
+        self._fault = why
+        self._missed += 1
+        self._out = SAFE_OUTPUT_BAR
+        self._sat = False
+        return SAFE_OUTPUT_BAR
+
+    # ------------------------------------------------------------ read state
+    @property
+    def output_bar(self) -> float:
+        return self._out
+
+    @property
+    def error_rad(self) -> float:
+        return self._err
+
+    @property
+    def proxy_position_rad(self) -> float:
+        """q_meas of the last valid update (rad): the PID has no proxy."""
+        return self._proxy
+
+    @property
+    def proxy_offset_rad(self) -> float:
+        """Always 0.0: the PID has no proxy."""
+        return 0.0
+
+    @property
+    def integral_rad_s(self) -> float:
+        """I = Σ T e (rad·s); L·I is the integral term."""
+        return self._I
+
+    @property
+    def sliding_variable_rad(self) -> float:
+        return self._sigma
+
+    @property
+    def saturated(self) -> bool:
+        return self._sat
+
+    @property
+    def fault(self) -> Fault:
+        return self._fault
+
+    def state(self) -> ControllerState:
+        return ControllerState(
+            output_bar=self._out, error_rad=self._err,
+            proxy_position_rad=self._proxy,
+            sliding_variable_rad=self._sigma, saturated=self._sat,
+            fault=self._fault.value, integral_rad_s=self._I)
+
+    def __repr__(self) -> str:
+        g = self._gains
+        return (f"PIDController(K={g.K}, B={g.B}, L={g.L}, H={g.H}, "
+                f"F={g.F}, T={self._T}, anti_windup={self._anti_windup})")
+
+
+def _finite(name: str, x: object) -> float:
+    if not is_finite_number(x):
+        raise ValueError(f"{name} must be a finite number (got {x!r})")
+    return float(x)  # type: ignore[arg-type]

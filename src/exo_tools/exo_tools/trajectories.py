@@ -1,0 +1,988 @@
+"""Reference trajectories for the two joints (hip, knee); pure Python, no rclpy.
+
+Every trajectory gives position, velocity and acceleration
+(rad, rad/s, rad/s²) of both joints at a time t (s)::
+
+    traj = make_trajectory({"type": "sinusoid"})
+    (q_hip, q_knee), (dq_hip, dq_knee), (ddq_hip, ddq_knee) = traj.sample(7.3)
+    win = traj.sample_window(t0_s=5.0, n=200, dt_s=0.0005)   # numpy arrays
+
+:meth:`Trajectory.sample` is the per-tick path: plain floats, O(1) (or
+O(log n) for CSV playback), no numpy.  :meth:`Trajectory.sample_window`
+returns numpy arrays for a block of ticks (used by the reference node).
+
+Conventions: joint order (hip, knee); anatomical angles (hip flexion from the
+downward vertical, knee flexion; flexion positive), as in ARCHITECTURE.md.
+Angles are rad in code; in a spec dict an angle is given either as
+``<name>_deg`` or as ``<name>_rad`` (exactly one of them).
+
+Joint limits: each joint's position is clamped to its limits (default ±π/2,
+the validity range of MODEL.md eq. 4); where a joint is clamped its velocity
+and acceleration are 0.
+
+Types (class — ``type`` in a spec)
+----------------------------------
+``SinusoidTrajectory`` — ``"sinusoid"`` (the paper's Fig. 8, MODEL.md §4)::
+
+    q = c − A cos(2π (t − start)/period)   for t ≥ start
+    q = c − A  (held, zero velocity)       for t < start
+    defaults: hip c = 20°, A = 25°; knee c = 37.5°, A = 32.5°;
+              period 4 s; start 5 s
+
+``StepTrajectory`` — ``"step"``: ``from`` before the step time, ``to`` from
+then on (no smoothing; velocity and acceleration are 0).  Defaults: the
+MODEL.md §5 step test, hip 10° → 40°, knee 20° → 65°, at 5 s.
+
+``RampTrajectory`` — ``"ramp"``: ``from`` until the start time, linear to
+``to`` at the end time, then held (velocity constant on [start, end),
+acceleration 0).  Defaults: hip −5° → 45°, knee 5° → 70°, 5 s → 10 s.
+
+``ConstantTrajectory`` — ``"constant"``: hold a posture (default 0°, 0°).
+
+``GaitTrajectory`` — ``"gait"``: periodic normal walking from the project's
+copy of the Schwartz et al. 2008 normative data (``exo_tools/data``, CC BY-SA
+4.0, see its README).  The mean of each joint is the average of the two band
+columns (mean − SD, mean + SD).  The 51 samples (0…100 % in 2 % steps) are
+closed into one period by replacing the 0 % and 100 % values by their
+average (they differ by up to ≈ 1°), and interpolated with a periodic cubic
+spline, so position, velocity and acceleration are continuous and the other
+data points are reproduced exactly.  Parameters: speed (VerySlow | Slow |
+Free | Fast | VeryFast, default Free), cycle time (default 4 s, the
+sinusoid's period, a slowed rehab pace; free walking is ≈ 1 s), start time
+(default 5 s), phase (gait-cycle % at the start, default 0 = heel strike),
+blend time (default 0) and an optional initial posture.  Before the start
+the initial posture is held with zero velocity (default: the gait posture at
+the start phase); during the blend time after the start the reference moves
+from it onto the gait with q = q0 + s(τ)(q_gait − q0),
+s = 10τ³ − 15τ⁴ + 6τ⁵ (τ = elapsed/blend time), so position, velocity and
+acceleration stay continuous.  Without a blend the velocity steps at the
+start (and the position too if an initial posture is given).
+
+``CsvTrajectory`` — ``"csv"``: playback of a file (format below), linear or
+cubic (scipy ``CubicSpline``, not-a-knot) interpolation.  File time 0 is
+played at the start time (default 0).  Before the first and after the last
+row the first/last position is held with zero velocity.  Linear
+interpolation gives the segment slope as velocity and zero acceleration.
+
+CSV format (:func:`read_trajectory_csv`, :func:`write_trajectory_csv`)
+---------------------------------------------------------------------
+UTF-8 text, comma separated, no quoting.  Blank lines and lines whose first
+non-blank character is ``#`` are ignored.  The first other line is the header.
+Required columns: ``time_s``; exactly one of ``hip_rad`` / ``hip_deg``;
+exactly one of ``knee_rad`` / ``knee_deg``.  Other columns are ignored.
+Every row has as many fields as the header; all values finite; at least two
+rows; ``time_s`` strictly increasing.  A violation raises ``ValueError``
+naming the file, the line number and the column.  Example::
+
+    # hip and knee flexion, anatomical convention
+    time_s,hip_deg,knee_deg
+    0.0,-5.0,5.0
+    0.5,10.0,25.0
+
+Spec dict (``reference`` section of the configuration), :func:`make_trajectory`
+------------------------------------------------------------------------------
+The layout of the config file (docs/API_exo_sim.md): ``type`` selects the
+block of the same name, the other blocks are ignored::
+
+    type: sinusoid          # sinusoid | step | ramp | gait | csv | constant
+    sinusoid: {period_s: 4.0, start_s: 5.0,
+               hip:  {center_deg: 20.0, amplitude_deg: 25.0},
+               knee: {center_deg: 37.5, amplitude_deg: 32.5}}
+    step:     {time_s: 5.0, hip: {from_deg: 10, to_deg: 40},
+               knee: {from_deg: 20, to_deg: 65}}
+    ramp:     {start_s: 5.0, end_s: 10.0, hip: {from_deg, to_deg}, knee: {...}}
+    gait:     {speed: Free, cycle_time_s: 4.0, start_s: 5.0,
+               data_path: <csv>,              # optional: default package copy
+               phase_percent: 0.0,            # optional extras (not in the
+               blend_s: 0.0,                  #   config schema yet)
+               initial_deg: {hip: -5, knee: 5}}
+    csv:      {path: <csv>,
+               interpolation: linear,         # optional extras: linear|cubic
+               start_s: 0.0}                  #   file time 0 is played here
+    constant: {hip: {value_deg: 0}, knee: {value_deg: 0}}   # extra type
+
+Every angle key may also be given in rad (``center_rad``, …; not both).  A
+missing block or key takes the default above (``csv.path`` is required).
+Joint limits come from ``model.joint_limits`` (not from the reference
+section): ``make_trajectory(spec, joint_limits_rad=
+joint_limits_from_config(model_section["joint_limits"]))``.  Unknown keys in
+the active block raise ``ValueError`` (catches typos) unless
+``strict=False``.  A relative path is resolved against ``base_dir`` (e.g.
+the directory of the config file; ``exo_sim.config`` already stores absolute
+paths).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = [
+    "JOINTS", "DEFAULT_JOINT_LIMITS_RAD", "GAIT_SPEEDS", "GAIT_DATA_FILE",
+    "TrajectorySample", "TrajectoryWindow", "Trajectory",
+    "SinusoidTrajectory", "StepTrajectory", "RampTrajectory",
+    "ConstantTrajectory", "GaitTrajectory", "CsvTrajectory",
+    "GaitData", "load_gait_data", "read_trajectory_csv",
+    "write_trajectory_csv", "make_trajectory", "joint_limits_from_config",
+    "TRAJECTORY_TYPES",
+]
+
+JOINTS = ("hip", "knee")
+DEFAULT_JOINT_LIMITS_RAD = ((-math.pi / 2, math.pi / 2),
+                            (-math.pi / 2, math.pi / 2))
+GAIT_SPEEDS = ("VerySlow", "Slow", "Free", "Fast", "VeryFast")
+#: File name of the gait data inside the package folder ``exo_tools/data``.
+GAIT_DATA_FILE = "schwartz2008_sagittal_hip_knee.csv"
+
+_DEG = math.pi / 180.0
+_TWO_PI = 2.0 * math.pi
+
+
+class TrajectorySample(NamedTuple):
+    """One sample; unpacks as ``(q, dq, ddq)``, each a (hip, knee) tuple."""
+
+    q_rad: tuple[float, float]
+    dq_rad_s: tuple[float, float]
+    ddq_rad_s2: tuple[float, float]
+
+
+class TrajectoryWindow(NamedTuple):
+    """A block of n ticks: ``t_s`` shape (n,), the others shape (n, 2)
+    with columns (hip, knee)."""
+
+    t_s: np.ndarray
+    q_rad: np.ndarray
+    dq_rad_s: np.ndarray
+    ddq_rad_s2: np.ndarray
+
+
+# --------------------------------------------------------------------------
+# base class
+# --------------------------------------------------------------------------
+class Trajectory:
+    """Base class: subclasses implement ``_eval(t) -> 6 floats``
+    (q_hip, q_knee, dq_hip, dq_knee, ddq_hip, ddq_knee), unclamped.
+
+    Args:
+        joint_limits_rad: ((hip_lo, hip_hi), (knee_lo, knee_hi)) in rad;
+            default ±π/2 for both.
+    """
+
+    type_name = "base"
+
+    def __init__(self, joint_limits_rad: Sequence[Sequence[float]] | None = None
+                 ) -> None:
+        lim = _check_limits(joint_limits_rad)
+        self._limits = lim
+        (self._lo_h, self._hi_h), (self._lo_k, self._hi_k) = lim
+
+    @property
+    def joint_limits_rad(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        return self._limits
+
+    def __repr__(self) -> str:
+        params = ", ".join(f"{k}={v!r}" for k, v in vars(self).items()
+                           if not k.startswith("_"))
+        return f"{type(self).__name__}({params})"
+
+    def _eval(self, t: float) -> tuple[float, float, float, float, float, float]:
+        raise NotImplementedError
+
+    def sample(self, t_s: float) -> TrajectorySample:
+        """Position, velocity, acceleration of (hip, knee) at t_s (s),
+        clamped to the joint limits.
+
+        Raises:
+            ValueError: if t_s is not a finite number.
+        """
+        t = float(t_s)
+        if not math.isfinite(t):
+            raise ValueError(f"t_s must be finite (got {t_s!r})")
+        qh, qk, dh, dk, ah, ak = self._eval(t)
+        # Clamped joint: it rests on the limit, so no velocity/acceleration.
+        if qh < self._lo_h:
+            qh, dh, ah = self._lo_h, 0.0, 0.0
+        elif qh > self._hi_h:
+            qh, dh, ah = self._hi_h, 0.0, 0.0
+        if qk < self._lo_k:
+            qk, dk, ak = self._lo_k, 0.0, 0.0
+        elif qk > self._hi_k:
+            qk, dk, ak = self._hi_k, 0.0, 0.0
+        return TrajectorySample((qh, qk), (dh, dk), (ah, ak))
+
+    def sample_window(self, t0_s: float, n: int, dt_s: float) -> TrajectoryWindow:
+        """Samples at t0_s + i·dt_s, i = 0 … n−1 (times computed, not
+        accumulated, so they match the tick stamps exactly).
+
+        Raises:
+            ValueError: n not a non-negative integer, dt_s not > 0, t0_s not
+                finite.
+        """
+        if isinstance(n, bool) or int(n) != n or n < 0:
+            raise ValueError(f"n must be a non-negative integer (got {n!r})")
+        n = int(n)
+        dt = float(dt_s)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt_s must be finite and > 0 (got {dt_s!r})")
+        t0 = float(t0_s)
+        if not math.isfinite(t0):
+            raise ValueError(f"t0_s must be finite (got {t0_s!r})")
+        t = t0 + dt * np.arange(n, dtype=float)
+        out = np.empty((3, n, 2))
+        for i, ti in enumerate(t.tolist()):
+            q, dq, ddq = self.sample(ti)
+            out[0, i] = q
+            out[1, i] = dq
+            out[2, i] = ddq
+        return TrajectoryWindow(t, out[0], out[1], out[2])
+
+
+# --------------------------------------------------------------------------
+# analytic trajectories
+# --------------------------------------------------------------------------
+class SinusoidTrajectory(Trajectory):
+    """q_j = c_j − A_j cos(2π (t − start)/period) for t ≥ start; held at
+    c_j − A_j with zero velocity before (MODEL.md §4).
+
+    Args:
+        center_rad: (c_hip, c_knee), rad.  Default (20°, 37.5°).
+        amplitude_rad: (A_hip, A_knee), rad.  Default (25°, 32.5°).
+        period_s: > 0, default 4 s.
+        start_time_s: default 5 s.
+        joint_limits_rad: see :class:`Trajectory`.
+    """
+
+    type_name = "sinusoid"
+
+    def __init__(self, center_rad: Sequence[float] = (20.0 * _DEG, 37.5 * _DEG),
+                 amplitude_rad: Sequence[float] = (25.0 * _DEG, 32.5 * _DEG),
+                 period_s: float = 4.0, start_time_s: float = 5.0,
+                 joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
+        super().__init__(joint_limits_rad)
+        self.center_rad = _pair("center_rad", center_rad)
+        self.amplitude_rad = _pair("amplitude_rad", amplitude_rad)
+        self.period_s = _positive("period_s", period_s)
+        self.start_time_s = _finite("start_time_s", start_time_s)
+        self._w = _TWO_PI / self.period_s
+
+    def _eval(self, t):
+        ch, ck = self.center_rad
+        Ah, Ak = self.amplitude_rad
+        if t < self.start_time_s:
+            return ch - Ah, ck - Ak, 0.0, 0.0, 0.0, 0.0
+        w = self._w
+        ph = w * (t - self.start_time_s)
+        c = math.cos(ph)
+        s = math.sin(ph)
+        w2 = w * w
+        return (ch - Ah * c, ck - Ak * c, Ah * w * s, Ak * w * s,
+                Ah * w2 * c, Ak * w2 * c)
+
+
+class StepTrajectory(Trajectory):
+    """``from_rad`` for t < step_time_s, ``to_rad`` for t ≥ step_time_s;
+    velocity and acceleration 0 (no smoothing).
+
+    Args:
+        from_rad, to_rad: (hip, knee), rad.  Default (10°, 20°) → (40°, 65°).
+        step_time_s: default 5 s.
+    """
+
+    type_name = "step"
+
+    def __init__(self, from_rad: Sequence[float] = (10.0 * _DEG, 20.0 * _DEG),
+                 to_rad: Sequence[float] = (40.0 * _DEG, 65.0 * _DEG),
+                 step_time_s: float = 5.0,
+                 joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
+        super().__init__(joint_limits_rad)
+        self.from_rad = _pair("from_rad", from_rad)
+        self.to_rad = _pair("to_rad", to_rad)
+        self.step_time_s = _finite("step_time_s", step_time_s)
+
+    def _eval(self, t):
+        qh, qk = self.to_rad if t >= self.step_time_s else self.from_rad
+        return qh, qk, 0.0, 0.0, 0.0, 0.0
+
+
+class RampTrajectory(Trajectory):
+    """Linear ramp from ``from_rad`` at start_time_s to ``to_rad`` at
+    end_time_s, held before and after.
+
+    Args:
+        from_rad, to_rad: (hip, knee), rad.  Default (−5°, 5°) → (45°, 70°).
+        start_time_s, end_time_s: end > start.  Default 5 s, 10 s.
+    """
+
+    type_name = "ramp"
+
+    def __init__(self, from_rad: Sequence[float] = (-5.0 * _DEG, 5.0 * _DEG),
+                 to_rad: Sequence[float] = (45.0 * _DEG, 70.0 * _DEG),
+                 start_time_s: float = 5.0, end_time_s: float = 10.0,
+                 joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
+        super().__init__(joint_limits_rad)
+        self.from_rad = _pair("from_rad", from_rad)
+        self.to_rad = _pair("to_rad", to_rad)
+        self.start_time_s = _finite("start_time_s", start_time_s)
+        self.end_time_s = _finite("end_time_s", end_time_s)
+        if not self.end_time_s > self.start_time_s:
+            raise ValueError(
+                f"end_time_s ({self.end_time_s}) must be > start_time_s "
+                f"({self.start_time_s})")
+        d = self.end_time_s - self.start_time_s
+        self._v = ((self.to_rad[0] - self.from_rad[0]) / d,
+                   (self.to_rad[1] - self.from_rad[1]) / d)
+
+    def _eval(self, t):
+        if t < self.start_time_s:
+            qh, qk = self.from_rad
+            return qh, qk, 0.0, 0.0, 0.0, 0.0
+        if t >= self.end_time_s:
+            qh, qk = self.to_rad
+            return qh, qk, 0.0, 0.0, 0.0, 0.0
+        vh, vk = self._v
+        s = t - self.start_time_s
+        return (self.from_rad[0] + vh * s, self.from_rad[1] + vk * s,
+                vh, vk, 0.0, 0.0)
+
+
+class ConstantTrajectory(Trajectory):
+    """Hold the posture ``q_rad`` (hip, knee), rad; default (0, 0)."""
+
+    type_name = "constant"
+
+    def __init__(self, q_rad: Sequence[float] = (0.0, 0.0),
+                 joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
+        super().__init__(joint_limits_rad)
+        self.q_rad = _pair("q_rad", q_rad)
+
+    def _eval(self, t):
+        return self.q_rad[0], self.q_rad[1], 0.0, 0.0, 0.0, 0.0
+
+
+# --------------------------------------------------------------------------
+# piecewise cubic evaluation for both joints at once (per-tick, plain floats)
+# --------------------------------------------------------------------------
+class _Cubic2:
+    """Piecewise cubics for (hip, knee) on breakpoints x[0] < … < x[m]:
+    on [x_i, x_{i+1}) y = ((c3 s + c2) s + c1) s + c0, s = x − x_i.
+    Outside [x_0, x_m] the end segments are extrapolated; callers clamp."""
+
+    __slots__ = ("_x", "_c", "_m", "_x0", "_inv_h")
+
+    def __init__(self, x: np.ndarray, coef_h: np.ndarray, coef_k: np.ndarray,
+                 uniform: bool = False) -> None:
+        # coef_*: shape (4, m), rows = powers 3, 2, 1, 0 (scipy's PPoly order)
+        self._x = [float(v) for v in x]
+        self._m = len(self._x) - 1
+        self._c = [tuple(float(v) for v in (*coef_h[:, i], *coef_k[:, i]))
+                   for i in range(self._m)]
+        self._x0 = self._x[0]
+        self._inv_h = (self._m / (self._x[-1] - self._x0)) if uniform else 0.0
+
+    def eval(self, x: float) -> tuple[float, float, float, float, float, float]:
+        if self._inv_h:
+            i = int((x - self._x0) * self._inv_h)
+        else:
+            i = bisect.bisect_right(self._x, x) - 1
+        if i < 0:
+            i = 0
+        elif i >= self._m:
+            i = self._m - 1
+        s = x - self._x[i]
+        a3, a2, a1, a0, b3, b2, b1, b0 = self._c[i]
+        return (((a3 * s + a2) * s + a1) * s + a0,
+                ((b3 * s + b2) * s + b1) * s + b0,
+                (3.0 * a3 * s + 2.0 * a2) * s + a1,
+                (3.0 * b3 * s + 2.0 * b2) * s + b1,
+                6.0 * a3 * s + 2.0 * a2,
+                6.0 * b3 * s + 2.0 * b2)
+
+
+def _spline_coefs(x: np.ndarray, y: np.ndarray, kind: str) -> np.ndarray:
+    """(4, m) coefficients (powers 3..0) of an interpolant of y(x)."""
+    if kind == "linear":
+        c = np.zeros((4, len(x) - 1))
+        c[2] = np.diff(y) / np.diff(x)
+        c[3] = y[:-1]
+        return c
+    from scipy.interpolate import CubicSpline  # construction only
+    bc = "periodic" if kind == "periodic" else "not-a-knot"
+    return CubicSpline(x, y, bc_type=bc).c
+
+
+# --------------------------------------------------------------------------
+# gait data
+# --------------------------------------------------------------------------
+class GaitData(NamedTuple):
+    """Mean sagittal angles of one speed: arrays over the gait cycle."""
+
+    cycle_percent: np.ndarray
+    hip_deg: np.ndarray
+    knee_deg: np.ndarray
+
+
+_GAIT_COLUMNS = ("speed", "cycle_percent",
+                 "hip_flexion_mean_minus_sd_deg", "hip_flexion_mean_plus_sd_deg",
+                 "knee_flexion_mean_minus_sd_deg", "knee_flexion_mean_plus_sd_deg")
+
+
+def _gait_text(path: str | Path | None) -> tuple[str, str]:
+    if path is not None:
+        p = Path(path)
+        return str(p), p.read_text(encoding="utf-8")
+    res = resources.files(__package__ or "exo_tools").joinpath("data", GAIT_DATA_FILE)
+    return f"exo_tools/data/{GAIT_DATA_FILE}", res.read_text(encoding="utf-8")
+
+
+def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
+    """Read the Schwartz 2008 gait file; return {speed: GaitData} with the
+    mean = (mean−SD + mean+SD)/2 of each joint, sorted by cycle percent.
+
+    Args:
+        path: a file in the same format; default the package's copy.
+
+    Raises:
+        ValueError: malformed file (file, line and column named).
+    """
+    name, text = _gait_text(path)
+    rows: dict[str, list[tuple[float, float, float]]] = {}
+    header = None
+    for lineno, raw in enumerate(text.splitlines(), 1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = [f.strip() for f in line.split(",")]
+        if header is None:
+            header = fields
+            missing = [c for c in _GAIT_COLUMNS if c not in header]
+            if missing:
+                raise ValueError(f"{name}: line {lineno}: missing column(s) "
+                                 f"{', '.join(missing)}")
+            idx = [header.index(c) for c in _GAIT_COLUMNS]
+            continue
+        if len(fields) != len(header):
+            raise ValueError(f"{name}: line {lineno}: {len(fields)} fields, "
+                             f"header has {len(header)}")
+        vals = [_parse(fields[i], name, lineno, c)
+                for i, c in zip(idx[1:], _GAIT_COLUMNS[1:])]
+        pct, h_lo, h_hi, k_lo, k_hi = vals
+        rows.setdefault(fields[idx[0]], []).append(
+            (pct, 0.5 * (h_lo + h_hi), 0.5 * (k_lo + k_hi)))
+    if header is None:
+        raise ValueError(f"{name}: no header line")
+    out = {}
+    for speed, r in rows.items():
+        a = np.array(sorted(r))
+        out[speed] = GaitData(a[:, 0], a[:, 1], a[:, 2])
+    return out
+
+
+class GaitTrajectory(Trajectory):
+    """Periodic normal gait (mean of Schwartz et al. 2008), periodic cubic
+    spline; see the module docstring for the details.
+
+    Args:
+        speed: one of :data:`GAIT_SPEEDS`; default "Free".
+        cycle_time_s: duration of one gait cycle (s, > 0); default 4.0.
+        start_time_s: time the gait starts (s); default 5.0.
+        phase_percent: gait-cycle percent at the start; default 0.
+        blend_time_s: duration (s, ≥ 0) of the blend from the initial
+            posture onto the gait; default 0.
+        initial_rad: (hip, knee) posture held before the start (rad);
+            default the gait posture at ``phase_percent``.
+        data_file: gait file; default the package's copy.
+        joint_limits_rad: see :class:`Trajectory`.
+    """
+
+    type_name = "gait"
+
+    def __init__(self, speed: str = "Free", cycle_time_s: float = 4.0,
+                 start_time_s: float = 5.0, phase_percent: float = 0.0,
+                 blend_time_s: float = 0.0,
+                 initial_rad: Sequence[float] | None = None,
+                 data_file: str | Path | None = None,
+                 joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
+        super().__init__(joint_limits_rad)
+        if speed not in GAIT_SPEEDS:
+            raise ValueError(f"speed must be one of {', '.join(GAIT_SPEEDS)} "
+                             f"(got {speed!r})")
+        self.speed = speed
+        self.cycle_time_s = _positive("cycle_time_s", cycle_time_s)
+        self.start_time_s = _finite("start_time_s", start_time_s)
+        self.phase_percent = _finite("phase_percent", phase_percent)
+        self.blend_time_s = _finite("blend_time_s", blend_time_s)
+        if self.blend_time_s < 0.0:
+            raise ValueError(f"blend_time_s must be >= 0 (got {blend_time_s!r})")
+        data = load_gait_data(data_file)
+        if speed not in data:
+            raise ValueError(f"gait data has no speed {speed!r}")
+        d = data[speed]
+        pct = d.cycle_percent
+        if not (len(pct) >= 4 and pct[0] == 0.0 and pct[-1] == 100.0
+                and np.allclose(np.diff(pct), pct[1] - pct[0])):
+            raise ValueError("gait data must be uniformly sampled from 0 to 100 %")
+        # Close the cycle: the 0 % and 100 % rows are different strides.
+        h = d.hip_deg * _DEG
+        k = d.knee_deg * _DEG
+        h = h.copy()
+        k = k.copy()
+        h[0] = h[-1] = 0.5 * (h[0] + h[-1])
+        k[0] = k[-1] = 0.5 * (k[0] + k[-1])
+        self._spline = _Cubic2(pct, _spline_coefs(pct, h, "periodic"),
+                               _spline_coefs(pct, k, "periodic"), uniform=True)
+        self._pct_per_s = 100.0 / self.cycle_time_s
+        if initial_rad is None:
+            g = self._gait(self.start_time_s)
+            self.initial_rad = (g[0], g[1])
+        else:
+            self.initial_rad = _pair("initial_rad", initial_rad)
+
+    def _gait(self, t: float):
+        # Cycle percent in [0, 100); velocity/acceleration scaled by d%/dt.
+        p = (self.phase_percent + (t - self.start_time_s) * self._pct_per_s) % 100.0
+        qh, qk, dh, dk, ah, ak = self._spline.eval(p)
+        r = self._pct_per_s
+        r2 = r * r
+        return qh, qk, dh * r, dk * r, ah * r2, ak * r2
+
+    def _eval(self, t):
+        if t < self.start_time_s:
+            q0h, q0k = self.initial_rad
+            return q0h, q0k, 0.0, 0.0, 0.0, 0.0
+        g = self._gait(t)
+        tb = self.blend_time_s
+        if tb <= 0.0 or t >= self.start_time_s + tb:
+            return g
+        # Quintic blend from the initial posture onto the moving gait.
+        x = (t - self.start_time_s) / tb
+        x2 = x * x
+        s = x2 * x * (10.0 + x * (-15.0 + 6.0 * x))
+        ds = 30.0 * x2 * (1.0 - x) * (1.0 - x) / tb
+        dds = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / (tb * tb)
+        q0h, q0k = self.initial_rad
+        qh, qk, dh, dk, ah, ak = g
+        eh = qh - q0h
+        ek = qk - q0k
+        return (q0h + s * eh, q0k + s * ek,
+                ds * eh + s * dh, ds * ek + s * dk,
+                dds * eh + 2.0 * ds * dh + s * ah,
+                dds * ek + 2.0 * ds * dk + s * ak)
+
+
+# --------------------------------------------------------------------------
+# CSV playback
+# --------------------------------------------------------------------------
+def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a trajectory CSV (format in the module docstring).
+
+    Returns:
+        (time_s, hip_rad, knee_rad) as float arrays (degrees converted).
+
+    Raises:
+        ValueError: malformed file; the message names file, line and column.
+        OSError: the file cannot be read.
+    """
+    name = str(path)
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    header = None
+    cols: dict[str, tuple[int, float]] = {}
+    t: list[float] = []
+    h: list[float] = []
+    k: list[float] = []
+    for lineno, raw in enumerate(text.splitlines(), 1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = [f.strip() for f in line.split(",")]
+        if header is None:
+            header = fields
+            cols = _csv_columns(header, name, lineno)
+            continue
+        if len(fields) != len(header):
+            raise ValueError(f"{name}: line {lineno}: {len(fields)} fields, "
+                             f"header has {len(header)}")
+        row = {}
+        for key, (i, scale) in cols.items():
+            row[key] = _parse(fields[i], name, lineno, header[i]) * scale
+        if t and not row["time_s"] > t[-1]:
+            raise ValueError(f"{name}: line {lineno}: column 'time_s': "
+                             f"{fields[cols['time_s'][0]]} is not greater than "
+                             f"the previous time {t[-1]!r} (must increase)")
+        t.append(row["time_s"])
+        h.append(row["hip"])
+        k.append(row["knee"])
+    if header is None:
+        raise ValueError(f"{name}: no header line")
+    if len(t) < 2:
+        raise ValueError(f"{name}: needs at least 2 data rows (has {len(t)})")
+    return np.array(t), np.array(h), np.array(k)
+
+
+def _csv_columns(header: list[str], name: str, lineno: int
+                 ) -> dict[str, tuple[int, float]]:
+    if len(set(header)) != len(header):
+        dup = sorted({c for c in header if header.count(c) > 1})
+        raise ValueError(f"{name}: line {lineno}: duplicate column(s) "
+                         f"{', '.join(dup)}")
+    if "time_s" not in header:
+        raise ValueError(f"{name}: line {lineno}: missing column 'time_s'")
+    cols = {"time_s": (header.index("time_s"), 1.0)}
+    for joint in JOINTS:
+        have = [c for c in (f"{joint}_rad", f"{joint}_deg") if c in header]
+        if len(have) != 1:
+            what = "both" if have else "neither of"
+            raise ValueError(f"{name}: line {lineno}: need exactly one of the "
+                             f"columns '{joint}_rad', '{joint}_deg' ({what} given)")
+        cols[joint] = (header.index(have[0]),
+                       1.0 if have[0].endswith("_rad") else _DEG)
+    return cols
+
+
+def write_trajectory_csv(path: str | Path, time_s: Sequence[float],
+                         hip: Sequence[float], knee: Sequence[float],
+                         unit: str = "rad", comment: str | None = None) -> None:
+    """Write a trajectory CSV readable by :func:`read_trajectory_csv`.
+
+    Args:
+        time_s, hip, knee: equal-length sequences; hip/knee in ``unit``.
+        unit: "rad" or "deg" (column names ``hip_rad`` or ``hip_deg``, …).
+        comment: optional text written as leading ``#`` lines.
+
+    Values are written with ``repr`` so that a round trip is exact.
+    """
+    if unit not in ("rad", "deg"):
+        raise ValueError(f"unit must be 'rad' or 'deg' (got {unit!r})")
+    t = [float(v) for v in time_s]
+    a = [float(v) for v in hip]
+    b = [float(v) for v in knee]
+    if not len(t) == len(a) == len(b):
+        raise ValueError("time_s, hip and knee must have the same length")
+    lines = []
+    if comment:
+        lines += [f"# {c}" for c in comment.splitlines()]
+    lines.append(f"time_s,hip_{unit},knee_{unit}")
+    lines += [f"{ti!r},{ai!r},{bi!r}" for ti, ai, bi in zip(t, a, b)]
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+class CsvTrajectory(Trajectory):
+    """Playback of sampled positions (file or arrays).
+
+    Args:
+        path: CSV file (format in the module docstring).
+        interpolation: "linear" (default) or "cubic" (not-a-knot spline).
+        start_time_s: the time at which file time 0 is played; default 0.
+        joint_limits_rad: see :class:`Trajectory`.
+
+    Use :meth:`from_arrays` to play arrays without a file.
+    """
+
+    type_name = "csv"
+
+    def __init__(self, path: str | Path, interpolation: str = "linear",
+                 start_time_s: float = 0.0,
+                 joint_limits_rad: Sequence[Sequence[float]] | None = None,
+                 _data: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                 ) -> None:
+        super().__init__(joint_limits_rad)
+        if interpolation not in ("linear", "cubic"):
+            raise ValueError("interpolation must be 'linear' or 'cubic' "
+                             f"(got {interpolation!r})")
+        self.path = None if path is None else str(path)
+        self.interpolation = interpolation
+        self.start_time_s = _finite("start_time_s", start_time_s)
+        t, h, k = read_trajectory_csv(path) if _data is None else _data
+        self._t_first = float(t[0])
+        self._t_last = float(t[-1])
+        self._first = (float(h[0]), float(k[0]))
+        self._last = (float(h[-1]), float(k[-1]))
+        self._pp = _Cubic2(t, _spline_coefs(t, h, interpolation),
+                           _spline_coefs(t, k, interpolation))
+
+    @classmethod
+    def from_arrays(cls, time_s: Sequence[float], hip_rad: Sequence[float],
+                    knee_rad: Sequence[float], interpolation: str = "linear",
+                    start_time_s: float = 0.0,
+                    joint_limits_rad: Sequence[Sequence[float]] | None = None
+                    ) -> "CsvTrajectory":
+        """Same as the file version, from arrays (rad); same validation."""
+        t = np.asarray(time_s, dtype=float)
+        h = np.asarray(hip_rad, dtype=float)
+        k = np.asarray(knee_rad, dtype=float)
+        if not (t.ndim == h.ndim == k.ndim == 1 and len(t) == len(h) == len(k)):
+            raise ValueError("time_s, hip_rad, knee_rad must be 1-D, same length")
+        if len(t) < 2:
+            raise ValueError("needs at least 2 samples")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(h))
+                and np.all(np.isfinite(k))):
+            raise ValueError("all samples must be finite")
+        if not np.all(np.diff(t) > 0.0):
+            raise ValueError("time_s must be strictly increasing")
+        return cls(None, interpolation, start_time_s, joint_limits_rad,  # type: ignore[arg-type]
+                   _data=(t, h, k))
+
+    @property
+    def duration_s(self) -> float:
+        """Time span of the data (s)."""
+        return self._t_last - self._t_first
+
+    def _eval(self, t):
+        x = t - self.start_time_s
+        if x <= self._t_first:
+            return self._first[0], self._first[1], 0.0, 0.0, 0.0, 0.0
+        if x >= self._t_last:
+            return self._last[0], self._last[1], 0.0, 0.0, 0.0, 0.0
+        return self._pp.eval(x)
+
+
+# --------------------------------------------------------------------------
+# factory from the `reference` config section
+# --------------------------------------------------------------------------
+#: type → (allowed keys of its block, per-joint angle stems)
+_BLOCK_KEYS = {
+    "sinusoid": ({"period_s", "start_s"}, ("center", "amplitude")),
+    "step": ({"time_s"}, ("from", "to")),
+    "ramp": ({"start_s", "end_s"}, ("from", "to")),
+    "gait": ({"speed", "cycle_time_s", "start_s", "data_path", "phase_percent",
+              "blend_s", "initial_deg", "initial_rad"}, ()),
+    "csv": ({"path", "interpolation", "start_s"}, ()),
+    "constant": (set(), ("value",)),
+}
+TRAJECTORY_TYPES = tuple(_BLOCK_KEYS)
+
+
+def make_trajectory(spec: Mapping, *,
+                    joint_limits_rad: Sequence[Sequence[float]] | None = None,
+                    strict: bool = True,
+                    base_dir: str | Path | None = None) -> Trajectory:
+    """Build a trajectory from the ``reference`` section (a plain dict).
+
+    Layout (the config file's, see docs/API_exo_sim.md): ``type`` selects a
+    block of the same name; the other blocks are ignored.  A missing block or
+    key takes the default listed in the module docstring.
+
+    Args:
+        spec: e.g. ``{"type": "sinusoid", "sinusoid": {"period_s": 4.0,
+            "start_s": 5.0, "hip": {"center_deg": 20, "amplitude_deg": 25},
+            "knee": {...}}}``.
+        joint_limits_rad: ((hip_lo, hip_hi), (knee_lo, knee_hi)) rad,
+            default ±π/2 (see :func:`joint_limits_from_config`).
+        strict: raise on unknown keys in the active block (default).
+        base_dir: directory against which a relative path is resolved.
+
+    Raises:
+        ValueError: unknown type, unknown/invalid key (named by its dotted
+            path ``reference.<type>.<key>``), unreadable/malformed file.
+    """
+    if not isinstance(spec, Mapping):
+        raise ValueError("reference must be a mapping")
+    kind = spec.get("type")
+    if kind not in _BLOCK_KEYS:
+        raise ValueError(f"reference.type must be one of "
+                         f"{', '.join(TRAJECTORY_TYPES)} (got {kind!r})")
+    where = f"reference.{kind}"
+    block = spec.get(kind)
+    if block is None:
+        block = {}
+    if not isinstance(block, Mapping):
+        raise ValueError(f"{where} must be a mapping (got {block!r})")
+    keys, stems = _BLOCK_KEYS[kind]
+    allowed = keys | (set(JOINTS) if stems else set())
+    if strict:
+        unknown = sorted(set(block) - allowed)
+        if unknown:
+            raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}; "
+                             f"allowed: {', '.join(sorted(allowed))}")
+    joint_blocks = {}
+    for joint in JOINTS:
+        jb = block.get(joint) if stems else None
+        jb = {} if jb is None else jb
+        if not isinstance(jb, Mapping):
+            raise ValueError(f"{where}.{joint} must be a mapping (got {jb!r})")
+        if strict:
+            ok = {f"{s_}_{u}" for s_ in stems for u in ("deg", "rad")}
+            unknown = sorted(set(jb) - ok)
+            if unknown:
+                raise ValueError(f"{where}.{joint}: unknown key(s) "
+                                 f"{', '.join(unknown)}; allowed: "
+                                 f"{', '.join(sorted(ok))}")
+        joint_blocks[joint] = jb
+
+    def num(key, default):
+        if key not in block:
+            return default
+        return _finite(f"{where}.{key}", block[key])
+
+    def angles(stem, default_rad):
+        out = []
+        for joint, dflt in zip(JOINTS, default_rad):
+            v = _angle(joint_blocks[joint], stem, f"{where}.{joint}")
+            out.append(dflt if v is None else v)
+        return tuple(out)
+
+    lim = joint_limits_rad
+    try:
+        if kind == "sinusoid":
+            return SinusoidTrajectory(
+                angles("center", (20.0 * _DEG, 37.5 * _DEG)),
+                angles("amplitude", (25.0 * _DEG, 32.5 * _DEG)),
+                num("period_s", 4.0), num("start_s", 5.0), lim)
+        if kind == "step":
+            return StepTrajectory(angles("from", (10.0 * _DEG, 20.0 * _DEG)),
+                                  angles("to", (40.0 * _DEG, 65.0 * _DEG)),
+                                  num("time_s", 5.0), lim)
+        if kind == "ramp":
+            return RampTrajectory(angles("from", (-5.0 * _DEG, 5.0 * _DEG)),
+                                  angles("to", (45.0 * _DEG, 70.0 * _DEG)),
+                                  num("start_s", 5.0), num("end_s", 10.0), lim)
+        if kind == "constant":
+            return ConstantTrajectory(angles("value", (0.0, 0.0)), lim)
+        if kind == "gait":
+            path = block.get("data_path")
+            return GaitTrajectory(
+                speed=block.get("speed", "Free"),
+                cycle_time_s=num("cycle_time_s", 4.0),
+                start_time_s=num("start_s", 5.0),
+                phase_percent=num("phase_percent", 0.0),
+                blend_time_s=num("blend_s", 0.0),
+                initial_rad=_posture(block, "initial", where),
+                data_file=None if path is None else _resolve(path, base_dir,
+                                                             f"{where}.data_path"),
+                joint_limits_rad=lim)
+        # csv
+        if "path" not in block:
+            raise ValueError(f"{where}.path is required")
+        return CsvTrajectory(_resolve(block["path"], base_dir, f"{where}.path"),
+                             interpolation=block.get("interpolation", "linear"),
+                             start_time_s=num("start_s", 0.0),
+                             joint_limits_rad=lim)
+    except ValueError as exc:
+        msg = str(exc)
+        raise ValueError(msg if msg.startswith("reference")
+                         else f"{where}: {msg}") from None
+    except OSError as exc:
+        raise ValueError(f"{where}: cannot read {exc.filename}: "
+                         f"{exc.strerror}") from None
+
+
+def joint_limits_from_config(section: Mapping
+                             ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Joint limits (rad) from the ``model.joint_limits`` config section
+    ``{hip: {lower_deg, upper_deg}, knee: {...}}`` (``_rad`` keys also
+    accepted), for the ``joint_limits_rad`` argument.
+    """
+    out = []
+    for joint in JOINTS:
+        js = section.get(joint) if isinstance(section, Mapping) else None
+        if not isinstance(js, Mapping):
+            raise ValueError(f"model.joint_limits.{joint} must be a mapping")
+        lo = _angle(js, "lower", f"model.joint_limits.{joint}")
+        hi = _angle(js, "upper", f"model.joint_limits.{joint}")
+        if lo is None or hi is None:
+            raise ValueError(f"model.joint_limits.{joint}: lower_deg and "
+                             "upper_deg are required")
+        out.append((lo, hi))
+    return _check_limits(out)
+
+
+# --------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------
+def _finite(name: str, v: object) -> float:
+    if isinstance(v, bool):
+        raise ValueError(f"{name} must be a number (got {v!r})")
+    try:
+        x = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number (got {v!r})") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be finite (got {v!r})")
+    return x
+
+
+def _positive(name: str, v: object) -> float:
+    x = _finite(name, v)
+    if x <= 0.0:
+        raise ValueError(f"{name} must be > 0 (got {v!r})")
+    return x
+
+
+def _pair(name: str, v: Sequence[float]) -> tuple[float, float]:
+    if isinstance(v, (str, bytes)) or len(v) != 2:
+        raise ValueError(f"{name} must be a (hip, knee) pair (got {v!r})")
+    return (_finite(f"{name}[hip]", v[0]), _finite(f"{name}[knee]", v[1]))
+
+
+def _check_limits(lim) -> tuple[tuple[float, float], tuple[float, float]]:
+    if lim is None:
+        return DEFAULT_JOINT_LIMITS_RAD
+    if len(lim) != 2:
+        raise ValueError("joint_limits_rad must be ((hip_lo, hip_hi), "
+                         f"(knee_lo, knee_hi)) (got {lim!r})")
+    out = []
+    for joint, pair in zip(JOINTS, lim):
+        lo, hi = _pair(f"joint_limits_rad[{joint}]", pair)
+        if not lo < hi:
+            raise ValueError(f"joint limits of {joint}: lower ({lo}) must be "
+                             f"< upper ({hi})")
+        out.append((lo, hi))
+    return out[0], out[1]
+
+
+def _angle(js: Mapping, stem: str, where: str) -> float | None:
+    """``<stem>_deg`` or ``<stem>_rad`` of a mapping, in rad, or None."""
+    d = f"{stem}_deg"
+    r = f"{stem}_rad"
+    if d in js and r in js:
+        raise ValueError(f"{where}: give {d} or {r}, not both")
+    if d in js:
+        return _finite(f"{where}.{d}", js[d]) * _DEG
+    if r in js:
+        return _finite(f"{where}.{r}", js[r])
+    return None
+
+
+def _posture(block: Mapping, stem: str, where: str) -> tuple[float, float] | None:
+    """``<stem>_deg: {hip, knee}`` or ``<stem>_rad: {hip, knee}`` in rad."""
+    d = f"{stem}_deg"
+    r = f"{stem}_rad"
+    if d in block and r in block:
+        raise ValueError(f"{where}: give {d} or {r}, not both")
+    key = d if d in block else (r if r in block else None)
+    if key is None:
+        return None
+    m = block[key]
+    if not isinstance(m, Mapping) or set(m) != set(JOINTS):
+        raise ValueError(f"{where}.{key} must be {{hip: ..., knee: ...}} "
+                         f"(got {m!r})")
+    scale = _DEG if key == d else 1.0
+    return (_finite(f"{where}.{key}.hip", m["hip"]) * scale,
+            _finite(f"{where}.{key}.knee", m["knee"]) * scale)
+
+
+def _resolve(file: object, base_dir: str | Path | None, where: str) -> Path:
+    if not isinstance(file, (str, Path)) or not str(file):
+        raise ValueError(f"{where} must be a path (got {file!r})")
+    p = Path(file).expanduser()
+    if not p.is_absolute() and base_dir is not None:
+        p = Path(base_dir) / p
+    return p
+
+
+def _parse(field: str, name: str, lineno: int, column: str) -> float:
+    try:
+        x = float(field)
+    except ValueError:
+        raise ValueError(f"{name}: line {lineno}: column '{column}': cannot "
+                         f"read {field!r} as a number") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{name}: line {lineno}: column '{column}': value "
+                         f"{field!r} is not finite")
+    return x
