@@ -118,7 +118,7 @@ reference:
     speed: Free                 # VerySlow | Slow | Free | Fast | VeryFast
     cycle_time_s: 4.0           # slowed down to the rig's pace (the sinusoid's period)
     start_s: 5.0                # first heel strike
-    data_path: ../../shared/data/gait/schwartz2008_sagittal_hip_knee.csv  # relative to this file
+    data_path: null             # null = the project's copy (exo_tools/data, Schwartz et al. 2008, CC BY-SA 4.0)
   # csv:                        # samples from a file (relative to this file): reference.type: csv
   #   path: my_reference.csv
 

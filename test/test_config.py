@@ -59,7 +59,7 @@ def test_default_values_are_model_md_defaults():
     assert (ref.hip.center_deg, ref.hip.amplitude_deg, ref.knee.center_deg, ref.knee.amplitude_deg) == \
         (20.0, 25.0, 37.5, 32.5)
     assert c.experiment.initial_position_deg.rad == (math.radians(-5.0), math.radians(5.0))
-    assert os.path.isfile(c.reference.gait.data_path)
+    assert c.reference.gait.data_path is None  # the project's own copy of the gait data
     assert isinstance(m.links.m1_kg, float) and isinstance(c.rig.encoder.counts_per_rev, int)
 
 

@@ -15,6 +15,7 @@ setup(
         ("share/" + PACKAGE, ["package.xml"]),
         # The rig configurations live at the top of the workspace (config/).
         ("share/" + PACKAGE + "/config", sorted(glob("../../config/*.yaml"))),
+        ("share/" + PACKAGE + "/config/variants", sorted(glob("../../config/variants/*.yaml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -285,7 +285,8 @@ class GaitReference:
                        choices=("VerySlow", "Slow", "Free", "Fast", "VeryFast"))
     cycle_time_s: float = _spec("duration of one gait cycle [s]", gt=0.0)
     start_s: float = _spec("start of the first cycle [s]", ge=0.0)
-    data_path: str = _spec("gait data CSV, relative to this config file", path=True)
+    data_path: Optional[str] = _spec("gait data CSV, relative to this config file; null = the project's copy",
+                                     path=True, default=None)
 
 
 @dataclass(frozen=True)
@@ -685,7 +686,7 @@ def _check(cfg: Config, ctx: _Ctx):
     if ref.type in ("gait", "csv"):
         key = "data_path" if ref.type == "gait" else "path"
         p = getattr(ref.params, key)
-        if not os.path.isfile(p):
+        if p is not None and not os.path.isfile(p):
             raise ctx.error(f"reference.{ref.type}.{key}", f"file not found: {p}")
 
     # experiment
