@@ -1,0 +1,230 @@
+"""Tracking and comparison metrics (numpy; no rclpy).
+
+Two families, both per joint over a time window ``t_start_s ≤ t < t_end_s``:
+
+* :func:`tracking_metrics` — how well a run tracked its reference: RMS and maximum of the
+  error q_ref − q in degrees, the largest |ΔP| in bar and the fraction of samples at the
+  bound F (``saturated_fraction``).  :func:`result_metrics` applies it to an
+  :class:`exo_tools.simulate.SimulationResult` (default window: ``experiment.metric_start_s``
+  to the end).
+* :func:`compare_trajectories` — how two trajectories of the same joints differ (e.g. the
+  measured angles against a model replay of the recorded ΔP, Fig. 8 third row): RMS,
+  maximum and mean of b − a, correlation, amplitude ratio and the phase lag of b behind a
+  from the peak of their cross-correlation with sub-sample (parabolic) interpolation
+  (:func:`phase_lag`).
+
+Arrays: times (N,), signals (N,) or (N, J) with one column per joint (joint order
+``("hip", "knee")`` unless ``joints`` says otherwise).  Angles in rad in, degrees out
+(keys say ``_deg``); ΔP in bar; times in s.  Every function returns plain Python floats
+in nested dicts, ready for JSON.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Optional
+
+import numpy as np
+
+__all__ = ["JOINTS", "window_mask", "tracking_metrics", "result_metrics", "compare_trajectories",
+           "phase_lag", "rms", "TRACKING_KEYS", "COMPARISON_KEYS"]
+
+JOINTS = ("hip", "knee")
+TRACKING_KEYS = ("rms_error_deg", "max_error_deg", "mean_error_deg", "max_abs_delta_p_bar",
+                 "saturated_fraction", "samples")
+COMPARISON_KEYS = ("rms_difference_deg", "max_difference_deg", "mean_difference_deg",
+                   "correlation", "amplitude_ratio", "phase_lag_s", "samples")
+
+
+def _columns(x, name: str, n: int) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[0] != n:
+        raise ValueError(f"{name}: expected shape ({n},) or ({n}, J), got {np.shape(x)}")
+    return a
+
+
+def window_mask(t_s, t_start_s: Optional[float] = None, t_end_s: Optional[float] = None) -> np.ndarray:
+    """Boolean mask of t_start ≤ t < t_end (None = open).  A tolerance of 1e-9 s absorbs
+    round-off in tick times (t_k = k·Ts)."""
+    t = np.asarray(t_s, dtype=float)
+    mask = np.ones(t.shape, dtype=bool)
+    if t_start_s is not None:
+        mask &= t >= t_start_s - 1e-9
+    if t_end_s is not None:
+        mask &= t < t_end_s - 1e-9
+    return mask
+
+
+def rms(x, axis=0) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    return np.sqrt(np.mean(x * x, axis=axis))
+
+
+def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
+                     t_start_s: Optional[float] = None, t_end_s: Optional[float] = None,
+                     joints: Sequence[str] = JOINTS) -> dict:
+    """Per joint over the window: ``rms_error_deg``, ``max_error_deg`` (max |e|),
+    ``mean_error_deg`` (signed), ``max_abs_delta_p_bar`` (None without ΔP),
+    ``saturated_fraction`` (0…1, None without ``saturated``), ``samples``.
+
+    e = q_ref − q.  Raises ValueError for mismatched shapes or an empty window."""
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    n = t.shape[0]
+    ref = _columns(q_ref_rad, "q_ref_rad", n)
+    q = _columns(q_rad, "q_rad", n)
+    if ref.shape != q.shape or ref.shape[1] != len(joints):
+        raise ValueError(f"q_ref_rad {ref.shape} and q_rad {q.shape} must have one column per joint {tuple(joints)}")
+    mask = window_mask(t, t_start_s, t_end_s)
+    m = int(mask.sum())
+    if m == 0:
+        raise ValueError(f"no samples in the window [{t_start_s}, {t_end_s}) s "
+                         f"(data covers {t[0] if n else 'nothing'} … {t[-1] if n else ''} s)")
+    e = np.degrees(ref[mask] - q[mask])
+    dp = None if delta_p_bar is None else _columns(delta_p_bar, "delta_p_bar", n)[mask]
+    sat = None if saturated is None else np.asarray(saturated, dtype=bool).reshape(n, -1)[mask]
+    out = {}
+    for j, name in enumerate(joints):
+        ej = e[:, j]
+        out[name] = {
+            "rms_error_deg": float(np.sqrt(np.mean(ej * ej))),
+            "max_error_deg": float(np.max(np.abs(ej))),
+            "mean_error_deg": float(np.mean(ej)),
+            "max_abs_delta_p_bar": None if dp is None else float(np.max(np.abs(dp[:, j]))),
+            "saturated_fraction": None if sat is None else float(np.mean(sat[:, j])),
+            "samples": m,
+        }
+    return out
+
+
+def result_metrics(result, t_start_s: Optional[float] = None, t_end_s: Optional[float] = None,
+                   *, measured: bool = False) -> dict:
+    """:func:`tracking_metrics` of a SimulationResult: error of the true angle (or, with
+    ``measured``, of the encoder view), ΔP as applied to the plant, the controller's
+    saturation flags.  Window default: ``experiment.metric_start_s`` to the end."""
+    if t_start_s is None:
+        t_start_s = result.config.experiment.metric_start_s
+    return tracking_metrics(result.t_s, result.q_ref_rad,
+                            result.q_meas_rad if measured else result.q_rad,
+                            result.delta_p_applied_bar, result.saturated,
+                            t_start_s=t_start_s, t_end_s=t_end_s)
+
+
+def phase_lag(t_s, a, b, max_lag_s: Optional[float] = None) -> float:
+    """Time by which ``b`` lags ``a`` [s]: b(t) ≈ g·a(t − lag) + c (negative = b leads).
+
+    1. Whole samples: normalised cross-correlation — a fixed central window of ``a`` (the
+       record less ``max_lag`` at each end) is correlated (Pearson) with the same-length
+       window of ``b`` shifted by every lag within ±max_lag.  A fixed window keeps the
+       estimate unbiased for a pure delay whatever the record length (a plain
+       cross-correlation of a low-frequency sinusoid is biased unless the record holds
+       whole periods).  A periodic signal has a peak every period: the one nearest zero
+       lag among those within 0.01 of the best wins.
+    2. Between samples: a least-squares fit a ≈ α·b(· + m + δ) + γ, linearised in δ with
+       b's slope (Gauss–Newton, a few iterations on the linearly interpolated b).  Exact
+       for identical signals (0) and for a pure delay up to the interpolation error.
+
+    ``t_s`` must be (close to) uniformly spaced.  ``max_lag_s`` bounds the search (default
+    and at most: a quarter of the record).  NaN for a constant signal or a too short record."""
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    x = np.asarray(a, dtype=float).reshape(-1)
+    y = np.asarray(b, dtype=float).reshape(-1)
+    n = t.shape[0]
+    if x.shape[0] != n or y.shape[0] != n:
+        raise ValueError("phase_lag: t_s, a and b must have the same length")
+    if n < 8:
+        return math.nan
+    dt = (t[-1] - t[0]) / (n - 1)
+    if not dt > 0.0 or np.max(np.abs(np.diff(t) - dt)) > 1e-3 * dt:
+        raise ValueError("phase_lag: t_s must be uniformly spaced")
+    lag_n = n // 4 if max_lag_s is None else int(math.ceil(abs(max_lag_s) / dt))
+    lag_n = max(1, min(lag_n, n // 4))
+    xw = x[lag_n:n - lag_n]
+    xw = xw - xw.mean()
+    w = xw.shape[0]
+    sxx = float(np.dot(xw, xw))
+    if not sxx > 0.0:
+        return math.nan
+    size = 1 << int(math.ceil(math.log2(n + w)))
+    # num[s] = Σ_j xw[j] · y[j + s],  s = lag + lag_n = 0 … 2·lag_n
+    num = np.fft.irfft(np.fft.rfft(y, size) * np.conj(np.fft.rfft(xw, size)), size)[:2 * lag_n + 1]
+    c1 = np.concatenate(([0.0], np.cumsum(y)))
+    c2 = np.concatenate(([0.0], np.cumsum(y * y)))
+    s = np.arange(2 * lag_n + 1)
+    sum_y = c1[s + w] - c1[s]
+    syy = (c2[s + w] - c2[s]) - sum_y * sum_y / w
+    scale = max(float(np.max(c2[1:] / np.arange(1, n + 1))), 1e-300)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ncc = np.where(syy > 1e-24 * w * scale, num / np.sqrt(sxx * np.maximum(syy, 1e-300)), -np.inf)
+    best = float(np.max(ncc))
+    if not math.isfinite(best):
+        return math.nan
+    # local maxima within 0.01 of the best; the one nearest zero lag
+    inner = (ncc[1:-1] >= ncc[:-2]) & (ncc[1:-1] >= ncc[2:])
+    peaks = np.concatenate(([ncc[0] >= ncc[1]], inner, [ncc[-1] >= ncc[-2]])) & (ncc >= best - 0.01)
+    cand = np.flatnonzero(peaks)
+    m = int(cand[np.argmin(np.abs(cand - lag_n))]) - lag_n
+    # sub-sample refinement on the fixed window: a[i] ≈ α b(i + m + δ) + γ
+    idx = np.arange(lag_n, n - lag_n, dtype=float)
+    grid = np.arange(n, dtype=float)
+    dy = np.gradient(y)
+    xa = x[lag_n:n - lag_n]
+    delta = 0.0
+    for _ in range(4):
+        pos = np.clip(idx + m + delta, 0.0, n - 1.0)
+        yb = np.interp(pos, grid, y)
+        db = np.interp(pos, grid, dy)
+        design = np.column_stack((yb, db, np.ones_like(yb)))
+        (alpha, beta, _), *_ = np.linalg.lstsq(design, xa, rcond=None)
+        if not alpha or not math.isfinite(alpha):
+            break
+        step = beta / alpha
+        if not math.isfinite(step) or abs(step) > 1.0:
+            break
+        delta += step
+        if abs(step) < 1e-9:
+            break
+    return float((m + delta) * dt)
+
+
+def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: Optional[float] = None,
+                         t_end_s: Optional[float] = None, joints: Sequence[str] = JOINTS,
+                         max_lag_s: Optional[float] = 1.0) -> dict:
+    """How b differs from a (e.g. a = measured, b = model replay), per joint over the window:
+
+    ``rms_difference_deg``, ``max_difference_deg`` (max |b − a|), ``mean_difference_deg``
+    (signed b − a), ``correlation`` (Pearson), ``amplitude_ratio`` (std b / std a),
+    ``phase_lag_s`` (b behind a, :func:`phase_lag`, searched within ±max_lag_s),
+    ``samples``.  Undefined values (a constant signal) are None, so the dict is JSON-safe."""
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    n = t.shape[0]
+    a = _columns(a_rad, "a_rad", n)
+    b = _columns(b_rad, "b_rad", n)
+    if a.shape != b.shape or a.shape[1] != len(joints):
+        raise ValueError(f"a_rad {a.shape} and b_rad {b.shape} must have one column per joint {tuple(joints)}")
+    mask = window_mask(t, t_start_s, t_end_s)
+    m = int(mask.sum())
+    if m == 0:
+        raise ValueError(f"no samples in the window [{t_start_s}, {t_end_s}) s")
+    tw, aw, bw = t[mask], a[mask], b[mask]
+    out = {}
+    for j, name in enumerate(joints):
+        x, y = aw[:, j], bw[:, j]
+        d = np.degrees(y - x)
+        sx, sy = float(np.std(x)), float(np.std(y))
+        if sx > 0.0 and sy > 0.0:
+            corr = float(np.mean((x - x.mean()) * (y - y.mean())) / (sx * sy))
+        else:
+            corr = None
+        lag = phase_lag(tw, x, y, max_lag_s) if m >= 3 else math.nan
+        out[name] = {
+            "rms_difference_deg": float(np.sqrt(np.mean(d * d))),
+            "max_difference_deg": float(np.max(np.abs(d))),
+            "mean_difference_deg": float(np.mean(d)),
+            "correlation": corr,
+            "amplitude_ratio": sy / sx if sx > 0.0 else None,
+            "phase_lag_s": None if math.isnan(lag) else lag,
+            "samples": m,
+        }
+    return out

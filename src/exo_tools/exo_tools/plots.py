@@ -1,0 +1,266 @@
+"""Figures in the layout of the paper's Fig. 8 (Cao et al., Humanoids 2018), matplotlib.
+
+Fig. 8 has three rows of two panels (hip | knee):
+
+1. the control signals ΔP (axes ±3 bar hip, ±4 bar knee),
+2. tracking: reference against measured joint angle,
+3. the model check: the recorded ΔP replayed open loop through the model, against the
+   measured angle.
+
+Each row has its own function, drawing into a pair of axes (:func:`plot_control_signals`,
+:func:`plot_tracking`, :func:`plot_replay`); :func:`fig8_figure` puts the three together
+for a :class:`exo_tools.simulate.SimulationResult` and :func:`save_fig8` writes it to a
+PNG.  :func:`plot_replay` also makes a figure of its own (for ``exo replay --plot``).
+
+No pyplot: figures are :class:`matplotlib.figure.Figure` objects rendered by the Agg
+canvas, so nothing here touches the global backend or opens a window.  Angles are given
+in rad and drawn in degrees; ΔP in bar; time in s.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Optional
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .metrics import compare_trajectories, tracking_metrics
+
+__all__ = ["plot_control_signals", "plot_tracking", "plot_replay", "fig8_figure", "save_fig8",
+           "save_figure", "FIG8_DELTA_P_LIMITS_BAR", "JOINT_TITLES"]
+
+JOINTS = ("hip", "knee")
+JOINT_TITLES = {"hip": "Hip", "knee": "Knee"}
+#: ΔP axis range of Fig. 8 per joint [bar]
+FIG8_DELTA_P_LIMITS_BAR = {"hip": 3.0, "knee": 4.0}
+
+_C_REF = "#444444"
+_C_MEAS = "#1f77b4"
+_C_MODEL = "#d62728"
+_C_DP = "#2ca02c"
+
+
+def _cols(x, n: Optional[int] = None) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    if n is not None and a.shape[0] != n:
+        raise ValueError(f"expected {n} rows, got {a.shape[0]}")
+    return a
+
+
+def _pair(axes, n: int = 2):
+    axes = list(np.ravel(axes)) if not isinstance(axes, (list, tuple)) else list(axes)
+    if len(axes) < n:
+        raise ValueError(f"need {n} axes (one per joint), got {len(axes)}")
+    return axes
+
+
+def _mark_start(ax, t_start: Optional[float], label: bool):
+    if t_start is None:
+        return
+    ax.axvline(t_start, color="0.6", lw=0.8, ls=":", zorder=0)
+    if label:
+        ax.annotate("control on", xy=(t_start, 0.0), xycoords=("data", "axes fraction"),
+                    xytext=(-3, 3), textcoords="offset points", va="bottom", ha="right",
+                    fontsize=7, color="0.4")
+
+
+def _decimate(t, y, max_buckets: int = 3000):
+    """Min/max decimation for drawing: the samples are split into at most ``max_buckets``
+    runs and each run is drawn by its minimum and maximum (in time order), so a line keeps
+    its extremes and a chattering signal keeps its band, with ~6000 points instead of
+    60 000 (which a PNG cannot show and only slow the rendering)."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = len(t)
+    k = int(np.ceil(n / max_buckets))
+    if k <= 2:
+        return t, y
+    m = n // k
+    tb = t[:m * k].reshape(m, k)
+    yb = y[:m * k].reshape(m, k)
+    i_min = np.argmin(yb, axis=1)
+    i_max = np.argmax(yb, axis=1)
+    first = np.minimum(i_min, i_max)
+    second = np.maximum(i_min, i_max)
+    rows = np.arange(m)
+    tt = np.column_stack((tb[rows, first], tb[rows, second])).ravel()
+    yy = np.column_stack((yb[rows, first], yb[rows, second])).ravel()
+    if m * k < n:  # the remainder as it is
+        tt = np.concatenate((tt, t[m * k:]))
+        yy = np.concatenate((yy, y[m * k:]))
+    return tt, yy
+
+
+def _headroom(ax, *arrays_deg, top: float = 0.30, bottom: float = 0.06):
+    """y limits leaving room above the curves for the legend."""
+    lo = min(float(np.nanmin(a)) for a in arrays_deg)
+    hi = max(float(np.nanmax(a)) for a in arrays_deg)
+    span = (hi - lo) or 1.0
+    ax.set_ylim(lo - bottom * span, hi + top * span)
+
+
+def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOINTS,
+                         limits_bar: Optional[dict] = None, bounds_bar: Optional[dict] = None,
+                         control_start_s: Optional[float] = None, title_prefix: str = "") -> list:
+    """Row 1: ΔP per joint.  ``limits_bar`` = y axis half-range per joint (default Fig. 8:
+    ±3 hip, ±4 knee); ``bounds_bar`` = the controller bound F per joint, drawn dashed."""
+    axes = _pair(axes, len(joints))
+    t = np.asarray(t_s, dtype=float)
+    dp = _cols(delta_p_bar, len(t))
+    lim = dict(FIG8_DELTA_P_LIMITS_BAR, **(limits_bar or {}))
+    for j, (ax, name) in enumerate(zip(axes, joints)):
+        tt, yy = _decimate(t, dp[:, j])
+        ax.plot(tt, yy, color=_C_DP, lw=0.9, label="ΔP command")
+        L = lim.get(name, float(np.max(np.abs(dp[:, j]))) or 1.0)
+        ax.set_ylim(-1.08 * L, 1.08 * L)
+        ax.set_yticks(np.arange(-np.floor(L), np.floor(L) + 0.5, 1.0))
+        if bounds_bar and name in bounds_bar:
+            for s in (-1, 1):
+                ax.axhline(s * bounds_bar[name], color="0.5", lw=0.7, ls="--", zorder=0)
+        ax.axhline(0.0, color="0.85", lw=0.6, zorder=0)
+        _mark_start(ax, control_start_s, label=(j == 0))
+        ax.set_title(f"{title_prefix}{JOINT_TITLES.get(name, name)}: control signal ΔP", fontsize=9.5)
+        ax.set_ylabel("ΔP [bar]")
+        ax.grid(True, lw=0.3, alpha=0.5)
+    return axes
+
+
+def plot_tracking(axes, t_s, q_ref_rad, q_rad, *, joints: Sequence[str] = JOINTS,
+                  labels: Sequence[str] = ("reference", "measured"),
+                  metric_start_s: Optional[float] = None, control_start_s: Optional[float] = None,
+                  title_prefix: str = "") -> list:
+    """Row 2: reference (dashed) and measured angle per joint [deg]; with
+    ``metric_start_s`` the RMS error from then on is written in the panel."""
+    axes = _pair(axes, len(joints))
+    t = np.asarray(t_s, dtype=float)
+    ref = _cols(q_ref_rad, len(t))
+    q = _cols(q_rad, len(t))
+    m = None
+    if metric_start_s is not None and np.any(t >= metric_start_s):
+        m = tracking_metrics(t, ref, q, t_start_s=metric_start_s, joints=joints)
+    for j, (ax, name) in enumerate(zip(axes, joints)):
+        rd, qd = np.degrees(ref[:, j]), np.degrees(q[:, j])
+        ax.plot(*_decimate(t, rd), color=_C_REF, lw=1.1, ls="--", label=labels[0])
+        ax.plot(*_decimate(t, qd), color=_C_MEAS, lw=0.9, label=labels[1])
+        _headroom(ax, rd, qd)
+        _mark_start(ax, control_start_s, label=False)
+        text = f"{title_prefix}{JOINT_TITLES.get(name, name)}: tracking"
+        if m is not None:
+            text += (f" — RMS error {m[name]['rms_error_deg']:.2f}°, max {m[name]['max_error_deg']:.2f}°"
+                     f" (t ≥ {metric_start_s:g} s)")
+        ax.set_title(text, fontsize=9.5)
+        ax.set_ylabel("angle [deg]")
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ax.legend(loc="upper left", fontsize=7.5, framealpha=0.9)
+    return axes
+
+
+def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, t_model_s=None,
+                joints: Sequence[str] = JOINTS,
+                labels: Sequence[str] = ("measured", "model (replayed ΔP)"),
+                metric_start_s: Optional[float] = None, control_start_s: Optional[float] = None,
+                title: Optional[str] = None, title_prefix: str = "", path=None):
+    """Row 3 (the paper's model check): measured angle against the model's response to the
+    recorded ΔP, per joint [deg].
+
+    Args:
+        t_s, q_measured_rad: measured samples, (N,) and (N, J) [rad].
+        q_model_rad: model response, (M, J) [rad] at ``t_model_s`` (default: the same
+            times as the measurements, then M = N).
+        axes: J axes to draw into; None makes a figure of its own (J panels side by side).
+        metric_start_s: if given, the RMS difference and phase lag (model behind measured)
+            from then on are written in each panel (needs the same times for both).
+        title: figure title (own figure only); ``path``: also save the figure there (PNG).
+
+    Returns the Figure (own figure) or the list of axes.
+    """
+    own = axes is None
+    if own:
+        fig = Figure(figsize=(11, 3.4), layout="constrained")
+        axes = fig.subplots(1, len(joints), sharex=True)
+        if title:
+            fig.suptitle(title, fontsize=11)
+    axes = _pair(axes, len(joints))
+    t = np.asarray(t_s, dtype=float)
+    qm = _cols(q_measured_rad, len(t))
+    tm = t if t_model_s is None else np.asarray(t_model_s, dtype=float)
+    qs = _cols(q_model_rad, len(tm))
+    cmp = None
+    if metric_start_s is not None and tm.shape == t.shape and np.array_equal(tm, t) \
+            and np.any(t >= metric_start_s):
+        cmp = compare_trajectories(t, qm, qs, t_start_s=metric_start_s, joints=joints)
+    for j, (ax, name) in enumerate(zip(axes, joints)):
+        md, sd = np.degrees(qm[:, j]), np.degrees(qs[:, j])
+        ax.plot(*_decimate(t, md), color=_C_MEAS, lw=1.4, label=labels[0])
+        ax.plot(*_decimate(tm, sd), color=_C_MODEL, lw=0.9, ls="--", label=labels[1])
+        _headroom(ax, md, sd)
+        _mark_start(ax, control_start_s, label=False)
+        text = f"{title_prefix}{JOINT_TITLES.get(name, name)}: model vs measured"
+        if cmp is not None:
+            c = cmp[name]
+            lag = c["phase_lag_s"]
+            text += f" — RMS diff. {c['rms_difference_deg']:.2f}°"
+            if lag is not None:
+                lag_ms = 0.0 if abs(lag) < 5e-5 else lag * 1e3    # no "-0.0 ms"
+                text += f", model lag {lag_ms:+.1f} ms"
+            text += f" (t ≥ {metric_start_s:g} s)"
+        ax.set_title(text, fontsize=9.5)
+        ax.set_ylabel("angle [deg]")
+        ax.set_xlabel("time [s]")
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ax.legend(loc="upper left", fontsize=7.5, framealpha=0.9)
+    if own:
+        if path is not None:
+            save_figure(fig, path)
+        return fig
+    return axes
+
+
+def fig8_figure(result, replay_q_rad=None, *, replay_t_s=None, title: Optional[str] = None,
+                metric_start_s: Optional[float] = None) -> Figure:
+    """The Fig. 8 layout for a SimulationResult: ΔP applied | tracking (reference vs
+    measured) | model replay of the applied ΔP vs measured.  ``replay_q_rad`` (N, 2) is the
+    model response (see :func:`exo_tools.simulate.model_replay`); None leaves row 3 out."""
+    rows = 3 if replay_q_rad is not None else 2
+    fig = Figure(figsize=(11, 2.9 * rows + 0.5), layout="constrained")
+    axes = fig.subplots(rows, 2, sharex=True)
+    cfg = result.config
+    start = cfg.experiment.control_start_s
+    mstart = cfg.experiment.metric_start_s if metric_start_s is None else metric_start_s
+    F = {j: getattr(cfg.controller.joints, j).F_bar for j in JOINTS}
+    limits = {j: max(FIG8_DELTA_P_LIMITS_BAR[j], F[j]) for j in JOINTS}
+    letters = "abcdef"
+    plot_control_signals(axes[0], result.t_s, result.delta_p_applied_bar, limits_bar=limits,
+                         bounds_bar=F if any(F[j] != limits[j] for j in JOINTS) else None,
+                         control_start_s=start)
+    plot_tracking(axes[1], result.t_s, result.q_ref_rad, result.q_meas_rad,
+                  metric_start_s=mstart, control_start_s=start)
+    if rows == 3:
+        plot_replay(result.t_s, result.q_meas_rad, replay_q_rad, t_model_s=replay_t_s, axes=axes[2],
+                    metric_start_s=mstart, control_start_s=start)
+    for i, ax in enumerate(np.ravel(axes)):
+        ax.set_title(f"({letters[i]}) {ax.get_title()}", fontsize=9.5)
+        ax.set_xlim(float(result.t_s[0]), float(result.t_s[-1] + result.step_s))
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    if title is None:
+        rig = ", simulated rig" if result.rig_active else ""
+        title = (f"Offline Fig. 8 experiment: {result.controller_type.upper()}, "
+                 f"{result.reference_type} reference{rig} ({os.path.basename(cfg.source)})")
+    fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def save_figure(fig: Figure, path, dpi: int = 130) -> str:
+    """Write a Figure to ``path`` (format from the suffix, e.g. .png); returns the path."""
+    path = os.fspath(path)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+def save_fig8(path, result, replay_q_rad=None, **kwargs) -> str:
+    """:func:`fig8_figure` written to ``path`` (PNG)."""
+    return save_figure(fig8_figure(result, replay_q_rad, **kwargs), path)

@@ -1,0 +1,608 @@
+"""Offline closed loop of the rig: the paper's Fig. 8 experiment without ROS.
+
+:func:`run_closed_loop` steps the same pieces as the live node graph in lockstep —
+:class:`exo_sim.plant.Plant` (the leg), :class:`exo_control.control_loop.ControlLoop`
+(the per-tick control rules and the PSMC/PID) and :func:`exo_tools.trajectories.make_trajectory`
+(the reference) — in one process, so an offline run equals a lockstep ROS run.
+
+Tick k (t_k = t0 + k·Ts, Ts = ``integrator.step_s``)::
+
+    q_meas(k) = plant.measured_position()            encoder view at t_k
+    q_ref(k)  = trajectory.sample(t_k)                clamped to the model's joint limits
+                                                      (sampled for all ticks before the loop)
+    dp(k)     = loop.compute(t_k, q_meas(k), q_ref(k))     every n-th tick if
+                                                           controller.sample_time_s = n·Ts, held between
+    applied(k) = dp(k − loop_delay_ticks)             0 bar before the first command
+    plant.step(*applied(k))                           ZOH over [t_k, t_k+1)
+
+Everything that belongs to tick k (the sample at t_k and the command applied from t_k on) is
+row k of the :class:`SimulationResult` arrays; there are N = round(duration/Ts) rows, and the
+state after the last step (t_N) is ``result.final_state``.
+
+Plant diagnostics (muscle pressures and forces, actuator torque = JointState effort) cost
+as much as a plant step, so by default they are *not* evaluated inside the loop: the first
+access to :attr:`SimulationResult.diagnostics` (or :attr:`SimulationResult.effort_n_m`)
+re-runs the plant with the recorded applied ΔP (bit-for-bit the same trajectory, checked)
+and calls :meth:`Plant.diagnostics` at every tick.  ``diagnostics_decimation=n`` evaluates
+them inside the loop instead, every n ticks (1 = every tick, what a bag needs).
+
+Diagnostics of row k are what the live plant publishes with the sample at t_k: the state at
+t_k with the command applied over the previous step (``delta_p_bar`` of row k =
+``delta_p_applied_bar`` of row k − 1, 0 in row 0).
+
+Outputs: :func:`write_bag` (the live graph's topics through :mod:`exo_tools.bag`),
+:func:`write_csv` (per tick, units in the column names), :func:`model_replay` (the recorded
+ΔP through the model, Fig. 8 third row); metrics in :mod:`exo_tools.metrics`, figures in
+:mod:`exo_tools.plots`, the command line in :mod:`exo_tools.simulate_cmd` (``exo simulate``).
+
+Speed: per tick the plant step (RK4, ~6–10 µs) and ControlLoop.compute (~2.5 µs) are most
+of the cost; see bench/bench_simulate.py.  The garbage collector is paused during the loop.
+
+Pure Python + numpy (no rclpy).  Units: rad, rad/s, bar, N, N·m, s.  Joint order (hip, knee).
+"""
+from __future__ import annotations
+
+import dataclasses
+import gc
+import itertools
+import math
+import os
+import time
+from collections.abc import Mapping
+from typing import Any, Callable, Optional, Union
+
+import numpy as np
+
+from exo_control.control_loop import control_loop_from_config
+from exo_sim.config import Config, config_to_dict, load_config, with_overrides
+from exo_sim.plant import Plant
+
+from .trajectories import Trajectory, make_trajectory
+
+_flatten = itertools.chain.from_iterable
+
+__all__ = ["SimulationResult", "PlantDiagnosticsRecord", "run_closed_loop", "make_reference",
+           "model_replay", "recompute_diagnostics", "write_bag", "write_csv", "csv_columns", "BAG_TOPICS",
+           "resolve_config", "JOINTS", "CONTROLLERS", "REFERENCE_TYPES"]
+
+JOINTS = ("hip", "knee")
+CONTROLLERS = ("psmc", "pid", "pid_antiwindup")
+REFERENCE_TYPES = ("sinusoid", "step", "ramp", "gait", "csv")
+
+_DIAG_KEYS = ("delta_p_bar", "pressure_a_bar", "pressure_b_bar", "force_a_n", "force_b_n",
+              "pair_torque_n_m", "effort_n_m", "stop_torque_n_m")
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantDiagnosticsRecord:
+    """:meth:`exo_sim.plant.Plant.diagnostics` at the ticks ``index`` (rows of the result).
+
+    Each (hip, knee) quantity is an (M, 2) array; ``alpha`` is (M,).  ``delta_p_bar`` is the
+    command the plant held over the step that ended at that sample (what
+    PlantDiagnostics.delta_p_applied carries)."""
+
+    index: np.ndarray            # (M,) int, row numbers of the result
+    t_s: np.ndarray              # (M,)
+    delta_p_bar: np.ndarray
+    pressure_a_bar: np.ndarray
+    pressure_b_bar: np.ndarray
+    force_a_n: np.ndarray
+    force_b_n: np.ndarray
+    pair_torque_n_m: np.ndarray  # τa − τb of the pair, knee before α
+    alpha: np.ndarray
+    effort_n_m: np.ndarray       # actuator torque at the joint (τhip, α·τknee)
+    stop_torque_n_m: np.ndarray
+
+    @property
+    def decimation(self) -> int:
+        return int(self.index[1] - self.index[0]) if self.index.size > 1 else 1
+
+
+@dataclasses.dataclass
+class SimulationResult:
+    """Per-tick record of one closed-loop run (row k = tick k at t_s[k]); arrays are (N,)
+    or (N, 2) with columns (hip, knee)."""
+
+    config: Config                       # the config that ran (overrides applied)
+    controller_type: str
+    reference_type: str
+    rig_active: bool
+    loop_delay_ticks: int
+    step_s: float                        # plant step Ts
+    sample_time_s: float                 # controller sample time (n·Ts)
+    t_s: np.ndarray                      # (N,) sample times t0 + k·Ts
+    q_rad: np.ndarray                    # true joint angles at t_k
+    dq_rad_s: np.ndarray                 # true joint velocities at t_k
+    q_meas_rad: np.ndarray               # encoder view at t_k (what the controller saw)
+    q_ref_rad: np.ndarray
+    dq_ref_rad_s: np.ndarray
+    ddq_ref_rad_s2: np.ndarray
+    delta_p_applied_bar: np.ndarray      # command held over [t_k, t_k+1)
+    delta_p_computed_bar: np.ndarray     # controller output of tick k (held between control ticks)
+    control_tick: np.ndarray             # (N,) bool, the controller ran at this tick
+    proxy_position_rad: np.ndarray       # PSMC proxy (PID: = measured position)
+    sliding_variable_rad: np.ndarray     # σ = e + H·∇e
+    saturated: np.ndarray                # (N, 2) bool, |u*| ≥ F
+    mode: np.ndarray                     # (N,) uint8, exo_msgs/ControllerState MODE_*
+    final_state: tuple                   # (q_hip, q_knee, dq_hip, dq_knee) at t_N
+    wall_time_s: float                   # wall time of the run (reference sampling + loop)
+    cpu_time_s: float                    # CPU time of the same (unaffected by other processes)
+    _diagnostics: Optional[PlantDiagnosticsRecord] = dataclasses.field(default=None, repr=False)
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def n_ticks(self) -> int:
+        return int(self.t_s.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        return self.n_ticks * self.step_s
+
+    @property
+    def error_rad(self) -> np.ndarray:
+        """Tracking error q_ref − q (true angle)."""
+        return self.q_ref_rad - self.q_rad
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall second (reference sampling + loop, not the set-up
+        and the conversion to arrays)."""
+        return self.duration_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    @property
+    def cpu_real_time_factor(self) -> float:
+        """Simulated seconds per CPU second of this process (what the loop costs on an
+        otherwise idle core)."""
+        return self.duration_s / self.cpu_time_s if self.cpu_time_s > 0 else math.inf
+
+    @property
+    def diagnostics(self) -> PlantDiagnosticsRecord:
+        """Plant diagnostics (computed on first access if the loop did not record them)."""
+        if self._diagnostics is None:
+            self._diagnostics = recompute_diagnostics(self)
+        return self._diagnostics
+
+    @property
+    def has_diagnostics(self) -> bool:
+        return self._diagnostics is not None
+
+    @property
+    def effort_n_m(self) -> np.ndarray:
+        """(N, 2) actuator torque at the joint per tick (the JointState effort)."""
+        d = self.diagnostics
+        if d.index.size != self.n_ticks:
+            d = self._diagnostics = recompute_diagnostics(self, decimation=1)
+        return d.effort_n_m
+
+    def window(self, t_start_s: Optional[float] = None, t_end_s: Optional[float] = None) -> np.ndarray:
+        """Boolean mask of the rows with t_start ≤ t < t_end (default: metric window)."""
+        if t_start_s is None:
+            t_start_s = self.config.experiment.metric_start_s
+        mask = self.t_s >= t_start_s - 1e-9 * self.step_s
+        if t_end_s is not None:
+            mask &= self.t_s < t_end_s - 1e-9 * self.step_s
+        return mask
+
+
+# ---------------------------------------------------------------------- set-up helpers
+
+def resolve_config(config: Union[Config, str, os.PathLike]) -> Config:
+    """A :class:`Config`, or the path of a YAML file to load."""
+    if isinstance(config, Config):
+        return config
+    return load_config(config)
+
+
+def _joint_limits(model_config) -> tuple:
+    jl = model_config.joint_limits
+    return ((jl.hip.lower_rad, jl.hip.upper_rad), (jl.knee.lower_rad, jl.knee.upper_rad))
+
+
+def make_reference(config: Config, reference: Any = None, model_config=None) -> Trajectory:
+    """The reference trajectory of a run.
+
+    ``reference``: None (the config's ``reference`` section), a :class:`Trajectory`, or a
+    plain ``reference`` section dict (``{"type": "step", "step": {...}}``) for
+    :func:`make_trajectory`.  Joint limits come from the model."""
+    if isinstance(reference, Trajectory):
+        return reference
+    limits = _joint_limits(model_config or config.model)
+    spec = config_to_dict(config)["reference"] if reference is None else reference
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"reference must be None, a Trajectory or a reference section dict, got {reference!r}")
+    return make_trajectory(spec, joint_limits_rad=limits,
+                           base_dir=os.path.dirname(os.path.abspath(config.source))
+                           if config.source and not config.source.startswith("<") else None)
+
+
+def _apply_overrides(config: Config, controller: Optional[str], reference: Any) -> Config:
+    over = {}
+    if controller is not None:
+        if controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {controller!r}; expected one of {', '.join(CONTROLLERS)}")
+        over["controller.type"] = controller
+    if isinstance(reference, str):
+        over["reference.type"] = reference
+    return with_overrides(config, over) if over else config
+
+
+# ---------------------------------------------------------------------- the loop
+
+def run_closed_loop(config: Union[Config, str, os.PathLike], controller: Optional[str] = None,
+                    duration_s: Optional[float] = None, reference: Any = None,
+                    loop_delay_ticks: int = 0, rig: Optional[bool] = None, *,
+                    t0_s: float = 0.0, initial_position_rad: Optional[tuple] = None,
+                    diagnostics_decimation: int = 0,
+                    progress: Optional[Callable[[float], None]] = None) -> SimulationResult:
+    """Run the closed loop offline and record every tick.
+
+    Args:
+        config: a loaded :class:`Config` or a YAML path.
+        controller: override ``controller.type`` ("psmc" | "pid" | "pid_antiwindup").
+        duration_s: run length (default ``experiment.duration_s``); N = round(duration/Ts) ticks.
+        reference: override of the reference: a type name (``reference.type``, the block
+            comes from the config), a ``reference`` section dict, or a Trajectory.
+        loop_delay_ticks: the command computed at tick k is applied from tick k + d on
+            (a computational/communication delay); 0 bar before.
+        rig: None follows ``rig.enabled``; True/False forces the rig extensions.
+        t0_s: time of tick 0.
+        initial_position_rad: start posture (default ``experiment.initial_position_deg``), at rest.
+        diagnostics_decimation: 0 = plant diagnostics on demand (exact re-run after the loop);
+            n ≥ 1 = :meth:`Plant.diagnostics` inside the loop every n ticks.
+        progress: called with the fraction done (0…1) a few times during the run.
+
+    Raises:
+        ValueError (ConfigError) for a bad override, duration or delay.
+    """
+    cfg = _apply_overrides(resolve_config(config), controller, reference)
+    ref_arg = None if isinstance(reference, str) else reference
+    duration = cfg.experiment.duration_s if duration_s is None else float(duration_s)
+    if not (math.isfinite(duration) and duration > 0.0):
+        raise ValueError(f"duration must be > 0 s, got {duration_s!r}")
+    delay = int(loop_delay_ticks)
+    if delay != loop_delay_ticks or delay < 0:
+        raise ValueError(f"loop_delay_ticks must be a whole number >= 0, got {loop_delay_ticks!r}")
+    dec = int(diagnostics_decimation)
+    if dec < 0:
+        raise ValueError(f"diagnostics_decimation must be >= 0, got {diagnostics_decimation!r}")
+
+    plant = Plant(cfg, rig=rig)
+    h = plant.step_s
+    n = int(round(duration / h))
+    if n < 1:
+        raise ValueError(f"duration {duration} s is shorter than one step ({h} s)")
+    nc = int(round(cfg.controller.sample_time_s / h))
+    if nc < 1 or abs(nc * h - cfg.controller.sample_time_s) > 1e-9 * h:
+        raise ValueError(f"controller.sample_time_s {cfg.controller.sample_time_s} is not a multiple "
+                         f"of the plant step {h}")
+    traj = make_reference(cfg, ref_arg, plant.model_config)
+    loop = control_loop_from_config(cfg.controller, cfg.experiment.control_start_s)
+    t0 = float(t0_s)
+    plant.reset(q_rad=initial_position_rad, t_s=t0)
+
+    # The loop creates ~10 small tuples a tick and keeps them: with the cyclic garbage
+    # collector on, its periodic passes over the growing lists cost ~10 % of the run.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+
+
+def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> SimulationResult:
+    wall0 = time.perf_counter()
+    cpu0 = time.process_time()
+    # The reference of every tick, evaluated up front: the same floats as sampling it in the
+    # loop (t_k = t0 + k·Ts both ways), and the loop itself stays short.
+    times = [t0 + k * h for k in range(n)]
+    sample = traj.sample
+    refs = [sample(t) for t in times]
+    qref = [r[0] for r in refs]
+
+    c_h, c_k = loop.controllers
+    compute = loop.compute
+    meas = plant.measured_position
+    step = plant.step
+    states = []          # true state at t_k
+    measured = []        # encoder view at t_k
+    ctrl = []            # (dp_h, dp_k, proxy_h, proxy_k, sigma_h, sigma_k, sat_h, sat_k, mode) of tick k
+    s_append, m_append, c_append = states.append, measured.append, ctrl.append
+    if nc == 1 and delay == 0 and dec == 0 and progress is None:
+        # the common case, kept lean: control every tick, command applied at once
+        for k in range(n):
+            s_append(plant.state)
+            qm = meas()
+            m_append(qm)
+            dp = compute(times[k], qm, qref[k])
+            dp_h = dp[0]
+            dp_k = dp[1]
+            c_append((dp_h, dp_k, c_h.proxy_position_rad, c_k.proxy_position_rad,
+                      c_h.sliding_variable_rad, c_k.sliding_variable_rad,
+                      c_h.saturated, c_k.saturated, loop.mode))
+            step(dp_h, dp_k)
+        applied = None
+    else:
+        applied = []     # command held over [t_k, t_k+1)
+        diags = []
+        a_append = applied.append
+        diag = plant.diagnostics
+        pending = [(0.0, 0.0)] * delay     # ring of the commands not yet applied
+        n_report = max(1, n // 20) if progress else n + 1
+        rec = None
+        for k in range(n):
+            s_append(plant.state)
+            qm = meas()
+            m_append(qm)
+            if k % nc == 0:
+                dp = compute(times[k], qm, qref[k])
+                rec = (dp[0], dp[1], c_h.proxy_position_rad, c_k.proxy_position_rad,
+                       c_h.sliding_variable_rad, c_k.sliding_variable_rad,
+                       c_h.saturated, c_k.saturated, loop.mode)
+            c_append(rec)  # between control ticks: the held output and its internals
+            if dec and k % dec == 0:
+                diags.append((k, diag()))
+            if delay:
+                i = k % delay
+                ah, ak = pending[i]
+                pending[i] = (rec[0], rec[1])
+            else:
+                ah, ak = rec[0], rec[1]
+            a_append((ah, ak))
+            step(ah, ak)
+            if k % n_report == 0 and k:
+                progress(k / n)
+        if progress:
+            progress(1.0)
+    wall = time.perf_counter() - wall0
+    cpu = time.process_time() - cpu0
+
+    x = _table(states, 4)
+    c = _table(ctrl, 9)
+    ref_arr = _table(map(_flatten, refs), 6)              # q_h, q_k, dq_h, dq_k, ddq_h, ddq_k
+    computed = c[:, 0:2]
+    result = SimulationResult(
+        config=cfg, controller_type=cfg.controller.type,
+        reference_type=getattr(traj, "type_name", "custom"),
+        rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
+        t_s=np.array(times, dtype=float), q_rad=x[:, :2], dq_rad_s=x[:, 2:],
+        q_meas_rad=_table(measured, 2),
+        q_ref_rad=ref_arr[:, 0:2], dq_ref_rad_s=ref_arr[:, 2:4], ddq_ref_rad_s2=ref_arr[:, 4:6],
+        delta_p_applied_bar=computed.copy() if applied is None else _table(applied, 2),
+        delta_p_computed_bar=computed,
+        control_tick=(np.arange(n) % nc) == 0, proxy_position_rad=c[:, 2:4],
+        sliding_variable_rad=c[:, 4:6], saturated=c[:, 6:8].astype(bool),
+        mode=c[:, 8].astype(np.uint8),
+        final_state=plant.state, wall_time_s=wall, cpu_time_s=cpu)
+    if dec:
+        result._diagnostics = _diag_record(result, diags)
+    return result
+
+
+def _table(rows, width: int) -> np.ndarray:
+    """(N, width) float array from an iterable of N flat tuples (fast: no nested parsing)."""
+    flat = np.fromiter(_flatten(rows), dtype=float)
+    return flat.reshape(-1, width)
+
+
+def _diag_record(result: SimulationResult, diags: list) -> PlantDiagnosticsRecord:
+    idx = np.array([k for k, _ in diags], dtype=np.int64)
+    cols = {key: np.array([d[key] for _, d in diags], dtype=float).reshape(-1, 2) for key in _DIAG_KEYS}
+    return PlantDiagnosticsRecord(index=idx, t_s=result.t_s[idx],
+                                  alpha=np.array([d["alpha"] for _, d in diags], dtype=float), **cols)
+
+
+def recompute_diagnostics(result: SimulationResult, decimation: int = 1) -> PlantDiagnosticsRecord:
+    """Plant diagnostics of a finished run, every ``decimation`` ticks: a fresh Plant of the
+    run's config is driven with the recorded applied ΔP from the recorded initial state (the
+    same arithmetic, so the same states bit for bit — checked) and asked for
+    :meth:`Plant.diagnostics` at each tick."""
+    dec = max(1, int(decimation))
+    plant = Plant(result.config, rig=result.rig_active)
+    q0 = result.q_rad[0]
+    dq0 = result.dq_rad_s[0]
+    plant.reset(q_rad=(float(q0[0]), float(q0[1])), dq_rad_s=(float(dq0[0]), float(dq0[1])),
+                t_s=float(result.t_s[0]))
+    dph = result.delta_p_applied_bar[:, 0].tolist()
+    dpk = result.delta_p_applied_bar[:, 1].tolist()
+    step, diag = plant.step, plant.diagnostics
+    diags = []
+    for k in range(result.n_ticks):
+        if k % dec == 0:
+            diags.append((k, diag()))
+        step(dph[k], dpk[k])
+    if plant.state != tuple(result.final_state):
+        raise RuntimeError("recompute_diagnostics: the re-run did not reproduce the recorded run "
+                           f"(final state {plant.state} != {result.final_state})")
+    return _diag_record(result, diags)
+
+
+def model_replay(result: SimulationResult, config: Optional[Config] = None, *, rig: bool = False,
+                 measured_start: bool = True):
+    """The paper's model check (Fig. 8, third row): the run's applied ΔP replayed open loop
+    through the model (:func:`exo_sim.replay.replay`, ZOH at the run's ticks).
+
+    Starts at t_s[0] from the measured posture (or the true one with
+    ``measured_start=False``) with the recorded initial velocity.  ``config`` defaults to
+    the run's; ``rig=False`` replays through the nominal model (what the paper did).
+    Returns the :class:`exo_sim.replay.ReplayResult` cut to the run's N rows, so that row k
+    is the model's state at t_s[k].  Without rig effects this equals the run exactly."""
+    from exo_sim.replay import ReplayResult, replay
+
+    cfg = result.config if config is None else config
+    q0 = result.q_meas_rad[0] if measured_start else result.q_rad[0]
+    dq0 = result.dq_rad_s[0]
+    r = replay(cfg, result.t_s, result.delta_p_applied_bar, (float(q0[0]), float(q0[1])),
+               (float(dq0[0]), float(dq0[1])), t_end_s=float(result.t_s[-1]) + result.step_s,
+               rig=rig)
+    n = result.n_ticks
+    return ReplayResult(r.t_s[:n], r.q_rad[:n], r.dq_rad_s[:n])
+
+
+# ---------------------------------------------------------------------- outputs
+
+#: Topics of a simulation bag, as the live node graph records them (docs/TOPICS.md).
+BAG_TOPICS = ("/joint_states", "/valve_command", "/controller_state", "/plant_diagnostics", "/reference")
+
+
+def _ns(t_s: float) -> int:
+    return int(round(t_s * 1e9))
+
+
+def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
+              diagnostics_decimation: int = 1, reference_window_s: float = 0.1,
+              reference_period_s: float = 0.08, reference_lead_s: float = 0.05,
+              custom_data: Optional[Mapping[str, str]] = None,
+              progress: Optional[Callable[[float], None]] = None) -> dict:
+    """Write a run as the live node graph records it, through :class:`exo_tools.bag.BagWriter`.
+
+    One sample per controller period (the live plant publishes one JointState per control
+    period; with the default sample time that is every tick), stamps = sample times in
+    integer ns (t = 0 at tick 0, as in lockstep sim time), ``log_time`` = stamp:
+
+    * ``/joint_states`` (sensor_msgs/JointState): position = measured angle, velocity =
+      plant velocity, effort = actuator torque at the joint (plant diagnostics).
+    * ``/valve_command`` (exo_msgs/ValveCommand): stamp = the JointState it answers,
+      delta_p = controller output, pressure_a/b = P0a ± ΔP (nominal pressures of the
+      config).  With ``loop_delay_ticks`` = d its log time is d ticks later (when the plant
+      applies it).
+    * ``/controller_state`` (exo_msgs/ControllerState): reference, measured position,
+      error = reference − position, proxy, σ, saturated, ΔP, mode, controller type.
+    * ``/plant_diagnostics`` (exo_msgs/PlantDiagnostics) every ``diagnostics_decimation``
+      samples: delta_p_applied = the command held over the step that ended at the sample,
+      pressures, forces, actuator and stop torques, safe_state = False.
+    * ``/reference`` (trajectory_msgs/JointTrajectory): windows of ``reference_window_s``
+      starting every ``reference_period_s`` (so they overlap), points at the controller
+      period holding exactly the samples the controller used; header stamp = window start,
+      logged ``reference_lead_s`` before it (never before the first sample).
+
+    Refuses to overwrite an existing bag unless ``overwrite``.  Returns the writer's
+    summary ({"path", "message_count", "topics": {topic: count}, "duration_ns", ...}).
+    Raises :class:`exo_tools.bag.BagError`."""
+    from . import bag
+
+    cfg = result.config
+    names = list(JOINTS)
+    p0 = cfg.model.nominal_pressure_bar
+    p0a = (p0.hip.a, p0.knee.a)
+    p0b = (p0.hip.b, p0.knee.b)
+    rows = np.flatnonzero(result.control_tick)
+    dec = max(1, int(diagnostics_decimation))
+    if result.has_diagnostics and result.diagnostics.index.size == result.n_ticks:
+        diag = result.diagnostics
+    else:
+        diag = recompute_diagnostics(result, decimation=1)
+        result._diagnostics = diag
+    t_ns = [_ns(t) for t in result.t_s.tolist()]
+    delay_ns = [_ns(t + result.loop_delay_ticks * result.step_s) for t in result.t_s.tolist()]
+    qm = result.q_meas_rad.tolist()
+    dq = result.dq_rad_s.tolist()
+    eff = diag.effort_n_m.tolist()
+    ref = result.q_ref_rad.tolist()
+    dref = result.dq_ref_rad_s.tolist()
+    ddref = result.ddq_ref_rad_s2.tolist()
+    dp = result.delta_p_computed_bar.tolist()
+    prox = result.proxy_position_rad.tolist()
+    sig = result.sliding_variable_rad.tolist()
+    sat = result.saturated.tolist()
+    mode = result.mode.tolist()
+    d_dp = diag.delta_p_bar.tolist()
+    d_pa, d_pb = diag.pressure_a_bar.tolist(), diag.pressure_b_bar.tolist()
+    d_fa, d_fb = diag.force_a_n.tolist(), diag.force_b_n.tolist()
+    d_st = diag.stop_torque_n_m.tolist()
+    ctype = result.controller_type
+    # reference windows, in rows of the samples
+    per = max(1, int(round(reference_period_s / result.sample_time_s)))
+    win = max(per, int(round(reference_window_s / result.sample_time_s)))
+    lead = _ns(reference_lead_s)
+    windows = []  # (log_ns, first sample index, last+1)
+    for w0 in range(0, len(rows), per):
+        windows.append((max(t_ns[rows[0]], t_ns[rows[w0]] - lead), w0, min(len(rows), w0 + win)))
+    writer = bag.BagWriter(path, overwrite=overwrite, custom_data={
+        "exo.source": "exo simulate (offline closed loop)", "exo.config": str(cfg.source),
+        "exo.controller": ctype, "exo.reference": result.reference_type,
+        "exo.rig": str(result.rig_active).lower(), **(custom_data or {})})
+    with writer:
+        writer.add_standard_topics(BAG_TOPICS)
+        wi = 0
+        n_rows = len(rows)
+        report = max(1, n_rows // 10)
+        jsm, vcm, csm, pdm = (bag.joint_state_msg, bag.valve_command_msg, bag.controller_state_msg,
+                              bag.plant_diagnostics_msg)
+        write = writer.write
+        for i, k in enumerate(rows.tolist()):
+            ts = t_ns[k]
+            while wi < len(windows) and windows[wi][0] <= ts:
+                log, a, b = windows[wi]
+                idx = rows[a:b].tolist()
+                write("/reference", bag.joint_trajectory_msg(
+                    t_ns[idx[0]], names, [ref[j] for j in idx], [dref[j] for j in idx],
+                    [ddref[j] for j in idx], dt_s=result.sample_time_s), log)
+                wi += 1
+            q = qm[k]
+            write("/joint_states", jsm(ts, names, q, dq[k], eff[k]), ts)
+            u = dp[k]
+            write("/valve_command", vcm(ts, names, u, (p0a[0] + u[0], p0a[1] + u[1]),
+                                        (p0b[0] - u[0], p0b[1] - u[1])), delay_ns[k])
+            r = ref[k]
+            write("/controller_state", csm(ts, names, ctype, mode[k], r, q, (r[0] - q[0], r[1] - q[1]),
+                                           prox[k], sig[k], sat[k], u), ts)
+            if i % dec == 0:
+                write("/plant_diagnostics", pdm(ts, names, d_dp[k], d_pa[k], d_pb[k], d_fa[k], d_fb[k],
+                                                eff[k], d_st[k], False), ts)
+            if progress and i % report == 0 and i:
+                progress(i / n_rows)
+        summary = writer.close()
+    if progress:
+        progress(1.0)
+    return summary
+
+
+#: (column name, unit-suffixed header) of :func:`write_csv`, in order.
+def csv_columns(result: SimulationResult, with_diagnostics: bool = True) -> list:
+    cols = [("t_s", result.t_s)]
+
+    def pair(stem, unit, arr):
+        for j, name in enumerate(JOINTS):
+            cols.append((f"{stem}_{name}_{unit}", arr[:, j]))
+
+    pair("q", "rad", result.q_rad)
+    pair("dq", "rad_s", result.dq_rad_s)
+    pair("q_meas", "rad", result.q_meas_rad)
+    pair("q_ref", "rad", result.q_ref_rad)
+    pair("dq_ref", "rad_s", result.dq_ref_rad_s)
+    pair("ddq_ref", "rad_s2", result.ddq_ref_rad_s2)
+    pair("error", "rad", result.error_rad)
+    pair("delta_p_applied", "bar", result.delta_p_applied_bar)
+    pair("delta_p_computed", "bar", result.delta_p_computed_bar)
+    pair("proxy_position", "rad", result.proxy_position_rad)
+    pair("sliding_variable", "rad", result.sliding_variable_rad)
+    pair("saturated", "bool", result.saturated.astype(float))
+    cols.append(("mode_enum", result.mode.astype(float)))
+    cols.append(("control_tick_bool", result.control_tick.astype(float)))
+    if with_diagnostics:
+        d = result.diagnostics
+        if d.index.size != result.n_ticks:
+            d = result._diagnostics = recompute_diagnostics(result, decimation=1)
+        pair("effort", "n_m", d.effort_n_m)
+        pair("pressure_a", "bar", d.pressure_a_bar)
+        pair("pressure_b", "bar", d.pressure_b_bar)
+        pair("force_a", "n", d.force_a_n)
+        pair("force_b", "n", d.force_b_n)
+        pair("stop_torque", "n_m", d.stop_torque_n_m)
+        cols.append(("alpha_1", d.alpha))
+    return cols
+
+
+def write_csv(result: SimulationResult, path, *, with_diagnostics: bool = True) -> dict:
+    """Per-tick CSV: one header line of column names whose last part is the unit
+    (``t_s``, ``q_hip_rad``, ``delta_p_applied_knee_bar``, ``effort_hip_n_m``,
+    ``saturated_hip_bool`` (0/1), ``mode_enum`` (ControllerState MODE_*), ...), then one
+    row per tick, comma separated, 10 significant digits (``%.10g``).  Returns
+    {"path", "rows", "columns"}."""
+    cols = csv_columns(result, with_diagnostics)
+    table = np.column_stack([c[1] for c in cols])
+    header = ",".join(c[0] for c in cols)
+    np.savetxt(os.fspath(path), table, fmt="%.10g", delimiter=",", header=header, comments="")
+    return {"path": os.fspath(path), "rows": int(table.shape[0]), "columns": len(cols)}

@@ -1,0 +1,184 @@
+"""Run the paper's Fig. 8 experiment offline (no ROS): plant + controller + reference in
+one process, stepped exactly like the lockstep node graph (exo_tools.simulate).
+
+Prints the tracking metrics per joint over the metric window (default from
+experiment.metric_start_s): RMS and max error [deg], max |ΔP| [bar], saturated fraction.
+
+Examples:
+  exo simulate                                   # default config: PSMC, sinusoid, 30 s
+  exo simulate --controller pid --json
+  exo simulate --config config/variants/m2_23kg.yaml --plot m2.png
+  exo simulate --reference step --set experiment.initial_position_deg.hip=10 \\
+               --set experiment.initial_position_deg.knee=20 --duration 10
+  exo simulate --set model.pma.f1_n_per_bar=540 --out runs/f1_540 --csv runs/f1_540.csv
+  exo simulate --config config/rig.yaml --plot rig.png   # realistic rig: replay differs
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from pathlib import Path
+
+from exo_sim.config import ConfigError, default_config_path, load_config, parse_override, with_overrides
+
+from .cli import CliError
+from .metrics import result_metrics
+from .simulate import CONTROLLERS, REFERENCE_TYPES, model_replay, run_closed_loop, write_bag, write_csv
+
+HELP = "run the Fig. 8 experiment offline (closed loop, no ROS); metrics, bag, CSV, plot"
+
+METRIC_KEYS = ("rms_error_deg", "max_error_deg", "max_abs_delta_p_bar", "saturated_fraction")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE",
+                        help="YAML configuration (default: the installed default.yaml)")
+    parser.add_argument("--controller", metavar="{" + ",".join(CONTROLLERS) + "}",
+                        help="override controller.type")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="simulated time [s] (default experiment.duration_s)")
+    parser.add_argument("--reference", metavar="{" + ",".join(REFERENCE_TYPES) + "}",
+                        help="override reference.type (its block comes from the config; csv needs "
+                             "--set reference.csv.path=FILE)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="dotted config override, value read as YAML, e.g. "
+                             "--set model.pma.f1_n_per_bar=540 (repeatable)")
+    parser.add_argument("--metric-start", type=float, metavar="S",
+                        help="start of the metric window [s] (default experiment.metric_start_s)")
+    parser.add_argument("--loop-delay-ticks", type=int, default=0, metavar="N",
+                        help="apply each command N ticks late (computation/communication delay)")
+    parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None,
+                        help="force the simulated rig imperfections (valves, encoders, parameter "
+                             "mismatch) on or off (default: rig.enabled of the config)")
+    parser.add_argument("--out", metavar="BAG_DIR",
+                        help="write a rosbag2 (MCAP) bag with the live graph's topics; never overwrites")
+    parser.add_argument("--csv", metavar="FILE", help="write a per-tick CSV (header names carry the units)")
+    parser.add_argument("--plot", metavar="FILE.png",
+                        help="draw the Fig. 8 layout (ΔP | tracking | model replay vs measured)")
+
+
+def _load(args):
+    path = args.config
+    try:
+        if path is None:
+            path = default_config_path("default.yaml")
+        elif not os.path.isfile(path):
+            raise CliError(f"config file {path!r} not found" if not os.path.exists(path)
+                           else f"config {path!r} is not a file")
+        cfg = load_config(path)
+    except ConfigError as err:
+        raise CliError(f"bad config: {err}") from None
+    over = {}
+    if args.controller is not None:
+        if args.controller not in CONTROLLERS:
+            raise CliError(f"unknown controller {args.controller!r}; expected one of {', '.join(CONTROLLERS)}")
+        over["controller.type"] = args.controller
+    if args.reference is not None:
+        if args.reference not in REFERENCE_TYPES:
+            raise CliError(f"unknown reference {args.reference!r}; expected one of {', '.join(REFERENCE_TYPES)}")
+        over["reference.type"] = args.reference
+    sets = {}
+    for text in args.overrides:
+        try:
+            key, value = parse_override(text)
+        except ConfigError as err:
+            raise CliError(f"--set: {err}") from None
+        sets[key] = value
+    over.update(sets)
+    if over:
+        try:
+            cfg = with_overrides(cfg, over)
+        except ConfigError as err:
+            hint = ""
+            if args.reference == "csv" and "reference.csv" in str(err):
+                hint = " (give the file with --set reference.csv.path=FILE)"
+            raise CliError(f"bad override: {err}{hint}") from None
+    return os.path.abspath(path), cfg, sets
+
+
+def _check_outputs(args):
+    if args.out is not None:
+        out = Path(args.out)
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise CliError(f"--out {args.out}: already exists; refusing to overwrite (choose another path)")
+    for opt, value in (("--csv", args.csv), ("--plot", args.plot), ("--out", args.out)):
+        if value is not None:
+            parent = Path(value).resolve().parent
+            if not parent.is_dir():
+                raise CliError(f"{opt} {value}: directory {parent} does not exist")
+    if args.plot is not None and Path(args.plot).suffix.lower() not in (".png", ""):
+        raise CliError(f"--plot {args.plot}: expected a .png file name")
+
+
+def run(args: argparse.Namespace, progress) -> dict:
+    config_path, cfg, sets = _load(args)
+    _check_outputs(args)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise CliError(f"--duration must be > 0 s, got {args.duration}")
+    if args.loop_delay_ticks < 0:
+        raise CliError(f"--loop-delay-ticks must be >= 0, got {args.loop_delay_ticks}")
+    duration = cfg.experiment.duration_s if args.duration is None else args.duration
+    if args.metric_start is None:
+        metric_start = cfg.experiment.metric_start_s
+        if metric_start >= duration:   # a short run: measure all of it rather than refuse
+            progress(f"note: experiment.metric_start_s = {metric_start:g} s is past the end of a "
+                     f"{duration:g} s run; metrics over the whole run")
+            metric_start = 0.0
+    else:
+        metric_start = args.metric_start
+        if not math.isfinite(metric_start) or metric_start >= duration:
+            raise CliError(f"--metric-start {metric_start:g} s must lie inside the run (duration {duration:g} s)")
+
+    progress(f"simulating {duration:g} s: {cfg.controller.type}, {cfg.reference.type} reference, "
+             f"{os.path.basename(config_path)}")
+    try:
+        result = run_closed_loop(cfg, duration_s=duration, loop_delay_ticks=args.loop_delay_ticks,
+                                 rig=args.rig)
+    except ValueError as err:  # ConfigError is one; e.g. a trajectory file that does not parse
+        raise CliError(str(err)) from None
+    metrics = result_metrics(result, t_start_s=metric_start)
+    joints = {j: {k: m[k] for k in METRIC_KEYS} for j, m in metrics.items()}
+    settings = {
+        "config": config_path,
+        "controller": result.controller_type,
+        "reference": result.reference_type,
+        "duration_s": result.duration_s,
+        "ticks": result.n_ticks,
+        "step_s": result.step_s,
+        "sample_time_s": result.sample_time_s,
+        "metric_start_s": metric_start,
+        "loop_delay_ticks": result.loop_delay_ticks,
+        "rig": result.rig_active,
+        "overrides": sets,
+        "wall_time_s": round(result.wall_time_s, 4),
+        "real_time_factor": round(result.real_time_factor, 2),
+        "cpu_time_s": round(result.cpu_time_s, 4),
+        "cpu_real_time_factor": round(result.cpu_real_time_factor, 2),
+    }
+    outputs = {"bag": None, "csv": None, "plot": None}
+    if args.out is not None:
+        from .bag import BagError
+
+        t0 = time.perf_counter()
+        progress(f"writing bag {args.out}")
+        try:
+            summary = write_bag(result, args.out)
+        except BagError as err:
+            raise CliError(f"--out: {err}") from None
+        outputs["bag"] = {"path": os.path.abspath(args.out), "message_count": summary["message_count"],
+                          "topics": summary["topics"], "write_time_s": round(time.perf_counter() - t0, 3)}
+    if args.csv is not None:
+        progress(f"writing CSV {args.csv}")
+        info = write_csv(result, args.csv)
+        outputs["csv"] = {"path": os.path.abspath(info["path"]), "rows": info["rows"],
+                          "columns": info["columns"]}
+    if args.plot is not None:
+        from .plots import save_fig8
+
+        progress(f"replaying the applied ΔP through the model and drawing {args.plot}")
+        rep = model_replay(result)
+        save_fig8(args.plot, result, rep.q_rad, metric_start_s=metric_start)
+        outputs["plot"] = {"path": os.path.abspath(args.plot)}
+    return {"joints": joints, "settings": settings, "outputs": outputs}
