@@ -56,7 +56,7 @@ class ControlLoop:
         self.sample_time_s = float(sample_time_s)
         self.control_start_s = float(control_start_s)
         self._gains = {j: {key: float(g[key]) for key in GAIN_KEYS} for j, g in gains.items()}
-        self.controllers = [self._build(kind, j) for j in self.joint_names]
+        self._set_controllers([self._build(kind, j) for j in self.joint_names])
         self._armed = False  # False: reset the controllers on the next valid tick
         self.mode = Mode.WAITING
         self.delta_p_bar = [SAFE_OUTPUT_BAR] * len(self.joint_names)
@@ -67,7 +67,10 @@ class ControlLoop:
 
     # ---------------------------------------------------------------- per tick
     def compute(self, t_s: float, q_meas_rad: Sequence[float], q_ref_rad: Sequence[float]) -> list[float]:
-        """ΔP per joint (bar) for the sample at time t_s, to hold until the next sample."""
+        """ΔP per joint (bar) for the sample at time t_s, to hold until the next sample.
+
+        Returns the loop's own output list (reused every tick): copy it to keep it.
+        """
         out = self.delta_p_bar
         # Half a sample of tolerance: t_s comes from integer nanosecond stamps or k*T.
         if t_s + 0.5 * self.sample_time_s < self.control_start_s:
@@ -76,17 +79,29 @@ class ControlLoop:
             for i in range(len(out)):
                 out[i] = SAFE_OUTPUT_BAR
             return out
-        mode = Mode.TRACKING
         if not self._armed:
             if all(map(is_finite_number, q_meas_rad)) and all(map(is_finite_number, q_ref_rad)):
                 for ctrl, q, qr in zip(self.controllers, q_meas_rad, q_ref_rad):
                     ctrl.reset(q, qr, 0.0)
                 self._armed = True
-        for i, ctrl in enumerate(self.controllers):
-            out[i] = ctrl.update(q_ref_rad[i], q_meas_rad[i])
-            if ctrl.fault is not Fault.OK:
-                mode = Mode.SAFE_BAD_INPUT
-        self.mode = mode
+        i = 0
+        for update in self._updates:
+            out[i] = update(q_ref_rad[i], q_meas_rad[i])
+            i += 1
+        # Fast finiteness test of all inputs (NaN and inf propagate through the sum); only
+        # when it fails (or the inputs are not numbers) ask each controller for its fault.
+        try:
+            total = sum(q_meas_rad) + sum(q_ref_rad)
+            all_finite = total - total == 0.0
+        except TypeError:
+            all_finite = False
+        if all_finite:
+            self.mode = Mode.TRACKING
+        else:
+            self.mode = Mode.TRACKING
+            for ctrl in self.controllers:
+                if ctrl.fault is not Fault.OK:
+                    self.mode = Mode.SAFE_BAD_INPUT
         return out
 
     def hold_safe(self, mode: Mode) -> list[float]:
@@ -121,8 +136,12 @@ class ControlLoop:
         if kind not in KINDS:
             raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(KINDS)}")
         self.kind = kind
-        self.controllers = [self._build(kind, j) for j in self.joint_names]
+        self._set_controllers([self._build(kind, j) for j in self.joint_names])
         self._armed = False
+
+    def _set_controllers(self, controllers: list) -> None:
+        self.controllers = controllers
+        self._updates = [ctrl.update for ctrl in controllers]  # bound once: per-tick path
 
 
 def control_loop_from_config(controller_section, control_start_s: float) -> ControlLoop:
