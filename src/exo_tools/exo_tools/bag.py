@@ -1,0 +1,1115 @@
+"""The project's one bag library: rosbag2-compatible (ROS 2 Jazzy, MCAP storage) bags.
+
+A bag is a directory `<name>/` with `metadata.yaml` (rosbag2 metadata version 9) and
+`<name>_0.mcap`: profile `ros2`, one schema per type (`pkg/msg/Type`, encoding `ros2msg`,
+the .msg text with its dependencies), one channel per topic (message encoding `cdr`,
+metadata `offered_qos_profiles` and `topic_type_hash`), uncompressed chunks with message
+indexes, a summary, and at close an MCAP metadata record `rosbag2` holding the metadata
+YAML -- what `ros2 bag record -s mcap` writes, so `ros2 bag info/play`, rosbags and the
+mcap tools read these bags. Layout, tools and recovery: docs/BAGS.md; API: docs/API_exo_tools_bag.md.
+
+No rclpy here: definitions and type hashes come from the ament index (AMENT_PREFIX_PATH,
+then sys.prefix). Messages are encoded exactly and deterministically (bag_cdr for flat
+types, byte-identical to mcap_ros2's dynamic serializer, which encodes the others) and
+decoded from the schema embedded in the bag (mcap_ros2), with numpy fast paths
+(`read_joint_states`, ...) for the rig's fixed-layout types.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import yaml
+
+from .bag_cdr import CdrError, FlatLayout, compile_encoder, compile_layout
+from .bag_mcap import McapFile, McapFormatError, McapTruncatedError, McapWriter, message_fields, scan
+from .bag_schema import SchemaError, message_definition, normalize_type_name, type_hash
+
+__all__ = [
+    "BagError", "Qos", "TopicSpec", "TopicInfo", "standard_topics", "BagWriter", "BagReader",
+    "BagMessage", "recover", "RecoveryReport", "read_joint_states", "read_valve_commands",
+    "read_controller_state", "read_plant_diagnostics", "JointStates", "ValveCommands",
+    "ControllerStates", "PlantDiagnosticsArrays", "joint_state_msg", "valve_command_msg",
+    "controller_state_msg", "plant_diagnostics_msg", "joint_trajectory_msg",
+    "diagnostic_array_msg", "message_definition", "type_hash", "ns_to_stamp", "stamp_to_ns",
+    "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_INTERVAL_S", "METADATA_VERSION",
+]
+
+METADATA_VERSION = 9
+ROS_DISTRO = "jazzy"
+DEFAULT_CHUNK_SIZE = 256 * 1024
+DEFAULT_CHUNK_INTERVAL_S = 0.25
+LIBRARY = "exo_tools.bag/0.1 (rosbag2_storage_mcap compatible)"
+_INFINITE = (9223372036, 854775807)            # RMW_DURATION_INFINITE as rosbag2 writes it
+_FOXY_INFINITES = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF), (9223372036, 854775807)}
+
+
+class BagError(Exception):
+    """A problem with a bag: the message says what is wrong and, where it helps, what to do."""
+
+
+# ---------------------------------------------------------------------------- QoS
+_HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
+_RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"}
+_DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available"}
+_LIVELINESS = {0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "manual_by_topic",
+               4: "unknown", 5: "best_available"}
+
+
+def _duration_to_yaml(ns: int | None) -> dict[str, int]:
+    if ns is None:
+        return {"sec": _INFINITE[0], "nsec": _INFINITE[1]}
+    return {"sec": int(ns // 1_000_000_000), "nsec": int(ns % 1_000_000_000)}
+
+
+def _duration_from_yaml(d: Any) -> int | None:
+    if not isinstance(d, Mapping):
+        return None
+    sec, nsec = int(d.get("sec", 0)), int(d.get("nsec", 0))
+    if (sec, nsec) in _FOXY_INFINITES or sec >= _INFINITE[0] or (sec == 0 and nsec == 0):
+        return None
+    return sec * 1_000_000_000 + nsec
+
+
+def _policy(value: Any, table: dict[int, str], default: str) -> str:
+    if isinstance(value, bool):
+        return default
+    if isinstance(value, int):
+        return table.get(value, "unknown")
+    if isinstance(value, str) and value:
+        return value.lower()
+    return default
+
+
+@dataclass(frozen=True)
+class Qos:
+    """A QoS profile as rosbag2 stores it (durations in ns, None = infinite)."""
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    history: str = "keep_last"
+    depth: int = 10
+    liveliness: str = "automatic"
+    deadline_ns: int | None = None
+    lifespan_ns: int | None = None
+    liveliness_lease_duration_ns: int | None = None
+    avoid_ros_namespace_conventions: bool = False
+
+    def to_rosbag2(self) -> dict[str, Any]:
+        """The rosbag2 metadata-version-9 mapping (policy names as strings)."""
+        return {
+            "history": self.history,
+            "depth": int(self.depth),
+            "reliability": self.reliability,
+            "durability": self.durability,
+            "deadline": _duration_to_yaml(self.deadline_ns),
+            "lifespan": _duration_to_yaml(self.lifespan_ns),
+            "liveliness": self.liveliness,
+            "liveliness_lease_duration": _duration_to_yaml(self.liveliness_lease_duration_ns),
+            "avoid_ros_namespace_conventions": bool(self.avoid_ros_namespace_conventions),
+        }
+
+    @classmethod
+    def from_rosbag2(cls, d: Mapping[str, Any]) -> "Qos":
+        """From a rosbag2 QoS mapping: version 9 (strings) or 8 and older (integers)."""
+        return cls(
+            reliability=_policy(d.get("reliability"), _RELIABILITY, "reliable"),
+            durability=_policy(d.get("durability"), _DURABILITY, "volatile"),
+            history=_policy(d.get("history"), _HISTORY, "keep_last"),
+            depth=int(d.get("depth", 0) or 0),
+            liveliness=_policy(d.get("liveliness"), _LIVELINESS, "automatic"),
+            deadline_ns=_duration_from_yaml(d.get("deadline")),
+            lifespan_ns=_duration_from_yaml(d.get("lifespan")),
+            liveliness_lease_duration_ns=_duration_from_yaml(d.get("liveliness_lease_duration")),
+            avoid_ros_namespace_conventions=bool(d.get("avoid_ros_namespace_conventions", False)),
+        )
+
+    def describe(self) -> str:
+        """Short text, e.g. "reliable, keep_last 100, volatile"."""
+        hist = f"keep_last {self.depth}" if self.history == "keep_last" else self.history
+        return f"{self.reliability}, {hist}, {self.durability}"
+
+
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _load_yaml(text: str) -> Any:
+    return yaml.load(text, Loader=_YAML_LOADER)  # noqa: S506 - a safe loader
+
+
+def qos_list_to_yaml(profiles: Sequence[Qos]) -> str:
+    """The YAML text of a QoS list (the `offered_qos_profiles` channel metadata)."""
+    return yaml.safe_dump([q.to_rosbag2() for q in profiles], sort_keys=False,
+                          default_flow_style=False).strip()
+
+
+def qos_list_from_yaml(text: Any) -> list[Qos]:
+    """Parse `offered_qos_profiles` (YAML text or an already loaded list)."""
+    if not text:
+        return []
+    try:
+        items = _load_yaml(text) if isinstance(text, str) else text
+    except yaml.YAMLError as err:
+        raise BagError(f"offered_qos_profiles is not YAML: {err}") from None
+    if not isinstance(items, list):
+        return []
+    return [Qos.from_rosbag2(item) for item in items if isinstance(item, Mapping)]
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """Type and QoS of a topic of the rig graph."""
+    type_name: str
+    qos: Qos
+
+
+_RIG_QOS = Qos(depth=100)
+_STANDARD = {
+    "/joint_states": TopicSpec("sensor_msgs/msg/JointState", _RIG_QOS),
+    "/valve_command": TopicSpec("exo_msgs/msg/ValveCommand", _RIG_QOS),
+    "/controller_state": TopicSpec("exo_msgs/msg/ControllerState", _RIG_QOS),
+    "/reference": TopicSpec("trajectory_msgs/msg/JointTrajectory", Qos(depth=10, durability="transient_local")),
+    "/plant_diagnostics": TopicSpec("exo_msgs/msg/PlantDiagnostics", _RIG_QOS),
+    "/diagnostics": TopicSpec("diagnostic_msgs/msg/DiagnosticArray", Qos(depth=10)),
+    "/clock": TopicSpec("rosgraph_msgs/msg/Clock", _RIG_QOS),
+}
+
+
+def standard_topics() -> dict[str, TopicSpec]:
+    """The topic contract of docs/TOPICS.md: {topic: TopicSpec(type_name, qos)} (a copy)."""
+    return dict(_STANDARD)
+
+
+# ---------------------------------------------------------------------------- messages
+def ns_to_stamp(t_ns: int) -> dict[str, int]:
+    """Integer nanoseconds -> {"sec", "nanosec"} (builtin_interfaces/Time)."""
+    t_ns = int(t_ns)
+    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+
+
+def stamp_to_ns(stamp: Any) -> int:
+    """A Time (dict or object with sec/nanosec) -> integer nanoseconds."""
+    if isinstance(stamp, Mapping):
+        return int(stamp["sec"]) * 1_000_000_000 + int(stamp["nanosec"])
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _header(stamp_ns: int, frame_id: str = "") -> dict[str, Any]:
+    return {"stamp": ns_to_stamp(stamp_ns), "frame_id": frame_id}
+
+
+def _floats(values: Iterable[float] | None) -> list[float]:
+    return [] if values is None else [float(v) for v in values]
+
+
+def joint_state_msg(stamp_ns: int, names: Sequence[str], position: Sequence[float],
+                    velocity: Sequence[float] = (), effort: Sequence[float] = (),
+                    frame_id: str = "") -> dict[str, Any]:
+    """sensor_msgs/JointState as a dict (position rad, velocity rad/s, effort N·m)."""
+    return {"header": _header(stamp_ns, frame_id), "name": list(names), "position": _floats(position),
+            "velocity": _floats(velocity), "effort": _floats(effort)}
+
+
+def valve_command_msg(stamp_ns: int, names: Sequence[str], delta_p: Sequence[float],
+                      pressure_a: Sequence[float] = (), pressure_b: Sequence[float] = (),
+                      frame_id: str = "") -> dict[str, Any]:
+    """exo_msgs/ValveCommand as a dict (bar)."""
+    return {"header": _header(stamp_ns, frame_id), "name": list(names), "delta_p": _floats(delta_p),
+            "pressure_a": _floats(pressure_a), "pressure_b": _floats(pressure_b)}
+
+
+def controller_state_msg(stamp_ns: int, names: Sequence[str], controller_type: str, mode: int,
+                         reference: Sequence[float], position: Sequence[float], error: Sequence[float],
+                         proxy_position: Sequence[float], sliding_variable: Sequence[float],
+                         saturated: Sequence[bool], delta_p: Sequence[float],
+                         frame_id: str = "") -> dict[str, Any]:
+    """exo_msgs/ControllerState as a dict."""
+    return {"header": _header(stamp_ns, frame_id), "controller_type": str(controller_type),
+            "mode": int(mode), "name": list(names), "reference": _floats(reference),
+            "position": _floats(position), "error": _floats(error),
+            "proxy_position": _floats(proxy_position), "sliding_variable": _floats(sliding_variable),
+            "saturated": [bool(s) for s in saturated], "delta_p": _floats(delta_p)}
+
+
+def plant_diagnostics_msg(stamp_ns: int, names: Sequence[str], delta_p_applied: Sequence[float],
+                          pressure_a: Sequence[float], pressure_b: Sequence[float],
+                          force_a: Sequence[float], force_b: Sequence[float],
+                          actuator_torque: Sequence[float], stop_torque: Sequence[float],
+                          safe_state: bool, frame_id: str = "") -> dict[str, Any]:
+    """exo_msgs/PlantDiagnostics as a dict."""
+    return {"header": _header(stamp_ns, frame_id), "name": list(names),
+            "delta_p_applied": _floats(delta_p_applied), "pressure_a": _floats(pressure_a),
+            "pressure_b": _floats(pressure_b), "force_a": _floats(force_a), "force_b": _floats(force_b),
+            "actuator_torque": _floats(actuator_torque), "stop_torque": _floats(stop_torque),
+            "safe_state": bool(safe_state)}
+
+
+def joint_trajectory_msg(stamp_ns: int, joint_names: Sequence[str], positions: Sequence[Sequence[float]],
+                         velocities: Sequence[Sequence[float]] | None = None,
+                         accelerations: Sequence[Sequence[float]] | None = None,
+                         dt_s: float = 0.0005, times_s: Sequence[float] | None = None,
+                         frame_id: str = "") -> dict[str, Any]:
+    """trajectory_msgs/JointTrajectory (a reference window) as a dict.
+
+    positions/velocities/accelerations: one row per point (K x J). Point i has
+    time_from_start = times_s[i], or i * dt_s when times_s is None.
+    """
+    points = []
+    for i, row in enumerate(positions):
+        t = float(times_s[i]) if times_s is not None else i * float(dt_s)
+        t_ns = int(round(t * 1e9))
+        points.append({
+            "positions": _floats(row),
+            "velocities": _floats(velocities[i]) if velocities is not None else [],
+            "accelerations": _floats(accelerations[i]) if accelerations is not None else [],
+            "effort": [],
+            "time_from_start": {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000},
+        })
+    return {"header": _header(stamp_ns, frame_id), "joint_names": list(joint_names), "points": points}
+
+
+def diagnostic_array_msg(stamp_ns: int, statuses: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """diagnostic_msgs/DiagnosticArray as a dict.
+
+    Each status: {"name", "level" (0 OK, 1 WARN, 2 ERROR, 3 STALE), "message",
+    "hardware_id", "values": {key: value}}.
+    """
+    out = []
+    for s in statuses:
+        out.append({"level": int(s.get("level", 0)), "name": str(s.get("name", "")),
+                    "message": str(s.get("message", "")), "hardware_id": str(s.get("hardware_id", "")),
+                    "values": [{"key": str(k), "value": str(v)} for k, v in dict(s.get("values", {})).items()]})
+    return {"header": _header(stamp_ns), "status": out}
+
+
+# ---------------------------------------------------------------------------- writer
+def _dump_yaml(data: Any) -> str:
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, allow_unicode=True)
+
+
+def _looks_like_bag(path: Path) -> bool:
+    entries = list(path.iterdir())
+    return all(e.is_file() and (e.name == "metadata.yaml" or e.suffix == ".mcap"
+                                or e.name.endswith(".mcap.tmp")) for e in entries)
+
+
+@dataclass
+class _TopicState:
+    name: str
+    type_name: str
+    qos: list[Qos]
+    type_hash: str
+    channel_id: int
+    encode: Any
+
+
+class BagWriter:
+    """Write a rosbag2-compatible bag (see the module doc and docs/API_exo_tools_bag.md).
+
+    The file is written as it goes (closed chunks are on disk); `close()` adds the summary,
+    the `rosbag2` metadata record and metadata.yaml. Thread-safe.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, overwrite: bool = False,
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, chunk_interval_s: float = DEFAULT_CHUNK_INTERVAL_S,
+                 custom_data: Mapping[str, str] | None = None):
+        import threading
+
+        self.path = Path(path)
+        if self.path.suffix == ".mcap":
+            raise BagError(f"{self.path}: give the bag directory to write, not an .mcap file name")
+        if self.path.exists():
+            if not self.path.is_dir():
+                raise BagError(f"{self.path} exists and is not a directory; choose another output path")
+            if any(self.path.iterdir()):
+                if not overwrite:
+                    raise BagError(f"{self.path} already exists (a bag or other files); refusing to "
+                                   f"overwrite it: choose another output path or pass overwrite=True "
+                                   f"(--overwrite)")
+                if not _looks_like_bag(self.path):
+                    raise BagError(f"{self.path} holds files that are not a bag's; not deleting it "
+                                   f"even with overwrite")
+                shutil.rmtree(self.path)
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.mcap_path = self.path / f"{self.path.name}_0.mcap"
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        self._lock = threading.RLock()
+        self._mcap = McapWriter(self.mcap_path, profile="ros2", library=LIBRARY,
+                                chunk_size=chunk_size, chunk_interval_s=chunk_interval_s)
+        self._schemas: dict[str, int] = {}
+        self._layouts: dict[str, Any] = {}
+        self._topics: dict[str, _TopicState] = {}
+        self._by_channel: dict[int, _TopicState] = {}
+        self.closed = False
+        self._summary: dict[str, Any] | None = None
+
+    # -- topics
+    def add_topic(self, name: str, type_name: str | None = None,
+                  qos: Qos | Sequence[Qos] | None = None, *, definition: str | None = None,
+                  type_hash_: str | None = None) -> None:
+        """Declare a topic before writing to it.
+
+        type_name and qos default to standard_topics()[name]. `definition` (schema text) and
+        `type_hash_` default to the ament index; give them to copy a topic from another bag.
+        Adding a topic again with the same type is a no-op; with another type, a BagError.
+        """
+        with self._lock:
+            self._check_open()
+            spec = _STANDARD.get(name)
+            if type_name is None:
+                if spec is None:
+                    raise BagError(f"topic {name!r} is not a standard topic of the rig; give its type")
+                type_name = spec.type_name
+            try:
+                type_name = normalize_type_name(type_name)
+            except SchemaError as err:
+                raise BagError(str(err)) from None
+            if name in self._topics:
+                if self._topics[name].type_name != type_name:
+                    raise BagError(f"topic {name!r} is already in the bag with type "
+                                   f"{self._topics[name].type_name}, not {type_name}")
+                return
+            if qos is None:
+                profiles = [spec.qos] if spec is not None and spec.type_name == type_name else [Qos()]
+            elif isinstance(qos, Qos):
+                profiles = [qos]
+            else:
+                profiles = list(qos)
+            if definition is None:
+                try:
+                    definition = message_definition(type_name)
+                except SchemaError as err:
+                    raise BagError(f"topic {name!r}: {err}") from None
+            thash = type_hash(type_name) if type_hash_ is None else type_hash_
+            sid = self._schemas.get(type_name)
+            if sid is None:
+                sid = self._mcap.add_schema(type_name, "ros2msg", definition.encode("utf-8"))
+                self._schemas[type_name] = sid
+            encode = self._encoder(type_name, definition)
+            meta = {"offered_qos_profiles": qos_list_to_yaml(profiles), "topic_type_hash": thash}
+            cid = self._mcap.add_channel(name, "cdr", sid, meta)
+            state = _TopicState(name, type_name, profiles, thash, cid, encode)
+            self._topics[name] = state
+            self._by_channel[cid] = state
+
+    def add_standard_topics(self, names: Iterable[str] | None = None) -> None:
+        """Add topics of the rig's contract (all of them when names is None)."""
+        for name in (names if names is not None else _STANDARD):
+            self.add_topic(name)
+
+    def _encoder(self, type_name: str, definition: str):
+        if type_name in self._layouts:
+            return self._layouts[type_name]
+        try:
+            layout = compile_layout(type_name, definition)
+        except (SchemaError, CdrError) as err:
+            raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
+        if layout is not None:
+            enc = layout.encode
+        else:
+            try:
+                enc = compile_encoder(type_name, definition)
+            except (SchemaError, CdrError):  # e.g. wstring fields: mcap_ros2's serializer
+                from mcap_ros2._dynamic import serialize_dynamic
+
+                enc = serialize_dynamic(type_name, definition)[type_name]
+        self._layouts[type_name] = enc
+        return enc
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """{topic: type_name} of the topics added so far."""
+        return {n: t.type_name for n, t in self._topics.items()}
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written so far per topic."""
+        c = self._mcap.statistics.channel_message_counts
+        return {n: c.get(t.channel_id, 0) for n, t in self._topics.items()}
+
+    # -- messages
+    def _check_open(self) -> None:
+        if self.closed:
+            raise BagError(f"bag {self.path} is closed")
+
+    def write_raw(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None,
+                  sequence: int = 0) -> None:
+        """Append CDR bytes (as a raw subscription delivers them) to a topic."""
+        with self._lock:
+            state = self._topics.get(topic)
+            if state is None:
+                self._check_open()
+                raise BagError(f"topic {topic!r} was not added to bag {self.path} (add_topic first)")
+            if self.closed:
+                self._check_open()
+            mc = self._mcap
+            mc.add_message(state.channel_id, int(log_time_ns),
+                           int(log_time_ns if publish_time_ns is None else publish_time_ns), data,
+                           sequence)
+            mc.flush_if_due()
+
+    def encode(self, topic: str, message: Any) -> bytes:
+        """The CDR bytes of a message for a topic's type."""
+        state = self._topics.get(topic)
+        if state is None:
+            raise BagError(f"topic {topic!r} was not added to bag {self.path} (add_topic first)")
+        try:
+            return state.encode(message)
+        except CdrError as err:
+            raise BagError(f"{topic}: {err}") from None
+        except Exception as err:  # mcap_ros2 encoder errors
+            raise BagError(f"{topic}: cannot encode the message as {state.type_name}: {err}") from None
+
+    def write(self, topic: str, message: Any, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        """Encode a message (dict or object with the fields) and append it to a topic."""
+        self.write_raw(topic, self.encode(topic, message), log_time_ns, publish_time_ns)
+
+    def flush(self) -> None:
+        """Close the open chunk: everything written so far is then in the file."""
+        with self._lock:
+            if not self.closed:
+                self._mcap.flush()
+
+    def flush_if_due(self) -> None:
+        """Close the open chunk if it has been open for chunk_interval_s (call from a timer)."""
+        with self._lock:
+            if not self.closed:
+                self._mcap.flush_if_due()
+
+    # -- closing
+    def _metadata(self) -> dict[str, Any]:
+        st = self._mcap.statistics
+        start = st.message_start_time if st.message_count else 0
+        duration = (st.message_end_time - st.message_start_time) if st.message_count else 0
+        counts = st.channel_message_counts
+        rel = self.mcap_path.name
+        return {
+            "version": METADATA_VERSION,
+            "storage_identifier": "mcap",
+            "duration": {"nanoseconds": int(duration)},
+            "starting_time": {"nanoseconds_since_epoch": int(start)},
+            "message_count": int(st.message_count),
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": t.name, "type": t.type_name, "serialization_format": "cdr",
+                                    "offered_qos_profiles": [q.to_rosbag2() for q in t.qos],
+                                    "type_description_hash": t.type_hash},
+                 "message_count": int(counts.get(t.channel_id, 0))}
+                for t in self._topics.values()],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [rel],
+            "files": [{"path": rel, "starting_time": {"nanoseconds_since_epoch": int(start)},
+                       "duration": {"nanoseconds": int(duration)}, "message_count": int(st.message_count)}],
+            "custom_data": dict(self.custom_data) or None,
+            "ros_distro": ROS_DISTRO,
+        }
+
+    def close(self) -> dict[str, Any]:
+        """Finish the bag (idempotent): summary, `rosbag2` metadata record, metadata.yaml.
+
+        Returns {"path", "message_count", "topics": {topic: count}, "duration_ns", "start_ns"}.
+        """
+        with self._lock:
+            if self.closed:
+                return dict(self._summary or {})
+            meta = self._metadata()
+            self._mcap.flush()
+            self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
+            self._mcap.finish()
+            tmp = self.path / "metadata.yaml.tmp"
+            tmp.write_text(_dump_yaml({"rosbag2_bagfile_information": meta}), encoding="utf-8")
+            os.replace(tmp, self.path / "metadata.yaml")
+            self.closed = True
+            self._summary = {
+                "path": str(self.path), "message_count": meta["message_count"],
+                "topics": {t["topic_metadata"]["name"]: t["message_count"]
+                           for t in meta["topics_with_message_count"]},
+                "duration_ns": meta["duration"]["nanoseconds"],
+                "start_ns": meta["starting_time"]["nanoseconds_since_epoch"],
+            }
+            return dict(self._summary)
+
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------- reader
+@dataclass(frozen=True)
+class TopicInfo:
+    """A topic of a bag."""
+    name: str
+    type_name: str
+    count: int
+    qos: list[Qos]
+    type_hash: str
+    serialization_format: str = "cdr"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "type": self.type_name, "count": self.count,
+                "qos": [q.to_rosbag2() for q in self.qos], "type_hash": self.type_hash,
+                "serialization_format": self.serialization_format}
+
+
+class BagMessage(NamedTuple):
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    message: Any
+
+
+def _recover_hint(path: Path) -> str:
+    return f"run `exo bag recover {path} <new bag>` to rebuild a readable bag from it"
+
+
+class BagReader:
+    """Read a bag directory (metadata.yaml + .mcap) or a bare .mcap file."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self.metadata: dict[str, Any] | None = None
+        if not self.path.exists():
+            raise BagError(f"no such bag: {self.path}")
+        if self.path.is_dir():
+            files = self._files_of_dir()
+        else:
+            files = [self.path]
+        self._files: list[McapFile] = []
+        try:
+            for f in files:
+                self._files.append(self._open(f))
+        except BagError:
+            self.close()
+            raise
+        self.mcap_path = files[0]
+        if self.metadata is None:
+            rec = self._files[0].metadata.get("rosbag2", {}).get("serialized_metadata")
+            if rec:
+                try:
+                    loaded = _load_yaml(rec)
+                    self.metadata = loaded if isinstance(loaded, dict) else None
+                except yaml.YAMLError:
+                    self.metadata = None
+        self._build_topics()
+        self._decoders: dict[int, Any] = {}
+        self._layouts: dict[str, FlatLayout | None] = {}
+
+    def _files_of_dir(self) -> list[Path]:
+        meta_path = self.path / "metadata.yaml"
+        if meta_path.is_file():
+            try:
+                data = _load_yaml(meta_path.read_text(encoding="utf-8"))
+                info = data["rosbag2_bagfile_information"]
+                rel = list(info.get("relative_file_paths") or [f["path"] for f in info.get("files", [])])
+            except (yaml.YAMLError, KeyError, TypeError, OSError) as err:
+                raise BagError(f"{meta_path} is not rosbag2 metadata ({err}); not a bag") from None
+            self.metadata = info
+            if info.get("storage_identifier", "mcap") != "mcap":
+                raise BagError(f"{self.path} uses storage {info.get('storage_identifier')!r}; "
+                               f"only MCAP bags are supported")
+            if info.get("compression_mode"):
+                raise BagError(f"{self.path} uses rosbag2 {info.get('compression_mode')} compression "
+                               f"({info.get('compression_format')}); decompress it with "
+                               f"`ros2 bag convert` first")
+            files = [self.path / r for r in rel]
+            missing = [str(f) for f in files if not f.is_file()]
+            if not files or missing:
+                raise BagError(f"bag {self.path}: file(s) {missing or rel} listed in metadata.yaml are missing")
+            return files
+        files = sorted(self.path.glob("*.mcap"))
+        if not files:
+            raise BagError(f"{self.path} is not a bag: it has no metadata.yaml and no .mcap file")
+        return files
+
+    def _open(self, f: Path) -> McapFile:
+        try:
+            mf = McapFile(f)
+        except McapTruncatedError:
+            no_meta = self.path.is_dir() and not (self.path / "metadata.yaml").exists()
+            why = ("it has no metadata.yaml and its MCAP file has no summary" if no_meta
+                   else f"{f.name} has no MCAP summary/footer")
+            raise BagError(f"bag {self.path} is truncated: {why} (the recorder was probably killed "
+                           f"before it could close the bag); {_recover_hint(self.path)}") from None
+        except McapFormatError as err:
+            raise BagError(f"{f} is not a bag: {err}") from None
+        if mf.profile not in ("ros2", ""):
+            mf.close()
+            raise BagError(f"{f} is an MCAP file of profile {mf.profile!r}, not a ROS 2 bag")
+        return mf
+
+    def _build_topics(self) -> None:
+        meta_topics = {}
+        if self.metadata:
+            for t in self.metadata.get("topics_with_message_count", []) or []:
+                tm = t.get("topic_metadata", {})
+                meta_topics[tm.get("name")] = tm
+        topics: dict[str, TopicInfo] = {}
+        self._channels: list[tuple[McapFile, dict[str, list[int]]]] = []
+        for mf in self._files:
+            by_topic: dict[str, list[int]] = {}
+            counts = mf.statistics.channel_message_counts if mf.statistics else {}
+            for cid, ch in sorted(mf.channels.items()):
+                schema = mf.schemas.get(ch.schema_id)
+                type_name = schema.name if schema else ""
+                by_topic.setdefault(ch.topic, []).append(cid)
+                qos = qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
+                if not qos and ch.topic in meta_topics:
+                    qos = qos_list_from_yaml(meta_topics[ch.topic].get("offered_qos_profiles"))
+                thash = ch.metadata.get("topic_type_hash") or meta_topics.get(ch.topic, {}).get(
+                    "type_description_hash", "")
+                prev = topics.get(ch.topic)
+                count = int(counts.get(cid, 0)) + (prev.count if prev else 0)
+                if prev is not None:
+                    type_name = prev.type_name
+                    qos = prev.qos or qos
+                    thash = prev.type_hash or thash
+                topics[ch.topic] = TopicInfo(ch.topic, type_name, count, qos, thash, ch.message_encoding)
+            self._channels.append((mf, by_topic))
+        self.topics: dict[str, TopicInfo] = topics
+
+    # -- summary properties
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self.topics.values())
+
+    @property
+    def start_ns(self) -> int:
+        starts = [mf.statistics.message_start_time for mf in self._files
+                  if mf.statistics and mf.statistics.message_count]
+        return min(starts) if starts else 0
+
+    @property
+    def end_ns(self) -> int:
+        ends = [mf.statistics.message_end_time for mf in self._files
+                if mf.statistics and mf.statistics.message_count]
+        return max(ends) if ends else 0
+
+    @property
+    def duration_ns(self) -> int:
+        return self.end_ns - self.start_ns
+
+    def topic(self, name: str, type_name: str | None = None) -> TopicInfo:
+        """The topic `name`; BagError if it is missing or (type_name given) of another type."""
+        info = self.topics.get(name)
+        if info is None:
+            have = ", ".join(f"{n} ({t.type_name})" for n, t in sorted(self.topics.items())) or "none"
+            raise BagError(f"bag {self.path} has no topic {name!r} (topics: {have})")
+        if type_name is not None and info.type_name != normalize_type_name(type_name):
+            raise BagError(f"bag {self.path}: topic {name!r} has type {info.type_name}, not "
+                           f"{normalize_type_name(type_name)} (a foreign type; remap or pick another topic)")
+        return info
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready description: path, files, duration, counts, topics with types and QoS."""
+        return {
+            "path": str(self.path),
+            "files": [str(mf.path) for mf in self._files],
+            "storage": "mcap",
+            "metadata_version": (self.metadata or {}).get("version"),
+            "ros_distro": (self.metadata or {}).get("ros_distro"),
+            "message_count": self.message_count,
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "duration_s": self.duration_ns / 1e9,
+            "topics": [t.to_dict() for t in sorted(self.topics.values(), key=lambda t: t.name)],
+        }
+
+    # -- messages
+    def _locations(self, topics: Iterable[str] | None):
+        """Per file: (file, buffer, log, pub, data offsets, data lengths, channel ids) in log-time order."""
+        names = list(self.topics) if topics is None else list(topics)
+        for n in names:
+            self.topic(n)
+        out = []
+        for mf, by_topic in self._channels:
+            cids = {c for n in names for c in by_topic.get(n, [])}
+            if not cids:
+                continue
+            buf, offs, chans = mf.message_locations(cids)
+            log, pub, _seq, doffs, dlens = message_fields(buf, offs)
+            order = np.argsort(log, kind="stable")
+            out.append((mf, buf, log[order], pub[order], doffs[order], dlens[order], chans[order]))
+        return out
+
+    def _decoder(self, mf: McapFile, cid: int):
+        key = (id(mf), cid)
+        dec = self._decoders.get(key)
+        if dec is None:
+            from mcap.records import Schema
+            from mcap_ros2.decoder import DecoderFactory
+
+            ch = mf.channels[cid]
+            s = mf.schemas.get(ch.schema_id)
+            if s is None:
+                raise BagError(f"bag {self.path}: topic {ch.topic} has no schema; cannot decode")
+            try:
+                dec = DecoderFactory().decoder_for("cdr", Schema(id=s.id, name=s.name, encoding=s.encoding,
+                                                                 data=s.data))
+            except Exception as err:
+                raise BagError(f"bag {self.path}: cannot parse the schema of {s.name}: {err}") from None
+            if dec is None:
+                raise BagError(f"bag {self.path}: topic {ch.topic} is not CDR with a ros2msg schema")
+            self._decoders[key] = dec
+        return dec
+
+    def messages(self, topics: Iterable[str] | None = None, *, raw: bool = False) -> Iterator[BagMessage]:
+        """Messages of `topics` (all when None) in log-time order, decoded from the bag's schema
+        by mcap_ros2 (attribute access), or as CDR bytes with raw=True."""
+        for mf, buf, log, pub, doffs, dlens, chans in self._locations(topics):
+            for i in range(len(log)):
+                cid = int(chans[i])
+                o = int(doffs[i])
+                data = bytes(buf[o:o + int(dlens[i])])
+                topic = mf.channels[cid].topic
+                if raw:
+                    msg = data
+                else:
+                    try:
+                        msg = self._decoder(mf, cid)(data)
+                    except BagError:
+                        raise
+                    except Exception as err:
+                        raise BagError(f"bag {self.path}: message {i} on {topic} does not decode as "
+                                       f"{self.topics[topic].type_name}: {err}") from None
+                yield BagMessage(topic, int(log[i]), int(pub[i]), msg)
+
+    def _layout(self, topic: str) -> FlatLayout:
+        info = self.topic(topic)
+        if info.type_name not in self._layouts:
+            text = None
+            for mf, by_topic in self._channels:
+                for cid in by_topic.get(topic, []):
+                    s = mf.schemas.get(mf.channels[cid].schema_id)
+                    if s is not None:
+                        text = s.data.decode("utf-8")
+                        break
+                if text is not None:
+                    break
+            if text is None:
+                raise BagError(f"bag {self.path}: topic {topic} has no schema")
+            try:
+                self._layouts[info.type_name] = compile_layout(info.type_name, text)
+            except (SchemaError, CdrError) as err:
+                raise BagError(f"bag {self.path}: cannot parse the schema of {info.type_name}: {err}") from None
+        layout = self._layouts[info.type_name]
+        if layout is None:
+            raise BagError(f"{info.type_name} (topic {topic}) is not a flat type; use messages()")
+        return layout
+
+    def columns(self, topic: str) -> dict[str, Any]:
+        """All messages of a flat-typed topic as columns, in log-time order.
+
+        {leaf field ("header.stamp.sec", "position", ...): column} plus "log_time_ns" and
+        "publish_time_ns" (int64). See bag_cdr.FlatLayout.columns for the column shapes.
+        """
+        layout = self._layout(topic)
+        parts = []
+        for mf, buf, log, pub, doffs, dlens, _chans in self._locations([topic]):
+            try:
+                cols = layout.columns(buf, doffs, dlens)
+            except CdrError as err:
+                raise BagError(f"bag {self.path}: topic {topic}: {err}") from None
+            cols["log_time_ns"] = log
+            cols["publish_time_ns"] = pub
+            parts.append(cols)
+        if not parts:
+            empty = layout.columns(b"", np.zeros(0, np.int64), np.zeros(0, np.int64))
+            empty["log_time_ns"] = np.zeros(0, np.int64)
+            empty["publish_time_ns"] = np.zeros(0, np.int64)
+            return empty
+        if len(parts) == 1:
+            return parts[0]
+        out = {}
+        for key in parts[0]:
+            vals = [p[key] for p in parts]
+            if all(isinstance(v, np.ndarray) for v in vals) and len({v.shape[1:] for v in vals}) == 1:
+                out[key] = np.concatenate(vals)
+            else:
+                out[key] = [x for v in vals for x in v]
+        return out
+
+    def close(self) -> None:
+        for mf in getattr(self, "_files", []):
+            mf.close()
+
+    def __enter__(self) -> "BagReader":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------- fast loaders
+@dataclass(frozen=True)
+class _Stamped:
+    t_ns: np.ndarray
+    log_time_ns: np.ndarray
+    publish_time_ns: np.ndarray
+    names: tuple[str, ...]
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """Header stamps in s from the first one."""
+        if len(self.t_ns) == 0:
+            return np.zeros(0)
+        return (self.t_ns - self.t_ns[0]) / 1e9
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+
+@dataclass(frozen=True)
+class JointStates(_Stamped):
+    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    effort: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+@dataclass(frozen=True)
+class ValveCommands(_Stamped):
+    delta_p: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    pressure_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    pressure_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+@dataclass(frozen=True)
+class ControllerStates(_Stamped):
+    controller_type: tuple[str, ...] = ()
+    mode: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
+    reference: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    error: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    proxy_position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    sliding_variable: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    saturated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    delta_p: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+@dataclass(frozen=True)
+class PlantDiagnosticsArrays(_Stamped):
+    delta_p_applied: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    pressure_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    pressure_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    force_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    force_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    actuator_torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    stop_torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    safe_state: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+
+def _with_reader(bag: "BagReader | str | os.PathLike", fn):
+    if isinstance(bag, BagReader):
+        return fn(bag)
+    with BagReader(bag) as reader:
+        return fn(reader)
+
+
+def _names_and_order(topic: str, name_col: list) -> tuple[tuple[str, ...], list[int | None] | None]:
+    """First message's names, and per row a permutation (None = same order) or None if all same."""
+    if not name_col:
+        return (), None
+    first = tuple(name_col[0])
+    perms = None
+    for i, names in enumerate(name_col):
+        if names is name_col[0] or names == first:
+            continue
+        if sorted(names) != sorted(first):
+            raise BagError(f"topic {topic}: message {i} has joints {list(names)}, the first message "
+                           f"{list(first)}")
+        if perms is None:
+            perms = [None] * len(name_col)
+        perms[i] = [names.index(n) for n in first]
+    return first, perms
+
+
+def _joint_matrix(topic: str, field_name: str, col: Any, n: int, width: int, perms,
+                  dtype=np.float64, fill=np.nan) -> np.ndarray:
+    """A per-joint column -> (N, J); empty arrays -> fill; rows reordered by name."""
+    if isinstance(col, np.ndarray) and col.ndim == 2 and perms is None:
+        if col.shape[1] == width:
+            return col.astype(dtype, copy=False)
+        if col.shape[1] == 0:
+            return np.full((n, width), fill, dtype=dtype)
+    out = np.full((n, width), fill, dtype=dtype)
+    rows = col if not isinstance(col, np.ndarray) else list(col)
+    for i, row in enumerate(rows):
+        k = len(row)
+        if k == 0:
+            continue
+        if k != width:
+            raise BagError(f"topic {topic}: message {i} has {k} {field_name} values for {width} joints")
+        p = perms[i] if perms is not None else None
+        out[i] = np.asarray(row, dtype=dtype) if p is None else np.asarray(row, dtype=dtype)[p]
+    return out
+
+
+def _stamped(topic: str, cols: dict[str, Any]) -> dict[str, Any]:
+    sec = cols["header.stamp.sec"].astype(np.int64)
+    nsec = cols["header.stamp.nanosec"].astype(np.int64)
+    return {"t_ns": sec * 1_000_000_000 + nsec, "log_time_ns": cols["log_time_ns"],
+            "publish_time_ns": cols["publish_time_ns"]}
+
+
+def _load_joint_fields(reader: BagReader, topic: str, type_name: str, fields: Sequence[str],
+                       bool_fields: Sequence[str] = ()) -> tuple[dict[str, Any], dict[str, Any]]:
+    reader.topic(topic, type_name)
+    cols = reader.columns(topic)
+    n = len(cols["log_time_ns"])
+    names, perms = _names_and_order(topic, cols["name"])
+    out = _stamped(topic, cols)
+    out["names"] = names
+    for f in fields:
+        out[f] = _joint_matrix(topic, f, cols[f], n, len(names), perms)
+    for f in bool_fields:
+        out[f] = _joint_matrix(topic, f, cols[f], n, len(names), perms, dtype=bool, fill=False)
+    return out, cols
+
+
+def read_joint_states(bag: "BagReader | str | os.PathLike", topic: str = "/joint_states") -> JointStates:
+    """All sensor_msgs/JointState of a topic as numpy arrays (see JointStates)."""
+    def load(r: BagReader) -> JointStates:
+        out, _ = _load_joint_fields(r, topic, "sensor_msgs/msg/JointState", ("position", "velocity", "effort"))
+        return JointStates(**out)
+    return _with_reader(bag, load)
+
+
+def read_valve_commands(bag: "BagReader | str | os.PathLike", topic: str = "/valve_command") -> ValveCommands:
+    """All exo_msgs/ValveCommand of a topic as numpy arrays (see ValveCommands)."""
+    def load(r: BagReader) -> ValveCommands:
+        out, _ = _load_joint_fields(r, topic, "exo_msgs/msg/ValveCommand", ("delta_p", "pressure_a", "pressure_b"))
+        return ValveCommands(**out)
+    return _with_reader(bag, load)
+
+
+def read_controller_state(bag: "BagReader | str | os.PathLike",
+                          topic: str = "/controller_state") -> ControllerStates:
+    """All exo_msgs/ControllerState of a topic as numpy arrays (see ControllerStates)."""
+    def load(r: BagReader) -> ControllerStates:
+        out, cols = _load_joint_fields(
+            r, topic, "exo_msgs/msg/ControllerState",
+            ("reference", "position", "error", "proxy_position", "sliding_variable", "delta_p"),
+            ("saturated",))
+        out["mode"] = cols["mode"].astype(np.uint8)
+        out["controller_type"] = tuple(dict.fromkeys(cols["controller_type"]))
+        return ControllerStates(**out)
+    return _with_reader(bag, load)
+
+
+def read_plant_diagnostics(bag: "BagReader | str | os.PathLike",
+                           topic: str = "/plant_diagnostics") -> PlantDiagnosticsArrays:
+    """All exo_msgs/PlantDiagnostics of a topic as numpy arrays (see PlantDiagnosticsArrays)."""
+    def load(r: BagReader) -> PlantDiagnosticsArrays:
+        out, cols = _load_joint_fields(
+            r, topic, "exo_msgs/msg/PlantDiagnostics",
+            ("delta_p_applied", "pressure_a", "pressure_b", "force_a", "force_b", "actuator_torque",
+             "stop_torque"))
+        out["safe_state"] = np.asarray(cols["safe_state"], dtype=bool)
+        return PlantDiagnosticsArrays(**out)
+    return _with_reader(bag, load)
+
+
+# ---------------------------------------------------------------------------- recovery
+class RecoveryReport(dict):
+    """What `recover` did (a JSON-ready dict; see recover)."""
+
+
+def _mcap_files_of(path: Path) -> list[Path]:
+    if path.is_dir():
+        files = sorted(path.glob("*.mcap"))
+        if not files:
+            raise BagError(f"{path} holds no .mcap file: nothing to recover")
+        return files
+    if path.is_file():
+        return [path]
+    raise BagError(f"no such bag or file: {path}")
+
+
+def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
+            overwrite: bool = False) -> RecoveryReport:
+    """Rebuild a readable bag at `out_path` from what a killed recorder left at `broken_path`.
+
+    broken_path: a bag directory (metadata.yaml may be missing) or an .mcap file, whose MCAP
+    data may lack the summary and footer or end in a half-written record. Every complete
+    chunk is kept (CRC-checked), and the whole message records of a last chunk cut short.
+    Messages the recorder still held in memory (its open chunk, at most chunk_interval_s or
+    chunk_size) were never written and cannot be recovered.
+    """
+    src = Path(broken_path)
+    out = Path(out_path)
+    if out.resolve() == src.resolve():
+        raise BagError("recover writes a new bag: give an output path other than the broken bag")
+    files = _mcap_files_of(src)
+    results = []
+    for f in files:
+        try:
+            with open(f, "rb") as fh:
+                data = fh.read()
+            results.append((f, scan(data)))
+        except McapFormatError as err:
+            raise BagError(f"{f} is not an MCAP file ({err}); nothing to recover") from None
+        except OSError as err:
+            raise BagError(f"cannot read {f}: {err.strerror}") from None
+    if not any(r.channels for _, r in results):
+        raise BagError(f"{src}: no channel (topic) record survived; nothing to recover")
+    custom = None
+    for _, r in results:
+        rec = r.metadata.get("rosbag2", {}).get("serialized_metadata")
+        if rec:
+            try:
+                custom = (_load_yaml(rec) or {}).get("custom_data")
+            except yaml.YAMLError:
+                pass
+    skipped: list[str] = []
+    with BagWriter(out, overwrite=overwrite, custom_data=custom or None) as writer:
+        for f, r in results:
+            topic_of: dict[int, str] = {}
+            for cid, ch in sorted(r.channels.items()):
+                schema = r.schemas.get(ch.schema_id)
+                if schema is None:
+                    skipped.append(f"{ch.topic}: its schema record was lost")
+                    continue
+                writer.add_topic(ch.topic, schema.name,
+                                 qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", "")) or None,
+                                 definition=schema.data.decode("utf-8"),
+                                 type_hash_=ch.metadata.get("topic_type_hash", ""))
+                topic_of[cid] = ch.topic
+            log, pub, seq, doffs, dlens = message_fields(r.buf, r.message_offsets)
+            buf = r.buf
+            chans = r.message_channels
+            for i in range(len(log)):
+                topic = topic_of.get(int(chans[i]))
+                if topic is None:
+                    continue
+                o = int(doffs[i])
+                writer.write_raw(topic, buf[o:o + int(dlens[i])], int(log[i]), int(pub[i]), int(seq[i]))
+        summary = writer.close()
+    last_times = [int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)]
+    total = sum(r.bytes_total for _, r in results)
+    unread = sum(r.bytes_total - r.bytes_read for _, r in results)
+    complete = all(r.complete for _, r in results)
+    problems = [f"{f.name}: {r.problem}" for f, r in results if r.problem]
+    if complete and not problems:
+        lost = "nothing: the source was a complete MCAP file"
+    else:
+        lost = ("the messages the recorder still held in memory when it stopped (its open chunk: "
+                f"at most {DEFAULT_CHUNK_INTERVAL_S} s or {DEFAULT_CHUNK_SIZE // 1024} KiB with the "
+                "default settings) were never written")
+        if unread:
+            lost += f"; {unread} trailing bytes were an incomplete record"
+    return RecoveryReport(
+        source=str(src), output=str(out), complete_source=complete,
+        topics=summary["topics"], message_count=summary["message_count"],
+        start_ns=summary["start_ns"], end_ns=summary["start_ns"] + summary["duration_ns"],
+        duration_s=summary["duration_ns"] / 1e9,
+        last_message_ns=max(last_times) if last_times else None,
+        chunks_recovered=sum(r.chunks_complete for _, r in results),
+        partial_chunk_messages=sum(r.messages_from_partial for _, r in results),
+        bad_chunks=sum(r.bad_chunks for _, r in results),
+        bytes_total=total, bytes_unreadable=unread, problems=problems + skipped, lost=lost)
+

@@ -1,0 +1,100 @@
+"""Inspect and recover the rig's bags (rosbag2 Jazzy MCAP bags; see docs/BAGS.md).
+
+  exo bag info BAG [--json]
+      topics, types, message counts, rates, QoS, start time and duration of a bag
+      directory (or a bare .mcap file)
+  exo bag recover BROKEN OUT [--overwrite] [--json]
+      rebuild a complete, readable bag OUT from what a killed recorder left at BROKEN
+      (a .mcap without summary/footer, no metadata.yaml): every complete chunk is kept
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+from typing import Any, Callable
+
+from .cli import CliError
+
+HELP = "inspect a bag (info) or rebuild one a killed recorder left (recover)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="bag_action", metavar="ACTION", required=True)
+    info = sub.add_parser("info", help="topics, types, counts, duration and QoS of a bag",
+                          description="Show the topics (type, message count, rate, offered QoS), start "
+                          "time and duration of a bag directory or .mcap file.")
+    info.add_argument("bag", help="bag directory (with metadata.yaml) or .mcap file")
+    rec = sub.add_parser("recover", help="rebuild a readable bag from a killed recorder's output",
+                         description="Read every complete chunk of a .mcap that has no summary (what a "
+                         "SIGKILLed recorder leaves) and write a complete bag (metadata.yaml + .mcap).")
+    rec.add_argument("broken", help="the broken bag directory or .mcap file")
+    rec.add_argument("out", help="the bag directory to create")
+    rec.add_argument("--overwrite", action="store_true", help="replace OUT if it is an existing bag")
+    for p in (info, rec):  # accept --json after the action too (`exo bag info BAG --json`)
+        p.add_argument("--json", action="store_true", default=argparse.SUPPRESS,
+                       help="print the summary as one JSON object on stdout")
+
+
+def _iso(t_ns: int | None) -> str | None:
+    if not t_ns:
+        return None
+    return _dt.datetime.fromtimestamp(t_ns / 1e9, tz=_dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _info(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:
+    from .bag import BagError, BagReader
+
+    try:
+        reader = BagReader(args.bag)
+    except BagError as err:
+        raise CliError(str(err)) from None
+    with reader:
+        duration_s = reader.duration_ns / 1e9
+        topics: dict[str, Any] = {}
+        for name, t in sorted(reader.topics.items()):
+            entry: dict[str, Any] = {
+                "type": t.type_name,
+                "count": t.count,
+                "rate_hz": round((t.count - 1) / duration_s, 3) if duration_s > 0 and t.count > 1 else None,
+                "qos": "; ".join(q.describe() for q in t.qos) or None,
+            }
+            if getattr(args, "json", False):
+                entry["offered_qos_profiles"] = [q.to_rosbag2() for q in t.qos]
+                entry["type_hash"] = t.type_hash
+            topics[name] = entry
+        meta = reader.metadata or {}
+        return {
+            "path": str(reader.path),
+            "files": [str(f.path) for f in reader._files],
+            "storage": "mcap",
+            "metadata_version": meta.get("version"),
+            "ros_distro": meta.get("ros_distro"),
+            "start_ns": reader.start_ns,
+            "start": _iso(reader.start_ns),
+            "duration_s": duration_s,
+            "message_count": reader.message_count,
+            "topics": topics,
+        }
+
+
+def _recover(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:
+    from .bag import BagError, recover
+
+    progress(f"recovering {args.broken} -> {args.out}")
+    try:
+        report = recover(args.broken, args.out, overwrite=args.overwrite)
+    except BagError as err:
+        raise CliError(str(err)) from None
+    out = dict(report)
+    out["start"] = _iso(report["start_ns"])
+    out["end"] = _iso(report["end_ns"])
+    progress(f"recovered {report['message_count']} messages over {report['duration_s']:.3f} s into {args.out}")
+    return out
+
+
+def run(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:
+    if args.bag_action == "info":
+        return _info(args, progress)
+    if args.bag_action == "recover":
+        return _recover(args, progress)
+    raise CliError(f"unknown action {args.bag_action!r}")  # pragma: no cover - argparse checks

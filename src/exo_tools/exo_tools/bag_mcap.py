@@ -1,0 +1,748 @@
+"""Low-level MCAP writing and reading for exo_tools.bag (MCAP format version 0).
+
+Writer: chunked, uncompressed (as rosbag2's MCAP plugin writes by default), message
+indexes after each chunk, and a summary section (schemas, channels, statistics, chunk and
+metadata indexes, summary offsets). Schema and channel records are written to the data
+section as soon as they are added, and every chunk goes to the file (an unbuffered file
+descriptor) as soon as it is closed, so a process killed with SIGKILL leaves every closed
+chunk readable by `scan()`. A chunk is closed when it holds `chunk_size` bytes or when it
+has been open for `chunk_interval_s` (checked at each message and by `flush_if_due()`).
+
+Reader: `McapFile` maps the file and reads the summary; `scan()` walks the records of
+any file, complete or cut short, and keeps what is complete.
+"""
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+import time
+import zlib
+from array import array
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+__all__ = [
+    "MAGIC", "McapFormatError", "McapTruncatedError", "McapWriter", "SchemaRecord",
+    "ChannelRecord", "ChunkIndexRecord", "Statistics", "McapFile", "ScanResult", "scan",
+]
+
+MAGIC = b"\x89MCAP0\r\n"
+
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 0x07, 0x08, 0x09, 0x0A
+OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 0x0B, 0x0C, 0x0D, 0x0E, 0x0F
+
+_U8 = struct.Struct("<B")
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_REC = struct.Struct("<BQ")
+_MSG_HEAD = struct.Struct("<BQHIQQ")      # opcode, length, channel, sequence, log, publish
+_CHUNK_HEAD = struct.Struct("<QQQI")      # start, end, uncompressed size, crc
+MSG_HEAD_SIZE = _MSG_HEAD.size            # 31: message data starts 31 bytes after the opcode
+
+
+class McapFormatError(Exception):
+    """Bytes that are not (valid) MCAP."""
+
+
+class McapTruncatedError(McapFormatError):
+    """An MCAP file without its footer/summary: cut short (e.g. a killed recorder)."""
+
+
+def _str(s: str) -> bytes:
+    b = s.encode("utf-8")
+    return _U32.pack(len(b)) + b
+
+
+def _map_ss(d: dict[str, str]) -> bytes:
+    body = b"".join(_str(k) + _str(v) for k, v in d.items())
+    return _U32.pack(len(body)) + body
+
+
+def _record(op: int, body: bytes) -> bytes:
+    return _REC.pack(op, len(body)) + body
+
+
+@dataclass
+class SchemaRecord:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass
+class ChannelRecord:
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+    metadata: dict[str, str]
+
+
+@dataclass
+class ChunkIndexRecord:
+    message_start_time: int
+    message_end_time: int
+    chunk_start_offset: int
+    chunk_length: int
+    message_index_offsets: dict[int, int]
+    message_index_length: int
+    compression: str
+    compressed_size: int
+    uncompressed_size: int
+
+
+@dataclass
+class Statistics:
+    message_count: int = 0
+    schema_count: int = 0
+    channel_count: int = 0
+    attachment_count: int = 0
+    metadata_count: int = 0
+    chunk_count: int = 0
+    message_start_time: int = 0
+    message_end_time: int = 0
+    channel_message_counts: dict[int, int] = field(default_factory=dict)
+
+
+class McapWriter:
+    """Append-only MCAP writer (see the module doc). Not thread-safe."""
+
+    def __init__(self, path: str | os.PathLike, *, profile: str = "ros2", library: str = "",
+                 chunk_size: int = 256 * 1024, chunk_interval_s: float = 0.25,
+                 exclusive: bool = True):
+        self.path = Path(path)
+        flags = os.O_WRONLY | os.O_CREAT | (os.O_EXCL if exclusive else os.O_TRUNC)
+        self._fd = os.open(self.path, flags, 0o644)
+        self._pos = 0
+        self._chunk_size = int(chunk_size)
+        self._chunk_interval = float(chunk_interval_s)
+        self._schemas: list[SchemaRecord] = []
+        self._channels: list[ChannelRecord] = []
+        self._stats = Statistics()
+        self._chunk_indexes: list[bytes] = []
+        self._metadata_indexes: list[bytes] = []
+        self._finished = False
+        self._reset_chunk()
+        self._write(MAGIC + _record(OP_HEADER, _str(profile) + _str(library)))
+
+    # -- low level
+    def _write(self, *parts: bytes) -> None:
+        total = sum(len(p) for p in parts)
+        written = os.writev(self._fd, parts)
+        while written < total:  # short write: write the rest
+            data = b"".join(parts)[written:]
+            written += os.write(self._fd, data)
+        self._pos += total
+
+    def _reset_chunk(self) -> None:
+        self._chunk = bytearray()
+        self._chunk_index: dict[int, array] = {}
+        self._chunk_start_time = None
+        self._chunk_end_time = 0
+        self._chunk_opened = 0.0
+
+    # -- records
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = len(self._schemas) + 1
+        rec = SchemaRecord(sid, name, encoding, bytes(data))
+        self._schemas.append(rec)
+        self._write(self._schema_bytes(rec))
+        return sid
+
+    def add_channel(self, topic: str, message_encoding: str, schema_id: int,
+                    metadata: dict[str, str] | None = None) -> int:
+        cid = len(self._channels) + 1
+        rec = ChannelRecord(cid, schema_id, topic, message_encoding, dict(metadata or {}))
+        self._channels.append(rec)
+        self._stats.channel_message_counts[cid] = 0
+        self._write(self._channel_bytes(rec))
+        return cid
+
+    @staticmethod
+    def _schema_bytes(rec: SchemaRecord) -> bytes:
+        return _record(OP_SCHEMA, _U16.pack(rec.id) + _str(rec.name) + _str(rec.encoding)
+                       + _U32.pack(len(rec.data)) + rec.data)
+
+    @staticmethod
+    def _channel_bytes(rec: ChannelRecord) -> bytes:
+        return _record(OP_CHANNEL, _U16.pack(rec.id) + _U16.pack(rec.schema_id) + _str(rec.topic)
+                       + _str(rec.message_encoding) + _map_ss(rec.metadata))
+
+    def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes,
+                    sequence: int = 0) -> None:
+        chunk = self._chunk
+        offset = len(chunk)
+        chunk += _MSG_HEAD.pack(OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time)
+        chunk += data
+        idx = self._chunk_index.get(channel_id)
+        if idx is None:
+            idx = self._chunk_index[channel_id] = array("Q")
+        idx.append(log_time)
+        idx.append(offset)
+        if self._chunk_start_time is None:
+            self._chunk_start_time = log_time
+            self._chunk_end_time = log_time
+            self._chunk_opened = time.monotonic()
+        elif log_time < self._chunk_start_time:
+            self._chunk_start_time = log_time
+        elif log_time > self._chunk_end_time:
+            self._chunk_end_time = log_time
+        st = self._stats
+        if st.message_count == 0:
+            st.message_start_time = st.message_end_time = log_time
+        elif log_time < st.message_start_time:
+            st.message_start_time = log_time
+        elif log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.message_count += 1
+        st.channel_message_counts[channel_id] += 1
+        if len(chunk) >= self._chunk_size:
+            self._close_chunk()
+
+    def flush_if_due(self) -> bool:
+        """Close the open chunk if it has been open for chunk_interval_s; True if it did."""
+        if self._chunk_start_time is not None and time.monotonic() - self._chunk_opened >= self._chunk_interval:
+            self._close_chunk()
+            return True
+        return False
+
+    def _close_chunk(self) -> None:
+        if self._chunk_start_time is None:
+            return
+        records = bytes(self._chunk)
+        crc = zlib.crc32(records)
+        compression = ""
+        body_head = (_CHUNK_HEAD.pack(self._chunk_start_time, self._chunk_end_time, len(records), crc)
+                     + _str(compression) + _U64.pack(len(records)))
+        head = _REC.pack(OP_CHUNK, len(body_head) + len(records)) + body_head
+        chunk_start = self._pos
+        chunk_length = len(head) + len(records)
+        index_parts = []
+        index_offsets = {}
+        pos = chunk_start + chunk_length
+        for cid, entries in self._chunk_index.items():
+            body = _U16.pack(cid) + _U32.pack(len(entries) * 8) + entries.tobytes()
+            rec = _record(OP_MESSAGE_INDEX, body)
+            index_offsets[cid] = pos
+            pos += len(rec)
+            index_parts.append(rec)
+        index_length = pos - (chunk_start + chunk_length)
+        self._write(head, records, *index_parts)
+        offsets_map = b"".join(_U16.pack(c) + _U64.pack(o) for c, o in index_offsets.items())
+        self._chunk_indexes.append(_record(
+            OP_CHUNK_INDEX,
+            _U64.pack(self._chunk_start_time) + _U64.pack(self._chunk_end_time)
+            + _U64.pack(chunk_start) + _U64.pack(chunk_length)
+            + _U32.pack(len(offsets_map)) + offsets_map + _U64.pack(index_length)
+            + _str(compression) + _U64.pack(len(records)) + _U64.pack(len(records))))
+        self._stats.chunk_count += 1
+        self._reset_chunk()
+
+    def flush(self) -> None:
+        """Close the open chunk (if it has messages); everything so far is then in the file."""
+        self._close_chunk()
+
+    def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
+        self._close_chunk()
+        rec = _record(OP_METADATA, _str(name) + _map_ss(metadata))
+        offset = self._pos
+        self._write(rec)
+        self._stats.metadata_count += 1
+        self._metadata_indexes.append(_record(
+            OP_METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec)) + _str(name)))
+
+    @property
+    def statistics(self) -> Statistics:
+        return self._stats
+
+    def finish(self) -> None:
+        """Write the last chunk, the summary and the footer, and close the file."""
+        if self._finished:
+            return
+        self._close_chunk()
+        self._write(_record(OP_DATA_END, _U32.pack(0)))
+        summary_start = self._pos
+        groups: list[tuple[int, bytes]] = []
+        st = self._stats
+        st.schema_count = len(self._schemas)
+        st.channel_count = len(self._channels)
+        counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in st.channel_message_counts.items())
+        stats_rec = _record(OP_STATISTICS, _U64.pack(st.message_count) + _U16.pack(st.schema_count)
+                            + _U32.pack(st.channel_count) + _U32.pack(st.attachment_count)
+                            + _U32.pack(st.metadata_count) + _U32.pack(st.chunk_count)
+                            + _U64.pack(st.message_start_time) + _U64.pack(st.message_end_time)
+                            + _U32.pack(len(counts)) + counts)
+        groups.append((OP_SCHEMA, b"".join(self._schema_bytes(s) for s in self._schemas)))
+        groups.append((OP_CHANNEL, b"".join(self._channel_bytes(c) for c in self._channels)))
+        groups.append((OP_STATISTICS, stats_rec))
+        groups.append((OP_CHUNK_INDEX, b"".join(self._chunk_indexes)))
+        groups.append((OP_METADATA_INDEX, b"".join(self._metadata_indexes)))
+        summary = bytearray()
+        offsets = bytearray()
+        for op, data in groups:
+            if not data:
+                continue
+            offsets += _record(OP_SUMMARY_OFFSET, _U8.pack(op) + _U64.pack(summary_start + len(summary))
+                               + _U64.pack(len(data)))
+            summary += data
+        summary_offset_start = summary_start + len(summary)
+        footer_head = _REC.pack(OP_FOOTER, 20) + _U64.pack(summary_start) + _U64.pack(summary_offset_start)
+        crc = zlib.crc32(bytes(summary) + bytes(offsets) + footer_head)
+        self._write(bytes(summary), bytes(offsets), footer_head, _U32.pack(crc), MAGIC)
+        os.close(self._fd)
+        self._finished = True
+
+    def abandon(self) -> None:
+        """Close the file descriptor without finishing (tests of truncated files)."""
+        if not self._finished:
+            os.close(self._fd)
+            self._finished = True
+
+
+# ---------------------------------------------------------------------------- reading
+def _read_str(buf, pos: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(buf, pos)
+    end = pos + 4 + n
+    if end > len(buf):
+        raise McapFormatError("string overruns its record")
+    return bytes(buf[pos + 4:end]).decode("utf-8"), end
+
+
+def _read_map_ss(buf, pos: int) -> tuple[dict[str, str], int]:
+    (n,) = _U32.unpack_from(buf, pos)
+    end = pos + 4 + n
+    pos += 4
+    out = {}
+    while pos < end:
+        k, pos = _read_str(buf, pos)
+        v, pos = _read_str(buf, pos)
+        out[k] = v
+    return out, end
+
+
+def _parse_schema(buf, pos: int) -> SchemaRecord:
+    (sid,) = _U16.unpack_from(buf, pos)
+    name, pos = _read_str(buf, pos + 2)
+    enc, pos = _read_str(buf, pos)
+    (n,) = _U32.unpack_from(buf, pos)
+    return SchemaRecord(sid, name, enc, bytes(buf[pos + 4:pos + 4 + n]))
+
+
+def _parse_channel(buf, pos: int) -> ChannelRecord:
+    cid, sid = struct.unpack_from("<HH", buf, pos)
+    topic, pos = _read_str(buf, pos + 4)
+    enc, pos = _read_str(buf, pos)
+    meta, pos = _read_map_ss(buf, pos)
+    return ChannelRecord(cid, sid, topic, enc, meta)
+
+
+def _parse_statistics(buf, pos: int) -> Statistics:
+    mc, sc, cc, ac, mdc, chc, t0, t1 = struct.unpack_from("<QHIIIIQQ", buf, pos)
+    pos += struct.calcsize("<QHIIIIQQ")
+    (n,) = _U32.unpack_from(buf, pos)
+    counts = {}
+    p = pos + 4
+    while p < pos + 4 + n:
+        c, k = struct.unpack_from("<HQ", buf, p)
+        counts[c] = k
+        p += 10
+    return Statistics(mc, sc, cc, ac, mdc, chc, t0, t1, counts)
+
+
+def _parse_chunk_index(buf, pos: int) -> ChunkIndexRecord:
+    t0, t1, start, length = struct.unpack_from("<QQQQ", buf, pos)
+    pos += 32
+    (n,) = _U32.unpack_from(buf, pos)
+    offsets = {}
+    p = pos + 4
+    while p < pos + 4 + n:
+        c, o = struct.unpack_from("<HQ", buf, p)
+        offsets[c] = o
+        p += 10
+    (mil,) = _U64.unpack_from(buf, p)
+    comp, p = _read_str(buf, p + 8)
+    csize, usize = struct.unpack_from("<QQ", buf, p)
+    return ChunkIndexRecord(t0, t1, start, length, offsets, mil, comp, csize, usize)
+
+
+def _parse_metadata(buf, pos: int) -> tuple[str, dict[str, str]]:
+    name, pos = _read_str(buf, pos)
+    meta, _ = _read_map_ss(buf, pos)
+    return name, meta
+
+
+def decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "":
+        return data
+    if compression == "zstd":
+        try:
+            import zstandard
+        except ImportError as err:
+            raise McapFormatError("the bag has zstd-compressed chunks; pip install zstandard") from err
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == "lz4":
+        try:
+            import lz4.frame
+        except ImportError as err:
+            raise McapFormatError("the bag has lz4-compressed chunks; pip install lz4") from err
+        return lz4.frame.decompress(data)
+    raise McapFormatError(f"unknown chunk compression {compression!r}")
+
+
+@dataclass
+class ChunkView:
+    """The records of one chunk: buf[start:end] (buf = the file map or decompressed bytes)."""
+    buf: object
+    start: int
+    end: int
+    message_start_time: int
+    message_end_time: int
+
+
+def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> ChunkView:
+    """pos/length = the chunk record's content."""
+    t0, t1, usize, crc = _CHUNK_HEAD.unpack_from(fbuf, pos)
+    comp, p = _read_str(fbuf, pos + _CHUNK_HEAD.size)
+    (rlen,) = _U64.unpack_from(fbuf, p)
+    rstart = p + 8
+    if rstart + rlen > pos + length:
+        raise McapFormatError("chunk records overrun the chunk record")
+    if comp == "":
+        if verify_crc and crc and zlib.crc32(fbuf[rstart:rstart + rlen]) != crc:
+            raise McapFormatError("chunk CRC mismatch")
+        return ChunkView(fbuf, rstart, rstart + rlen, t0, t1)
+    data = decompress(comp, bytes(fbuf[rstart:rstart + rlen]), usize)
+    if verify_crc and crc and zlib.crc32(data) != crc:
+        raise McapFormatError("chunk CRC mismatch")
+    return ChunkView(data, 0, len(data), t0, t1)
+
+
+def iter_records(buf, start: int, end: int) -> Iterator[tuple[int, int, int]]:
+    """(opcode, content start, content length) of the records in buf[start:end].
+
+    Stops with McapTruncatedError at a record that does not fit.
+    """
+    pos = start
+    while pos < end:
+        if pos + 9 > end:
+            raise McapTruncatedError(f"record header cut at byte {pos}")
+        op, length = _REC.unpack_from(buf, pos)
+        if pos + 9 + length > end:
+            raise McapTruncatedError(f"record (opcode 0x{op:02x}) at byte {pos} cut short")
+        yield op, pos + 9, length
+        pos += 9 + length
+
+
+class McapFile:
+    """A complete MCAP file, memory-mapped, with its summary read."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        try:
+            with open(self.path, "rb") as fh:
+                size = os.fstat(fh.fileno()).st_size
+                if size == 0:
+                    raise McapTruncatedError(f"{self.path} is empty")
+                self.buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        except OSError as err:
+            raise McapFormatError(f"cannot read {self.path}: {err.strerror}") from err
+        buf = self.buf
+        if buf[:8] != MAGIC:
+            raise McapFormatError(f"{self.path} is not an MCAP file (bad magic)")
+        if size < 8 + 9 + 20 + 8 or buf[size - 8:] != MAGIC:
+            raise McapTruncatedError(f"{self.path} has no MCAP footer: the file was cut short")
+        fpos = size - 8 - 29
+        op, length = _REC.unpack_from(buf, fpos)
+        if op != OP_FOOTER or length != 20:
+            raise McapTruncatedError(f"{self.path}: no valid MCAP footer")
+        self.summary_start, self.summary_offset_start, _crc = struct.unpack_from("<QQI", buf, fpos + 9)
+        (op, hlen) = _REC.unpack_from(buf, 8)
+        if op != OP_HEADER:
+            raise McapFormatError(f"{self.path}: the first record is not an MCAP header")
+        self.profile, p = _read_str(buf, 17)
+        self.library, _ = _read_str(buf, p)
+        self.schemas: dict[int, SchemaRecord] = {}
+        self.channels: dict[int, ChannelRecord] = {}
+        self.chunk_indexes: list[ChunkIndexRecord] = []
+        self.statistics: Statistics | None = None
+        self.metadata: dict[str, dict[str, str]] = {}
+        if self.summary_start == 0:
+            raise McapTruncatedError(f"{self.path} has no summary section")
+        end = self.summary_offset_start or fpos
+        metadata_offsets = []
+        for op, pos, length in iter_records(buf, self.summary_start, end):
+            if op == OP_SCHEMA:
+                s = _parse_schema(buf, pos)
+                self.schemas[s.id] = s
+            elif op == OP_CHANNEL:
+                c = _parse_channel(buf, pos)
+                self.channels[c.id] = c
+            elif op == OP_STATISTICS:
+                self.statistics = _parse_statistics(buf, pos)
+            elif op == OP_CHUNK_INDEX:
+                self.chunk_indexes.append(_parse_chunk_index(buf, pos))
+            elif op == OP_METADATA_INDEX:
+                (off,) = _U64.unpack_from(buf, pos)
+                metadata_offsets.append(off)
+        for off in metadata_offsets:
+            op, length = _REC.unpack_from(buf, off)
+            if op == OP_METADATA:
+                name, meta = _parse_metadata(buf, off + 9)
+                self.metadata[name] = meta
+        self.chunk_indexes.sort(key=lambda c: c.chunk_start_offset)
+        if self.statistics is None or not self.chunk_indexes and self.statistics.message_count:
+            # no statistics/chunk indexes: count by scanning (foreign writers)
+            self._fill_from_scan()
+
+    def _fill_from_scan(self) -> None:
+        result = scan(self.buf)
+        self.schemas.update(result.schemas)
+        self.channels.update(result.channels)
+        counts: dict[int, int] = {}
+        t0 = t1 = None
+        for cid, lt in zip(result.message_channels, result.message_log_times):
+            counts[cid] = counts.get(cid, 0) + 1
+            t0 = lt if t0 is None or lt < t0 else t0
+            t1 = lt if t1 is None or lt > t1 else t1
+        self.statistics = Statistics(sum(counts.values()), len(self.schemas), len(self.channels), 0,
+                                     len(self.metadata), 0, t0 or 0, t1 or 0, counts)
+        self._scanned = result
+
+    def chunks(self, verify_crc: bool = False) -> Iterator[tuple[ChunkIndexRecord | None, ChunkView]]:
+        for ci in self.chunk_indexes:
+            op, length = _REC.unpack_from(self.buf, ci.chunk_start_offset)
+            if op != OP_CHUNK:
+                raise McapFormatError(f"{self.path}: chunk index points at opcode 0x{op:02x}")
+            yield ci, _chunk_view(self.buf, ci.chunk_start_offset + 9, length, verify_crc)
+
+    def message_locations(self, channel_ids: set[int]):
+        """(buffer, record offsets (int64), channel ids (uint16)) of the messages on `channel_ids`.
+
+        The offsets point at the message records' opcode bytes in `buffer` (the file map when
+        the chunks are uncompressed, else the decompressed chunks joined). File order.
+        """
+        scanned = getattr(self, "_scanned", None)
+        if scanned is not None:
+            sel = np.isin(scanned.message_channels, list(channel_ids))
+            return scanned.buf, scanned.message_offsets[sel], scanned.message_channels[sel]
+        compressed = any(ci.compression for ci in self.chunk_indexes)
+        parts_off: list[np.ndarray] = []
+        parts_ch: list[np.ndarray] = []
+        joined: list[bytes] = []
+        base = 0
+        for ci in self.chunk_indexes:
+            wanted = [c for c in channel_ids if c in ci.message_index_offsets]
+            if not wanted and ci.message_index_offsets:
+                continue
+            op, length = _REC.unpack_from(self.buf, ci.chunk_start_offset)
+            view = _chunk_view(self.buf, ci.chunk_start_offset + 9, length)
+            if compressed:
+                origin = base - view.start
+                joined.append(bytes(view.buf[view.start:view.end]))
+                base += view.end - view.start
+            else:
+                origin = view.start
+            if ci.message_index_offsets:
+                for cid in wanted:
+                    ipos = ci.message_index_offsets[cid]
+                    op, length = _REC.unpack_from(self.buf, ipos)
+                    if op != OP_MESSAGE_INDEX:
+                        raise McapFormatError(f"{self.path}: bad message index offset")
+                    (n,) = _U32.unpack_from(self.buf, ipos + 9 + 2)
+                    entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + 9 + 6)
+                    parts_off.append(entries[1::2].astype(np.int64) + origin)
+                    parts_ch.append(np.full(n // 16, cid, dtype=np.uint16))
+            else:  # no message indexes: walk the chunk
+                offs, chans = [], []
+                for op, pos, length in iter_records(view.buf, view.start, view.end):
+                    if op == OP_MESSAGE:
+                        (cid,) = _U16.unpack_from(view.buf, pos)
+                        if cid in channel_ids:
+                            offs.append(pos - 9 - view.start + origin)
+                            chans.append(cid)
+                parts_off.append(np.array(offs, dtype=np.int64))
+                parts_ch.append(np.array(chans, dtype=np.uint16))
+        buf = b"".join(joined) if compressed else self.buf
+        if not parts_off:
+            return buf, np.zeros(0, np.int64), np.zeros(0, np.uint16)
+        return buf, np.concatenate(parts_off), np.concatenate(parts_ch)
+
+    def close(self) -> None:
+        try:
+            self.buf.close()
+        except (BufferError, ValueError):  # views still alive: the map goes with them
+            pass
+
+
+_MSG_HEAD_DTYPE = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                            ("log_time", "<u8"), ("publish_time", "<u8")])
+assert _MSG_HEAD_DTYPE.itemsize == MSG_HEAD_SIZE
+
+
+def gather(buf, offsets, length: int) -> np.ndarray:
+    """The `length` bytes at each offset of buf, as an (N, length) uint8 matrix."""
+    if len(offsets) == 0:
+        return np.zeros((0, length), np.uint8)
+    joined = b"".join([buf[o:o + length] for o in np.asarray(offsets).tolist()])
+    if len(joined) != len(offsets) * length:
+        raise McapFormatError("a message record overruns its buffer")
+    return np.frombuffer(joined, dtype=np.uint8).reshape(len(offsets), length)
+
+
+def message_fields(buf, offsets: np.ndarray):
+    """Vectorised header fields of message records at `offsets` (opcode bytes):
+    (log_time int64, publish_time int64, sequence uint32, data offsets, data lengths)."""
+    if len(offsets) == 0:
+        z = np.zeros(0, np.int64)
+        return z, z, np.zeros(0, np.uint32), z, z
+    head = gather(buf, offsets, MSG_HEAD_SIZE).reshape(-1).view(_MSG_HEAD_DTYPE)
+    if np.any(head["op"] != OP_MESSAGE):
+        raise McapFormatError("a message index points at a record that is not a message")
+    length = head["length"].astype(np.int64)
+    return (head["log_time"].astype(np.int64), head["publish_time"].astype(np.int64),
+            head["sequence"].copy(), np.asarray(offsets, np.int64) + MSG_HEAD_SIZE, length - 22)
+
+
+@dataclass
+class ScanResult:
+    """What a lenient walk over an MCAP file found."""
+    buf: object
+    header: tuple[str, str] | None
+    schemas: dict[int, SchemaRecord]
+    channels: dict[int, ChannelRecord]
+    metadata: dict[str, dict[str, str]]
+    message_offsets: np.ndarray          # into buf (record opcode)
+    message_channels: np.ndarray
+    message_log_times: np.ndarray
+    complete: bool                       # a footer and the closing magic were found
+    bytes_total: int
+    bytes_read: int                      # up to the end of the last complete record
+    chunks_complete: int
+    chunks_partial: int                  # an incomplete last chunk whose whole messages were kept
+    messages_from_partial: int
+    bad_chunks: int                      # CRC mismatch or unreadable: skipped
+    problem: str = ""
+
+
+def scan(data) -> ScanResult:
+    """Walk every record of an MCAP file (bytes or a map), keeping all complete chunks.
+
+    Messages of complete chunks are kept; of a last chunk that was cut short, the message
+    records that are whole are kept too (uncompressed chunks only). Never raises for a
+    file that is cut short; raises McapFormatError for bytes that are not MCAP at all.
+    """
+    total = len(data)
+    if total < 8 or bytes(data[:8]) != MAGIC:
+        raise McapFormatError("not an MCAP file (bad magic)")
+    joined = bytearray()
+    offsets: list[int] = []
+    chans: list[int] = []
+    times: list[int] = []
+    schemas: dict[int, SchemaRecord] = {}
+    channels: dict[int, ChannelRecord] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    header = None
+    complete = False
+    chunks_complete = chunks_partial = from_partial = bad = 0
+    problem = ""
+    pos = 8
+    read_to = 8
+
+    def take_messages(buf, start, end, lenient: bool) -> int:
+        n = 0
+        p = start
+        while p + 9 <= end:
+            op, length = _REC.unpack_from(buf, p)
+            if p + 9 + length > end:
+                if lenient:
+                    break
+                raise McapFormatError("record overruns its chunk")
+            if op == OP_MESSAGE and length >= 22:
+                cid, _seq, lt = struct.unpack_from("<HIQ", buf, p + 9)
+                offsets.append(len(joined) + (p - start))
+                chans.append(cid)
+                times.append(lt)
+                n += 1
+            elif op == OP_SCHEMA:
+                s = _parse_schema(buf, p + 9)
+                schemas[s.id] = s
+            elif op == OP_CHANNEL:
+                c = _parse_channel(buf, p + 9)
+                channels[c.id] = c
+            p += 9 + length
+        joined.extend(bytes(buf[start:p]))
+        return n
+
+    while pos < total:
+        if pos + 9 > total:
+            problem = f"{total - pos} trailing bytes: a record header cut short"
+            break
+        op, length = _REC.unpack_from(data, pos)
+        cstart = pos + 9
+        if op == 0 or op > 0x0F and op < 0x80:
+            problem = f"unknown opcode 0x{op:02x} at byte {pos}: stopped reading there"
+            break
+        if cstart + length > total:
+            if op == OP_CHUNK and cstart + 40 <= total:
+                # the last chunk, cut short: keep its whole messages if it is uncompressed
+                try:
+                    comp, p = _read_str(data, cstart + _CHUNK_HEAD.size)
+                except (McapFormatError, struct.error):
+                    comp, p = "?", 0
+                if comp == "" and p + 8 <= total:
+                    got = take_messages(data, p + 8, total, lenient=True)
+                    if got:
+                        chunks_partial += 1
+                        from_partial += got
+            problem = (f"the last record (opcode 0x{op:02x}, {length} bytes at byte {pos}) is "
+                       f"cut short: {total - pos} bytes unreadable")
+            break
+        try:
+            if op == OP_HEADER:
+                profile, p = _read_str(data, cstart)
+                library, _ = _read_str(data, p)
+                header = (profile, library)
+            elif op == OP_SCHEMA:
+                s = _parse_schema(data, cstart)
+                schemas[s.id] = s
+            elif op == OP_CHANNEL:
+                c = _parse_channel(data, cstart)
+                channels[c.id] = c
+            elif op == OP_MESSAGE:
+                take_messages(data, pos, cstart + length, lenient=False)
+            elif op == OP_CHUNK:
+                try:
+                    view = _chunk_view(data, cstart, length, verify_crc=True)
+                    take_messages(view.buf, view.start, view.end, lenient=False)
+                    chunks_complete += 1
+                except (McapFormatError, struct.error):
+                    bad += 1
+            elif op == OP_METADATA:
+                name, meta = _parse_metadata(data, cstart)
+                metadata[name] = meta
+            elif op == OP_DATA_END:
+                pass
+            elif op == OP_FOOTER:
+                complete = bytes(data[cstart + length:cstart + length + 8]) == MAGIC
+                read_to = cstart + length + (8 if complete else 0)
+                break
+        except struct.error:
+            problem = f"record (opcode 0x{op:02x}) at byte {pos} is malformed"
+            break
+        pos = cstart + length
+        read_to = pos
+    return ScanResult(
+        buf=bytes(joined), header=header, schemas=schemas, channels=channels, metadata=metadata,
+        message_offsets=np.array(offsets, dtype=np.int64),
+        message_channels=np.array(chans, dtype=np.uint16),
+        message_log_times=np.array(times, dtype=np.int64),
+        complete=complete, bytes_total=total, bytes_read=read_to, chunks_complete=chunks_complete,
+        chunks_partial=chunks_partial, messages_from_partial=from_partial, bad_chunks=bad,
+        problem=problem)

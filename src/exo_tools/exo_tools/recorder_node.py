@@ -1,0 +1,283 @@
+"""Live recorder of the rig graph: `ros2 run exo_tools recorder` (rosbag2-compatible MCAP bag).
+
+Parameters:
+  output              bag directory to create (default: runs/recording_<YYYYmmdd_HHMMSS>);
+                      an existing one is never overwritten (the node exits with an error)
+  topics              topics to record (default: /joint_states /valve_command
+                      /controller_state /reference /plant_diagnostics /diagnostics)
+  discovery_period_s  how often the graph is searched for publishers of topics not yet
+                      recorded (default 0.5 s)
+  chunk_size          MCAP chunk size in bytes (default 262144)
+  chunk_interval_s    a chunk is written at least this often (default 0.25 s): a SIGKILL
+                      loses at most about this much
+
+Each topic is subscribed when its first publisher appears, with the type the graph
+reports and a QoS that matches the publishers' offered QoS (reliable only if all offer
+reliable, transient local only if all offer it, keep last 1000). Subscriptions are raw:
+messages are never deserialised; the CDR bytes go to the bag with log_time = the
+middleware's receive time and publish_time = the publisher's source timestamp. The
+node runs on rclpy's EventsExecutor and writes in the callback thread (about 2 µs per
+message; chunks go to disk as they fill).
+
+SIGINT and SIGTERM finalise the bag (summary, metadata.yaml) exactly once and print
+the number of messages per topic. After a SIGKILL, `exo bag recover` rebuilds a bag.
+"""
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
+
+from .bag import BagError, BagWriter, Qos, standard_topics
+
+DEFAULT_TOPICS = ["/joint_states", "/valve_command", "/controller_state", "/reference",
+                  "/plant_diagnostics", "/diagnostics"]
+SUBSCRIPTION_DEPTH = 1000
+_INFINITE_NS = 2**63 - 1
+
+
+def default_output() -> str:
+    return str(Path("runs") / time.strftime("recording_%Y%m%d_%H%M%S"))
+
+
+def import_message_type(type_name: str):
+    """`pkg/msg/Type` -> the rosidl Python class."""
+    parts = type_name.split("/")
+    if len(parts) != 3:
+        raise ImportError(f"not a message type name: {type_name}")
+    module = importlib.import_module(f"{parts[0]}.{parts[1]}")
+    return getattr(module, parts[2])
+
+
+def _duration_ns(d: Any) -> int | None:
+    try:
+        ns = int(d.nanoseconds)
+    except AttributeError:
+        return None
+    if ns <= 0 or ns >= _INFINITE_NS or ns >= 9223372036 * 10**9:
+        return None
+    return ns
+
+
+def _policy_name(value: Any) -> str:
+    name = getattr(value, "name", str(value))
+    return name.lower()
+
+
+def offered_qos(profile: QoSProfile, topic: str) -> Qos:
+    """A publisher's offered QoS (from the graph) as the bag stores it.
+
+    Discovery does not carry history and depth; they come from the topic contract for
+    the rig's topics (docs/TOPICS.md), else keep_last 10.
+    """
+    spec = standard_topics().get(topic)
+    history, depth = "keep_last", spec.qos.depth if spec else 10
+    if profile.history in (HistoryPolicy.KEEP_LAST, HistoryPolicy.KEEP_ALL):
+        history = _policy_name(profile.history)
+        if profile.history == HistoryPolicy.KEEP_LAST and profile.depth:
+            depth = int(profile.depth)
+    liveliness = _policy_name(profile.liveliness)
+    return Qos(reliability=_policy_name(profile.reliability), durability=_policy_name(profile.durability),
+               history=history, depth=depth,
+               liveliness=liveliness if liveliness not in ("unknown", "system_default") else "automatic",
+               deadline_ns=_duration_ns(profile.deadline), lifespan_ns=_duration_ns(profile.lifespan),
+               liveliness_lease_duration_ns=_duration_ns(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def subscription_qos(profiles: list[QoSProfile]) -> QoSProfile:
+    """A QoS that matches every offered profile and loses nothing the publishers keep."""
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+    transient = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+        liveliness=LivelinessPolicy.AUTOMATIC)
+
+
+class Recorder(Node):
+    """The recorder node. `close()` finalises the bag (idempotent, thread-safe)."""
+
+    def __init__(self, **node_kwargs: Any):
+        super().__init__("recorder", **node_kwargs)
+        self.declare_parameter("output", "")
+        self.declare_parameter("topics", list(DEFAULT_TOPICS))
+        self.declare_parameter("discovery_period_s", 0.5)
+        self.declare_parameter("chunk_size", 256 * 1024)
+        self.declare_parameter("chunk_interval_s", 0.25)
+        output = self.get_parameter("output").value or default_output()
+        topics = [str(t) for t in self.get_parameter("topics").value]
+        period = float(self.get_parameter("discovery_period_s").value)
+        interval = float(self.get_parameter("chunk_interval_s").value)
+        try:
+            self.writer = BagWriter(output, chunk_size=int(self.get_parameter("chunk_size").value),
+                                    chunk_interval_s=interval)
+        except BagError:
+            self.destroy_node()
+            raise
+        self.output = Path(output)
+        self.topics = topics
+        self._pending = list(topics)
+        self._subs: dict[str, Subscription] = {}
+        self._types: dict[str, str] = {}
+        self._warned: set[str] = set()
+        self._close_lock = threading.Lock()
+        self._closed = False
+        self.summary: dict[str, Any] | None = None
+        self.get_logger().info(f"recording {', '.join(topics)} to {self.output.resolve()}")
+        self._discovery_timer = self.create_timer(max(period, 0.05), self._discover)
+        # regular wake-ups: close a chunk that has been open for chunk_interval_s (so a kill
+        # loses little even when traffic stops) and let Python run pending signal handlers
+        self._flush_timer = self.create_timer(min(0.1, max(interval / 2, 0.01)), self._flush)
+        self._discover()
+
+    # -- graph
+    def _discover(self) -> None:
+        if self._closed:
+            return
+        for topic in list(self._pending):
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            types = sorted({i.topic_type for i in infos})
+            type_name = types[0]
+            if len(types) > 1:
+                self.get_logger().warning(f"{topic}: publishers of several types {types}; recording {type_name}")
+            try:
+                msg_type = import_message_type(type_name)
+            except (ImportError, AttributeError) as err:
+                self.get_logger().error(f"{topic}: cannot import type {type_name} ({err}); not recorded")
+                self._pending.remove(topic)
+                continue
+            profiles = [i.qos_profile for i in infos if i.topic_type == type_name]
+            try:
+                self.writer.add_topic(topic, type_name, [offered_qos(p, topic) for p in profiles])
+            except BagError as err:
+                self.get_logger().error(f"{topic}: {err}; not recorded")
+                self._pending.remove(topic)
+                continue
+            qos = subscription_qos(profiles)
+            sub = self.create_subscription(msg_type, topic, self._callback_for(topic), qos, raw=True)
+            # rclpy 7.1's EventsExecutor passes (message, info) as ONE argument to callbacks
+            # that want message info, while the other executors pass two; the callback takes
+            # either, so its type is set here (rclpy's signature check would call it
+            # message-only).
+            sub._callback_type = Subscription.CallbackType.WithMessageInfo
+            self._subs[topic] = sub
+            self._types[topic] = type_name
+            self._pending.remove(topic)
+            self.get_logger().info(
+                f"recording {topic} ({type_name}) from {len(profiles)} publisher(s), subscribed "
+                f"{_policy_name(qos.reliability)}/{_policy_name(qos.durability)}")
+        for topic, sub in self._subs.items():  # later publishers that the subscription cannot match
+            if topic in self._warned or sub.qos_profile.reliability != ReliabilityPolicy.RELIABLE:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
+                self._warned.add(topic)
+                self.get_logger().warning(f"{topic}: a best-effort publisher joined after the reliable "
+                                          f"subscription was made; its messages are not recorded")
+
+    def _callback_for(self, topic: str):
+        write = self.writer.write_raw
+        now = time.time_ns
+
+        def on_message(*args: Any) -> None:
+            if len(args) == 1:
+                data, info = args[0]
+            else:
+                data, info = args[0], args[1]
+            recv = info.get("received_timestamp") or now()
+            write(topic, data, recv, info.get("source_timestamp") or recv)
+
+        return on_message
+
+    def _flush(self) -> None:
+        if not self._closed:
+            self.writer.flush_if_due()
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return self.writer.counts
+
+    # -- end
+    def close(self) -> dict[str, Any]:
+        """Stop the subscriptions and finalise the bag; returns the writer's summary."""
+        with self._close_lock:
+            if self._closed:
+                return dict(self.summary or {})
+            self._closed = True
+            for sub in list(self._subs.values()):
+                try:
+                    self.destroy_subscription(sub)
+                except Exception:  # noqa: BLE001 - context already shut down
+                    pass
+            self._subs.clear()
+            self.summary = self.writer.close()
+            log = self.get_logger()
+            log.info(f"bag closed: {self.output.resolve()} ({self.summary['message_count']} messages, "
+                     f"{self.summary['duration_ns'] / 1e9:.3f} s)")
+            for topic in self.topics:
+                count = self.summary["topics"].get(topic)
+                log.info(f"  {topic}: {count} messages" if count is not None else f"  {topic}: no publisher seen")
+            return dict(self.summary)
+
+
+def main(args: list[str] | None = None) -> int:
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = Future()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        if not stop.done():
+            stop.set_result(signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    code = 0
+    try:
+        try:
+            node = Recorder()
+        except BagError as err:
+            from rclpy.logging import get_logger
+
+            get_logger("recorder").error(str(err))
+            return 1
+        executor = EventsExecutor()
+        executor.add_node(node)
+        try:
+            # rclpy 7.1's EventsExecutor busy-waits without running callbacks when
+            # spin_until_future_complete has no timeout: spin in bounded slices
+            while not stop.done():
+                executor.spin_until_future_complete(stop, timeout_sec=1.0)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            node.close()
+            executor.shutdown()
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        for s, h in previous.items():
+            signal.signal(s, h)
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

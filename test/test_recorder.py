@@ -1,0 +1,250 @@
+"""The live recorder node through real topics: in process, and as a process stopped with
+SIGINT (complete bag) or SIGKILL (`exo bag recover` rebuilds a bag missing well under 1 s).
+Every bag is read with both independent readers (see test_bag.check_with_both_readers)."""
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import pytest
+from ros_fixtures import start_python, stop_process
+from test_bag import check_with_both_readers, plain, read_with_mcap
+
+from exo_tools import bag
+
+JOINTS = ["hip", "knee"]
+
+
+def _js(k: int):
+    from sensor_msgs.msg import JointState
+
+    m = JointState()
+    m.header.stamp.sec = 100 + k // 1000
+    m.header.stamp.nanosec = (k % 1000) * 1000
+    m.name = JOINTS
+    m.position = [k * 1e-3, -k * 1e-3]
+    if k % 3:
+        m.velocity = [0.5, float(k)]
+    m.effort = [1.0, 2.0]
+    return m
+
+
+def _vc(k: int):
+    from exo_msgs.msg import ValveCommand
+
+    m = ValveCommand()
+    m.header.stamp.sec = 100 + k // 1000
+    m.header.stamp.nanosec = (k % 1000) * 1000
+    m.name = JOINTS
+    m.delta_p = [0.1 * (k % 7), -0.2]
+    m.pressure_a = [2.5, 2.6]
+    m.pressure_b = [1.5, 1.4]
+    return m
+
+
+def _dict_js(k: int) -> dict:
+    m = _js(k)
+    return bag.joint_state_msg(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.name, m.position,
+                               m.velocity, m.effort)
+
+
+def _wait(cond, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.01)
+
+
+def _publish_at(rate_hz: float, n: int, publish) -> None:
+    period = 1.0 / rate_hz
+    t_next = time.monotonic()
+    for k in range(n):
+        publish(k)
+        t_next += period
+        delay = t_next - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+
+def test_recorder_in_process_records_every_message_byte_for_byte(ros_context, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from exo_msgs.msg import ValveCommand
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from exo_tools.recorder_node import Recorder
+
+    out = tmp_path / "rec"
+    src = __import__("rclpy").create_node("source", context=ros_context)
+    pub_js = src.create_publisher(JointState, "/joint_states", 100)
+    pub_vc = src.create_publisher(ValveCommand, "/valve_command", 100)
+    latched = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub_ref = src.create_publisher(JointTrajectory, "/reference", latched)
+    pub_diag = src.create_publisher(DiagnosticArray, "/diagnostics",
+                                    QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    # published before the recorder exists: transient local delivers it late
+    ref = JointTrajectory()
+    ref.joint_names = JOINTS
+    ref.points = [JointTrajectoryPoint(positions=[0.1, 0.2], time_from_start=__import__(
+        "builtin_interfaces.msg", fromlist=["Duration"]).Duration(sec=0, nanosec=500_000))]
+    pub_ref.publish(ref)
+
+    # what the middleware delivers, for the byte-for-byte comparison
+    sent: dict[str, list[bytes]] = {"/joint_states": [], "/valve_command": []}
+    tap = __import__("rclpy").create_node("tap", context=ros_context)
+    for topic, typ in (("/joint_states", JointState), ("/valve_command", ValveCommand)):
+        tap.create_subscription(typ, topic, lambda data, t=topic: sent[t].append(data),
+                                QoSProfile(depth=1000), raw=True)
+
+    recorder = Recorder(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(out)), Parameter("discovery_period_s", value=0.1),
+        Parameter("topics", value=["/joint_states", "/valve_command", "/reference", "/diagnostics",
+                                   "/controller_state"])])
+    executor = EventsExecutor(context=ros_context)
+    for node in (recorder, tap):
+        executor.add_node(node)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    try:
+        _wait(lambda: pub_js.get_subscription_count() >= 2 and pub_vc.get_subscription_count() >= 2
+              and pub_diag.get_subscription_count() >= 1 and pub_ref.get_subscription_count() >= 1,
+              15, "the recorder's subscriptions")
+        n = 400
+
+        def publish(k):
+            pub_js.publish(_js(k))
+            pub_vc.publish(_vc(k))
+
+        _publish_at(400.0, n, publish)
+        diag = DiagnosticArray()
+        pub_diag.publish(diag)
+        _wait(lambda: recorder.counts.get("/joint_states", 0) >= n and recorder.counts.get("/valve_command", 0) >= n
+              and len(sent["/joint_states"]) >= n and recorder.counts.get("/reference", 0) >= 1
+              and recorder.counts.get("/diagnostics", 0) >= 1, 10, "all messages")
+    finally:
+        stop.set()
+        thread.join(5)
+        summary = recorder.close()
+        assert recorder.close() == summary  # once
+        executor.shutdown()
+        for node in (recorder, tap, src):
+            node.destroy_node()
+
+    assert summary["topics"]["/joint_states"] == n and summary["topics"]["/valve_command"] == n
+    with pytest.raises(bag.BagError, match="already exists"):
+        Recorder(context=ros_context, parameter_overrides=[Parameter("output", value=str(out))])
+    assert "/controller_state" not in summary["topics"]  # no publisher: not in the bag
+    expected = {"/joint_states": [(None, None, _dict_js(k)) for k in range(n)]}
+    counts = check_with_both_readers(out)
+    assert counts == {"/joint_states": n, "/valve_command": n, "/reference": 1, "/diagnostics": 1}
+    mc, _ = read_with_mcap(out / "rec_0.mcap")
+    for topic in sent:
+        got = [raw for _, _, _, raw in sorted(mc[topic], key=lambda x: x[0])]
+        assert got == sent[topic], topic  # byte-identical, in order
+    for (_lt, _pt, decoded, _raw), (_, _, want) in zip(sorted(mc["/joint_states"], key=lambda x: x[0]),
+                                                       expected["/joint_states"]):
+        assert plain(decoded, want) == want
+    with bag.BagReader(out) as r:
+        assert r.topics["/reference"].qos[0].durability == "transient_local"
+        assert r.topics["/diagnostics"].qos[0].reliability == "best_effort"
+        assert r.topics["/joint_states"].qos[0].describe() == "reliable, keep_last 100, volatile"
+        js = bag.read_joint_states(r)
+        assert (js.log_time_ns >= js.publish_time_ns).all()
+        assert (js.log_time_ns - js.publish_time_ns).max() < 1e9  # receive vs send time, ns
+        assert js.position[:, 0].tolist() == [k * 1e-3 for k in range(n)]
+
+
+RECORDER = ["-m", "exo_tools.recorder_node", "--ros-args", "-p", "topics:=[/joint_states,/valve_command]",
+            "-p", "discovery_period_s:=0.1"]
+
+
+def _publisher_node(ros_context):
+    import rclpy
+    from exo_msgs.msg import ValveCommand
+    from sensor_msgs.msg import JointState
+
+    node = rclpy.create_node("bench_source", context=ros_context)
+    return node, node.create_publisher(JointState, "/joint_states", 100), \
+        node.create_publisher(ValveCommand, "/valve_command", 100)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_recorder_process_signal_writes_a_complete_bag(ros_context, tmp_path, signum):
+    out = tmp_path / "run"
+    proc = start_python(RECORDER + ["-p", f"output:={out}"])
+    node, pub_js, pub_vc = _publisher_node(ros_context)
+    try:
+        _wait(lambda: pub_js.get_subscription_count() >= 1 and pub_vc.get_subscription_count() >= 1,
+              20, "the recorder process to subscribe")
+        n = 600
+        _publish_at(500.0, n, lambda k: (pub_js.publish(_js(k)), pub_vc.publish(_vc(k))))
+        time.sleep(0.5)  # let the last messages arrive
+    finally:
+        if signum == signal.SIGTERM and proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(15)
+        rc = stop_process(proc)
+        node.destroy_node()
+    assert rc == 0
+    assert (out / "metadata.yaml").is_file()
+    expected = {"/joint_states": [(None, None, _dict_js(k)) for k in range(n)]}
+    counts = check_with_both_readers(out)
+    assert counts == {"/joint_states": n, "/valve_command": n}
+    js = bag.read_joint_states(out)
+    assert [[float(x) for x in row] for row in js.position.tolist()] == \
+        [m["position"] for _, _, m in expected["/joint_states"]]
+    with bag.BagReader(out) as r:
+        for m, (_, _, want) in zip(r.messages(["/joint_states"]), expected["/joint_states"]):
+            assert plain(m.message, want) == want
+
+
+def test_recorder_process_sigkill_then_exo_bag_recover(ros_context, tmp_path):
+    from exo_tools import cli
+
+    out = tmp_path / "killed"
+    proc = start_python(RECORDER + ["-p", f"output:={out}"])
+    node, pub_js, pub_vc = _publisher_node(ros_context)
+    sent_at: list[float] = []
+    try:
+        _wait(lambda: pub_js.get_subscription_count() >= 1 and pub_vc.get_subscription_count() >= 1,
+              20, "the recorder process to subscribe")
+
+        def publish(k):
+            pub_js.publish(_js(k))
+            pub_vc.publish(_vc(k))
+            sent_at.append(time.monotonic())
+
+        _publish_at(1000.0, 2500, publish)  # 2.5 s at 1 kHz per topic
+        killed_at = time.monotonic()
+        proc.kill()
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            stop_process(proc)
+        node.destroy_node()
+    assert not (out / "metadata.yaml").exists()
+    with pytest.raises(bag.BagError, match="exo bag recover"):
+        bag.BagReader(out)
+    fixed = tmp_path / "fixed"
+    assert cli.main(["bag", "recover", str(out), str(fixed)]) == 0
+    counts = check_with_both_readers(fixed)
+    js = bag.read_joint_states(fixed)
+    # the messages recovered are the first ones sent, with no gap
+    ks = [int(round(p / 1e-3)) for p in js.position[:, 0].tolist()]
+    assert ks == list(range(len(ks)))
+    # what is missing was sent in (about) the last chunk interval before the kill
+    lost_s = killed_at - sent_at[len(ks) - 1]
+    print(f"recovered {counts}; the last recovered message was sent {lost_s:.3f} s before the kill")
+    assert lost_s < 1.0
+    assert counts["/valve_command"] >= len(ks) - 300
