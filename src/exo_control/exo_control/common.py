@@ -163,3 +163,119 @@ def is_finite_number(x: object) -> bool:
         return math.isfinite(x)  # type: ignore[arg-type]
     except TypeError:
         return False
+
+
+def finite_arg(name: str, x: object) -> float:
+    """``x`` as a float, or ValueError naming the argument (not for the per-tick path)."""
+    if not is_finite_number(x):
+        raise ValueError(f"{name} must be a finite number (got {x!r})")
+    return float(x)  # type: ignore[arg-type]
+
+
+class ControllerBase:
+    """State and read-out shared by the PSMC and the PID.
+
+    Subclasses provide ``_apply_gains(gains)``, ``_scale_integral(factor)``,
+    ``integral_rad_s``, ``proxy_offset_rad``, ``reset`` and ``update``.
+    """
+
+    __slots__ = (
+        "_T", "_gains", "_L", "_F", "_initialised", "_missed",
+        # outputs of the last update
+        "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
+    )
+
+    def _init_common(self, T: float) -> None:
+        self._T = validate_sample_time(T)
+        self._initialised = False
+        self._missed = 0
+        self._out = 0.0
+        self._err = 0.0
+        self._sigma = 0.0
+        self._proxy = 0.0
+        self._sat = False
+        self._fault = Fault.OK
+
+    # ------------------------------------------------------------------ gains
+    def set_gains(self, K: float | None = None, B: float | None = None,
+                  L: float | None = None, H: float | None = None,
+                  F: float | None = None, *, bumpless: bool = True) -> None:
+        """Change gains at run time; ``None`` keeps a gain.
+
+        The whole new set is validated before anything changes (K, B, L ≥ 0,
+        H > 0, F > 0, all finite, K, B, L not all zero). With ``bumpless``
+        (default) the integral state is rescaled so that the integral term
+        (L times the integral), the part of the output that holds the load, is
+        unchanged by a change of L (if the new L is 0 that term is dropped).
+        Changes of K, B, H, F act from the next update.
+
+        Raises:
+            ValueError: naming the invalid gain; the old gains stay active.
+        """
+        old = self._gains
+        new = validate_gains(old.K if K is None else K,
+                             old.B if B is None else B,
+                             old.L if L is None else L,
+                             old.H if H is None else H,
+                             old.F if F is None else F)
+        if bumpless and new.L != old.L:
+            self._scale_integral(old.L / new.L if new.L > 0.0 else 0.0)
+        self._apply_gains(new)
+
+    @property
+    def gains(self) -> Gains:
+        """Current gains (K, B, L, H, F)."""
+        return self._gains
+
+    @property
+    def sample_time_s(self) -> float:
+        """Sample time T (s)."""
+        return self._T
+
+    def _reject(self, why: Fault) -> float:
+        # The state (integral, previous samples) is deliberately left untouched;
+        # the next valid sample takes its differences across the gap.
+        self._fault = why
+        self._missed += 1
+        self._out = SAFE_OUTPUT_BAR
+        self._sat = False
+        return SAFE_OUTPUT_BAR
+
+    # ------------------------------------------------------------ read state
+    @property
+    def output_bar(self) -> float:
+        """Last commanded ΔP (bar); 0.0 after a rejected update."""
+        return self._out
+
+    @property
+    def error_rad(self) -> float:
+        """Last valid error q_ref − q_meas (rad)."""
+        return self._err
+
+    @property
+    def proxy_position_rad(self) -> float:
+        """Proxy position after the last valid update (rad); q_meas for the PID."""
+        return self._proxy
+
+    @property
+    def sliding_variable_rad(self) -> float:
+        """σ(k) = e + H·∇e of the last valid update (rad)."""
+        return self._sigma
+
+    @property
+    def saturated(self) -> bool:
+        """True if the output reached the bound (|τ*| ≥ F) in the last update."""
+        return self._sat
+
+    @property
+    def fault(self) -> Fault:
+        """Fault of the last update (Fault.OK if it was valid)."""
+        return self._fault
+
+    def state(self) -> ControllerState:
+        """All readable state of the last update as one snapshot."""
+        return ControllerState(
+            output_bar=self._out, error_rad=self._err,
+            proxy_position_rad=self._proxy,
+            sliding_variable_rad=self._sigma, saturated=self._sat,
+            fault=self._fault.value, integral_rad_s=self.integral_rad_s)

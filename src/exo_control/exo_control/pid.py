@@ -41,13 +41,12 @@ samples takes its difference over the n + 1 sample gap.
 
 from __future__ import annotations
 
-from .common import (SAFE_OUTPUT_BAR, ControllerState, Fault, Gains,
-                     is_finite_number, validate_gains, validate_sample_time)
+from .common import ControllerBase, Fault, Gains, finite_arg as _finite, is_finite_number, validate_gains
 
 __all__ = ["PIDController"]
 
 
-class PIDController:
+class PIDController(ControllerBase):
     """Clipped discrete PID, optionally with conditional-integration
     anti-windup.
 
@@ -65,27 +64,14 @@ class PIDController:
         ValueError: for an invalid gain or sample time.
     """
 
-    __slots__ = (
-        "_T", "_gains", "_K", "_B_over_T", "_L", "_F", "_H_over_T",
-        "_anti_windup",
-        "_I", "_e_prev", "_initialised", "_missed",
-        "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
-    )
+    __slots__ = ("_K", "_B_over_T", "_H_over_T", "_anti_windup", "_I", "_e_prev")
 
     def __init__(self, K: float, B: float, L: float, H: float, F: float,
                  T: float, anti_windup: bool = False) -> None:
-        self._T = validate_sample_time(T)
+        self._init_common(T)
         self._anti_windup = bool(anti_windup)
         self._I = 0.0
         self._e_prev = 0.0
-        self._initialised = False
-        self._missed = 0
-        self._out = 0.0
-        self._err = 0.0
-        self._sigma = 0.0
-        self._proxy = 0.0
-        self._sat = False
-        self._fault = Fault.OK
         self._apply_gains(validate_gains(K, B, L, H, F))
 
     @property
@@ -106,34 +92,8 @@ class PIDController:
         self._F = g.F
         self._H_over_T = g.H / self._T
 
-    def set_gains(self, K: float | None = None, B: float | None = None,
-                  L: float | None = None, H: float | None = None,
-                  F: float | None = None, *, bumpless: bool = True) -> None:
-        """Change gains at run time; ``None`` keeps a gain.
-
-        Validation and the bumpless rescaling of the integral (L·I kept
-        when L changes) are as in the PSMC.
-
-        Raises:
-            ValueError: naming the invalid gain; the old gains stay active.
-        """
-        old = self._gains
-        new = validate_gains(old.K if K is None else K,
-                             old.B if B is None else B,
-                             old.L if L is None else L,
-                             old.H if H is None else H,
-                             old.F if F is None else F)
-        if bumpless and new.L != old.L:
-            self._I = self._I * old.L / new.L if new.L > 0.0 else 0.0
-        self._apply_gains(new)
-
-    @property
-    def gains(self) -> Gains:
-        return self._gains
-
-    @property
-    def sample_time_s(self) -> float:
-        return self._T
+    def _scale_integral(self, factor: float) -> None:
+        self._I *= factor
 
     # ------------------------------------------------------------------ reset
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
@@ -213,27 +173,6 @@ class PIDController:
         self._fault = Fault.OK
         return out
 
-    def _reject(self, why: Fault) -> float:
-        self._fault = why
-        self._missed += 1
-        self._out = SAFE_OUTPUT_BAR
-        self._sat = False
-        return SAFE_OUTPUT_BAR
-
-    # ------------------------------------------------------------ read state
-    @property
-    def output_bar(self) -> float:
-        return self._out
-
-    @property
-    def error_rad(self) -> float:
-        return self._err
-
-    @property
-    def proxy_position_rad(self) -> float:
-        """q_meas of the last valid update (rad): the PID has no proxy."""
-        return self._proxy
-
     @property
     def proxy_offset_rad(self) -> float:
         """Always 0.0: the PID has no proxy."""
@@ -244,32 +183,8 @@ class PIDController:
         """I = Σ T e (rad·s); L·I is the integral term."""
         return self._I
 
-    @property
-    def sliding_variable_rad(self) -> float:
-        return self._sigma
-
-    @property
-    def saturated(self) -> bool:
-        return self._sat
-
-    @property
-    def fault(self) -> Fault:
-        return self._fault
-
-    def state(self) -> ControllerState:
-        return ControllerState(
-            output_bar=self._out, error_rad=self._err,
-            proxy_position_rad=self._proxy,
-            sliding_variable_rad=self._sigma, saturated=self._sat,
-            fault=self._fault.value, integral_rad_s=self._I)
-
     def __repr__(self) -> str:
         g = self._gains
         return (f"PIDController(K={g.K}, B={g.B}, L={g.L}, H={g.H}, "
                 f"F={g.F}, T={self._T}, anti_windup={self._anti_windup})")
 
-
-def _finite(name: str, x: object) -> float:
-    if not is_finite_number(x):
-        raise ValueError(f"{name} must be a finite number (got {x!r})")
-    return float(x)  # type: ignore[arg-type]

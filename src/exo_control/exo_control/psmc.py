@@ -65,13 +65,12 @@ fault, call :meth:`reset` instead.
 
 from __future__ import annotations
 
-from .common import (SAFE_OUTPUT_BAR, ControllerState, Fault, Gains,
-                     is_finite_number, validate_gains, validate_sample_time)
+from .common import ControllerBase, Fault, Gains, finite_arg as _finite, is_finite_number, validate_gains
 
 __all__ = ["ProxySlidingModeController"]
 
 
-class ProxySlidingModeController:
+class ProxySlidingModeController(ControllerBase):
     """Exact discrete-time PSMC for one joint (MODEL.md §1.7).
 
     Args:
@@ -95,31 +94,19 @@ class ProxySlidingModeController:
     kind = "psmc"
 
     __slots__ = (
-        "_T", "_gains",
         # coefficients of the closed form, recomputed by set_gains
-        "_c_sigma", "_c_da", "_L", "_F", "_h_over_T",
-        "_g_tau", "_g_da", "_g_a",
+        "_c_sigma", "_c_da", "_h_over_T", "_g_tau", "_g_da", "_g_a",
         # state
-        "_a", "_da", "_q_prev", "_qr_prev", "_initialised", "_missed",
-        # last-update outputs
-        "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
+        "_a", "_da", "_q_prev", "_qr_prev",
     )
 
     def __init__(self, K: float, B: float, L: float, H: float, F: float,
                  T: float) -> None:
-        self._T = validate_sample_time(T)
+        self._init_common(T)
         self._a = 0.0
         self._da = 0.0
         self._q_prev = 0.0
         self._qr_prev = 0.0
-        self._initialised = False
-        self._missed = 0
-        self._out = 0.0
-        self._err = 0.0
-        self._sigma = 0.0
-        self._proxy = 0.0
-        self._sat = False
-        self._fault = Fault.OK
         self._apply_gains(validate_gains(K, B, L, H, F))
 
     # ------------------------------------------------------------------ gains
@@ -137,40 +124,8 @@ class ProxySlidingModeController:
         self._g_da = B / den
         self._g_a = L * T / den
 
-    def set_gains(self, K: float | None = None, B: float | None = None,
-                  L: float | None = None, H: float | None = None,
-                  F: float | None = None, *, bumpless: bool = True) -> None:
-        """Change gains at run time; ``None`` keeps a gain.
-
-        The whole new set is validated before anything changes (K, B, L ≥ 0,
-        H > 0, F > 0, all finite, K, B, L not all zero).  With ``bumpless``
-        (default) the integral state is rescaled so that the integral term
-        L·a, the part of the output that holds the load, is unchanged by a
-        change of L (if the new L is 0 that term is dropped).  Changes of
-        K, B, H, F act from the next update.
-
-        Raises:
-            ValueError: naming the invalid gain; the old gains stay active.
-        """
-        old = self._gains
-        new = validate_gains(old.K if K is None else K,
-                             old.B if B is None else B,
-                             old.L if L is None else L,
-                             old.H if H is None else H,
-                             old.F if F is None else F)
-        if bumpless and new.L != old.L:
-            self._a = self._a * old.L / new.L if new.L > 0.0 else 0.0
-        self._apply_gains(new)
-
-    @property
-    def gains(self) -> Gains:
-        """Current gains (K, B, L, H, F)."""
-        return self._gains
-
-    @property
-    def sample_time_s(self) -> float:
-        """Sample time T (s)."""
-        return self._T
+    def _scale_integral(self, factor: float) -> None:
+        self._a *= factor
 
     # ------------------------------------------------------------------ reset
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
@@ -275,30 +230,6 @@ class ProxySlidingModeController:
         self._fault = Fault.OK
         return tau
 
-    def _reject(self, why: Fault) -> float:
-        # State (a, ∇a, previous samples) is deliberately left untouched.
-        self._fault = why
-        self._missed += 1
-        self._out = SAFE_OUTPUT_BAR
-        self._sat = False
-        return SAFE_OUTPUT_BAR
-
-    # ------------------------------------------------------------ read state
-    @property
-    def output_bar(self) -> float:
-        """Last commanded ΔP (bar); 0.0 after a rejected update."""
-        return self._out
-
-    @property
-    def error_rad(self) -> float:
-        """Last valid error q_ref − q_meas (rad)."""
-        return self._err
-
-    @property
-    def proxy_position_rad(self) -> float:
-        """Proxy position q_meas + ∇a after the last valid update (rad)."""
-        return self._proxy
-
     @property
     def proxy_offset_rad(self) -> float:
         """∇a = proxy − object (rad)."""
@@ -309,36 +240,8 @@ class ProxySlidingModeController:
         """a = ∫(proxy − object) dt (rad·s); L·a is the integral term."""
         return self._a
 
-    @property
-    def sliding_variable_rad(self) -> float:
-        """σ(k) = e + H·∇e of the last valid update (rad)."""
-        return self._sigma
-
-    @property
-    def saturated(self) -> bool:
-        """True if the output reached the bound (|τ*| ≥ F) in the last update."""
-        return self._sat
-
-    @property
-    def fault(self) -> Fault:
-        """Fault of the last update (Fault.OK if it was valid)."""
-        return self._fault
-
-    def state(self) -> ControllerState:
-        """All readable state of the last update as one snapshot."""
-        return ControllerState(
-            output_bar=self._out, error_rad=self._err,
-            proxy_position_rad=self._proxy,
-            sliding_variable_rad=self._sigma, saturated=self._sat,
-            fault=self._fault.value, integral_rad_s=self._a)
-
     def __repr__(self) -> str:
         g = self._gains
         return (f"ProxySlidingModeController(K={g.K}, B={g.B}, L={g.L}, "
                 f"H={g.H}, F={g.F}, T={self._T})")
 
-
-def _finite(name: str, x: object) -> float:
-    if not is_finite_number(x):
-        raise ValueError(f"{name} must be a finite number (got {x!r})")
-    return float(x)  # type: ignore[arg-type]

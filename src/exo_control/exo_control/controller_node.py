@@ -1,0 +1,540 @@
+"""The joint controller: ``ros2 run exo_control controller`` (or
+``python -m exo_control.controller_node``).
+
+A managed (lifecycle) node around :class:`exo_control.control_loop.ControlLoop`, the same
+per-tick rules and PSMC/PID that the offline loop (``exo simulate``) steps. It knows nothing
+of the plant, only the topic contract (docs/TOPICS.md, docs/BRIDGE_CONTRACT.md):
+
+- ``joint_states`` (sensor_msgs/JointState) in; on each sample it computes ΔP at once and
+  publishes ``valve_command`` (exo_msgs/ValveCommand, ``header.stamp`` = the sample's
+  stamp, ``pressure_a/b`` = P0a + ΔP, P0b − ΔP) and ``controller_state``
+  (exo_msgs/ControllerState).
+- ``reference`` (trajectory_msgs/JointTrajectory windows, transient local): the sample
+  whose time (``header.stamp + time_from_start``) equals the JointState stamp to within
+  half a period. ``header.stamp`` is the experiment's epoch, so ``time_from_start`` is the
+  experiment time; control is on from ``control_start_s`` (mode WAITING and ΔP = 0 before).
+- Safe output (ΔP = 0, and a reset so that the leg is picked up slowly and without
+  overshoot from wherever it is when data returns): feedback older than
+  ``feedback_timeout_s`` (realtime), a gap in the feedback longer than that, a sample the
+  reference windows do not cover (realtime; in lockstep the sample is held until the
+  window arrives), NaN/Inf or malformed feedback.
+- Parameters: gains, F, H, P0 per joint, ``controller_type`` (psmc|pid|pid_antiwindup),
+  ``control_start_s`` can be changed at run time (``ros2 param set``); invalid values
+  (negative gain, F above P0, NaN, ...) are refused with the reason.
+- ``autostart`` (default true): configure and activate at start-up, for the shell script.
+"""
+from __future__ import annotations
+
+import bisect
+import collections
+import math
+import sys
+import time
+from typing import Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from exo_msgs.msg import ControllerState, ValveCommand
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from exo_control.common import validate_gains
+from exo_control.control_loop import ControlLoop, Mode
+from exo_control.factory import GAIN_KEYS, KINDS
+from exo_sim.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare, declare_config_file,
+                                decode_joint_trajectory, diagnostic_status, diagnostics_qos,
+                                load_experiment_config, percentiles, reference_qos, run_node,
+                                seconds_to_ns, stamp_ns, stream_qos)
+
+MODES = ("realtime", "lockstep")
+NAN = math.nan
+
+# parameter suffix -> (unit, description, range)
+GAIN_PARAMS = {
+    "K_bar_per_rad": ("bar/rad", "proportional gain K (paper kp)", (0.0, 1e5)),
+    "B_bar_s_per_rad": ("bar*s/rad", "derivative gain B (paper kd)", (0.0, 1e5)),
+    "L_bar_per_rad_s": ("bar/(rad*s)", "integral gain L (paper ki)", (0.0, 1e7)),
+    "H_s": ("s", "sliding-surface time constant H (paper lambda); PSMC resumes along "
+                 "e + H de/dt = 0", (1e-6, 100.0)),
+    "F_bar": ("bar", "output bound F, |delta_p| <= F <= min(P0a, P0b)", (1e-6, 100.0)),
+}
+P0_PARAMS = {
+    "P0a_bar": "nominal pressure of muscle a (flexor); pressure_a = P0a + delta_p",
+    "P0b_bar": "nominal pressure of muscle b (extensor); pressure_b = P0b - delta_p",
+}
+
+
+class ReferenceWindows:
+    """The reference windows received so far, looked up by sample stamp (integer ns).
+
+    A window is (epoch_ns, absolute point times, positions in controller joint order); the
+    newest window that holds a point within ``tolerance_ns`` of the stamp wins.
+    """
+
+    def __init__(self, joint_names, tolerance_ns: int, keep: int = 32) -> None:
+        self.joint_names = tuple(joint_names)
+        self.tolerance_ns = tolerance_ns
+        self.keep = keep
+        self.windows: collections.deque = collections.deque()
+        self.received = 0
+
+    def add(self, data: bytes) -> None:
+        """Store a window from its CDR bytes; ValueError (with the reason) if unusable."""
+        epoch, names, times, positions = decode_joint_trajectory(data)
+        if not times:
+            raise ValueError("window without points")
+        try:
+            index = [names.index(j) for j in self.joint_names]
+        except ValueError:
+            raise ValueError(f"joint_names {names} lack one of {list(self.joint_names)}") from None
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate joint_names {names}")
+        n = len(names)
+        if any(len(p) != n for p in positions):
+            raise ValueError(f"points must have {n} positions each")
+        absolute = [epoch + t for t in times]
+        if any(b <= a for a, b in zip(absolute, absolute[1:])):
+            raise ValueError("time_from_start must increase")
+        if index != list(range(len(self.joint_names))) or n != len(self.joint_names):
+            positions = [tuple(p[i] for i in index) for p in positions]
+        self.windows.append((epoch, absolute, positions))
+        self.received += 1
+        while len(self.windows) > self.keep:
+            self.windows.popleft()
+
+    def lookup(self, t_ns: int):
+        """(epoch_ns, q_ref tuple) of the sample at ``t_ns``, or None if no window has it."""
+        tol = self.tolerance_ns
+        for epoch, times, positions in reversed(self.windows):
+            if times[0] - tol <= t_ns <= times[-1] + tol:
+                i = bisect.bisect_left(times, t_ns - tol)
+                if i < len(times) and abs(times[i] - t_ns) <= tol:
+                    return epoch, positions[i]
+        return None
+
+    def covered_until_ns(self) -> Optional[int]:
+        return max((w[1][-1] for w in self.windows), default=None)
+
+    def prune(self, before_ns: int) -> None:
+        """Forget windows that end before ``before_ns`` (the feedback has moved past them)."""
+        while self.windows and self.windows[0][1][-1] < before_ns:
+            self.windows.popleft()
+
+
+class ControllerNode(LifecycleNode):
+    """The controller as a managed node (see the module docstring)."""
+
+    def __init__(self, node_name: str = "controller", **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        self._warn = Throttled(self.get_logger())
+        config_file = declare_config_file(self)
+        cfg = load_experiment_config(self, config_file)
+        self.config = cfg
+        self.joint_names = ("hip", "knee")
+
+        self.mode = declare(self, "mode", "realtime",
+                            "'realtime': stale feedback or reference -> safe output; "
+                            "'lockstep' (sim time): a sample the reference does not cover yet "
+                            "is held until its window arrives", read_only=True,
+                            constraints="realtime|lockstep")
+        if self.mode not in MODES:
+            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
+        self.autostart = declare(self, "autostart", True,
+                                 "configure and activate at start-up", read_only=True)
+        self.feedback_timeout_s = declare(
+            self, "feedback_timeout_s", 0.02,
+            "[s] joint_states older than this (realtime: receive time vs. stamp), or a gap "
+            "between samples longer than this, is stale feedback: delta_p = 0 and reset",
+            range_=(0.0, 10.0))
+        self.lockstep_reference_wait_s = declare(
+            self, "lockstep_reference_wait_s", 5.0,
+            "[s, wall] lockstep: a held sample whose reference has not arrived after this is "
+            "answered as a stale reference", range_=(0.0, 1e6))
+        self.qos_depth = declare(self, "qos_depth", 100,
+                                 "history depth of the stream topics (docs/TOPICS.md)",
+                                 range_=(1, 100_000), read_only=True)
+        self.diagnostics_period_s = declare(self, "diagnostics_period_s", 1.0,
+                                            "[s] period of /diagnostics (wall clock)",
+                                            range_=(0.05, 60.0), read_only=True)
+        self.sample_time_s = declare(
+            self, "sample_time_s", float(cfg.controller.sample_time_s),
+            "[s] controller sample time T (the JointState period); default from the config",
+            range_=(1e-6, 10.0), read_only=True)
+        self.controller_type = declare(self, "controller_type", cfg.controller.type,
+                                       "control law: psmc | pid | pid_antiwindup",
+                                       constraints="|".join(KINDS))
+        self.control_start_s = declare(
+            self, "control_start_s", float(cfg.experiment.control_start_s),
+            "[s] experiment time (since the reference epoch) from which control is on; "
+            "delta_p = 0 (mode WAITING) before", range_=(0.0, 1e9))
+        self.gains = {}
+        self.p0 = {}
+        nominal = cfg.model.nominal_pressure_bar
+        for joint in self.joint_names:
+            g = getattr(cfg.controller.joints, joint)
+            self.gains[joint] = {}
+            for key, (unit, text, rng) in GAIN_PARAMS.items():
+                self.gains[joint][key] = declare(self, f"{joint}.{key}", float(getattr(g, key)),
+                                                 f"[{unit}] {joint}: {text}", range_=rng)
+            p0 = getattr(nominal, joint)
+            self.p0[joint] = [declare(self, f"{joint}.{key}", float(value),
+                                      f"[bar] {joint}: {text}", range_=(0.0, 100.0))
+                              for (key, text), value in zip(P0_PARAMS.items(), (p0.a, p0.b))]
+        problem = self._check(self.controller_type, self.gains, self.p0)
+        if problem:
+            raise ValueError(f"invalid controller parameters: {problem}")
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        self.dt_ns = seconds_to_ns(self.sample_time_s)
+        self._timeout_ns = seconds_to_ns(self.feedback_timeout_s)
+        self.loop: Optional[ControlLoop] = None
+        self.references = ReferenceWindows(self.joint_names, self.dt_ns // 2)
+        self.active = False
+        self._pending: collections.deque = collections.deque()  # lockstep: (msg, wall time)
+        self._reset_counters()
+        self._status_pub = self.create_publisher(DiagnosticArray, "/diagnostics",
+                                                 diagnostics_qos())
+        self._status_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
+                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._cmd_pub = self._state_pub = None
+        self._js_sub = self._ref_sub = self._pending_timer = None
+        if self.autostart:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # ------------------------------------------------------------------ parameters
+
+    @staticmethod
+    def _check(kind, gains, p0) -> str:
+        """'' if the whole parameter set is valid, else the reason."""
+        if kind not in KINDS:
+            return f"controller_type must be one of {', '.join(KINDS)}, got {kind!r}"
+        for joint, g in gains.items():
+            try:
+                validate_gains(*(g[key] for key in GAIN_KEYS))
+            except ValueError as exc:
+                return f"{joint}: {exc}"
+            pa, pb = p0[joint]
+            for name, value in (("P0a_bar", pa), ("P0b_bar", pb)):
+                if not (math.isfinite(value) and value > 0.0):
+                    return f"{joint}.{name} must be a finite pressure > 0 bar, got {value!r}"
+            if g["F_bar"] > min(pa, pb):
+                return (f"{joint}.F_bar = {g['F_bar']:g} bar is above P0 = min(P0a, P0b) = "
+                        f"{min(pa, pb):g} bar: a muscle pressure would go negative")
+        return ""
+
+    def _proposed(self, params):
+        kind = self.controller_type
+        start = self.control_start_s
+        gains = {j: dict(g) for j, g in self.gains.items()}
+        p0 = {j: list(v) for j, v in self.p0.items()}
+        for p in params:
+            name, value = p.name, p.value
+            if name == "controller_type":
+                kind = value
+            elif name == "control_start_s":
+                start = value
+            elif "." in name:
+                joint, key = name.split(".", 1)
+                if joint in gains and key in GAIN_PARAMS:
+                    gains[joint][key] = value
+                elif joint in p0 and key in P0_PARAMS:
+                    p0[joint][list(P0_PARAMS).index(key)] = value
+        return kind, start, gains, p0
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if isinstance(p.value, float) and not math.isfinite(p.value):
+                return SetParametersResult(successful=False,
+                                           reason=f"{p.name} must be finite, got {p.value!r}")
+        kind, start, gains, p0 = self._proposed(params)
+        problem = self._check(kind, gains, p0)
+        if not problem and not (math.isfinite(start) and start >= 0.0):
+            problem = f"control_start_s must be a finite time >= 0 s, got {start!r}"
+        if problem:
+            self.get_logger().warning(f"refused parameter change: {problem}")
+            return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params) -> None:
+        kind, start, gains, p0 = self._proposed(params)
+        changed = [j for j in self.joint_names if gains[j] != self.gains[j]]
+        self.gains, self.p0, self.control_start_s = gains, p0, float(start)
+        kind_changed = kind != self.controller_type
+        self.controller_type = kind
+        loop = self.loop
+        if loop is None:
+            return  # applied at configure
+        loop.control_start_s = self.control_start_s
+        if kind_changed:
+            self.loop = self._make_loop()  # new law, picks the leg up from where it is
+            self.get_logger().info(f"controller type now {kind}")
+        else:
+            for joint in changed:
+                loop.set_gains(joint, **self.gains[joint])
+                self.get_logger().info(f"{joint} gains now {self.gains[joint]}")
+
+    def _make_loop(self) -> ControlLoop:
+        return ControlLoop(self.controller_type, {j: self.gains[j] for j in self.joint_names},
+                           self.sample_time_s, self.control_start_s)
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        self.loop = self._make_loop()
+        qos = stream_qos(self.qos_depth)
+        self._cmd_pub = self.create_lifecycle_publisher(ValveCommand, "valve_command", qos)
+        self._state_pub = self.create_lifecycle_publisher(ControllerState, "controller_state",
+                                                          qos)
+        self._js_sub = self.create_subscription(JointState, "joint_states",
+                                                self._on_joint_state, qos)
+        self._ref_sub = self.create_subscription(JointTrajectory, "reference",
+                                                 self._on_reference, reference_qos(), raw=True)
+        if self.mode == "lockstep":
+            self._pending_timer = self.create_timer(
+                0.05, self._check_pending, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._cmd = ValveCommand()
+        self._cmd.name = list(self.joint_names)
+        self._state = ControllerState()
+        self._state.name = list(self.joint_names)
+        self._names_cache = (None, None)
+        self.get_logger().info(
+            f"configured: {self.controller_type}, T = {self.sample_time_s * 1e3:g} ms, control "
+            f"from {self.control_start_s:g} s, {self.mode}, feedback timeout "
+            f"{self.feedback_timeout_s * 1e3:g} ms")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self.loop.hold_safe(Mode.WAITING)  # reset on the first sample
+        self._last_stamp = -1
+        self.active = True
+        self.get_logger().info("active")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self.active = False
+        self._pending.clear()
+        self.get_logger().info("inactive: no commands are sent (the plant goes to its safe "
+                               "state after its command timeout)")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._destroy_io()
+        self.loop = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self.active = False
+        self._destroy_io()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _destroy_io(self) -> None:
+        for sub in (self._js_sub, self._ref_sub):
+            if sub is not None:
+                self.destroy_subscription(sub)
+        if self._pending_timer is not None:
+            self.destroy_timer(self._pending_timer)
+        for pub in (self._cmd_pub, self._state_pub):
+            if pub is not None:
+                self.destroy_lifecycle_publisher(pub)
+        self._js_sub = self._ref_sub = self._pending_timer = None
+        self._cmd_pub = self._state_pub = None
+
+    # ------------------------------------------------------------------ inputs
+
+    def _reset_counters(self) -> None:
+        self.counts = collections.Counter()
+        self._compute_us: list = []
+        self._last_stamp = -1
+        self._last_receive = None
+        self._last_command = None   # (stamp, ValveCommand bytes-equivalent copy) for repeats
+
+    def _on_reference(self, data: bytes) -> None:
+        try:
+            self.references.add(data)
+        except (CdrError, ValueError) as exc:
+            self.counts["reference_rejected"] += 1
+            self._warn("reference_rejected", f"rejected reference window: {exc}")
+            return
+        if self._pending:
+            pending, self._pending = self._pending, collections.deque()
+            for msg, _ in pending:
+                self._handle(msg)
+
+    def _check_pending(self) -> None:
+        """Lockstep: answer samples held too long as a stale reference."""
+        limit = self.lockstep_reference_wait_s
+        now = time.monotonic()
+        while self._pending and now - self._pending[0][1] > limit:
+            msg, _ = self._pending.popleft()
+            self._warn("lockstep_wait", f"lockstep: no reference for t = {stamp_ns(msg.header.stamp) / 1e9:.4f} s "
+                f"after {limit:g} s: safe output")
+            self._answer(msg, stamp_ns(msg.header.stamp), self._positions(msg), None,
+                         stale_reference=True)
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if not self.active:
+            self.counts["joint_states_inactive"] += 1
+            return
+        if self._pending:
+            self._pending.append((msg, time.monotonic()))
+            return
+        self._handle(msg)
+
+    def _positions(self, msg: JointState):
+        """Positions in controller joint order; NaN for a missing joint or bad message."""
+        names = msg.name
+        cached_names, index = self._names_cache
+        if names != cached_names:
+            try:
+                index = [names.index(j) for j in self.joint_names]
+            except ValueError:
+                index = None
+            if index is not None and (len(set(names)) != len(names)):
+                index = None
+            self._names_cache = (list(names), index)
+        pos = msg.position
+        if index is None or len(pos) != len(names):
+            self.counts["bad_feedback"] += 1
+            self._warn("bad_feedback", f"malformed joint_states (name={list(names)}, "
+                                       f"{len(pos)} positions): safe output")
+            return (NAN,) * len(self.joint_names)
+        return tuple(pos[i] for i in index)
+
+    def _handle(self, msg: JointState) -> None:
+        t_ns = stamp_ns(msg.header.stamp)
+        last = self._last_stamp
+        if t_ns <= last:
+            if t_ns == last and self._last_command is not None:
+                # A repeat of the sample just answered (lockstep re-publishes while it waits).
+                self.counts["repeated_samples"] += 1
+                self._cmd_pub.publish(self._last_command)
+            else:
+                self.counts["out_of_order_samples"] += 1
+            return
+        q = self._positions(msg)
+        stale_feedback = False
+        if last >= 0 and t_ns - last > self._timeout_ns:
+            stale_feedback = True  # a gap: the leg moved on without us
+            self.counts["feedback_gaps"] += 1
+        if self.mode == "realtime":
+            age = self.get_clock().now().nanoseconds - t_ns
+            if age > self._timeout_ns:
+                stale_feedback = True
+                self.counts["stale_feedback"] += 1
+                self._warn("stale_feedback", f"stale joint_states ({age / 1e6:.1f} ms old): safe output")
+        ref = self.references.lookup(t_ns)
+        if ref is None and self.mode == "lockstep" and not stale_feedback:
+            self._pending.append((msg, time.monotonic()))
+            self.counts["held_for_reference"] += 1
+            return
+        self._answer(msg, t_ns, q, ref, stale_feedback=stale_feedback,
+                     stale_reference=ref is None)
+
+    def _answer(self, msg, t_ns: int, q, ref, stale_feedback: bool = False,
+                stale_reference: bool = False) -> None:
+        t0 = time.perf_counter()
+        loop = self.loop
+        self._last_stamp = t_ns
+        self._last_receive = time.monotonic()
+        if stale_feedback:
+            dp = loop.hold_safe(Mode.SAFE_STALE_FEEDBACK)
+            q_ref = ref[1] if ref is not None else (NAN,) * len(q)
+        elif stale_reference:
+            self.counts["stale_reference"] += 1
+            self._warn("stale_reference", f"no reference for t = {t_ns / 1e9:.4f} s: safe output")
+            dp = loop.hold_safe(Mode.SAFE_STALE_REFERENCE)
+            q_ref = (NAN,) * len(q)
+        else:
+            epoch, q_ref = ref
+            dp = loop.compute((t_ns - epoch) / NS_PER_S, q, q_ref)
+        cmd = self._cmd
+        cmd.header.stamp = msg.header.stamp
+        cmd.delta_p = dp
+        p0 = self.p0
+        cmd.pressure_a = [p0[j][0] + dp[i] for i, j in enumerate(self.joint_names)]
+        cmd.pressure_b = [p0[j][1] - dp[i] for i, j in enumerate(self.joint_names)]
+        self._cmd_pub.publish(cmd)
+        self._last_command = cmd
+        self.counts["commands"] += 1
+        self.counts[f"mode_{loop.mode.name.lower()}"] += 1
+        self._publish_state(msg, loop, q, q_ref, dp)
+        self._compute_us.append((time.perf_counter() - t0) * 1e6)
+        if self.counts["commands"] % 1000 == 0:
+            self.references.prune(t_ns - NS_PER_S)
+
+    def _publish_state(self, msg, loop: ControlLoop, q, q_ref, dp) -> None:
+        st = self._state
+        st.header.stamp = msg.header.stamp
+        st.controller_type = loop.kind
+        mode = loop.mode
+        st.mode = int(mode)
+        st.reference = q_ref
+        st.position = q
+        st.error = [r - x for r, x in zip(q_ref, q)]
+        if mode == Mode.TRACKING or mode == Mode.SAFE_BAD_INPUT:
+            ctrls = loop.controllers
+            st.proxy_position = [c.proxy_position_rad for c in ctrls]
+            st.sliding_variable = [c.sliding_variable_rad for c in ctrls]
+            st.saturated = [bool(c.saturated) for c in ctrls]
+        else:
+            st.proxy_position = q
+            st.sliding_variable = [0.0] * len(q)
+            st.saturated = [False] * len(q)
+        st.delta_p = dp
+        self._state_pub.publish(st)
+
+    # ------------------------------------------------------------------ /diagnostics
+
+    def _publish_status(self) -> None:
+        c = self.counts
+        times, self._compute_us = self._compute_us, []
+        p50, p99, pmax = percentiles(times, (50, 99, 100))
+        state = self._state_machine.current_state[1] if hasattr(self, "_state_machine") \
+            else ("active" if self.active else "inactive")
+        loop = self.loop
+        mode = loop.mode.name if (loop is not None and self.active) else "INACTIVE"
+        age = (time.monotonic() - self._last_receive) if self._last_receive else None
+        covered = self.references.covered_until_ns()
+        values = {
+            "lifecycle_state": state, "mode": mode, "loop": self.mode,
+            "controller_type": self.controller_type,
+            "commands": c["commands"], "compute_p50_us": p50, "compute_p99_us": p99,
+            "compute_max_us": pmax,
+            "feedback_age_s": age if age is not None else "",
+            "stale_feedback": c["stale_feedback"], "feedback_gaps": c["feedback_gaps"],
+            "bad_feedback": c["bad_feedback"], "stale_reference": c["stale_reference"],
+            "out_of_order_samples": c["out_of_order_samples"],
+            "repeated_samples": c["repeated_samples"],
+            "held_for_reference": c["held_for_reference"], "held_now": len(self._pending),
+            "reference_windows": self.references.received,
+            "reference_rejected": c["reference_rejected"],
+            "reference_covered_until_s": covered / 1e9 if covered is not None else "",
+            "ticks_tracking": c["mode_tracking"], "ticks_waiting": c["mode_waiting"],
+            "ticks_safe": c["mode_safe_stale_feedback"] + c["mode_safe_stale_reference"]
+            + c["mode_safe_bad_input"],
+        }
+        if not self.active:
+            level, text = WARN, f"not active ({state}): no commands"
+        elif age is None or age > max(1.0, self.feedback_timeout_s):
+            level, text = WARN, "no joint_states"
+        elif mode in ("TRACKING", "WAITING"):
+            level, text = OK, mode.lower()
+        else:
+            level, text = WARN, f"safe output: {mode.lower()}"
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [diagnostic_status(f"{self.get_fully_qualified_name()}: control",
+                                          "exo_control", level, text, values)]
+        self._status_pub.publish(array)
+
+
+def main(args=None) -> None:
+    sys.exit(run_node(ControllerNode, args))
+
+
+if __name__ == "__main__":
+    main()
