@@ -1,0 +1,733 @@
+"""Least-squares identification of model parameters from recorded runs (pure, no rclpy).
+
+The residual is the paper's Fig. 8 (third row) comparison turned into a cost: the recorded
+ΔP commands of each run are replayed open loop through the model with candidate
+parameters, from the run's first recorded state, and the simulated joint angles are
+subtracted from the measured ones at every JointState time (hip and knee, all runs
+stacked, in rad).  :func:`identify` minimises the sum of squares with
+``scipy.optimize.least_squares`` (trust-region reflective, bounds), with a forward-difference
+Jacobian computed here: all perturbed parameter sets of one Jacobian are replayed as one
+batch (:func:`replay_members`).
+
+Why not :func:`exo_sim.replay.batch_replay`?  It is exact, but its numpy step costs about
+0.4 ms per step whatever the batch size, while the generated scalar step of
+:mod:`exo_sim.plant` costs about 7 µs; for the 2-10 members of a Jacobian B scalar replays
+are 5-50x faster (docs/NOTES_replay.md).  The replay here uses the very same generated
+step function as :class:`exo_sim.plant.Plant`, so a member with no valve is bit-for-bit
+equal to :func:`exo_sim.replay.replay`, and one with valve dynamics equals
+``replay(..., rig=True)`` to round-off (the valve filter is vectorised with lfilter).
+
+Identifiability (shared/design/MODEL.md, docs/VALIDATION.md):
+
+* the joint damping depends only on b0_inflation + b0_deflation (I-11), so both together
+  are fitted as their sum ``b0_sum`` with the ratio of the starting config fixed;
+* f0 cancels between the two muscles of a pair (it has no effect at all);
+* k1, b1 are negligible with Table I (I-4): requested, they give a warning (and usually a
+  singular JᵀJ);
+* α (alpha0, alpha1) is weakly identifiable (I-9): the hip moves only over cos θ1 ∈ [0.7, 1];
+* the valve time constant ``valve_tau`` (rig.valve.time_constant_s) is identifiable from the
+  phase; the transport delay is a whole number of integration steps (not differentiable): it
+  is held at the config value (set it with ``--set rig.valve.transport_delay_s=...``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Optional, Sequence
+
+import numpy as np
+
+from exo_sim.config import (Config, ConfigError, ModelConfig, effective_model, model_with_overrides,
+                            with_overrides)
+from exo_sim.plant import build_step_function
+
+__all__ = [
+    "IdentifyError", "ParamSpec", "RunData", "ALIASES", "resolve_params", "replay_members",
+    "flatten_config", "identify", "IdentifyResult", "numeric_model_keys", "fitted_config",
+]
+
+
+class IdentifyError(ValueError):
+    """A user error in an identification request (unknown parameter, nothing to fit, ...)."""
+
+
+# -------------------------------------------------------------------------------- data
+
+
+@dataclass(frozen=True)
+class RunData:
+    """One recorded run, as needed for a replay: times relative to ``t[0]`` of the run.
+
+    ``t_s`` (N,) JointState times [s] (t_s[0] = 0 = replay start), ``q_rad`` (N, 2) measured
+    angles; ``cmd_t_s`` (M,) command times [s] and ``dp_bar`` (M, 2) ΔP (hip, knee), held
+    (ZOH) from each command time to the next; ``q0_rad``/``dq0_rad_s`` the initial state."""
+    t_s: np.ndarray
+    q_rad: np.ndarray
+    cmd_t_s: np.ndarray
+    dp_bar: np.ndarray
+    q0_rad: tuple
+    dq0_rad_s: tuple
+    name: str = "run"
+
+
+# -------------------------------------------------------------------------------- parameters
+
+#: Short parameter names -> dotted config keys.  ``b0_sum``/``b1_sum`` are combinations.
+ALIASES = {
+    "f0": "model.pma.f0_n",
+    "f1": "model.pma.f1_n_per_bar",
+    "k0": "model.pma.k0_n_per_m",
+    "k1": "model.pma.k1_n_per_m_bar",
+    "b0i": "model.pma.b0_inflation_n_s_per_m",
+    "b0_inflation": "model.pma.b0_inflation_n_s_per_m",
+    "b0d": "model.pma.b0_deflation_n_s_per_m",
+    "b0_deflation": "model.pma.b0_deflation_n_s_per_m",
+    "b1i": "model.pma.b1_inflation_n_s_per_m_bar",
+    "b1_inflation": "model.pma.b1_inflation_n_s_per_m_bar",
+    "b1d": "model.pma.b1_deflation_n_s_per_m_bar",
+    "b1_deflation": "model.pma.b1_deflation_n_s_per_m_bar",
+    "r": "model.pma.pulley_radius_m",
+    "alpha0": "model.alpha.alpha0",
+    "alpha1": "model.alpha.alpha1",
+    "m1": "model.links.m1_kg",
+    "m2": "model.links.m2_kg",
+    "l1": "model.links.l1_m",
+    "l2": "model.links.l2_m",
+    "I1": "model.links.I1_kg_m2",
+    "I2": "model.links.I2_kg_m2",
+    "g": "model.gravity_m_per_s2",
+    "valve_tau": "rig.valve.time_constant_s",
+}
+_SUMS = {
+    "b0_sum": ("model.pma.b0_inflation_n_s_per_m", "model.pma.b0_deflation_n_s_per_m"),
+    "b1_sum": ("model.pma.b1_inflation_n_s_per_m_bar", "model.pma.b1_deflation_n_s_per_m_bar"),
+}
+_NEGLIGIBLE = {"model.pma.k1_n_per_m_bar", "model.pma.b1_inflation_n_s_per_m_bar",
+               "model.pma.b1_deflation_n_s_per_m_bar"}
+_NO_EFFECT = {"model.pma.f0_n": "f0 cancels between the two muscles of a pair (τ = (Fa − Fb)·arm)"}
+_VALVE_KEYS = {"rig.valve.time_constant_s"}
+_DISCRETE = {"rig.valve.transport_delay_s": "the transport delay is a whole number of integration "
+             "steps (not differentiable); hold it with --set rig.valve.transport_delay_s=VALUE"}
+#: additive scale of parameters whose start value is 0 (normalised unknown = value / scale)
+_TAU_GUESS = 0.01
+_METHOD = ["dogbox"]
+_ZERO_SCALE = {"model.alpha.alpha0": 0.1, "rig.valve.time_constant_s": 0.02}
+
+
+def numeric_model_keys(m: ModelConfig) -> list:
+    """Dotted keys (with the ``model.`` prefix) of every float parameter of a model section."""
+    out = []
+
+    def walk(obj, prefix):
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if dataclasses.is_dataclass(v):
+                walk(v, f"{prefix}{f.name}.")
+            elif isinstance(v, float) and not isinstance(v, bool):
+                out.append(f"{prefix}{f.name}")
+    walk(m, "model.")
+    return out
+
+
+def _lower_bound(cfg: Config, dotted: str) -> tuple:
+    """(lower bound, strict) of a numeric key from the config schema (``gt``/``ge`` of the
+    field); alpha0 >= 0 in the cosine modes (exo_sim.config._check_model)."""
+    if dotted == "model.alpha.alpha0":
+        return (0.0, False) if cfg.model.alpha.mode != "const" else (0.0, True)
+    obj: Any = cfg
+    parts = dotted.split(".")
+    for part in parts[:-1]:
+        obj = getattr(obj, part)
+    for f in dataclasses.fields(obj):
+        if f.name == parts[-1]:
+            if f.metadata.get("gt") is not None:
+                return float(f.metadata["gt"]), True
+            if f.metadata.get("ge") is not None:
+                return float(f.metadata["ge"]), False
+    return -math.inf, False
+
+
+def _get(cfg: Config, dotted: str) -> float:
+    obj: Any = cfg
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return float(obj)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One unknown: ``name`` as reported, the dotted ``keys`` it sets (value·weight each)."""
+    name: str
+    keys: tuple
+    weights: tuple
+    start: float
+    scale: float
+    lower: float
+    upper: float = math.inf
+    note: str = ""
+    strict: bool = False   # the value must stay > lower (config "gt"), else >= lower
+
+
+    def assign(self, value: float) -> dict:
+        return {k: value * w for k, w in zip(self.keys, self.weights)}
+
+
+def resolve_params(names: Sequence[str], cfg: Config) -> tuple:
+    """Turn ``--params`` names into :class:`ParamSpec` s for config ``cfg`` (already flattened,
+    see :func:`flatten_config`).  Returns ``(specs, warnings)``; raises :class:`IdentifyError`."""
+    names = [n.strip() for n in names if n and n.strip()]
+    if not names:
+        raise IdentifyError("no parameters to fit (e.g. --params f1,k0,b0_sum)")
+    allowed = set(numeric_model_keys(cfg.model)) | _VALVE_KEYS
+    warnings = []
+    keys = []   # (reported name, dotted key or sum name)
+    for n in names:
+        if n in _SUMS:
+            keys.append((n, n))
+            continue
+        key = ALIASES.get(n, n)
+        if not key.startswith(("model.", "rig.")) and f"model.{key}" in allowed:
+            key = f"model.{key}"
+        if key in _DISCRETE:
+            raise IdentifyError(f"{n}: {_DISCRETE[key]}")
+        if key not in allowed:
+            raise IdentifyError(
+                f"unknown parameter {n!r}: use a short name ({', '.join(sorted(set(ALIASES) | set(_SUMS)))}) "
+                f"or a dotted numeric model key such as model.pma.f1_n_per_bar")
+        if key in _NO_EFFECT:
+            raise IdentifyError(f"{n}: not identifiable from joint angles: {_NO_EFFECT[key]}")
+        keys.append((n, key))
+    # the damping pair: only the sum is identifiable (MODEL.md I-11)
+    for sname, (ka, kb) in _SUMS.items():
+        have = [k for _, k in keys]
+        if ka in have and kb in have:
+            warnings.append(
+                f"{ka.split('.')[-1]} and {kb.split('.')[-1]} requested together: the joint damping depends only "
+                f"on their sum (MODEL.md I-11, damping: {cfg.model.damping}); fitting {sname} with their ratio fixed")
+            pos = min(have.index(ka), have.index(kb))
+            keys = [x for x in keys if x[1] not in (ka, kb)]
+            keys.insert(pos, (sname, sname))
+        elif ka in have or kb in have:
+            one = ka if ka in have else kb
+            other = kb if one == ka else ka
+            warnings.append(f"{one.split('.')[-1]}: the angles determine only the sum with "
+                            f"{other.split('.')[-1]} (MODEL.md I-11); fitting it with {other.split('.')[-1]} fixed")
+    seen = set()
+    specs = []
+    for name, key in keys:
+        if key in seen:
+            continue
+        seen.add(key)
+        if key in _SUMS:
+            ka, kb = _SUMS[key]
+            va, vb = _get(cfg, ka), _get(cfg, kb)
+            total = va + vb
+            if total <= 0.0:
+                raise IdentifyError(f"{key}: the starting sum is {total}; set a positive start value")
+            specs.append(ParamSpec(key, (ka, kb), (va / total, vb / total), total, abs(total),
+                                   max(_lower_bound(cfg, ka)[0], 0.0), note=f"{ka.split('.')[-1]} : {kb.split('.')[-1]} = {va:g} : {vb:g} fixed"))
+            if key == "b1_sum":
+                warnings.append("b1_sum: the pressure dependence of the damping is negligible with Table I "
+                                "(MODEL.md I-4); expect a huge uncertainty")
+            continue
+        v = _get(cfg, key)
+        note = ""
+        if key == "rig.valve.time_constant_s" and v == 0.0:
+            v = _TAU_GUESS  # from 0 (the bound, no lag) the lag has no first-order effect
+            note = f"started at {v} s (the config has no valve lag)"
+        lower, strict = _lower_bound(cfg, key)
+        scale = abs(v) if v != 0.0 else _ZERO_SCALE.get(key, 1.0)
+        specs.append(ParamSpec(name, (key,), (1.0,), v, scale, lower, note=note, strict=strict))
+        if key in _NEGLIGIBLE:
+            warnings.append(f"{name}: negligible in this model (MODEL.md I-4: k1, b1 of Table I are tiny); "
+                            f"expect a huge uncertainty or a singular fit")
+    owner = {}
+    for s in specs:
+        for k in s.keys:
+            if k in owner:
+                raise IdentifyError(f"{owner[k]} and {s.name} both set {k}; ask for one of them")
+            owner[k] = s.name
+    if any(s.keys[0].startswith("model.alpha.") for s in specs):
+        warnings.append("alpha is weakly identifiable (MODEL.md I-9): it scales only the knee's gravity "
+                        "compensation and gain, and cos θ1 spans only ~0.7...1 over the hip range")
+    return specs, warnings
+
+
+# -------------------------------------------------------------------------------- replay engine
+
+
+def flatten_config(cfg: Config, rig: Optional[bool] = None) -> Config:
+    """The config whose ``model`` is the model a replay of ``cfg`` simulates: with the rig
+    active (``rig`` True, or None and ``cfg.rig.enabled``) ``rig.model_overrides`` are folded
+    into ``model`` and cleared, so that ``model.*`` keys can be varied directly."""
+    active = cfg.rig.enabled if rig is None else bool(rig)
+    if not active or not cfg.rig.model_overrides:
+        return cfg
+    mdl = effective_model(cfg, True)
+    flat = dataclasses.replace(cfg, model=mdl, rig=dataclasses.replace(cfg.rig, model_overrides={}))
+    return with_overrides(flat, {})  # re-validated, same source
+
+
+@dataclass
+class _Prepared:
+    """A run on the integration grid of step h."""
+    n: int                  # number of steps
+    dph: list
+    dpk: list
+    dp_grid: np.ndarray     # (n, 2) ΔP held over each step
+    meas_idx: np.ndarray    # (N,) grid index of each JointState (or fractional)
+    meas_w: Optional[np.ndarray]  # None if every JointState is on the grid, else interpolation weights
+    run: RunData
+
+
+def _prepare(run: RunData, h: float) -> _Prepared:
+    t = np.asarray(run.t_s, dtype=float)
+    n = int(math.floor(t[-1] / h + 1e-9))
+    grid = np.arange(n) * h
+    ct = np.asarray(run.cmd_t_s, dtype=float)
+    idx = np.maximum(np.searchsorted(ct, grid + 1e-6 * h, side="right") - 1, 0)
+    dp = np.asarray(run.dp_bar, dtype=float)[idx]
+    pos = t / h
+    k = np.rint(pos)
+    if np.all(np.abs(pos - k) < 1e-6):
+        meas_idx, w = np.minimum(k.astype(np.int64), n), None
+    else:
+        k0 = np.minimum(np.floor(pos).astype(np.int64), max(n - 1, 0))
+        meas_idx, w = k0, np.clip(pos - k0, 0.0, 1.0)
+    return _Prepared(n, dp[:, 0].tolist(), dp[:, 1].tolist(), dp, meas_idx, w, run)
+
+
+def _valve_rows(mc: ModelConfig, cfg: Config, prep: _Prepared, h: float, method: str,
+                tau: float, delay_s: float) -> list:
+    """Muscle pressures over each step after the valve (same rules as Plant._step_valve):
+    12 values per step (start, mid, end × ah, bh, ak, bk) for RK4, 4 for SIE."""
+    v = cfg.rig.valve
+    lo, hi = v.supply_min_bar, v.supply_max_bar
+    if mc.pressure_clip_bar is not None:
+        lo, hi = max(lo, mc.pressure_clip_bar[0]), min(hi, mc.pressure_clip_bar[1])
+    npb = mc.nominal_pressure_bar
+    p0 = np.clip(np.array([npb.hip.a, npb.hip.b, npb.knee.a, npb.knee.b]), lo, hi)
+    dp = prep.dp_grid
+    cmd = np.empty((prep.n, 4))
+    cmd[:, 0] = npb.hip.a + dp[:, 0]
+    cmd[:, 1] = npb.hip.b - dp[:, 0]
+    cmd[:, 2] = npb.knee.a + dp[:, 1]
+    cmd[:, 3] = npb.knee.b - dp[:, 1]
+    np.clip(cmd, lo, hi, out=cmd)
+    nd = int(round(delay_s / h))
+    if nd:  # transport delay: the line starts full of the settled pressures
+        cmd = np.vstack([np.broadcast_to(p0, (min(nd, prep.n), 4)), cmd[:max(prep.n - nd, 0)]])
+    cmd_rows = cmd.tolist()
+    if not tau > 0.0:  # no lag: the pressure is the (delayed) command over the whole step
+        return [c * 3 for c in cmd_rows] if method == "rk4" else cmd_rows
+    eh, ef = math.exp(-0.5 * h / tau), math.exp(-h / tau)
+    # exact first-order response to a command held over the step, in Plant's arithmetic
+    a, b, c, d = p0.tolist()
+    rows = []
+    ap = rows.append
+    rk4 = method == "rk4"
+    for ua, ub, uc, ud in cmd_rows:
+        ea = ua + (a - ua) * ef
+        eb = ub + (b - ub) * ef
+        ec = uc + (c - uc) * ef
+        ed = ud + (d - ud) * ef
+        if rk4:
+            ap((a, b, c, d, ua + (a - ua) * eh, ub + (b - ub) * eh, uc + (c - uc) * eh, ud + (d - ud) * eh,
+                ea, eb, ec, ed))
+        else:
+            ap((a, b, c, d))
+        a, b, c, d = ea, eb, ec, ed
+    return rows
+
+
+def _rise(dp_grid: np.ndarray) -> tuple:
+    """Plant._update_rise over the grid: True while ΔP of that joint last rose (start True)."""
+    out = []
+    for j in range(2):
+        x = dp_grid[:, j]
+        prev = np.concatenate([[0.0], x[:-1]])
+        chg = x != prev
+        val = np.where(chg, x > prev, False)
+        last = np.where(chg, np.arange(x.size), -1)
+        last = np.maximum.accumulate(last)
+        r = np.where(last >= 0, val[np.maximum(last, 0)], True)
+        out.append(r.tolist())
+    return out[0], out[1]
+
+
+def _integrate(fn, x, prep: _Prepared, rows, switch: bool) -> np.ndarray:
+    out = [x]
+    ap = out.append
+    if rows is None and not switch:
+        for a, b in zip(prep.dph, prep.dpk):
+            x = fn(x[0], x[1], x[2], x[3], a, b)
+            ap(x)
+    elif rows is None:
+        rh, rk = _rise(prep.dp_grid)
+        for a, b, c, d in zip(prep.dph, prep.dpk, rh, rk):
+            x = fn(x[0], x[1], x[2], x[3], a, b, c, d)
+            ap(x)
+    elif not switch:
+        for r in rows:
+            x = fn(x[0], x[1], x[2], x[3], *r)
+            ap(x)
+    else:
+        rh, rk = _rise(prep.dp_grid)
+        for r, c, d in zip(rows, rh, rk):
+            x = fn(x[0], x[1], x[2], x[3], *r, c, d)
+            ap(x)
+    return np.array(out, dtype=float)
+
+
+def _at_meas(states: np.ndarray, prep: _Prepared) -> np.ndarray:
+    q = states[:, :2]
+    if prep.meas_w is None:
+        return q[prep.meas_idx]
+    i = prep.meas_idx
+    j = np.minimum(i + 1, q.shape[0] - 1)
+    w = prep.meas_w[:, None]
+    return q[i] * (1.0 - w) + q[j] * w
+
+
+def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Sequence,
+                   valve: bool = False, prepared: Optional[list] = None) -> list:
+    """Replay every run through every member (a dict of dotted overrides: ``model.*`` keys
+    and ``rig.valve.time_constant_s``) of config ``cfg`` (flattened, see :func:`flatten_config`).
+
+    ``valve``: simulate the valve dynamics of ``cfg.rig.valve`` (as ``Plant(rig=True)``),
+    with the member's time constant if it sets one.  Returns, per member, a list (per run)
+    of simulated angles (N, 2) at the run's JointState times; a member whose parameters are
+    invalid or whose replay diverges gives None."""
+    h = float(cfg.integrator.step_s)
+    method = cfg.integrator.method
+    if prepared is None:
+        prepared = [r if isinstance(r, _Prepared) else _prepare(r, h) for r in runs]
+    switch = cfg.model.damping == "switch"
+    out = []
+    for mem in members:
+        model_over = {k[len("model."):]: v for k, v in mem.items() if k.startswith("model.")}
+        tau = float(mem.get("rig.valve.time_constant_s", cfg.rig.valve.time_constant_s))
+        try:
+            mc = model_with_overrides(cfg.model, model_over, f"{cfg.source} (identification)") if model_over else cfg.model
+            if not tau >= 0.0:
+                raise ConfigError(f"rig.valve.time_constant_s: must be >= 0, got {tau}")
+        except ConfigError:
+            out.append(None)
+            continue
+        fn, _ = build_step_function(mc, h, method, lag=valve)
+        res = []
+        try:
+            with np.errstate(all="ignore"):
+                for prep in prepared:
+                    rows = (_valve_rows(mc, cfg, prep, h, method, tau, cfg.rig.valve.transport_delay_s)
+                            if valve else None)
+                    x0 = (float(prep.run.q0_rad[0]), float(prep.run.q0_rad[1]),
+                          float(prep.run.dq0_rad_s[0]), float(prep.run.dq0_rad_s[1]))
+                    states = _integrate(fn, x0, prep, rows, switch)
+                    q = _at_meas(states, prep)
+                    if not np.all(np.isfinite(q)):
+                        raise OverflowError("non-finite state")
+                    res.append(q)
+        except (ValueError, OverflowError, ZeroDivisionError):
+            res = None
+        out.append(res)
+    return out
+
+
+# -------------------------------------------------------------------------------- identification
+
+
+class _Timeout(Exception):
+    pass
+
+
+@dataclass
+class IdentifyResult:
+    specs: list
+    start: np.ndarray
+    estimate: np.ndarray
+    std_error: np.ndarray
+    correlation: np.ndarray
+    cond_jtj: float
+    rms_before_rad: np.ndarray     # (runs, 2)
+    rms_after_rad: np.ndarray      # (runs, 2)
+    rms_before_all_rad: np.ndarray  # (2,) over all runs
+    rms_after_all_rad: np.ndarray
+    cost_before: float
+    cost_after: float
+    n_residuals: int
+    iterations: int
+    evaluations: int
+    status: str
+    wall_time_s: float
+    warnings: list = field(default_factory=list)
+    overrides: dict = field(default_factory=dict)   # dotted key -> fitted value
+    valve: bool = False
+    residual_autocorr: float = float("nan")
+    ar1_factor: float = 1.0    # std error inflation for AR(1) residuals, sqrt((1+ρ)/(1−ρ))
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary (no NaN: None instead)."""
+        def f(x):
+            x = float(x)
+            return x if math.isfinite(x) else None
+        params = {}
+        for i, s in enumerate(self.specs):
+            se = self.std_error[i]
+            params[s.name] = {
+                "keys": list(s.keys),
+                "start": f(self.start[i]),
+                "estimate": f(self.estimate[i]),
+                "std_error": f(se),
+                "std_error_ar1": f(se * self.ar1_factor),
+                "rel_std_error": f(se / abs(self.estimate[i])) if self.estimate[i] else None,
+                "change_percent": f(100.0 * (self.estimate[i] / self.start[i] - 1.0)) if self.start[i] else None,
+                **({"note": s.note} if s.note else {}),
+            }
+        names = [s.name for s in self.specs]
+        return {
+            "parameters": params,
+            "correlation": {a: {b: f(self.correlation[i, j]) for j, b in enumerate(names)}
+                            for i, a in enumerate(names)},
+            "cond_jtj": f(self.cond_jtj),
+            "rms_error_deg": {
+                "before": {"hip": f(np.degrees(self.rms_before_all_rad[0])),
+                           "knee": f(np.degrees(self.rms_before_all_rad[1]))},
+                "after": {"hip": f(np.degrees(self.rms_after_all_rad[0])),
+                          "knee": f(np.degrees(self.rms_after_all_rad[1]))},
+            },
+            "cost_before": f(self.cost_before),
+            "cost_after": f(self.cost_after),
+            "n_residuals": int(self.n_residuals),
+            "residual_lag1_autocorrelation": f(self.residual_autocorr),
+            "std_error_ar1_factor": f(self.ar1_factor),
+            "iterations": int(self.iterations),
+            "replays": int(self.evaluations),
+            "status": self.status,
+            "wall_time_s": f(self.wall_time_s),
+            "valve_dynamics": bool(self.valve),
+            "warnings": list(self.warnings),
+        }
+
+
+def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
+             max_time_s: Optional[float] = None, max_iterations: int = 30,
+             valve: Optional[bool] = None, rel_step: float = 1e-6,
+             progress: Optional[Callable[[str], None]] = None,
+             rig: Optional[bool] = None) -> IdentifyResult:
+    """Fit the parameters ``names`` (short names or dotted keys, see :data:`ALIASES`) to
+    ``runs`` by least squares on the replay residuals (rad, hip and knee, all runs stacked).
+
+    ``cfg`` is the starting point; with its rig active (``rig`` None: ``cfg.rig.enabled``)
+    the replay uses its valve dynamics and parameter overrides.  ``valve``: force the valve
+    dynamics on (implied by fitting ``valve_tau``).  ``max_time_s``: stop with the best
+    estimate so far when exceeded.  Uncertainty: cov = s² (JᵀJ)⁻¹ at the solution with
+    s² = SSR / (n − p); the residuals are strongly autocorrelated (they are model error, not
+    white noise), so these standard errors are lower bounds (docs/VALIDATION.md)."""
+    from scipy.optimize import least_squares
+
+    say = progress or (lambda s: None)
+    t_start = time.perf_counter()
+    rig_active = cfg.rig.enabled if rig is None else bool(rig)
+    flat = flatten_config(cfg, rig_active)
+    specs, warnings = resolve_params(names, flat)
+    use_valve = bool(rig_active or valve or any(k in _VALVE_KEYS for s in specs for k in s.keys))
+    if not runs:
+        raise IdentifyError("no runs to fit")
+    h = float(flat.integrator.step_s)
+    prepared = [_prepare(r, h) for r in runs]
+    q_meas = [np.asarray(r.q_rad, dtype=float) for r in runs]
+    y = np.concatenate([q.reshape(-1) for q in q_meas])
+    p = len(specs)
+    n_res = y.size
+    if n_res <= p:
+        raise IdentifyError(f"{n_res} residuals for {p} parameters: the runs are too short")
+    x_start = np.zeros(p)
+    start = np.array([s.start for s in specs])
+    scale = np.array([s.scale for s in specs])
+    lower = np.array([(s.lower - s.start) / s.scale for s in specs])
+    upper = np.array([(s.upper - s.start) / s.scale for s in specs])
+    # keep strictly inside the ranges the config requires to be open (e.g. masses > 0)
+    strict = np.array([s.strict for s in specs], dtype=bool)
+    lower = np.where(strict & np.isfinite(lower), lower + 1e-6, lower)
+    counters = {"replays": 0, "iter": 0}
+    best = {"cost": math.inf, "x": x_start.copy()}
+    cache = {}
+    last_jac = [None, None]
+    penalty = 10.0  # rad: residual of a member that is invalid or diverges
+
+    def members_of(xs):
+        mem = []
+        for x in xs:
+            d = {}
+            for s, xi in zip(specs, x):
+                d.update(s.assign(s.start + s.scale * xi))
+            mem.append(d)
+        return mem
+
+    def residuals_of(xs):
+        if max_time_s is not None and time.perf_counter() - t_start > max_time_s:
+            raise _Timeout()
+        sims = replay_members(flat, members_of(xs), runs, valve=use_valve, prepared=prepared)
+        counters["replays"] += len(xs)
+        out = []
+        for sim in sims:
+            if sim is None:
+                out.append(np.full(n_res, penalty))
+            else:
+                out.append(np.concatenate([q.reshape(-1) for q in sim]) - y)
+        return out
+
+    def fun(x):
+        key = x.tobytes()
+        if key in cache:
+            return cache[key]
+        r = residuals_of([x])[0]
+        if len(cache) >= 4:
+            cache.pop(next(iter(cache)))
+        cache[key] = r
+        c = 0.5 * float(r @ r)
+        if c < best["cost"]:
+            best.update(cost=c, x=x.copy())
+        return r
+
+    def jac(x):
+        r0 = fun(x)
+        hs = rel_step * np.maximum(1.0, np.abs(x))
+        xs = []
+        for i in range(p):
+            xi = x.copy()
+            # step inward at an upper bound
+            xi[i] = x[i] + hs[i] if x[i] + hs[i] <= upper[i] else x[i] - hs[i]
+            xs.append(xi)
+        rs = residuals_of(xs)
+        J = np.empty((n_res, p))
+        for i in range(p):
+            J[:, i] = (rs[i] - r0) / (xs[i][i] - x[i])
+        counters["iter"] += 1
+        vals = ", ".join(f"{s.name}={s.start + s.scale * xi:.6g}" for s, xi in zip(specs, x))
+        say(f"identify: iteration {counters['iter']:2d}  cost {0.5 * float(r0 @ r0):.6e}  "
+            f"rms {math.degrees(math.sqrt(float(r0 @ r0) / n_res)):.4f} deg  {vals}  "
+            f"({time.perf_counter() - t_start:.1f} s)")
+        last_jac[:] = [x.tobytes(), J]
+        return J
+
+    say(f"identify: {len(runs)} run(s), {n_res} residuals, {p} parameter(s): "
+        f"{', '.join(s.name for s in specs)}; valve dynamics {'on' if use_valve else 'off'}")
+    for w in warnings:
+        say(f"identify: warning: {w}")
+    r_start = fun(x_start)
+    if 0.5 * float(r_start @ r_start) >= 0.5 * n_res * penalty ** 2 * 0.999:
+        raise IdentifyError("the starting model cannot replay these runs (invalid or diverging)")
+    # "before" = the config as given (a valve_tau started at a guess is 0 there)
+    if any(s.note.startswith("started at") for s in specs):
+        orig = {k: _get(flat, k) for s in specs for k in s.keys}
+        sim = replay_members(flat, [orig], runs, valve=use_valve, prepared=prepared)[0]
+        r_before = (np.concatenate([q.reshape(-1) for q in sim]) - y) if sim is not None else r_start
+        counters["replays"] += 1
+    else:
+        r_before = r_start
+    cost_before = 0.5 * float(r_before @ r_before)
+    status = "converged"
+    try:
+        sol = least_squares(fun, x_start, jac=jac, bounds=(lower, upper), method=_METHOD[0],
+                            x_scale=1.0, max_nfev=max_iterations, xtol=1e-8, ftol=1e-8, gtol=1e-8)
+        x_hat = sol.x
+        status = {0: "iteration limit", 1: "gtol", 2: "ftol", 3: "xtol", 4: "ftol+xtol"}.get(sol.status, str(sol.status))
+        status = "converged" if sol.status > 0 else status
+    except _Timeout:
+        x_hat = best["x"]
+        status = f"time limit ({max_time_s} s): best estimate so far"
+        warnings.append(f"stopped at the time limit of {max_time_s} s before convergence")
+        say(f"identify: warning: {warnings[-1]}")
+    if best["cost"] < 0.5 * float(fun(x_hat) @ fun(x_hat)):
+        x_hat = best["x"]
+    r_hat = fun(x_hat)
+    # Jacobian at the solution (reuse the last one if it was taken there)
+    if last_jac[0] == x_hat.tobytes():
+        J = last_jac[1]
+    else:
+        saved = max_time_s
+        max_time_s = None
+        J = jac(x_hat)
+        max_time_s = saved
+    cost_after = 0.5 * float(r_hat @ r_hat)
+    n_warn_before = len(warnings)
+    dof = max(n_res - p, 1)
+    s2 = 2.0 * cost_after / dof
+    col = np.linalg.norm(J, axis=0)
+    dead = [specs[i].name for i in range(p) if not col[i] > 1e-12 * max(1.0, col.max(initial=0.0))]
+    if dead:
+        warnings.append(f"no measurable effect on the joint angles: {', '.join(dead)} (not identifiable)")
+    Js = J / np.where(col > 0, col, 1.0)
+    sv = np.linalg.svd(Js, compute_uv=False)
+    cond_jtj = float((sv[0] / sv[-1]) ** 2) if sv[-1] > 0 else math.inf
+    jtj = Js.T @ Js
+    try:
+        cov_s = np.linalg.inv(jtj) if math.isfinite(cond_jtj) and cond_jtj < 1e15 else np.linalg.pinv(jtj)
+    except np.linalg.LinAlgError:
+        cov_s = np.linalg.pinv(jtj)
+    cov_x = s2 * cov_s / np.outer(np.where(col > 0, col, np.inf), np.where(col > 0, col, np.inf))
+    se_x = np.sqrt(np.clip(np.diag(cov_x), 0.0, None))
+    se = se_x * scale
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov_x / np.outer(se_x, se_x)
+    if cond_jtj > 1e8:
+        warnings.append(f"JᵀJ is poorly conditioned (cond = {cond_jtj:.3g} after column scaling): "
+                        f"some parameters cannot be told apart by these runs")
+    for i in range(p):
+        for j in range(i + 1, p):
+            if abs(corr[i, j]) > 0.95:
+                warnings.append(f"{specs[i].name} and {specs[j].name} are strongly correlated "
+                                f"(ρ = {corr[i, j]:+.3f}): the runs determine mainly a combination of them")
+    for i in range(p):
+        est = specs[i].start + specs[i].scale * x_hat[i]
+        ref = abs(est) if est != 0 else abs(specs[i].start)
+        if ref > 0 and se[i] > 0.5 * ref:
+            warnings.append(f"{specs[i].name}: standard error {se[i]:.3g} is over 50 % of "
+                            f"{'the estimate' if est != 0 else 'the start value'} {ref:.3g}: poorly identified")
+        if math.isfinite(specs[i].lower) and x_hat[i] <= lower[i] + 1e-9 and est != specs[i].start:
+            warnings.append(f"{specs[i].name} ended at its lower bound {specs[i].lower:g}: the data would "
+                            f"push it further; the model may lack something (e.g. valve lag) that it stands in for")
+    # residual autocorrelation at lag 1 per joint (pooled over runs), the larger one
+    rr = r_hat.reshape(-1, 2)
+    den = np.sum(rr * rr, axis=0)
+    acs = np.where(den > 0, np.sum(rr[1:] * rr[:-1], axis=0) / np.where(den > 0, den, 1.0), 0.0)
+    ac = float(np.max(acs))
+    rho = min(max(ac, 0.0), 0.999)
+    ar1_factor = math.sqrt((1.0 + rho) / (1.0 - rho))
+    # per-run RMS before / after
+    def split(r):
+        out, i = [], 0
+        for q in q_meas:
+            out.append(r[i:i + q.size].reshape(q.shape))
+            i += q.size
+        return out
+    rb = np.array([np.sqrt(np.mean(e * e, axis=0)) for e in split(r_before)])
+    ra = np.array([np.sqrt(np.mean(e * e, axis=0)) for e in split(r_hat)])
+    all_b = np.sqrt(np.mean(r_before.reshape(-1, 2) ** 2, axis=0))
+    all_a = np.sqrt(np.mean(r_hat.reshape(-1, 2) ** 2, axis=0))
+    estimate = start + scale * x_hat
+    overrides = {}
+    for s, v in zip(specs, estimate):
+        overrides.update(s.assign(float(v)))
+    for w in warnings[n_warn_before:]:
+        say(f"identify: warning: {w}")
+    return IdentifyResult(specs, start, estimate, se, corr, cond_jtj, rb, ra, all_b, all_a,
+                          cost_before, cost_after, n_res, counters["iter"], counters["replays"], status,
+                          time.perf_counter() - t_start, warnings, overrides, use_valve, ac, ar1_factor)
+
+
+def fitted_config(cfg: Config, result: IdentifyResult, rig: Optional[bool] = None) -> Config:
+    """``cfg`` (flattened) with the fitted values; if the valve dynamics were part of the fit,
+    the rig section is enabled (its valve is then part of the identified model)."""
+    rig_active = cfg.rig.enabled if rig is None else bool(rig)
+    flat = flatten_config(cfg, rig_active)
+    over = dict(result.overrides)
+    if result.valve and not flat.rig.enabled:
+        over["rig.enabled"] = True
+    elif not result.valve and flat.rig.enabled:
+        over["rig.enabled"] = False  # the fitted model is the nominal one (replayed with the rig off)
+    return with_overrides(flat, over)

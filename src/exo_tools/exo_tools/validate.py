@@ -1,0 +1,469 @@
+"""Model validation against a bag: the paper's Fig. 8 third row (pure, no rclpy).
+
+A bag (recorded live by the recorder node, written by ``exo simulate --out``, or from a
+real rig honouring docs/TOPICS.md) holds the controller's ΔP commands (``/valve_command``,
+exo_msgs/ValveCommand, ``header.stamp`` = the stamp of the JointState it answers) and the
+measured joint angles (``/joint_states``, sensor_msgs/JointState, joints ``hip``/``knee``).
+
+* :func:`load_run` reads both with the fast loaders of :mod:`exo_tools.bag`, checks them
+  (missing topic, foreign type, joints, gaps, duplicates) and cuts an optional window;
+* :func:`replay_run` replays the commands open loop (:func:`exo_sim.replay.replay`, ZOH at
+  the bag's own command times, whatever their rate) through a config's model from the
+  first recorded state (position of the first JointState, velocity from its velocity
+  field or, if empty, a local quadratic fit of the first positions);
+* :func:`compare` gives per joint the RMS and maximum of simulated − measured [deg], the
+  signed mean, the correlation, the amplitude ratio and the phase lag
+  (:func:`exo_tools.metrics.phase_lag`; **positive = the simulation lags the measurement**);
+* :func:`validate_bag` does all three and returns a JSON-ready summary plus the arrays.
+
+Times: ``t_s`` of a run is relative to its first JointState (the replay start);
+``t_offset_s`` is that JointState's time from the bag's first JointState, so
+``t_s + t_offset_s`` is "time in the bag".  Every problem with the bag raises
+:class:`ValidationError` with a message that names what is missing.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from exo_sim.config import Config, JOINT_NAMES
+
+from . import metrics
+
+__all__ = [
+    "ValidationError", "BagRun", "ReplayOutput", "JOINT_TOPIC", "COMMAND_TOPIC", "JOINT_TYPE",
+    "COMMAND_TYPE", "DEFAULT_MAX_GAP_S", "load_run", "find_gaps", "initial_velocity", "replay_run",
+    "compare", "validate_bag", "to_run_data",
+]
+
+JOINT_TOPIC = "/joint_states"
+COMMAND_TOPIC = "/valve_command"
+JOINT_TYPE = "sensor_msgs/msg/JointState"
+COMMAND_TYPE = "exo_msgs/msg/ValveCommand"
+#: longest interval without a JointState or a command that is accepted without --allow-gaps
+DEFAULT_MAX_GAP_S = 0.05
+#: window of the quadratic fit for the initial velocity when the bag has none [s]
+VELOCITY_FIT_WINDOW_S = 0.02
+
+
+class ValidationError(ValueError):
+    """The bag cannot be validated; the message says what is missing or wrong."""
+
+
+def _require_bag():
+    try:
+        from . import bag
+    except ImportError as err:  # pragma: no cover - the bag library is part of the package
+        raise ValidationError(f"the bag library exo_tools.bag is not available: {err}") from None
+    return bag
+
+
+# ------------------------------------------------------------------------------------ gaps
+
+
+def find_gaps(t_ns: np.ndarray, nominal_dt_ns: Optional[float] = None, factor: float = 1.5) -> dict:
+    """Intervals between consecutive stamps longer than ``factor`` × the nominal period
+    (default: the median interval).  Returns a JSON-ready dict: ``count``, ``longest_s``
+    (longest interval without a sample), ``missing_samples`` (estimated, all gaps),
+    ``missing_s`` (time without samples beyond the nominal period, all gaps),
+    ``nominal_period_s`` and ``first`` (up to 5 gaps: ``at_s`` from the first stamp,
+    ``length_s``, ``missing_samples``)."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    if t.size < 2:
+        return {"count": 0, "longest_s": 0.0, "missing_samples": 0, "missing_s": 0.0,
+                "nominal_period_s": None, "first": []}
+    d = np.diff(t).astype(float)
+    nom = float(np.median(d)) if nominal_dt_ns is None else float(nominal_dt_ns)
+    if not nom > 0:
+        nom = float(np.max(d)) if np.max(d) > 0 else 1.0
+    idx = np.flatnonzero(d > factor * nom)
+    missing = np.maximum(np.rint(d[idx] / nom).astype(np.int64) - 1, 1)
+    first = [{"at_s": float((t[i] - t[0]) / 1e9), "length_s": float(d[i] / 1e9),
+              "missing_samples": int(m)} for i, m in zip(idx[:5], missing[:5])]
+    return {
+        "count": int(idx.size),
+        "longest_s": float(d.max() / 1e9),
+        "missing_samples": int(missing.sum()),
+        "missing_s": float(np.sum(d[idx] - nom) / 1e9),
+        "nominal_period_s": nom / 1e9,
+        "first": first,
+    }
+
+
+# ------------------------------------------------------------------------------------ loading
+
+
+@dataclass(frozen=True)
+class BagRun:
+    """Commands and measured angles of (a window of) one bag, ready for a replay."""
+    path: str
+    t_s: np.ndarray            # (N,) JointState times from the first one in the window [s]
+    q_rad: np.ndarray          # (N, 2) measured angles (hip, knee) [rad]
+    dq_rad_s: np.ndarray       # (N, 2) recorded velocities, NaN where the bag has none
+    cmd_t_s: np.ndarray        # (M,) command times on the same clock, cmd_t_s[0] = 0
+    dp_bar: np.ndarray         # (M, 2) ΔP (hip, knee) [bar], held from each time to the next
+    t_offset_s: float          # time of t_s = 0 from the bag's first JointState [s]
+    q0_rad: tuple              # initial state of the replay
+    dq0_rad_s: tuple
+    velocity_source: str       # "bag" | "fit of the first positions"
+    info: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1]) if self.t_s.size else 0.0
+
+
+def _columns_for(names, topic: str, kind: str) -> list:
+    names = tuple(names)
+    missing = [j for j in JOINT_NAMES if j not in names]
+    if missing:
+        raise ValidationError(f"{topic}: the {kind} name the joints {list(names)}; "
+                              f"missing {', '.join(repr(m) for m in missing)} (expected hip and knee)")
+    return [names.index(j) for j in JOINT_NAMES]
+
+
+def _check_topics(reader, joint_topic: str, command_topic: str):
+    have = reader.topics
+    listing = ", ".join(f"{n} ({t.type_name}, {t.count})" for n, t in sorted(have.items())) or "none"
+    missing = [(n, ty) for n, ty in ((joint_topic, JOINT_TYPE), (command_topic, COMMAND_TYPE))
+               if n not in have]
+    if missing:
+        what = " and ".join(f"{n} ({ty})" for n, ty in missing)
+        raise ValidationError(
+            f"bag {reader.path} has no {what}: a replay needs the measured angles on {joint_topic} "
+            f"({JOINT_TYPE}) and the commands on {command_topic} ({COMMAND_TYPE}); the bag has: {listing}")
+    for n, ty in ((joint_topic, JOINT_TYPE), (command_topic, COMMAND_TYPE)):
+        info = have[n]
+        if info.type_name != ty:
+            raise ValidationError(
+                f"bag {reader.path}: topic {n} has the foreign type {info.type_name or '(no schema)'}, "
+                f"expected {ty} (docs/TOPICS.md); a replay cannot read it")
+        if info.count == 0:
+            raise ValidationError(f"bag {reader.path}: topic {n} ({ty}) has no messages")
+
+
+def _sorted_unique(t_ns: np.ndarray):
+    """Stable order by stamp; duplicates of a stamp keep the last message (a republished
+    command replaces the earlier one).  Returns (index array, number of duplicates)."""
+    order = np.argsort(t_ns, kind="stable")
+    ts = t_ns[order]
+    keep = np.ones(ts.size, dtype=bool)
+    keep[:-1] = ts[1:] != ts[:-1]
+    return order[keep], int(ts.size - keep.sum())
+
+
+def initial_velocity(t_s: np.ndarray, q_rad: np.ndarray, window_s: float = VELOCITY_FIT_WINDOW_S):
+    """Velocity at t_s[0] from a least-squares quadratic through the positions of the first
+    ``window_s`` (at least 3 samples): robust to encoder quantisation, unlike a two-point
+    difference (0.088° over 0.5 ms would be ±3 rad/s)."""
+    t = np.asarray(t_s, dtype=float)
+    n = int(np.searchsorted(t, t[0] + window_s, side="right"))
+    n = min(max(n, 3), t.size)
+    if n < 2:
+        return (0.0, 0.0)
+    tt = t[:n] - t[0]
+    deg = 2 if n >= 3 else 1
+    out = []
+    for j in range(2):
+        c = np.polyfit(tt, q_rad[:n, j], deg)
+        out.append(float(c[-2]))
+    return tuple(out)
+
+
+def load_run(path, *, start_s: Optional[float] = None, end_s: Optional[float] = None,
+             max_gap_s: Optional[float] = DEFAULT_MAX_GAP_S, allow_gaps: bool = False,
+             command_time: str = "stamp", joint_topic: str = JOINT_TOPIC,
+             command_topic: str = COMMAND_TOPIC) -> BagRun:
+    """Read the commands and measured angles of a bag and check them.
+
+    ``start_s``/``end_s``: window in s from the bag's first JointState.  ``command_time``:
+    ``"stamp"`` (header.stamp: the JointState the command answers, the topic contract) or
+    ``"log"`` (the bag's log time: when the recorder received it).  A gap (interval without
+    JointStates or commands) longer than ``max_gap_s`` raises :class:`ValidationError`
+    unless ``allow_gaps`` (then it is a warning); shorter gaps are reported in ``info``."""
+    bag = _require_bag()
+    if command_time not in ("stamp", "log"):
+        raise ValidationError(f"command_time must be 'stamp' or 'log', got {command_time!r}")
+    path = os.fspath(path)
+    warnings = []
+    try:
+        reader = bag.BagReader(path)
+    except bag.BagError as err:
+        raise ValidationError(str(err)) from None
+    try:
+        _check_topics(reader, joint_topic, command_topic)
+        try:
+            js = bag.read_joint_states(reader, joint_topic)
+            vc = bag.read_valve_commands(reader, command_topic)
+        except bag.BagError as err:
+            raise ValidationError(str(err)) from None
+        bag_info = {"path": path, "duration_s": reader.duration_ns / 1e9,
+                    "message_count": reader.message_count,
+                    "topics": {n: {"type": t.type_name, "count": t.count} for n, t in sorted(reader.topics.items())}}
+    finally:
+        reader.close()
+
+    # ---- joint states
+    jcols = _columns_for(js.names, joint_topic, "JointStates")
+    t_js = np.asarray(js.t_ns, dtype=np.int64)
+    keep, dup_js = _sorted_unique(t_js)
+    if dup_js:
+        warnings.append(f"{joint_topic}: {dup_js} duplicate stamp(s) dropped")
+    q_all = np.asarray(js.position, dtype=float)[keep][:, jcols]
+    v_all = np.asarray(js.velocity, dtype=float)[keep][:, jcols]
+    t_js = t_js[keep]
+    good = np.all(np.isfinite(q_all), axis=1)
+    if not np.all(good):
+        warnings.append(f"{joint_topic}: {int((~good).sum())} message(s) with a non-finite position dropped")
+        q_all, v_all, t_js = q_all[good], v_all[good], t_js[good]
+    if t_js.size < 3:
+        raise ValidationError(f"{joint_topic}: only {t_js.size} usable JointState message(s); need at least 3")
+
+    # ---- commands
+    ccols = _columns_for(vc.names, command_topic, "ValveCommands")
+    t_vc = np.asarray(vc.t_ns if command_time == "stamp" else vc.log_time_ns, dtype=np.int64)
+    keep, dup_vc = _sorted_unique(t_vc)
+    if dup_vc:
+        warnings.append(f"{command_topic}: {dup_vc} command(s) with a repeated stamp replaced by the later one")
+    dp_all = np.asarray(vc.delta_p, dtype=float)[keep][:, ccols]
+    t_vc = t_vc[keep]
+    good = np.all(np.isfinite(dp_all), axis=1)
+    if not np.all(good):
+        warnings.append(f"{command_topic}: {int((~good).sum())} command(s) with a non-finite ΔP dropped "
+                        f"(the previous command is held)")
+        dp_all, t_vc = dp_all[good], t_vc[good]
+    if t_vc.size == 0:
+        raise ValidationError(f"{command_topic}: no usable ValveCommand message")
+
+    bag_t0 = int(t_js[0])
+    matched = int(np.isin(t_vc, t_js).sum()) if command_time == "stamp" else None
+    if command_time == "stamp" and matched == 0:
+        warnings.append(f"no {command_topic} stamp equals a {joint_topic} stamp: the bag does not follow the "
+                        f"topic contract (header.stamp = the JointState answered); the replay uses the "
+                        f"command stamps as they are")
+
+    # ---- gaps over the whole bag, with the nominal period of each topic
+    gaps_js = find_gaps(t_js)
+    gaps_vc = find_gaps(t_vc)
+
+    # ---- window: start at a JointState at or after the first command; end where commands end
+    sel = np.ones(t_js.size, dtype=bool)
+    if start_s is not None:
+        sel &= t_js >= bag_t0 + int(round(start_s * 1e9)) - 1000
+    if end_s is not None:
+        sel &= t_js <= bag_t0 + int(round(end_s * 1e9)) + 1000
+    lead = t_js < t_vc[0]
+    if np.any(lead & sel):
+        n_lead = int((lead & sel).sum())
+        warnings.append(f"{n_lead} JointState(s) before the first command skipped: the replay starts at the "
+                        f"first JointState with a command")
+        sel &= ~lead
+    cmd_period = gaps_vc["nominal_period_s"] or gaps_js["nominal_period_s"] or 0.0
+    tail = t_js > t_vc[-1] + int(round(1.5 * cmd_period * 1e9))
+    if np.any(tail & sel):
+        warnings.append(f"{int((tail & sel).sum())} JointState(s) after the last command dropped")
+        sel &= ~tail
+    if sel.sum() < 3:
+        raise ValidationError(
+            f"fewer than 3 JointStates with commands in the window "
+            f"[{start_s if start_s is not None else 0}, {end_s if end_s is not None else 'end'}] s "
+            f"(the bag's JointStates cover 0 ... {(t_js[-1] - bag_t0) / 1e9:.3f} s)")
+    t_sel, q, v = t_js[sel], q_all[sel], v_all[sel]
+    w0, w1 = int(t_sel[0]), int(t_sel[-1])
+    # commands in the window: the one held at the start (latest <= start) and all after it
+    i0 = max(int(np.searchsorted(t_vc, w0, side="right")) - 1, 0)
+    i1 = int(np.searchsorted(t_vc, w1, side="right"))
+    t_cmd, dp = t_vc[i0:i1].copy(), dp_all[i0:i1]
+    t_cmd[0] = w0  # the held value from the start on
+
+    # gaps inside the window decide acceptance
+    wg_js = find_gaps(t_sel, gaps_js["nominal_period_s"] and gaps_js["nominal_period_s"] * 1e9)
+    wg_vc = find_gaps(np.concatenate([t_cmd, [w1]]) if t_cmd[-1] < w1 else t_cmd,
+                      gaps_vc["nominal_period_s"] and gaps_vc["nominal_period_s"] * 1e9)
+    limit = math.inf if max_gap_s is None else float(max_gap_s)
+    for topic, g, what in ((command_topic, wg_vc, "commands (ΔP held over the gap)"),
+                           (joint_topic, wg_js, "JointStates")):
+        if g["count"] == 0:
+            continue
+        msg = (f"{topic}: {g['count']} gap(s) in the {what}, {g['missing_samples']} sample(s) missing, "
+               f"longest {g['longest_s'] * 1e3:.1f} ms (first at {g['first'][0]['at_s'] + (w0 - bag_t0) / 1e9:.3f} s)")
+        if g["longest_s"] > limit:
+            if not allow_gaps:
+                raise ValidationError(
+                    f"{msg}: longer than the limit of {limit * 1e3:.0f} ms, so the replay would not be "
+                    f"trustworthy; use --start/--end to replay a window without it, or --allow-gaps "
+                    f"(or a larger --max-gap) to replay anyway")
+            warnings.append(msg + f" (over the {limit * 1e3:.0f} ms limit; replayed anyway)")
+        else:
+            warnings.append(msg)
+
+    t_s = (t_sel - w0) / 1e9
+    cmd_t_s = (t_cmd - w0) / 1e9
+    q0 = (float(q[0, 0]), float(q[0, 1]))
+    if np.all(np.isfinite(v[0])):
+        dq0, vsrc = (float(v[0, 0]), float(v[0, 1])), "bag"
+    else:
+        dq0, vsrc = initial_velocity(t_s, q), "fit of the first positions"
+        warnings.append(f"{joint_topic} has no velocity at the start: initial velocity from a quadratic fit "
+                        f"over the first {VELOCITY_FIT_WINDOW_S * 1e3:.0f} ms ({dq0[0]:+.4f}, {dq0[1]:+.4f} rad/s)")
+    rate = 1.0 / gaps_js["nominal_period_s"] if gaps_js["nominal_period_s"] else None
+    crate = 1.0 / gaps_vc["nominal_period_s"] if gaps_vc["nominal_period_s"] else None
+    info = {
+        **bag_info,
+        "joint_states": int(js.t_ns.size),
+        "valve_commands": int(vc.t_ns.size),
+        "joint_states_used": int(t_s.size),
+        "valve_commands_used": int(cmd_t_s.size),
+        "sample_rate_hz": rate,
+        "command_rate_hz": crate,
+        "command_time": command_time,
+        "commands_matching_a_joint_state": matched,
+        "window_s": [float((w0 - bag_t0) / 1e9), float((w1 - bag_t0) / 1e9)],
+        "gaps": {"joint_states": gaps_js, "valve_commands": gaps_vc},
+        "duplicates": {"joint_states": dup_js, "valve_commands": dup_vc},
+        "velocity_source": vsrc,
+        "initial_state": {"q_deg": [math.degrees(x) for x in q0], "dq_deg_s": [math.degrees(x) for x in dq0]},
+    }
+    return BagRun(path, t_s, q, v, cmd_t_s, dp, float((w0 - bag_t0) / 1e9), q0, dq0, vsrc, info, warnings)
+
+
+def to_run_data(run: BagRun):
+    """The :class:`exo_tools.identify.RunData` of a run (for identification)."""
+    from .identify import RunData
+    return RunData(run.t_s, run.q_rad, run.cmd_t_s, run.dp_bar, run.q0_rad, run.dq0_rad_s,
+                   name=os.path.basename(os.path.normpath(run.path)))
+
+
+# ------------------------------------------------------------------------------------ replay
+
+
+@dataclass(frozen=True)
+class ReplayOutput:
+    t_grid_s: np.ndarray     # (K,) integration grid from 0
+    q_grid_rad: np.ndarray   # (K, 2)
+    q_rad: np.ndarray        # (N, 2) simulated angles at the run's JointState times
+    rig_active: bool
+    wall_time_s: float
+
+
+def replay_run(cfg: Config, run: BagRun, rig: Optional[bool] = None) -> ReplayOutput:
+    """Replay ``run``'s commands open loop through ``cfg``'s model (rig extensions when
+    ``rig`` is True, or None and ``cfg.rig.enabled``: valve dynamics and
+    ``rig.model_overrides``; encoders play no part in a replay) from its first state, and
+    sample the simulation at the run's JointState times (linear interpolation between
+    integration steps when a time is not on the grid)."""
+    from exo_sim.plant import PlantDiverged
+    from exo_sim.replay import replay
+
+    active = cfg.rig.enabled if rig is None else bool(rig)
+    t0 = time.perf_counter()
+    h = float(cfg.integrator.step_s)
+    try:
+        r = replay(cfg, run.cmd_t_s, run.dp_bar, run.q0_rad, run.dq0_rad_s,
+                   t_end_s=float(run.t_s[-1]) + 0.5 * h, rig=active)
+    except PlantDiverged as err:
+        raise ValidationError(f"the model diverged during the replay: {err}") from None
+    q_grid = r.q_rad
+    pos = run.t_s / h
+    k = np.rint(pos)
+    if np.all(np.abs(pos - k) < 1e-6):
+        q_at = q_grid[np.minimum(k.astype(np.int64), q_grid.shape[0] - 1)]
+    else:
+        q_at = np.column_stack([np.interp(run.t_s, r.t_s, q_grid[:, j]) for j in range(2)])
+    return ReplayOutput(r.t_s, q_grid, q_at, active, time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------------------------ metrics
+
+
+def _uniform(t_s: np.ndarray, *cols):
+    """(t, cols) on a uniform grid at the median spacing (linear interpolation) if the
+    samples are not uniformly spaced already."""
+    d = np.diff(t_s)
+    dt = float(np.median(d))
+    if d.size and np.max(np.abs(d - dt)) <= 1e-3 * dt:
+        return (t_s,) + cols
+    n = int(math.floor((t_s[-1] - t_s[0]) / dt)) + 1
+    tu = t_s[0] + np.arange(n) * dt
+    return (tu,) + tuple(np.column_stack([np.interp(tu, t_s, c[:, j]) for j in range(c.shape[1])])
+                         for c in cols)
+
+
+def compare(t_s, q_measured_rad, q_simulated_rad, *, max_lag_s: float = 1.0) -> dict:
+    """Per joint: ``rms_error_deg``, ``max_error_deg`` (max |sim − meas|), ``mean_error_deg``
+    (signed sim − meas), ``correlation`` (Pearson, meas vs sim), ``amplitude_ratio`` (std sim /
+    std meas), ``phase_lag_s`` (positive = the simulation lags the measurement; normalised
+    cross-correlation peak within ±max_lag_s, :func:`exo_tools.metrics.phase_lag`),
+    ``samples``.  RMS/max/mean/correlation use the samples as they are; the phase lag uses a
+    uniform resampling if the times have gaps.  Undefined values are None."""
+    t = np.asarray(t_s, dtype=float)
+    a = np.asarray(q_measured_rad, dtype=float)
+    b = np.asarray(q_simulated_rad, dtype=float)
+    tu, au, bu = _uniform(t, a, b)
+    out = {}
+    for j, name in enumerate(JOINT_NAMES):
+        x, y = a[:, j], b[:, j]
+        e = np.degrees(y - x)
+        sx, sy = float(np.std(x)), float(np.std(y))
+        corr = float(np.mean((x - x.mean()) * (y - y.mean())) / (sx * sy)) if sx > 0 and sy > 0 else None
+        try:
+            lag = metrics.phase_lag(tu, au[:, j], bu[:, j], max_lag_s)
+        except ValueError:
+            lag = math.nan
+        out[name] = {
+            "rms_error_deg": float(np.sqrt(np.mean(e * e))),
+            "max_error_deg": float(np.max(np.abs(e))),
+            "mean_error_deg": float(np.mean(e)),
+            "correlation": corr,
+            "amplitude_ratio": sy / sx if sx > 0 else None,
+            "phase_lag_s": None if not math.isfinite(lag) else float(lag),
+            "samples": int(t.size),
+        }
+    return out
+
+
+# ------------------------------------------------------------------------------------ all together
+
+
+@dataclass(frozen=True)
+class Validation:
+    run: BagRun
+    replay: ReplayOutput
+    summary: dict
+
+
+def validate_bag(path, cfg: Config, *, rig: Optional[bool] = None, start_s: Optional[float] = None,
+                 end_s: Optional[float] = None, max_gap_s: Optional[float] = DEFAULT_MAX_GAP_S,
+                 allow_gaps: bool = False, command_time: str = "stamp", max_lag_s: float = 1.0,
+                 joint_topic: str = JOINT_TOPIC, command_topic: str = COMMAND_TOPIC) -> Validation:
+    """Load, replay and compare (see the module doc).  ``summary`` is JSON-ready:
+    ``{"joints": {"hip": {...}, "knee": {...}}, "bag": {...}, "replay": {...}, "warnings": [...]}``."""
+    t0 = time.perf_counter()
+    run = load_run(path, start_s=start_s, end_s=end_s, max_gap_s=max_gap_s, allow_gaps=allow_gaps,
+                   command_time=command_time, joint_topic=joint_topic, command_topic=command_topic)
+    t_load = time.perf_counter() - t0
+    rep = replay_run(cfg, run, rig=rig)
+    joints = compare(run.t_s, run.q_rad, rep.q_rad, max_lag_s=max_lag_s)
+    summary = {
+        "joints": joints,
+        "bag": run.info,
+        "replay": {
+            "config": str(cfg.source),
+            "model": "rig (valve dynamics + rig.model_overrides)" if rep.rig_active else "nominal",
+            "step_s": float(cfg.integrator.step_s),
+            "method": cfg.integrator.method,
+            "duration_s": run.duration_s,
+            "start_s": run.t_offset_s,
+            "sign": "error = simulated - measured; phase_lag_s > 0: the simulation lags the measurement",
+            "load_time_s": t_load,
+            "replay_time_s": rep.wall_time_s,
+        },
+        "warnings": list(run.warnings),
+    }
+    return Validation(run, rep, summary)
