@@ -84,7 +84,9 @@ fi
 fp="$(fingerprint "$ROOT"/src/exo_*/setup.py "$ROOT"/src/exo_*/setup.cfg)"
 if ! is_current python-packages "$fp"; then
     step "installing exo_sim, exo_control, exo_tools (editable)"
-    run_logged pip-install-packages "${PIP[@]}" install --no-deps --no-build-isolation \
+    # --use-pep517: a PEP 660 editable install whatever the pip version (an old pip would run
+    # `setup.py develop`, which honours setup.cfg script_dir and leaves bin/ empty).
+    run_logged pip-install-packages "${PIP[@]}" install --no-deps --no-build-isolation --use-pep517 \
         -e "$ROOT/src/exo_sim" -e "$ROOT/src/exo_control" -e "$ROOT/src/exo_tools"
     mark_current python-packages "$fp"
 fi
