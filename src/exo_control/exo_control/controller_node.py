@@ -43,10 +43,12 @@ from trajectory_msgs.msg import JointTrajectory
 from exo_control.common import validate_gains
 from exo_control.control_loop import ControlLoop, Mode
 from exo_control.factory import GAIN_KEYS, KINDS
-from exo_sim.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare, declare_config_file,
+from exo_sim.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
+                                declare_realtime_priority, declare_config_file,
                                 decode_joint_trajectory, diagnostic_status, diagnostics_qos,
-                                load_experiment_config, percentiles, reference_qos, run_node,
-                                seconds_to_ns, stamp_ns, stream_qos)
+                                decode_stamped_arrays, load_experiment_config, percentiles,
+                                reference_qos, run_node, seconds_to_ns, stream_qos,
+                                controller_state_layout, valve_command_layout)
 
 MODES = ("realtime", "lockstep")
 NAN = math.nan
@@ -141,17 +143,18 @@ class ControllerNode(LifecycleNode):
                             constraints="realtime|lockstep")
         if self.mode not in MODES:
             raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
+        self.realtime_priority = declare_realtime_priority(self, self.mode == "realtime")
         self.autostart = declare(self, "autostart", True,
                                  "configure and activate at start-up", read_only=True)
         self.feedback_timeout_s = declare(
             self, "feedback_timeout_s", 0.02,
             "[s] joint_states older than this (realtime: receive time vs. stamp), or a gap "
             "between samples longer than this, is stale feedback: delta_p = 0 and reset",
-            range_=(0.0, 10.0))
+            range_=(0.0, 10.0), read_only=True)
         self.lockstep_reference_wait_s = declare(
             self, "lockstep_reference_wait_s", 5.0,
             "[s, wall] lockstep: a held sample whose reference has not arrived after this is "
-            "answered as a stale reference", range_=(0.0, 1e6))
+            "answered as a stale reference", range_=(0.0, 1e6), read_only=True)
         self.qos_depth = declare(self, "qos_depth", 100,
                                  "history depth of the stream topics (docs/TOPICS.md)",
                                  range_=(1, 100_000), read_only=True)
@@ -182,6 +185,7 @@ class ControllerNode(LifecycleNode):
             self.p0[joint] = [declare(self, f"{joint}.{key}", float(value),
                                       f"[bar] {joint}: {text}", range_=(0.0, 100.0))
                               for (key, text), value in zip(P0_PARAMS.items(), (p0.a, p0.b))]
+        self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
         problem = self._check(self.controller_type, self.gains, self.p0)
         if problem:
             raise ValueError(f"invalid controller parameters: {problem}")
@@ -263,6 +267,7 @@ class ControllerNode(LifecycleNode):
         kind, start, gains, p0 = self._proposed(params)
         changed = [j for j in self.joint_names if gains[j] != self.gains[j]]
         self.gains, self.p0, self.control_start_s = gains, p0, float(start)
+        self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
         kind_changed = kind != self.controller_type
         self.controller_type = kind
         loop = self.loop
@@ -290,16 +295,17 @@ class ControllerNode(LifecycleNode):
         self._state_pub = self.create_lifecycle_publisher(ControllerState, "controller_state",
                                                           qos)
         self._js_sub = self.create_subscription(JointState, "joint_states",
-                                                self._on_joint_state, qos)
+                                                self._on_joint_state, qos, raw=True)
         self._ref_sub = self.create_subscription(JointTrajectory, "reference",
                                                  self._on_reference, reference_qos(), raw=True)
         if self.mode == "lockstep":
             self._pending_timer = self.create_timer(
                 0.05, self._check_pending, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._cmd = ValveCommand()
-        self._cmd.name = list(self.joint_names)
-        self._state = ControllerState()
-        self._state.name = list(self.joint_names)
+        # The streams are published as CDR bytes written into fixed layouts (ros_common).
+        self._vc_layout = valve_command_layout(self.joint_names)
+        self._cs_layouts = {}
+        self._zeros = (0.0,) * len(self.joint_names)
+        self._falses = (False,) * len(self.joint_names)
         self._names_cache = (None, None)
         self.get_logger().info(
             f"configured: {self.controller_type}, T = {self.sample_time_s * 1e3:g} ms, control "
@@ -350,7 +356,7 @@ class ControllerNode(LifecycleNode):
         self._compute_us: list = []
         self._last_stamp = -1
         self._last_receive = None
-        self._last_command = None   # (stamp, ValveCommand bytes-equivalent copy) for repeats
+        self._last_command = None   # CDR bytes of the last ValveCommand (for repeats)
 
     def _on_reference(self, data: bytes) -> None:
         try:
@@ -359,34 +365,46 @@ class ControllerNode(LifecycleNode):
             self.counts["reference_rejected"] += 1
             self._warn("reference_rejected", f"rejected reference window: {exc}")
             return
-        if self._pending:
-            pending, self._pending = self._pending, collections.deque()
-            for msg, _ in pending:
-                self._handle(msg)
+        self._drain()
+
+    def _drain(self) -> None:
+        """Lockstep: answer the held samples, in order, as far as the windows reach."""
+        pending = self._pending
+        while pending and self.references.lookup(pending[0][0][0]):
+            sample, _ = pending.popleft()
+            self._handle(sample)
 
     def _check_pending(self) -> None:
         """Lockstep: answer samples held too long as a stale reference."""
         limit = self.lockstep_reference_wait_s
         now = time.monotonic()
         while self._pending and now - self._pending[0][1] > limit:
-            msg, _ = self._pending.popleft()
-            self._warn("lockstep_wait", f"lockstep: no reference for t = {stamp_ns(msg.header.stamp) / 1e9:.4f} s "
-                f"after {limit:g} s: safe output")
-            self._answer(msg, stamp_ns(msg.header.stamp), self._positions(msg), None,
-                         stale_reference=True)
+            sample, _ = self._pending.popleft()
+            self._warn("lockstep_wait", f"lockstep: no reference for t = {sample[0] / 1e9:.4f} "
+                                        f"s after {limit:g} s: safe output")
+            self._answer(sample[0], self._positions(sample), None, stale_reference=True)
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, data: bytes) -> None:
+        """joint_states, taken raw: the fields are read straight from the CDR bytes
+        (rclpy's conversion to a JointState object costs more than the control law)."""
         if not self.active:
             self.counts["joint_states_inactive"] += 1
             return
-        if self._pending:
-            self._pending.append((msg, time.monotonic()))
+        try:
+            t_ns, names, arrays = decode_stamped_arrays(data)
+        except CdrError as exc:
+            self.counts["undecodable_feedback"] += 1
+            self._warn("undecodable", f"undecodable joint_states ignored: {exc}")
             return
-        self._handle(msg)
+        sample = (t_ns, names, arrays[0])
+        if self._pending:
+            self._pending.append((sample, time.monotonic()))
+            return
+        self._handle(sample)
 
-    def _positions(self, msg: JointState):
+    def _positions(self, sample):
         """Positions in controller joint order; NaN for a missing joint or bad message."""
-        names = msg.name
+        _, names, pos = sample
         cached_names, index = self._names_cache
         if names != cached_names:
             try:
@@ -395,17 +413,16 @@ class ControllerNode(LifecycleNode):
                 index = None
             if index is not None and (len(set(names)) != len(names)):
                 index = None
-            self._names_cache = (list(names), index)
-        pos = msg.position
+            self._names_cache = (names, index)
         if index is None or len(pos) != len(names):
             self.counts["bad_feedback"] += 1
-            self._warn("bad_feedback", f"malformed joint_states (name={list(names)}, "
+            self._warn("bad_feedback", f"malformed joint_states (name={names}, "
                                        f"{len(pos)} positions): safe output")
             return (NAN,) * len(self.joint_names)
         return tuple(pos[i] for i in index)
 
-    def _handle(self, msg: JointState) -> None:
-        t_ns = stamp_ns(msg.header.stamp)
+    def _handle(self, sample) -> None:
+        t_ns = sample[0]
         last = self._last_stamp
         if t_ns <= last:
             if t_ns == last and self._last_command is not None:
@@ -415,26 +432,28 @@ class ControllerNode(LifecycleNode):
             else:
                 self.counts["out_of_order_samples"] += 1
             return
-        q = self._positions(msg)
-        stale_feedback = False
+        q = self._positions(sample)
         if last >= 0 and t_ns - last > self._timeout_ns:
-            stale_feedback = True  # a gap: the leg moved on without us
+            # A gap in the feedback: the leg moved on without us. Start again from where it
+            # is now (reset on this sample).
+            self.loop.hold_safe(Mode.SAFE_STALE_FEEDBACK)
             self.counts["feedback_gaps"] += 1
+        stale_feedback = False
         if self.mode == "realtime":
             age = self.get_clock().now().nanoseconds - t_ns
             if age > self._timeout_ns:
                 stale_feedback = True
                 self.counts["stale_feedback"] += 1
-                self._warn("stale_feedback", f"stale joint_states ({age / 1e6:.1f} ms old): safe output")
+                self._warn("stale_feedback",
+                           f"stale joint_states ({age / 1e6:.1f} ms old): safe output")
         ref = self.references.lookup(t_ns)
-        if ref is None and self.mode == "lockstep" and not stale_feedback:
-            self._pending.append((msg, time.monotonic()))
+        if ref is None and self.mode == "lockstep":
+            self._pending.append((sample, time.monotonic()))
             self.counts["held_for_reference"] += 1
             return
-        self._answer(msg, t_ns, q, ref, stale_feedback=stale_feedback,
-                     stale_reference=ref is None)
+        self._answer(t_ns, q, ref, stale_feedback=stale_feedback, stale_reference=ref is None)
 
-    def _answer(self, msg, t_ns: int, q, ref, stale_feedback: bool = False,
+    def _answer(self, t_ns: int, q, ref, stale_feedback: bool = False,
                 stale_reference: bool = False) -> None:
         t0 = time.perf_counter()
         loop = self.loop
@@ -451,41 +470,34 @@ class ControllerNode(LifecycleNode):
         else:
             epoch, q_ref = ref
             dp = loop.compute((t_ns - epoch) / NS_PER_S, q, q_ref)
-        cmd = self._cmd
-        cmd.header.stamp = msg.header.stamp
-        cmd.delta_p = dp
-        p0 = self.p0
-        cmd.pressure_a = [p0[j][0] + dp[i] for i, j in enumerate(self.joint_names)]
-        cmd.pressure_b = [p0[j][1] - dp[i] for i, j in enumerate(self.joint_names)]
+        p0 = self._p0_pairs
+        cmd = self._vc_layout.encode(t_ns, dp, [pa + x for (pa, _), x in zip(p0, dp)],
+                                     [pb - x for (_, pb), x in zip(p0, dp)])
         self._cmd_pub.publish(cmd)
         self._last_command = cmd
         self.counts["commands"] += 1
-        self.counts[f"mode_{loop.mode.name.lower()}"] += 1
-        self._publish_state(msg, loop, q, q_ref, dp)
+        self.counts[loop.mode] += 1
+        self._publish_state(t_ns, loop, q, q_ref, dp)
         self._compute_us.append((time.perf_counter() - t0) * 1e6)
         if self.counts["commands"] % 1000 == 0:
             self.references.prune(t_ns - NS_PER_S)
 
-    def _publish_state(self, msg, loop: ControlLoop, q, q_ref, dp) -> None:
-        st = self._state
-        st.header.stamp = msg.header.stamp
-        st.controller_type = loop.kind
+    def _publish_state(self, t_ns: int, loop: ControlLoop, q, q_ref, dp) -> None:
+        layout = self._cs_layouts.get(loop.kind)
+        if layout is None:
+            layout = self._cs_layouts[loop.kind] = controller_state_layout(loop.kind,
+                                                                           self.joint_names)
         mode = loop.mode
-        st.mode = int(mode)
-        st.reference = q_ref
-        st.position = q
-        st.error = [r - x for r, x in zip(q_ref, q)]
         if mode == Mode.TRACKING or mode == Mode.SAFE_BAD_INPUT:
             ctrls = loop.controllers
-            st.proxy_position = [c.proxy_position_rad for c in ctrls]
-            st.sliding_variable = [c.sliding_variable_rad for c in ctrls]
-            st.saturated = [bool(c.saturated) for c in ctrls]
+            proxy = [c.proxy_position_rad for c in ctrls]
+            sigma = [c.sliding_variable_rad for c in ctrls]
+            saturated = [bool(c.saturated) for c in ctrls]
         else:
-            st.proxy_position = q
-            st.sliding_variable = [0.0] * len(q)
-            st.saturated = [False] * len(q)
-        st.delta_p = dp
-        self._state_pub.publish(st)
+            proxy, sigma, saturated = q, self._zeros, self._falses
+        self._state_pub.publish(layout.encode(
+            t_ns, int(mode), q_ref, q, [r - x for r, x in zip(q_ref, q)], proxy, sigma,
+            saturated, dp))
 
     # ------------------------------------------------------------------ /diagnostics
 
@@ -493,8 +505,7 @@ class ControllerNode(LifecycleNode):
         c = self.counts
         times, self._compute_us = self._compute_us, []
         p50, p99, pmax = percentiles(times, (50, 99, 100))
-        state = self._state_machine.current_state[1] if hasattr(self, "_state_machine") \
-            else ("active" if self.active else "inactive")
+        state = self._state_machine.current_state[1]
         loop = self.loop
         mode = loop.mode.name if (loop is not None and self.active) else "INACTIVE"
         age = (time.monotonic() - self._last_receive) if self._last_receive else None
@@ -513,9 +524,9 @@ class ControllerNode(LifecycleNode):
             "reference_windows": self.references.received,
             "reference_rejected": c["reference_rejected"],
             "reference_covered_until_s": covered / 1e9 if covered is not None else "",
-            "ticks_tracking": c["mode_tracking"], "ticks_waiting": c["mode_waiting"],
-            "ticks_safe": c["mode_safe_stale_feedback"] + c["mode_safe_stale_reference"]
-            + c["mode_safe_bad_input"],
+            "ticks_tracking": c[Mode.TRACKING], "ticks_waiting": c[Mode.WAITING],
+            "ticks_safe": c[Mode.SAFE_STALE_FEEDBACK] + c[Mode.SAFE_STALE_REFERENCE]
+            + c[Mode.SAFE_BAD_INPUT], "undecodable_feedback": c["undecodable_feedback"],
         }
         if not self.active:
             level, text = WARN, f"not active ({state}): no commands"

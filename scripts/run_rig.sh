@@ -1,0 +1,228 @@
+#!/usr/bin/env bash
+# The paper's experiment through the node graph (what `make run` calls):
+#   recorder -> reference -> controller -> plant, run for the experiment's duration (30 s by
+#   default) or until Ctrl-C, then every node is stopped with SIGINT, the bag is finalised
+#   and a validation summary is printed.
+#
+# usage: scripts/run_rig.sh [--lockstep] [--duration S] [--config FILE] [--params FILE]
+#                           [--output DIR] [--controller psmc|pid|pid_antiwindup]
+#                           [--reference sinusoid|step|ramp|gait|csv] [--no-summary]
+#   --lockstep    plant publishes /clock and steps on each command; all nodes on sim time
+#   --duration    experiment length in s (default: experiment.duration_s of the config)
+#   --config      experiment config (default: the installed share/exo_sim/config/default.yaml)
+#   --params      ROS params file of the nodes (default: config/nodes.yaml)
+#   --output      bag directory (default: runs/rig_<realtime|lockstep>_<date>_<time>)
+#
+# Nodes start with `ros2 run PKG EXE` where the ros2 command exists, else with the venv's
+# lib/PKG/EXE wrappers, else `python -m MODULE`. Each runs in its own process group, so
+# SIGINT reaches the node itself (ros2 run does not forward signals). Discovery stays on
+# this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); the domain is ROS_DOMAIN_ID
+# (default 42, never 0). Exit status: 0 if the run completed and every node stopped
+# cleanly; 1 if a node died (the message names it); 2 for a usage error.
+set -uo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+if [ -z "${VIRTUAL_ENV:-}" ] && [ -f "$ROOT/scripts/env.sh" ]; then
+    # shellcheck source=/dev/null
+    source "$ROOT/scripts/env.sh" || exit 1
+fi
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-42}"
+if [ "$ROS_DOMAIN_ID" = "0" ]; then
+    echo "run_rig: ROS_DOMAIN_ID=0 is shared with other processes here; choose 1-101" >&2
+    exit 2
+fi
+PY="${VIRTUAL_ENV:+$VIRTUAL_ENV/bin/}python"
+command -v "$PY" >/dev/null 2>&1 || PY=python3
+
+MODE=realtime DURATION="" CONFIG="" PARAMS="$ROOT/config/nodes.yaml" OUTPUT="" CONTROLLER="" REFERENCE=""
+SUMMARY=1
+usage() { sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; }
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --lockstep) MODE=lockstep ;;
+        --duration) DURATION="${2:?--duration needs seconds}"; shift ;;
+        --config) CONFIG="${2:?--config needs a file}"; shift ;;
+        --params) PARAMS="${2:?--params needs a file}"; shift ;;
+        --output) OUTPUT="${2:?--output needs a directory}"; shift ;;
+        --controller) CONTROLLER="${2:?--controller needs a type}"; shift ;;
+        --reference) REFERENCE="${2:?--reference needs a type}"; shift ;;
+        --no-summary) SUMMARY=0 ;;
+        -h|--help) usage; exit 0 ;;
+        *) echo "run_rig: unknown option $1" >&2; usage >&2; exit 2 ;;
+    esac
+    shift
+done
+[ -f "$PARAMS" ] || { echo "run_rig: no params file $PARAMS" >&2; exit 2; }
+if [ -z "$CONFIG" ]; then
+    CONFIG="$("$PY" -c 'from exo_sim.ros_common import default_config_file; print(default_config_file())')" \
+        || { echo "run_rig: cannot find the default experiment config" >&2; exit 2; }
+fi
+[ -f "$CONFIG" ] || { echo "run_rig: no config file $CONFIG" >&2; exit 2; }
+CONFIG="$(cd "$(dirname "$CONFIG")" && pwd)/$(basename "$CONFIG")"
+if [ -z "$DURATION" ]; then
+    DURATION="$("$PY" -c 'import sys; from exo_sim.config import load_config; print(load_config(sys.argv[1]).experiment.duration_s)' "$CONFIG")" \
+        || { echo "run_rig: cannot read $CONFIG" >&2; exit 2; }
+fi
+STAMP="$(date +%Y%m%d_%H%M%S)"
+[ -n "$OUTPUT" ] || OUTPUT="runs/rig_${MODE}_${STAMP}"
+if [ -e "$OUTPUT" ]; then echo "run_rig: $OUTPUT exists; choose another --output" >&2; exit 2; fi
+mkdir -p "$(dirname "$OUTPUT")"
+LOGS="${OUTPUT}_logs"
+mkdir -p "$LOGS"
+
+# How to start PKG EXE MODULE: ros2 run, else the venv wrapper, else python -m.
+launcher() {
+    local pkg="$1" exe="$2" module="$3"
+    if command -v ros2 >/dev/null 2>&1; then
+        echo "ros2 run $pkg $exe"
+    elif [ -n "${VIRTUAL_ENV:-}" ] && [ -x "$VIRTUAL_ENV/lib/$pkg/$exe" ]; then
+        echo "$VIRTUAL_ENV/lib/$pkg/$exe"
+    else
+        echo "$PY -m $module"
+    fi
+}
+
+NAMES=() PIDS=()
+set -m  # every background job gets its own process group (pgid = its pid)
+start_node() {  # name pkg exe module args...
+    local name="$1" pkg="$2" exe="$3" module="$4"; shift 4
+    local cmd
+    cmd="$(launcher "$pkg" "$exe" "$module")"
+    # shellcheck disable=SC2086
+    $cmd "$@" >"$LOGS/$name.log" 2>&1 &
+    NAMES+=("$name"); PIDS+=("$!")
+    echo "[run_rig] started $name (pid $!): $cmd $*" >&2
+}
+
+alive() { kill -0 "$1" 2>/dev/null; }
+
+# SIGINT to each node's process group (the node, and ros2 run's child), then wait.
+stop_all() {
+    local i pid
+    for ((i = ${#PIDS[@]} - 1; i >= 0; i--)); do
+        pid="${PIDS[$i]}"
+        alive "$pid" && kill -INT -- "-$pid" 2>/dev/null
+    done
+    local deadline=$((SECONDS + 15))
+    for ((i = ${#PIDS[@]} - 1; i >= 0; i--)); do
+        pid="${PIDS[$i]}"
+        while alive "$pid" && [ $SECONDS -lt $deadline ]; do sleep 0.1; done
+        if alive "$pid"; then
+            echo "[run_rig] ${NAMES[$i]} (pid $pid) ignored SIGINT for 15 s: SIGTERM" >&2
+            kill -TERM -- "-$pid" 2>/dev/null; sleep 2
+            alive "$pid" && kill -KILL -- "-$pid" 2>/dev/null
+        fi
+    done
+}
+
+INTERRUPTED=0
+on_signal() { INTERRUPTED=1; }
+trap on_signal INT TERM
+
+COMMON=(--ros-args --params-file "$PARAMS" -p "config_file:=$CONFIG")
+if [ "$MODE" = lockstep ]; then
+    SIM=(-p use_sim_time:=true)
+    REF_ARGS=(-p time_origin:=zero)
+    SUBSCRIBERS=2   # controller, recorder
+    # The graph runs as fast as plant and controller allow; a deep writer history lets the
+    # recorder fall behind for a while (10 s of samples) without losing any.
+    DEPTH=(-p qos_depth:=20000)
+else
+    SIM=()
+    REF_ARGS=(-p time_origin:=first_joint_state)
+    SUBSCRIBERS=3   # controller, recorder, reference (takes the first sample as its epoch)
+    DEPTH=()
+fi
+CTRL_ARGS=()
+[ -n "$CONTROLLER" ] && CTRL_ARGS+=(-p "controller_type:=$CONTROLLER")
+[ -n "$REFERENCE" ] && REF_ARGS+=(-p "reference_type:=$REFERENCE")
+
+echo "[run_rig] $MODE run of $DURATION s, config $CONFIG, domain $ROS_DOMAIN_ID, bag $OUTPUT" >&2
+start_node recorder exo_tools recorder exo_tools.recorder_node --ros-args ${SIM[@]+"${SIM[@]}"} \
+    -p "output:=$OUTPUT"
+start_node reference exo_tools reference exo_tools.reference_node "${COMMON[@]}" \
+    ${SIM[@]+"${SIM[@]}"} "${REF_ARGS[@]}"
+start_node controller exo_control controller exo_control.controller_node "${COMMON[@]}" \
+    ${SIM[@]+"${SIM[@]}"} -p "mode:=$MODE" ${DEPTH[@]+"${DEPTH[@]}"} ${CTRL_ARGS[@]+"${CTRL_ARGS[@]}"}
+start_node plant exo_sim plant exo_sim.plant_node "${COMMON[@]}" -p "mode:=$MODE" \
+    -p "duration_s:=$DURATION" -p "wait_for_subscribers:=$SUBSCRIBERS" ${DEPTH[@]+"${DEPTH[@]}"}
+
+# The plant ends the experiment: it exits 0 after its duration. Any other exit is a death.
+DIED=""
+PLANT_PID="${PIDS[3]}"
+while [ $INTERRUPTED = 0 ]; do
+    for i in "${!PIDS[@]}"; do
+        if ! alive "${PIDS[$i]}"; then
+            wait "${PIDS[$i]}"; rc=$?
+            if [ "${NAMES[$i]}" = plant ] && [ $rc = 0 ]; then
+                break 2
+            fi
+            DIED="${NAMES[$i]} (exit status $rc; log: $LOGS/${NAMES[$i]}.log)"
+            break 2
+        fi
+    done
+    sleep 0.2
+done
+STATUS=0
+if [ -n "$DIED" ]; then
+    echo "[run_rig] ERROR: node $DIED died during the run" >&2
+    tail -n 5 "$LOGS/${DIED%% *}.log" >&2
+    STATUS=1
+elif [ $INTERRUPTED = 1 ]; then
+    echo "[run_rig] interrupted: stopping the nodes" >&2
+fi
+stop_all
+for i in "${!PIDS[@]}"; do
+    [ "${PIDS[$i]}" = "$PLANT_PID" ] && [ -z "$DIED" ] && [ $INTERRUPTED = 0 ] && continue
+    wait "${PIDS[$i]}" 2>/dev/null; rc=$?
+    # 0, or 130 = ended by our SIGINT (a ros2 run wrapper reports it so)
+    if [ $rc != 0 ] && [ $rc != 130 ] && [ -z "$DIED" ]; then
+        echo "[run_rig] ERROR: ${NAMES[$i]} exited with status $rc at shut-down (log: $LOGS/${NAMES[$i]}.log)" >&2
+        STATUS=1
+    fi
+done
+trap - INT TERM
+
+if [ ! -f "$OUTPUT/metadata.yaml" ]; then
+    echo "[run_rig] ERROR: no finished bag at $OUTPUT (recorder log: $LOGS/recorder.log)" >&2
+    exit 1
+fi
+echo "bag: $OUTPUT"
+if [ $SUMMARY = 1 ]; then
+    "$PY" - "$OUTPUT" "$CONFIG" <<'EOF' || STATUS=1
+import json, subprocess, sys
+import numpy as np
+from exo_sim.config import load_config
+from exo_tools import bag
+from exo_tools.metrics import tracking_metrics
+path, config = sys.argv[1], sys.argv[2]
+cfg = load_config(config)
+js = bag.read_joint_states(path)
+cs = bag.read_controller_state(path)
+t0 = js.t_ns[0]
+t = (cs.t_ns - t0) / 1e9
+period = np.diff(js.t_ns) / 1e6
+modes = {int(m): int(n) for m, n in zip(*np.unique(cs.mode, return_counts=True))}
+start = cfg.experiment.metric_start_s
+if t[-1] <= start:  # a short run: from the control start
+    start = cfg.experiment.control_start_s
+summary = {
+    "joint_states": int(js.t_ns.size), "controller_states": int(cs.t_ns.size),
+    "duration_s": float((js.t_ns[-1] - t0) / 1e9),
+    "sample_period_ms_max": float(period.max()) if period.size else None,
+    "controller_modes": modes,
+    "tracking_from_%gs" % start: tracking_metrics(
+        t, cs.reference, cs.position, cs.delta_p, cs.saturated, t_start_s=start),
+}
+print("tracking (from the bag):", json.dumps(summary, indent=1))
+replay = subprocess.run([sys.executable, "-m", "exo_tools.cli", "replay", path, "--config", config,
+                         "--json"], capture_output=True, text=True)
+if replay.returncode == 0:
+    print("model replay (exo replay --json):", replay.stdout.strip())
+else:
+    print("exo replay failed:", replay.stderr.strip()[-500:], file=sys.stderr)
+EOF
+fi
+exit $STATUS

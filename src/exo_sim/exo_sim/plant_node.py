@@ -1,0 +1,575 @@
+"""The simulated rig: ``ros2 run exo_sim plant`` (or ``python -m exo_sim.plant_node``).
+
+It integrates the leg model (``exo_sim.plant.Plant``, plain floats) and honours the
+hardware bridge contract of docs/BRIDGE_CONTRACT.md, so the controller cannot tell it
+from a valve/encoder bridge:
+
+- ``joint_states`` (sensor_msgs/JointState): one sample per control period (0.5 ms), names
+  ``hip``, ``knee``, position [rad] (the encoder view: exact floats unless the rig config
+  adds quantisation/noise), velocity [rad/s], effort = actuator torque at the joint [N·m],
+  ``header.stamp`` = the time of the sample.
+- ``valve_command`` (exo_msgs/ValveCommand): the newest valid command is held (ZOH) until
+  the next one. A command is *newest* by stamp; its stamp names the JointState it answers.
+  Rejected (counted, warned about at most once a second, never integrated): NaN/Inf,
+  unknown, missing or duplicated joint names, arrays of the wrong length, a stamp later
+  than the newest published sample. |ΔP| above ``delta_p_limit_bar`` is clipped and counted.
+- Safe state: when the held command is older than ``command_timeout_s`` (measured between
+  its stamp and the sample the step starts from), or there is none yet, the valves get
+  ΔP = 0 (both muscles at their nominal pressure) until a recent command arrives.
+- ``plant_diagnostics`` (exo_msgs/PlantDiagnostics): pressures, forces, torques, applied
+  ΔP, safe state; ``/diagnostics`` (1 Hz): loop rate, period percentiles, overruns,
+  commands received / rejected / clipped / late, safe-state entries.
+- ``~/reset`` (std_srvs/Trigger): the leg goes back to its initial state at the next sample.
+
+Two loops (parameter ``mode``):
+
+- ``realtime``: the main thread runs on absolute CLOCK_MONOTONIC deadlines (clock_nanosleep
+  TIMER_ABSTIME); the EventsExecutor spins in a second thread for the subscription, the
+  service and the diagnostics timer. At each deadline it steps the model over the past
+  period with the held command and publishes the new sample.
+- ``lockstep``: the plant is the clock. It publishes ``/clock`` = the sample's time, then
+  the sample, and steps only when the command stamped with that sample has arrived. Every
+  node runs on sim time; the run is deterministic and equals the offline closed loop.
+"""
+from __future__ import annotations
+
+import gc
+import math
+import struct
+import sys
+import threading
+import time
+from typing import Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from exo_msgs.msg import PlantDiagnostics, ValveCommand
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from exo_sim.plant import Plant
+from exo_sim.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
+                                declare_realtime_priority,
+                                declare_config_file, decode_stamped_arrays,
+                                diagnostic_status, diagnostics_qos, joint_state_layout,
+                                load_experiment_config, plant_diagnostics_layout,
+                                percentiles, run_node, seconds_to_ns, sleep_until_ns,
+                                stream_qos)
+
+MODES = ("realtime", "lockstep")
+_CDR_HEADER = b"\x00\x01\x00\x00"
+_CLOCK = struct.Struct("<4siI")   # rosgraph_msgs/Clock: builtin_interfaces/Time
+
+# Reasons a ValveCommand is rejected (keys of the rejected_* diagnostics).
+REJECT_NON_FINITE = "non_finite"
+REJECT_NAMES = "bad_names"
+REJECT_LENGTH = "bad_length"
+REJECT_FUTURE = "future_stamp"
+REJECT_UNDECODABLE = "undecodable"
+REJECT_REASONS = (REJECT_NON_FINITE, REJECT_NAMES, REJECT_LENGTH, REJECT_FUTURE,
+                  REJECT_UNDECODABLE)
+
+
+class PlantNode(Node):
+    """The simulated rig node; ``run()`` is its loop (call it from the main thread while an
+    executor spins the node elsewhere)."""
+
+    def __init__(self, node_name: str = "plant", **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        self._warn = Throttled(self.get_logger())
+        config_file = declare_config_file(self)
+        self.config = load_experiment_config(self, config_file)
+        self.plant = Plant(self.config)
+        self.joint_names = tuple(self.plant.joint_names)
+        n = len(self.joint_names)
+
+        self.mode = declare(self, "mode", "realtime",
+                            "loop: 'realtime' (own wall-clock loop on absolute deadlines) or "
+                            "'lockstep' (publish /clock, step when the command for the last "
+                            "sample has arrived)", read_only=True, constraints="realtime|lockstep")
+        if self.mode not in MODES:
+            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
+        self.realtime_priority = declare_realtime_priority(self, self.mode == "realtime")
+        self.command_timeout_s = declare(
+            self, "command_timeout_s", 0.02,
+            "[s] a held command older than this (its stamp vs. the sample a step starts "
+            "from) puts the valves in the safe state (delta_p = 0, nominal pressures)",
+            range_=(0.0, 10.0), read_only=True)
+        p0 = self.plant.model_config.nominal_pressure_bar
+        default_limits = [min(getattr(p0, j).a, getattr(p0, j).b) for j in self.joint_names]
+        self.delta_p_limit_bar = list(declare(
+            self, "delta_p_limit_bar", default_limits,
+            "[bar] per joint (hip, knee): |delta_p| above this is clipped (and counted); "
+            "default min(P0a, P0b) of the config, so no muscle pressure goes negative",
+            read_only=True))
+        if len(self.delta_p_limit_bar) != n or not all(
+                math.isfinite(x) and x >= 0.0 for x in self.delta_p_limit_bar):
+            raise ValueError(f"parameter delta_p_limit_bar must be {n} finite values >= 0")
+        self.diagnostics_decimation = declare(
+            self, "diagnostics_decimation", 1,
+            "publish plant_diagnostics every N samples (0 = never)", range_=(0, 1_000_000),
+            read_only=True)
+        self.diagnostics_period_s = declare(
+            self, "diagnostics_period_s", 1.0, "[s] period of /diagnostics (wall clock)",
+            range_=(0.05, 60.0), read_only=True)
+        qos_depth = declare(self, "qos_depth", 100,
+                            "history depth of the stream topics (docs/TOPICS.md)",
+                            range_=(1, 100_000), read_only=True)
+        self.duration_s = declare(
+            self, "duration_s", 0.0,
+            "[s] stop after the sample at this time and exit (0 = run until shut down)",
+            range_=(0.0, 1e9), read_only=True)
+        self.wait_for_subscribers = declare(
+            self, "wait_for_subscribers", 0,
+            "before the first sample, wait until joint_states has this many subscribers "
+            "(lockstep also waits for a valve_command publisher)", range_=(0, 1000),
+            read_only=True)
+        self.wait_timeout_s = declare(
+            self, "wait_timeout_s", 30.0,
+            "[s] give up waiting for subscribers after this and start anyway (0 = wait forever)",
+            range_=(0.0, 1e6), read_only=True)
+        self.lockstep_wait_s = declare(
+            self, "lockstep_wait_s", 2.0,
+            "[s, wall] lockstep: how long to wait for the command of the last sample before "
+            "stepping anyway under the command timeout rules", range_=(0.001, 1e6),
+            read_only=True)
+        self.lockstep_republish_s = declare(
+            self, "lockstep_republish_s", 0.1,
+            "[s, wall] lockstep: while waiting, re-publish the last sample this often (a node "
+            "that joined late gets it)", range_=(0.001, 1e6), read_only=True)
+        self.command_wait_s = declare(
+            self, "command_wait_s", 0.0002,
+            "[s] realtime: wait up to this long past a deadline for the command that answers "
+            "the last sample before stepping with the held one (the simulated rig has no "
+            "computational delay, as in the offline loop; a bridge has none of this)",
+            range_=(0.0, 0.01), read_only=True)
+        self.max_catchup_ticks = declare(
+            self, "max_catchup_ticks", 20,
+            "realtime: when the loop is this many periods late, skip the lost periods instead "
+            "of catching up in a burst (counted as resyncs)", range_=(1, 1_000_000),
+            read_only=True)
+
+        # Timing: one published sample per control period, integrated in whole model steps.
+        sample_s = self.config.controller.sample_time_s
+        self.dt_ns = seconds_to_ns(sample_s)
+        self.substeps = max(1, int(round(sample_s / self.plant.step_s)))
+        self._timeout_ns = seconds_to_ns(self.command_timeout_s)
+        self._end_tick = (int(round(self.duration_s * NS_PER_S / self.dt_ns))
+                          if self.duration_s > 0.0 else -1)
+
+        qos = stream_qos(qos_depth)
+        self._js_pub = self.create_publisher(JointState, "joint_states", qos)
+        self._diag_pub = self.create_publisher(PlantDiagnostics, "plant_diagnostics", qos)
+        self._status_pub = self.create_publisher(DiagnosticArray, "/diagnostics",
+                                                 diagnostics_qos())
+        self._clock_pub = (self.create_publisher(ClockMsg, "/clock", qos)
+                           if self.mode == "lockstep" else None)
+        self._cmd_sub = self.create_subscription(ValveCommand, "valve_command",
+                                                 self._on_command, qos, raw=True)
+        self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
+        self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+        # The streams are published as CDR bytes written into fixed layouts (ros_common).
+        self._js_layout = joint_state_layout(self.joint_names)
+        self._pd_layout = plant_diagnostics_layout(self.joint_names)
+        self._js_bytes = self._clock_bytes = b""
+
+        # Command slot, written by the executor thread: (stamp_ns, (dp per joint, plant order)).
+        self._cmd: Optional[tuple] = None
+        self._index = {name: i for i, name in enumerate(self.joint_names)}
+        self._names = list(self.joint_names)
+        self._awaited_ns = -1          # stamp whose command the loop waits for
+        self._cmd_event = threading.Event()
+        self._reset_requested = False
+        self._stop = threading.Event()
+
+        # Loop state (main thread).
+        self.tick = -1                 # index of the last published sample
+        self.stamp_ns = -1             # its stamp
+        self.applied = (0.0,) * n      # ΔP applied over the last step
+        self.safe_state = True         # no command yet
+
+        # Counters (read by the diagnostics timer; ints under the GIL).
+        self.counts = {
+            "commands_received": 0, "commands_accepted": 0, "commands_rejected": 0,
+            "commands_clipped": 0, "commands_late": 0, "commands_out_of_order": 0,
+            "ticks": 0, "ticks_fresh_command": 0, "ticks_held_command": 0, "ticks_safe": 0,
+            "safe_state_entries": 0, "overruns": 0, "resyncs": 0, "resets": 0,
+            "lockstep_timeouts": 0, "ticks_waited_for_command": 0,
+        }
+        self.rejected = {r: 0 for r in REJECT_REASONS}
+        self._publish_times: list = []
+        self._round_trips: list = []     # sample published -> its command received [ns]
+        self._publish_delays: list = []  # realtime: sample published - its deadline [ns]
+        self._published_at = 0
+        self._status_last = (time.monotonic_ns(), 0)
+        self.get_logger().info(
+            f"{self.mode} plant: {len(self.joint_names)} joints, sample {sample_s * 1e3:g} ms "
+            f"({self.substeps} x {self.plant.method} step), command timeout "
+            f"{self.command_timeout_s * 1e3:g} ms, delta_p limit {self.delta_p_limit_bar} bar")
+
+    # ------------------------------------------------------------------ commands (executor)
+
+    def _reject(self, reason: str, detail: str) -> None:
+        self.counts["commands_rejected"] += 1
+        self.rejected[reason] += 1
+        self._warn("rejected", f"rejected valve_command ({reason}: {detail}); "
+                               f"{self.counts['commands_rejected']} rejected so far")
+
+    def _on_command(self, data: bytes) -> None:
+        """valve_command, taken raw: the fields are read straight from the CDR bytes
+        (rclpy's conversion to a message object costs more than the model step)."""
+        self.counts["commands_received"] += 1
+        try:
+            t_ns, names, (dp, pa, pb) = decode_stamped_arrays(data)
+        except CdrError as exc:
+            self._reject(REJECT_UNDECODABLE, str(exc))
+            return
+        n = len(self.joint_names)
+        if len(names) != n or set(names) != set(self.joint_names):
+            self._reject(REJECT_NAMES, f"name={names}, expected {list(self.joint_names)}")
+            return
+        if len(dp) != n or len(pa) not in (0, n) or len(pb) not in (0, n):
+            self._reject(REJECT_LENGTH, f"{n} joints but delta_p/pressure_a/pressure_b have "
+                                        f"{len(dp)}/{len(pa)}/{len(pb)}")
+            return
+        for seq in (dp, pa, pb):
+            for x in seq:
+                if not math.isfinite(x):
+                    self._reject(REJECT_NON_FINITE, f"delta_p={list(dp)}")
+                    return
+        if t_ns > self.stamp_ns:
+            self._reject(REJECT_FUTURE, f"stamp {t_ns} ns after the newest sample "
+                                        f"{self.stamp_ns} ns")
+            return
+        held = self._cmd
+        if held is not None and t_ns <= held[0]:
+            if t_ns < held[0]:
+                self.counts["commands_out_of_order"] += 1
+            return  # a repeat or an older command: the newest is held
+        if names == self._names:
+            values = list(dp)
+        else:
+            values = [0.0] * n
+            for name, x in zip(names, dp):
+                values[self._index[name]] = x
+        clipped = False
+        for i, lim in enumerate(self.delta_p_limit_bar):
+            if values[i] > lim:
+                values[i], clipped = lim, True
+            elif values[i] < -lim:
+                values[i], clipped = -lim, True
+        if clipped:
+            self.counts["commands_clipped"] += 1
+            self._warn("clipped", f"clipped valve_command delta_p={list(dp)} to "
+                                  f"+-{self.delta_p_limit_bar} bar; "
+                                  f"{self.counts['commands_clipped']} clipped so far")
+        if t_ns < self.stamp_ns:
+            self.counts["commands_late"] += 1   # its sample has already been stepped past
+        else:
+            self._round_trips.append(time.monotonic_ns() - self._published_at)
+        self.counts["commands_accepted"] += 1
+        self._cmd = (t_ns, tuple(values))
+        if t_ns >= self._awaited_ns >= 0:
+            self._cmd_event.set()
+
+    def _on_reset(self, request, response):
+        self._reset_requested = True
+        q = self.config.experiment.initial_position_deg
+        response.success = True
+        response.message = (f"leg goes back to its initial state (hip {q.hip:g} deg, knee "
+                            f"{q.knee:g} deg, at rest) at the next sample")
+        self.get_logger().info(response.message)
+        return response
+
+    # ------------------------------------------------------------------ the loop (main thread)
+
+    def stop(self) -> None:
+        """Ask ``run()`` to return (from any thread)."""
+        self._stop.set()
+        self._cmd_event.set()
+
+    def _running(self) -> bool:
+        return not self._stop.is_set() and self.context.ok()
+
+    def run(self) -> None:
+        """The plant's loop; returns at shut-down, on ``stop()`` or after ``duration_s``."""
+        if not self._wait_for_peers():
+            return
+        gc.collect()
+        gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses per tick
+        # The loop wakes every 0.5 ms and must get the GIL at once; by default a thread
+        # that holds it (a callback in the executor thread) keeps it up to 5 ms.
+        sys.setswitchinterval(min(sys.getswitchinterval(), self.dt_ns / NS_PER_S / 5))
+        if self.mode == "lockstep":
+            self._run_lockstep()
+        else:
+            self._run_realtime()
+
+    def _wait_for_peers(self) -> bool:
+        need_subs = self.wait_for_subscribers
+        need_cmd = self.mode == "lockstep"
+        if need_subs <= 0 and not need_cmd:
+            return True
+        deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s > 0 else None
+        logged = False
+        while self._running():
+            subs = self._js_pub.get_subscription_count()
+            pubs = self._cmd_sub.get_publisher_count()
+            if subs >= need_subs and (pubs >= 1 or not need_cmd):
+                return True
+            if deadline is not None and time.monotonic() > deadline:
+                self.get_logger().warning(
+                    f"starting without peers: {subs}/{need_subs} joint_states subscribers, "
+                    f"{pubs} valve_command publishers after {self.wait_timeout_s:g} s")
+                return True
+            if not logged:
+                self.get_logger().info(
+                    f"waiting for {need_subs} joint_states subscriber(s)"
+                    + (" and a valve_command publisher" if need_cmd else ""))
+                logged = True
+            time.sleep(0.01)
+        return False
+
+    def _choose_command(self):
+        """ΔP for the step that starts from the last published sample (ZOH of the newest
+        command, or the safe state), with the bookkeeping of the counters."""
+        cmd = self._cmd
+        counts = self.counts
+        counts["ticks"] += 1
+        if cmd is not None and self.stamp_ns - cmd[0] <= self._timeout_ns:
+            if self.safe_state:
+                self.safe_state = False
+                self.get_logger().info("valve commands present: leaving the safe state")
+            if cmd[0] == self.stamp_ns:
+                counts["ticks_fresh_command"] += 1
+            else:
+                counts["ticks_held_command"] += 1
+            return cmd[1]
+        counts["ticks_safe"] += 1
+        if not self.safe_state:
+            self.safe_state = True
+            counts["safe_state_entries"] += 1
+            age = "none" if cmd is None else f"{(self.stamp_ns - cmd[0]) / 1e6:.1f} ms old"
+            self.get_logger().warning(
+                f"valve command timeout (newest: {age}, limit {self.command_timeout_s * 1e3:g} "
+                "ms): valves in the safe state (delta_p = 0, nominal pressures)")
+        return (0.0,) * len(self.joint_names)
+
+    def _step(self) -> None:
+        """Step the model over one sample period (ZOH of the chosen command)."""
+        dp = self._choose_command()
+        if self._reset_requested:
+            self._reset_requested = False
+            self.plant.reset()
+            self.counts["resets"] += 1
+        else:
+            plant = self.plant
+            plant.step(*dp)
+            for _ in range(self.substeps - 1):
+                # Sample the encoder at every model step, as the offline loop does, so that
+                # encoder noise draws stay in step with it.
+                plant.measured_position()
+                plant.step(*dp)
+        self.applied = dp
+
+    def _prepare_sample(self, t_ns: int) -> None:
+        """Encode the current state as the sample at ``t_ns`` (sent by _send_sample)."""
+        plant = self.plant
+        d = plant.diagnostics()
+        effort = d["effort_n_m"]
+        self._next_t_ns = t_ns
+        self._next_js = self._js_layout.encode(t_ns, plant.measured_position(), plant.dq, effort)
+        dec = self.diagnostics_decimation
+        self._next_pd = self._pd_layout.encode(
+            t_ns, self.applied, d["pressure_a_bar"], d["pressure_b_bar"], d["force_a_n"],
+            d["force_b_n"], effort, d["stop_torque_n_m"], self.safe_state) \
+            if dec and (self.tick + 1) % dec == 0 else None
+
+    def _send_sample(self) -> None:
+        t_ns = self._next_t_ns
+        self._cmd_event.clear()
+        self._awaited_ns = t_ns      # the command the next step waits for
+        self.tick += 1
+        self.stamp_ns = t_ns
+        if self._clock_pub is not None:
+            self._clock_bytes = _CLOCK.pack(_CDR_HEADER, *divmod(t_ns, NS_PER_S))
+            self._clock_pub.publish(self._clock_bytes)
+        self._js_bytes = self._next_js
+        self._js_pub.publish(self._js_bytes)
+        self._published_at = time.monotonic_ns()
+        self._publish_times.append(self._published_at)
+        if self._next_pd is not None:
+            self._diag_pub.publish(self._next_pd)
+
+    def _publish_sample(self, t_ns: int) -> None:
+        self._prepare_sample(t_ns)
+        self._send_sample()
+
+    def _advance(self) -> None:
+        """Step the model over one sample period and publish the next sample."""
+        self._step()
+        self._publish_sample(self.stamp_ns + self.dt_ns)
+
+    def _done(self) -> bool:
+        return 0 <= self._end_tick <= self.tick
+
+    def _run_realtime(self) -> None:
+        """Sample k+1 goes out at its absolute deadline. Between deadlines the loop waits
+        for the command answering sample k (at most ``command_wait_s`` past the deadline)
+        and steps the model as soon as it has it, so that only the publication is left for
+        the deadline."""
+        dt = self.dt_ns
+        deadline = time.monotonic_ns() + dt
+        offset = self.get_clock().now().nanoseconds - time.monotonic_ns()
+        self._prepare_sample(deadline + offset)
+        sleep_until_ns(deadline)
+        self._send_sample()
+        max_late = self.max_catchup_ticks * dt
+        wait_ns = seconds_to_ns(self.command_wait_s)
+        event = self._cmd_event
+        while self._running() and not self._done():
+            deadline += dt
+            # Wait past the deadline only while a controller is answering (in the safe state
+            # there is nothing to wait for) and the loop is on time (when it is behind, it
+            # catches up first).
+            give_up = deadline + (wait_ns if not self.safe_state
+                                  and time.monotonic_ns() < deadline else 0)
+            cmd = self._cmd
+            while cmd is None or cmd[0] < self.stamp_ns:
+                remaining = give_up - time.monotonic_ns()
+                if remaining <= 0:
+                    break
+                event.wait(remaining / NS_PER_S)
+                event.clear()
+                cmd = self._cmd
+            if cmd is not None and cmd[0] >= self.stamp_ns and \
+                    time.monotonic_ns() > deadline:
+                self.counts["ticks_waited_for_command"] += 1
+            self._step()
+            self._prepare_sample(self.stamp_ns + dt)
+            sleep_until_ns(deadline)
+            late = time.monotonic_ns() - deadline
+            if late > max_late:
+                # Far behind (a stall): drop the lost periods instead of a burst of steps.
+                skipped = late // dt
+                deadline += skipped * dt
+                self._prepare_sample(self._next_t_ns + skipped * dt)
+                self.counts["resyncs"] += 1
+                self._warn("resync", f"loop {late / 1e6:.1f} ms late: skipped {skipped} periods")
+            self._send_sample()
+            delay = self._published_at - deadline
+            self._publish_delays.append(delay)
+            if delay > dt:
+                self.counts["overruns"] += 1   # the sample went out a period late or more
+        if self._done():
+            sleep_until_ns(deadline + dt)  # let the last command arrive (for the bag)
+            self.get_logger().info(f"duration {self.duration_s:g} s reached: stopping")
+
+    def _run_lockstep(self) -> None:
+        wait_ns = seconds_to_ns(self.lockstep_wait_s)
+        republish_s = self.lockstep_republish_s
+        self._publish_sample(0)
+        while self._running():
+            # Wait for the command that answers the last sample.
+            give_up = time.monotonic_ns() + wait_ns
+            while self._running():
+                cmd = self._cmd
+                if cmd is not None and cmd[0] >= self.stamp_ns:
+                    break
+                if self._cmd_event.wait(republish_s):
+                    self._cmd_event.clear()
+                    continue
+                if time.monotonic_ns() > give_up:
+                    self.counts["lockstep_timeouts"] += 1
+                    self._warn("lockstep_timeout",
+                               f"lockstep: no command for t = {self.stamp_ns / 1e9:.4f} s "
+                               f"after {self.lockstep_wait_s:g} s; stepping on")
+                    break
+                self._republish()
+            if not self._running() or self._done():
+                break
+            self._advance()
+        if self._done():
+            self.get_logger().info(f"duration {self.duration_s:g} s reached: stopping")
+
+    def _republish(self) -> None:
+        if self._clock_pub is not None:
+            self._clock_pub.publish(self._clock_bytes)
+        self._js_pub.publish(self._js_bytes)
+
+    # ------------------------------------------------------------------ /diagnostics
+
+    def _publish_status(self) -> None:
+        now = time.monotonic_ns()
+        last_time, last_ticks = self._status_last
+        ticks = self.tick
+        self._status_last = (now, ticks)
+        times, self._publish_times = self._publish_times, []
+        trips, self._round_trips = self._round_trips, []
+        rt50, rt99 = percentiles(trips, (50, 99))
+        delays, self._publish_delays = self._publish_delays, []
+        d50, d99, dmax = percentiles(delays, (50, 99, 100))
+        periods = [(b - a) / 1e6 for a, b in zip(times, times[1:])]
+        p50, p99, pmax = percentiles(periods, (50, 99, 100))
+        rate = (ticks - last_ticks) / ((now - last_time) / NS_PER_S) if now > last_time else 0.0
+        c = self.counts
+        stepped = max(1, c["ticks"])
+        loop_values = {
+            "mode": self.mode, "sample_time_ms": self.dt_ns / 1e6,
+            "rate_hz": rate, "period_p50_ms": p50, "period_p99_ms": p99, "period_max_ms": pmax,
+            "publish_delay_p50_ms": d50 / 1e6, "publish_delay_p99_ms": d99 / 1e6,
+            "publish_delay_max_ms": dmax / 1e6,
+            "samples": ticks + 1, "overruns": c["overruns"], "resyncs": c["resyncs"],
+            "resets": c["resets"], "lockstep_timeouts": c["lockstep_timeouts"],
+            "sim_time_s": max(0, self.stamp_ns) / 1e9 if self.mode == "lockstep" else "",
+        }
+        cmd_values = {
+            "safe_state": self.safe_state, "safe_state_entries": c["safe_state_entries"],
+            "command_timeout_s": self.command_timeout_s,
+            "delta_p_applied_bar": list(self.applied),
+            "delta_p_limit_bar": list(self.delta_p_limit_bar),
+            "commands_received": c["commands_received"],
+            "commands_accepted": c["commands_accepted"],
+            "commands_rejected": c["commands_rejected"],
+            **{f"rejected_{k}": v for k, v in self.rejected.items()},
+            "commands_clipped": c["commands_clipped"], "commands_late": c["commands_late"],
+            "commands_out_of_order": c["commands_out_of_order"],
+            "round_trip_p50_ms": rt50 / 1e6, "round_trip_p99_ms": rt99 / 1e6,
+            "ticks_fresh_command_pct": 100.0 * c["ticks_fresh_command"] / stepped,
+            "ticks_held_command": c["ticks_held_command"], "ticks_safe": c["ticks_safe"],
+            "ticks_waited_for_command": c["ticks_waited_for_command"],
+        }
+        name = self.get_fully_qualified_name()
+        running = ticks >= 0
+        if not running:
+            loop_level, loop_msg = WARN, "waiting to start"
+        elif self.mode == "realtime" and rate < 0.95 * NS_PER_S / self.dt_ns:
+            loop_level, loop_msg = WARN, f"loop slow: {rate:.0f} Hz"
+        else:
+            loop_level, loop_msg = OK, f"{rate:.0f} Hz"
+        if self.safe_state:
+            cmd_level, cmd_msg = WARN, "safe state: no recent valve command (delta_p = 0)"
+        elif c["commands_rejected"]:
+            cmd_level, cmd_msg = WARN, f"{c['commands_rejected']} commands rejected"
+        else:
+            cmd_level, cmd_msg = OK, "commands applied"
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [
+            diagnostic_status(f"{name}: loop", "exo_sim", loop_level, loop_msg, loop_values),
+            diagnostic_status(f"{name}: valve commands", "exo_sim", cmd_level, cmd_msg,
+                              cmd_values),
+        ]
+        self._status_pub.publish(array)
+
+
+def main(args=None) -> None:
+    sys.exit(run_node(PlantNode, args, body=lambda node, _executor: node.run()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,665 @@
+"""rclpy helpers shared by the rig's nodes (plant, controller, reference).
+
+This is the only module of exo_sim besides ``plant_node`` that imports rclpy; the pure
+cores (``exo_sim.config``, ``exo_sim.plant``, ``exo_control.*``, ``exo_tools.trajectories``)
+never do. What lives here:
+
+- the QoS of every topic of docs/TOPICS.md (one place, so nodes and tests agree),
+- integer-nanosecond time stamps (stamps are matched exactly, never as floats),
+- a sleep until an absolute CLOCK_MONOTONIC deadline (``clock_nanosleep`` with
+  ``TIMER_ABSTIME``; Python 3.11 has no ``time.clock_nanosleep``, so it is called from libc),
+- parameter declaration with descriptors (description with units, range, read-only),
+- the experiment config file: the ``config_file`` parameter and its default,
+- DiagnosticStatus construction, ``main()`` plumbing around the EventsExecutor.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import errno
+import math
+import os
+import struct
+import sys
+import threading
+import time
+from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+NS_PER_S = 1_000_000_000
+JOINT_NAMES = ("hip", "knee")
+
+# ----------------------------------------------------------------------------- QoS
+# docs/TOPICS.md. Every stream is reliable: a lost JointState or ValveCommand is a lost tick.
+
+
+def stream_qos(depth: int = 100) -> QoSProfile:
+    """joint_states, valve_command, controller_state, plant_diagnostics, clock."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def reference_qos(depth: int = 10) -> QoSProfile:
+    """reference: transient local, so a late (or restarted) controller gets the windows."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def diagnostics_qos() -> QoSProfile:
+    """/diagnostics (1 Hz)."""
+    return QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+# ----------------------------------------------------------------------------- time
+
+
+def stamp_ns(stamp) -> int:
+    """A builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def set_stamp(stamp, t_ns: int) -> None:
+    """Write integer nanoseconds into a builtin_interfaces/Time in place."""
+    stamp.sec, stamp.nanosec = divmod(t_ns, NS_PER_S)
+
+
+def time_msg(t_ns: int) -> TimeMsg:
+    sec, nanosec = divmod(t_ns, NS_PER_S)
+    return TimeMsg(sec=sec, nanosec=nanosec)
+
+
+def seconds_to_ns(t_s: float) -> int:
+    """Seconds (a config or parameter value) to integer nanoseconds, rounded."""
+    return int(round(t_s * NS_PER_S))
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+def _load_clock_nanosleep():
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.clock_nanosleep
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_clock_nanosleep = _load_clock_nanosleep() if sys.platform.startswith("linux") else None
+_TIMER_ABSTIME = 1
+
+
+def sleep_until_ns(deadline_ns: int) -> None:
+    """Sleep until ``time.monotonic_ns() >= deadline_ns`` (an absolute CLOCK_MONOTONIC time).
+
+    Uses ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` (the GIL is released while it
+    sleeps), so the loop's period does not drift with the work done in each tick. Returns at
+    once if the deadline has passed. Elsewhere than Linux it falls back to ``time.sleep``.
+    """
+    if _clock_nanosleep is not None:
+        ts = _Timespec(deadline_ns // NS_PER_S, deadline_ns % NS_PER_S)
+        while _clock_nanosleep(time.CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None) \
+                == errno.EINTR:
+            pass  # a signal: Python runs its handlers when we return; sleep on
+        return
+    remaining = deadline_ns - time.monotonic_ns()
+    if remaining > 0:
+        time.sleep(remaining / NS_PER_S)
+
+
+# ----------------------------------------------------------------------------- reference CDR
+# trajectory_msgs/JointTrajectory windows are large (1000 points per 0.5 s). Through rclpy's
+# message conversion one costs about 10 ms to take and 40 ms to publish, time during which
+# a controller would answer no JointState. So the reference node publishes the serialised
+# bytes it writes itself, and the controller takes them with a raw subscription and reads
+# only what it needs (point times and positions, about 2 ms per 1000 points).
+# Plain CDR (XCDR1), as Fast DDS sends it: 4-byte encapsulation header, then every value
+# aligned to its size relative to the end of that header.
+
+_CDR_LE = b"\x00\x01\x00\x00"
+
+
+class CdrError(ValueError):
+    """Bytes that are not a well-formed JointTrajectory."""
+
+
+def encode_joint_trajectory(epoch_ns: int, joint_names: Sequence[str],
+                            times_ns: Sequence[int], positions: Sequence[Sequence[float]],
+                            velocities: Sequence[Sequence[float]] = (),
+                            accelerations: Sequence[Sequence[float]] = (),
+                            frame_id: str = "") -> bytes:
+    """The CDR bytes of a trajectory_msgs/JointTrajectory: ``header.stamp = epoch_ns``,
+    point i at ``time_from_start = times_ns[i]`` with ``positions[i]`` (and, when given,
+    ``velocities[i]``, ``accelerations[i]``), no effort. Exactly what Fast DDS would send
+    for the same message (zero padding, no trailing bytes)."""
+    fmt = ["<"]
+    values: list = []
+    offset = 0
+
+    def align(n: int) -> None:
+        nonlocal offset
+        pad = -offset % n
+        if pad:
+            fmt.append(f"{pad}x")
+            offset += pad
+
+    def put(code: str, size: int, *vals) -> None:
+        nonlocal offset
+        fmt.append(code)
+        values.extend(vals)
+        offset += size
+
+    def string(text: str) -> None:
+        data = text.encode() + b"\0"
+        align(4)
+        put("I", 4, len(data))
+        put(f"{len(data)}s", len(data), data)
+
+    def doubles(vals: Sequence[float]) -> None:
+        align(4)
+        put("I", 4, len(vals))
+        if vals:
+            align(8)
+            put(f"{len(vals)}d", 8 * len(vals), *vals)
+
+    put("iI", 8, *divmod(int(epoch_ns), NS_PER_S))
+    string(frame_id)
+    align(4)
+    put("I", 4, len(joint_names))
+    for name in joint_names:
+        string(name)
+    align(4)
+    put("I", 4, len(times_ns))
+    for i, t_ns in enumerate(times_ns):
+        doubles(positions[i])
+        doubles(velocities[i] if velocities else ())
+        doubles(accelerations[i] if accelerations else ())
+        doubles(())  # effort
+        align(4)
+        put("iI", 8, *divmod(int(t_ns), NS_PER_S))
+    return _CDR_LE + struct.pack("".join(fmt), *values)
+
+
+def decode_joint_trajectory(data: bytes):
+    """Read a JointTrajectory from its CDR bytes (a raw subscription's message).
+
+    Returns ``(stamp_ns, joint_names, times_ns, positions)``: header stamp, names, the
+    ``time_from_start`` of each point [ns] and its positions (a tuple per point, ``()``
+    where a point has none). Velocities, accelerations and efforts are skipped.
+    Raises CdrError for bytes that do not parse."""
+    if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+        raise CdrError("not a plain CDR message")
+    e = "<" if data[1] == 1 else ">"
+    u32 = struct.Struct(e + "I").unpack_from
+    i32u32 = struct.Struct(e + "iI").unpack_from
+    buf = memoryview(data)[4:]
+    size = len(buf)
+    try:
+        sec, nanosec = i32u32(buf, 0)
+        (n,) = u32(buf, 8)
+        o = (12 + n + 3) & ~3
+        (count,) = u32(buf, o)
+        o += 4
+        if count > size:
+            raise CdrError("bad joint_names length")
+        names = []
+        for _ in range(count):
+            (n,) = u32(buf, o)
+            o += 4
+            if n < 1 or o + n > size:
+                raise CdrError("bad string")
+            names.append(bytes(buf[o:o + n - 1]).decode())
+            o = (o + n + 3) & ~3
+        (npts,) = u32(buf, o)
+        o += 4
+        if npts * 24 > size:
+            raise CdrError("bad points length")
+        times = [0] * npts
+        positions = [()] * npts
+        formats = {}
+        for i in range(npts):
+            (c,) = u32(buf, o)
+            o += 4
+            if c:
+                o = (o + 7) & ~7
+                fmt = formats.get(c)
+                if fmt is None:
+                    fmt = formats[c] = struct.Struct(f"{e}{c}d").unpack_from
+                positions[i] = fmt(buf, o)
+                o += 8 * c
+            for _ in range(3):  # velocities, accelerations, effort
+                o = (o + 3) & ~3
+                (c,) = u32(buf, o)
+                o += 4
+                if c:
+                    o = ((o + 7) & ~7) + 8 * c
+            o = (o + 3) & ~3
+            s, ns = i32u32(buf, o)
+            o += 8
+            times[i] = s * NS_PER_S + ns
+    except struct.error as exc:
+        raise CdrError(f"truncated JointTrajectory: {exc}") from None
+    return sec * NS_PER_S + nanosec, names, times, positions
+
+
+_U32 = struct.Struct("<I").unpack_from
+_STAMP = struct.Struct("<iI").unpack_from
+_DOUBLES = {n: struct.Struct(f"<{n}d").unpack_from for n in range(1, 9)}
+
+
+def decode_stamped_arrays(data: bytes, n_arrays: int = 3):
+    """Read the messages of the form header, string[] name, then ``n_arrays`` float64[]
+    from their CDR bytes: sensor_msgs/JointState (position, velocity, effort) and
+    exo_msgs/ValveCommand (delta_p, pressure_a, pressure_b). About 10 times cheaper than
+    rclpy's conversion to a message object, which matters at 2 kHz.
+
+    Returns ``(stamp_ns, names, arrays)``, ``arrays`` a list of tuples. Raises CdrError
+    for bytes that do not parse (little-endian CDR only)."""
+    if len(data) < 16 or data[0] != 0 or data[1] != 1:
+        raise CdrError("not a little-endian CDR message")
+    buf = memoryview(data)[4:]
+    size = len(buf)
+    try:
+        sec, nanosec = _STAMP(buf, 0)
+        (n,) = _U32(buf, 8)
+        o = (12 + n + 3) & ~3
+        (count,) = _U32(buf, o)
+        o += 4
+        if count > size:
+            raise CdrError("bad name sequence")
+        names = []
+        for _ in range(count):
+            (n,) = _U32(buf, o)
+            o += 4
+            if n < 1 or o + n > size:
+                raise CdrError("bad string")
+            names.append(str(buf[o:o + n - 1], "utf-8"))
+            o = (o + n + 3) & ~3
+        arrays = []
+        for _ in range(n_arrays):
+            o = (o + 3) & ~3
+            (c,) = _U32(buf, o)
+            o += 4
+            if c:
+                o = (o + 7) & ~7
+                if o + 8 * c > size:
+                    raise CdrError("truncated array")
+                fmt = _DOUBLES.get(c) or struct.Struct(f"<{c}d").unpack_from
+                arrays.append(fmt(buf, o))
+                o += 8 * c
+            else:
+                arrays.append(())
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise CdrError(f"malformed message: {exc}") from None
+    return sec * NS_PER_S + nanosec, names, arrays
+
+
+class FlatMessage:
+    """The CDR bytes of a message with a fixed layout, written into a template.
+
+    For the 2 kHz streams (JointState, ValveCommand, PlantDiagnostics, ControllerState) the
+    strings and array lengths never change, so every value sits at a fixed offset: the
+    template holds the constant part (encapsulation header, counts, strings, zero padding)
+    and :meth:`encode` packs the stamp and the numbers into a copy. Publishing these bytes
+    costs about half of publishing a message object (rclpy converts the object field by
+    field), and the bytes are deterministic (rclpy's serialiser leaves padding
+    uninitialised). The layout is plain CDR (XCDR1, little endian) as Fast DDS writes it.
+
+    ``fields`` (in message order): ``("stamp",)`` a std_msgs/Header with an empty frame_id,
+    ``("string", text)``, ``("strings", names)``, ``("doubles", n)``, ``("u8",)``,
+    ``("bool",)``, ``("bools", n)``. ``encode(*values)`` takes one value per stamp (int ns),
+    doubles/bools (a sequence of that length), u8 and bool field, in order.
+    """
+
+    def __init__(self, fields) -> None:
+        out = bytearray()
+        self._slots = []   # (offset, struct, kind)
+
+        def align(n):
+            out.extend(b"\0" * (-len(out) % n))
+
+        def put_u32(v):
+            align(4)
+            out.extend(struct.pack("<I", v))
+
+        def put_string(text):
+            data = text.encode() + b"\0"
+            put_u32(len(data))
+            out.extend(data)
+
+        for field in fields:
+            kind = field[0]
+            if kind == "stamp":
+                align(4)
+                self._slots.append((len(out), struct.Struct("<iI"), "stamp"))
+                out.extend(b"\0" * 8)
+                put_string("")   # frame_id
+            elif kind == "string":
+                put_string(field[1])
+            elif kind == "strings":
+                put_u32(len(field[1]))
+                for text in field[1]:
+                    put_string(text)
+            elif kind in ("doubles", "bools"):
+                n = field[1]
+                put_u32(n)
+                if n:
+                    if kind == "doubles":
+                        align(8)
+                        self._slots.append((len(out), struct.Struct(f"<{n}d"), "seq"))
+                        out.extend(b"\0" * 8 * n)
+                    else:
+                        self._slots.append((len(out), struct.Struct(f"<{n}?"), "seq"))
+                        out.extend(b"\0" * n)
+            elif kind in ("u8", "bool"):
+                self._slots.append((len(out), struct.Struct("<B" if kind == "u8" else "<?"),
+                                    "scalar"))
+                out.extend(b"\0")
+            else:
+                raise ValueError(f"unknown field kind {kind!r}")
+        self._template = bytes(_CDR_LE + out)
+        self._slots = [(o + 4, st.pack_into, k) for o, st, k in self._slots]
+
+    def encode(self, *values) -> bytes:
+        buf = bytearray(self._template)
+        for (offset, pack_into, kind), value in zip(self._slots, values):
+            if kind == "seq":
+                pack_into(buf, offset, *value)
+            elif kind == "stamp":
+                pack_into(buf, offset, *divmod(value, NS_PER_S))
+            else:
+                pack_into(buf, offset, value)
+        return bytes(buf)
+
+
+def joint_state_layout(names: Sequence[str]) -> FlatMessage:
+    """sensor_msgs/JointState: stamp, names, position, velocity, effort (one per joint)."""
+    n = len(names)
+    return FlatMessage([("stamp",), ("strings", list(names)), ("doubles", n),
+                        ("doubles", n), ("doubles", n)])
+
+
+def valve_command_layout(names: Sequence[str]) -> FlatMessage:
+    """exo_msgs/ValveCommand: stamp, names, delta_p, pressure_a, pressure_b."""
+    return joint_state_layout(names)  # the same layout: header, string[], 3 x float64[]
+
+
+def plant_diagnostics_layout(names: Sequence[str]) -> FlatMessage:
+    """exo_msgs/PlantDiagnostics: stamp, names, delta_p_applied, pressure_a, pressure_b,
+    force_a, force_b, actuator_torque, stop_torque, safe_state."""
+    n = len(names)
+    return FlatMessage([("stamp",), ("strings", list(names))] + [("doubles", n)] * 7
+                       + [("bool",)])
+
+
+def controller_state_layout(controller_type: str, names: Sequence[str]) -> FlatMessage:
+    """exo_msgs/ControllerState: stamp, controller_type, mode, names, reference, position,
+    error, proxy_position, sliding_variable, saturated, delta_p."""
+    n = len(names)
+    return FlatMessage([("stamp",), ("string", controller_type), ("u8",),
+                        ("strings", list(names))] + [("doubles", n)] * 5
+                       + [("bools", n), ("doubles", n)])
+
+
+# ----------------------------------------------------------------------------- parameters
+
+
+def declare(node, name: str, default: Any, description: str, *,
+            read_only: bool = False, range_: Optional[Sequence[float]] = None,
+            constraints: str = "") -> Any:
+    """Declare a parameter with a descriptor and return its value (override or default).
+
+    ``range_`` = (lo, hi) becomes a floating-point or integer range (inclusive) that rclpy
+    enforces on every later set; ``constraints`` is free text shown by
+    ``ros2 param describe``.
+    """
+    desc = ParameterDescriptor(name=name, description=description, read_only=read_only,
+                               additional_constraints=constraints)
+    if range_ is not None:
+        lo, hi = range_
+        if isinstance(default, bool):
+            pass
+        elif isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
+        elif isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                            to_value=float(hi), step=0.0)]
+    if isinstance(default, (list, tuple)) and not default:
+        raise ValueError(f"parameter {name}: an empty default has no type")
+    # `-p duration_s:=30` arrives as an integer: accept it for a float parameter.
+    overrides = getattr(node, "_parameter_overrides", {})
+    given = overrides.get(name)
+    if given is not None and isinstance(default, float) and not isinstance(default, bool):
+        from rclpy.parameter import Parameter
+        if given.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
+    elif given is not None and isinstance(default, (list, tuple)) and default \
+            and isinstance(default[0], float):
+        from rclpy.parameter import Parameter
+        if given.type_ == Parameter.Type.INTEGER_ARRAY:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY,
+                                        [float(v) for v in given.value])
+    return node.declare_parameter(name, default, desc).value
+
+
+def declare_config_file(node) -> str:
+    """The ``config_file`` parameter of every rig node (read-only): the experiment config
+    (model, controller, reference, experiment), loaded with ``exo_sim.config.load_config``."""
+    path = declare(node, "config_file", default_config_file(),
+                   "experiment configuration file (YAML, exo_sim.config layout): model, "
+                   "controller gains, reference, experiment timing; default: the installed "
+                   "share/exo_sim/config/default.yaml", read_only=True)
+    return os.path.expanduser(path)
+
+
+def default_config_file() -> str:
+    """share/exo_sim/config/default.yaml of the installed exo_sim (ament index), else the
+    source tree's config/default.yaml."""
+    try:
+        from ament_index_python.packages import (PackageNotFoundError,
+                                                 get_package_share_directory)
+        try:
+            path = os.path.join(get_package_share_directory("exo_sim"), "config", "default.yaml")
+            if os.path.isfile(path):
+                return path
+        except (PackageNotFoundError, ValueError, KeyError, LookupError):
+            pass
+    except ImportError:
+        pass
+    from exo_sim.config import default_config_path
+    return default_config_path("default.yaml")
+
+
+def load_experiment_config(node, path: str):
+    """Load the experiment config (exo_sim.config.load_config), logging which file."""
+    from exo_sim.config import load_config
+    cfg = load_config(path)
+    node.get_logger().info(f"experiment config: {path}")
+    return cfg
+
+
+# ----------------------------------------------------------------------------- logging
+
+
+class Throttled:
+    """Log at most once per ``period_s`` per key, cheaply.
+
+    rclpy's ``throttle_duration_sec`` inspects the caller's frame on every call (tens of
+    microseconds or more), too slow for a condition that can hold on every 2 kHz tick. This
+    checks a monotonic clock first and only then calls the logger; the message says how
+    many were suppressed.
+    """
+
+    def __init__(self, logger, period_s: float = 1.0) -> None:
+        self.logger = logger
+        self.period_ns = int(period_s * NS_PER_S)
+        self._next: dict = {}
+        self._suppressed: dict = {}
+
+    def __call__(self, key: str, text, level: str = "warning") -> None:
+        now = time.monotonic_ns()
+        if now < self._next.get(key, 0):
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._next[key] = now + self.period_ns
+        n = self._suppressed.pop(key, 0)
+        message = text() if callable(text) else text
+        if n:
+            message += f" (and {n} more like it in the last {self.period_ns / NS_PER_S:g} s)"
+        getattr(self.logger, level)(message)
+
+
+# ----------------------------------------------------------------------------- scheduling
+
+
+def declare_realtime_priority(node, applies: bool = True) -> int:
+    """Parameter ``realtime_priority`` (read-only): > 0 puts every thread of the process
+    under SCHED_FIFO with that priority, as a rig computer would run its control loop, so
+    that other processes do not delay the 2 kHz path. It needs the right to (root or
+    CAP_SYS_NICE); without it the node warns and runs on normal scheduling. With
+    ``applies`` false (lockstep: timing does not matter there) it is declared but ignored."""
+    priority = declare(node, "realtime_priority", 0,
+                       "SCHED_FIFO priority of the node's threads (1-98; 0 = normal "
+                       "scheduling; ignored in lockstep)", range_=(0, 98), read_only=True)
+    if priority > 0 and not applies:
+        return 0
+    if priority > 0:
+        try:
+            for tid in os.listdir("/proc/self/task"):
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            node.get_logger().warning(f"realtime_priority {priority} not granted ({exc}): "
+                                      "normal scheduling")
+            return 0
+        node.get_logger().info(f"threads on SCHED_FIFO priority {priority}")
+    return priority
+
+
+# ----------------------------------------------------------------------------- diagnostics
+
+OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
+                          DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    return str(value)
+
+
+def diagnostic_status(name: str, hardware_id: str, level, message: str,
+                      values: Mapping[str, Any]) -> DiagnosticStatus:
+    """A DiagnosticStatus; ``values`` become KeyValue pairs (floats with 6 digits)."""
+    if isinstance(level, int):
+        level = bytes([level])
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                            values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
+
+
+def percentiles(values: Sequence[float], qs: Iterable[float]) -> list:
+    """Nearest-rank percentiles of ``values`` (NaN for an empty sequence)."""
+    data = sorted(values)
+    n = len(data)
+    out = []
+    for q in qs:
+        if n == 0:
+            out.append(math.nan)
+        else:
+            out.append(data[min(n - 1, max(0, int(math.ceil(q / 100.0 * n)) - 1))])
+    return out
+
+
+# ----------------------------------------------------------------------------- main()
+
+
+def make_executor(context=None):
+    """The EventsExecutor (rclpy.experimental): 2 kHz callbacks at a fraction of the CPU of
+    the SingleThreadedExecutor (shared/design/ROS_ENV.md). Spin it with :func:`spin`."""
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def spin(executor, context=None, stop: Optional[threading.Event] = None,
+         period_s: float = 0.1) -> None:
+    """Spin until the context shuts down (or ``stop`` is set).
+
+    A loop of ``spin_once(timeout)``: with the rclpy 7.1 wheels, ``EventsExecutor.spin()``
+    (and ``spin_until_future_complete``) busy-loop at 65-100 % of a core, dispatch nothing
+    when called from a second thread and ignore shut-down, while ``spin_once`` blocks
+    properly, dispatches at 2 kHz (about 30 % of a core) and wakes up on shut-down.
+    """
+    context = context or executor.context
+    try:
+        while context.ok() and not (stop is not None and stop.is_set()):
+            executor.spin_once(timeout_sec=period_s)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+def spin_in_thread(executor, context=None, stop: Optional[threading.Event] = None,
+                   name: str = "executor") -> threading.Thread:
+    """:func:`spin` in a daemon thread; it ends when the context shuts down or ``stop`` is
+    set (then call ``executor.wake()`` to end it at once)."""
+    thread = threading.Thread(target=spin, args=(executor, context, stop), name=name,
+                              daemon=True)
+    thread.start()
+    return thread
+
+
+def run_node(make_node: Callable[[], Any], args=None,
+             body: Optional[Callable[[Any, Any], None]] = None) -> int:
+    """``main()`` of a rig node: init, build the node, spin it with the EventsExecutor,
+    clean shut-down on SIGINT/SIGTERM. With ``body(node, executor)`` the executor spins in a
+    second thread and ``body`` runs in the main thread (the plant's own loop); otherwise
+    the main thread spins. Returns the process exit code (1 if the node failed)."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    executor = make_executor()
+    stop = threading.Event()
+    thread = None
+    try:
+        node = make_node()
+        executor.add_node(node)
+        if body is None:
+            spin(executor)
+        else:
+            thread = spin_in_thread(executor, stop=stop)
+            body(node, executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - report why the node died, then exit non-zero
+        if not executor.context.ok():
+            return code  # shut down (SIGINT) while publishing: a normal stop
+        code = 1
+        logger = node.get_logger() if node is not None else rclpy.logging.get_logger("exo")
+        logger.fatal(f"{type(exc).__name__}: {exc}")
+        if os.environ.get("EXO_TRACEBACK"):
+            import traceback
+            traceback.print_exc()
+    finally:
+        stop.set()
+        if thread is not None:
+            executor.wake()
+            thread.join(timeout=2.0)
+        if node is not None:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,181 @@
+"""The reference trajectory: ``ros2 run exo_tools reference`` (or
+``python -m exo_tools.reference_node``).
+
+Publishes the experiment's reference (the config's ``reference`` section, or the type
+named by parameter ``reference_type``: sinusoid as in the paper, step, ramp, gait, csv,
+constant) on ``reference`` as trajectory_msgs/JointTrajectory *windows*, ahead of time, so
+that the controller holds the exact sample of every JointState stamp (docs/TOPICS.md):
+
+- ``header.stamp`` = the experiment epoch (experiment time 0) in ROS time;
+- ``points[i].time_from_start`` = the experiment time of sample k = k0 + i, k·T on the
+  control grid (T = ``controller.sample_time_s``), with positions [rad], velocities
+  [rad/s] and accelerations [rad/s²] of ``joint_names = [hip, knee]``;
+- window m holds samples m·W … (m+1)·W − 1 (W = ``window_s``/T) and is published once the
+  experiment time reaches its start minus ``lead_s`` (windows already over when the node
+  starts are skipped); transient local, keep last 10, so a controller that (re)starts late
+  gets the windows too.
+
+Time (parameter ``time_origin``): ``first_joint_state`` (default) takes the stamp of the
+first JointState as the epoch, so the windows fall exactly on the plant's sample grid;
+``zero`` uses ROS time 0 (sim time in lockstep, where the plant's clock starts at 0);
+``now`` uses the node's start time. With ``use_sim_time`` the node runs on /clock.
+
+Sample values are ``trajectory.sample(k·n·Ts)`` (n·Ts = T), the same floats as the
+offline loop evaluates, so lockstep runs equal ``exo simulate``.
+"""
+from __future__ import annotations
+
+import os
+import struct
+import sys
+from typing import Optional
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from exo_sim.config import with_overrides
+from exo_sim.ros_common import (NS_PER_S, declare, declare_config_file,
+                                encode_joint_trajectory, load_experiment_config, reference_qos,
+                                run_node, seconds_to_ns, stamp_ns, stream_qos)
+from exo_tools.simulate import REFERENCE_TYPES, make_reference
+
+TIME_ORIGINS = ("first_joint_state", "zero", "now")
+_STAMP = struct.Struct("<iI")
+JOINTS = ("hip", "knee")
+
+
+class ReferenceNode(Node):
+    """Publishes reference windows ahead of time (see the module docstring)."""
+
+    def __init__(self, node_name: str = "reference", **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        config_file = declare_config_file(self)
+        cfg = load_experiment_config(self, config_file)
+        kind = declare(self, "reference_type", "",
+                       "trajectory: sinusoid | step | ramp | gait | csv "
+                       "('' = the config's reference.type); its parameters come from the "
+                       "config's block of that name", read_only=True)
+        csv_file = declare(self, "csv_file", "",
+                           "CSV file to play (reference_type csv; '' = the config's "
+                           "reference.csv.path)", read_only=True)
+        self.time_origin = declare(self, "time_origin", "first_joint_state",
+                                   "experiment epoch: first_joint_state | zero | now",
+                                   read_only=True, constraints="|".join(TIME_ORIGINS))
+        if self.time_origin not in TIME_ORIGINS:
+            raise ValueError(f"time_origin must be one of {TIME_ORIGINS}, got "
+                             f"{self.time_origin!r}")
+        self.window_s = declare(self, "window_s", 0.5, "[s] length of one window",
+                                range_=(0.001, 60.0), read_only=True)
+        self.lead_s = declare(self, "lead_s", 1.0,
+                              "[s] a window is published this long before its start",
+                              range_=(0.0, 3600.0), read_only=True)
+        check_period_s = declare(self, "check_period_s", 0.02,
+                                 "[s, wall] how often the node checks whether a window is due",
+                                 range_=(0.001, 10.0), read_only=True)
+        qos_depth = declare(self, "qos_depth", 10,
+                            "history depth of /reference (transient local)",
+                            range_=(1, 10_000), read_only=True)
+        self.duration_s = declare(self, "duration_s", 0.0,
+                                  "[s] no windows start at or after this experiment time "
+                                  "(0 = publish for ever)", range_=(0.0, 1e9), read_only=True)
+
+        overrides = {}
+        if kind:
+            if kind not in REFERENCE_TYPES:
+                raise ValueError(f"reference_type must be one of {REFERENCE_TYPES}, got {kind!r}")
+            overrides["reference.type"] = kind
+        if csv_file:
+            overrides["reference.csv.path"] = os.path.abspath(os.path.expanduser(csv_file))
+        if overrides:
+            cfg = with_overrides(cfg, overrides)
+        self.trajectory = make_reference(cfg)
+        self.step_s = float(cfg.integrator.step_s)
+        self.sample_time_s = float(cfg.controller.sample_time_s)
+        self.substeps = max(1, int(round(self.sample_time_s / self.step_s)))
+        self.dt_ns = seconds_to_ns(self.sample_time_s)
+        self.window_samples = max(1, int(round(self.window_s / self.sample_time_s)))
+        self._lead_ns = seconds_to_ns(self.lead_s)
+        self._end_ns = seconds_to_ns(self.duration_s) if self.duration_s > 0 else None
+
+        self._pub = self.create_publisher(JointTrajectory, "reference", reference_qos(qos_depth))
+        self.epoch_ns: Optional[int] = None
+        self.next_window = 0
+        self._js_sub = None
+        self._ready = {}   # window index -> bytes encoded with epoch 0 (stamp patched later)
+        if self.time_origin == "first_joint_state":
+            # The first windows are due the moment the first sample arrives: encode them now
+            # (they do not depend on the epoch but for the header stamp, patched in then).
+            first = 0
+            while first * self.window_samples * self.dt_ns <= self._lead_ns:
+                self._ready[first] = self._encode(first, 0)
+                first += 1
+            self._js_sub = self.create_subscription(JointState, "joint_states",
+                                                    self._on_joint_state, stream_qos())
+        elif self.time_origin == "zero":
+            self.epoch_ns = 0
+        else:
+            self.epoch_ns = self.get_clock().now().nanoseconds
+        self._timer = self.create_timer(check_period_s, self._publish_due,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f"reference {getattr(self.trajectory, 'type_name', 'custom')}: windows of "
+            f"{self.window_samples} samples ({self.window_s:g} s) published {self.lead_s:g} s "
+            f"ahead, epoch: {self.time_origin}")
+        self._publish_due()
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if self.epoch_ns is None:
+            self.epoch_ns = stamp_ns(msg.header.stamp)
+            self.get_logger().info(f"epoch = first joint_states stamp, {self.epoch_ns / 1e9:.6f} s")
+            self._publish_due()
+
+    def _publish_due(self) -> None:
+        if self.epoch_ns is None:
+            return
+        if self._js_sub is not None:
+            self.destroy_subscription(self._js_sub)  # only the epoch was needed
+            self._js_sub = None
+        now_exp = self.get_clock().now().nanoseconds - self.epoch_ns
+        window_ns = self.window_samples * self.dt_ns
+        if now_exp > (self.next_window + 1) * window_ns:
+            # Windows wholly in the past are of no use to anyone: start at the current one.
+            self.next_window = now_exp // window_ns
+        while True:
+            start = self.next_window * self.window_samples * self.dt_ns
+            if start - self._lead_ns > now_exp:
+                break
+            if self._end_ns is not None and start >= self._end_ns:
+                break
+            self._pub.publish(self.window(self.next_window))
+            self.next_window += 1
+
+    def window(self, m: int) -> bytes:
+        """Window m as the CDR bytes of a JointTrajectory (header.stamp = the epoch)."""
+        ready = self._ready.pop(m, None)
+        if ready is None:
+            return self._encode(m, self.epoch_ns)
+        data = bytearray(ready)
+        _STAMP.pack_into(data, 4, *divmod(self.epoch_ns, NS_PER_S))   # header.stamp
+        return bytes(data)
+
+    def _encode(self, m: int, epoch_ns: int) -> bytes:
+        sample = self.trajectory.sample
+        k0 = m * self.window_samples
+        times, pos, vel, acc = [], [], [], []
+        for k in range(k0, k0 + self.window_samples):
+            q, dq, ddq = sample((k * self.substeps) * self.step_s)
+            times.append(k * self.dt_ns)
+            pos.append(q)
+            vel.append(dq)
+            acc.append(ddq)
+        return encode_joint_trajectory(epoch_ns, JOINTS, times, pos, vel, acc)
+
+
+def main(args=None) -> None:
+    sys.exit(run_node(ReferenceNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Bridge conformance suite (docs/BRIDGE_CONTRACT.md) and the shared test harness."""

@@ -1,0 +1,281 @@
+"""Bridge conformance suite: does a node honour docs/BRIDGE_CONTRACT.md?
+
+Runs against any node that claims the contract; the simulated plant is the default:
+
+    EXO_BRIDGE_CMD="ros2 run my_rig valve_bridge" python -m pytest test/conformance
+    EXO_BRIDGE_CMD="python -m exo_sim.plant_node --ros-args -p command_timeout_s:=0.03" \\
+        EXO_BRIDGE_COMMAND_TIMEOUT_S=0.03 python -m pytest test/conformance
+
+Environment (all optional):
+  EXO_BRIDGE_CMD                 command that starts the node under test (default: the plant)
+  EXO_BRIDGE_COMMAND_TIMEOUT_S   its command timeout [s] (default 0.02; the contract allows <= 0.05)
+  EXO_BRIDGE_RATE_HZ             its sample rate [Hz] (default 2000)
+  EXO_BRIDGE_SLACK_S             timing slack for the safe-state check [s] (default 0.002)
+  EXO_BRIDGE_RESET_SERVICE       its std_srvs/Trigger reset service, '' = none (default /plant/reset)
+
+The node runs in this test run's ROS domain with discovery on loopback, started once for
+the module and stopped with SIGINT. Some tests move the leg (a setpoint 20 deg / 30 deg):
+never run this suite with a person in the exoskeleton.
+"""
+import math
+import os
+import sys
+import time
+
+import pytest
+from exo_msgs.msg import ValveCommand
+from ros_fixtures import spin_until, wait_for_publishers, wait_for_subscribers
+
+from conformance.harness import (JOINTS, NodeProcess, Probe, Watch, call_trigger, is_finite,
+                                 last_stamp, stamps)
+from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtures)
+from exo_control.factory import make_controller
+from exo_sim.ros_common import NS_PER_S, stamp_ns, stream_qos, valve_command_layout
+
+BRIDGE_CMD = os.environ.get("EXO_BRIDGE_CMD") or f"{sys.executable} -m exo_sim.plant_node"
+TIMEOUT_S = float(os.environ.get("EXO_BRIDGE_COMMAND_TIMEOUT_S", "0.02"))
+RATE_HZ = float(os.environ.get("EXO_BRIDGE_RATE_HZ", "2000"))
+SLACK_S = float(os.environ.get("EXO_BRIDGE_SLACK_S", "0.002"))
+RESET_SERVICE = os.environ.get("EXO_BRIDGE_RESET_SERVICE", "/plant/reset")
+DT_NS = int(round(NS_PER_S / RATE_HZ))
+MAX_TIMEOUT_S = 0.05
+SETPOINT = (math.radians(20.0), math.radians(30.0))
+VC = valve_command_layout(JOINTS)
+
+
+@pytest.fixture(scope="module")
+def bridge(tmp_path_factory):
+    log_dir = str(tmp_path_factory.mktemp("bridge"))
+    node = NodeProcess.command(BRIDGE_CMD, name="bridge", log_dir=log_dir)
+    yield node
+    code = node.stop()
+    assert code in (0, -2, 130), f"bridge exit status {code} after SIGINT:\n{node.log()}"
+
+
+@pytest.fixture
+def rig(bridge, probe_node, executor, no_gc):
+    assert bridge.alive(), f"the bridge died:\n{bridge.log()}"
+    probe = Probe(probe_node, topics=("joint_states", "plant_diagnostics", "/diagnostics"))
+    pub = probe_node.create_publisher(ValveCommand, "valve_command", stream_qos())
+    wait_for_publishers(executor, probe.subscriptions["joint_states"], timeout_s=20)
+    wait_for_subscribers(executor, pub, timeout_s=20)
+    spin_until(executor, lambda: len(probe.joint_states) > 10 and probe.plant_diagnostics, 10,
+               "the first samples")
+    return probe, pub
+
+
+class Commander:
+    """Answers every sample: a PSMC to ``SETPOINT`` (or a fixed ΔP), raw ValveCommands."""
+
+    def __init__(self, probe, pub, fixed=None, extra=None):
+        self.pub = pub
+        self.fixed = fixed
+        self.extra = extra
+        self.on = True
+        self.sent = {}
+        self.extra_sent = 0
+        self.ctrl = [make_controller("psmc", 60.0, 2.0, 300.0, 0.2, 3.0, DT_NS / NS_PER_S)
+                     for _ in JOINTS]
+        probe.on_joint_state = self
+
+    def __call__(self, msg):
+        if not self.on:
+            return
+        t = stamp_ns(msg.header.stamp)
+        pos = dict(zip(msg.name, msg.position))
+        if self.fixed is not None:
+            dp = tuple(self.fixed)
+        else:
+            dp = tuple(c.update(r, pos[j]) for c, r, j in zip(self.ctrl, SETPOINT, JOINTS))
+        self.pub.publish(VC.encode(t, dp, [4.0 + x for x in dp], [4.0 - x for x in dp]))
+        self.sent[t] = dp
+        if self.extra is not None and len(self.sent) % 20 == 0:
+            for cmd in self.extra(t):
+                self.pub.publish(cmd)
+                self.extra_sent += 1
+
+
+def run_for(executor, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.005)
+
+
+def test_joint_states_rate_names_units_and_stamps(rig, executor):
+    probe, _ = rig
+    n0 = len(probe.joint_states)
+    run_for(executor, 2.0)
+    window = probe.joint_states[n0:]
+    recv = [r for r, _ in window]
+    rate = (len(recv) - 1) / ((recv[-1] - recv[0]) / NS_PER_S)
+    assert rate >= 0.97 * RATE_HZ, f"received {rate:.0f} Hz"
+    ts = stamps(window)
+    assert all(b > a for a, b in zip(ts, ts[1:])), "stamps strictly increase"
+    steps = sorted(b - a for a, b in zip(ts, ts[1:]))
+    assert abs(steps[len(steps) // 2] - DT_NS) <= 0.01 * DT_NS, "median period"
+    now = time.time_ns()
+    assert abs(now - ts[-1]) < 0.2 * NS_PER_S, "stamps are the wall-clock sample times"
+    for _, msg in window[::97]:
+        assert sorted(msg.name) == sorted(JOINTS) and len(set(msg.name)) == 2
+        assert len(msg.position) == len(msg.velocity) == len(msg.effort) == 2
+        assert is_finite(msg.position) and is_finite(msg.velocity) and is_finite(msg.effort)
+        assert all(abs(q) <= math.pi / 2 + 0.1 for q in msg.position), "rad, within the range"
+
+
+def test_diagnostics_and_plant_diagnostics(rig, executor):
+    probe, _ = rig
+    values = probe.wait_for_diagnostics(executor, "", lambda v: "safe_state" in v, 5,
+                                        "/diagnostics with the valve state")
+    for key in ("safe_state", "command_timeout_s", "commands_rejected", "delta_p_limit_bar"):
+        assert key in values, key
+    assert 0.0 < float(values["command_timeout_s"]) <= MAX_TIMEOUT_S
+    _, pd = probe.plant_diagnostics[-1]
+    assert sorted(pd.name) == sorted(JOINTS)
+    assert len(pd.delta_p_applied) == 2 and isinstance(pd.safe_state, bool)
+
+
+def test_without_commands_the_valves_are_in_the_safe_state(rig, executor):
+    probe, _ = rig
+    n0 = len(probe.plant_diagnostics)
+    run_for(executor, 0.5)
+    recent = [m for _, m in probe.plant_diagnostics[n0:]]
+    assert recent and all(m.safe_state for m in recent)
+    assert all(tuple(m.delta_p_applied) == (0.0, 0.0) for m in recent)
+
+
+def test_follows_valve_commands_signs_and_units(rig, executor):
+    """A PSMC in the test drives the leg to 20/30 deg: positive ΔP flexes, rad and bar."""
+    probe, pub = rig
+    cmd = Commander(probe, pub)
+    n0 = len(probe.plant_diagnostics)
+    run_for(executor, 5.0)
+    # Most of the last 2 s near the setpoint. Not all of it: should this test process stall
+    # for longer than the command timeout, the bridge rightly lets the leg go for a moment.
+    tail = [dict(zip(m.name, m.position)) for _, m in probe.joint_states[-int(2 * RATE_HZ):]]
+    for j, r in zip(JOINTS, SETPOINT):
+        near = sum(abs(p[j] - r) < math.radians(1.0) for p in tail) / len(tail)
+        assert near > 0.5, f"{j} within 1 deg of {math.degrees(r):g} deg {100 * near:.0f} % of the time"
+    sent = set(cmd.sent.values())
+    applied = [dict(zip(m.name, m.delta_p_applied)) for _, m in probe.plant_diagnostics[n0:]
+               if not m.safe_state]
+    assert applied, "the commands were applied"
+    assert all(tuple(a[j] for j in JOINTS) in sent for a in applied), \
+        "applied = a command that was sent"
+    cmd.on = False
+
+
+def test_command_timeout_gives_the_safe_state_and_commands_bring_it_back(rig, executor):
+    probe, pub = rig
+    cmd = Commander(probe, pub, fixed=(1.0, -1.0))
+    spin_until(executor, Watch(probe.plant_diagnostics, lambda m: not m.safe_state), 5,
+               "commands applied")
+    run_for(executor, 0.5)
+    cmd.on = False
+    last = max(cmd.sent)
+    spin_until(executor, lambda: last_stamp(probe.plant_diagnostics)
+               > last + 10 * TIMEOUT_S * NS_PER_S, 5, "samples after the last command")
+    after = [(stamp_ns(m.header.stamp), m) for _, m in probe.plant_diagnostics
+             if stamp_ns(m.header.stamp) > last]
+    safe = [t for t, m in after if m.safe_state]
+    assert safe, "no safe state after the commands stopped"
+    held = [t for t, _ in after if t <= safe[0]]
+    assert len(held) <= (TIMEOUT_S + SLACK_S) * NS_PER_S / DT_NS + 2, \
+        f"{len(held)} samples with the last command held"
+    if all(b - a == DT_NS for a, b in zip(held, held[1:])):   # no samples dropped meanwhile
+        delay = (safe[0] - last) / NS_PER_S
+        assert delay <= TIMEOUT_S + 2 * DT_NS / NS_PER_S + SLACK_S, \
+            f"safe state after {delay * 1e3:.1f} ms"
+    for t, m in after:
+        if t >= safe[0]:
+            assert m.safe_state and tuple(m.delta_p_applied) == (0.0, 0.0)
+    values = probe.wait_for_diagnostics(executor, "", lambda v: v.get("safe_state") == "True", 5)
+    assert values["safe_state"] == "True"
+    cmd.on = True
+    spin_until(executor, Watch(probe.plant_diagnostics, lambda m: not m.safe_state), 5,
+               "the safe state left when commands return")
+    cmd.on = False
+
+
+GARBAGE_DP = 3.3   # a value that must never be applied
+
+
+def garbage(t):
+    """One of each kind of malformed command for sample ``t``."""
+    g = GARBAGE_DP
+    return [
+        _vc(t, (math.nan, g)), _vc(t, (g, math.inf)), _vc(t, (g, -math.inf)),
+        _vc(t, (g, g), ["hip", "ankle"]),                # unknown joint
+        _vc(t, (g,), ["hip"]),                           # missing joint
+        _vc(t, (g, g), ["hip", "hip"]),                  # duplicated joint
+        _vc(t, (g, g, g), ["hip", "knee", "ankle"]),     # extra joint
+        _vc(t, (g,)),                                    # 2 names, 1 value
+        _vc(t, (g, g, g)),                               # 2 names, 3 values
+        _vc(t + 10 * NS_PER_S, (g, g)),                  # a sample not taken yet
+    ]
+
+
+def _vc(t, dp, names=JOINTS):
+    msg = ValveCommand()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, NS_PER_S)
+    msg.name = list(names)
+    msg.delta_p = [float(x) for x in dp]
+    return msg
+
+
+def test_garbage_is_rejected_counted_and_never_applied(rig, executor):
+    probe, pub = rig
+    before = probe.wait_for_diagnostics(executor, "", lambda v: "commands_rejected" in v, 5)
+    cmd = Commander(probe, pub, extra=garbage)
+    n0 = len(probe.plant_diagnostics)
+    run_for(executor, 1.0)
+    cmd.on = False
+    sent = cmd.extra_sent
+    applied = [m.delta_p_applied for _, m in probe.plant_diagnostics[n0:]]
+    assert all(is_finite(a) and GARBAGE_DP not in a for a in applied), "garbage applied"
+    tail = [m for _, m in probe.joint_states[-200:]]
+    assert all(is_finite(m.position) for m in tail)
+    after = probe.wait_for_diagnostics(
+        executor, "", lambda v: int(v["commands_rejected"]) - int(before["commands_rejected"])
+        >= sent, 5, f"{sent} rejections counted")
+    assert int(after["commands_rejected"]) - int(before["commands_rejected"]) >= sent
+
+
+def test_out_of_range_delta_p_is_clipped_to_the_declared_limit(rig, executor):
+    probe, pub = rig
+    values = probe.wait_for_diagnostics(executor, "", lambda v: "delta_p_limit_bar" in v, 5)
+    limits = [float(x) for x in values["delta_p_limit_bar"].strip("[]").split(",")]
+    cmd = Commander(probe, pub, fixed=(50.0, -50.0))
+    spin_until(executor, Watch(probe.plant_diagnostics, lambda m: not m.safe_state), 5,
+               "commands applied")
+    run_for(executor, 0.2)
+    cmd.on = False
+    applied = [dict(zip(m.name, m.delta_p_applied)) for _, m in probe.plant_diagnostics[-100:]
+               if not m.safe_state]
+    assert applied
+    for a in applied:
+        assert (a["hip"], a["knee"]) == (limits[0], -limits[1])
+
+
+def test_joint_order_is_by_name(rig, executor):
+    probe, pub = rig
+    swapped = valve_command_layout(["knee", "hip"])
+    sent = []
+
+    def answer(msg):
+        t = stamp_ns(msg.header.stamp)
+        pub.publish(swapped.encode(t, (-0.7, 0.4), (3.3, 4.4), (4.7, 3.6)))  # knee, hip
+        sent.append(t)
+    probe.on_joint_state = answer
+    spin_until(executor, Watch(probe.plant_diagnostics, lambda m: not m.safe_state), 5,
+               "commands applied")
+    run_for(executor, 0.2)
+    probe.on_joint_state = None
+    applied = [dict(zip(m.name, m.delta_p_applied)) for _, m in probe.plant_diagnostics[-50:]
+               if not m.safe_state]
+    assert applied and all((a["hip"], a["knee"]) == (0.4, -0.7) for a in applied)
+
+
+@pytest.mark.skipif(not RESET_SERVICE, reason="the bridge has no reset service")
+def test_reset_service_answers(rig, probe_node, executor):
+    result = call_trigger(probe_node, executor, RESET_SERVICE)
+    assert result.success

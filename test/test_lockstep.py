@@ -1,0 +1,95 @@
+"""Lockstep: the paper's 30 s experiment through the node graph (plant, controller and
+reference as child processes, started as run_rig.sh starts them) equals the offline closed
+loop (`exo simulate`, exo_tools.simulate.run_closed_loop) of the same config on every
+sample: joint angles to 1e-9 rad (in fact bit for bit), commands and controller modes."""
+import os
+import time
+
+import numpy as np
+from exo_msgs.msg import ControllerState, ValveCommand
+from ros_fixtures import spin_until
+from sensor_msgs.msg import JointState
+
+from conformance.harness import BIG_DEPTH, DT_NS, NodeProcess
+from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
+from exo_sim.ros_common import default_config_file, stamp_ns, stream_qos
+from exo_tools.simulate import run_closed_loop
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PARAMS = os.path.join(ROOT, "config", "nodes.yaml")
+DURATION_S = 30.0
+
+
+def collect(node, msg_type, topic, fields):
+    """stamp -> list of the field tuples received for it (repeats kept)."""
+    store = {}
+
+    def callback(msg):
+        store.setdefault(stamp_ns(msg.header.stamp), []).append(
+            tuple(tuple(getattr(msg, f)) if f != "mode" else msg.mode for f in fields))
+    node.create_subscription(msg_type, topic, callback, stream_qos(BIG_DEPTH))
+    return store
+
+
+def unique(store, what):
+    """One value per stamp: repeats (lockstep re-publishing) must be identical."""
+    out = {}
+    for t, values in store.items():
+        assert all(v == values[0] for v in values), f"{what} at {t} ns repeated differently"
+        out[t] = values[0]
+    return out
+
+
+def test_lockstep_graph_equals_the_offline_loop(probe_node, executor, tmp_path):
+    config = default_config_file()
+    n = int(round(DURATION_S / 0.0005))
+    js = collect(probe_node, JointState, "joint_states", ("position", "velocity", "effort"))
+    vc = collect(probe_node, ValveCommand, "valve_command", ("delta_p",))
+    cs = collect(probe_node, ControllerState, "controller_state", ("mode",))
+    common = ("--params-file", PARAMS, "-p", f"config_file:={config}")
+    procs = [
+        NodeProcess.module("exo_tools.reference_node", *common, "-p", "use_sim_time:=true",
+                           "-p", "time_origin:=zero", log_dir=str(tmp_path)),
+        NodeProcess.module("exo_control.controller_node", *common, "-p", "use_sim_time:=true",
+                           "-p", "mode:=lockstep", "-p", f"qos_depth:={BIG_DEPTH}",
+                           log_dir=str(tmp_path)),
+        NodeProcess.module("exo_sim.plant_node", *common, "-p", "mode:=lockstep",
+                           "-p", f"duration_s:={DURATION_S}", "-p", "wait_for_subscribers:=2",
+                           "-p", f"qos_depth:={BIG_DEPTH}", log_dir=str(tmp_path)),
+    ]
+    plant = procs[-1]
+    wall = time.monotonic()
+    try:
+        offline = run_closed_loop(config, duration_s=DURATION_S)   # meanwhile, offline
+        spin_until(executor, lambda: len(js) > n and len(vc) > n and len(cs) > n
+                   or not plant.alive(), 400, "the lockstep run")
+        assert plant.wait(30) == 0, f"plant failed:\n{plant.log()}"
+        spin_until(executor, lambda: len(js) > n and len(vc) > n and len(cs) > n, 30,
+                   "every sample, command and controller state")
+    finally:
+        codes = {p.name: p.stop() for p in procs}
+    wall = time.monotonic() - wall
+    for p in procs[:-1]:
+        assert codes[p.name] == 0, f"{p.name} exit status {codes[p.name]}:\n{p.log()}"
+
+    samples = unique(js, "joint_states")
+    commands = unique(vc, "valve_command")
+    modes = unique(cs, "controller_state")
+    assert sorted(samples) == [k * DT_NS for k in range(n + 1)], "samples 0 … N, on the grid"
+    assert sorted(commands) == sorted(samples) and sorted(modes) == sorted(samples)
+
+    q = np.array([samples[k * DT_NS][0] for k in range(n)])
+    dp = np.array([commands[k * DT_NS][0] for k in range(n)])
+    mode = np.array([modes[k * DT_NS][0] for k in range(n)])
+    error = np.abs(q - offline.q_meas_rad).max()
+    print(f"lockstep {DURATION_S:g} s ({n} samples) in {wall:.1f} s wall: "
+          f"max |q_graph - q_offline| = {error:.3g} rad, "
+          f"max |dp_graph - dp_offline| = {np.abs(dp - offline.delta_p_applied_bar).max():.3g} bar")
+    assert error <= 1e-9
+    np.testing.assert_array_equal(q, offline.q_meas_rad)             # in fact bit for bit
+    np.testing.assert_array_equal(dp, offline.delta_p_applied_bar)
+    np.testing.assert_array_equal(mode, offline.mode)
+    final = samples[n * DT_NS]
+    assert final[0] == tuple(offline.final_state[:2]) and final[1] == tuple(offline.final_state[2:])
+    effort = np.array([samples[k * DT_NS][2] for k in range(0, n, 997)])
+    np.testing.assert_array_equal(effort, offline.effort_n_m[::997])

@@ -1,0 +1,190 @@
+"""Faults in the real-time node graph (plant, controller, reference as child processes):
+
+- the controller killed mid-run -> the plant is in its safe state within its command
+  timeout and the leg stays stable;
+- the controller restarted -> it picks the leg up where it is and brings it back to the
+  reference without overshoot (PSMC reset: proxy on the leg);
+- garbage commands from a second publisher -> rejected and counted, the leg unaffected.
+"""
+import math
+import time
+
+import pytest
+from exo_msgs.msg import ValveCommand
+from ros_fixtures import spin_until, wait_for_subscribers
+
+from conformance.harness import DT_NS, NodeProcess, Probe, Watch, is_finite, last_stamp
+from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtures)
+from exo_sim.config import load_config
+from exo_sim.ros_common import NS_PER_S, default_config_file, stamp_ns, stream_qos
+
+TIMEOUT_S = 0.02
+STEP_S = 1.0          # the step reference jumps at 1 s (experiment time) ...
+START_S = 0.5         # ... control on from 0.5 s
+
+
+@pytest.fixture
+def step_config(tmp_path):
+    path = tmp_path / "step.yaml"
+    path.write_text(f"base: {default_config_file()}\n"
+                    "reference:\n  type: step\n  step:\n    time_s: 1.0\n"
+                    "experiment:\n  control_start_s: 0.5\n")
+    return str(path)
+
+
+class Graph:
+    def __init__(self, config, log_dir):
+        self.config = config
+        self.log_dir = log_dir
+        common = ("-p", f"config_file:={config}")
+        self.reference = NodeProcess.module("exo_tools.reference_node", *common,
+                                            log_dir=log_dir)
+        self.controller = self.start_controller()
+        self.plant = NodeProcess.module("exo_sim.plant_node", *common, "-p",
+                                        f"command_timeout_s:={TIMEOUT_S}", "-p",
+                                        "wait_for_subscribers:=3", log_dir=log_dir)
+
+    def start_controller(self, name="controller"):
+        return NodeProcess.module("exo_control.controller_node", "-p",
+                                  f"config_file:={self.config}", name=name,
+                                  log_dir=self.log_dir)
+
+    def stop(self):
+        return {p.name: p.stop() for p in (self.plant, self.controller, self.reference)}
+
+
+def exp_time(probe, msg):
+    return (stamp_ns(msg.header.stamp) - stamp_ns(probe.joint_states[0][1].header.stamp)) / NS_PER_S
+
+
+def positions(msg):
+    return dict(zip(msg.name, msg.position))
+
+
+class Settled:
+    """Condition: ``samples`` consecutive joint states within the tolerance of the target
+    (incremental, cheap enough to be checked at every spin)."""
+
+    def __init__(self, probe, target, samples=400, tolerance_deg=1.0):
+        self.messages = probe.joint_states
+        self.target = target
+        self.samples = samples
+        self.tolerance = math.radians(tolerance_deg)
+        self.index = 0
+        self.run = 0
+
+    def __call__(self) -> bool:
+        while self.index < len(self.messages):
+            p = positions(self.messages[self.index][1])
+            near = all(abs(p[j] - r) < self.tolerance for j, r in self.target.items())
+            self.run = self.run + 1 if near else 0
+            self.index += 1
+        return self.run >= self.samples
+
+
+def test_controller_killed_then_restarted(probe_node, executor, no_gc, step_config, tmp_path):
+    cfg = load_config(step_config)
+    target = {"hip": math.radians(cfg.reference.step.hip.to_deg),
+              "knee": math.radians(cfg.reference.step.knee.to_deg)}
+    probe = Probe(probe_node, topics=("joint_states", "plant_diagnostics", "valve_command"))
+    graph = Graph(step_config, str(tmp_path))
+    try:
+        spin_until(executor, lambda: probe.joint_states and
+                   exp_time(probe, probe.joint_states[-1][1]) > STEP_S + 1.5, 30,
+                   "the step")
+        spin_until(executor, Settled(probe, target), 15, "tracking the step")
+
+        # --- the controller dies
+        assert graph.controller.stop() == 0
+        last = max(stamp_ns(m.header.stamp) for _, m in probe.valve_commands)
+        spin_until(executor, lambda: last_stamp(probe.plant_diagnostics) > last + 2.0 * NS_PER_S,
+                   10, "2 s without a controller")
+        after = [(stamp_ns(m.header.stamp), m) for _, m in probe.plant_diagnostics
+                 if stamp_ns(m.header.stamp) > last]
+        first_safe = next(t for t, m in after if m.safe_state)
+        # The plant's view: before the safe state it held the controller's last command, the
+        # same ΔP sample after sample (while tracking, consecutive PSMC outputs differ). Our
+        # own last command stamp is no measure: a process that exits takes along what its
+        # slowest reader (this test) had not yet taken.
+        before = [m for t, m in ((stamp_ns(m.header.stamp), m) for _, m in probe.plant_diagnostics)
+                  if t < first_safe]
+        held = 1
+        while held < len(before) and \
+                tuple(before[-held - 1].delta_p_applied) == tuple(before[-1].delta_p_applied):
+            held += 1
+        assert held <= TIMEOUT_S * NS_PER_S / DT_NS + 2, \
+            f"the last command held for {held} samples before the safe state"
+        assert all(m.safe_state and tuple(m.delta_p_applied) == (0.0, 0.0)
+                   for t, m in after if t >= first_safe)
+        fallen = [m for _, m in probe.joint_states if stamp_ns(m.header.stamp) > first_safe]
+        assert all(is_finite(m.position) and is_finite(m.velocity) for m in fallen)
+        assert all(abs(q) < math.radians(90.0) for m in fallen for q in m.position)
+        speed_start = max(abs(v) for m in fallen[:1000] for v in m.velocity)
+        speed_end = max(abs(v) for m in fallen[-400:] for v in m.velocity)
+        assert speed_end < max(0.5, 0.5 * speed_start), "the unpowered leg settles"
+        low = positions(fallen[-1])
+
+        # --- a new controller picks the leg up without overshoot
+        n = len(probe.plant_diagnostics)
+        graph.controller = graph.start_controller("controller_restarted")
+        back = Watch(probe.plant_diagnostics, lambda m: not m.safe_state, n)
+        spin_until(executor, back, 20, "commands from the restarted controller")
+        resumed = stamp_ns(back.hit.header.stamp)
+        spin_until(executor, lambda: last_stamp(probe.joint_states) > resumed + 3.0 * NS_PER_S,
+                   10, "3 s after the restart")
+        path = [positions(m) for _, m in probe.joint_states if stamp_ns(m.header.stamp) >= resumed]
+        for j in target:
+            direction = 1.0 if target[j] > low[j] else -1.0
+            overshoot = max(direction * (p[j] - target[j]) for p in path)
+            assert overshoot < math.radians(0.5), f"{j} overshoot {math.degrees(overshoot):.2f} deg"
+            assert abs(path[-1][j] - target[j]) < math.radians(1.0), f"{j} back on the reference"
+    finally:
+        codes = graph.stop()
+    assert all(c == 0 for c in codes.values()), codes
+
+
+def test_garbage_commands_are_rejected_and_the_leg_is_unaffected(probe_node, executor, no_gc,
+                                                                  step_config, tmp_path):
+    cfg = load_config(step_config)
+    target = {"hip": math.radians(cfg.reference.step.hip.to_deg),
+              "knee": math.radians(cfg.reference.step.knee.to_deg)}
+    probe = Probe(probe_node, topics=("joint_states", "plant_diagnostics", "/diagnostics"))
+    junk = probe_node.create_publisher(ValveCommand, "valve_command", stream_qos())
+    graph = Graph(step_config, str(tmp_path))
+    try:
+        spin_until(executor, lambda: probe.joint_states and
+                   exp_time(probe, probe.joint_states[-1][1]) > STEP_S + 1.5, 30, "the step")
+        spin_until(executor, Settled(probe, target), 15, "tracking the step")
+        wait_for_subscribers(executor, junk)
+        n_js, n_pd = len(probe.joint_states), len(probe.plant_diagnostics)
+        sent = 0
+        end = time.monotonic() + 2.0
+        next_burst = time.monotonic()
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.001)
+            if time.monotonic() < next_burst:
+                continue
+            next_burst += 0.02    # 50 bursts a second, 250 bad commands a second
+            t = last_stamp(probe.joint_states)
+            for names, dp in ((["hip", "knee"], [math.nan, 3.3]), (["hip", "knee"], [3.3]),
+                              (["hip", "ankle"], [3.3, 3.3]), (["hip", "knee"], [math.inf, 0.0]),
+                              (["knee"], [3.3])):
+                msg = ValveCommand()
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, NS_PER_S)
+                msg.name, msg.delta_p = names, dp
+                junk.publish(msg)
+                sent += 1
+        values = probe.wait_for_diagnostics(
+            executor, "valve commands", lambda v: int(v["commands_rejected"]) >= sent, 5,
+            f"{sent} rejections")
+        assert int(values["rejected_non_finite"]) > 0 and int(values["rejected_bad_names"]) > 0
+        assert int(values["rejected_bad_length"]) > 0
+        applied = [m.delta_p_applied for _, m in probe.plant_diagnostics[n_pd:]]
+        assert all(is_finite(a) and 3.3 not in a for a in applied), "garbage reached the valves"
+        for _, m in probe.joint_states[n_js:]:
+            for j, q in positions(m).items():
+                assert abs(q - target[j]) < math.radians(1.0), \
+                    f"tracking disturbed: {j} {math.degrees(q):.2f} deg at {exp_time(probe, m):.4f} s"
+    finally:
+        codes = graph.stop()
+    assert all(c == 0 for c in codes.values()), codes
