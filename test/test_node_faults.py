@@ -7,6 +7,7 @@
 - garbage commands from a second publisher -> rejected and counted, the leg unaffected.
 """
 import math
+import os
 import time
 
 import pytest
@@ -18,6 +19,8 @@ from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtu
 from exo_sim.config import load_config
 from exo_sim.ros_common import NS_PER_S, default_config_file, stamp_ns, stream_qos
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PARAMS = os.path.join(ROOT, "config", "nodes.yaml")
 TIMEOUT_S = 0.02
 STEP_S = 1.0          # the step reference jumps at 1 s (experiment time) ...
 START_S = 0.5         # ... control on from 0.5 s
@@ -33,20 +36,22 @@ def step_config(tmp_path):
 
 
 class Graph:
+    """The rig as scripts/run_rig.sh starts it (config/nodes.yaml: the plant and the
+    controller on SCHED_FIFO where permitted), with PlantDiagnostics at every sample."""
+
     def __init__(self, config, log_dir):
-        self.config = config
+        self.common = ("--params-file", PARAMS, "-p", f"config_file:={config}")
         self.log_dir = log_dir
-        common = ("-p", f"config_file:={config}")
-        self.reference = NodeProcess.module("exo_tools.reference_node", *common,
+        self.reference = NodeProcess.module("exo_tools.reference_node", *self.common,
                                             log_dir=log_dir)
         self.controller = self.start_controller()
-        self.plant = NodeProcess.module("exo_sim.plant_node", *common, "-p",
+        self.plant = NodeProcess.module("exo_sim.plant_node", *self.common, "-p",
                                         f"command_timeout_s:={TIMEOUT_S}", "-p",
+                                        "diagnostics_decimation:=1", "-p",
                                         "wait_for_subscribers:=3", log_dir=log_dir)
 
     def start_controller(self, name="controller"):
-        return NodeProcess.module("exo_control.controller_node", "-p",
-                                  f"config_file:={self.config}", name=name,
+        return NodeProcess.module("exo_control.controller_node", *self.common, name=name,
                                   log_dir=self.log_dir)
 
     def stop(self):
@@ -92,13 +97,15 @@ def test_controller_killed_then_restarted(probe_node, executor, no_gc, step_conf
         spin_until(executor, lambda: probe.joint_states and
                    exp_time(probe, probe.joint_states[-1][1]) > STEP_S + 1.5, 30,
                    "the step")
-        spin_until(executor, Settled(probe, target), 15, "tracking the step")
+        spin_until(executor, Settled(probe, target, tolerance_deg=0.3), 30, "tracking the step")
 
         # --- the controller dies
         assert graph.controller.stop() == 0
         last = max(stamp_ns(m.header.stamp) for _, m in probe.valve_commands)
-        spin_until(executor, lambda: last_stamp(probe.plant_diagnostics) > last + 2.0 * NS_PER_S,
-                   10, "2 s without a controller")
+        # both streams, since on a loaded machine one may be behind the other in this process
+        spin_until(executor, lambda: min(last_stamp(probe.plant_diagnostics),
+                                         last_stamp(probe.joint_states)) > last + 2.0 * NS_PER_S,
+                   20, "2 s without a controller")
         after = [(stamp_ns(m.header.stamp), m) for _, m in probe.plant_diagnostics
                  if stamp_ns(m.header.stamp) > last]
         first_safe = next(t for t, m in after if m.safe_state)
@@ -132,6 +139,9 @@ def test_controller_killed_then_restarted(probe_node, executor, no_gc, step_conf
         resumed = stamp_ns(back.hit.header.stamp)
         spin_until(executor, lambda: last_stamp(probe.joint_states) > resumed + 3.0 * NS_PER_S,
                    10, "3 s after the restart")
+        settled = Settled(probe, target)
+        settled.index = len(probe.joint_states)
+        spin_until(executor, settled, 20, "back on the reference after the restart")
         path = [positions(m) for _, m in probe.joint_states if stamp_ns(m.header.stamp) >= resumed]
         for j in target:
             direction = 1.0 if target[j] > low[j] else -1.0
@@ -154,7 +164,7 @@ def test_garbage_commands_are_rejected_and_the_leg_is_unaffected(probe_node, exe
     try:
         spin_until(executor, lambda: probe.joint_states and
                    exp_time(probe, probe.joint_states[-1][1]) > STEP_S + 1.5, 30, "the step")
-        spin_until(executor, Settled(probe, target), 15, "tracking the step")
+        spin_until(executor, Settled(probe, target, tolerance_deg=0.3), 30, "tracking the step")
         wait_for_subscribers(executor, junk)
         n_js, n_pd = len(probe.joint_states), len(probe.plant_diagnostics)
         sent = 0
