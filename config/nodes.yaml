@@ -10,7 +10,7 @@
   ros__parameters:
     mode: realtime                # realtime | lockstep (publish /clock, step on the command)
     command_timeout_s: 0.02       # held command older than this -> safe state (delta_p = 0)
-    command_wait_s: 0.0002        # wait this long past a deadline for the fresh command
+    command_wait_s: 0.0003        # wait this long past a deadline for the fresh command
     realtime_priority: 50         # SCHED_FIFO priority of the plant's threads (0 = normal scheduling;
                                   # without the right to it the node warns and runs normally)
     diagnostics_decimation: 10    # plant_diagnostics every 10th sample (200 Hz): on a 2-core machine

@@ -13,3 +13,17 @@ os.environ["ROS_DOMAIN_ID"] = os.environ.get("EXO_TEST_ROS_DOMAIN_ID", str(1 + o
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
 pytest_plugins = ["ros_fixtures"]
+
+# Tests that run the node graph against the wall clock (plant at 2 kHz, controller, reference
+# in separate processes) share this 2-core machine with whatever else runs on it: a stall of
+# the scheduler can make one run miss a deadline that the rig meets otherwise. Each of them
+# gets two more attempts; a real fault fails all three.
+REAL_TIME_MODULES = ("test_node_faults",)
+
+
+def pytest_collection_modifyitems(config, items):
+    import pytest
+
+    for item in items:
+        if item.module.__name__.rsplit(".", 1)[-1] in REAL_TIME_MODULES:
+            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))

@@ -25,8 +25,10 @@ Two loops (parameter ``mode``):
 
 - ``realtime``: the main thread runs on absolute CLOCK_MONOTONIC deadlines (clock_nanosleep
   TIMER_ABSTIME); the EventsExecutor spins in a second thread for the subscription, the
-  service and the diagnostics timer. At each deadline it steps the model over the past
-  period with the held command and publishes the new sample.
+  service and the diagnostics timer. Sample k+1 goes out at its deadline t_{k+1}; in
+  between, the loop steps the model over [t_k, t_{k+1}) as soon as the command answering
+  sample k is in (waiting for it at most ``command_wait_s`` past the deadline, since the
+  simulated rig, like the offline loop, has no computational delay), else with the held one.
 - ``lockstep``: the plant is the clock. It publishes ``/clock`` = the sample's time, then
   the sample, and steps only when the command stamped with that sample has arrived. Every
   node runs on sim time; the run is deterministic and equals the offline closed loop.
@@ -140,7 +142,7 @@ class PlantNode(Node):
             "[s, wall] lockstep: while waiting, re-publish the last sample this often (a node "
             "that joined late gets it)", range_=(0.001, 1e6), read_only=True)
         self.command_wait_s = declare(
-            self, "command_wait_s", 0.0002,
+            self, "command_wait_s", 0.0003,
             "[s] realtime: wait up to this long past a deadline for the command that answers "
             "the last sample before stepping with the held one (the simulated rig has no "
             "computational delay, as in the offline loop; a bridge has none of this)",
