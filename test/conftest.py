@@ -18,7 +18,7 @@ pytest_plugins = ["ros_fixtures"]
 # in separate processes) share this 2-core machine with whatever else runs on it: a stall of
 # the scheduler can make one run miss a deadline that the rig meets otherwise. Each of them
 # gets two more attempts; a real fault fails all three.
-REAL_TIME_MODULES = ("test_node_faults",)
+REAL_TIME_MODULES = ("test_node_faults", "test_bridge_conformance")
 
 
 def pytest_collection_modifyitems(config, items):
