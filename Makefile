@@ -1,5 +1,5 @@
 # Entry points of the workspace. `make run` and `make test` set up on their own.
-.PHONY: setup run test colcon bench clean help
+.PHONY: setup run test test-realtime colcon bench clean help
 SHELL := /bin/bash
 VENV := .venv
 ENV := source scripts/env.sh &&
@@ -19,6 +19,9 @@ run: setup
 
 test: setup
 	@$(ENV) python -m pytest
+
+test-realtime: setup
+	@$(ENV) EXO_REALTIME_TESTS=1 python -m pytest test/test_node_faults.py test/conformance
 
 colcon: setup
 	@$(ENV) bash scripts/colcon_build.sh

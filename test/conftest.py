@@ -15,15 +15,20 @@ os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 pytest_plugins = ["ros_fixtures"]
 
 # Tests that run the node graph against the wall clock (plant at 2 kHz, controller, reference
-# in separate processes) share this 2-core machine with whatever else runs on it: a stall of
-# the scheduler can make one run miss a deadline that the rig meets otherwise. Each of them
-# gets two more attempts; a real fault fails all three.
+# in separate processes) need most of this 2-core machine; when it is shared they fail on
+# scheduler stalls, not on the rig. They run with EXO_REALTIME_TESTS=1 (`make test-realtime`),
+# each with two re-runs; the default suite skips them (lockstep and in-process node tests
+# cover the same logic deterministically).
 REAL_TIME_MODULES = ("test_node_faults", "test_bridge_conformance")
 
 
 def pytest_collection_modifyitems(config, items):
     import pytest
 
+    run_real_time = os.environ.get("EXO_REALTIME_TESTS") == "1"
     for item in items:
         if item.module.__name__.rsplit(".", 1)[-1] in REAL_TIME_MODULES:
-            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
+            if run_real_time:
+                item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
+            else:
+                item.add_marker(pytest.mark.skip(reason="wall-clock test: set EXO_REALTIME_TESTS=1"))
