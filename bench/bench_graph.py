@@ -20,8 +20,9 @@ delay of 0 and 1 tick. Targets: median JointState rate >= 1990 Hz, >= 95 % fresh
 usage: python bench/bench_graph.py [--duration 30] [--baseline 10] [--domain N]
                                    [--priority P] [--out DIR] [--json FILE] [--strict]
 The nodes run with config/nodes.yaml, as scripts/run_rig.sh runs them (SCHED_FIFO for plant
-and controller where permitted); --priority P overrides their realtime_priority (0 = normal
-scheduling), --plant-param / --controller-param add parameters. --strict exits 1 when a
+and controller where permitted, recorder and reference under `chrt -f 40`); --priority P
+overrides their realtime_priority (0 = normal scheduling for all four), --plant-param /
+--controller-param add parameters. --strict exits 1 when a
 target is missed. Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), in a
 ROS domain of the benchmark's own (default 77, never 0).
 """
@@ -261,10 +262,14 @@ def run(args) -> dict:
           file=sys.stderr)
     params = ["--params-file", str(ROOT / "config" / "nodes.yaml"), "-p", f"config_file:={config}"]
     prio = [] if args.priority is None else ["-p", f"realtime_priority:={args.priority}"]
+    # As run_rig.sh: with the control nodes on SCHED_FIFO, recorder and reference below them
+    helper = ["chrt", "-f", "40"] if args.priority != 0 and subprocess.run(
+        ["chrt", "-f", "40", "true"], capture_output=True).returncode == 0 else []
+    report["helpers_chrt"] = " ".join(helper)
     nodes = [
-        Node("recorder", module("exo_tools.recorder_node", "-p", f"output:={out / 'graph'}"),
-             env, logs),
-        Node("reference", module("exo_tools.reference_node", *params), env, logs),
+        Node("recorder", helper + module("exo_tools.recorder_node", "-p",
+                                         f"output:={out / 'graph'}"), env, logs),
+        Node("reference", helper + module("exo_tools.reference_node", *params), env, logs),
         Node("controller", module("exo_control.controller_node", *params, *prio,
                                   *extra(args.controller_param)), env, logs),
         Node("plant", module("exo_sim.plant_node", *params, *prio, "-p",

@@ -20,6 +20,8 @@
     duration_s: 0.0               # 0 = run until shut down (scripts/run_rig.sh sets 30 s)
     wait_for_subscribers: 0       # joint_states subscribers to wait for before the first sample
     wait_timeout_s: 30.0
+    start_delay_s: 0.0            # settling time after the subscribers are there (lockstep run: 1 s)
+    final_ack_timeout_s: 5.0      # after duration_s: wait for subscribers to acknowledge
     lockstep_wait_s: 2.0          # wall time to wait for a command before stepping anyway
     lockstep_republish_s: 0.1
     max_catchup_ticks: 20         # realtime: resync instead of a burst after a stall

@@ -12,6 +12,10 @@
 #   --config      experiment config (default: the installed share/exo_sim/config/default.yaml)
 #   --params      ROS params file of the nodes (default: config/nodes.yaml)
 #   --output      bag directory (default: runs/rig_<realtime|lockstep>_<date>_<time>)
+#   --no-rt       normal scheduling for every node (default in real time: plant and controller
+#                 on SCHED_FIFO as config/nodes.yaml says, recorder and reference started with
+#                 `chrt -f 40`, below them, so that neither starves; needs the right to, else
+#                 the nodes warn and run normally)
 #
 # Nodes start with `ros2 run PKG EXE` where the ros2 command exists, else with the venv's
 # lib/PKG/EXE wrappers, else `python -m MODULE`. Each runs in its own process group, so
@@ -37,8 +41,9 @@ PY="${VIRTUAL_ENV:+$VIRTUAL_ENV/bin/}python"
 command -v "$PY" >/dev/null 2>&1 || PY=python3
 
 MODE=realtime DURATION="" CONFIG="" PARAMS="$ROOT/config/nodes.yaml" OUTPUT="" CONTROLLER="" REFERENCE=""
-SUMMARY=1
-usage() { sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; }
+SUMMARY=1 RT=1
+RT_HELPERS=40   # SCHED_FIFO priority of recorder and reference (plant 50, controller 48)
+usage() { sed -n '2,27p' "$0" | sed 's/^# \{0,1\}//'; }
 while [ $# -gt 0 ]; do
     case "$1" in
         --lockstep) MODE=lockstep ;;
@@ -49,6 +54,7 @@ while [ $# -gt 0 ]; do
         --controller) CONTROLLER="${2:?--controller needs a type}"; shift ;;
         --reference) REFERENCE="${2:?--reference needs a type}"; shift ;;
         --no-summary) SUMMARY=0 ;;
+        --no-rt) RT=0 ;;
         -h|--help) usage; exit 0 ;;
         *) echo "run_rig: unknown option $1" >&2; usage >&2; exit 2 ;;
     esac
@@ -86,10 +92,10 @@ launcher() {
 
 NAMES=() PIDS=()
 set -m  # every background job gets its own process group (pgid = its pid)
-start_node() {  # name pkg exe module args...
+start_node() {  # name pkg exe module args...   (CHRT: optional scheduling prefix)
     local name="$1" pkg="$2" exe="$3" module="$4"; shift 4
     local cmd
-    cmd="$(launcher "$pkg" "$exe" "$module")"
+    cmd="${CHRT:+$CHRT }$(launcher "$pkg" "$exe" "$module")"
     # shellcheck disable=SC2086
     $cmd "$@" >"$LOGS/$name.log" 2>&1 &
     NAMES+=("$name"); PIDS+=("$!")
@@ -129,25 +135,35 @@ if [ "$MODE" = lockstep ]; then
     # The graph runs as fast as plant and controller allow; a deep writer history lets the
     # recorder fall behind for a while (10 s of samples) without losing any.
     DEPTH=(-p qos_depth:=20000)
+    DELAY=(-p start_delay_s:=1.0)   # the recorder subscribes topic by topic: let it finish
 else
     SIM=()
     REF_ARGS=(-p time_origin:=first_joint_state)
     SUBSCRIBERS=3   # controller, recorder, reference (takes the first sample as its epoch)
-    DEPTH=()
+    DEPTH=() DELAY=()
 fi
 CTRL_ARGS=()
 [ -n "$CONTROLLER" ] && CTRL_ARGS+=(-p "controller_type:=$CONTROLLER")
+HELPER_CHRT=""
+if [ "$MODE" = lockstep ] || [ $RT = 0 ]; then
+    COMMON+=(-p realtime_priority:=0)
+elif command -v chrt >/dev/null 2>&1 && chrt -f "$RT_HELPERS" true 2>/dev/null; then
+    HELPER_CHRT="chrt -f $RT_HELPERS"
+fi
 [ -n "$REFERENCE" ] && REF_ARGS+=(-p "reference_type:=$REFERENCE")
 
 echo "[run_rig] $MODE run of $DURATION s, config $CONFIG, domain $ROS_DOMAIN_ID, bag $OUTPUT" >&2
-start_node recorder exo_tools recorder exo_tools.recorder_node --ros-args ${SIM[@]+"${SIM[@]}"} \
+# The recorder stays on wall time (its discovery timer would wait for /clock, which starts
+# only once the plant sees the recorder: a deadlock); it logs receive times anyway.
+CHRT="$HELPER_CHRT" start_node recorder exo_tools recorder exo_tools.recorder_node --ros-args \
     -p "output:=$OUTPUT"
-start_node reference exo_tools reference exo_tools.reference_node "${COMMON[@]}" \
-    ${SIM[@]+"${SIM[@]}"} "${REF_ARGS[@]}"
+CHRT="$HELPER_CHRT" start_node reference exo_tools reference exo_tools.reference_node \
+    "${COMMON[@]}" ${SIM[@]+"${SIM[@]}"} "${REF_ARGS[@]}"
 start_node controller exo_control controller exo_control.controller_node "${COMMON[@]}" \
     ${SIM[@]+"${SIM[@]}"} -p "mode:=$MODE" ${DEPTH[@]+"${DEPTH[@]}"} ${CTRL_ARGS[@]+"${CTRL_ARGS[@]}"}
 start_node plant exo_sim plant exo_sim.plant_node "${COMMON[@]}" -p "mode:=$MODE" \
-    -p "duration_s:=$DURATION" -p "wait_for_subscribers:=$SUBSCRIBERS" ${DEPTH[@]+"${DEPTH[@]}"}
+    -p "duration_s:=$DURATION" -p "wait_for_subscribers:=$SUBSCRIBERS" ${DEPTH[@]+"${DEPTH[@]}"} \
+    ${DELAY[@]+"${DELAY[@]}"}
 
 # The plant ends the experiment: it exits 0 after its duration. Any other exit is a death.
 DIED=""

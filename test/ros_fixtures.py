@@ -4,7 +4,7 @@ import os
 import subprocess
 import sys
 import time
-from typing import Callable
+from typing import Callable, Union
 
 import pytest
 
@@ -42,12 +42,15 @@ def executor(ros_context):
     exe.shutdown()
 
 
-def spin_until(executor, condition: Callable[[], bool], timeout_s: float, what: str = "condition") -> None:
-    """Spin `executor` until `condition()` is true; fail the test after `timeout_s`."""
+def spin_until(executor, condition: Callable[[], bool], timeout_s: float,
+               what: Union[str, Callable[[], str]] = "condition") -> None:
+    """Spin `executor` until `condition()` is true; fail the test after `timeout_s`, saying
+    `what` was awaited (a callable is asked at that moment, so it can tell what is missing)."""
     deadline = time.monotonic() + timeout_s
     while not condition():
         if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
+            pytest.fail(f"timed out after {timeout_s} s waiting for "
+                        f"{what() if callable(what) else what}")
         executor.spin_once(timeout_sec=0.01)
 
 

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 from exo_msgs.msg import ControllerState, ValveCommand
-from ros_fixtures import spin_until
+from ros_fixtures import spin_until, wait_for_publishers
 from sensor_msgs.msg import JointState
 
 from conformance.harness import BIG_DEPTH, DT_NS, NodeProcess
@@ -21,14 +21,19 @@ DURATION_S = 30.0
 
 
 def collect(node, msg_type, topic, fields):
-    """stamp -> list of the field tuples received for it (repeats kept)."""
+    """(stamp -> list of the field tuples received for it (repeats kept), the subscription)."""
     store = {}
 
     def callback(msg):
         store.setdefault(stamp_ns(msg.header.stamp), []).append(
             tuple(tuple(getattr(msg, f)) if f != "mode" else msg.mode for f in fields))
-    node.create_subscription(msg_type, topic, callback, stream_qos(BIG_DEPTH))
-    return store
+    return store, node.create_subscription(msg_type, topic, callback, stream_qos(BIG_DEPTH))
+
+
+def missing(store, n):
+    """What of samples 0 … n a store lacks, said briefly (for a failure message)."""
+    gaps = [k for k in range(n + 1) if k * DT_NS not in store]
+    return f"{len(gaps)} missing" + (f" (first {gaps[:3]}, last {gaps[-1]})" if gaps else "")
 
 
 def unique(store, what):
@@ -43,9 +48,10 @@ def unique(store, what):
 def test_lockstep_graph_equals_the_offline_loop(probe_node, executor, tmp_path):
     config = default_config_file()
     n = int(round(DURATION_S / 0.0005))
-    js = collect(probe_node, JointState, "joint_states", ("position", "velocity", "effort"))
-    vc = collect(probe_node, ValveCommand, "valve_command", ("delta_p",))
-    cs = collect(probe_node, ControllerState, "controller_state", ("mode",))
+    js, js_sub = collect(probe_node, JointState, "joint_states",
+                         ("position", "velocity", "effort"))
+    vc, vc_sub = collect(probe_node, ValveCommand, "valve_command", ("delta_p",))
+    cs, cs_sub = collect(probe_node, ControllerState, "controller_state", ("mode",))
     common = ("--params-file", PARAMS, "-p", f"config_file:={config}")
     procs = [
         NodeProcess.module("exo_tools.reference_node", *common, "-p", "use_sim_time:=true",
@@ -53,19 +59,30 @@ def test_lockstep_graph_equals_the_offline_loop(probe_node, executor, tmp_path):
         NodeProcess.module("exo_control.controller_node", *common, "-p", "use_sim_time:=true",
                            "-p", "mode:=lockstep", "-p", f"qos_depth:={BIG_DEPTH}",
                            log_dir=str(tmp_path)),
-        NodeProcess.module("exo_sim.plant_node", *common, "-p", "mode:=lockstep",
-                           "-p", f"duration_s:={DURATION_S}", "-p", "wait_for_subscribers:=2",
-                           "-p", f"qos_depth:={BIG_DEPTH}", log_dir=str(tmp_path)),
     ]
-    plant = procs[-1]
     wall = time.monotonic()
     try:
+        # The plant starts only once this probe hears the controller: the first commands
+        # must not go out before the probe's subscriptions are matched (volatile topics).
+        wait_for_publishers(executor, vc_sub, timeout_s=60)
+        wait_for_publishers(executor, cs_sub, timeout_s=60)
+        # wait_for_subscribers: the controller and this probe (the reference node runs on
+        # /clock here); start_delay_s: time for the matching to finish on both sides.
+        plant = NodeProcess.module(
+            "exo_sim.plant_node", *common, "-p", "mode:=lockstep",
+            "-p", f"duration_s:={DURATION_S}", "-p", "wait_for_subscribers:=2",
+            "-p", "start_delay_s:=0.5", "-p", f"qos_depth:={BIG_DEPTH}", log_dir=str(tmp_path))
+        procs.append(plant)
+        wait_for_publishers(executor, js_sub, timeout_s=60)
         offline = run_closed_loop(config, duration_s=DURATION_S)   # meanwhile, offline
-        spin_until(executor, lambda: len(js) > n and len(vc) > n and len(cs) > n
-                   or not plant.alive(), 400, "the lockstep run")
+        complete = lambda: len(js) > n and len(vc) > n and len(cs) > n  # noqa: E731
+        spin_until(executor, lambda: complete() or not plant.alive(), 600, "the lockstep run")
         assert plant.wait(30) == 0, f"plant failed:\n{plant.log()}"
-        spin_until(executor, lambda: len(js) > n and len(vc) > n and len(cs) > n, 30,
-                   "every sample, command and controller state")
+        spin_until(executor, lambda: complete() or not procs[1].alive(), 60,
+                   lambda: "every sample, command and controller state "
+                   f"(joint_states {missing(js, n)}, valve_command {missing(vc, n)}, "
+                   f"controller_state {missing(cs, n)})")
+        assert complete(), f"controller died:\n{procs[1].log()}"
     finally:
         codes = {p.name: p.stop() for p in procs}
     wall = time.monotonic() - wall

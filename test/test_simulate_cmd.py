@@ -24,6 +24,16 @@ def exo(*argv):
     return cli.main(["simulate", *argv])
 
 
+def test_an_error_through_python_m_is_one_line_and_exit_status_2(tmp_path):
+    """`python -m exo_tools.cli` runs cli.py as __main__: its errors must still be the
+    subcommands' CliError, told in a line, not a traceback."""
+    proc = subprocess.run([sys.executable, "-m", "exo_tools.cli", "replay",
+                           str(tmp_path / "no_bag")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.startswith("exo replay: error:") and "no_bag" in proc.stderr
+
+
 def test_json_summary_through_the_installed_command():
     env = dict(os.environ)
     proc = subprocess.run([sys.executable, "-m", "exo_tools.cli", "simulate", "--json"],

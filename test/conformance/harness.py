@@ -146,7 +146,7 @@ class Probe:
         return {}
 
     def wait_for_diagnostics(self, executor, name_part: str, condition: Callable[[dict], bool],
-                             timeout_s: float = 5.0, what: str = "diagnostics") -> dict:
+                             timeout_s: float = 5.0, what="diagnostics") -> dict:
         """Spin until a /diagnostics status (published after now) satisfies ``condition``."""
         start = len(self.diagnostics)
 

@@ -43,6 +43,7 @@ from trajectory_msgs.msg import JointTrajectory
 from exo_control.common import validate_gains
 from exo_control.control_loop import ControlLoop, Mode
 from exo_control.factory import GAIN_KEYS, KINDS
+from exo_sim.config import JOINT_NAMES
 from exo_sim.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
                                 declare_realtime_priority, declare_config_file,
                                 decode_joint_trajectory, diagnostic_status, diagnostics_qos,
@@ -134,7 +135,7 @@ class ControllerNode(LifecycleNode):
         config_file = declare_config_file(self)
         cfg = load_experiment_config(self, config_file)
         self.config = cfg
-        self.joint_names = ("hip", "knee")
+        self.joint_names = tuple(JOINT_NAMES)
 
         self.mode = declare(self, "mode", "realtime",
                             "'realtime': stale feedback or reference -> safe output; "
@@ -400,7 +401,12 @@ class ControllerNode(LifecycleNode):
         if self._pending:
             self._pending.append((sample, time.monotonic()))
             return
-        self._handle(sample)
+        try:
+            self._handle(sample)
+        except Exception:  # noqa: BLE001
+            if self.context.ok():
+                raise
+            # SIGINT arrived while answering: the publishers are gone, a normal stop
 
     def _positions(self, sample):
         """Positions in controller joint order; NaN for a missing joint or bad message."""

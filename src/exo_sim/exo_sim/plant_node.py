@@ -46,6 +46,7 @@ from typing import Optional
 from diagnostic_msgs.msg import DiagnosticArray
 from exo_msgs.msg import PlantDiagnostics, ValveCommand
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -128,10 +129,20 @@ class PlantNode(Node):
             "before the first sample, wait until joint_states has this many subscribers "
             "(lockstep also waits for a valve_command publisher)", range_=(0, 1000),
             read_only=True)
+        self.start_delay_s = declare(
+            self, "start_delay_s", 0.0,
+            "[s, wall] after the peers are there, wait this long before the first sample (so "
+            "that a recorder that has just subscribed is ready for the stream)",
+            range_=(0.0, 60.0), read_only=True)
         self.wait_timeout_s = declare(
             self, "wait_timeout_s", 30.0,
             "[s] give up waiting for subscribers after this and start anyway (0 = wait forever)",
             range_=(0.0, 1e6), read_only=True)
+        self.final_ack_timeout_s = declare(
+            self, "final_ack_timeout_s", 5.0,
+            "[s, wall] after duration_s, wait up to this long for every subscriber to "
+            "acknowledge the samples before exiting (a slow recorder loses none)",
+            range_=(0.0, 600.0), read_only=True)
         self.lockstep_wait_s = declare(
             self, "lockstep_wait_s", 2.0,
             "[s, wall] lockstep: how long to wait for the command of the last sample before "
@@ -301,6 +312,8 @@ class PlantNode(Node):
         """The plant's loop; returns at shut-down, on ``stop()`` or after ``duration_s``."""
         if not self._wait_for_peers():
             return
+        if self.start_delay_s > 0.0:
+            self._stop.wait(self.start_delay_s)
         gc.collect()
         gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses per tick
         # The loop wakes every 0.5 ms and must get the GIL at once; by default a thread
@@ -310,6 +323,21 @@ class PlantNode(Node):
             self._run_lockstep()
         else:
             self._run_realtime()
+        if self._done():
+            self._wait_for_acknowledgements()
+
+    def _wait_for_acknowledgements(self) -> None:
+        """Reliable delivery repeats lost samples only while the writer exists: before the
+        plant exits, let every subscriber catch up (bounded by final_ack_timeout_s)."""
+        deadline = time.monotonic() + self.final_ack_timeout_s
+        for pub in (self._js_pub, self._diag_pub, self._clock_pub, self._status_pub):
+            if pub is None:
+                continue
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * NS_PER_S))):
+                self.get_logger().warning(
+                    f"{pub.topic_name}: not every subscriber acknowledged the last samples "
+                    f"within {self.final_ack_timeout_s:g} s")
 
     def _wait_for_peers(self) -> bool:
         need_subs = self.wait_for_subscribers

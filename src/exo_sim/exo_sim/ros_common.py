@@ -26,14 +26,12 @@ import time
 from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
 
 import rclpy
-from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 NS_PER_S = 1_000_000_000
-JOINT_NAMES = ("hip", "knee")
 
 # ----------------------------------------------------------------------------- QoS
 # docs/TOPICS.md. Every stream is reliable: a lost JointState or ValveCommand is a lost tick.
@@ -71,11 +69,6 @@ def stamp_ns(stamp) -> int:
 def set_stamp(stamp, t_ns: int) -> None:
     """Write integer nanoseconds into a builtin_interfaces/Time in place."""
     stamp.sec, stamp.nanosec = divmod(t_ns, NS_PER_S)
-
-
-def time_msg(t_ns: int) -> TimeMsg:
-    sec, nanosec = divmod(t_ns, NS_PER_S)
-    return TimeMsg(sec=sec, nanosec=nanosec)
 
 
 def seconds_to_ns(t_s: float) -> int:

@@ -103,4 +103,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as `python -m exo_tools.cli`: this file is then `__main__`, and the subcommands
+    # raise exo_tools.cli.CliError, a class of the imported module, not of this copy.
+    from exo_tools.cli import main as _main
+    sys.exit(_main())
