@@ -13,7 +13,8 @@ Reported: JointState rate (median of 1 s windows) and period p50/p99/max, as sen
 publisher's source timestamps) and as received (the recorder's receive times); command
 round trip p50/p99 (JointState sent by the plant -> its ValveCommand received, for the same
 stamp); ticks with a fresh command (the plant stepped with the command computed from the
-previous sample, from the plant's own counters); CPU per node (% of one core); tracking RMS
+previous sample, from the plant's own counters); CPU per node (% of one core) and the CPU steal
+of the virtual machine (host time taken from it: no priority inside helps); tracking RMS
 from the bag against offline runs (`exo simulate`'s loop) of the same config with a loop
 delay of 0 and 1 tick. Targets: median JointState rate >= 1990 Hz, >= 95 % fresh ticks.
 
@@ -75,6 +76,16 @@ def cpu_seconds(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def cpu_times() -> tuple:
+    """(steal, total) jiffies of all CPUs since boot, from /proc/stat. Steal is time the
+    hypervisor ran something else while this virtual machine wanted the CPU: no scheduling
+    policy inside the machine protects the 2 kHz loop from it, so the report states it."""
+    with open("/proc/stat") as f:
+        fields = [int(x) for x in f.readline().split()[1:]]
+    steal = fields[7] if len(fields) > 7 else 0
+    return steal, sum(fields[:8])
 
 
 class Node:
@@ -278,6 +289,7 @@ def run(args) -> dict:
     ]
     plant = nodes[-1]
     started = time.monotonic()
+    steal0 = cpu_times()
     marked = False
     cpu = {}
     died = None
@@ -294,6 +306,8 @@ def run(args) -> dict:
             marked = True
         if marked and "plant" not in cpu and time.monotonic() - plant.t0 > 0.8 * args.duration:
             cpu = {n.name: n.cpu_pct() for n in nodes}
+    steal1 = cpu_times()
+    report["cpu_steal_pct"] = 100.0 * (steal1[0] - steal0[0]) / max(1, steal1[1] - steal0[1])
     codes = {n.name: n.stop() for n in reversed(nodes)}
     report["exit_status"] = codes
     if died or codes["plant"] != 0:
@@ -345,6 +359,8 @@ def print_report(r: dict) -> None:
           f"{g['plant'].get('safe_state_entries')}, late commands {g['plant'].get('commands_late')})")
     print("  CPU per node                " + ", ".join(f"{k} {v:.0f} %" for k, v in
                                                      g["cpu_pct"].items()))
+    print(f"  CPU steal (hypervisor)      {r['cpu_steal_pct']:.1f} % of the machine's CPU time "
+          "during the graph run")
     tr = g["tracking_rms_deg"]
     print(f"  tracking RMS from {tr['window_start_s']:g} s     graph hip {tr['graph']['hip']:.4f} "
           f"knee {tr['graph']['knee']:.4f} deg; offline delay 0: {tr['offline_delay_0']['hip']:.4f}"

@@ -1,6 +1,7 @@
 """The workspace layout: interfaces build, ROS executables where `ros2 run` looks,
 and a two-process round trip of exo_msgs/ValveCommand."""
 import os
+import re
 import stat
 import subprocess
 import sys
@@ -113,3 +114,20 @@ def test_valve_command_crosses_processes_intact(executor):
         assert list(msg.delta_p) == [0.25 * i, -0.5 * i]
         assert list(msg.pressure_a) == [4.0 + 0.25 * i, 4.0 - 0.5 * i]
         assert list(msg.pressure_b) == [4.0 - 0.25 * i, 4.0 + 0.5 * i]
+
+
+# ROS packages a module may import that are not interface packages of ours or rclpy itself
+_ROS_IMPORT = re.compile(r"^\s*(?:from|import)\s+([a-z_]+_(?:msgs|srvs|interfaces))\b", re.M)
+
+
+@pytest.mark.parametrize("package", ["exo_sim", "exo_control", "exo_tools"])
+def test_package_xml_declares_every_ros_interface_package_imported(package):
+    """A colcon/rosdep install resolves only what package.xml names: every *_msgs, *_srvs
+    or *_interfaces package that the package's modules import must be an exec_depend."""
+    root = ROOT / "src" / package
+    declared = set(re.findall(r"<exec_depend>([^<]+)</exec_depend>",
+                              (root / "package.xml").read_text()))
+    imported = {m for f in (root / package).glob("*.py")
+                for m in _ROS_IMPORT.findall(f.read_text(encoding="utf-8"))}
+    assert imported, "no ROS interface import found: the pattern is wrong"
+    assert imported - declared == set(), f"{package}/package.xml lacks {imported - declared}"

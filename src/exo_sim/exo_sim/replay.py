@@ -84,18 +84,19 @@ def replay(config: Config, t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0),
 
 
 
-def _numeric_model_keys(m: ModelConfig):
-    """Dotted keys (below model) of the float parameters that may vary over a batch."""
+def numeric_model_keys(m: ModelConfig, prefix: str = "") -> list:
+    """Dotted keys of the float parameters of a model section (those that may vary over a
+    batch or be fitted), each with ``prefix`` in front (e.g. ``"model."``)."""
     out = []
 
-    def walk(obj, prefix):
+    def walk(obj, at):
         for f in dataclasses.fields(obj):
             v = getattr(obj, f.name)
             if dataclasses.is_dataclass(v):
-                walk(v, f"{prefix}{f.name}.")
+                walk(v, f"{at}{f.name}.")
             elif isinstance(v, float):
-                out.append(f"{prefix}{f.name}")
-    walk(m, "")
+                out.append(f"{at}{f.name}")
+    walk(m, prefix)
     return out
 
 
@@ -112,7 +113,7 @@ def _members(config: Config, param_sets) -> list:
         members = [dict(p) for p in param_sets]
     if not members:
         raise ValueError("batch_replay: empty batch")
-    allowed = set(_numeric_model_keys(config.model))
+    allowed = set(numeric_model_keys(config.model))
     out = []
     for p in members:
         d = {}

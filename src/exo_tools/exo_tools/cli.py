@@ -16,8 +16,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
-from typing import Any
+from typing import Any, Callable
 
 # subcommand -> module implementing it (imported only when that subcommand runs)
 SUBCOMMANDS = {
@@ -30,6 +31,43 @@ SUBCOMMANDS = {
 
 class CliError(Exception):
     """A problem with the user's input: reported in one line, exit code 2."""
+
+
+def load_cli_config(args: argparse.Namespace, preset: dict | None = None,
+                    hint: Callable[[Exception], str] | None = None) -> tuple:
+    """The config of a subcommand: ``args.config`` (None = the project's default.yaml),
+    then ``preset`` (dotted key -> value, from the subcommand's own options) and
+    ``args.overrides`` (``--set KEY=VALUE``, applied last), validated once.
+
+    Returns (absolute path, Config, the --set overrides as a dict). Raises CliError naming
+    the file, key or option at fault; ``hint(err)`` may add advice to a bad override."""
+    from exo_sim.config import (ConfigError, default_config_path, load_config,
+                                parse_override, with_overrides)
+
+    path = args.config
+    try:
+        if path is None:
+            path = default_config_path("default.yaml")
+        elif not os.path.isfile(path):
+            raise CliError(f"config file {path!r} not found" if not os.path.exists(path)
+                           else f"config {path!r} is not a file")
+        cfg = load_config(path)
+    except ConfigError as err:
+        raise CliError(f"bad config: {err}") from None
+    sets = {}
+    for text in args.overrides:
+        try:
+            key, value = parse_override(text)
+        except ConfigError as err:
+            raise CliError(f"--set: {err}") from None
+        sets[key] = value
+    overrides = {**(preset or {}), **sets}
+    if overrides:
+        try:
+            cfg = with_overrides(cfg, overrides)
+        except ConfigError as err:
+            raise CliError(f"bad override: {err}{hint(err) if hint else ''}") from None
+    return os.path.abspath(path), cfg, sets
 
 
 def _load(name: str):

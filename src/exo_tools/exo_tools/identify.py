@@ -42,6 +42,7 @@ import numpy as np
 from exo_sim.config import (Config, ConfigError, ModelConfig, effective_model, model_with_overrides,
                             with_overrides)
 from exo_sim.plant import build_step_function
+from exo_sim.replay import numeric_model_keys
 
 __all__ = [
     "IdentifyError", "ParamSpec", "RunData", "ALIASES", "resolve_params", "replay_members",
@@ -116,21 +117,6 @@ _METHOD = ["dogbox"]
 _ZERO_SCALE = {"model.alpha.alpha0": 0.1, "rig.valve.time_constant_s": 0.02}
 
 
-def numeric_model_keys(m: ModelConfig) -> list:
-    """Dotted keys (with the ``model.`` prefix) of every float parameter of a model section."""
-    out = []
-
-    def walk(obj, prefix):
-        for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
-            if dataclasses.is_dataclass(v):
-                walk(v, f"{prefix}{f.name}.")
-            elif isinstance(v, float) and not isinstance(v, bool):
-                out.append(f"{prefix}{f.name}")
-    walk(m, "model.")
-    return out
-
-
 def _lower_bound(cfg: Config, dotted: str) -> tuple:
     """(lower bound, strict) of a numeric key from the config schema (``gt``/``ge`` of the
     field); alpha0 >= 0 in the cosine modes (exo_sim.config._check_model)."""
@@ -180,7 +166,7 @@ def resolve_params(names: Sequence[str], cfg: Config) -> tuple:
     names = [n.strip() for n in names if n and n.strip()]
     if not names:
         raise IdentifyError("no parameters to fit (e.g. --params f1,k0,b0_sum)")
-    allowed = set(numeric_model_keys(cfg.model)) | _VALVE_KEYS
+    allowed = set(numeric_model_keys(cfg.model, "model.")) | _VALVE_KEYS
     warnings = []
     keys = []   # (reported name, dotted key or sum name)
     for n in names:

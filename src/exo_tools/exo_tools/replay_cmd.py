@@ -25,9 +25,7 @@ import math
 import os
 from pathlib import Path
 
-from exo_sim.config import ConfigError, default_config_path, load_config, parse_override, with_overrides
-
-from .cli import CliError
+from .cli import CliError, load_cli_config
 
 HELP = "replay a bag's ΔP through the model; RMS/max error, correlation, phase lag per joint (Fig. 8 row 3)"
 
@@ -59,33 +57,6 @@ def add_bag_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--command-time", choices=("stamp", "log"), default="stamp",
                         help="time of each command: its header.stamp (the JointState it answers; "
                              "default) or its log (receive) time")
-
-
-def load_cli_config(args):
-    """(absolute path, Config, overrides dict) from --config/--set; CliError on a problem."""
-    path = args.config
-    try:
-        if path is None:
-            path = default_config_path("default.yaml")
-        elif not os.path.isfile(path):
-            raise CliError(f"config file {path!r} not found" if not os.path.exists(path)
-                           else f"config {path!r} is not a file")
-        cfg = load_config(path)
-    except ConfigError as err:
-        raise CliError(f"bad config: {err}") from None
-    sets = {}
-    for text in args.overrides:
-        try:
-            key, value = parse_override(text)
-        except ConfigError as err:
-            raise CliError(f"--set: {err}") from None
-        sets[key] = value
-    if sets:
-        try:
-            cfg = with_overrides(cfg, sets)
-        except ConfigError as err:
-            raise CliError(f"bad override: {err}") from None
-    return os.path.abspath(path), cfg, sets
 
 
 def bag_options(args) -> dict:

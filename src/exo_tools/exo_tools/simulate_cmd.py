@@ -21,9 +21,7 @@ import os
 import time
 from pathlib import Path
 
-from exo_sim.config import ConfigError, default_config_path, load_config, parse_override, with_overrides
-
-from .cli import CliError
+from .cli import CliError, load_cli_config
 from .metrics import result_metrics
 from .simulate import CONTROLLERS, REFERENCE_TYPES, model_replay, run_closed_loop, write_bag, write_csv
 
@@ -60,42 +58,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load(args):
-    path = args.config
-    try:
-        if path is None:
-            path = default_config_path("default.yaml")
-        elif not os.path.isfile(path):
-            raise CliError(f"config file {path!r} not found" if not os.path.exists(path)
-                           else f"config {path!r} is not a file")
-        cfg = load_config(path)
-    except ConfigError as err:
-        raise CliError(f"bad config: {err}") from None
-    over = {}
+    """(path, Config, --set overrides): the config with --controller/--reference applied."""
+    preset = {}
     if args.controller is not None:
         if args.controller not in CONTROLLERS:
             raise CliError(f"unknown controller {args.controller!r}; expected one of {', '.join(CONTROLLERS)}")
-        over["controller.type"] = args.controller
+        preset["controller.type"] = args.controller
     if args.reference is not None:
         if args.reference not in REFERENCE_TYPES:
             raise CliError(f"unknown reference {args.reference!r}; expected one of {', '.join(REFERENCE_TYPES)}")
-        over["reference.type"] = args.reference
-    sets = {}
-    for text in args.overrides:
-        try:
-            key, value = parse_override(text)
-        except ConfigError as err:
-            raise CliError(f"--set: {err}") from None
-        sets[key] = value
-    over.update(sets)
-    if over:
-        try:
-            cfg = with_overrides(cfg, over)
-        except ConfigError as err:
-            hint = ""
-            if args.reference == "csv" and "reference.csv" in str(err):
-                hint = " (give the file with --set reference.csv.path=FILE)"
-            raise CliError(f"bad override: {err}{hint}") from None
-    return os.path.abspath(path), cfg, sets
+        preset["reference.type"] = args.reference
+
+    def hint(err) -> str:
+        if args.reference == "csv" and "reference.csv" in str(err):
+            return " (give the file with --set reference.csv.path=FILE)"
+        return ""
+    return load_cli_config(args, preset, hint)
 
 
 def _check_outputs(args):
