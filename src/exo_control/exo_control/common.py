@@ -91,6 +91,30 @@ class ControllerState:
     integral_rad_s: float
 
 
+class InlineUpdate(NamedTuple):
+    """A controller's law as source lines for generated code (the fused offline closed loop
+    of ``exo_tools.simulate``), at relative indent 0; see ``inline_source`` of the
+    controllers."""
+
+    constants: dict  # name -> value the lines read
+    init: list       # lines once before the loop: the read-outs before any update
+    reset: list      # lines: reset(q, qr, 0.0)
+    update: list     # lines: update(qr, q) for finite inputs
+
+
+def saturation_lines(out: str, j: str) -> list:
+    """Source lines of the output clip to ±F (``F_<j>``, ``NF_<j>``), setting ``st_<j>``:
+    the same comparisons, in the same order, as the controllers' ``update``."""
+    return [
+        f"if {out} >= F_{j}:",
+        f"    {out} = F_{j}; st_{j} = True",
+        f"elif {out} <= NF_{j}:",
+        f"    {out} = NF_{j}; st_{j} = True",
+        "else:",
+        f"    st_{j} = False",
+    ]
+
+
 class JointController(Protocol):
     """The interface shared by every controller of this package."""
 
@@ -231,6 +255,16 @@ class ControllerBase:
     def sample_time_s(self) -> float:
         """Sample time T (s)."""
         return self._T
+
+    def _reset_args(self, q_meas_rad: float, q_ref_rad: float | None,
+                    output_bar: float) -> tuple:
+        """Checked arguments of ``reset``: (q_meas, q_ref (default q_meas), the output to
+        continue from clipped to ±F); ValueError naming a non-finite one."""
+        q = finite_arg("q_meas_rad", q_meas_rad)
+        qr = q if q_ref_rad is None else finite_arg("q_ref_rad", q_ref_rad)
+        u0 = finite_arg("output_bar", output_bar)
+        F = self._F
+        return q, qr, (F if u0 > F else (-F if u0 < -F else u0))
 
     def _reject(self, why: Fault) -> float:
         # The state (integral, previous samples) is deliberately left untouched;

@@ -41,7 +41,8 @@ samples takes its difference over the n + 1 sample gap.
 
 from __future__ import annotations
 
-from .common import ControllerBase, Fault, Gains, finite_arg as _finite, is_finite_number, validate_gains
+from .common import (ControllerBase, Fault, Gains, InlineUpdate, is_finite_number,
+                     saturation_lines, validate_gains)
 
 __all__ = ["PIDController"]
 
@@ -107,11 +108,7 @@ class PIDController(ControllerBase):
         Raises:
             ValueError: if an argument is not a finite number.
         """
-        q = _finite("q_meas_rad", q_meas_rad)
-        qr = q if q_ref_rad is None else _finite("q_ref_rad", q_ref_rad)
-        u0 = _finite("output_bar", output_bar)
-        F = self._F
-        u0 = F if u0 > F else (-F if u0 < -F else u0)
+        q, qr, u0 = self._reset_args(q_meas_rad, q_ref_rad, output_bar)
         L = self._L
         self._I = u0 / L if L > 0.0 else 0.0
         e = qr - q
@@ -172,6 +169,47 @@ class PIDController(ControllerBase):
         self._sat = sat
         self._fault = Fault.OK
         return out
+
+    # ------------------------------------------------------- generated code
+    def inline_source(self, j: str, q: str, qr: str, out: str) -> InlineUpdate:
+        """:meth:`reset` ``(q, qr, 0.0)`` and :meth:`update` ``(qr, q)`` for finite inputs as
+        source lines, with the same float operations in the same order (the fused offline
+        loop of ``exo_tools.simulate``; test/test_fast_loop.py checks it bit for bit).
+
+        ``q``/``qr`` name the measured/reference angle (rad); the update sets ``out`` (ΔP,
+        bar) and ``px_<j>``, ``sg_<j>``, ``st_<j>`` (proxy position = q, σ, saturated).  All
+        other names end in ``_<j>``.  The gains are those of now.
+        """
+        L = self._L
+        c = {f"K_{j}": self._K, f"BOT_{j}": self._B_over_T, f"HOT_{j}": self._H_over_T,
+             f"L_{j}": L, f"F_{j}": self._F, f"NF_{j}": -self._F, f"T_{j}": self._T,
+             f"I0_{j}": 0.0 / L if L > 0.0 else 0.0,   # reset: I = u0/L with u0 = 0
+             f"PX0_{j}": self._proxy, f"SG0_{j}": self._sigma, f"ST0_{j}": self._sat}
+        init = [f"px_{j} = PX0_{j}; sg_{j} = SG0_{j}; st_{j} = ST0_{j}"]
+        reset = [f"i_{j} = I0_{j}; ep_{j} = {qr} - {q}"]
+        update = [
+            f"e_{j} = {qr} - {q}",
+            f"de_{j} = e_{j} - ep_{j}",
+            f"in_{j} = i_{j} + T_{j}*e_{j}",
+            f"pd_{j} = K_{j}*e_{j} + BOT_{j}*de_{j}",
+            f"{out} = pd_{j} + L_{j}*in_{j}",
+        ]
+        if self._anti_windup:  # conditional integration
+            update += [
+                f"if ({out} > F_{j} and e_{j} > 0.0) or ({out} < NF_{j} and e_{j} < 0.0):",
+                f"    {out} = pd_{j} + L_{j}*i_{j}",
+                "else:",
+                f"    i_{j} = in_{j}",
+            ]
+        else:
+            update.append(f"i_{j} = in_{j}")
+        update += [
+            *saturation_lines(out, j),
+            f"ep_{j} = e_{j}",
+            f"sg_{j} = e_{j} + HOT_{j}*de_{j}",
+            f"px_{j} = {q}",
+        ]
+        return InlineUpdate(c, init, reset, update)
 
     @property
     def proxy_offset_rad(self) -> float:

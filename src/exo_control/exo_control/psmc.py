@@ -65,7 +65,8 @@ fault, call :meth:`reset` instead.
 
 from __future__ import annotations
 
-from .common import ControllerBase, Fault, Gains, finite_arg as _finite, is_finite_number, validate_gains
+from .common import (ControllerBase, Fault, Gains, InlineUpdate, is_finite_number,
+                     saturation_lines, validate_gains)
 
 __all__ = ["ProxySlidingModeController"]
 
@@ -152,11 +153,7 @@ class ProxySlidingModeController(ControllerBase):
         Raises:
             ValueError: if an argument is not a finite number.
         """
-        q = _finite("q_meas_rad", q_meas_rad)
-        qr = q if q_ref_rad is None else _finite("q_ref_rad", q_ref_rad)
-        u0 = _finite("output_bar", output_bar)
-        F = self._F
-        u0 = F if u0 > F else (-F if u0 < -F else u0)
+        q, qr, u0 = self._reset_args(q_meas_rad, q_ref_rad, output_bar)
         L = self._L
         self._a = u0 / L if L > 0.0 else 0.0
         self._da = 0.0
@@ -229,6 +226,36 @@ class ProxySlidingModeController(ControllerBase):
         self._sat = sat
         self._fault = Fault.OK
         return tau
+
+    # ------------------------------------------------------- generated code
+    def inline_source(self, j: str, q: str, qr: str, out: str) -> InlineUpdate:
+        """:meth:`reset` ``(q, qr, 0.0)`` and :meth:`update` ``(qr, q)`` for finite inputs as
+        source lines, with the same float operations in the same order (the fused offline
+        loop of ``exo_tools.simulate``; test/test_fast_loop.py checks it bit for bit).
+
+        ``q``/``qr`` name the measured/reference angle (rad); the update sets ``out`` (ΔP,
+        bar) and ``px_<j>``, ``sg_<j>``, ``st_<j>`` (proxy position, σ, saturated).  All
+        other names end in ``_<j>``.  The gains are those of now.
+        """
+        L = self._L
+        c = {f"HOT_{j}": self._h_over_T, f"CS_{j}": self._c_sigma, f"CDA_{j}": self._c_da,
+             f"L_{j}": L, f"F_{j}": self._F, f"NF_{j}": -self._F, f"GT_{j}": self._g_tau,
+             f"GDA_{j}": self._g_da, f"GA_{j}": self._g_a, f"T_{j}": self._T,
+             f"A0_{j}": 0.0 / L if L > 0.0 else 0.0,   # reset: a = u0/L with u0 = 0
+             f"PX0_{j}": self._proxy, f"SG0_{j}": self._sigma, f"ST0_{j}": self._sat}
+        init = [f"px_{j} = PX0_{j}; sg_{j} = SG0_{j}; st_{j} = ST0_{j}"]
+        reset = [f"a_{j} = A0_{j}; da_{j} = 0.0; qp_{j} = {q}; qrp_{j} = {qr}"]
+        update = [
+            f"e_{j} = {qr} - {q}",
+            f"sg_{j} = e_{j} + HOT_{j}*(({qr} - qrp_{j}) - ({q} - qp_{j}))",
+            f"{out} = CS_{j}*sg_{j} + CDA_{j}*da_{j} + L_{j}*a_{j}",
+            *saturation_lines(out, j),
+            f"da_{j} = GT_{j}*{out} + GDA_{j}*da_{j} - GA_{j}*a_{j}",   # the saturated τ: no windup
+            f"a_{j} = a_{j} + T_{j}*da_{j}",
+            f"qp_{j} = {q}; qrp_{j} = {qr}",
+            f"px_{j} = {q} + da_{j}",
+        ]
+        return InlineUpdate(c, init, reset, update)
 
     @property
     def proxy_offset_rad(self) -> float:

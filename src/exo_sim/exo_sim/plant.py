@@ -16,16 +16,26 @@ Joint coordinates and signs as in :mod:`exo_sim.model`: q = (θ_hip, θ_knee) [r
 import linecache
 import math
 import random
-from typing import Optional, Tuple
+from typing import NamedTuple, Optional, Tuple
 
 from .config import Config, ModelConfig, effective_model
 from .model import Model
 
-__all__ = ["Plant", "PlantDiverged", "model_constants", "build_step_function"]
+__all__ = ["Plant", "PlantDiverged", "model_constants", "build_step_function", "inline_step_source",
+           "step_constants", "step_constant_names", "InlinePlant", "STEP_ERRORS", "diverged_error"]
 
 
 class PlantDiverged(ArithmeticError):
     """The state became non-finite (e.g. the ill-posed paper_literal model, MODEL.md I-5)."""
+
+
+#: What a step may raise on a diverging state (math domain, 1/0); reported as PlantDiverged.
+STEP_ERRORS = (ValueError, OverflowError, ZeroDivisionError)
+
+
+def diverged_error(t_s: float, state: tuple, why) -> PlantDiverged:
+    """The PlantDiverged of the step from ``t_s`` [s] at ``state`` (q, dq) for reason ``why``."""
+    return PlantDiverged(f"plant state diverged in the step from t = {t_s:.4f} s (q, dq = {state}): {why}")
 
 
 _HALF_PI = 0.5 * math.pi
@@ -68,17 +78,19 @@ def model_constants(m: ModelConfig) -> dict:
 class _Emitter:
     """Builds the step function's source; ``vector`` emits numpy (batch) code."""
 
-    def __init__(self, m: ModelConfig, vector: bool):
+    def __init__(self, m: ModelConfig, vector: bool, base: int = 0):
         self.m = m
         self.vector = vector
+        self.base = base  # indent of the block the lines go into (0 = top level)
         self.lines = []
         self.anat = m.convention == "anatomical"
         self.sin = "_np.sin" if vector else "_sin"
         self.cos = "_np.cos" if vector else "_cos"
         self.abs = "_np.abs" if vector else "_abs"
 
-    def emit(self, line: str, indent: int = 2):
-        self.lines.append("    " * indent + line)
+    def emit(self, line: str, indent: int = 0):
+        """Append ``line``, ``indent`` levels below the block's base indent."""
+        self.lines.append("    " * (self.base + indent) + line)
 
     def clamp_nonneg(self, x: str):
         if self.vector:
@@ -111,18 +123,18 @@ class _Emitter:
         if self.vector:  # skip the wheres while no member touches a stop
             self.emit(f"if ({q} > {up}).any() or ({q} < {lo}).any():")
             self.emit(f"{t} = _np.where({q} > {up}, _np.minimum(KS*({up} - {q}) - DS*{w}, 0.0), "
-                      f"_np.where({q} < {lo}, _np.maximum(KS*({lo} - {q}) - DS*{w}, 0.0), 0.0))", 3)
+                      f"_np.where({q} < {lo}, _np.maximum(KS*({lo} - {q}) - DS*{w}, 0.0), 0.0))", 1)
             self.emit("else:")
-            self.emit(f"{t} = 0.0", 3)
+            self.emit(f"{t} = 0.0", 1)
         else:
             self.emit(f"if {q} > {up}:")
-            self.emit(f"{t} = KS*({up} - {q}) - DS*{w}", 3)
-            self.emit(f"if {t} > 0.0: {t} = 0.0", 3)
+            self.emit(f"{t} = KS*({up} - {q}) - DS*{w}", 1)
+            self.emit(f"if {t} > 0.0: {t} = 0.0", 1)
             self.emit(f"elif {q} < {lo}:")
-            self.emit(f"{t} = KS*({lo} - {q}) - DS*{w}", 3)
-            self.emit(f"if {t} < 0.0: {t} = 0.0", 3)
+            self.emit(f"{t} = KS*({lo} - {q}) - DS*{w}", 1)
+            self.emit(f"if {t} < 0.0: {t} = 0.0", 1)
             self.emit("else:")
-            self.emit(f"{t} = 0.0", 3)
+            self.emit(f"{t} = 0.0", 1)
 
     def stage(self, q1: str, q2: str, w1: str, w2: str, n: str, out: str):
         """Accelerations (dw1_out, dw2_out) at state (q1, q2, w1, w2), pressure set n."""
@@ -164,21 +176,20 @@ class _Emitter:
         self.emit(f"{out}2 = {s}(m11*r2 - m12*r1)*idet")
 
 
-def _source(m: ModelConfig, method: str, lag: bool, vector: bool) -> Tuple[str, list]:
-    """Source of ``_make(constants...) -> step`` and the constant names ``_make`` takes."""
-    e = _Emitter(m, vector)
-    consts = list(model_constants(m)) + ["H", "H2", "H6"]
-    args = ["q1", "q2", "w1", "w2"]
+def _step_inputs(m: ModelConfig, method: str, lag: bool) -> list:
+    """Names of the step's inputs after the state (q1, q2, w1, w2)."""
     sets = ("0", "1", "2") if (lag and method == "rk4") else ("0",)
-    if lag:
-        args += [f"p{x}{j}{n}" for n in sets for j in "hk" for x in "ab"]
-    else:
-        args += ["dph", "dpk"]
+    args = [f"p{x}{j}{n}" for n in sets for j in "hk" for x in "ab"] if lag else ["dph", "dpk"]
     if m.damping == "switch":
         args += ["riseh", "risek"]
-    # math functions as parameters of _make: closure lookups are cheaper than globals
-    e.emit(f"def _make({', '.join(consts)}, _sin, _cos, _abs, _np):", 0)
-    e.emit(f"def step({', '.join(args)}):", 1)
+    return args
+
+
+def _step_body(e: _Emitter, method: str, lag: bool) -> Tuple[str, str, str, str]:
+    """Emit one step from the state (q1, q2, w1, w2) and the inputs of :func:`_step_inputs`;
+    return the expressions of the new (q1, q2, w1, w2)."""
+    m = e.m
+    sets = ("0", "1", "2") if (lag and method == "rk4") else ("0",)
     if not lag:  # eq. 1, held over the step
         e.emit("pah0 = P0AH + dph; pbh0 = P0BH - dph; pak0 = P0AK + dpk; pbk0 = P0BK - dpk")
         if m.pressure_clip_bar is not None:
@@ -196,14 +207,56 @@ def _source(m: ModelConfig, method: str, lag: bool, vector: bool) -> Tuple[str, 
         e.stage("q1c", "q2c", "w1c", "w2c", mid, "dc")
         e.emit("q1d = q1 + H*w1c; q2d = q2 + H*w2c; w1d = w1 + H*dc1; w2d = w2 + H*dc2")
         e.stage("q1d", "q2d", "w1d", "w2d", end, "dd")
-        e.emit("return (q1 + H6*(w1 + 2.0*(w1b + w1c) + w1d), q2 + H6*(w2 + 2.0*(w2b + w2c) + w2d),")
-        e.emit("        w1 + H6*(da1 + 2.0*(db1 + dc1) + dd1), w2 + H6*(da2 + 2.0*(db2 + dc2) + dd2))")
-    else:  # semi-implicit (symplectic) Euler: velocity first, then position with the new velocity
-        e.stage("q1", "q2", "w1", "w2", "0", "da")
-        e.emit("w1n = w1 + H*da1; w2n = w2 + H*da2")
-        e.emit("return (q1 + H*w1n, q2 + H*w2n, w1n, w2n)")
+        return ("q1 + H6*(w1 + 2.0*(w1b + w1c) + w1d)", "q2 + H6*(w2 + 2.0*(w2b + w2c) + w2d)",
+                "w1 + H6*(da1 + 2.0*(db1 + dc1) + dd1)", "w2 + H6*(da2 + 2.0*(db2 + dc2) + dd2)")
+    # semi-implicit (symplectic) Euler: velocity first, then position with the new velocity
+    e.stage("q1", "q2", "w1", "w2", "0", "da")
+    e.emit("w1n = w1 + H*da1; w2n = w2 + H*da2")
+    return ("q1 + H*w1n", "q2 + H*w2n", "w1n", "w2n")
+
+
+def _source(m: ModelConfig, method: str, lag: bool, vector: bool) -> Tuple[str, list]:
+    """Source of ``_make(constants...) -> step`` and the constant names ``_make`` takes."""
+    e = _Emitter(m, vector)
+    consts = step_constant_names(m)
+    args = ["q1", "q2", "w1", "w2"] + _step_inputs(m, method, lag)
+    # math functions as parameters of _make: closure lookups are cheaper than globals
+    e.emit(f"def _make({', '.join(consts)}, _sin, _cos, _abs, _np):")
+    e.emit(f"def step({', '.join(args)}):", 1)
+    e.base = 2
+    new = _step_body(e, method, lag)
+    e.emit(f"return ({new[0]}, {new[1]},")
+    e.emit(f"        {new[2]}, {new[3]})")
+    e.base = 0
     e.emit("return step", 1)
     return "\n".join(e.lines) + "\n", consts
+
+
+def step_constant_names(m: ModelConfig) -> list:
+    """Names of the constants the step source reads: :func:`model_constants` + H, H2, H6."""
+    return list(model_constants(m)) + ["H", "H2", "H6"]
+
+
+def step_constants(m: ModelConfig, step_s: float) -> dict:
+    """Values of :func:`step_constant_names` for model ``m`` and step ``step_s`` [s]."""
+    c = model_constants(m)
+    c.update(H=step_s, H2=0.5 * step_s, H6=step_s / 6.0)
+    return c
+
+
+def inline_step_source(m: ModelConfig, method: str, lag: bool, base: int) -> Tuple[list, tuple]:
+    """The scalar step as lines to paste into other generated code (the fused closed loop of
+    :mod:`exo_tools.simulate`), indented by ``base`` levels: the same lines as the generated
+    :attr:`Plant.step` uses, so the same float operations.
+
+    Reads the state ``q1, q2, w1, w2``, the inputs of :func:`_step_inputs` (``dph, dpk``, or
+    the valve pressures ``pah0 ...`` with ``lag``, plus ``riseh, risek`` with switch damping),
+    the constants of :func:`step_constant_names` and ``_sin, _cos, _abs``.  Returns (lines,
+    the four expressions of the new state); the lines use scratch names (``s1, fa, h, r1,
+    da1, q1b, ...``) that the caller must not use for anything else."""
+    e = _Emitter(m, vector=False, base=base)
+    new = _step_body(e, method, lag)
+    return e.lines, new
 
 
 _GEN_COUNT = [0]
@@ -240,6 +293,17 @@ def build_step_function(m: ModelConfig, step_s: float, method: str = "rk4", lag:
 # ---------------------------------------------------------------------------------------
 # Plant
 # ---------------------------------------------------------------------------------------
+
+class InlinePlant(NamedTuple):
+    """Parts of :meth:`Plant.inline_source` (lines at relative indent 0)."""
+
+    constants: dict      # name -> value the lines read (floats, ints, the delay list, functions)
+    init: list           # lines once before the loop: the plant's state into local names
+    measure: list        # lines per tick: the encoder view (empty: it is the true angle)
+    measured: tuple      # names of the measured (hip, knee) angles after ``measure``
+    step: list           # lines per tick: one step with the command dph, dpk held
+    on_error: str        # line for ``except STEP_ERRORS as exc:`` around the loop
+
 
 class Plant:
     """The exoskeleton leg stepped at a fixed step with the ΔP input held (ZOH).
@@ -340,7 +404,7 @@ class Plant:
         # the per-tick fast path: _advance inlined (saves a call and a tuple)
         try:  # free unless raised
             x = self._fn(*self._x, dp_hip_bar, dp_knee_bar)
-        except (ValueError, OverflowError, ZeroDivisionError) as exc:
+        except STEP_ERRORS as exc:
             raise self._diverged(exc) from None
         d = x[0] + x[1] + x[2] + x[3]
         if d - d != 0.0:  # inf or nan anywhere in the state
@@ -366,7 +430,7 @@ class Plant:
         """One generated step with ``args`` after the state (what _step_nominal inlines)."""
         try:  # free unless raised
             x = self._fn(*self._x, *args)
-        except (ValueError, OverflowError, ZeroDivisionError) as exc:
+        except STEP_ERRORS as exc:
             raise self._diverged(exc) from None
         d = x[0] + x[1] + x[2] + x[3]
         if d - d != 0.0:  # inf or nan anywhere in the state
@@ -376,8 +440,7 @@ class Plant:
         self.tick += 1
 
     def _diverged(self, why):
-        return PlantDiverged(f"plant state diverged in the step from t = {self.t_s:.4f} s "
-                             f"(q, dq = {self._x}): {why}")
+        return diverged_error(self.t_s, self._x, why)
 
     def _clip_supply(self, p):
         lo, hi = self._supply
@@ -413,6 +476,84 @@ class Plant:
             args = args + (self._rise[0], self._rise[1])
         self._pv = end
         self._advance(args, dp_hip_bar, dp_knee_bar)
+
+    # ------------------------------------------------------------------ generated code
+
+    def inline_source(self, tick: str = "k") -> "InlinePlant":
+        """This plant's tick (encoder view, then :meth:`step`) as source lines for generated
+        code: the fused closed loop of :mod:`exo_tools.simulate`.  The same float operations
+        in the same order as :meth:`measured_position` and :meth:`step` from the current
+        state (test/test_fast_loop.py checks the two bit for bit); the Plant object itself is
+        not advanced (only its encoder noise generator, which the lines draw from).
+
+        Names: the state ``q1, q2, w1, w2`` (θ_hip, θ_knee [rad], velocities [rad/s]), the
+        applied command ``dph, dpk`` [bar], the tick number ``tick`` (for the error message)
+        and the scratch names of :func:`inline_step_source`; the valve keeps ``va ... vd``,
+        ``vi``, the switch damping ``lph, lpk``.  See :class:`InlinePlant` for the parts."""
+        mc = self.model_config
+        c = step_constants(mc, self.step_s)
+        c.update(_sin=math.sin, _cos=math.cos, _abs=abs, T0=self._t0, _x0=self._x,
+                 _diverged=diverged_error)
+        init = ["q1, q2, w1, w2 = _x0"]
+        measure = []
+        measured = ("q1", "q2")
+        if self._enc_res or self._enc_noise:  # measured_position() with the rig's encoder
+            measured = ("qm1", "qm2")
+            if self._enc_noise:
+                c.update(NOISE=self._enc_noise, _gauss=self._rng.gauss)
+            if self._enc_res:
+                c["RES"] = self._enc_res
+            for x, qm in (("q1", "qm1"), ("q2", "qm2")):
+                measure.append(f"{qm} = {x} + _gauss(0.0, NOISE)" if self._enc_noise else f"{qm} = {x}")
+                if self._enc_res:
+                    measure.append(f"{qm} = round({qm} / RES)*RES")
+        step = []
+        if self._switch:  # _update_rise(): compared with the command of the previous step
+            lph, lpk = self._dp
+            c.update(LPH0=lph, LPK0=lpk, RISEH0=self._rise[0], RISEK0=self._rise[1])
+            init.append("lph = LPH0; lpk = LPK0; riseh = RISEH0; risek = RISEK0")
+            step += ["if dph != lph: riseh = dph > lph", "if dpk != lpk: risek = dpk > lpk"]
+        if self._valve:  # _step_valve(): supply clip, transport delay, first-order lag
+            c.update(SLO=self._supply[0], SHI=self._supply[1], _pv0=self._pv)
+            init.append("va, vb, vc, vd = _pv0")
+            step.append("ua = P0AH + dph; ub = P0BH - dph; uc = P0AK + dpk; ud = P0BK - dpk")
+            for u in ("ua", "ub", "uc", "ud"):
+                step.append(f"{u} = SLO if {u} < SLO else (SHI if {u} > SHI else {u})")
+            if self._delay_n:
+                c.update(DN=self._delay_n, _dbuf=list(self._delay_buf), VI0=self._delay_i)
+                init.append("vi = VI0")
+                step += ["(ua, ub, uc, ud), _dbuf[vi] = _dbuf[vi], (ua, ub, uc, ud)",
+                         "vi += 1",
+                         "if vi == DN: vi = 0"]
+            rk4 = self.method == "rk4"
+            # (muscle, joint, command, valve state) in the order of the step's pressure inputs
+            pairs = (("a", "h", "ua", "va"), ("b", "h", "ub", "vb"),
+                     ("a", "k", "uc", "vc"), ("b", "k", "ud", "vd"))
+            if self._e_half:  # the valve state at the start, middle and end of the step
+                c.update(EH=self._e_half, EF=self._e_full)
+                for x, j, u, v in pairs:
+                    step.append(f"p{x}{j}0 = {v}")
+                    if rk4:
+                        step.append(f"p{x}{j}1 = {u} + ({v} - {u})*EH")
+                    step.append(f"{v} = {u} + ({v} - {u})*EF")
+                    if rk4:
+                        step.append(f"p{x}{j}2 = {v}")
+            else:  # no lag: the (delayed) command over the whole step
+                for x, j, u, v in pairs:
+                    sets = f"p{x}{j}0 = p{x}{j}1 = p{x}{j}2" if rk4 else f"p{x}{j}0"
+                    step.append(f"{sets} = {u}; {v} = {u}")
+        body, new = inline_step_source(mc, self.method, self._valve, 0)
+        step += body
+        # _advance(): a non-finite state raises before it is taken (the message shows the old one)
+        step += [f"nq1 = {new[0]}", f"nq2 = {new[1]}", f"nw1 = {new[2]}", f"nw2 = {new[3]}",
+                 "chk = nq1 + nq2 + nw1 + nw2",
+                 "if chk - chk != 0.0:",
+                 f"    raise _diverged(T0 + {tick}*H, (q1, q2, w1, w2), 'non-finite state')",
+                 "q1 = nq1; q2 = nq2; w1 = nw1; w2 = nw2"]
+        if self._switch:
+            step.append("lph = dph; lpk = dpk")
+        return InlinePlant(c, init, measure, measured, step,
+                           f"raise _diverged(T0 + {tick}*H, (q1, q2, w1, w2), exc) from None")
 
     # ------------------------------------------------------------------ outputs
 

@@ -35,8 +35,16 @@ Outputs: :func:`write_bag` (the live graph's topics through :mod:`exo_tools.bag`
 ΔP through the model, Fig. 8 third row); metrics in :mod:`exo_tools.metrics`, figures in
 :mod:`exo_tools.plots`, the command line in :mod:`exo_tools.simulate_cmd` (``exo simulate``).
 
-Speed: per tick the plant step (RK4, ~6–10 µs) and ControlLoop.compute (~2.5 µs) are most
-of the cost; see bench/bench_simulate.py.  The garbage collector is paused during the loop.
+Speed: by default the loop runs as one generated function (the fast path, :func:`_fused_loop`):
+the plant step, encoder and valve, both controllers and the reference pasted in as
+straight-line float code, taken from ``inline_source`` twins written next to the Plant,
+PSMC/PID and trajectory code with the same float operations in the same order.  It gives
+the same record bit for bit as stepping the Plant and ControlLoop objects (``fast=False``,
+what the ROS nodes do; test/test_fast_loop.py checks every shipped config), 1.7–1.9 times
+as fast (6.5–11 µs a tick on the 2-core dev machine, ~45k of its ~60k CPU instructions
+the RK4 step).  Cases it does not cover
+(diagnostics inside the loop, bad inputs, custom controllers) run on the objects.
+bench/bench_simulate.py compares the two.  The garbage collector is paused during the loop.
 
 Pure Python + numpy (no rclpy).  Units: rad, rad/s, bar, N, N·m, s.  Joint order (hip, knee).
 """
@@ -45,6 +53,7 @@ from __future__ import annotations
 import dataclasses
 import gc
 import itertools
+import linecache
 import math
 import os
 import time
@@ -53,9 +62,12 @@ from typing import Any, Callable, Optional, Union
 
 import numpy as np
 
-from exo_control.control_loop import control_loop_from_config
+from exo_control.common import SAFE_OUTPUT_BAR
+from exo_control.control_loop import Mode, control_loop_from_config
+from exo_control.pid import PIDController
+from exo_control.psmc import ProxySlidingModeController
 from exo_sim.config import Config, config_to_dict, load_config, with_overrides
-from exo_sim.plant import Plant
+from exo_sim.plant import STEP_ERRORS, Plant
 
 from .trajectories import Trajectory, make_trajectory
 
@@ -127,6 +139,7 @@ class SimulationResult:
     final_state: tuple                   # (q_hip, q_knee, dq_hip, dq_knee) at t_N
     wall_time_s: float                   # wall time of the run (reference sampling + loop)
     cpu_time_s: float                    # CPU time of the same (unaffected by other processes)
+    fast_path: bool = False              # the fused loop ran (else the Plant/ControlLoop objects)
     _diagnostics: Optional[PlantDiagnosticsRecord] = dataclasses.field(default=None, repr=False)
 
     # ------------------------------------------------------------------ derived
@@ -233,7 +246,8 @@ def run_closed_loop(config: Union[Config, str, os.PathLike], controller: Optiona
                     loop_delay_ticks: int = 0, rig: Optional[bool] = None, *,
                     t0_s: float = 0.0, initial_position_rad: Optional[tuple] = None,
                     diagnostics_decimation: int = 0,
-                    progress: Optional[Callable[[float], None]] = None) -> SimulationResult:
+                    progress: Optional[Callable[[float], None]] = None,
+                    fast: bool = True) -> SimulationResult:
     """Run the closed loop offline and record every tick.
 
     Args:
@@ -250,6 +264,9 @@ def run_closed_loop(config: Union[Config, str, os.PathLike], controller: Optiona
         diagnostics_decimation: 0 = plant diagnostics on demand (exact re-run after the loop);
             n ≥ 1 = :meth:`Plant.diagnostics` inside the loop every n ticks.
         progress: called with the fraction done (0…1) a few times during the run.
+        fast: use the fused loop where it applies (see :func:`_fused_loop`); False runs the
+            Plant and ControlLoop objects tick by tick.  Both give the same result bit for bit
+            (``result.fast_path`` tells which ran).
 
     Raises:
         ValueError (ConfigError) for a bad override, duration or delay.
@@ -285,13 +302,16 @@ def run_closed_loop(config: Union[Config, str, os.PathLike], controller: Optiona
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress)
+        result = _fused_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) if fast else None
+        return result or _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress)
     finally:
         if gc_was_enabled:
             gc.enable()
 
 
 def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> SimulationResult:
+    """The general path: the Plant and ControlLoop objects stepped tick by tick, as the ROS
+    nodes do (the reference of the fast path, :func:`_fused_loop`)."""
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     # The reference of every tick, evaluated up front: the same floats as sampling it in the
@@ -378,6 +398,185 @@ def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Simulat
     if dec:
         result._diagnostics = _diag_record(result, diags)
     return result
+
+
+# ---------------------------------------------------------------------- the fused loop
+#
+# The fast path of run_closed_loop: one generated function runs the whole loop with the
+# plant step, the encoder and valve, the two controllers and the reference pasted in as
+# straight-line code on local variables (no method calls, attribute lookups or tuples per
+# tick except the one record row).  Each piece comes from the class it mirrors
+# (Plant.inline_source, <controller>.inline_source, Trajectory.inline_source), written next
+# to the readable code with the same float operations in the same order, so the result
+# equals the object path (_loop, what the ROS nodes run) bit for bit; test/test_fast_loop.py
+# checks that for every shipped config.  The source depends only on the structure of the
+# case (rig parts, controller kinds, reference type, delay, ...); numbers are arguments, so
+# one compiled function serves every config of that structure.
+
+_FUSED_CACHE: dict = {}   # generated source -> compiled fused_loop
+
+
+def _indent(lines, level: int) -> list:
+    return ["    " * level + line for line in lines]
+
+
+def _merge_constants(into: dict, more: dict) -> None:
+    for name, value in more.items():
+        if name in into and into[name] is not value:
+            raise RuntimeError(f"fused loop: two pieces define the constant {name}")
+        into[name] = value
+
+
+def _fused_source(plant, traj, loop, n: int, nc: int, delay: int, progress):
+    """(source, constants, record columns, reference inlined) of the fused loop, or None if
+    a piece has no inline twin (a custom controller)."""
+    ctrls = loop.controllers
+    if len(ctrls) != 2 or any(type(c) not in (ProxySlidingModeController, PIDController) for c in ctrls):
+        return None
+    consts = {"SAFE": SAFE_OUTPUT_BAR}
+    pl = plant.inline_source(tick="k")
+    _merge_constants(consts, pl.constants)
+    ref = traj.inline_source("t_now")
+    if ref is not None and any(isinstance(v, float) and not math.isfinite(v) for v in ref[0].values()):
+        ref = None   # keep the object path's finiteness rules: sample it instead
+    if ref is not None:
+        _merge_constants(consts, ref[0])
+    qm1, qm2 = pl.measured
+    out = ("u_h", "u_k") if delay else ("dph", "dpk")   # controller output; dph, dpk = applied
+    parts = [c.inline_source(j, qm, qr, o) for c, j, qm, qr, o in
+             zip(ctrls, "hk", (qm1, qm2), ("r_qh", "r_qk"), out)]
+    for part in parts:
+        _merge_constants(consts, part.constants)
+
+    cols = ["q1", "q2", "w1", "w2"]
+    if pl.measure:
+        cols += [qm1, qm2]
+    if ref is not None:
+        cols += ["r_qh", "r_qk", "r_dh", "r_dk", "r_ah", "r_ak"]
+    cols += [out[0], out[1], "px_h", "px_k", "sg_h", "sg_k", "st_h", "st_k"]
+    if delay:
+        cols += ["dph", "dpk"]
+
+    body = list(pl.init)
+    for part in parts:
+        body += part.init
+    body.append(f"{out[0]} = {out[1]} = SAFE")   # ControlLoop output before the start
+    if delay:   # ring of the commands not yet applied (0 bar before the first)
+        consts["DELAY"] = delay
+        body += ["dph = dpk = 0.0", "pend_h = [0.0]*DELAY; pend_k = [0.0]*DELAY; pi = 0"]
+    if nc > 1:
+        consts["NC"] = nc
+        body.append("cnt = 0   # ticks to the next control tick")
+    if progress is not None:   # as _loop: every n//20 ticks, after the step
+        consts.update(_progress=progress, N_REP=max(1, n // 20))
+        body.append("k_rep = N_REP")
+    # kf = float(k), counted: T0 + kf*H is t0 + k·h of _loop without the mixed int*float op
+    body += ["k = 0; kf = 0.0", "try:", "    for k in range(n):"]
+    tick = []
+    if ref is not None:
+        tick += ["t_now = T0 + kf*H; kf += 1.0"] + ref[1]
+    else:
+        tick.append("r_q = refs_q[k]; r_qh = r_q[0]; r_qk = r_q[1]")
+    tick += pl.measure
+    # ControlLoop.compute: WAITING (0 bar) before tick k_on, the reset on the measured leg at
+    # k_on, then both updates (finite inputs: always TRACKING)
+    control = ["if k == k_on:"] + _indent(parts[0].reset + parts[1].reset, 1)
+    control += parts[0].update + parts[1].update
+    tick.append("if k >= k_on:")
+    if nc > 1:   # every nc-th tick from k_on (a multiple of nc); held between
+        tick += ["    if cnt == 0:", "        cnt = NC"] + _indent(control, 2) + ["    cnt -= 1"]
+    else:
+        tick += _indent(control, 1)
+    if delay:
+        tick += ["dph = pend_h[pi]; pend_h[pi] = u_h; dpk = pend_k[pi]; pend_k[pi] = u_k",
+                 "pi += 1",
+                 "if pi == DELAY: pi = 0"]
+    tick.append(f"rows += ({', '.join(cols)})")   # one flat list: cheaper than a tuple a row
+    tick += pl.step
+    if progress is not None:
+        tick += ["if k == k_rep:", "    _progress(k / n)", "    k_rep += N_REP"]
+    body += _indent(tick, 2)
+    # a step that fails (math domain, 1/0) is the plant diverging, as in Plant.step
+    body += ["except STEP_ERRORS as exc:", "    " + pl.on_error, "return q1, q2, w1, w2"]
+    consts["STEP_ERRORS"] = STEP_ERRORS
+    src = [f"def fused_loop(n, k_on, rows, refs_q, {', '.join(sorted(consts))}):"] + _indent(body, 1)
+    return "\n".join(src) + "\n", consts, cols, ref is not None
+
+
+def _compiled(src: str):
+    fn = _FUSED_CACHE.get(src)
+    if fn is None:
+        name = f"<exo_tools.simulate fused loop #{len(_FUSED_CACHE) + 1}>"
+        linecache.cache[name] = (len(src), None, src.splitlines(True), name)   # readable tracebacks
+        glb: dict = {}
+        exec(compile(src, name, "exec"), glb)
+        fn = _FUSED_CACHE[src] = glb["fused_loop"]
+    return fn
+
+
+def _fused_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Optional[SimulationResult]:
+    """The fast path: the run as one generated function (see the comment above), or None
+    where it does not apply and :func:`_loop` runs instead: diagnostics inside the loop,
+    controllers without an inline twin, a non-finite start (time or state) or a reference
+    with non-finite positions (the object path has rules for bad inputs; the fused loop
+    assumes good ones)."""
+    if dec or not (math.isfinite(t0) and all(map(math.isfinite, plant.state))):
+        return None
+    gen = _fused_source(plant, traj, loop, n, nc, delay, progress)
+    if gen is None:
+        return None
+    src, consts, cols, ref_inline = gen
+    # ControlLoop.compute's start rule on the control ticks, evaluated the same way
+    k_on = n
+    for k in range(0, n, nc):
+        if not (t0 + k * h + 0.5 * loop.sample_time_s < loop.control_start_s):
+            k_on = k
+            break
+    fn = _compiled(src)
+
+    wall0 = time.perf_counter()
+    cpu0 = time.process_time()
+    refs = refs_q = None
+    if not ref_inline:   # sampled up front, as in _loop
+        sample = traj.sample
+        refs = [sample(t0 + k * h) for k in range(n)]
+        refs_q = [r[0] for r in refs]
+        total = sum(map(sum, refs_q))
+        if total - total != 0.0:
+            return None   # a non-finite (or huge) reference: the object path's rules apply
+    rows: list = []
+    final = fn(n, k_on, rows, refs_q, **consts)
+    if progress is not None:
+        progress(1.0)
+    wall = time.perf_counter() - wall0
+    cpu = time.process_time() - cpu0
+
+    tab = np.fromiter(rows, float, len(rows)).reshape(n, len(cols))   # row k = the record of tick k
+    col = {name: i for i, name in enumerate(cols)}
+
+    def pick(*names):   # (N, len(names)) copy of the named record columns
+        return tab[:, [col[c] for c in names]]
+
+    q = pick("q1", "q2")
+    if ref_inline:
+        ref_arr = pick("r_qh", "r_qk", "r_dh", "r_dk", "r_ah", "r_ak")
+    else:
+        ref_arr = _table(map(_flatten, refs), 6)
+    computed = pick("u_h", "u_k") if delay else pick("dph", "dpk")
+    return SimulationResult(
+        config=cfg, controller_type=cfg.controller.type,
+        reference_type=getattr(traj, "type_name", "custom"),
+        rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
+        t_s=t0 + h * np.arange(n, dtype=float),   # = t0 + k·h of the loop, bit for bit
+        q_rad=q, dq_rad_s=pick("w1", "w2"),
+        q_meas_rad=pick("qm1", "qm2") if "qm1" in col else q.copy(),
+        q_ref_rad=ref_arr[:, 0:2], dq_ref_rad_s=ref_arr[:, 2:4], ddq_ref_rad_s2=ref_arr[:, 4:6],
+        delta_p_applied_bar=pick("dph", "dpk") if delay else computed.copy(),
+        delta_p_computed_bar=computed,
+        control_tick=(np.arange(n) % nc) == 0, proxy_position_rad=pick("px_h", "px_k"),
+        sliding_variable_rad=pick("sg_h", "sg_k"), saturated=pick("st_h", "st_k").astype(bool),
+        mode=np.where(np.arange(n) >= k_on, Mode.TRACKING, Mode.WAITING).astype(np.uint8),
+        final_state=final, wall_time_s=wall, cpu_time_s=cpu, fast_path=True)
 
 
 def _table(rows, width: int) -> np.ndarray:

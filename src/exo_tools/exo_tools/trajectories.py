@@ -216,6 +216,29 @@ class Trajectory:
             qk, dk, ak = self._hi_k, 0.0, 0.0
         return TrajectorySample((qh, qk), (dh, dk), (ah, ak))
 
+    def inline_source(self, t: str) -> tuple[dict, list] | None:
+        """:meth:`sample` at the time named ``t`` (a finite float) as source lines for
+        generated code (the fused offline loop of :mod:`exo_tools.simulate`): the same float
+        operations in the same order, setting ``r_qh, r_qk, r_dh, r_dk, r_ah, r_ak``
+        (position rad, velocity rad/s, acceleration rad/s² of hip and knee); other names
+        start with ``r_`` (constants ``REF_``).  Returns (constants, lines), or None for a
+        trajectory without such a twin (then the caller samples it).
+        """
+        cls = type(self)
+        # only a class that defines the twin of its own _eval (a subclass may change the law)
+        if cls.sample is not Trajectory.sample or "_inline_eval" not in cls.__dict__:
+            return None
+        consts, lines = self._inline_eval(t)
+        consts.update(REF_LOH=self._lo_h, REF_HIH=self._hi_h, REF_LOK=self._lo_k, REF_HIK=self._hi_k)
+        for j, J in (("h", "H"), ("k", "K")):  # the clamp of sample()
+            lines += [f"if r_q{j} < REF_LO{J}: r_q{j} = REF_LO{J}; r_d{j} = 0.0; r_a{j} = 0.0",
+                      f"elif r_q{j} > REF_HI{J}: r_q{j} = REF_HI{J}; r_d{j} = 0.0; r_a{j} = 0.0"]
+        return consts, lines
+
+    def _inline_eval(self, t: str) -> tuple[dict, list]:
+        """(constants, lines) of ``_eval`` for :meth:`inline_source` (subclasses)."""
+        raise NotImplementedError
+
     def sample_window(self, t0_s: float, n: int, dt_s: float) -> TrajectoryWindow:
         """Samples at t0_s + i·dt_s, i = 0 … n−1 (times computed, not
         accumulated, so they match the tick stamps exactly).
@@ -284,6 +307,23 @@ class SinusoidTrajectory(Trajectory):
         return (ch - Ah * c, ck - Ak * c, Ah * w * s, Ak * w * s,
                 Ah * w2 * c, Ak * w2 * c)
 
+    def _inline_eval(self, t):
+        (ch, ck), (Ah, Ak), w = self.center_rad, self.amplitude_rad, self._w
+        w2 = w * w
+        # products of constants that _eval forms first (left to right) are formed once here
+        c = {"REF_START": self.start_time_s, "REF_W": w, "REF_CH": ch, "REF_CK": ck, "REF_AH": Ah,
+             "REF_AK": Ak, "REF_QH0": ch - Ah, "REF_QK0": ck - Ak, "REF_AHW": Ah * w, "REF_AKW": Ak * w,
+             "REF_AHW2": Ah * w2, "REF_AKW2": Ak * w2, "_sin": math.sin, "_cos": math.cos}
+        return c, [
+            f"if {t} < REF_START:",
+            "    r_qh = REF_QH0; r_qk = REF_QK0; r_dh = r_dk = r_ah = r_ak = 0.0",
+            "else:",
+            f"    r_ph = REF_W*({t} - REF_START)",
+            "    r_c = _cos(r_ph); r_s = _sin(r_ph)",
+            "    r_qh = REF_CH - REF_AH*r_c; r_qk = REF_CK - REF_AK*r_c",
+            "    r_dh = REF_AHW*r_s; r_dk = REF_AKW*r_s",
+            "    r_ah = REF_AHW2*r_c; r_ak = REF_AKW2*r_c"]
+
 
 class StepTrajectory(Trajectory):
     """``from_rad`` for t < step_time_s, ``to_rad`` for t ≥ step_time_s;
@@ -308,6 +348,16 @@ class StepTrajectory(Trajectory):
     def _eval(self, t):
         qh, qk = self.to_rad if t >= self.step_time_s else self.from_rad
         return qh, qk, 0.0, 0.0, 0.0, 0.0
+
+    def _inline_eval(self, t):
+        c = {"REF_TS": self.step_time_s, "REF_TOH": self.to_rad[0], "REF_TOK": self.to_rad[1],
+             "REF_FRH": self.from_rad[0], "REF_FRK": self.from_rad[1]}
+        return c, [
+            f"if {t} >= REF_TS:",
+            "    r_qh = REF_TOH; r_qk = REF_TOK",
+            "else:",
+            "    r_qh = REF_FRH; r_qk = REF_FRK",
+            "r_dh = r_dk = r_ah = r_ak = 0.0"]
 
 
 class RampTrajectory(Trajectory):
@@ -350,6 +400,20 @@ class RampTrajectory(Trajectory):
         return (self.from_rad[0] + vh * s, self.from_rad[1] + vk * s,
                 vh, vk, 0.0, 0.0)
 
+    def _inline_eval(self, t):
+        c = {"REF_START": self.start_time_s, "REF_END": self.end_time_s, "REF_FRH": self.from_rad[0],
+             "REF_FRK": self.from_rad[1], "REF_TOH": self.to_rad[0], "REF_TOK": self.to_rad[1],
+             "REF_VH": self._v[0], "REF_VK": self._v[1]}
+        return c, [
+            f"if {t} < REF_START:",
+            "    r_qh = REF_FRH; r_qk = REF_FRK; r_dh = r_dk = 0.0",
+            f"elif {t} >= REF_END:",
+            "    r_qh = REF_TOH; r_qk = REF_TOK; r_dh = r_dk = 0.0",
+            "else:",
+            f"    r_s = {t} - REF_START",
+            "    r_qh = REF_FRH + REF_VH*r_s; r_qk = REF_FRK + REF_VK*r_s; r_dh = REF_VH; r_dk = REF_VK",
+            "r_ah = r_ak = 0.0"]
+
 
 class ConstantTrajectory(Trajectory):
     """Hold the posture ``q_rad`` (hip, knee), rad; default (0, 0)."""
@@ -363,6 +427,10 @@ class ConstantTrajectory(Trajectory):
 
     def _eval(self, t):
         return self.q_rad[0], self.q_rad[1], 0.0, 0.0, 0.0, 0.0
+
+    def _inline_eval(self, t):
+        return {"REF_QH": self.q_rad[0], "REF_QK": self.q_rad[1]}, [
+            "r_qh = REF_QH; r_qk = REF_QK; r_dh = r_dk = r_ah = r_ak = 0.0"]
 
 
 # --------------------------------------------------------------------------
