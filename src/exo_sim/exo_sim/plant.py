@@ -118,6 +118,13 @@ class _Emitter:
         else:  # switch: rising ΔP inflates a and deflates b
             self.emit(f"ba{j}{n} = (BI0 + BI1*{pa}) if rise{j} else (BD0 + BD1*{pa})")
             self.emit(f"bb{j}{n} = (BD0 + BD1*{pbd}) if rise{j} else (BI0 + BI1*{pbd})")
+        if not m.tension_only:
+            # With both forces signed, the pair torque is linear in (θ, θ̇) over the step:
+            # (Fa − Fb)·r = c0 − cq·θ − cw·θ̇ (eq. 5 expanded), three products a stage
+            # instead of nine. Same value, another rounding (the lockstep graph and the
+            # offline loop share this step, so they stay equal bit for bit).
+            self.emit(f"c0{j}{n} = R*(fa{j}{n} - fb{j}{n} - (R*{_HALF_PI!r})*(ka{j}{n} - kb{j}{n})); "
+                      f"cq{j}{n} = (R*R)*(ka{j}{n} + kb{j}{n}); cw{j}{n} = (R*R)*(ba{j}{n} + bb{j}{n})")
 
     def stop(self, t: str, q: str, w: str, lo: str, up: str):
         if self.vector:  # skip the wheres while no member touches a stop
@@ -143,7 +150,13 @@ class _Emitter:
         self.emit(f"s1 = {sin}({q1}); c1 = {cos}({q1}); s2 = {sin}({q2}); c2 = {cos}({q2})")
         arm = {"abs_sin": ("R*{a}(s1)", "R*{a}(s2)"), "abs_cos": ("R*{a}(c1)", "R*{a}(c2)"),
                "const": ("R", "R")}[m.moment_arm]
-        for j, q, w, a in (("h", q1, w1, arm[0]), ("k", q2, w2, arm[1])):
+        # the arm without its factor r (in c0, cq, cw already): |sin θ|, |cos θ| or 1
+        shape = {"abs_sin": ("*{a}(s1)", "*{a}(s2)"), "abs_cos": ("*{a}(c1)", "*{a}(c2)"),
+                 "const": ("", "")}[m.moment_arm]
+        for j, q, w, a, sh in (("h", q1, w1, arm[0], shape[0]), ("k", q2, w2, arm[1], shape[1])):
+            if not m.tension_only:
+                self.emit(f"t{j} = (c0{j}{n} - cq{j}{n}*{q} - cw{j}{n}*{w}){sh.format(a=ab)}")
+                continue
             # eq. 3-6 with xa = r(π/2 + θ), xb = r(π/2 − θ), ẋa = rθ̇ = −ẋb
             self.emit(f"v = R*{w}")
             self.emit(f"fa = fa{j}{n} - ka{j}{n}*(R*({_HALF_PI!r} + {q})) - ba{j}{n}*v")
