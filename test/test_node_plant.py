@@ -289,3 +289,34 @@ def test_parameters_are_declared_with_descriptions_and_ranges(start_plant):
 def test_an_unknown_mode_is_refused(ros_context):
     with pytest.raises(ValueError, match="mode"):
         PlantNode(context=ros_context, parameter_overrides=[Parameter("mode", value="fast")])
+
+
+@pytest.mark.parametrize("stall_periods", [5, 60])
+def test_a_stall_steps_the_leg_over_the_lost_periods_unpublished(ros_context, stall_periods):
+    """After a stall (resync) the leg has moved on over the lost periods with the held
+    command, and with the safe state once that command was older than the timeout, so that
+    a replay with ΔP held over the gap follows it. (The loop's stall itself is wall-clock
+    luck; here the node's resync step is driven directly, tick by tick as the loop does.)"""
+    node = PlantNode(context=ros_context, parameter_overrides=[
+        Parameter("command_timeout_s", value=0.02)])
+    try:
+        t0, dp = 7 * 10**9, (1.2, -0.8)
+        node._prepare_sample(t0)
+        node._send_sample()                       # sample 0, at t0
+        node._cmd = (t0, dp)                      # its command (what _on_command stores)
+        node._step()                              # the tick from sample 0 to sample 1
+        node._prepare_sample(t0 + DT_NS)
+        node._step_unpublished(stall_periods)     # the loop woke stall_periods too late
+
+        timeout_ticks = int(round(0.02 / (DT_NS / 1e9)))
+        ref = Plant(CFG)
+        ref.reset()
+        for k in range(1 + stall_periods):        # steps from samples 0 … stall_periods
+            ref.step(*(dp if k <= timeout_ticks else (0.0, 0.0)))
+        assert node._next_t_ns == t0 + (1 + stall_periods) * DT_NS
+        assert node.tick == stall_periods         # the next sample sent is 1 + stall_periods
+        assert node.plant.state == ref.state      # bit for bit
+        assert node.safe_state == (stall_periods > timeout_ticks)
+        assert node.counts["safe_state_entries"] == (1 if stall_periods > timeout_ticks else 0)
+    finally:
+        node.destroy_node()

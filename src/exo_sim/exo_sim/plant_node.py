@@ -160,8 +160,9 @@ class PlantNode(Node):
             range_=(0.0, 0.01), read_only=True)
         self.max_catchup_ticks = declare(
             self, "max_catchup_ticks", 20,
-            "realtime: when the loop is this many periods late, skip the lost periods instead "
-            "of catching up in a burst (counted as resyncs)", range_=(1, 1_000_000),
+            "realtime: when the loop is this many periods late, step the leg over the lost "
+            "periods without publishing them instead of catching up in a burst of samples "
+            "(counted as resyncs)", range_=(1, 1_000_000),
             read_only=True)
 
         # Timing: one published sample per control period, integrated in whole model steps.
@@ -406,6 +407,22 @@ class PlantNode(Node):
                 plant.step(*dp)
         self.applied = dp
 
+    def _step_unpublished(self, periods: int) -> None:
+        """Step the leg over ``periods`` sample periods after the prepared (unsent) sample,
+        publishing none of them: the newest command held, or the safe state once it is older
+        than the command timeout (the same rule as every tick), then prepare the sample at
+        the end. A replay of the bag (ΔP held over the gap) then follows the leg exactly."""
+        dt = self.dt_ns
+        t_ns = self._next_t_ns
+        if self._end_tick >= 0:  # not past the end of the run
+            periods = min(periods, max(0, self._end_tick - self.tick - 1))
+        for _ in range(periods):
+            self.stamp_ns = t_ns          # the age of the held command counts on unseen samples
+            self.tick += 1                # sample indices stay t0 + tick·Ts (duration_s too)
+            self._step()
+            t_ns += dt
+        self._prepare_sample(t_ns)
+
     def _prepare_sample(self, t_ns: int) -> None:
         """Encode the current state as the sample at ``t_ns`` (sent by _send_sample)."""
         plant = self.plant
@@ -484,12 +501,14 @@ class PlantNode(Node):
             sleep_until_ns(deadline)
             late = time.monotonic_ns() - deadline
             if late > max_late:
-                # Far behind (a stall): drop the lost periods instead of a burst of steps.
+                # Far behind (a stall): no burst of stale samples; the leg moves on over the
+                # lost periods unseen, as a physical one would.
                 skipped = late // dt
                 deadline += skipped * dt
-                self._prepare_sample(self._next_t_ns + skipped * dt)
+                self._step_unpublished(skipped)
                 self.counts["resyncs"] += 1
-                self._warn("resync", f"loop {late / 1e6:.1f} ms late: skipped {skipped} periods")
+                self._warn("resync", f"loop {late / 1e6:.1f} ms late: {skipped} periods "
+                                     "stepped without publishing")
             self._send_sample()
             delay = self._published_at - deadline
             self._publish_delays.append(delay)
