@@ -36,6 +36,11 @@ def executor(ros_context):
 
     exe = SingleThreadedExecutor(context=ros_context)
     yield exe
+    close_executor(exe)
+
+
+def close_executor(exe) -> None:
+    """Destroy the nodes added to ``exe``, then shut it down (fixture teardown)."""
     for node in list(exe.get_nodes()):
         exe.remove_node(node)
         node.destroy_node()

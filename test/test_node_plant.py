@@ -71,19 +71,28 @@ def dp_of(k: int):
     return (2.0 * math.sin(0.01 * k), -1.5 * math.cos(0.013 * k))
 
 
-def test_lockstep_steps_once_per_command_and_equals_the_model(start_plant, probe_node, executor):
-    n = 400
-    sent = []
-
+def answer_once_per_sample(n, sent, commands):
+    """A lockstep responder: samples 0 … n−1 each answered once (a re-published sample is
+    not), with ``commands(t_ns, k, dp)`` for ΔP = dp_of(k); (t_ns, dp) appended to ``sent``."""
     def respond(t_ns, msg):
         k = t_ns // DT_NS
         if k >= n or (sent and sent[-1][0] >= t_ns):
             return []
         dp = dp_of(k)
         sent.append((t_ns, dp))
+        return commands(t_ns, k, dp)
+    return respond
+
+
+def test_lockstep_steps_once_per_command_and_equals_the_model(start_plant, probe_node, executor):
+    n = 400
+    sent = []
+
+    def commands(t_ns, k, dp):
         if k % 7 == 3:  # joint order is by name, never by position
             return [valve_command(t_ns, (dp[1], dp[0]), names=["knee", "hip"])]
         return [valve_command(t_ns, dp)]
+    respond = answer_once_per_sample(n, sent, commands)
 
     plant, probe, _ = lockstep_setup(start_plant, probe_node, executor, respond,
                                      lockstep_wait_s=100.0)
@@ -143,14 +152,10 @@ def test_garbage_commands_are_rejected_counted_and_never_integrated(start_plant,
     n = 120
     sent = []
 
-    def respond(t_ns, msg):
-        k = t_ns // DT_NS
-        if k >= n or (sent and sent[-1][0] >= t_ns):
-            return []
-        dp = dp_of(k)
-        sent.append((t_ns, dp))
+    def commands(t_ns, k, dp):
         garbage = [make(t_ns) for makes in GARBAGE.values() for make in makes]
         return garbage + [valve_command(t_ns, dp)]
+    respond = answer_once_per_sample(n, sent, commands)
 
     plant, probe, _ = lockstep_setup(start_plant, probe_node, executor, respond,
                                      diagnostics_period_s=0.2, lockstep_wait_s=100.0)

@@ -25,7 +25,7 @@ from std_srvs.srv import Trigger
 
 from exo_sim.ros_common import (NS_PER_S, diagnostics_qos, make_executor, set_stamp,
                                 stamp_ns, stream_qos)
-from ros_fixtures import ros_env, spin_until
+from ros_fixtures import close_executor, ros_env, spin_until
 
 JOINTS = ["hip", "knee"]
 
@@ -37,10 +37,7 @@ def executor(ros_context):
     a 2 kHz node in the same process (the probe would answer samples long gone)."""
     exe = make_executor(context=ros_context)
     yield exe
-    for node in list(exe.get_nodes()):
-        exe.remove_node(node)
-        node.destroy_node()
-    exe.shutdown()
+    close_executor(exe)
 
 
 @pytest.fixture

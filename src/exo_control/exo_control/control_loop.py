@@ -66,14 +66,18 @@ class ControlLoop:
         return make_controller(kind, *(g[key] for key in GAIN_KEYS), self.sample_time_s)
 
     # ---------------------------------------------------------------- per tick
+    def before_start(self, t_s: float) -> bool:
+        """Whether the sample at t_s (s) comes before ``control_start_s`` (output 0 bar).
+        Half a sample of tolerance: t_s comes from integer nanosecond stamps or k*T."""
+        return t_s + 0.5 * self.sample_time_s < self.control_start_s
+
     def compute(self, t_s: float, q_meas_rad: Sequence[float], q_ref_rad: Sequence[float]) -> list[float]:
         """ΔP per joint (bar) for the sample at time t_s, to hold until the next sample.
 
         Returns the loop's own output list (reused every tick): copy it to keep it.
         """
         out = self.delta_p_bar
-        # Half a sample of tolerance: t_s comes from integer nanosecond stamps or k*T.
-        if t_s + 0.5 * self.sample_time_s < self.control_start_s:
+        if self.before_start(t_s):
             self.mode = Mode.WAITING
             self._armed = False
             for i in range(len(out)):

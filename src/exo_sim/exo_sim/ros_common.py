@@ -186,6 +186,29 @@ def encode_joint_trajectory(epoch_ns: int, joint_names: Sequence[str],
     return _CDR_LE + struct.pack("".join(fmt), *values)
 
 
+def _header_and_names(buf, u32, i32u32):
+    """The start both decoders share: std_msgs/Header (stamp, frame_id) and a string[]
+    (joint names), from the CDR body ``buf`` (after the 4-byte encapsulation header) with
+    the unpackers of its byte order. Returns (stamp_ns, names, offset of what follows)."""
+    size = len(buf)
+    sec, nanosec = i32u32(buf, 0)
+    (n,) = u32(buf, 8)
+    o = (12 + n + 3) & ~3
+    (count,) = u32(buf, o)
+    o += 4
+    if count > size:
+        raise CdrError("bad name sequence")
+    names = []
+    for _ in range(count):
+        (n,) = u32(buf, o)
+        o += 4
+        if n < 1 or o + n > size:
+            raise CdrError("bad string")
+        names.append(str(buf[o:o + n - 1], "utf-8"))
+        o = (o + n + 3) & ~3
+    return sec * NS_PER_S + nanosec, names, o
+
+
 def decode_joint_trajectory(data: bytes):
     """Read a JointTrajectory from its CDR bytes (a raw subscription's message).
 
@@ -201,21 +224,7 @@ def decode_joint_trajectory(data: bytes):
     buf = memoryview(data)[4:]
     size = len(buf)
     try:
-        sec, nanosec = i32u32(buf, 0)
-        (n,) = u32(buf, 8)
-        o = (12 + n + 3) & ~3
-        (count,) = u32(buf, o)
-        o += 4
-        if count > size:
-            raise CdrError("bad joint_names length")
-        names = []
-        for _ in range(count):
-            (n,) = u32(buf, o)
-            o += 4
-            if n < 1 or o + n > size:
-                raise CdrError("bad string")
-            names.append(bytes(buf[o:o + n - 1]).decode())
-            o = (o + n + 3) & ~3
+        t_ns, names, o = _header_and_names(buf, u32, i32u32)
         (npts,) = u32(buf, o)
         o += 4
         if npts * 24 > size:
@@ -243,9 +252,9 @@ def decode_joint_trajectory(data: bytes):
             s, ns = i32u32(buf, o)
             o += 8
             times[i] = s * NS_PER_S + ns
-    except struct.error as exc:
+    except (struct.error, UnicodeDecodeError) as exc:
         raise CdrError(f"truncated JointTrajectory: {exc}") from None
-    return sec * NS_PER_S + nanosec, names, times, positions
+    return t_ns, names, times, positions
 
 
 _U32 = struct.Struct("<I").unpack_from
@@ -266,21 +275,7 @@ def decode_stamped_arrays(data: bytes, n_arrays: int = 3):
     buf = memoryview(data)[4:]
     size = len(buf)
     try:
-        sec, nanosec = _STAMP(buf, 0)
-        (n,) = _U32(buf, 8)
-        o = (12 + n + 3) & ~3
-        (count,) = _U32(buf, o)
-        o += 4
-        if count > size:
-            raise CdrError("bad name sequence")
-        names = []
-        for _ in range(count):
-            (n,) = _U32(buf, o)
-            o += 4
-            if n < 1 or o + n > size:
-                raise CdrError("bad string")
-            names.append(str(buf[o:o + n - 1], "utf-8"))
-            o = (o + n + 3) & ~3
+        t_ns, names, o = _header_and_names(buf, _U32, _STAMP)
         arrays = []
         for _ in range(n_arrays):
             o = (o + 3) & ~3
@@ -297,7 +292,7 @@ def decode_stamped_arrays(data: bytes, n_arrays: int = 3):
                 arrays.append(())
     except (struct.error, UnicodeDecodeError) as exc:
         raise CdrError(f"malformed message: {exc}") from None
-    return sec * NS_PER_S + nanosec, names, arrays
+    return t_ns, names, arrays
 
 
 class FlatMessage:

@@ -526,12 +526,8 @@ def _fused_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> O
     if gen is None:
         return None
     src, consts, cols, ref_inline = gen
-    # ControlLoop.compute's start rule on the control ticks, evaluated the same way
-    k_on = n
-    for k in range(0, n, nc):
-        if not (t0 + k * h + 0.5 * loop.sample_time_s < loop.control_start_s):
-            k_on = k
-            break
+    # the first control tick of ControlLoop.compute (its own start rule)
+    k_on = next((k for k in range(0, n, nc) if not loop.before_start(t0 + k * h)), n)
     fn = _compiled(src)
 
     wall0 = time.perf_counter()
