@@ -31,7 +31,6 @@ import time
 from pathlib import Path
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", "88")
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
 TOPICS = ["/joint_states", "/valve_command", "/controller_state"]
@@ -138,10 +137,13 @@ def main() -> int:
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--publisher", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.domain is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(args.domain)
-    if args.publisher:
+    if args.publisher:  # the child: the domain its parent chose, in the environment
         return publisher_main(args.rate, args.duration)
+    # its own domain, not the shell's (`make run` may be running there); never 0
+    domain = str(88 if args.domain is None else args.domain)
+    if domain == "0":
+        sys.exit("bench_recorder: ROS domain 0 is shared with other processes here; use 1-101")
+    os.environ["ROS_DOMAIN_ID"] = domain
 
     from exo_tools import bag
 
