@@ -526,7 +526,7 @@ def test_exo_bag_info_and_recover(tmp_path, capsys):
     info = json.loads(capsys.readouterr().out)
     assert info["message_count"] == sum(t["count"] for t in info["topics"].values())
     assert info["topics"]["/joint_states"] == {
-        "type": "sensor_msgs/msg/JointState", "count": 40,
+        "type": "sensor_msgs/msg/JointState", "count": 40, "span_s": pytest.approx(0.0195),
         "rate_hz": pytest.approx(2000.0, rel=0.01), "qos": "reliable, keep_last 100, volatile",
         "offered_qos_profiles": [bag.standard_topics()["/joint_states"].qos.to_rosbag2()],
         "type_hash": type_hash("sensor_msgs/msg/JointState")}

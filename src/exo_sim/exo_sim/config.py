@@ -375,6 +375,19 @@ def _construct_mapping(loader, node, deep=False):
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
+def yaml_error_text(exc: yaml.YAMLError) -> tuple:
+    """(line, column, what is wrong) of a YAML error, 1-based; line and column None when
+    the parser gave no position. One line, for a one-line error message."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    what = " ".join(str(getattr(exc, "problem", None) or exc).split())
+    context = getattr(exc, "context", None)
+    if context and getattr(exc, "problem", None):
+        what = f"{' '.join(str(context).split())}: {what}"
+    if mark is None:
+        return None, None, what
+    return mark.line + 1, mark.column + 1, what
+
+
 def _read_yaml(path: str):
     try:
         with open(path, encoding="utf-8") as fh:
@@ -387,7 +400,9 @@ def _read_yaml(path: str):
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML: {exc}") from None
+        line, column, what = yaml_error_text(exc)
+        where = f"{path}:{line}:{column}" if line is not None else path
+        raise ConfigError(f"{where}: invalid YAML: {what}") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -793,7 +808,9 @@ def parse_override(text: str) -> Tuple[str, Any]:
     try:
         value = yaml.load(raw, Loader=_Loader) if raw.strip() else None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"override {text!r}: invalid value: {exc}") from None
+        _line, column, what = yaml_error_text(exc)
+        at = f" at column {column + len(key) + 1} of the option" if column is not None else ""
+        raise ConfigError(f"override {text!r}: invalid value{at}: {what}") from None
     return key.strip(), value
 
 

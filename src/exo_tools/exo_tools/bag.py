@@ -608,7 +608,8 @@ class BagReader:
                 info = data["rosbag2_bagfile_information"]
                 rel = list(info.get("relative_file_paths") or [f["path"] for f in info.get("files", [])])
             except (yaml.YAMLError, KeyError, TypeError, OSError) as err:
-                raise BagError(f"{meta_path} is not rosbag2 metadata ({err}); not a bag") from None
+                raise BagError(f"{meta_path} is not rosbag2 metadata ({' '.join(str(err).split())}); "
+                               f"not a bag") from None
             self.metadata = info
             if info.get("storage_identifier", "mcap") != "mcap":
                 raise BagError(f"{self.path} uses storage {info.get('storage_identifier')!r}; "
@@ -719,6 +720,14 @@ class BagReader:
             "duration_s": self.duration_ns / 1e9,
             "topics": [t.to_dict() for t in sorted(self.topics.values(), key=lambda t: t.name)],
         }
+
+    def topic_span_ns(self, name: str) -> tuple[int, int] | None:
+        """(first, last) log time [ns] of the messages on topic ``name``; None without any.
+        A topic's rate is (count - 1) / (last - first): over its own span, not the bag's."""
+        ends = [(int(log[0]), int(log[-1])) for _mf, _buf, log, *_ in self._locations([name]) if log.size]
+        if not ends:
+            return None
+        return min(e[0] for e in ends), max(e[1] for e in ends)
 
     # -- messages
     def _locations(self, topics: Iterable[str] | None):

@@ -1,7 +1,8 @@
 """Inspect and recover the rig's bags (rosbag2 Jazzy MCAP bags; see docs/BAGS.md).
 
   exo bag info BAG [--json]
-      topics, types, message counts, rates, QoS, start time and duration of a bag
+      topics, types, message counts, rates (each over its topic's own first-to-last
+      message span), QoS, start time and duration of a bag
       directory (or a bare .mcap file)
   exo bag recover BROKEN OUT [--overwrite] [--json]
       rebuild a complete, readable bag OUT from what a killed recorder left at BROKEN
@@ -13,7 +14,7 @@ import argparse
 import datetime as _dt
 from typing import Any, Callable
 
-from .cli import CliError
+from .cli import CliError, add_output_option
 
 HELP = "inspect a bag (info) or rebuild one a killed recorder left (recover)"
 
@@ -28,8 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                          description="Read every complete chunk of a .mcap that has no summary (what a "
                          "SIGKILLed recorder leaves) and write a complete bag (metadata.yaml + .mcap).")
     rec.add_argument("broken", help="the broken bag directory or .mcap file")
-    rec.add_argument("out", help="the bag directory to create")
-    rec.add_argument("--overwrite", action="store_true", help="replace OUT if it is an existing bag")
+    add_output_option(rec, "out", directory=True, help="the bag directory to create")
     for p in (info, rec):  # accept --json after the action too (`exo bag info BAG --json`)
         p.add_argument("--json", action="store_true", default=argparse.SUPPRESS,
                        help="print the summary as one JSON object on stdout")
@@ -52,10 +52,13 @@ def _info(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str
         duration_s = reader.duration_ns / 1e9
         topics: dict[str, Any] = {}
         for name, t in sorted(reader.topics.items()):
+            span = reader.topic_span_ns(name) if t.count > 1 else None
+            span_s = (span[1] - span[0]) / 1e9 if span else 0.0
             entry: dict[str, Any] = {
                 "type": t.type_name,
                 "count": t.count,
-                "rate_hz": round((t.count - 1) / duration_s, 3) if duration_s > 0 and t.count > 1 else None,
+                "span_s": span_s if span else None,
+                "rate_hz": round((t.count - 1) / span_s, 3) if span_s > 0 else None,
                 "qos": "; ".join(q.describe() for q in t.qos) or None,
             }
             if getattr(args, "json", False):

@@ -10,6 +10,11 @@ Each subcommand lives in its own module, which provides
 prints that summary as one JSON object on stdout (progress goes to stderr); without
 --json it is printed for a person. A user error (bad file, bad option) is raised as
 `CliError` and ends the command with exit code 2 and a one-line message.
+
+Every option that names a file or directory to write is declared with
+`add_output_option`; `main` checks them all before the subcommand runs (one rule: an
+existing path is refused unless `--overwrite`, which that helper adds). A reader that
+closes stdout early (`exo bag info BAG | head`) ends the command quietly.
 """
 from __future__ import annotations
 
@@ -70,6 +75,47 @@ def load_cli_config(args: argparse.Namespace, preset: dict | None = None,
     return os.path.abspath(path), cfg, sets
 
 
+def add_output_option(parser: argparse.ArgumentParser, flag: str, *, directory: bool = False,
+                      suffixes: tuple = (), **kwargs) -> None:
+    """Declare ``flag`` as an output path of the subcommand (``kwargs`` as for
+    ``add_argument``): before ``run`` is called, `check_outputs` refuses a path that exists
+    (for a ``directory``: one that is not empty) unless ``--overwrite`` is given, a parent
+    directory that does not exist, and a file name without one of ``suffixes``."""
+    action = parser.add_argument(flag, **kwargs)
+    if "--overwrite" not in parser._option_string_actions:
+        parser.add_argument("--overwrite", action="store_true",
+                            help="replace existing output files (default: refuse them)")
+    outputs = list(parser.get_default("_outputs") or ())
+    outputs.append((flag, action.dest, directory, tuple(suffixes)))
+    parser.set_defaults(_outputs=outputs)
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """Apply the output rule of `add_output_option` to every declared output of ``args``;
+    raises CliError naming the option and the path."""
+    from pathlib import Path
+
+    for flag, dest, directory, suffixes in getattr(args, "_outputs", ()):
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        path = Path(value)
+        parent = path.resolve().parent
+        if not parent.is_dir():
+            raise CliError(f"{flag} {value}: directory {parent} does not exist")
+        if suffixes and path.suffix.lower() not in suffixes:
+            raise CliError(f"{flag} {value}: expected a {' or '.join(suffixes)} file name")
+        if not path.exists() and not path.is_symlink():
+            continue
+        if directory and path.is_dir() and not any(path.iterdir()):
+            continue
+        if directory != path.is_dir():
+            raise CliError(f"{flag} {value}: exists and is not a {'directory' if directory else 'file'}")
+        if not getattr(args, "overwrite", False):
+            raise CliError(f"{flag} {value}: already exists; refusing to overwrite it "
+                           f"(choose another path or pass --overwrite)")
+
+
 def _load(name: str):
     return importlib.import_module(SUBCOMMANDS[name])
 
@@ -128,16 +174,29 @@ def main(argv: list[str] | None = None) -> int:
         print(text, file=sys.stderr, flush=True)
 
     try:
+        check_outputs(args)
         summary = args._module.run(args, progress)
     except CliError as err:
         print(f"exo {args.command}: error: {err}", file=sys.stderr)
         return 2
-    if args.json:
-        json.dump(summary, sys.stdout, allow_nan=False, default=str)
-        sys.stdout.write("\n")
-    else:
-        _print_human(summary)
+    try:
+        if args.json:
+            json.dump(summary, sys.stdout, allow_nan=False, default=str)
+            sys.stdout.write("\n")
+        else:
+            _print_human(summary)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        quiet_broken_pipe()
     return 0
+
+
+def quiet_broken_pipe() -> None:
+    """The reader of stdout went away (``| head``): what is left of the output is not
+    wanted. Point stdout at /dev/null so that the interpreter's final flush stays quiet."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 if __name__ == "__main__":

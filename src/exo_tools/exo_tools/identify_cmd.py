@@ -34,8 +34,8 @@ import os
 
 from exo_sim.config import ConfigError, dump_config, effective_model, load_config
 
-from .cli import CliError
-from .replay_cmd import add_bag_arguments, add_config_arguments, bag_options, check_output_path, load_cli_config
+from .cli import CliError, add_output_option
+from .replay_cmd import add_bag_arguments, add_config_arguments, bag_options, load_cli_config
 
 HELP = "fit model parameters to bags by least squares on the replay error; estimates, uncertainty, fitted config"
 
@@ -47,7 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
     parser.add_argument("--params", default=DEFAULT_PARAMS, metavar="P1,P2,...",
                         help=f"parameters to fit (default {DEFAULT_PARAMS}); short names or dotted model.* keys")
-    parser.add_argument("--out-config", metavar="FILE.yaml", help="write the config with the fitted values")
+    add_output_option(parser, "--out-config", suffixes=(".yaml", ".yml"), metavar="FILE.yaml",
+                      help="write the config with the fitted values")
     parser.add_argument("--out-format", choices=("full", "base"), default="full",
                         help="full config (default) or `base: <config>` + the fitted overrides")
     parser.add_argument("--max-time", type=float, metavar="S",
@@ -131,7 +132,6 @@ def run(args: argparse.Namespace, progress) -> dict:
         raise CliError(f"--max-time must be > 0 s, got {args.max_time}")
     if args.max_iterations < 1:
         raise CliError(f"--max-iterations must be >= 1, got {args.max_iterations}")
-    check_output_path("--out-config", args.out_config, suffixes=(".yaml", ".yml"))
     rig_active = cfg.rig.enabled if args.rig is None else bool(args.rig)
     try:  # parameter errors before the (slow) loading
         ident.resolve_params(names, ident.flatten_config(cfg, rig_active))

@@ -23,9 +23,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
-from pathlib import Path
 
-from .cli import CliError, load_cli_config
+from .cli import CliError, add_output_option, load_cli_config
 
 HELP = "replay a bag's ΔP through the model; RMS/max error, correlation, phase lag per joint (Fig. 8 row 3)"
 
@@ -74,16 +73,6 @@ def bag_options(args) -> dict:
     return {"start_s": args.start, "end_s": args.end,
             "max_gap_s": DEFAULT_MAX_GAP_S if args.max_gap is None else args.max_gap,
             "allow_gaps": args.allow_gaps, "command_time": args.command_time}
-
-
-def check_output_path(opt: str, value, suffixes=(".png",)) -> None:
-    if value is None:
-        return
-    parent = Path(value).resolve().parent
-    if not parent.is_dir():
-        raise CliError(f"{opt} {value}: directory {parent} does not exist")
-    if suffixes and Path(value).suffix.lower() not in suffixes:
-        raise CliError(f"{opt} {value}: expected a {' or '.join(suffixes)} file name")
 
 
 # ----------------------------------------------------------------------- plot
@@ -150,8 +139,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bag_arguments(parser)
     parser.add_argument("--max-lag", type=float, default=1.0, metavar="S",
                         help="phase lag search range ±S [s] (default 1)")
-    parser.add_argument("--plot", metavar="FILE.png",
-                        help="draw measured vs simulated angles, hip | knee (the paper's Fig. 8, third row)")
+    add_output_option(parser, "--plot", suffixes=(".png",), metavar="FILE.png",
+                      help="draw measured vs simulated angles, hip | knee (the paper's Fig. 8, third row)")
 
 
 def run(args: argparse.Namespace, progress) -> dict:
@@ -161,7 +150,6 @@ def run(args: argparse.Namespace, progress) -> dict:
     opts = bag_options(args)
     if not (math.isfinite(args.max_lag) and args.max_lag > 0):
         raise CliError(f"--max-lag must be > 0 s, got {args.max_lag}")
-    check_output_path("--plot", args.plot)
     if not os.path.exists(args.bag):
         raise CliError(f"no such bag: {args.bag}")
     try:

@@ -19,9 +19,8 @@ import argparse
 import math
 import os
 import time
-from pathlib import Path
 
-from .cli import CliError, load_cli_config
+from .cli import CliError, add_output_option, load_cli_config
 from .metrics import result_metrics
 from .simulate import CONTROLLERS, REFERENCE_TYPES, model_replay, run_closed_loop, write_bag, write_csv
 
@@ -50,11 +49,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None,
                         help="force the simulated rig imperfections (valves, encoders, parameter "
                              "mismatch) on or off (default: rig.enabled of the config)")
-    parser.add_argument("--out", metavar="BAG_DIR",
-                        help="write a rosbag2 (MCAP) bag with the live graph's topics; never overwrites")
-    parser.add_argument("--csv", metavar="FILE", help="write a per-tick CSV (header names carry the units)")
-    parser.add_argument("--plot", metavar="FILE.png",
-                        help="draw the Fig. 8 layout (ΔP | tracking | model replay vs measured)")
+    add_output_option(parser, "--out", directory=True, metavar="BAG_DIR",
+                      help="write a rosbag2 (MCAP) bag with the live graph's topics")
+    add_output_option(parser, "--csv", metavar="FILE",
+                      help="write a per-tick CSV (header names carry the units)")
+    add_output_option(parser, "--plot", suffixes=(".png",), metavar="FILE.png",
+                      help="draw the Fig. 8 layout (ΔP | tracking | model replay vs measured)")
 
 
 def _load(args):
@@ -76,23 +76,8 @@ def _load(args):
     return load_cli_config(args, preset, hint)
 
 
-def _check_outputs(args):
-    if args.out is not None:
-        out = Path(args.out)
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise CliError(f"--out {args.out}: already exists; refusing to overwrite (choose another path)")
-    for opt, value in (("--csv", args.csv), ("--plot", args.plot), ("--out", args.out)):
-        if value is not None:
-            parent = Path(value).resolve().parent
-            if not parent.is_dir():
-                raise CliError(f"{opt} {value}: directory {parent} does not exist")
-    if args.plot is not None and Path(args.plot).suffix.lower() not in (".png", ""):
-        raise CliError(f"--plot {args.plot}: expected a .png file name")
-
-
 def run(args: argparse.Namespace, progress) -> dict:
     config_path, cfg, sets = _load(args)
-    _check_outputs(args)
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise CliError(f"--duration must be > 0 s, got {args.duration}")
     if args.loop_delay_ticks < 0:
@@ -142,7 +127,7 @@ def run(args: argparse.Namespace, progress) -> dict:
         t0 = time.perf_counter()
         progress(f"writing bag {args.out}")
         try:
-            summary = write_bag(result, args.out)
+            summary = write_bag(result, args.out, overwrite=args.overwrite)
         except BagError as err:
             raise CliError(f"--out: {err}") from None
         outputs["bag"] = {"path": os.path.abspath(args.out), "message_count": summary["message_count"],
