@@ -1,5 +1,5 @@
 # Entry points of the workspace. `make run` and `make test` set up on their own.
-.PHONY: setup run test test-realtime colcon bench clean help
+.PHONY: setup run test test-realtime conformance colcon bench clean help
 SHELL := /bin/bash
 VENV := .venv
 ENV := source scripts/env.sh &&
@@ -7,7 +7,10 @@ ENV := source scripts/env.sh &&
 help:
 	@echo "make setup   - create .venv, install pinned deps, build exo_msgs, install the packages"
 	@echo "make run     - the paper's 30 s experiment through the node graph; bag under runs/"
-	@echo "make test    - the whole test suite"
+	@echo "make test    - the test suite (without the wall-clock tests; its last line says so)"
+	@echo "make test-realtime - the wall-clock tests (node faults, bridge conformance)"
+	@echo "make conformance [BRIDGE=\"COMMAND\"] - the bridge conformance suite against the"
+	@echo "               simulated plant, or against COMMAND (a command that starts a bridge)"
 	@echo "make colcon  - build the workspace with colcon against the venv prefix (as CI does)"
 	@echo "make bench   - run the benchmarks in bench/"
 
@@ -22,6 +25,17 @@ test: setup
 
 test-realtime: setup
 	@$(ENV) EXO_REALTIME_TESTS=1 python -m pytest test/test_node_faults.py test/conformance
+
+# The bridge conformance suite (docs/BRIDGE_CONTRACT.md): against the simulated plant, or
+# against BRIDGE, any command that starts a node speaking the contract in the test's ROS
+# domain. Fails when a test fails or none ran. BRIDGE_COMMAND_TIMEOUT_S, BRIDGE_RATE_HZ,
+# BRIDGE_SLACK_S, BRIDGE_RESET_SERVICE describe the bridge (see the suite's docstring).
+BRIDGE ?=
+conformance: export EXO_CONFORMANCE = 1
+conformance: export EXO_BRIDGE_CMD = $(BRIDGE)
+conformance: setup
+	@$(ENV) $(foreach v,COMMAND_TIMEOUT_S RATE_HZ SLACK_S RESET_SERVICE,$(if $(filter undefined,$(origin BRIDGE_$(v))),,EXO_BRIDGE_$(v)='$(BRIDGE_$(v))')) \
+		python -m pytest test/conformance
 
 colcon: setup
 	@$(ENV) bash scripts/colcon_build.sh

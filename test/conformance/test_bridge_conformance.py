@@ -1,12 +1,19 @@
 """Bridge conformance suite: does a node honour docs/BRIDGE_CONTRACT.md?
 
-Runs against any node that claims the contract; the simulated plant is the default:
+Runs against any command that starts a node speaking the bridge contract in the test's ROS
+domain; the simulated plant is the default:
 
-    EXO_BRIDGE_CMD="ros2 run my_rig valve_bridge" python -m pytest test/conformance
-    EXO_BRIDGE_CMD="python -m exo_sim.plant_node --ros-args -p command_timeout_s:=0.03" \\
-        EXO_BRIDGE_COMMAND_TIMEOUT_S=0.03 python -m pytest test/conformance
+    make conformance                                    # the simulated plant
+    make conformance BRIDGE="ros2 run my_rig valve_bridge"
+    make conformance BRIDGE="python -m exo_sim.plant_node --ros-args -p command_timeout_s:=0.03" \\
+        BRIDGE_COMMAND_TIMEOUT_S=0.03
 
-Environment (all optional):
+`make conformance` sets EXO_CONFORMANCE=1: the suite then runs (the default `make test`
+skips it as a wall-clock test) and the run fails unless at least one test passed, so that a
+suite that skipped everything never reads as a pass. A bridge that exits or publishes no
+joint states within START_TIMEOUT_S stops the run at once with the reason.
+
+Environment (all optional; `make conformance` passes BRIDGE_* make variables through):
   EXO_BRIDGE_CMD                 command that starts the node under test (default: the plant)
   EXO_BRIDGE_COMMAND_TIMEOUT_S   its command timeout [s] (default 0.02; the contract allows <= 0.05)
   EXO_BRIDGE_RATE_HZ             its sample rate [Hz] (default 2000)
@@ -24,7 +31,7 @@ import time
 
 import pytest
 from exo_msgs.msg import ValveCommand
-from ros_fixtures import spin_until, wait_for_publishers, wait_for_subscribers
+from ros_fixtures import spin_until, wait_for_subscribers
 
 from conformance.harness import (BIG_DEPTH, JOINTS, NodeProcess, Probe, Watch, call_trigger,
                                  is_finite, last_stamp)
@@ -45,13 +52,28 @@ SETPOINT = (math.radians(20.0), math.radians(30.0))
 VC = valve_command_layout(JOINTS)
 
 
+START_TIMEOUT_S = 20.0   # discovery plus a bridge's own start-up
+
+
+def stop_the_run(why: str, node=None) -> None:
+    """End the whole conformance run with a reason: without a working bridge every test
+    would fail the same way, one timeout after the other."""
+    tail = node.log().strip().splitlines()[-10:] if node is not None else []
+    output = ("; its last output:\n  " + "\n  ".join(tail)) if tail else ""
+    pytest.exit(f"conformance: FAILED: {why}{output}", returncode=1)
+
+
 @pytest.fixture(scope="module")
 def bridge(tmp_path_factory):
     log_dir = str(tmp_path_factory.mktemp("bridge"))
-    node = NodeProcess.command(BRIDGE_CMD, name="bridge", log_dir=log_dir)
+    try:
+        node = NodeProcess.command(BRIDGE_CMD, name="bridge", log_dir=log_dir)
+    except (OSError, ValueError) as err:
+        stop_the_run(f"cannot start the bridge command {BRIDGE_CMD!r}: {err}")
     yield node
-    code = node.stop()
-    assert code in (0, -2, 130), f"bridge exit status {code} after SIGINT:\n{node.log()}"
+    if node.alive():   # one that died is reported where it was found dead
+        code = node.stop()
+        assert code in (0, -2, 130), f"bridge exit status {code} after SIGINT:\n{node.log()}"
 
 
 class Samples:
@@ -78,11 +100,24 @@ class Samples:
 
 @pytest.fixture
 def rig(bridge, probe_node, executor, no_gc):
-    assert bridge.alive(), f"the bridge died:\n{bridge.log()}"
+    if not bridge.alive():
+        stop_the_run(f"the bridge ({BRIDGE_CMD!r}) exited with status {bridge.proc.returncode}",
+                     bridge)
     probe = Probe(probe_node, topics=("plant_diagnostics", "/diagnostics"))
     probe.samples = Samples(probe_node)
     pub = probe_node.create_publisher(ValveCommand, "valve_command", stream_qos())
-    wait_for_publishers(executor, probe.samples.subscription, timeout_s=20)
+    subscription = probe.samples.subscription
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while subscription.get_publisher_count() < 1 and bridge.alive() \
+            and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    if not bridge.alive():
+        stop_the_run(f"the bridge ({BRIDGE_CMD!r}) exited with status {bridge.proc.returncode} "
+                     f"before publishing joint_states", bridge)
+    if subscription.get_publisher_count() < 1:
+        stop_the_run(f"no publisher of joint_states in the test's ROS domain "
+                     f"{os.environ.get('ROS_DOMAIN_ID')} {START_TIMEOUT_S:g} s after starting "
+                     f"{BRIDGE_CMD!r}", bridge)
     wait_for_subscribers(executor, pub, timeout_s=20)
     spin_until(executor, lambda: len(probe.samples.items) > 10 and probe.plant_diagnostics, 10,
                "the first samples")
