@@ -1,28 +1,36 @@
 #!/usr/bin/env bash
 # The paper's experiment through the node graph (what `make run` calls):
 #   recorder -> reference -> controller -> plant, run for the experiment's duration (30 s by
-#   default) or until Ctrl-C, then every node is stopped with SIGINT, the bag is finalised
-#   and a validation summary is printed.
+#   default) or until Ctrl-C, then every node is stopped with SIGINT, the bag is finalised,
+#   and the run's summary is printed and saved.
 #
 # usage: scripts/run_rig.sh [--lockstep] [--duration S] [--config FILE] [--params FILE]
 #                           [--output DIR] [--controller psmc|pid|pid_antiwindup]
-#                           [--reference sinusoid|step|ramp|gait|csv] [--no-summary]
+#                           [--reference sinusoid|step|ramp|gait|csv] [--no-summary] [--no-rt]
 #   --lockstep    plant publishes /clock and steps on each command; all nodes on sim time
-#   --duration    experiment length in s (default: experiment.duration_s of the config)
+#   --duration    experiment length in s, > 0 (default: experiment.duration_s of the config)
 #   --config      experiment config (default: the installed share/exo_sim/config/default.yaml)
 #   --params      ROS params file of the nodes (default: config/nodes.yaml)
-#   --output      bag directory (default: runs/rig_<realtime|lockstep>_<date>_<time>)
+#   --output      bag directory (default: runs/rig_<realtime|lockstep>_<date>_<time>); the
+#                 nodes' logs and summary.json go to DIR_logs
+#   --no-summary  skip the summary (and its replay check)
 #   --no-rt       normal scheduling for every node (default in real time: plant and controller
 #                 on SCHED_FIFO as config/nodes.yaml says, recorder and reference started with
 #                 `chrt -f 40`, below them, so that neither starves; needs the right to, else
 #                 the nodes warn and run normally)
 #
-# Nodes start with `ros2 run PKG EXE` where the ros2 command exists, else with the venv's
-# lib/PKG/EXE wrappers, else `python -m MODULE`. Each runs in its own process group, so
-# SIGINT reaches the node itself (ros2 run does not forward signals). Discovery stays on
-# this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); the domain is ROS_DOMAIN_ID
-# (default 42, never 0). Exit status: 0 if the run completed and every node stopped
-# cleanly; 1 if a node died (the message names it); 2 for a usage error.
+# Every option is checked before anything starts. Nodes start with `ros2 run PKG EXE` where
+# the ros2 command exists, else with the venv's lib/PKG/EXE wrappers, else `python -m
+# MODULE`, each in its own process group (job control, `set -m`): `ros2 run` does not
+# forward signals to the node it starts, so SIGINT goes to the whole group, node included
+# (scripts/ros2_run_rig.sh is the same scheme in a dozen lines; README "Running the nodes").
+# Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); the domain is
+# ROS_DOMAIN_ID (default 42, never 0).
+#
+# Exit status: 0 the run completed, every node stopped cleanly and every check passed;
+# 1 a node died or a check failed (each failed check is named: nodes, shutdown, bag,
+# tracking, replay); 2 a usage error (one line, nothing started); 130 interrupted (Ctrl-C,
+# SIGTERM): the nodes are stopped and what was recorded is summarised.
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -43,37 +51,35 @@ command -v "$PY" >/dev/null 2>&1 || PY=python3
 MODE=realtime DURATION="" CONFIG="" PARAMS="$ROOT/config/nodes.yaml" OUTPUT="" CONTROLLER="" REFERENCE=""
 SUMMARY=1 RT=1
 RT_HELPERS=40   # SCHED_FIFO priority of recorder and reference (plant 50, controller 48)
-usage() { sed -n '2,27p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '7,19p' "$0" | sed 's/^# \{0,1\}//'; }
+usage_error() { echo "run_rig: $*; see scripts/run_rig.sh --help" >&2; exit 2; }
 while [ $# -gt 0 ]; do
     case "$1" in
+        --duration|--config|--params|--output|--controller|--reference)
+            [ $# -ge 2 ] && [ -n "$2" ] && [ "${2#--}" = "$2" ] || usage_error "$1 needs a value"
+            case "$1" in
+                --duration) DURATION="$2" ;; --config) CONFIG="$2" ;; --params) PARAMS="$2" ;;
+                --output) OUTPUT="$2" ;; --controller) CONTROLLER="$2" ;; --reference) REFERENCE="$2" ;;
+            esac
+            shift ;;
         --lockstep) MODE=lockstep ;;
-        --duration) DURATION="${2:?--duration needs seconds}"; shift ;;
-        --config) CONFIG="${2:?--config needs a file}"; shift ;;
-        --params) PARAMS="${2:?--params needs a file}"; shift ;;
-        --output) OUTPUT="${2:?--output needs a directory}"; shift ;;
-        --controller) CONTROLLER="${2:?--controller needs a type}"; shift ;;
-        --reference) REFERENCE="${2:?--reference needs a type}"; shift ;;
         --no-summary) SUMMARY=0 ;;
         --no-rt) RT=0 ;;
         -h|--help) usage; exit 0 ;;
-        *) echo "run_rig: unknown option $1" >&2; usage >&2; exit 2 ;;
+        *) usage_error "unknown option $1" ;;
     esac
     shift
 done
-[ -f "$PARAMS" ] || { echo "run_rig: no params file $PARAMS" >&2; exit 2; }
-if [ -z "$CONFIG" ]; then
-    CONFIG="$("$PY" -c 'from exo_sim.ros_common import default_config_file; print(default_config_file())')" \
-        || { echo "run_rig: cannot find the default experiment config" >&2; exit 2; }
-fi
-[ -f "$CONFIG" ] || { echo "run_rig: no config file $CONFIG" >&2; exit 2; }
-CONFIG="$(cd "$(dirname "$CONFIG")" && pwd)/$(basename "$CONFIG")"
-if [ -z "$DURATION" ]; then
-    DURATION="$("$PY" -c 'import sys; from exo_sim.config import load_config; print(load_config(sys.argv[1]).experiment.duration_s)' "$CONFIG")" \
-        || { echo "run_rig: cannot read $CONFIG" >&2; exit 2; }
-fi
+[ -f "$PARAMS" ] || usage_error "--params $PARAMS: no such file"
+# Config, duration, controller and reference, checked by the project's own rules.
+PREFLIGHT=(preflight ${CONFIG:+--config "$CONFIG"} ${DURATION:+--duration "$DURATION"}
+           ${CONTROLLER:+--controller "$CONTROLLER"} ${REFERENCE:+--reference "$REFERENCE"})
+CHECKED="$("$PY" -m exo_tools.rig_report "${PREFLIGHT[@]}")" || exit 2
+CONFIG="${CHECKED%%$'\t'*}" DURATION="${CHECKED#*$'\t'}"
 STAMP="$(date +%Y%m%d_%H%M%S)"
 [ -n "$OUTPUT" ] || OUTPUT="runs/rig_${MODE}_${STAMP}"
-if [ -e "$OUTPUT" ]; then echo "run_rig: $OUTPUT exists; choose another --output" >&2; exit 2; fi
+[ -e "$OUTPUT" ] && usage_error "--output $OUTPUT exists; choose another"
+[ -e "${OUTPUT}_logs" ] && usage_error "${OUTPUT}_logs exists; choose another --output"
 mkdir -p "$(dirname "$OUTPUT")"
 LOGS="${OUTPUT}_logs"
 mkdir -p "$LOGS"
@@ -165,8 +171,9 @@ start_node plant exo_sim plant exo_sim.plant_node "${COMMON[@]}" -p "mode:=$MODE
     -p "duration_s:=$DURATION" -p "wait_for_subscribers:=$SUBSCRIBERS" ${DEPTH[@]+"${DEPTH[@]}"} \
     ${DELAY[@]+"${DELAY[@]}"}
 
-# The plant ends the experiment: it exits 0 after its duration. Any other exit is a death.
-DIED=""
+# The plant ends the experiment: it exits 0 after its duration. Any other exit is a death,
+# noticed within a poll (0.1 s), also at start-up.
+DIED="" DIED_NAME=""
 PLANT_PID="${PIDS[3]}"
 while [ $INTERRUPTED = 0 ]; do
     for i in "${!PIDS[@]}"; do
@@ -175,70 +182,56 @@ while [ $INTERRUPTED = 0 ]; do
             if [ "${NAMES[$i]}" = plant ] && [ $rc = 0 ]; then
                 break 2
             fi
-            DIED="${NAMES[$i]} (exit status $rc; log: $LOGS/${NAMES[$i]}.log)"
+            DIED_NAME="${NAMES[$i]}"
+            DIED="$DIED_NAME (exit status $rc; log: $LOGS/$DIED_NAME.log)"
             break 2
         fi
     done
-    sleep 0.2
+    sleep 0.1
 done
 STATUS=0
+CHECKS=()
 if [ -n "$DIED" ]; then
-    echo "[run_rig] ERROR: node $DIED died during the run" >&2
-    tail -n 5 "$LOGS/${DIED%% *}.log" >&2
+    echo "[run_rig] ERROR: node $DIED died during the run; its last lines:" >&2
+    tail -n 5 "$LOGS/$DIED_NAME.log" | sed 's/^/    /' >&2
+    CHECKS+=("nodes=$DIED died during the run")
     STATUS=1
-elif [ $INTERRUPTED = 1 ]; then
-    echo "[run_rig] interrupted: stopping the nodes" >&2
+else
+    CHECKS+=("nodes=ok")
+    [ $INTERRUPTED = 1 ] && echo "[run_rig] interrupted: stopping the nodes" >&2
 fi
 stop_all
+SHUTDOWN=""
 for i in "${!PIDS[@]}"; do
+    [ "${NAMES[$i]}" = "$DIED_NAME" ] && continue
     [ "${PIDS[$i]}" = "$PLANT_PID" ] && [ -z "$DIED" ] && [ $INTERRUPTED = 0 ] && continue
     wait "${PIDS[$i]}" 2>/dev/null; rc=$?
     # 0, or 130 = ended by our SIGINT (a ros2 run wrapper reports it so)
-    if [ $rc != 0 ] && [ $rc != 130 ] && [ -z "$DIED" ]; then
+    if [ $rc != 0 ] && [ $rc != 130 ]; then
         echo "[run_rig] ERROR: ${NAMES[$i]} exited with status $rc at shut-down (log: $LOGS/${NAMES[$i]}.log)" >&2
+        SHUTDOWN+="${SHUTDOWN:+, }${NAMES[$i]} exit status $rc"
         STATUS=1
     fi
 done
+CHECKS+=("shutdown=${SHUTDOWN:-ok}")
 trap - INT TERM
 
-if [ ! -f "$OUTPUT/metadata.yaml" ]; then
+if [ -f "$OUTPUT/metadata.yaml" ]; then
+    CHECKS+=("bag=ok")
+    echo "bag: $OUTPUT"
+else
+    CHECKS+=("bag=no finished bag at $OUTPUT (recorder log: $LOGS/recorder.log)")
     echo "[run_rig] ERROR: no finished bag at $OUTPUT (recorder log: $LOGS/recorder.log)" >&2
-    exit 1
+    if [ -e "$OUTPUT" ]; then
+        echo "[run_rig] recover what was recorded with: exo bag recover $OUTPUT ${OUTPUT%/}_recovered" >&2
+    fi
+    STATUS=1
 fi
-echo "bag: $OUTPUT"
 if [ $SUMMARY = 1 ]; then
-    "$PY" - "$OUTPUT" "$CONFIG" <<'EOF' || STATUS=1
-import json, subprocess, sys
-import numpy as np
-from exo_sim.config import load_config
-from exo_tools import bag
-from exo_tools.metrics import tracking_metrics
-path, config = sys.argv[1], sys.argv[2]
-cfg = load_config(config)
-js = bag.read_joint_states(path)
-cs = bag.read_controller_state(path)
-t0 = js.t_ns[0]
-t = (cs.t_ns - t0) / 1e9
-period = np.diff(js.t_ns) / 1e6
-modes = {int(m): int(n) for m, n in zip(*np.unique(cs.mode, return_counts=True))}
-start = cfg.experiment.metric_start_s
-if t[-1] <= start:  # a short run: from the control start
-    start = cfg.experiment.control_start_s
-summary = {
-    "joint_states": int(js.t_ns.size), "controller_states": int(cs.t_ns.size),
-    "duration_s": float((js.t_ns[-1] - t0) / 1e9),
-    "sample_period_ms_max": float(period.max()) if period.size else None,
-    "controller_modes": modes,
-    "tracking_from_%gs" % start: tracking_metrics(
-        t, cs.reference, cs.position, cs.delta_p, cs.saturated, t_start_s=start),
-}
-print("tracking (from the bag):", json.dumps(summary, indent=1))
-replay = subprocess.run([sys.executable, "-m", "exo_tools.cli", "replay", path, "--config", config,
-                         "--json"], capture_output=True, text=True)
-if replay.returncode == 0:
-    print("model replay (exo replay --json):", replay.stdout.strip())
-else:
-    print("exo replay failed:", replay.stderr.strip()[-500:], file=sys.stderr)
-EOF
+    CHECK_ARGS=()
+    for c in "${CHECKS[@]}"; do CHECK_ARGS+=(--check "$c"); done
+    "$PY" -m exo_tools.rig_report summary "$OUTPUT" "$CONFIG" "$LOGS" "${CHECK_ARGS[@]}" || STATUS=1
 fi
+echo "logs: $LOGS" >&2
+[ $INTERRUPTED = 1 ] && exit 130
 exit $STATUS

@@ -1,0 +1,280 @@
+"""What scripts/run_rig.sh asks of Python: its usage checks before anything starts, and the
+report of a finished run. No rclpy.
+
+    python -m exo_tools.rig_report preflight [--config FILE] [--duration S]
+                                              [--controller TYPE] [--reference TYPE]
+        checks the options; prints "CONFIG<TAB>DURATION_S" (absolute path, seconds), or one
+        line on stderr and exit status 2
+    python -m exo_tools.rig_report summary BAG CONFIG LOG_DIR [--check NAME=ok|REASON ...]
+        reads the run's bag, prints the summary for a person, writes LOG_DIR/summary.json
+        and exits 1 when a check failed (each failed check is named on stderr), else 0
+
+The summary holds the run's checks (the script's own: nodes alive, clean shut-down, a
+finished bag; and the replay of the bag through the model), the tracking metrics from the
+bag's /controller_state with the time spent in each controller mode by name, the model
+replay's metrics (as `exo replay`), and the last counters each node published on
+/diagnostics.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from typing import Any
+
+SUMMARY_FILE = "summary.json"
+
+
+class UsageError(Exception):
+    """A bad option of the rig script: one line, exit status 2."""
+
+
+def _mode_names() -> dict:
+    from exo_control.control_loop import Mode
+    return {int(m): m.name for m in Mode}
+
+
+def preflight(config: str | None, duration: str | None, controller: str | None = None,
+              reference: str | None = None) -> tuple[str, float]:
+    """(absolute config path, duration [s]) of a run, or UsageError saying what is wrong."""
+    from exo_sim.config import ConfigError, default_config_path, load_config, with_overrides
+
+    if duration is not None:
+        try:
+            seconds = float(duration)
+        except ValueError:
+            raise UsageError(f"--duration {duration!r}: expected seconds, a number > 0") from None
+        if not (math.isfinite(seconds) and seconds > 0):
+            raise UsageError(f"--duration {duration}: must be a finite number of seconds > 0")
+    path = config if config is not None else default_config_path("default.yaml")
+    if not os.path.isfile(path):
+        raise UsageError(f"--config {path}: no such file")
+    try:
+        cfg = load_config(path)
+    except ConfigError as err:
+        raise UsageError(f"--config: {err}") from None
+    for option, key, value in (("--controller", "controller.type", controller),
+                               ("--reference", "reference.type", reference)):
+        if value is not None:   # the config's own rules say what is valid
+            try:
+                with_overrides(cfg, {key: value})
+            except ConfigError as err:
+                raise UsageError(f"{option} {value}: {err}") from None
+    return os.path.abspath(path), (cfg.experiment.duration_s if duration is None else seconds)
+
+
+# ----------------------------------------------------------------------------- summary
+
+
+def _check_list(pairs) -> dict:
+    """``["nodes=ok", "bag=no metadata.yaml"]`` -> {"nodes": None, "bag": "no metadata.yaml"}
+    (None = passed, else the reason it failed)."""
+    checks = {}
+    for text in pairs:
+        name, _, verdict = text.partition("=")
+        checks[name] = None if verdict == "ok" else (verdict or "failed")
+    return checks
+
+
+def node_counters(reader) -> dict:
+    """The last key/values of each /diagnostics status in the bag, by status name, with
+    numbers as numbers."""
+    if "/diagnostics" not in reader.topics:
+        return {}
+    last = {}
+    for m in reader.messages(["/diagnostics"]):
+        for status in m.message.status:
+            last[status.name] = {kv.key: _number(kv.value) for kv in status.values}
+    return last
+
+
+def _number(text: str):
+    try:
+        value = int(text)
+    except ValueError:
+        try:
+            value = float(text)
+        except ValueError:
+            return text
+    return value if not isinstance(value, float) or math.isfinite(value) else text
+
+
+def tracking(reader, cfg) -> dict:
+    """Tracking metrics from /controller_state (from experiment.metric_start_s, or from the
+    control start in a run too short for it) and the share of ticks in each mode."""
+    import numpy as np
+
+    from exo_tools import bag
+    from exo_tools.metrics import tracking_metrics
+
+    js = bag.read_joint_states(reader)
+    cs = bag.read_controller_state(reader)
+    if js.t_ns.size == 0 or cs.t_ns.size == 0:
+        raise ValueError("the bag has no joint states or no controller states")
+    t0 = js.t_ns[0]
+    t = (cs.t_ns - t0) / 1e9
+    # a run too short for the metric window: from the control start, or all of it
+    start = next((s for s in (cfg.experiment.metric_start_s, cfg.experiment.control_start_s)
+                  if t[-1] > s), 0.0)
+    names = _mode_names()
+    modes, counts = np.unique(cs.mode, return_counts=True)
+    period_ms = np.diff(js.t_ns) / 1e6
+    return {
+        "joint_states": int(js.t_ns.size),
+        "controller_states": int(cs.t_ns.size),
+        "duration_s": float((js.t_ns[-1] - t0) / 1e9),
+        "sample_period_max_ms": float(period_ms.max()) if period_ms.size else None,
+        "controller_modes": {names.get(int(m), f"mode {int(m)}"): int(n)
+                             for m, n in zip(modes, counts)},
+        "metric_start_s": float(start),
+        "joints": tracking_metrics(t, cs.reference, cs.position, cs.delta_p, cs.saturated,
+                                   t_start_s=start),
+    }
+
+
+def replay(path: str, cfg) -> dict:
+    """`exo replay`'s figures for the bag (raises ValidationError when it cannot replay)."""
+    from exo_tools.validate import validate_bag
+
+    s = validate_bag(path, cfg).summary
+    return {"joints": s["joints"], "model": s["replay"]["model"],
+            "duration_s": s["replay"]["duration_s"], "warnings": s["warnings"]}
+
+
+def one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def build_summary(bag_path: str, config: str, checks: dict) -> dict:
+    """The run's summary; every part that cannot be computed becomes a failed check with its
+    reason instead of an exception."""
+    from exo_sim.config import load_config
+    from exo_tools.bag import BagError, BagReader
+    from exo_tools.validate import ValidationError
+
+    summary: dict[str, Any] = {"bag": os.path.abspath(bag_path), "config": config,
+                               "checks": dict(checks)}
+    if summary["checks"].get("bag") is not None:
+        summary["recover"] = (f"exo bag recover {bag_path} {bag_path.rstrip('/')}_recovered")
+        return summary
+    cfg = load_config(config)
+    try:
+        with BagReader(bag_path) as reader:
+            summary["counters"] = node_counters(reader)
+            try:
+                summary["tracking"] = tracking(reader, cfg)
+                summary["checks"]["tracking"] = None
+            except (BagError, ValueError, KeyError) as err:
+                summary["checks"]["tracking"] = one_line(err)
+    except BagError as err:
+        summary["checks"]["bag"] = one_line(err)
+        return summary
+    try:
+        summary["replay"] = replay(bag_path, cfg)
+        summary["checks"]["replay"] = None
+    except (ValidationError, BagError, ValueError) as err:
+        summary["checks"]["replay"] = one_line(err)
+    return summary
+
+
+def failed_checks(summary: dict) -> dict:
+    return {name: why for name, why in summary["checks"].items() if why is not None}
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    return str(value)
+
+
+def format_summary(summary: dict) -> str:
+    """The summary as a person reads it: checks first, then figures, a few per line."""
+    lines = ["checks:"]
+    for name, why in summary["checks"].items():
+        lines.append(f"  {name:<10} {'ok' if why is None else 'FAILED: ' + why}")
+    if "recover" in summary:
+        lines.append(f"the bag was not finished; recover what was recorded with: {summary['recover']}")
+    tr = summary.get("tracking")
+    if tr:
+        lines.append(f"tracking (from the bag, t >= {tr['metric_start_s']:g} s): "
+                     f"{tr['joint_states']} joint states over {tr['duration_s']:.3f} s, "
+                     f"longest sample period {_fmt(tr['sample_period_max_ms'])} ms")
+        for joint, m in tr["joints"].items():
+            sat = m.get("saturated_fraction")
+            lines.append(f"  {joint:<5} RMS error {m['rms_error_deg']:.3f} deg, max {m['max_error_deg']:.3f}"
+                         f" deg, max |dP| {_fmt(m.get('max_abs_delta_p_bar'))} bar, saturated "
+                         f"{'-' if sat is None else f'{100 * sat:.1f} %'}")
+        total = sum(tr["controller_modes"].values()) or 1
+        lines.append("  controller modes: " + ", ".join(
+            f"{name} {n} ({100 * n / total:.1f} %)" for name, n in tr["controller_modes"].items()))
+    rp = summary.get("replay")
+    if rp:
+        lines.append(f"model replay ({rp['model']} model, {rp['duration_s']:.3f} s):")
+        for joint, m in rp["joints"].items():
+            lines.append(f"  {joint:<5} " + ", ".join(
+                f"{k} {_fmt(v)}" for k, v in m.items() if isinstance(v, (int, float))))
+        for w in rp["warnings"]:
+            lines.append(f"  warning: {w}")
+    for node, values in summary.get("counters", {}).items():
+        lines.append(f"counters of {node}:")
+        items = [f"{k} {_fmt(v)}" for k, v in values.items()]
+        for i in range(0, len(items), 4):
+            lines.append("  " + ", ".join(items[i:i + 4]))
+    return "\n".join(lines)
+
+
+def write_summary(summary: dict, log_dir: str) -> str:
+    path = os.path.join(log_dir, SUMMARY_FILE)
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(summary, fh, indent=1, allow_nan=False, default=str)
+        fh.write("\n")
+    return path
+
+
+# ----------------------------------------------------------------------------- command
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m exo_tools.rig_report", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="action", required=True)
+    pre = sub.add_parser("preflight")
+    pre.add_argument("--config")
+    pre.add_argument("--duration")
+    pre.add_argument("--controller")
+    pre.add_argument("--reference")
+    summ = sub.add_parser("summary")
+    summ.add_argument("bag")
+    summ.add_argument("config")
+    summ.add_argument("log_dir")
+    summ.add_argument("--check", action="append", default=[], metavar="NAME=ok|REASON")
+    args = parser.parse_args(argv)
+    if args.action == "preflight":
+        try:
+            config, duration = preflight(args.config, args.duration, args.controller, args.reference)
+        except UsageError as err:
+            print(f"run_rig: {err}", file=sys.stderr)
+            return 2
+        print(f"{config}\t{duration!r}")
+        return 0
+    summary = build_summary(args.bag, args.config, _check_list(args.check))
+    try:
+        print(format_summary(summary), flush=True)
+    except BrokenPipeError:
+        from exo_tools.cli import quiet_broken_pipe
+        quiet_broken_pipe()
+    path = write_summary(summary, args.log_dir)
+    print(f"summary: {path}", file=sys.stderr)
+    failed = failed_checks(summary)
+    if failed:
+        print(f"run_rig: FAILED checks: {', '.join(failed)} (reasons above and in {path})",
+              file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
