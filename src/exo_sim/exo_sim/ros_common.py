@@ -262,6 +262,13 @@ _STAMP = struct.Struct("<iI").unpack_from
 _DOUBLES = {n: struct.Struct(f"<{n}d").unpack_from for n in range(1, 9)}
 
 
+def cdr_stamp_ns(data: bytes) -> int:
+    """``header.stamp`` [ns] of a message that begins with a std_msgs/Header, read from its
+    little-endian CDR bytes without decoding the rest (a monitor counting 2 kHz streams)."""
+    sec, nanosec = _STAMP(data, 4)
+    return sec * NS_PER_S + nanosec
+
+
 def decode_stamped_arrays(data: bytes, n_arrays: int = 3):
     """Read the messages of the form header, string[] name, then ``n_arrays`` float64[]
     from their CDR bytes: sensor_msgs/JointState (position, velocity, effort) and

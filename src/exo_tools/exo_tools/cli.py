@@ -6,7 +6,8 @@ Each subcommand lives in its own module, which provides
     add_arguments(parser: argparse.ArgumentParser) -> None
     run(args: argparse.Namespace, progress: Callable[[str], None]) -> dict
 
-`run` returns the summary of what it did as a JSON-serialisable dict. `exo CMD --json`
+`run` returns the summary of what it did as a JSON-serialisable dict (or None when it
+printed its output as it went, as `exo monitor` does). `exo CMD --json`
 prints that summary as one JSON object on stdout (progress goes to stderr); without
 --json it is printed for a person. A user error (bad file, bad option) is raised as
 `CliError` and ends the command with exit code 2 and a one-line message.
@@ -31,11 +32,14 @@ SUBCOMMANDS = {
     "replay": "exo_tools.replay_cmd",
     "identify": "exo_tools.identify_cmd",
     "bag": "exo_tools.bag_cmd",
+    "monitor": "exo_tools.monitor_cmd",
 }
 
 
 class CliError(Exception):
-    """A problem with the user's input: reported in one line, exit code 2."""
+    """A problem with the user's input: reported in one line, exit code 2 (a subclass may
+    set another ``exit_code``, e.g. 1 for "nothing found")."""
+    exit_code = 2
 
 
 def load_cli_config(args: argparse.Namespace, preset: dict | None = None,
@@ -178,7 +182,9 @@ def main(argv: list[str] | None = None) -> int:
         summary = args._module.run(args, progress)
     except CliError as err:
         print(f"exo {args.command}: error: {err}", file=sys.stderr)
-        return 2
+        return err.exit_code
+    if summary is None:   # the subcommand printed as it went
+        return 0
     try:
         if args.json:
             json.dump(summary, sys.stdout, allow_nan=False, default=str)
