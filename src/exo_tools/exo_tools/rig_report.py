@@ -191,6 +191,10 @@ def _fmt(value) -> str:
     return str(value)
 
 
+def _fixed(value, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
 def format_summary(summary: dict) -> str:
     """The summary as a person reads it: checks first, then figures, a few per line."""
     lines = ["checks:"]
@@ -201,19 +205,20 @@ def format_summary(summary: dict) -> str:
     tr = summary.get("tracking")
     if tr:
         lines.append(f"tracking (from the bag, t >= {tr['metric_start_s']:g} s): "
-                     f"{tr['joint_states']} joint states over {tr['duration_s']:.3f} s, "
+                     f"{tr['joint_states']} joint states over {_fixed(tr['duration_s'])} s, "
                      f"longest sample period {_fmt(tr['sample_period_max_ms'])} ms")
         for joint, m in tr["joints"].items():
             sat = m.get("saturated_fraction")
-            lines.append(f"  {joint:<5} RMS error {m['rms_error_deg']:.3f} deg, max {m['max_error_deg']:.3f}"
-                         f" deg, max |dP| {_fmt(m.get('max_abs_delta_p_bar'))} bar, saturated "
+            lines.append(f"  {joint:<5} RMS error {_fixed(m.get('rms_error_deg'))} deg, max "
+                         f"{_fixed(m.get('max_error_deg'))} deg, max |dP| "
+                         f"{_fmt(m.get('max_abs_delta_p_bar'))} bar, saturated "
                          f"{'-' if sat is None else f'{100 * sat:.1f} %'}")
         total = sum(tr["controller_modes"].values()) or 1
         lines.append("  controller modes: " + ", ".join(
             f"{name} {n} ({100 * n / total:.1f} %)" for name, n in tr["controller_modes"].items()))
     rp = summary.get("replay")
     if rp:
-        lines.append(f"model replay ({rp['model']} model, {rp['duration_s']:.3f} s):")
+        lines.append(f"model replay ({rp['model']} model, {_fixed(rp['duration_s'])} s):")
         for joint, m in rp["joints"].items():
             lines.append(f"  {joint:<5} " + ", ".join(
                 f"{k} {_fmt(v)}" for k, v in m.items() if isinstance(v, (int, float))))
@@ -227,11 +232,22 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def finite(value):
+    """``value`` with every NaN/inf float replaced by None (JSON has no NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    return value
+
+
 def write_summary(summary: dict, log_dir: str) -> str:
     path = os.path.join(log_dir, SUMMARY_FILE)
+    text = json.dumps(finite(summary), indent=1, allow_nan=False, default=str)
     with open(path, "w", encoding="utf-8") as fh:
-        json.dump(summary, fh, indent=1, allow_nan=False, default=str)
-        fh.write("\n")
+        fh.write(text + "\n")
     return path
 
 
@@ -261,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         print(f"{config}\t{duration!r}")
         return 0
-    summary = build_summary(args.bag, args.config, _check_list(args.check))
+    summary = finite(build_summary(args.bag, args.config, _check_list(args.check)))
     try:
         print(format_summary(summary), flush=True)
     except BrokenPipeError:
