@@ -1,6 +1,6 @@
-# Project default configuration: the settled defaults of shared/design/MODEL.md section 0.
+# Project default configuration: the settled defaults of docs/MODEL.md section 0.
 # Units are part of every key name. Angles in degrees only where the key says _deg.
-# Corrections of the printed paper (Cao et al. 2018, Table I) are marked with MODEL.md's
+# Corrections of the printed paper (Cao et al. 2018, Table I) are marked with docs/MODEL.md's
 # issue numbers (I-1 ... I-13). config/paper_literal.yaml keeps every printed value.
 
 model:
@@ -53,10 +53,10 @@ model:
     stop_damping_n_m_s_per_rad: 40.0    # penalty stop damper, push only
 
 integrator:
-  method: rk4                   # classical RK4 (MODEL.md 4: 1e-6 deg vs Ts/10); sie is 4x cheaper, ~0.05 deg error
+  method: rk4                   # classical RK4 (docs/MODEL.md 4: 1e-6 deg vs Ts/10); sie is 4x cheaper, ~0.05 deg error
   step_s: 0.0005                # Ts of the paper; input held (ZOH) over each step
 
-rig:                            # MODEL.md section 6; off: the plant is the nominal ideal model
+rig:                            # docs/MODEL.md section 6; off: the plant is the nominal ideal model
   enabled: false                # config/rig.yaml switches this on with realistic values
   valve:
     time_constant_s: 0.0        # first-order pressure lag [s], 0 = ideal
@@ -69,7 +69,7 @@ rig:                            # MODEL.md section 6; off: the plant is the nomi
     seed: 0                     # noise seed
   model_overrides: {}           # rig parameters differing from the nominal model, {pma.f1_n_per_bar: 540.0, ...}
 
-controller:                     # MODEL.md 1.7 and 4 (gains never given in the paper, I-12)
+controller:                     # docs/MODEL.md 1.7 and 4 (gains never given in the paper, I-12)
   type: psmc                    # proxy-based sliding mode control (Kikuuwe closed form)
   sample_time_s: 0.0005         # Ts of the paper
   joints:
@@ -97,7 +97,7 @@ reference:
     knee:
       center_deg: 37.5          # knee 5 ... 70 deg, in phase with the hip
       amplitude_deg: 32.5       # [deg]
-  step:                         # MODEL.md 5 step test (10, 20) -> (40, 65) deg; see variants/step_test.yaml
+  step:                         # docs/MODEL.md 5 step test (10, 20) -> (40, 65) deg; see variants/step_test.yaml
     time_s: 5.0                 # step time [s]
     hip:
       from_deg: 10.0            # [deg]

@@ -1,5 +1,5 @@
 # Every value as printed in the paper (Cao et al. 2018, Table I and eq. 7, 13), for comparison.
-# MODEL.md I-5: this model is ill-posed (indefinite mass matrix near theta2 = 0 with 23 kg and
+# docs/MODEL.md I-5: this model is ill-posed (indefinite mass matrix near theta2 = 0 with 23 kg and
 # the printed M11) and diverges after about 0.05 s. Values the paper never gives (l1, l2, P0,
 # alpha, gains, reference) stay at the project defaults.
 base: default.yaml

@@ -1,4 +1,4 @@
-# A simulated "real exoskeleton" (MODEL.md section 6): the nominal model plus valve and line
+# A simulated "real exoskeleton" (docs/MODEL.md section 6): the nominal model plus valve and line
 # dynamics, encoder quantisation and a parameter set that differs from the nominal one, so that
 # replaying a recorded bag through the nominal model shows amplitude and phase differences like
 # the paper's Fig. 8 and identification has something real to recover.

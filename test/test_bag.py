@@ -214,7 +214,7 @@ def test_encoder_accepts_numpy_arrays_and_objects():
 
 
 def test_the_known_fast_dds_bytes_of_a_joint_state():
-    # What a raw subscription delivered for this message (measured, see ROS_ENV.md): 76 bytes.
+    # What a raw subscription delivered for this message (measured with a raw subscription): 76 bytes.
     t = "sensor_msgs/msg/JointState"
     layout = compile_layout(t, message_definition(t))
     data = layout.encode(bag.joint_state_msg(0, JOINTS, (0.1, 0.2)))

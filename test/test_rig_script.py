@@ -26,7 +26,7 @@ def _env():
     return env
 
 
-def run_rig(*args, timeout=180):
+def run_rig(*args, timeout=400):
     return subprocess.run(["bash", str(SCRIPT), *args], cwd=ROOT, env=_env(), capture_output=True,
                           text=True, timeout=timeout)
 

@@ -1,4 +1,4 @@
-# MODEL.md 5 variant: alpha = cos(theta2) (I-9). Expected 0.31/0.36 deg (knee 0.364).
+# docs/MODEL.md 5 variant: alpha = cos(theta2) (I-9). Expected 0.31/0.36 deg (knee 0.364).
 base: ../default.yaml
 
 model:

@@ -1,4 +1,4 @@
-# MODEL.md 5 variant: printed f1 = 5.6 N/bar (I-4). Expected 26.6/43.8 deg: nothing moves.
+# docs/MODEL.md 5 variant: printed f1 = 5.6 N/bar (I-4). Expected 26.6/43.8 deg: nothing moves.
 base: ../default.yaml
 
 model:

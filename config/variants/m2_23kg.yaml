@@ -1,4 +1,4 @@
-# MODEL.md 5 variant: printed shank mass 23 kg (I-5). Expected 2.26/0.60 deg, saturated 33 %/11 %.
+# docs/MODEL.md 5 variant: printed shank mass 23 kg (I-5). Expected 2.26/0.60 deg, saturated 33 %/11 %.
 base: ../default.yaml
 
 model:

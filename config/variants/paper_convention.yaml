@@ -1,4 +1,4 @@
-# MODEL.md 5 variant: paper angle convention (from the horizontal, I-6). Expected: hip stuck below 0 deg, RMS 29.6 deg.
+# docs/MODEL.md 5 variant: paper angle convention (from the horizontal, I-6). Expected: hip stuck below 0 deg, RMS 29.6 deg.
 base: ../default.yaml
 
 model:

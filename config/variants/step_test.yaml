@@ -1,4 +1,4 @@
-# MODEL.md 5 step test: (10, 20) -> (40, 65) deg at 5 s with the controller holding the start
+# docs/MODEL.md 5 step test: (10, 20) -> (40, 65) deg at 5 s with the controller holding the start
 # posture from t = 0. Expected: PSMC overshoot 0.000/0.000 deg, 0.5-deg settling 0.85/0.92 s.
 base: ../default.yaml
 

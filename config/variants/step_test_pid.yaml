@@ -1,4 +1,4 @@
-# MODEL.md 5 step test with the PID baseline (same gains, clipped to +-F, no anti-windup).
+# docs/MODEL.md 5 step test with the PID baseline (same gains, clipped to +-F, no anti-windup).
 # Expected: overshoot 11.1/8.5 deg from windup at the clip, settling 0.93/1.11 s.
 base: step_test.yaml
 

@@ -1,4 +1,4 @@
-# MODEL.md 5 variant: muscles cannot push (I-8). Expected 0.31/0.36 deg.
+# docs/MODEL.md 5 variant: muscles cannot push (I-8). Expected 0.31/0.36 deg.
 base: ../default.yaml
 
 model:

@@ -1,4 +1,4 @@
-"""Exoskeleton model of shared/design/MODEL.md section 1, as readable reference functions.
+"""Exoskeleton model of docs/MODEL.md section 1, as readable reference functions.
 
 This module is the oracle: every equation is written the way MODEL.md writes it, in plain
 floats (``math``), one function per equation group.  The fast per-tick integrator in

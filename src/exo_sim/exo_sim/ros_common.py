@@ -584,7 +584,7 @@ def percentiles(values: Sequence[float], qs: Iterable[float]) -> list:
 
 def make_executor(context=None):
     """The EventsExecutor (rclpy.experimental): 2 kHz callbacks at a fraction of the CPU of
-    the SingleThreadedExecutor (shared/design/ROS_ENV.md). Spin it with :func:`spin`."""
+    the SingleThreadedExecutor (measured on the project's machines: docs/TOPICS.md). Spin it with :func:`spin`."""
     from rclpy.experimental import EventsExecutor
     return EventsExecutor(context=context)
 

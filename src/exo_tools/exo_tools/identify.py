@@ -17,7 +17,7 @@ step function as :class:`exo_sim.plant.Plant`, so a member with no valve is bit-
 equal to :func:`exo_sim.replay.replay`, and one with valve dynamics equals
 ``replay(..., rig=True)`` to round-off (the valve filter is vectorised with lfilter).
 
-Identifiability (shared/design/MODEL.md, docs/VALIDATION.md):
+Identifiability (docs/MODEL.md, docs/VALIDATION.md):
 
 * the joint damping depends only on b0_inflation + b0_deflation (I-11), so both together
   are fitted as their sum ``b0_sum`` with the ratio of the starting config fixed;

@@ -8,7 +8,7 @@ Progress (iteration, cost, RMS, parameters) goes to stderr.
 
 Parameters (--params, comma separated): f1, k0, b0_sum, alpha0, alpha1, valve_tau, f0, k1,
 b0_inflation/b0i, b0_deflation/b0d, b1i, b1d, b1_sum, r, m1, m2, l1, l2, I1, I2, g, or any
-dotted numeric model.* key. Identifiability (MODEL.md I-4, I-9, I-11; docs/VALIDATION.md):
+dotted numeric model.* key. Identifiability (docs/MODEL.md I-4, I-9, I-11; docs/VALIDATION.md):
 b0_inflation and b0_deflation act only through their sum (asked for both, their sum is
 fitted with the ratio fixed); f0 has no effect; k1 and b1 are negligible (warning); alpha
 is weakly identifiable (warning). valve_tau (rig.valve.time_constant_s) fits a first-order
