@@ -27,8 +27,16 @@ def _env():
 
 
 def run_rig(*args, timeout=400):
-    return subprocess.run(["bash", str(SCRIPT), *args], cwd=ROOT, env=_env(), capture_output=True,
-                          text=True, timeout=timeout)
+    """Run the script to its end; on a timeout, SIGINT lets it stop its nodes first (they run
+    in process groups of their own, which no signal to the script's group reaches)."""
+    proc = start_rig(*args)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+        pytest.fail(f"run_rig.sh {' '.join(args)} still ran after {timeout} s:\n{err[-2000:]}")
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def start_rig(*args):
@@ -96,6 +104,17 @@ def test_a_node_that_dies_at_start_up_ends_the_run_at_once(tmp_path):
     assert "Traceback" not in proc.stdout + proc.stderr
 
 
+def _stop(proc):
+    """A script still running after a failed check: SIGINT, so that it stops its nodes."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def _pid_of(proc, name, deadline_s=60):
     """The pid run_rig.sh printed for node ``name`` (reads its stderr line by line)."""
     end = time.monotonic() + deadline_s
@@ -127,8 +146,7 @@ def test_an_interrupted_run_exits_130_and_finishes_its_bag(tmp_path):
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=90)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        _stop(proc)
     assert proc.returncode == 130, err
     assert "interrupted" in err and (out / "metadata.yaml").is_file()
     assert (Path(f"{out}_logs") / "summary.json").is_file()
@@ -145,8 +163,7 @@ def test_a_killed_recorder_is_named_and_the_recovery_command_given(tmp_path):
         os.kill(pid, signal.SIGKILL)
         stdout, err = proc.communicate(timeout=90)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        _stop(proc)
     assert proc.returncode == 1, err
     assert "node recorder (exit status" in err
     assert f"exo bag recover {out} {out}_recovered" in err + stdout
