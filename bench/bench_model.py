@@ -25,7 +25,7 @@ except ImportError:  # plain source checkout before packaging
 
 import numpy as np
 
-from exo_sim.config import default_config_path, load_config, with_overrides
+from exo_rig.config import default_config_path, load_config, with_overrides
 from exo_sim.plant import Plant
 from exo_sim.replay import batch_replay, replay
 

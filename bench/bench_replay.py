@@ -25,7 +25,7 @@ import sys
 import tempfile
 import time
 
-from exo_sim.config import default_config_path, effective_model, load_config, with_overrides
+from exo_rig.config import default_config_path, effective_model, load_config, with_overrides
 
 from exo_tools.identify import identify
 from exo_tools.simulate import run_closed_loop, write_bag

@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from exo_control.control_loop import control_loop_from_config
-from exo_sim.config import default_config_path, load_config
+from exo_rig.config import default_config_path, load_config
 from exo_sim.plant import Plant
 from exo_tools.simulate import make_reference, run_closed_loop
 

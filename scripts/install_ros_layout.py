@@ -8,7 +8,7 @@ package under src/ with a setup.py:
   - <prefix>/lib/PKG/EXE: a small sh wrapper that starts the venv's console script
     (works whatever python is first on PATH),
   - the ament index marker and <prefix>/share/PKG/package.xml,
-  - <prefix>/share/exo_sim/config -> the workspace's config/ (a link, so edits apply).
+  - <prefix>/share/exo_rig/config -> the workspace's config/ (a link, so edits apply).
 Safe to run again: it rewrites the same files.
 """
 import argparse
@@ -49,7 +49,7 @@ def lay_out(prefix: Path, root: Path) -> None:
             wrapper = lib / name
             wrapper.write_text(WRAPPER.format(package=package, name=name, target=target))
             wrapper.chmod(wrapper.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
-    config_link = prefix / "share" / "exo_sim" / "config"
+    config_link = prefix / "share" / "exo_rig" / "config"
     if config_link.is_symlink() or config_link.is_file():
         config_link.unlink()
     elif config_link.is_dir():

@@ -9,7 +9,7 @@
 #                           [--reference sinusoid|step|ramp|gait|csv] [--no-summary]
 #   --lockstep    plant publishes /clock and steps on each command; all nodes on sim time
 #   --duration    experiment length in s (default: experiment.duration_s of the config)
-#   --config      experiment config (default: the installed share/exo_sim/config/default.yaml)
+#   --config      experiment config (default: the installed share/exo_rig/config/default.yaml)
 #   --params      ROS params file of the nodes (default: config/nodes.yaml)
 #   --output      bag directory (default: runs/rig_<realtime|lockstep>_<date>_<time>)
 #   --no-rt       normal scheduling for every node (default in real time: plant and controller
@@ -62,13 +62,13 @@ while [ $# -gt 0 ]; do
 done
 [ -f "$PARAMS" ] || { echo "run_rig: no params file $PARAMS" >&2; exit 2; }
 if [ -z "$CONFIG" ]; then
-    CONFIG="$("$PY" -c 'from exo_sim.ros_common import default_config_file; print(default_config_file())')" \
+    CONFIG="$("$PY" -c 'from exo_rig.ros_common import default_config_file; print(default_config_file())')" \
         || { echo "run_rig: cannot find the default experiment config" >&2; exit 2; }
 fi
 [ -f "$CONFIG" ] || { echo "run_rig: no config file $CONFIG" >&2; exit 2; }
 CONFIG="$(cd "$(dirname "$CONFIG")" && pwd)/$(basename "$CONFIG")"
 if [ -z "$DURATION" ]; then
-    DURATION="$("$PY" -c 'import sys; from exo_sim.config import load_config; print(load_config(sys.argv[1]).experiment.duration_s)' "$CONFIG")" \
+    DURATION="$("$PY" -c 'import sys; from exo_rig.config import load_config; print(load_config(sys.argv[1]).experiment.duration_s)' "$CONFIG")" \
         || { echo "run_rig: cannot read $CONFIG" >&2; exit 2; }
 fi
 STAMP="$(date +%Y%m%d_%H%M%S)"
@@ -210,7 +210,7 @@ if [ $SUMMARY = 1 ]; then
     "$PY" - "$OUTPUT" "$CONFIG" <<'EOF' || STATUS=1
 import json, subprocess, sys
 import numpy as np
-from exo_sim.config import load_config
+from exo_rig.config import load_config
 from exo_tools import bag
 from exo_tools.metrics import tracking_metrics
 path, config = sys.argv[1], sys.argv[2]

@@ -3,7 +3,7 @@
 #   1. a Python 3.10-3.12 venv,
 #   2. the pinned ROS 2 Jazzy wheels and the other dependencies,
 #   3. exo_msgs built with CMake into the venv prefix,
-#   4. exo_sim, exo_control and exo_tools installed (editable) with their ROS layout
+#   4. exo_rig, exo_sim, exo_control and exo_tools installed (editable) with their ROS layout
 #      (lib/<pkg>/<exe>, ament index markers, share/<pkg>/package.xml).
 # Idempotent: each step records a fingerprint of its inputs and is skipped when
 # nothing changed. A failing step says which one and where its log is.
@@ -83,11 +83,11 @@ fi
 # --- 4. The Python packages and their ROS layout --------------------------------
 fp="$(fingerprint "$ROOT"/src/exo_*/setup.py "$ROOT"/src/exo_*/setup.cfg)"
 if ! is_current python-packages "$fp"; then
-    step "installing exo_sim, exo_control, exo_tools (editable)"
+    step "installing exo_rig, exo_sim, exo_control, exo_tools (editable)"
     # --use-pep517: a PEP 660 editable install whatever the pip version (an old pip would run
     # `setup.py develop`, which honours setup.cfg script_dir and leaves bin/ empty).
     run_logged pip-install-packages "${PIP[@]}" install --no-deps --no-build-isolation --use-pep517 \
-        -e "$ROOT/src/exo_sim" -e "$ROOT/src/exo_control" -e "$ROOT/src/exo_tools"
+        -e "$ROOT/src/exo_rig" -e "$ROOT/src/exo_sim" -e "$ROOT/src/exo_control" -e "$ROOT/src/exo_tools"
     mark_current python-packages "$fp"
 fi
 # Cheap, so always refreshed: executables for `ros2 run`, markers, package.xml, config.

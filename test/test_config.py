@@ -1,4 +1,4 @@
-"""exo_sim.config: loading, base merge, validation messages, dump/overrides round trips."""
+"""exo_rig.config: loading, base merge, validation messages, dump/overrides round trips."""
 
 import glob
 import math
@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from exo_sim.config import (ConfigError, config_from_dict, config_to_dict, dump_config,
+from exo_rig.config import (ConfigError, config_from_dict, config_to_dict, dump_config,
                             effective_model, load_config, model_with_overrides, parse_override,
                             with_overrides)
 

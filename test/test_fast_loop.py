@@ -12,7 +12,7 @@ import os
 import numpy as np
 import pytest
 
-from exo_sim.config import default_config_path, load_config, with_overrides
+from exo_rig.config import default_config_path, load_config, with_overrides
 from exo_sim.plant import PlantDiverged
 from exo_tools.simulate import SimulationResult, run_closed_loop
 from exo_tools.trajectories import SinusoidTrajectory, StepTrajectory

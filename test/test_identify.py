@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from exo_sim.config import effective_model, load_config, with_overrides
+from exo_rig.config import effective_model, load_config, with_overrides
 from exo_sim.replay import replay
 from test_validate_fixtures import (default_bag, default_config, rig_bag, rig_config,  # noqa: F401
                                     short_arrays)

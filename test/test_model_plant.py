@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from exo_sim.config import load_config, with_overrides
+from exo_rig.config import load_config, with_overrides
 from exo_sim.model import Model
 from exo_sim.plant import Plant, build_step_function
 

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from exo_sim.config import ConfigError, load_config, with_overrides
+from exo_rig.config import ConfigError, load_config, with_overrides
 from exo_sim.plant import Plant
 from exo_sim.replay import batch_replay, replay
 

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from exo_sim.config import load_config, with_overrides
+from exo_rig.config import load_config, with_overrides
 from exo_sim.plant import Plant
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -11,10 +11,10 @@ from ros_fixtures import spin_until, wait_for_subscribers
 from conformance.harness import (DT_NS, JOINTS, Probe, Watch, call_trigger, is_finite,
                                  last_stamp, stamps, valve_command)
 from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
-from exo_sim.config import load_config
+from exo_rig.config import load_config
 from exo_sim.plant import Plant
 from exo_sim.plant_node import PlantNode
-from exo_sim.ros_common import default_config_file, stamp_ns, stream_qos
+from exo_rig.ros_common import default_config_file, stamp_ns, stream_qos
 from exo_msgs.msg import ValveCommand
 
 CFG = load_config(default_config_file())

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from exo_control.control_loop import Mode, control_loop_from_config
-from exo_sim.config import config_to_dict, default_config_path, load_config, with_overrides
+from exo_rig.config import config_to_dict, default_config_path, load_config, with_overrides
 from exo_sim.plant import Plant
 from exo_tools.metrics import result_metrics
 from exo_tools.simulate import (SimulationResult, model_replay, recompute_diagnostics,

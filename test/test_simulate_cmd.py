@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from exo_sim.config import default_config_path, load_config, with_overrides
+from exo_rig.config import default_config_path, load_config, with_overrides
 from exo_tools import cli
 from exo_tools.simulate import run_closed_loop
 

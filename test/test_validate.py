@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from exo_sim.config import effective_model
+from exo_rig.config import effective_model
 from test_validate_fixtures import (default_bag, default_config, khz_bag, rig_bag, rig_config,  # noqa: F401
                                     short_arrays, write_bag_arrays)
 
@@ -256,7 +256,7 @@ def test_rig_overrides_are_what_the_bag_differs_by(rig_config):
 def test_log_time_replays_a_delayed_loop_exactly(tmp_path, default_config):
     """A loop with a 3 ms command delay: the stamps say which JointState a command answers,
     the log times when the plant applied it (exo_tools.simulate.write_bag)."""
-    from exo_sim.config import with_overrides
+    from exo_rig.config import with_overrides
     from test_validate_fixtures import SHORT_START
 
     from exo_tools.simulate import run_closed_loop, write_bag

@@ -50,8 +50,8 @@ def test_interfaces_are_installed_for_ros2_interface_show():
     assert "msg/ValveCommand.msg" in index.read_text()
 
 
-def test_config_is_installed_with_exo_sim():
-    assert (PREFIX / "share/exo_sim/config").resolve() == (ROOT / "config").resolve()
+def test_config_is_installed_with_exo_rig():
+    assert (PREFIX / "share/exo_rig/config").resolve() == (ROOT / "config").resolve()
 
 
 PUBLISHER = textwrap.dedent(
@@ -120,7 +120,7 @@ def test_valve_command_crosses_processes_intact(executor):
 _ROS_IMPORT = re.compile(r"^\s*(?:from|import)\s+([a-z_]+_(?:msgs|srvs|interfaces))\b", re.M)
 
 
-@pytest.mark.parametrize("package", ["exo_sim", "exo_control", "exo_tools"])
+@pytest.mark.parametrize("package", ["exo_rig", "exo_sim", "exo_control", "exo_tools"])
 def test_package_xml_declares_every_ros_interface_package_imported(package):
     """A colcon/rosdep install resolves only what package.xml names: every *_msgs, *_srvs
     or *_interfaces package that the package's modules import must be an exec_depend."""

@@ -14,7 +14,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>exo_msgs</exec_depend>
-  <exec_depend>exo_sim</exec_depend>
+  <exec_depend>exo_rig</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

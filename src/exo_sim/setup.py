@@ -1,6 +1,4 @@
 """Packaging of exo_sim (ament_python): colcon on a full ROS 2 install, pip in the venv."""
-from glob import glob
-
 from setuptools import find_packages, setup
 
 PACKAGE = "exo_sim"
@@ -13,9 +11,6 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        # The rig configurations live at the top of the workspace (config/).
-        ("share/" + PACKAGE + "/config", sorted(glob("../../config/*.yaml"))),
-        ("share/" + PACKAGE + "/config/variants", sorted(glob("../../config/variants/*.yaml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

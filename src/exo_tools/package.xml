@@ -13,6 +13,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>exo_msgs</exec_depend>
+  <exec_depend>exo_rig</exec_depend>
   <exec_depend>exo_sim</exec_depend>
   <exec_depend>exo_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

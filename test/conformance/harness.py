@@ -23,7 +23,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from exo_sim.ros_common import (NS_PER_S, diagnostics_qos, make_executor, set_stamp,
+from exo_rig.ros_common import (NS_PER_S, diagnostics_qos, make_executor, set_stamp,
                                 stamp_ns, stream_qos)
 from ros_fixtures import close_executor, ros_env, spin_until
 

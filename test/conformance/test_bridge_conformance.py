@@ -30,7 +30,7 @@ from conformance.harness import (BIG_DEPTH, JOINTS, NodeProcess, Probe, Watch, c
                                  is_finite, last_stamp)
 from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtures)
 from exo_control.factory import make_controller
-from exo_sim.ros_common import (NS_PER_S, decode_stamped_arrays, stamp_ns, stream_qos,
+from exo_rig.ros_common import (NS_PER_S, decode_stamped_arrays, stamp_ns, stream_qos,
                                 valve_command_layout)
 from sensor_msgs.msg import JointState
 

@@ -152,7 +152,7 @@ def control_loop_from_config(controller_section, control_start_s: float) -> Cont
     """Build a ControlLoop from the `controller` section of a loaded config.
 
     Accepts a plain mapping ({type, sample_time_s, joints: {joint: {gains}}}) or an object
-    with the same attributes (the dataclasses of exo_sim.config).
+    with the same attributes (the dataclasses of exo_rig.config).
     """
     def get(obj, key):
         return obj[key] if isinstance(obj, Mapping) else getattr(obj, key)

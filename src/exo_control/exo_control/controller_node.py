@@ -43,8 +43,8 @@ from trajectory_msgs.msg import JointTrajectory
 from exo_control.common import validate_gains
 from exo_control.control_loop import ControlLoop, Mode
 from exo_control.factory import GAIN_KEYS, KINDS
-from exo_sim.config import JOINT_NAMES
-from exo_sim.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
+from exo_rig.config import JOINT_NAMES
+from exo_rig.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
                                 declare_realtime_priority, declare_config_file,
                                 decode_joint_trajectory, diagnostic_status, diagnostics_qos,
                                 decode_stamped_arrays, load_experiment_config, percentiles,

@@ -11,7 +11,7 @@
 configuration as a plain dict (keys ``type``, ``sample_time_s`` and
 ``joints.<joint>.{K_bar_per_rad, B_bar_s_per_rad, L_bar_per_rad_s, H_s,
 F_bar}``) and returns one controller per joint.  It does not read files; the
-one loader of ``config/*.yaml`` is ``exo_sim.config``.
+one loader of ``config/*.yaml`` is ``exo_rig.config``.
 """
 
 from __future__ import annotations

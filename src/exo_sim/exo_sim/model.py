@@ -21,7 +21,7 @@ so that in joint coordinates M_θ = T M_ψ T and N_θ = T N_ψ with T = diag(1, 
 import math
 from typing import Optional, Tuple
 
-from .config import Config, ModelConfig, effective_model
+from exo_rig.config import Config, ModelConfig, effective_model
 
 __all__ = ["Model", "JOINTS"]
 

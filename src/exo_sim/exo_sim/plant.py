@@ -18,7 +18,7 @@ import math
 import random
 from typing import NamedTuple, Optional, Tuple
 
-from .config import Config, ModelConfig, effective_model
+from exo_rig.config import Config, ModelConfig, effective_model
 from .model import Model
 
 __all__ = ["Plant", "PlantDiverged", "model_constants", "build_step_function", "inline_step_source",

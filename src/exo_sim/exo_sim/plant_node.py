@@ -53,7 +53,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from exo_sim.plant import Plant
-from exo_sim.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
+from exo_rig.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
                                 declare_realtime_priority,
                                 declare_config_file, decode_stamped_arrays,
                                 diagnostic_status, diagnostics_qos, joint_state_layout,

@@ -12,7 +12,7 @@ from typing import Any, Mapping, NamedTuple, Optional, Sequence, Union
 
 import numpy as np
 
-from .config import Config, ConfigError, ModelConfig, model_with_overrides
+from exo_rig.config import Config, ConfigError, ModelConfig, model_with_overrides
 from .plant import Plant, build_step_function, model_constants
 
 __all__ = ["ReplayResult", "BatchReplayResult", "replay", "batch_replay", "zoh_indices"]

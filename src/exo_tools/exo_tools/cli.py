@@ -41,7 +41,7 @@ def load_cli_config(args: argparse.Namespace, preset: dict | None = None,
 
     Returns (absolute path, Config, the --set overrides as a dict). Raises CliError naming
     the file, key or option at fault; ``hint(err)`` may add advice to a bad override."""
-    from exo_sim.config import (ConfigError, default_config_path, load_config,
+    from exo_rig.config import (ConfigError, default_config_path, load_config,
                                 parse_override, with_overrides)
 
     path = args.config

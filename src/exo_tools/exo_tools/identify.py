@@ -39,7 +39,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from exo_sim.config import (Config, ConfigError, ModelConfig, effective_model, model_with_overrides,
+from exo_rig.config import (Config, ConfigError, ModelConfig, effective_model, model_with_overrides,
                             with_overrides)
 from exo_sim.plant import build_step_function
 from exo_sim.replay import numeric_model_keys
@@ -119,7 +119,7 @@ _ZERO_SCALE = {"model.alpha.alpha0": 0.1, "rig.valve.time_constant_s": 0.02}
 
 def _lower_bound(cfg: Config, dotted: str) -> tuple:
     """(lower bound, strict) of a numeric key from the config schema (``gt``/``ge`` of the
-    field); alpha0 >= 0 in the cosine modes (exo_sim.config._check_model)."""
+    field); alpha0 >= 0 in the cosine modes (exo_rig.config._check_model)."""
     if dotted == "model.alpha.alpha0":
         return (0.0, False) if cfg.model.alpha.mode != "const" else (0.0, True)
     obj: Any = cfg

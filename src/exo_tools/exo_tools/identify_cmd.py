@@ -32,7 +32,7 @@ import argparse
 import math
 import os
 
-from exo_sim.config import ConfigError, dump_config, effective_model, load_config
+from exo_rig.config import ConfigError, dump_config, effective_model, load_config
 
 from .cli import CliError
 from .replay_cmd import add_bag_arguments, add_config_arguments, bag_options, check_output_path, load_cli_config
@@ -71,7 +71,7 @@ def _nested(overrides: dict) -> dict:
 
 
 def _yaml_lines(d: dict, indent: int = 0) -> list:
-    from exo_sim.config import _yaml_scalar  # the loader's own scalar format (exact floats)
+    from exo_rig.config import _yaml_scalar  # the loader's own scalar format (exact floats)
 
     lines = []
     for k, v in d.items():

@@ -66,7 +66,7 @@ from exo_control.common import SAFE_OUTPUT_BAR
 from exo_control.control_loop import Mode, control_loop_from_config
 from exo_control.pid import PIDController
 from exo_control.psmc import ProxySlidingModeController
-from exo_sim.config import Config, config_to_dict, load_config, with_overrides
+from exo_rig.config import Config, config_to_dict, load_config, with_overrides
 from exo_sim.plant import STEP_ERRORS, Plant
 
 from .trajectories import Trajectory, make_trajectory

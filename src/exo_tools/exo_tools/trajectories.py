@@ -108,7 +108,7 @@ section): ``make_trajectory(spec, joint_limits_rad=
 joint_limits_from_config(model_section["joint_limits"]))``.  Unknown keys in
 the active block raise ``ValueError`` (catches typos) unless
 ``strict=False``.  A relative path is resolved against ``base_dir`` (e.g.
-the directory of the config file; ``exo_sim.config`` already stores absolute
+the directory of the config file; ``exo_rig.config`` already stores absolute
 paths).
 """
 

@@ -31,7 +31,7 @@ from typing import Optional
 
 import numpy as np
 
-from exo_sim.config import Config, JOINT_NAMES
+from exo_rig.config import Config, JOINT_NAMES
 
 from . import metrics
 

@@ -871,13 +871,13 @@ def dump_config(cfg: Config, path=None, header: str = "") -> str:
 
 def default_config_path(name: str = "default.yaml") -> str:
     """Path of a config file shipped with the project: ``$EXO_CONFIG_DIR/name``, else the
-    source tree's ``config/name``, else the installed ``share/exo_sim/config/name``."""
+    source tree's ``config/name``, else the installed ``share/exo_rig/config/name``."""
     candidates = []
     if os.environ.get("EXO_CONFIG_DIR"):
         candidates.append(os.path.join(os.environ["EXO_CONFIG_DIR"], name))
     here = os.path.dirname(os.path.abspath(__file__))
     candidates.append(os.path.join(here, "..", "..", "..", "config", name))
-    candidates.append(os.path.join(sys.prefix, "share", "exo_sim", "config", name))
+    candidates.append(os.path.join(sys.prefix, "share", "exo_rig", "config", name))
     for c in candidates:
         if os.path.isfile(c):
             return os.path.normpath(c)

@@ -1,8 +1,8 @@
-"""rclpy helpers shared by the rig's nodes (plant, controller, reference).
+"""rclpy helpers shared by the rig's nodes (plant, controller, reference, recorder, bridges).
 
-This is the only module of exo_sim besides ``plant_node`` that imports rclpy; the pure
-cores (``exo_sim.config``, ``exo_sim.plant``, ``exo_control.*``, ``exo_tools.trajectories``)
-never do. What lives here:
+The pure cores (``exo_rig.config``, ``exo_sim.plant``, ``exo_control.*``,
+``exo_tools.trajectories``) never import rclpy; this module and the node modules do.
+What lives here:
 
 - the QoS of every topic of docs/TOPICS.md (one place, so nodes and tests agree),
 - integer-nanosecond time stamps (stamps are matched exactly, never as floats),
@@ -445,35 +445,35 @@ def declare(node, name: str, default: Any, description: str, *,
 
 def declare_config_file(node) -> str:
     """The ``config_file`` parameter of every rig node (read-only): the experiment config
-    (model, controller, reference, experiment), loaded with ``exo_sim.config.load_config``."""
+    (model, controller, reference, experiment), loaded with ``exo_rig.config.load_config``."""
     path = declare(node, "config_file", default_config_file(),
-                   "experiment configuration file (YAML, exo_sim.config layout): model, "
+                   "experiment configuration file (YAML, exo_rig.config layout): model, "
                    "controller gains, reference, experiment timing; default: the installed "
-                   "share/exo_sim/config/default.yaml", read_only=True)
+                   "share/exo_rig/config/default.yaml", read_only=True)
     return os.path.expanduser(path)
 
 
 def default_config_file() -> str:
-    """share/exo_sim/config/default.yaml of the installed exo_sim (ament index), else the
+    """share/exo_rig/config/default.yaml of the installed exo_rig (ament index), else the
     source tree's config/default.yaml."""
     try:
         from ament_index_python.packages import (PackageNotFoundError,
                                                  get_package_share_directory)
         try:
-            path = os.path.join(get_package_share_directory("exo_sim"), "config", "default.yaml")
+            path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
             if os.path.isfile(path):
                 return path
         except (PackageNotFoundError, ValueError, KeyError, LookupError):
             pass
     except ImportError:
         pass
-    from exo_sim.config import default_config_path
+    from exo_rig.config import default_config_path
     return default_config_path("default.yaml")
 
 
 def load_experiment_config(node, path: str):
-    """Load the experiment config (exo_sim.config.load_config), logging which file."""
-    from exo_sim.config import load_config
+    """Load the experiment config (exo_rig.config.load_config), logging which file."""
+    from exo_rig.config import load_config
     cfg = load_config(path)
     node.get_logger().info(f"experiment config: {path}")
     return cfg
