@@ -9,7 +9,7 @@
 #                           [--reference sinusoid|step|ramp|gait|csv] [--no-summary] [--no-rt]
 #   --lockstep    plant publishes /clock and steps on each command; all nodes on sim time
 #   --duration    experiment length in s, > 0 (default: experiment.duration_s of the config)
-#   --config      experiment config (default: the installed share/exo_sim/config/default.yaml)
+#   --config      experiment config (default: the installed share/exo_rig/config/default.yaml)
 #   --params      ROS params file of the nodes (default: config/nodes.yaml)
 #   --output      bag directory (default: runs/rig_<realtime|lockstep>_<date>_<time>); the
 #                 nodes' logs and summary.json go to DIR_logs
