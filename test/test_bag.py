@@ -9,18 +9,19 @@ from __future__ import annotations
 import json
 import math
 import time
+from types import SimpleNamespace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
+from exo_rig import codec
+from exo_rig.config import JOINT_NAMES as JOINTS
 from exo_tools import bag
-from exo_tools.bag_cdr import compile_encoder, compile_layout
 from exo_tools.bag_mcap import MAGIC, McapWriter, scan
-from exo_tools.bag_schema import message_definition, type_hash
+from exo_tools.bag_schema import encoder, flat_kinds, message_definition, type_hash, typestore
 
-JOINTS = ("hip", "knee")
 T0 = 1_700_000_000_000_000_000
 DT = 500_000
 
@@ -160,10 +161,10 @@ def test_schema_text_is_what_rosbag2_writes():
     assert cs.count("MSG: ") == 2
 
 
-def test_type_hash_comes_from_the_ament_index(tmp_path):
+def test_type_hash_equals_the_ament_index(tmp_path):
     from exo_tools.bag_schema import find_interface_file
 
-    for t in ("sensor_msgs/msg/JointState", "exo_msgs/msg/ValveCommand", "trajectory_msgs/msg/JointTrajectory"):
+    for t in sorted({spec.type_name for spec in bag.standard_topics().values()}):
         data = json.loads(find_interface_file(t, ".json").read_text())
         want = [h["hash_string"] for h in data["type_hashes"] if h["type_name"] == t][0]
         assert type_hash(t) == want and want.startswith("RIHS01_")
@@ -183,41 +184,83 @@ def _variants():
     yield "/diagnostics", bag.diagnostic_array_msg(8, [])
 
 
-def test_encoders_are_byte_identical_to_mcap_ros2():
-    from mcap_ros2._dynamic import serialize_dynamic
+def test_flat_layouts_are_the_installed_definitions():
+    for t, fields in codec.FLAT_TYPES.items():
+        assert flat_kinds(t, message_definition(t)) == fields, t
+    assert flat_kinds("trajectory_msgs/msg/JointTrajectory",
+                      message_definition("trajectory_msgs/msg/JointTrajectory")) is None
 
+
+def test_encoders_are_byte_identical_to_rosbags(tmp_path):
+    """What a bag stores (the codec for the rig's types, rosbags' typestore for the others)
+    equals rosbags' serializer, and the codec's parser reads it back."""
     specs = bag.standard_topics()
-    for topic, msg in _variants():
-        t = specs[topic].type_name
-        text = message_definition(t)
-        reference = serialize_dynamic(t, text)[t](msg)
-        layout = compile_layout(t, text)
-        if layout is not None:
-            assert layout.encode(msg) == reference, (topic, msg)
-            # the per-message decoder reads it back
-            assert layout.nested(layout.decode(reference)) == plain(layout.nested(layout.decode(reference)), msg)
-        assert compile_encoder(t, text)(msg) == reference, (topic, msg)
+    with bag.BagWriter(tmp_path / "b") as w:
+        w.add_standard_topics()
+        for topic, msg in _variants():
+            t = specs[topic].type_name
+            reference = encoder(t)(msg)
+            assert w.encode(topic, msg) == reference, (topic, msg)
+            back = typestore(t).deserialize_cdr(reference, t)
+            assert plain(back, msg) == msg
+            ft = codec.flat_type(t)
+            if ft is not None:
+                values = ft.decode(reference)
+                assert values["header"] == (bag.stamp_to_ns(msg["header"]["stamp"]),
+                                            msg["header"]["frame_id"])
+                assert list(values["name"]) == msg["name"]
+
+
+def test_node_layouts_write_what_the_bag_writes():
+    """The 2 kHz publishers' templates and the bag writer give the same bytes."""
+    t = 1_234_567_890_123
+    js = bag.joint_state_msg(t, JOINTS, (0.1, 0.2), (0.3, 0.4), (0.5, 0.6))
+    assert codec.joint_state_layout(JOINTS).encode(t, (0.1, 0.2), (0.3, 0.4), (0.5, 0.6)) == \
+        codec.flat_type("sensor_msgs/msg/JointState").encode(js) == encoder(
+            "sensor_msgs/msg/JointState")(js)
+    cs = bag.controller_state_msg(t, JOINTS, "psmc", 1, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0),
+                                  (7.0, 8.0), (9.0, 10.0), (True, False), (0.5, -0.5))
+    layout = codec.controller_state_layout("psmc", JOINTS)
+    assert layout.encode(t, 1, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0), (7.0, 8.0), (9.0, 10.0),
+                         (True, False), (0.5, -0.5)) == encoder("exo_msgs/msg/ControllerState")(cs)
+    pd = bag.plant_diagnostics_msg(t, JOINTS, (0.1, 0.2), (3.0, 3.1), (2.0, 2.1), (1.0, 2.0),
+                                   (3.0, 4.0), (5.0, 6.0), (0.0, -1.0), True)
+    assert codec.plant_diagnostics_layout(JOINTS).encode(
+        t, (0.1, 0.2), (3.0, 3.1), (2.0, 2.1), (1.0, 2.0), (3.0, 4.0), (5.0, 6.0), (0.0, -1.0),
+        True) == encoder("exo_msgs/msg/PlantDiagnostics")(pd)
+    ref = bag.joint_trajectory_msg(t, JOINTS, [[0.1, 0.2], [0.3, 0.4]], [[1.0, 2.0]] * 2,
+                                   [[0.0, 0.5]] * 2, dt_s=0.001)
+    assert codec.encode_joint_trajectory(t, JOINTS, [0, 1_000_000], [[0.1, 0.2], [0.3, 0.4]],
+                                         [[1.0, 2.0]] * 2, [[0.0, 0.5]] * 2) == \
+        encoder("trajectory_msgs/msg/JointTrajectory")(ref)
+
+
+def test_codec_rejects_bad_bytes_and_messages():
+    ft = codec.flat_type("exo_msgs/msg/ValveCommand")
+    data = ft.encode(bag.valve_command_msg(5, JOINTS, (0.1, -0.1), (2.6, 2.4), (2.4, 2.6)))
+    for bad in (data[:-9], data[:20], b"\x00\x00\x00\x00" + data[4:], data + b"\x00" * 8):
+        with pytest.raises(codec.CdrError):
+            ft.walk(bad)
+    with pytest.raises(codec.CdrError, match="lacks field"):
+        ft.encode({"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""}})
+    with pytest.raises(codec.CdrError, match="bad field value"):
+        ft.encode(dict(bag.valve_command_msg(5, JOINTS, (1.0, 1.0)), delta_p=["x", 1.0]))
 
 
 def test_encoder_accepts_numpy_arrays_and_objects():
-    from types import SimpleNamespace
-
-    t = "sensor_msgs/msg/JointState"
-    layout = compile_layout(t, message_definition(t))
+    ft = codec.flat_type("sensor_msgs/msg/JointState")
     msg = bag.joint_state_msg(5, JOINTS, (0.25, 0.5), (1.0, 2.0), (3.0, 4.0))
     arr = dict(msg, position=np.array([0.25, 0.5]), velocity=np.array([1.0, 2.0]))
     obj = SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=0, nanosec=5), frame_id=""),
                           name=["hip", "knee"], position=[0.25, 0.5], velocity=[1.0, 2.0], effort=[3.0, 4.0])
-    assert layout.encode(arr) == layout.encode(msg) == layout.encode(obj)
+    assert ft.encode(arr) == ft.encode(msg) == ft.encode(obj)
     with pytest.raises(Exception, match="lacks field"):
-        layout.encode({"header": {}})
+        ft.encode({"header": {}})
 
 
 def test_the_known_fast_dds_bytes_of_a_joint_state():
-    # What a raw subscription delivered for this message (measured, see ROS_ENV.md): 76 bytes.
-    t = "sensor_msgs/msg/JointState"
-    layout = compile_layout(t, message_definition(t))
-    data = layout.encode(bag.joint_state_msg(0, JOINTS, (0.1, 0.2)))
+    # What a raw subscription delivered for this message (measured on the rig): 76 bytes.
+    data = codec.flat_type("sensor_msgs/msg/JointState").encode(bag.joint_state_msg(0, JOINTS, (0.1, 0.2)))
     assert len(data) == 76
     assert data[:4] == b"\x00\x01\x00\x00" and data.endswith(b"\x00" * 8)
 
@@ -295,18 +338,16 @@ def test_fast_loader_handles_irregular_messages_like_mcap_ros2(tmp_path):
         assert js.t_ns[i] == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
 
-def test_loading_a_30_s_bag_is_fast(tmp_path):
+def test_loading_a_30_s_bag(tmp_path):
+    # how fast: bench/bench_bags.py
     path = tmp_path / "30s"
     write_js_vc(path, 60_000)
-    t0 = time.perf_counter()
     js = bag.read_joint_states(path)
     vc = bag.read_valve_commands(path)
-    elapsed = time.perf_counter() - t0
     assert js.position.shape == (60_000, 2) and vc.delta_p.shape == (60_000, 2)
     assert js.position[-1].tolist() == [5.9999, -5.9999]
+    assert vc.pressure_b[-1].tolist() == [1.4, 2.3]
     assert np.all(np.diff(js.t_ns) == DT)
-    print(f"joint states + valve commands of a 30 s bag loaded in {elapsed * 1e3:.0f} ms")
-    assert elapsed < 1.0
 
 
 # ---------------------------------------------------------------------------- layout

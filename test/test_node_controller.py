@@ -18,8 +18,8 @@ from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
 from exo_control.control_loop import Mode, control_loop_from_config
 from exo_control.controller_node import ControllerNode
 from exo_rig.config import load_config
-from exo_rig.ros_common import (NS_PER_S, default_config_file, encode_joint_trajectory,
-                                reference_qos, stamp_ns, stream_qos)
+from exo_rig.codec import encode_joint_trajectory
+from exo_rig.ros_common import (NS_PER_S, default_config_file, reference_qos, stamp_ns, stream_qos)
 from exo_tools.simulate import make_reference
 from sensor_msgs.msg import JointState
 

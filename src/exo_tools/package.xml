@@ -19,6 +19,10 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- The bag library's general codec and type hashes (rosbags' typestore: exact CDR for
+       the types exo_rig.codec does not cover, RIHS01 hashes equal to ament's). From PyPI
+       (requirements.txt) where the distribution has no package for it. -->
+  <exec_depend>python3-rosbags</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -44,12 +44,12 @@ from exo_control.common import validate_gains
 from exo_control.control_loop import ControlLoop, Mode
 from exo_control.factory import GAIN_KEYS, KINDS
 from exo_rig.config import JOINT_NAMES
-from exo_rig.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
-                                declare_realtime_priority, declare_config_file,
-                                decode_joint_trajectory, diagnostic_status, diagnostics_qos,
-                                decode_stamped_arrays, load_experiment_config, percentiles,
-                                reference_qos, run_node, seconds_to_ns, stream_qos,
-                                controller_state_layout, valve_command_layout)
+from exo_rig.codec import (CdrError, controller_state_layout, decode_joint_trajectory,
+                           decode_stamped_arrays, valve_command_layout)
+from exo_rig.ros_common import (NS_PER_S, OK, Throttled, WARN, declare, declare_config_file,
+                                declare_realtime_priority, diagnostic_status, diagnostics_qos,
+                                load_experiment_config, percentiles, reference_qos, run_node,
+                                seconds_to_ns, stream_qos)
 
 MODES = ("realtime", "lockstep")
 NAN = math.nan
@@ -302,7 +302,7 @@ class ControllerNode(LifecycleNode):
         if self.mode == "lockstep":
             self._pending_timer = self.create_timer(
                 0.05, self._check_pending, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        # The streams are published as CDR bytes written into fixed layouts (ros_common).
+        # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
         self._vc_layout = valve_command_layout(self.joint_names)
         self._cs_layouts = {}
         self._zeros = (0.0,) * len(self.joint_names)

@@ -53,13 +53,12 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from exo_sim.plant import Plant
-from exo_rig.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
-                                declare_realtime_priority,
-                                declare_config_file, decode_stamped_arrays,
-                                diagnostic_status, diagnostics_qos, joint_state_layout,
-                                load_experiment_config, plant_diagnostics_layout,
-                                percentiles, run_node, seconds_to_ns, sleep_until_ns,
-                                stream_qos)
+from exo_rig.codec import (CdrError, decode_stamped_arrays, joint_state_layout,
+                           plant_diagnostics_layout)
+from exo_rig.ros_common import (NS_PER_S, OK, Throttled, WARN, declare, declare_config_file,
+                                declare_realtime_priority, diagnostic_status, diagnostics_qos,
+                                load_experiment_config, percentiles, run_node, seconds_to_ns,
+                                sleep_until_ns, stream_qos)
 
 MODES = ("realtime", "lockstep")
 _CDR_HEADER = b"\x00\x01\x00\x00"
@@ -186,7 +185,7 @@ class PlantNode(Node):
         self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-        # The streams are published as CDR bytes written into fixed layouts (ros_common).
+        # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
         self._js_layout = joint_state_layout(self.joint_names)
         self._pd_layout = plant_diagnostics_layout(self.joint_names)
         self._js_bytes = self._clock_bytes = b""

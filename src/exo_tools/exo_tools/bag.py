@@ -8,11 +8,12 @@ indexes, a summary, and at close an MCAP metadata record `rosbag2` holding the m
 YAML -- what `ros2 bag record -s mcap` writes, so `ros2 bag info/play`, rosbags and the
 mcap tools read these bags. Layout, tools and recovery: docs/BAGS.md; API: docs/API_exo_tools_bag.md.
 
-No rclpy here: definitions and type hashes come from the ament index (AMENT_PREFIX_PATH,
-then sys.prefix). Messages are encoded exactly and deterministically (bag_cdr for flat
-types, byte-identical to mcap_ros2's dynamic serializer, which encodes the others) and
-decoded from the schema embedded in the bag (mcap_ros2), with numpy fast paths
-(`read_joint_states`, ...) for the rig's fixed-layout types.
+No rclpy here: definitions come from the ament index (AMENT_PREFIX_PATH, then sys.prefix).
+Messages are encoded exactly and deterministically by the codec the nodes publish with
+(exo_rig.codec: the rig's flat types and reference windows), other types by rosbags'
+typestore (which also gives the type hashes); they are decoded from the schema embedded
+in the bag (mcap_ros2), with numpy fast paths (`read_joint_states`, ...) for the rig's
+flat types (bag_cdr, on the codec's layouts).
 """
 from __future__ import annotations
 
@@ -26,9 +27,11 @@ from typing import Any, NamedTuple
 import numpy as np
 import yaml
 
-from .bag_cdr import CdrError, FlatLayout, compile_encoder, compile_layout
+from exo_rig.codec import NS_PER_S, CdrError, FlatType, encode_joint_trajectory, flat_type
+
+from .bag_cdr import columns as flat_columns
 from .bag_mcap import McapFile, McapFormatError, McapTruncatedError, McapWriter, message_fields, scan
-from .bag_schema import SchemaError, message_definition, normalize_type_name, type_hash
+from .bag_schema import SchemaError, encoder, flat_kinds, message_definition, normalize_type_name, type_hash
 
 __all__ = [
     "BagError", "Qos", "TopicSpec", "TopicInfo", "standard_topics", "BagWriter", "BagReader",
@@ -64,7 +67,7 @@ _LIVELINESS = {0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "man
 def _duration_to_yaml(ns: int | None) -> dict[str, int]:
     if ns is None:
         return {"sec": _INFINITE[0], "nsec": _INFINITE[1]}
-    return {"sec": int(ns // 1_000_000_000), "nsec": int(ns % 1_000_000_000)}
+    return {"sec": int(ns // NS_PER_S), "nsec": int(ns % NS_PER_S)}
 
 
 def _duration_from_yaml(d: Any) -> int | None:
@@ -73,7 +76,7 @@ def _duration_from_yaml(d: Any) -> int | None:
     sec, nsec = int(d.get("sec", 0)), int(d.get("nsec", 0))
     if (sec, nsec) in _FOXY_INFINITES or sec >= _INFINITE[0] or (sec == 0 and nsec == 0):
         return None
-    return sec * 1_000_000_000 + nsec
+    return sec * NS_PER_S + nsec
 
 
 def _policy(value: Any, table: dict[int, str], default: str) -> str:
@@ -188,14 +191,14 @@ def standard_topics() -> dict[str, TopicSpec]:
 def ns_to_stamp(t_ns: int) -> dict[str, int]:
     """Integer nanoseconds -> {"sec", "nanosec"} (builtin_interfaces/Time)."""
     t_ns = int(t_ns)
-    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+    return {"sec": t_ns // NS_PER_S, "nanosec": t_ns % NS_PER_S}
 
 
 def stamp_to_ns(stamp: Any) -> int:
     """A Time (dict or object with sec/nanosec) -> integer nanoseconds."""
     if isinstance(stamp, Mapping):
-        return int(stamp["sec"]) * 1_000_000_000 + int(stamp["nanosec"])
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+        return int(stamp["sec"]) * NS_PER_S + int(stamp["nanosec"])
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
 def _header(stamp_ns: int, frame_id: str = "") -> dict[str, Any]:
@@ -267,7 +270,7 @@ def joint_trajectory_msg(stamp_ns: int, joint_names: Sequence[str], positions: S
             "velocities": _floats(velocities[i]) if velocities is not None else [],
             "accelerations": _floats(accelerations[i]) if accelerations is not None else [],
             "effort": [],
-            "time_from_start": {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000},
+            "time_from_start": {"sec": t_ns // NS_PER_S, "nanosec": t_ns % NS_PER_S},
         })
     return {"header": _header(stamp_ns, frame_id), "joint_names": list(joint_names), "points": points}
 
@@ -284,6 +287,35 @@ def diagnostic_array_msg(stamp_ns: int, statuses: Sequence[Mapping[str, Any]]) -
                     "message": str(s.get("message", "")), "hardware_id": str(s.get("hardware_id", "")),
                     "values": [{"key": str(k), "value": str(v)} for k, v in dict(s.get("values", {})).items()]})
     return {"header": _header(stamp_ns), "status": out}
+
+
+_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
+
+
+def _get(msg: Any, name: str) -> Any:
+    return msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
+
+
+def _trajectory_encoder(general):
+    """JointTrajectory through the codec the reference node publishes with; points that
+    carry efforts (which the rig never sends) through the general encoder."""
+    def encode(msg: Any) -> bytes:
+        try:
+            points = _get(msg, "points")
+            if any(len(_get(p, "effort")) for p in points):
+                return general(msg)
+            header = _get(msg, "header")
+            times = [stamp_to_ns(_get(p, "time_from_start")) for p in points]
+            return encode_joint_trajectory(
+                stamp_to_ns(_get(header, "stamp")), [str(n) for n in _get(msg, "joint_names")],
+                times, [_get(p, "positions") for p in points],
+                [_get(p, "velocities") for p in points],
+                [_get(p, "accelerations") for p in points], str(_get(header, "frame_id")))
+        except (KeyError, AttributeError) as err:
+            raise CdrError(f"{_TRAJECTORY}: message lacks field {err}") from None
+        except (TypeError, ValueError) as err:
+            raise CdrError(f"{_TRAJECTORY}: bad field value: {err}") from None
+    return encode
 
 
 # ---------------------------------------------------------------------------- writer
@@ -405,18 +437,15 @@ class BagWriter:
         if type_name in self._layouts:
             return self._layouts[type_name]
         try:
-            layout = compile_layout(type_name, definition)
-        except (SchemaError, CdrError) as err:
+            ft = flat_type(type_name)
+            if ft is not None and flat_kinds(type_name, definition) == ft.fields:
+                enc = ft.encode
+            else:
+                enc = encoder(type_name, definition)
+                if type_name == _TRAJECTORY:
+                    enc = _trajectory_encoder(enc)
+        except SchemaError as err:
             raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
-        if layout is not None:
-            enc = layout.encode
-        else:
-            try:
-                enc = compile_encoder(type_name, definition)
-            except (SchemaError, CdrError):  # e.g. wstring fields: mcap_ros2's serializer
-                from mcap_ros2._dynamic import serialize_dynamic
-
-                enc = serialize_dynamic(type_name, definition)[type_name]
         self._layouts[type_name] = enc
         return enc
 
@@ -461,7 +490,7 @@ class BagWriter:
             return state.encode(message)
         except CdrError as err:
             raise BagError(f"{topic}: {err}") from None
-        except Exception as err:  # mcap_ros2 encoder errors
+        except Exception as err:  # noqa: BLE001 - the typestore's errors for a bad message
             raise BagError(f"{topic}: cannot encode the message as {state.type_name}: {err}") from None
 
     def write(self, topic: str, message: Any, log_time_ns: int, publish_time_ns: int | None = None) -> None:
@@ -598,7 +627,7 @@ class BagReader:
                     self.metadata = None
         self._build_topics()
         self._decoders: dict[int, Any] = {}
-        self._layouts: dict[str, FlatLayout | None] = {}
+        self._layouts: dict[str, FlatType | None] = {}
 
     def _files_of_dir(self) -> list[Path]:
         meta_path = self.path / "metadata.yaml"
@@ -779,7 +808,7 @@ class BagReader:
                                        f"{self.topics[topic].type_name}: {err}") from None
                 yield BagMessage(topic, int(log[i]), int(pub[i]), msg)
 
-    def _layout(self, topic: str) -> FlatLayout:
+    def _layout(self, topic: str) -> FlatType:
         info = self.topic(topic)
         if info.type_name not in self._layouts:
             text = None
@@ -793,33 +822,37 @@ class BagReader:
                     break
             if text is None:
                 raise BagError(f"bag {self.path}: topic {topic} has no schema")
+            ft = flat_type(info.type_name)
             try:
-                self._layouts[info.type_name] = compile_layout(info.type_name, text)
-            except (SchemaError, CdrError) as err:
+                if ft is not None and flat_kinds(info.type_name, text) != ft.fields:
+                    ft = None   # the bag's definition is not the one the codec knows
+            except SchemaError as err:
                 raise BagError(f"bag {self.path}: cannot parse the schema of {info.type_name}: {err}") from None
+            self._layouts[info.type_name] = ft
         layout = self._layouts[info.type_name]
         if layout is None:
-            raise BagError(f"{info.type_name} (topic {topic}) is not a flat type; use messages()")
+            raise BagError(f"{info.type_name} (topic {topic}) is not one of the rig's flat types "
+                           f"(or its definition in the bag differs); use messages()")
         return layout
 
     def columns(self, topic: str) -> dict[str, Any]:
         """All messages of a flat-typed topic as columns, in log-time order.
 
-        {leaf field ("header.stamp.sec", "position", ...): column} plus "log_time_ns" and
-        "publish_time_ns" (int64). See bag_cdr.FlatLayout.columns for the column shapes.
+        {field ("stamp_ns", "frame_id", "position", ...): column} plus "log_time_ns" and
+        "publish_time_ns" (int64). See bag_cdr.columns for the column shapes.
         """
         layout = self._layout(topic)
         parts = []
         for mf, buf, log, pub, doffs, dlens, _chans in self._locations([topic]):
             try:
-                cols = layout.columns(buf, doffs, dlens)
+                cols = flat_columns(layout, buf, doffs, dlens)
             except CdrError as err:
                 raise BagError(f"bag {self.path}: topic {topic}: {err}") from None
             cols["log_time_ns"] = log
             cols["publish_time_ns"] = pub
             parts.append(cols)
         if not parts:
-            empty = layout.columns(b"", np.zeros(0, np.int64), np.zeros(0, np.int64))
+            empty = flat_columns(layout, b"", np.zeros(0, np.int64), np.zeros(0, np.int64))
             empty["log_time_ns"] = np.zeros(0, np.int64)
             empty["publish_time_ns"] = np.zeros(0, np.int64)
             return empty
@@ -950,9 +983,7 @@ def _joint_matrix(topic: str, field_name: str, col: Any, n: int, width: int, per
 
 
 def _stamped(topic: str, cols: dict[str, Any]) -> dict[str, Any]:
-    sec = cols["header.stamp.sec"].astype(np.int64)
-    nsec = cols["header.stamp.nanosec"].astype(np.int64)
-    return {"t_ns": sec * 1_000_000_000 + nsec, "log_time_ns": cols["log_time_ns"],
+    return {"t_ns": cols["stamp_ns"], "log_time_ns": cols["log_time_ns"],
             "publish_time_ns": cols["publish_time_ns"]}
 
 

@@ -1,41 +1,34 @@
 """Message definitions from the ament index, as rosbag2 puts them into a bag.
 
-Pure Python (no rclpy). Finds `share/<pkg>/msg/<Type>.msg` and the type hash
-(`share/<pkg>/msg/<Type>.json`, key "type_hashes") under the prefixes of
+Pure Python (no rclpy). Finds `share/<pkg>/msg/<Type>.msg` under the prefixes of
 AMENT_PREFIX_PATH, falling back to sys.prefix (the venv is an ament prefix here).
 
 The schema text is what rosbag2 (Jazzy) writes: the type's .msg file, then each
 dependency once, depth first (dependencies of one file in sorted order, as rosbag2's
 std::set), each preceded by a line of 80 '=' and `MSG: pkg/Type`.
 
-It also parses `ros2msg` schema text (the root definition and its `MSG:` sections)
-into field lists, which `bag_cdr` compiles into fast encoders and decoders.
+Type hashes (RIHS01), the check that a bag's schema is one of the rig's flat types, and
+the encoding of the types exo_rig.codec does not cover come from rosbags' typestore,
+registered from that text.
 """
 from __future__ import annotations
 
 import functools
-import json
 import os
 import re
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = [
-    "SchemaError", "Field", "normalize_type_name", "short_type_name", "ament_prefixes",
-    "find_interface_file", "message_definition", "type_hash", "parse_schema_text",
-    "PRIMITIVE_TYPES",
+    "SchemaError", "normalize_type_name", "short_type_name", "ament_prefixes",
+    "find_interface_file", "message_definition", "type_hash", "typestore", "flat_kinds",
+    "encoder",
 ]
 
 DELIMITER = "=" * 80
 
-# primitive type -> (struct code, size); strings are handled apart
-PRIMITIVE_TYPES: dict[str, tuple[str, int]] = {
-    "bool": ("?", 1), "byte": ("B", 1), "char": ("B", 1), "octet": ("B", 1),
-    "int8": ("b", 1), "uint8": ("B", 1), "int16": ("h", 2), "uint16": ("H", 2),
-    "int32": ("i", 4), "uint32": ("I", 4), "int64": ("q", 8), "uint64": ("Q", 8),
-    "float32": ("f", 4), "float64": ("d", 8),
-}
+PRIMITIVE_TYPES = frozenset(("bool", "byte", "char", "octet", "int8", "uint8", "int16", "uint16",
+                             "int32", "uint32", "int64", "uint64", "float32", "float64"))
 STRING_TYPES = ("string", "wstring")
 
 
@@ -156,88 +149,102 @@ def message_definition(type_name: str) -> str:
     return append(short_type_name(root), 0)
 
 
+# ---------------------------------------------------------------------------- typestore
+# rosbags' typestore is the general codec: it registers any type from its definition text
+# (the .msg files, or the schema a bag embeds), encodes it exactly, and computes the RIHS01
+# type hash as ament does (test_bag checks it against the installed .json files). The
+# rig's flat types and reference windows go through exo_rig.codec, which is faster.
+
+@functools.lru_cache(maxsize=64)
+def typestore(type_name: str, definition: str | None = None):
+    """A rosbags Typestore holding ``type_name`` (and its dependencies) registered from
+    ``definition`` (``ros2msg`` schema text; default :func:`message_definition`)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosbags.typesys.base import TypesysError
+
+    full = normalize_type_name(type_name)
+    text = message_definition(full) if definition is None else definition
+    store = get_typestore(Stores.EMPTY)
+    try:
+        store.register(get_types_from_msg(text, full))
+    except TypesysError as err:
+        raise SchemaError(f"cannot parse the definition of {full}: {err}") from None
+    return store
+
+
 @functools.lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
-    """The RIHS01 type hash of a message type from its .json, or "" if there is none."""
+    """The RIHS01 type hash of an installed message type ("" if it is not installed)."""
     full = normalize_type_name(type_name)
     try:
-        path = find_interface_file(full, ".json")
+        return typestore(full).hash_rihs01(full)
     except SchemaError:
         return ""
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return ""
-    for entry in data.get("type_hashes", []):
-        if entry.get("type_name") == full:
-            return str(entry.get("hash_string", ""))
-    return ""
 
 
-@dataclass(frozen=True)
-class Field:
-    """One field of a message definition.
+def flat_kinds(type_name: str, definition: str) -> tuple[tuple[str, str], ...] | None:
+    """The fields (name, exo_rig.codec kind) of a definition if it is a flat type, else None.
 
-    type: a primitive name, "string"/"wstring", or a complex type as `pkg/Type`.
-    array: None (scalar), -1 (unbounded or bounded sequence) or N (fixed array of N).
+    The columnar loader checks a bag's embedded schema with this against
+    ``exo_rig.codec.FLAT_TYPES`` before it trusts the codec's layout for that topic.
     """
-    name: str
-    type: str
-    array: int | None = None
-    bound: int | None = None           # sequence bound ([<=N]); None = unbounded
+    from rosbags.interfaces import Nodetype
 
-    @property
-    def is_complex(self) -> bool:
-        return self.type not in PRIMITIVE_TYPES and self.type not in STRING_TYPES
+    from exo_rig import codec
 
-
-def _parse_fields(text: str, package: str) -> list[Field]:
-    fields = []
-    for raw in text.splitlines():
-        line = _strip_comment(raw).strip()
-        if not line:
-            continue
-        m = _FIELD_LINE.match(line)
-        if not m:
-            raise SchemaError(f"cannot parse definition line {raw!r}")
-        if m.group(5):  # constant
-            continue
-        base, arr, name = m.group(1), m.group(3), m.group(4)
-        typ = base if (base in PRIMITIVE_TYPES or base in STRING_TYPES) else _resolve(base, package)
-        array = bound = None
-        if arr is not None:
-            inner = arr[1:-1].strip()
-            if inner == "":
-                array = -1
-            elif inner.startswith("<="):
-                array, bound = -1, int(inner[2:])
-            else:
-                array = int(inner)
-        fields.append(Field(name=name, type=typ, array=array, bound=bound))
-    return fields
+    full = normalize_type_name(type_name)
+    store = typestore(full, definition)
+    scalars = {"string": codec.STRING, "uint8": codec.U8, "bool": codec.BOOL}
+    sequences = {"string": codec.STRINGS, "float64": codec.DOUBLES, "bool": codec.BOOLS}
+    out = []
+    for name, (node, detail) in store.fielddefs[full][1]:
+        kind = None
+        if node == Nodetype.NAME and detail == "std_msgs/msg/Header":
+            kind = codec.HEADER
+        elif node == Nodetype.BASE:
+            kind = scalars.get(detail[0])
+        elif node == Nodetype.SEQUENCE and detail[0][0] == Nodetype.BASE and not detail[1]:
+            kind = sequences.get(detail[0][1][0])
+        if kind is None:
+            return None
+        out.append((name, kind))
+    return tuple(out)
 
 
-def parse_schema_text(type_name: str, text: str) -> dict[str, list[Field]]:
-    """Parse `ros2msg` schema text into {`pkg/Type`: [Field, ...]} for the root and its `MSG:` parts."""
-    root = short_type_name(type_name)
-    sections: list[tuple[str, list[str]]] = [(root, [])]
-    for line in text.splitlines():
-        if line.strip() == DELIMITER:
-            sections.append(("", []))
-            continue
-        name, lines = sections[-1]
-        if name == "" and line.startswith("MSG:"):
-            sections[-1] = (short_type_name(line[4:].strip()), lines)
-            continue
-        lines.append(line)
-    out: dict[str, list[Field]] = {}
-    for name, lines in sections:
-        if not name:
-            raise SchemaError(f"schema of {type_name}: a section after '====' has no 'MSG:' line")
-        out[name] = _parse_fields("\n".join(lines), name.split("/")[0])
-    for name, fields in out.items():
-        for f in fields:
-            if f.is_complex and f.type not in out:
-                raise SchemaError(f"schema of {type_name}: {name}.{f.name} uses {f.type}, "
-                                  f"which the schema does not define")
-    return out
+_NUMPY_TYPES = {"bool": "?", "byte": "u1", "char": "u1", "octet": "u1", "int8": "i1",
+                "uint8": "u1", "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4",
+                "int64": "<i8", "uint64": "<u8", "float32": "<f4", "float64": "<f8"}
+
+
+def encoder(type_name: str, definition: str | None = None):
+    """A CDR encoder (message -> bytes) for any type, through rosbags' typestore.
+
+    The message is nested dicts or objects with the fields as attributes; it is turned into
+    the typestore's message classes (numeric arrays as numpy arrays, as rosbags wants them).
+    """
+    import numpy as np
+    from rosbags.interfaces import Nodetype
+
+    full = normalize_type_name(type_name)
+    store = typestore(full, definition)
+
+    def value(node, detail, v):
+        if node == Nodetype.BASE:
+            return v
+        if node == Nodetype.NAME:
+            return message(detail, v)
+        (sub, subdetail), _length = detail
+        if sub == Nodetype.BASE and subdetail[0] in _NUMPY_TYPES:
+            return np.asarray(v, dtype=_NUMPY_TYPES[subdetail[0]])
+        return [value(sub, subdetail, x) for x in v]
+
+    def message(typ, v):
+        fields = store.fielddefs[typ][1]
+        get = v.__getitem__ if isinstance(v, dict) else v.__getattribute__
+        return store.types[typ](**{name: value(node, detail, get(name))
+                                   for name, (node, detail) in fields})
+
+    def encode(msg) -> bytes:
+        return bytes(store.serialize_cdr(message(full, msg), full))
+
+    return encode

@@ -36,9 +36,9 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from exo_rig.config import JOINT_NAMES, with_overrides
-from exo_rig.ros_common import (NS_PER_S, declare, declare_config_file,
-                                encode_joint_trajectory, load_experiment_config, reference_qos,
-                                run_node, seconds_to_ns, stamp_ns, stream_qos)
+from exo_rig.codec import encode_joint_trajectory
+from exo_rig.ros_common import (NS_PER_S, declare, declare_config_file, load_experiment_config,
+                                reference_qos, run_node, seconds_to_ns, stamp_ns, stream_qos)
 from exo_tools.simulate import REFERENCE_TYPES, make_reference
 
 TIME_ORIGINS = ("first_joint_state", "zero", "now")
