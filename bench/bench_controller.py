@@ -2,7 +2,7 @@
 
 Prints µs per call (median over repeats of a timed loop) for
 ProxySlidingModeController.update, PIDController.update (both kinds) and
-Trajectory.sample of every trajectory type, plus sample_window per tick.
+Trajectory.sample of every trajectory type.
 The control period is 500 µs (2 kHz), two joints per tick.
 
 Run from the repository root:
@@ -21,8 +21,8 @@ import tempfile
 import time
 
 from exo_control.factory import make_controller
-from exo_tools.trajectories import (CsvTrajectory, make_trajectory,
-                                    write_trajectory_csv)
+from exo_tools.trajectories import (CsvTrajectory, GaitTrajectory, RampTrajectory, SinusoidTrajectory,
+                                    StepTrajectory, write_trajectory_csv)
 
 T = 0.0005
 GAINS = dict(K=60.0, B=2.0, L=300.0, H=0.2, F=3.0)
@@ -93,31 +93,22 @@ def main(argv: list[str] | None = None) -> int:
     print("trajectories (both joints, one sample):")
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "ref.csv")
-        src = make_trajectory({"type": "sinusoid"})
-        w = src.sample_window(0.0, 30001, 0.001)  # 30 s at 1 kHz
-        write_trajectory_csv(path, w.t_s, w.q_rad[:, 0], w.q_rad[:, 1])
+        src = SinusoidTrajectory()
+        times = [i * 0.001 for i in range(30001)]  # 30 s at 1 kHz
+        write_trajectory_csv(path, times, [src.sample(t).q_rad[0] for t in times],
+                             [src.sample(t).q_rad[1] for t in times])
         trajs = {
             "sinusoid": src,
-            "step": make_trajectory({"type": "step"}),
-            "ramp": make_trajectory({"type": "ramp"}),
-            "gait": make_trajectory({"type": "gait"}),
-            "gait (inside the blend)": make_trajectory(
-                {"type": "gait", "gait": {"start_s": 4.0, "blend_s": 30.0}}),
+            "step": StepTrajectory(),
+            "ramp": RampTrajectory(),
+            "gait": GaitTrajectory(),
+            "gait (inside the blend)": GaitTrajectory(start_time_s=4.0, blend_time_s=30.0),
             "csv linear (30001 rows)": CsvTrajectory(path, "linear"),
             "csv cubic (30001 rows)": CsvTrajectory(path, "cubic"),
         }
         for name, tr in trajs.items():
             us = median_us(trajectory_loop(tr), n, r) - base
             print(f"  {name + '.sample':44s} {us:7.3f}")
-        tr = trajs["sinusoid"]
-        nw = 200
-        n_win = max(1, n // nw)
-
-        def windows(calls: int) -> None:  # calls ticks in windows of nw
-            for _ in range(n_win):
-                tr.sample_window(5.0, nw, T)
-        us = median_us(windows, n_win * nw, r)
-        print(f"  {'sinusoid.sample_window(n=200), per tick':44s} {us:7.3f}")
     print(f"budget: control period {T * 1e6:.0f} µs; per tick the node calls "
           "2 updates + 1 sample")
     return 0

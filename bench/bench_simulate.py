@@ -25,7 +25,8 @@ import numpy as np
 from exo_control.control_loop import control_loop_from_config
 from exo_rig.config import default_config_path, load_config
 from exo_sim.plant import Plant
-from exo_tools.simulate import make_reference, run_closed_loop
+from exo_tools.simulate import run_closed_loop
+from exo_tools.trajectories import make_reference
 
 
 def per_call_us(fn, n: int) -> float:

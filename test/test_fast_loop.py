@@ -15,7 +15,7 @@ import pytest
 from exo_rig.config import default_config_path, load_config, with_overrides
 from exo_sim.plant import PlantDiverged
 from exo_tools.simulate import SimulationResult, run_closed_loop
-from exo_tools.trajectories import SinusoidTrajectory, StepTrajectory
+from exo_tools.trajectories import ConstantTrajectory, SinusoidTrajectory, StepTrajectory
 
 CONFIG_DIR = os.path.dirname(default_config_path("default.yaml"))
 VARIANTS = sorted(glob.glob(os.path.join(CONFIG_DIR, "variants", "*.yaml")))
@@ -85,8 +85,7 @@ CASES = {
     "joint limits clamp the reference": (
         lambda: load(**{"model.joint_limits.hip.upper_deg": 30.0,
                         "model.joint_limits.knee.upper_deg": 50.0}), {}),
-    "constant reference": (load, {"reference": {"type": "constant",
-                                                "constant": {"hip": {"value_deg": 30}}}}),
+    "constant reference": (load, {"reference": ConstantTrajectory((math.radians(30.0), 0.0))}),
 }
 
 

@@ -20,7 +20,7 @@ from exo_control.controller_node import ControllerNode
 from exo_rig.config import load_config
 from exo_rig.codec import encode_joint_trajectory
 from exo_rig.ros_common import (NS_PER_S, default_config_file, reference_qos, stamp_ns, stream_qos)
-from exo_tools.simulate import make_reference
+from exo_tools.trajectories import make_reference
 from sensor_msgs.msg import JointState
 
 CFG = load_config(default_config_file())

@@ -2,6 +2,8 @@
 exact floats the offline loop evaluates; epoch from the first JointState or 0; late
 subscribers get the windows (transient local); type override; the CDR codec."""
 import math
+import subprocess
+import sys
 
 import pytest
 from rclpy.parameter import Parameter
@@ -16,8 +18,7 @@ from exo_rig.config import load_config, with_overrides
 from exo_rig.codec import (CdrError, decode_joint_trajectory, encode_joint_trajectory)
 from exo_rig.ros_common import (NS_PER_S, default_config_file, reference_qos, stamp_ns, stream_qos)
 from exo_tools.reference_node import ReferenceNode
-from exo_tools.simulate import make_reference
-from exo_tools.trajectories import write_trajectory_csv
+from exo_tools.trajectories import make_reference, write_trajectory_csv
 
 CFG = load_config(default_config_file())
 
@@ -163,3 +164,14 @@ def test_the_decoder_refuses_garbage():
     data = encode_joint_trajectory(0, JOINTS, [0, DT_NS], [(0.0, 0.0), (1.0, 1.0)])
     with pytest.raises(CdrError):
         decode_joint_trajectory(data[:-6])
+
+
+def test_the_reference_node_imports_no_offline_loop_and_no_controller():
+    """The reference node builds its trajectory from the config alone: importing it pulls in
+    neither the offline loop nor the controllers nor the simulator."""
+    code = ("import sys, exo_tools.reference_node; "
+            "print(sorted(m for m in sys.modules if m == 'exo_tools.simulate' "
+            "or m.split('.')[0] in ('exo_control', 'exo_sim')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout

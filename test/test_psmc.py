@@ -15,7 +15,7 @@ import random
 import pytest
 
 from exo_control.common import ControllerState, Fault
-from exo_control.factory import make_controller, make_controllers
+from exo_control.factory import make_controller
 from exo_control.pid import PIDController
 from exo_control.psmc import ProxySlidingModeController
 
@@ -459,25 +459,3 @@ def test_factory_kinds_and_errors():
     assert aw.anti_windup and aw.kind == "pid_antiwindup"
     with pytest.raises(ValueError, match="unknown controller kind"):
         make_controller("lqr", **GAINS, T=T)
-
-
-def test_make_controllers_from_config_section():
-    section = {
-        "type": "psmc", "sample_time_s": 0.0005,
-        "joints": {
-            "hip": {"K_bar_per_rad": 60.0, "B_bar_s_per_rad": 2.0,
-                    "L_bar_per_rad_s": 300.0, "H_s": 0.2, "F_bar": 3.0},
-            "knee": {"K_bar_per_rad": 60.0, "B_bar_s_per_rad": 2.0,
-                     "L_bar_per_rad_s": 300.0, "H_s": 0.2, "F_bar": 4.0},
-        },
-    }
-    ctrls = make_controllers(section)
-    assert list(ctrls) == ["hip", "knee"]
-    assert ctrls["knee"].gains.F == 4.0 and ctrls["hip"].sample_time_s == 0.0005
-    bad = {**section, "joints": {**section["joints"],
-                                 "knee": {**section["joints"]["knee"], "H_s": -1}}}
-    with pytest.raises(ValueError, match="controller.joints.knee"):
-        make_controllers(bad)
-    del bad["joints"]["knee"]["F_bar"]
-    with pytest.raises(ValueError, match="knee.F_bar is missing"):
-        make_controllers(bad)

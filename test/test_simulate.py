@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from exo_control.control_loop import Mode, control_loop_from_config
-from exo_rig.config import config_to_dict, default_config_path, load_config, with_overrides
+from exo_rig.config import default_config_path, load_config, with_overrides
 from exo_sim.plant import Plant
 from exo_tools.metrics import result_metrics
 from exo_tools.simulate import (SimulationResult, model_replay, recompute_diagnostics,
@@ -91,7 +91,7 @@ def test_record_layout(default_run, default_cfg):
     assert np.array_equal(r.q_meas_rad, r.q_rad)
     assert np.array_equal(r.delta_p_applied_bar, r.delta_p_computed_bar)
     # the reference is the trajectory sampled at t_k
-    tr = make_trajectory(config_to_dict(default_cfg)["reference"])
+    tr = make_trajectory(default_cfg.reference)
     for k in (0, 12345, 59999):
         (q, dq, ddq) = tr.sample(r.t_s[k])
         assert tuple(r.q_ref_rad[k]) == q and tuple(r.dq_ref_rad_s[k]) == dq
@@ -238,9 +238,8 @@ def manual_loop(cfg, delay=0, rig=None):
     plant = Plant(cfg, rig=rig)
     plant.reset()
     jl = cfg.model.joint_limits
-    traj = make_trajectory(config_to_dict(cfg)["reference"],
-                           joint_limits_rad=((jl.hip.lower_rad, jl.hip.upper_rad),
-                                             (jl.knee.lower_rad, jl.knee.upper_rad)))
+    traj = make_trajectory(cfg.reference, ((jl.hip.lower_rad, jl.hip.upper_rad),
+                                           (jl.knee.lower_rad, jl.knee.upper_rad)))
     loop = control_loop_from_config(cfg.controller, cfg.experiment.control_start_s)
     h = plant.step_s
     every = round(cfg.controller.sample_time_s / h)
@@ -314,9 +313,11 @@ def test_overrides_of_controller_reference_and_duration(default_cfg):
     assert r.config.reference.type == "step"
     assert r.q_ref_rad[0] == pytest.approx(np.radians([10.0, 20.0]))
     assert tuple(r.q_rad[0]) == (0.1, 0.2)
-    spec = {"type": "ramp", "ramp": {"start_s": 0.0, "end_s": 1.0, "hip": {"from_deg": 0, "to_deg": 10},
-                                      "knee": {"from_deg": 0, "to_deg": 20}}}
-    r = run_closed_loop(default_cfg, duration_s=0.5, reference=spec)
+    ramp = with_overrides(default_cfg, {"reference.type": "ramp", "reference.ramp.start_s": 0.0,
+                                        "reference.ramp.end_s": 1.0, "reference.ramp.hip.from_deg": 0,
+                                        "reference.ramp.hip.to_deg": 10, "reference.ramp.knee.from_deg": 0,
+                                        "reference.ramp.knee.to_deg": 20})
+    r = run_closed_loop(ramp, duration_s=0.5)
     assert r.reference_type == "ramp" and r.q_ref_rad[-1, 1] == pytest.approx(math.radians(20 * 0.4995))
     tr = StepTrajectory((0.0, 0.0), (0.1, 0.1), 0.1)
     r = run_closed_loop(default_cfg, duration_s=0.2, reference=tr)

@@ -5,12 +5,25 @@ import math
 import numpy as np
 import pytest
 
+from exo_rig.config import ConfigError, default_config_path, load_config, with_overrides
 from exo_tools.trajectories import (
     CsvTrajectory, GaitTrajectory, RampTrajectory, SinusoidTrajectory,
-    StepTrajectory, TrajectorySample, joint_limits_from_config,
-    load_gait_data, make_trajectory, read_trajectory_csv, write_trajectory_csv)
+    StepTrajectory, TrajectorySample, load_gait_data, make_reference, make_trajectory,
+    read_trajectory_csv, write_trajectory_csv)
 
 DEG = math.pi / 180.0
+CFG = load_config(default_config_path("default.yaml"))
+
+
+def reference(**overrides):
+    """The trajectory of the default config with ``reference.*`` overrides."""
+    return make_trajectory(with_overrides(CFG, {f"reference.{k}": v for k, v in overrides.items()}).reference)
+
+
+def window(tr, t0_s, n, dt_s):
+    """(t, q (n, 2)) sampled at t0 + i dt."""
+    t = t0_s + dt_s * np.arange(n)
+    return t, np.array([tr.sample(ti).q_rad for ti in t.tolist()])
 
 
 def num_derivative_check(traj, times, h=1e-5, tol_v=1e-6, tol_a=1e-4):
@@ -28,7 +41,7 @@ def num_derivative_check(traj, times, h=1e-5, tol_v=1e-6, tol_a=1e-4):
 # sinusoid
 # --------------------------------------------------------------------------
 def test_sinusoid_paper_values():
-    tr = make_trajectory({"type": "sinusoid"})
+    tr = make_reference(CFG)
     q, dq, ddq = tr.sample(0.0)  # before start: held at c − A
     assert q == pytest.approx((-5 * DEG, 5 * DEG)) and dq == (0.0, 0.0) and ddq == (0.0, 0.0)
     q, dq, _ = tr.sample(5.0)
@@ -48,14 +61,11 @@ def test_sinusoid_derivatives_numerically():
 
 
 def test_sinusoid_from_config_layout():
-    spec = {"type": "sinusoid",
-            "sinusoid": {"period_s": 2.0, "start_s": 1.0,
-                         "hip": {"center_deg": 10.0, "amplitude_deg": 5.0},
-                         "knee": {"center_rad": 0.5, "amplitude_rad": 0.1}},
-            "step": {"time_s": 3.0}}  # inactive block: ignored
-    tr = make_trajectory(spec)
+    tr = reference(**{"sinusoid.period_s": 2.0, "sinusoid.start_s": 1.0,
+                      "sinusoid.hip.center_deg": 10.0, "sinusoid.hip.amplitude_deg": 5.0,
+                      "step.time_s": 3.0})  # inactive block: ignored
     q, _, _ = tr.sample(2.0)
-    assert q == pytest.approx((15 * DEG, 0.6))
+    assert q == pytest.approx((15 * DEG, 70 * DEG))
 
 
 # --------------------------------------------------------------------------
@@ -80,9 +90,9 @@ def test_default_limits_are_half_pi():
 
 
 def test_limits_via_factory():
-    lim = joint_limits_from_config({"hip": {"lower_deg": -30, "upper_deg": 30},
-                                    "knee": {"lower_deg": 0, "upper_deg": 60}})
-    tr = make_trajectory({"type": "sinusoid"}, joint_limits_rad=lim)
+    cfg = with_overrides(CFG, {"model.joint_limits.hip.lower_deg": -30, "model.joint_limits.hip.upper_deg": 30,
+                               "model.joint_limits.knee.lower_deg": 0, "model.joint_limits.knee.upper_deg": 60})
+    tr = make_reference(cfg)
     q, dq, _ = tr.sample(7.0)
     assert q == pytest.approx((30 * DEG, 60 * DEG)) and dq == (0.0, 0.0)
     with pytest.raises(ValueError, match="lower"):
@@ -93,7 +103,7 @@ def test_limits_via_factory():
 # step, ramp
 # --------------------------------------------------------------------------
 def test_step():
-    tr = make_trajectory({"type": "step", "step": {"time_s": 2.0}})
+    tr = reference(type="step", **{"step.time_s": 2.0})
     assert tr.sample(1.999).q_rad == pytest.approx((10 * DEG, 20 * DEG))
     s = tr.sample(2.0)
     assert s.q_rad == pytest.approx((40 * DEG, 65 * DEG)) and s.dq_rad_s == (0.0, 0.0)
@@ -107,7 +117,7 @@ def test_ramp():
     assert tr.sample(3.5) == ((1.0, 0.0), (0.0, 0.0), (0.0, 0.0))
     num_derivative_check(tr, [1.5, 2.0, 2.5])
     with pytest.raises(ValueError, match="end_s|end_time_s"):
-        make_trajectory({"type": "ramp", "ramp": {"start_s": 2.0, "end_s": 1.0}})
+        reference(type="ramp", **{"ramp.start_s": 2.0, "ramp.end_s": 1.0})
 
 
 # --------------------------------------------------------------------------
@@ -129,9 +139,9 @@ def test_gait_data_means():
 
 def test_gait_trajectory_range_and_period():
     tr = GaitTrajectory(speed="Free", cycle_time_s=1.0, start_time_s=0.0)
-    w = tr.sample_window(0.0, 10000, 1e-4)  # one cycle
-    qmin = np.degrees(w.q_rad.min(axis=0))
-    qmax = np.degrees(w.q_rad.max(axis=0))
+    _, q = window(tr, 0.0, 10000, 1e-4)  # one cycle
+    qmin = np.degrees(q.min(axis=0))
+    qmax = np.degrees(q.max(axis=0))
     assert qmin[0] == pytest.approx(-5.8, abs=0.3) and qmax[0] == pytest.approx(36.7, abs=0.3)
     assert qmin[1] == pytest.approx(4.0, abs=0.3) and qmax[1] == pytest.approx(59.1, abs=0.3)
     # periodic: position, velocity and acceleration repeat
@@ -161,9 +171,8 @@ def test_gait_continuity_and_derivatives():
 
 
 def test_gait_start_hold_and_blend():
-    tr = make_trajectory({"type": "gait", "gait": {
-        "speed": "Slow", "cycle_time_s": 2.0, "start_s": 5.0, "blend_s": 1.0,
-        "initial_deg": {"hip": -5.0, "knee": 5.0}}})
+    tr = GaitTrajectory(speed="Slow", cycle_time_s=2.0, start_time_s=5.0, blend_time_s=1.0,
+                        initial_rad=(-5.0 * DEG, 5.0 * DEG))
     assert tr.sample(1.0) == ((-5 * DEG, 5 * DEG), (0.0, 0.0), (0.0, 0.0))
     # continuous at the start and at the end of the blend (q, dq, ddq)
     for t in (5.0, 6.0):
@@ -179,7 +188,11 @@ def test_gait_start_hold_and_blend():
 
 def test_gait_bad_speed():
     with pytest.raises(ValueError, match="speed"):
-        make_trajectory({"type": "gait", "gait": {"speed": "Jogging"}})
+        reference(type="gait", **{"gait.speed": "Jogging"})
+    with pytest.raises(ValueError, match="speed"):
+        GaitTrajectory(speed="Jogging")
+    tr = reference(type="gait", **{"gait.speed": "Slow", "gait.cycle_time_s": 2.0})
+    assert tr.sample(6.0) == GaitTrajectory(speed="Slow", cycle_time_s=2.0, start_time_s=5.0).sample(6.0)
 
 
 # --------------------------------------------------------------------------
@@ -187,17 +200,16 @@ def test_gait_bad_speed():
 # --------------------------------------------------------------------------
 def test_csv_round_trip(tmp_path):
     src = SinusoidTrajectory(start_time_s=0.0, period_s=2.0)
-    w = src.sample_window(0.0, 401, 0.01)
+    wt, wq = window(src, 0.0, 401, 0.01)
     path = tmp_path / "ref.csv"
-    write_trajectory_csv(path, w.t_s, w.q_rad[:, 0], w.q_rad[:, 1], comment="test\nround trip")
+    write_trajectory_csv(path, wt, wq[:, 0], wq[:, 1], comment="test\nround trip")
     t, h, k = read_trajectory_csv(path)
-    np.testing.assert_array_equal(t, w.t_s)
-    np.testing.assert_array_equal(h, w.q_rad[:, 0])
-    np.testing.assert_array_equal(k, w.q_rad[:, 1])
+    np.testing.assert_array_equal(t, wt)
+    np.testing.assert_array_equal(h, wq[:, 0])
+    np.testing.assert_array_equal(k, wq[:, 1])
     # playback reproduces the source, exactly at the samples, closely between
-    lin = CsvTrajectory(path)
-    cub = make_trajectory({"type": "csv", "csv": {"path": "ref.csv", "interpolation": "cubic"}},
-                          base_dir=tmp_path)
+    lin = reference(type="csv", **{"csv.path": str(path)})
+    cub = CsvTrajectory(path, "cubic")
     for ti in (0.0, 0.5, 1.23, 3.99):
         assert lin.sample(ti).q_rad == pytest.approx(src.sample(ti).q_rad, abs=1e-12)
     for ti in np.linspace(0.1, 3.9, 50):
@@ -212,7 +224,7 @@ def test_csv_degrees_and_hold_outside(tmp_path):
     path = tmp_path / "deg.csv"
     path.write_text("# comment\n\ntime_s , knee_deg,hip_deg,extra\n"
                     "0.0,10,20,x\n1.0,30,40,y\n")
-    tr = make_trajectory({"type": "csv", "csv": {"path": str(path), "start_s": 2.0}})
+    tr = CsvTrajectory(path, start_time_s=2.0)
     assert tr.sample(0.0) == ((20 * DEG, 10 * DEG), (0.0, 0.0), (0.0, 0.0))
     q, dq, _ = tr.sample(2.5)
     assert q == pytest.approx((30 * DEG, 20 * DEG)) and dq == pytest.approx((20 * DEG, 20 * DEG))
@@ -237,50 +249,35 @@ def test_csv_malformed(tmp_path, text, match):
     with pytest.raises(ValueError, match=match) as exc:
         read_trajectory_csv(path)
     assert "bad.csv" in str(exc.value)
-    with pytest.raises(ValueError, match="bad.csv"):
-        make_trajectory({"type": "csv", "csv": {"path": str(path)}})
+    with pytest.raises(ValueError, match="reference.csv.*bad.csv"):
+        reference(type="csv", **{"csv.path": str(path)})
 
 
-def test_csv_missing_file_and_path(tmp_path):
-    with pytest.raises(ValueError, match="reference.csv.path is required"):
-        make_trajectory({"type": "csv", "csv": {}})
-    with pytest.raises(ValueError, match="cannot read"):
-        make_trajectory({"type": "csv", "csv": {"path": str(tmp_path / "nope.csv")}})
+def test_csv_missing_file(tmp_path):
+    with pytest.raises(ValueError, match="reference.csv.path: file not found: .*nope.csv"):
+        reference(type="csv", **{"csv.path": str(tmp_path / "nope.csv")})
 
 
 # --------------------------------------------------------------------------
-# factory, window
+# factory
 # --------------------------------------------------------------------------
-def test_factory_errors():
-    with pytest.raises(ValueError, match="reference.type"):
-        make_trajectory({"type": "spiral"})
-    with pytest.raises(ValueError, match="unknown key.*perod_s"):
-        make_trajectory({"type": "sinusoid", "sinusoid": {"perod_s": 4.0}})
-    with pytest.raises(ValueError, match="reference.sinusoid.hip: unknown key"):
-        make_trajectory({"type": "sinusoid", "sinusoid": {"hip": {"centre_deg": 4.0}}})
-    tr = make_trajectory({"type": "sinusoid", "sinusoid": {"perod_s": 4.0}}, strict=False)
-    assert tr.period_s == 4.0
-    with pytest.raises(ValueError, match="period_s"):
-        make_trajectory({"type": "sinusoid", "sinusoid": {"period_s": 0.0}})
-    with pytest.raises(ValueError, match="not both"):
-        make_trajectory({"type": "step", "step": {"hip": {"to_deg": 1, "to_rad": 1}}})
-    with pytest.raises(ValueError, match="must be a number"):
-        make_trajectory({"type": "step", "step": {"time_s": "soon"}})
+def test_the_config_is_the_one_schema():
+    """Bad reference settings are the config loader's errors; what it accepts builds."""
+    with pytest.raises(ConfigError, match="reference.type"):
+        reference(type="spiral")
+    with pytest.raises(ConfigError, match="period_s"):
+        reference(**{"sinusoid.period_s": 0.0})
+    with pytest.raises(ConfigError, match="csv"):
+        reference(type="csv")   # the csv block (its path) is required
+    for kind in ("sinusoid", "step", "ramp", "gait"):
+        tr = reference(type=kind)
+        assert tr.type_name == kind
+    with pytest.raises(ValueError, match="a Trajectory"):
+        make_reference(CFG, {"type": "step"})
+    step = StepTrajectory()
+    assert make_reference(CFG, step) is step
 
 
-def test_sample_window_matches_sample():
-    tr = SinusoidTrajectory()
-    w = tr.sample_window(4.9, 400, 0.0005)
-    assert w.t_s.shape == (400,) and w.q_rad.shape == (400, 2)
-    for i in (0, 199, 399):
-        s = tr.sample(4.9 + i * 0.0005)
-        assert tuple(w.q_rad[i]) == s.q_rad
-        assert tuple(w.dq_rad_s[i]) == s.dq_rad_s
-        assert tuple(w.ddq_rad_s2[i]) == s.ddq_rad_s2
-    assert tr.sample_window(0.0, 0, 0.001).q_rad.shape == (0, 2)
+def test_samples_are_finite_numbers_only():
     with pytest.raises(ValueError):
-        tr.sample_window(0.0, 10, 0.0)
-    with pytest.raises(ValueError):
-        tr.sample_window(0.0, -1, 0.001)
-    with pytest.raises(ValueError):
-        tr.sample(math.nan)
+        SinusoidTrajectory().sample(math.nan)

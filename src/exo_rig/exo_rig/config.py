@@ -46,12 +46,18 @@ __all__ = [
     "JointGains", "ControllerJoints", "ControllerConfig",
     "SinusoidJoint", "SinusoidReference", "FromTo", "StepReference", "RampReference",
     "GaitReference", "CsvReference", "ReferenceConfig", "JointAnglesDeg", "ExperimentConfig",
-    "JOINT_NAMES", "load_config", "config_from_dict", "config_to_dict", "dump_config",
+    "JOINT_NAMES", "CONTROLLER_TYPES", "REFERENCE_TYPES", "GAIT_SPEEDS", "load_config", "config_from_dict", "config_to_dict", "dump_config",
     "with_overrides", "model_with_overrides", "parse_override", "effective_model",
-    "default_config_path",
+    "default_config_path", "yaml_scalar",
 ]
 
 JOINT_NAMES = ("hip", "knee")
+#: controller.type: the controllers of exo_control
+CONTROLLER_TYPES = ("psmc", "pid", "pid_antiwindup")
+#: reference.type: the trajectories of exo_tools.trajectories
+REFERENCE_TYPES = ("sinusoid", "step", "ramp", "gait", "csv")
+#: reference.gait.speed: the walking speeds of the gait data
+GAIT_SPEEDS = ("VerySlow", "Slow", "Free", "Fast", "VeryFast")
 
 
 class ConfigError(ValueError):
@@ -231,7 +237,7 @@ class ControllerJoints:
 @dataclass(frozen=True)
 class ControllerConfig:
     type: str = _spec("psmc | pid (clipped to F, no anti-windup) | pid_antiwindup",
-                      choices=("psmc", "pid", "pid_antiwindup"))
+                      choices=CONTROLLER_TYPES)
     sample_time_s: float = _spec("controller period, a whole multiple of integrator.step_s [s]", gt=0.0)
     joints: ControllerJoints = _spec("per-joint gains")
 
@@ -282,7 +288,7 @@ class RampReference:
 class GaitReference:
     """Normative gait cycle (mean of the data file's band), repeated from start_s."""
     speed: str = _spec("VerySlow | Slow | Free | Fast | VeryFast",
-                       choices=("VerySlow", "Slow", "Free", "Fast", "VeryFast"))
+                       choices=GAIT_SPEEDS)
     cycle_time_s: float = _spec("duration of one gait cycle [s]", gt=0.0)
     start_s: float = _spec("start of the first cycle [s]", ge=0.0)
     data_path: Optional[str] = _spec("gait data CSV, relative to this config file; null = the project's copy",
@@ -294,14 +300,11 @@ class CsvReference:
     path: str = _spec("reference CSV, relative to this config file", path=True)
 
 
-_REFERENCE_TYPES = ("sinusoid", "step", "ramp", "gait", "csv")
-
-
 @dataclass(frozen=True)
 class ReferenceConfig:
     """``type`` selects one block; only that block is required, the others are optional
     (None when absent) and validated when present.  ``params`` is the active block."""
-    type: str = _spec("sinusoid | step | ramp | gait | csv", choices=_REFERENCE_TYPES)
+    type: str = _spec("sinusoid | step | ramp | gait | csv", choices=REFERENCE_TYPES)
     sinusoid: Optional[SinusoidReference] = _spec("paper sinusoid (MODEL.md 4)", default=None)
     step: Optional[StepReference] = _spec("step", default=None)
     ramp: Optional[RampReference] = _spec("ramp", default=None)
@@ -822,7 +825,9 @@ def effective_model(cfg: Config, rig: Optional[bool] = None) -> ModelConfig:
     return _effective_model(cfg.model, cfg.rig.model_overrides, _Ctx(cfg.source))
 
 
-def _yaml_scalar(v) -> str:
+def yaml_scalar(v) -> str:
+    """A scalar as this loader writes and reads it back exactly (floats by repr, null,
+    true/false, strings quoted where YAML needs it)."""
     if v is None:
         return "null"
     if isinstance(v, bool):
@@ -850,11 +855,11 @@ def _dump_lines(obj, cls, indent: int, lines: list):
             else:
                 lines.append(f"{pad}{f.name}:  # {doc}")
                 for k, val in v.items():
-                    lines.append(f"{pad}  {k}: {_yaml_scalar(val)}")
+                    lines.append(f"{pad}  {k}: {yaml_scalar(val)}")
         elif isinstance(v, tuple):
-            lines.append(f"{pad}{f.name}: [{', '.join(_yaml_scalar(x) for x in v)}]  # {doc}")
+            lines.append(f"{pad}{f.name}: [{', '.join(yaml_scalar(x) for x in v)}]  # {doc}")
         else:
-            lines.append(f"{pad}{f.name}: {_yaml_scalar(v)}  # {doc}")
+            lines.append(f"{pad}{f.name}: {yaml_scalar(v)}  # {doc}")
 
 
 def dump_config(cfg: Config, path=None, header: str = "") -> str:

@@ -71,7 +71,7 @@ def _nested(overrides: dict) -> dict:
 
 
 def _yaml_lines(d: dict, indent: int = 0) -> list:
-    from exo_rig.config import _yaml_scalar  # the loader's own scalar format (exact floats)
+    from exo_rig.config import yaml_scalar  # the loader's own scalar format (exact floats)
 
     lines = []
     for k, v in d.items():
@@ -79,7 +79,7 @@ def _yaml_lines(d: dict, indent: int = 0) -> list:
             lines.append("  " * indent + f"{k}:")
             lines.extend(_yaml_lines(v, indent + 1))
         else:
-            lines.append("  " * indent + f"{k}: {_yaml_scalar(v)}")
+            lines.append("  " * indent + f"{k}: {yaml_scalar(v)}")
     return lines
 
 

@@ -2,8 +2,7 @@
 ``python -m exo_tools.reference_node``).
 
 Publishes the experiment's reference (the config's ``reference`` section, or the type
-named by parameter ``reference_type``: sinusoid as in the paper, step, ramp, gait, csv,
-constant) on ``reference`` as trajectory_msgs/JointTrajectory *windows*, ahead of time, so
+named by parameter ``reference_type``: sinusoid as in the paper, step, ramp, gait, csv) on ``reference`` as trajectory_msgs/JointTrajectory *windows*, ahead of time, so
 that the controller holds the exact sample of every JointState stamp (docs/TOPICS.md):
 
 - ``header.stamp`` = the experiment epoch (experiment time 0) in ROS time;
@@ -35,11 +34,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from exo_rig.config import JOINT_NAMES, with_overrides
+from exo_rig.config import JOINT_NAMES, REFERENCE_TYPES, with_overrides
 from exo_rig.codec import encode_joint_trajectory
 from exo_rig.ros_common import (NS_PER_S, declare, declare_config_file, load_experiment_config,
                                 reference_qos, run_node, seconds_to_ns, stamp_ns, stream_qos)
-from exo_tools.simulate import REFERENCE_TYPES, make_reference
+from exo_tools.trajectories import make_reference
 
 TIME_ORIGINS = ("first_joint_state", "zero", "now")
 _STAMP = struct.Struct("<iI")

@@ -2,7 +2,7 @@
 
 :func:`run_closed_loop` steps the same pieces as the live node graph in lockstep —
 :class:`exo_sim.plant.Plant` (the leg), :class:`exo_control.control_loop.ControlLoop`
-(the per-tick control rules and the PSMC/PID) and :func:`exo_tools.trajectories.make_trajectory`
+(the per-tick control rules and the PSMC/PID) and :func:`exo_tools.trajectories.make_reference`
 (the reference) — in one process, so an offline run equals a lockstep ROS run.
 
 Tick k (t_k = t0 + k·Ts, Ts = ``integrator.step_s``)::
@@ -66,20 +66,18 @@ from exo_control.common import SAFE_OUTPUT_BAR
 from exo_control.control_loop import Mode, control_loop_from_config
 from exo_control.pid import PIDController
 from exo_control.psmc import ProxySlidingModeController
-from exo_rig.config import Config, config_to_dict, load_config, with_overrides
+from exo_rig.config import CONTROLLER_TYPES as CONTROLLERS
+from exo_rig.config import JOINT_NAMES as JOINTS
+from exo_rig.config import Config, load_config, with_overrides
 from exo_sim.plant import STEP_ERRORS, Plant
 
-from .trajectories import Trajectory, make_trajectory
+from .trajectories import make_reference
 
 _flatten = itertools.chain.from_iterable
 
-__all__ = ["SimulationResult", "PlantDiagnosticsRecord", "run_closed_loop", "make_reference",
+__all__ = ["SimulationResult", "PlantDiagnosticsRecord", "run_closed_loop",
            "model_replay", "recompute_diagnostics", "write_bag", "write_csv", "csv_columns", "BAG_TOPICS",
-           "resolve_config", "JOINTS", "CONTROLLERS", "REFERENCE_TYPES"]
-
-JOINTS = ("hip", "knee")
-CONTROLLERS = ("psmc", "pid", "pid_antiwindup")
-REFERENCE_TYPES = ("sinusoid", "step", "ramp", "gait", "csv")
+           "resolve_config"]
 
 _DIAG_KEYS = ("delta_p_bar", "pressure_a_bar", "pressure_b_bar", "force_a_n", "force_b_n",
               "pair_torque_n_m", "effort_n_m", "stop_torque_n_m")
@@ -206,28 +204,6 @@ def resolve_config(config: Union[Config, str, os.PathLike]) -> Config:
     return load_config(config)
 
 
-def _joint_limits(model_config) -> tuple:
-    jl = model_config.joint_limits
-    return ((jl.hip.lower_rad, jl.hip.upper_rad), (jl.knee.lower_rad, jl.knee.upper_rad))
-
-
-def make_reference(config: Config, reference: Any = None, model_config=None) -> Trajectory:
-    """The reference trajectory of a run.
-
-    ``reference``: None (the config's ``reference`` section), a :class:`Trajectory`, or a
-    plain ``reference`` section dict (``{"type": "step", "step": {...}}``) for
-    :func:`make_trajectory`.  Joint limits come from the model."""
-    if isinstance(reference, Trajectory):
-        return reference
-    limits = _joint_limits(model_config or config.model)
-    spec = config_to_dict(config)["reference"] if reference is None else reference
-    if not isinstance(spec, Mapping):
-        raise ValueError(f"reference must be None, a Trajectory or a reference section dict, got {reference!r}")
-    return make_trajectory(spec, joint_limits_rad=limits,
-                           base_dir=os.path.dirname(os.path.abspath(config.source))
-                           if config.source and not config.source.startswith("<") else None)
-
-
 def _apply_overrides(config: Config, controller: Optional[str], reference: Any) -> Config:
     over = {}
     if controller is not None:
@@ -255,7 +231,7 @@ def run_closed_loop(config: Union[Config, str, os.PathLike], controller: Optiona
         controller: override ``controller.type`` ("psmc" | "pid" | "pid_antiwindup").
         duration_s: run length (default ``experiment.duration_s``); N = round(duration/Ts) ticks.
         reference: override of the reference: a type name (``reference.type``, the block
-            comes from the config), a ``reference`` section dict, or a Trajectory.
+            comes from the config) or a Trajectory.
         loop_delay_ticks: the command computed at tick k is applied from tick k + d on
             (a computational/communication delay); 0 bar before.
         rig: None follows ``rig.enabled``; True/False forces the rig extensions.

@@ -23,7 +23,10 @@ from pathlib import Path
 
 from .cli import CliError, load_cli_config
 from .metrics import result_metrics
-from .simulate import CONTROLLERS, REFERENCE_TYPES, model_replay, run_closed_loop, write_bag, write_csv
+from exo_rig.config import CONTROLLER_TYPES as CONTROLLERS
+from exo_rig.config import REFERENCE_TYPES
+
+from .simulate import model_replay, run_closed_loop, write_bag, write_csv
 
 HELP = "run the Fig. 8 experiment offline (closed loop, no ROS); metrics, bag, CSV, plot"
 

@@ -3,18 +3,15 @@
 Every trajectory gives position, velocity and acceleration
 (rad, rad/s, rad/s²) of both joints at a time t (s)::
 
-    traj = make_trajectory({"type": "sinusoid"})
+    traj = make_reference(load_config("config/default.yaml"))
     (q_hip, q_knee), (dq_hip, dq_knee), (ddq_hip, ddq_knee) = traj.sample(7.3)
-    win = traj.sample_window(t0_s=5.0, n=200, dt_s=0.0005)   # numpy arrays
 
 :meth:`Trajectory.sample` is the per-tick path: plain floats, O(1) (or
-O(log n) for CSV playback), no numpy.  :meth:`Trajectory.sample_window`
-returns numpy arrays for a block of ticks (used by the reference node).
+O(log n) for CSV playback), no numpy.
 
 Conventions: joint order (hip, knee); anatomical angles (hip flexion from the
 downward vertical, knee flexion; flexion positive), as in ARCHITECTURE.md.
-Angles are rad in code; in a spec dict an angle is given either as
-``<name>_deg`` or as ``<name>_rad`` (exactly one of them).
+Angles are rad in code and degrees in the configuration (``<name>_deg``).
 
 Joint limits: each joint's position is clamped to its limits (default ±π/2,
 the validity range of MODEL.md eq. 4); where a joint is clamped its velocity
@@ -37,7 +34,7 @@ MODEL.md §5 step test, hip 10° → 40°, knee 20° → 65°, at 5 s.
 ``to`` at the end time, then held (velocity constant on [start, end),
 acceleration 0).  Defaults: hip −5° → 45°, knee 5° → 70°, 5 s → 10 s.
 
-``ConstantTrajectory`` — ``"constant"``: hold a posture (default 0°, 0°).
+``ConstantTrajectory``: hold a posture (default 0°, 0°); for code, not a config type.
 
 ``GaitTrajectory`` — ``"gait"``: periodic normal walking from the project's
 copy of the Schwartz et al. 2008 normative data (``exo_tools/data``, CC BY-SA
@@ -79,64 +76,41 @@ naming the file, the line number and the column.  Example::
     0.0,-5.0,5.0
     0.5,10.0,25.0
 
-Spec dict (``reference`` section of the configuration), :func:`make_trajectory`
-------------------------------------------------------------------------------
-The layout of the config file (docs/API_exo_sim.md): ``type`` selects the
-block of the same name, the other blocks are ignored::
-
-    type: sinusoid          # sinusoid | step | ramp | gait | csv | constant
-    sinusoid: {period_s: 4.0, start_s: 5.0,
-               hip:  {center_deg: 20.0, amplitude_deg: 25.0},
-               knee: {center_deg: 37.5, amplitude_deg: 32.5}}
-    step:     {time_s: 5.0, hip: {from_deg: 10, to_deg: 40},
-               knee: {from_deg: 20, to_deg: 65}}
-    ramp:     {start_s: 5.0, end_s: 10.0, hip: {from_deg, to_deg}, knee: {...}}
-    gait:     {speed: Free, cycle_time_s: 4.0, start_s: 5.0,
-               data_path: <csv>,              # optional: default package copy
-               phase_percent: 0.0,            # optional extras (not in the
-               blend_s: 0.0,                  #   config schema yet)
-               initial_deg: {hip: -5, knee: 5}}
-    csv:      {path: <csv>,
-               interpolation: linear,         # optional extras: linear|cubic
-               start_s: 0.0}                  #   file time 0 is played here
-    constant: {hip: {value_deg: 0}, knee: {value_deg: 0}}   # extra type
-
-Every angle key may also be given in rad (``center_rad``, …; not both).  A
-missing block or key takes the default above (``csv.path`` is required).
-Joint limits come from ``model.joint_limits`` (not from the reference
-section): ``make_trajectory(spec, joint_limits_rad=
-joint_limits_from_config(model_section["joint_limits"]))``.  Unknown keys in
-the active block raise ``ValueError`` (catches typos) unless
-``strict=False``.  A relative path is resolved against ``base_dir`` (e.g.
-the directory of the config file; ``exo_rig.config`` already stores absolute
-paths).
+From the configuration: :func:`make_reference`, :func:`make_trajectory`
+---------------------------------------------------------------------
+The one schema of the reference is ``exo_rig.config.ReferenceConfig`` (the ``reference``
+section of config/*.yaml, validated and with paths resolved by the loader): ``type``
+selects the block of the same name. ``make_trajectory(config.reference, joint_limits_rad)``
+builds its trajectory; ``make_reference(config)`` does so with the joint limits of
+``model.joint_limits``. The parameters the classes have beyond the schema (gait phase,
+blend and initial posture, CSV interpolation and start time) are for code.
 """
 
 from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
+from exo_rig.config import JOINT_NAMES as JOINTS
+from exo_rig.config import GAIT_SPEEDS, REFERENCE_TYPES, Config, ReferenceConfig
+
 __all__ = [
     "JOINTS", "DEFAULT_JOINT_LIMITS_RAD", "GAIT_SPEEDS", "GAIT_DATA_FILE",
-    "TrajectorySample", "TrajectoryWindow", "Trajectory",
+    "TrajectorySample", "Trajectory",
     "SinusoidTrajectory", "StepTrajectory", "RampTrajectory",
     "ConstantTrajectory", "GaitTrajectory", "CsvTrajectory",
     "GaitData", "load_gait_data", "read_trajectory_csv",
-    "write_trajectory_csv", "make_trajectory", "joint_limits_from_config",
-    "TRAJECTORY_TYPES",
+    "write_trajectory_csv", "make_trajectory", "make_reference", "REFERENCE_TYPES",
 ]
 
-JOINTS = ("hip", "knee")
 DEFAULT_JOINT_LIMITS_RAD = ((-math.pi / 2, math.pi / 2),
                             (-math.pi / 2, math.pi / 2))
-GAIT_SPEEDS = ("VerySlow", "Slow", "Free", "Fast", "VeryFast")
 #: File name of the gait data inside the package folder ``exo_tools/data``.
 GAIT_DATA_FILE = "schwartz2008_sagittal_hip_knee.csv"
 
@@ -150,16 +124,6 @@ class TrajectorySample(NamedTuple):
     q_rad: tuple[float, float]
     dq_rad_s: tuple[float, float]
     ddq_rad_s2: tuple[float, float]
-
-
-class TrajectoryWindow(NamedTuple):
-    """A block of n ticks: ``t_s`` shape (n,), the others shape (n, 2)
-    with columns (hip, knee)."""
-
-    t_s: np.ndarray
-    q_rad: np.ndarray
-    dq_rad_s: np.ndarray
-    ddq_rad_s2: np.ndarray
 
 
 # --------------------------------------------------------------------------
@@ -238,32 +202,6 @@ class Trajectory:
     def _inline_eval(self, t: str) -> tuple[dict, list]:
         """(constants, lines) of ``_eval`` for :meth:`inline_source` (subclasses)."""
         raise NotImplementedError
-
-    def sample_window(self, t0_s: float, n: int, dt_s: float) -> TrajectoryWindow:
-        """Samples at t0_s + i·dt_s, i = 0 … n−1 (times computed, not
-        accumulated, so they match the tick stamps exactly).
-
-        Raises:
-            ValueError: n not a non-negative integer, dt_s not > 0, t0_s not
-                finite.
-        """
-        if isinstance(n, bool) or int(n) != n or n < 0:
-            raise ValueError(f"n must be a non-negative integer (got {n!r})")
-        n = int(n)
-        dt = float(dt_s)
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt_s must be finite and > 0 (got {dt_s!r})")
-        t0 = float(t0_s)
-        if not math.isfinite(t0):
-            raise ValueError(f"t0_s must be finite (got {t0_s!r})")
-        t = t0 + dt * np.arange(n, dtype=float)
-        out = np.empty((3, n, 2))
-        for i, ti in enumerate(t.tolist()):
-            q, dq, ddq = self.sample(ti)
-            out[0, i] = q
-            out[1, i] = dq
-            out[2, i] = ddq
-        return TrajectoryWindow(t, out[0], out[1], out[2])
 
 
 # --------------------------------------------------------------------------
@@ -811,153 +749,63 @@ class CsvTrajectory(Trajectory):
 
 
 # --------------------------------------------------------------------------
-# factory from the `reference` config section
+# factory from the typed `reference` config
 # --------------------------------------------------------------------------
-#: type → (allowed keys of its block, per-joint angle stems)
-_BLOCK_KEYS = {
-    "sinusoid": ({"period_s", "start_s"}, ("center", "amplitude")),
-    "step": ({"time_s"}, ("from", "to")),
-    "ramp": ({"start_s", "end_s"}, ("from", "to")),
-    "gait": ({"speed", "cycle_time_s", "start_s", "data_path", "phase_percent",
-              "blend_s", "initial_deg", "initial_rad"}, ()),
-    "csv": ({"path", "interpolation", "start_s"}, ()),
-    "constant": (set(), ("value",)),
-}
-TRAJECTORY_TYPES = tuple(_BLOCK_KEYS)
+def _rad(block, name: str) -> tuple[float, float]:
+    return (getattr(block.hip, name) * _DEG, getattr(block.knee, name) * _DEG)
 
 
-def make_trajectory(spec: Mapping, *,
-                    joint_limits_rad: Sequence[Sequence[float]] | None = None,
-                    strict: bool = True,
-                    base_dir: str | Path | None = None) -> Trajectory:
-    """Build a trajectory from the ``reference`` section (a plain dict).
-
-    Layout (the config file's, see docs/API_exo_sim.md): ``type`` selects a
-    block of the same name; the other blocks are ignored.  A missing block or
-    key takes the default listed in the module docstring.
+def make_trajectory(reference: ReferenceConfig,
+                    joint_limits_rad: Sequence[Sequence[float]] | None = None) -> Trajectory:
+    """The trajectory of a ``reference`` config (``exo_rig.config.ReferenceConfig``, already
+    validated by the loader, paths absolute).
 
     Args:
-        spec: e.g. ``{"type": "sinusoid", "sinusoid": {"period_s": 4.0,
-            "start_s": 5.0, "hip": {"center_deg": 20, "amplitude_deg": 25},
-            "knee": {...}}}``.
-        joint_limits_rad: ((hip_lo, hip_hi), (knee_lo, knee_hi)) rad,
-            default ±π/2 (see :func:`joint_limits_from_config`).
-        strict: raise on unknown keys in the active block (default).
-        base_dir: directory against which a relative path is resolved.
+        reference: ``config.reference``; ``reference.type`` selects its block.
+        joint_limits_rad: ((hip_lo, hip_hi), (knee_lo, knee_hi)) rad, default ±π/2.
 
     Raises:
-        ValueError: unknown type, unknown/invalid key (named by its dotted
-            path ``reference.<type>.<key>``), unreadable/malformed file.
+        ValueError: a file that cannot be read or parsed (named with the block).
     """
-    if not isinstance(spec, Mapping):
-        raise ValueError("reference must be a mapping")
-    kind = spec.get("type")
-    if kind not in _BLOCK_KEYS:
-        raise ValueError(f"reference.type must be one of "
-                         f"{', '.join(TRAJECTORY_TYPES)} (got {kind!r})")
+    kind = reference.type
+    p = reference.params
     where = f"reference.{kind}"
-    block = spec.get(kind)
-    if block is None:
-        block = {}
-    if not isinstance(block, Mapping):
-        raise ValueError(f"{where} must be a mapping (got {block!r})")
-    keys, stems = _BLOCK_KEYS[kind]
-    allowed = keys | (set(JOINTS) if stems else set())
-    if strict:
-        unknown = sorted(set(block) - allowed)
-        if unknown:
-            raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}; "
-                             f"allowed: {', '.join(sorted(allowed))}")
-    joint_blocks = {}
-    for joint in JOINTS:
-        jb = block.get(joint) if stems else None
-        jb = {} if jb is None else jb
-        if not isinstance(jb, Mapping):
-            raise ValueError(f"{where}.{joint} must be a mapping (got {jb!r})")
-        if strict:
-            ok = {f"{s_}_{u}" for s_ in stems for u in ("deg", "rad")}
-            unknown = sorted(set(jb) - ok)
-            if unknown:
-                raise ValueError(f"{where}.{joint}: unknown key(s) "
-                                 f"{', '.join(unknown)}; allowed: "
-                                 f"{', '.join(sorted(ok))}")
-        joint_blocks[joint] = jb
-
-    def num(key, default):
-        if key not in block:
-            return default
-        return _finite(f"{where}.{key}", block[key])
-
-    def angles(stem, default_rad):
-        out = []
-        for joint, dflt in zip(JOINTS, default_rad):
-            v = _angle(joint_blocks[joint], stem, f"{where}.{joint}")
-            out.append(dflt if v is None else v)
-        return tuple(out)
-
     lim = joint_limits_rad
     try:
         if kind == "sinusoid":
-            return SinusoidTrajectory(
-                angles("center", (20.0 * _DEG, 37.5 * _DEG)),
-                angles("amplitude", (25.0 * _DEG, 32.5 * _DEG)),
-                num("period_s", 4.0), num("start_s", 5.0), lim)
+            return SinusoidTrajectory(_rad(p, "center_deg"), _rad(p, "amplitude_deg"),
+                                      p.period_s, p.start_s, lim)
         if kind == "step":
-            return StepTrajectory(angles("from", (10.0 * _DEG, 20.0 * _DEG)),
-                                  angles("to", (40.0 * _DEG, 65.0 * _DEG)),
-                                  num("time_s", 5.0), lim)
+            return StepTrajectory(_rad(p, "from_deg"), _rad(p, "to_deg"), p.time_s, lim)
         if kind == "ramp":
-            return RampTrajectory(angles("from", (-5.0 * _DEG, 5.0 * _DEG)),
-                                  angles("to", (45.0 * _DEG, 70.0 * _DEG)),
-                                  num("start_s", 5.0), num("end_s", 10.0), lim)
-        if kind == "constant":
-            return ConstantTrajectory(angles("value", (0.0, 0.0)), lim)
+            return RampTrajectory(_rad(p, "from_deg"), _rad(p, "to_deg"), p.start_s, p.end_s,
+                                  lim)
         if kind == "gait":
-            path = block.get("data_path")
-            return GaitTrajectory(
-                speed=block.get("speed", "Free"),
-                cycle_time_s=num("cycle_time_s", 4.0),
-                start_time_s=num("start_s", 5.0),
-                phase_percent=num("phase_percent", 0.0),
-                blend_time_s=num("blend_s", 0.0),
-                initial_rad=_posture(block, "initial", where),
-                data_file=None if path is None else _resolve(path, base_dir,
-                                                             f"{where}.data_path"),
-                joint_limits_rad=lim)
-        # csv
-        if "path" not in block:
-            raise ValueError(f"{where}.path is required")
-        return CsvTrajectory(_resolve(block["path"], base_dir, f"{where}.path"),
-                             interpolation=block.get("interpolation", "linear"),
-                             start_time_s=num("start_s", 0.0),
-                             joint_limits_rad=lim)
+            return GaitTrajectory(speed=p.speed, cycle_time_s=p.cycle_time_s,
+                                  start_time_s=p.start_s, data_file=p.data_path,
+                                  joint_limits_rad=lim)
+        if kind == "csv":
+            return CsvTrajectory(p.path, joint_limits_rad=lim)
     except ValueError as exc:
         msg = str(exc)
-        raise ValueError(msg if msg.startswith("reference")
-                         else f"{where}: {msg}") from None
+        raise ValueError(msg if msg.startswith("reference") else f"{where}: {msg}") from None
     except OSError as exc:
-        raise ValueError(f"{where}: cannot read {exc.filename}: "
-                         f"{exc.strerror}") from None
+        raise ValueError(f"{where}: cannot read {exc.filename}: {exc.strerror}") from None
+    raise ValueError(f"reference.type must be one of {', '.join(REFERENCE_TYPES)} (got {kind!r})")
 
 
-def joint_limits_from_config(section: Mapping
-                             ) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Joint limits (rad) from the ``model.joint_limits`` config section
-    ``{hip: {lower_deg, upper_deg}, knee: {...}}`` (``_rad`` keys also
-    accepted), for the ``joint_limits_rad`` argument.
-    """
-    out = []
-    for joint in JOINTS:
-        js = section.get(joint) if isinstance(section, Mapping) else None
-        if not isinstance(js, Mapping):
-            raise ValueError(f"model.joint_limits.{joint} must be a mapping")
-        lo = _angle(js, "lower", f"model.joint_limits.{joint}")
-        hi = _angle(js, "upper", f"model.joint_limits.{joint}")
-        if lo is None or hi is None:
-            raise ValueError(f"model.joint_limits.{joint}: lower_deg and "
-                             "upper_deg are required")
-        out.append((lo, hi))
-    return _check_limits(out)
+def make_reference(config: Config, reference: Trajectory | None = None,
+                   model_config=None) -> Trajectory:
+    """The reference trajectory of a run: ``reference`` if given, else the trajectory of
+    ``config.reference`` clamped to the joint limits of ``model_config`` (default
+    ``config.model``)."""
+    if reference is not None:
+        if not isinstance(reference, Trajectory):
+            raise ValueError(f"reference must be None or a Trajectory, got {reference!r}")
+        return reference
+    jl = (model_config or config.model).joint_limits
+    return make_trajectory(config.reference, ((jl.hip.lower_rad, jl.hip.upper_rad),
+                                              (jl.knee.lower_rad, jl.knee.upper_rad)))
 
 
 # --------------------------------------------------------------------------
@@ -1002,46 +850,6 @@ def _check_limits(lim) -> tuple[tuple[float, float], tuple[float, float]]:
                              f"< upper ({hi})")
         out.append((lo, hi))
     return out[0], out[1]
-
-
-def _angle(js: Mapping, stem: str, where: str) -> float | None:
-    """``<stem>_deg`` or ``<stem>_rad`` of a mapping, in rad, or None."""
-    d = f"{stem}_deg"
-    r = f"{stem}_rad"
-    if d in js and r in js:
-        raise ValueError(f"{where}: give {d} or {r}, not both")
-    if d in js:
-        return _finite(f"{where}.{d}", js[d]) * _DEG
-    if r in js:
-        return _finite(f"{where}.{r}", js[r])
-    return None
-
-
-def _posture(block: Mapping, stem: str, where: str) -> tuple[float, float] | None:
-    """``<stem>_deg: {hip, knee}`` or ``<stem>_rad: {hip, knee}`` in rad."""
-    d = f"{stem}_deg"
-    r = f"{stem}_rad"
-    if d in block and r in block:
-        raise ValueError(f"{where}: give {d} or {r}, not both")
-    key = d if d in block else (r if r in block else None)
-    if key is None:
-        return None
-    m = block[key]
-    if not isinstance(m, Mapping) or set(m) != set(JOINTS):
-        raise ValueError(f"{where}.{key} must be {{hip: ..., knee: ...}} "
-                         f"(got {m!r})")
-    scale = _DEG if key == d else 1.0
-    return (_finite(f"{where}.{key}.hip", m["hip"]) * scale,
-            _finite(f"{where}.{key}.knee", m["knee"]) * scale)
-
-
-def _resolve(file: object, base_dir: str | Path | None, where: str) -> Path:
-    if not isinstance(file, (str, Path)) or not str(file):
-        raise ValueError(f"{where} must be a path (got {file!r})")
-    p = Path(file).expanduser()
-    if not p.is_absolute() and base_dir is not None:
-        p = Path(base_dir) / p
-    return p
 
 
 def _parse(field: str, name: str, lineno: int, column: str) -> float:
