@@ -29,7 +29,8 @@ from exo_rig.config import default_config_path, effective_model, load_config, wi
 
 from exo_tools.identify import identify
 from exo_tools.simulate import run_closed_loop, write_bag
-from exo_tools.validate import compare, load_run, replay_run, to_run_data
+from exo_tools.metrics import compare_trajectories
+from exo_tools.validate import load_run, replay_run, to_run_data
 
 SHORT = {"experiment.control_start_s": 1.0, "reference.sinusoid.start_s": 1.0,
          "reference.step.time_s": 1.0, "experiment.metric_start_s": 5.0}
@@ -52,7 +53,7 @@ def bench_replay(path, cfg, repeats, rig=None):
         t2 = time.perf_counter()
         loads.append(t1 - t0)
         reps.append(t2 - t1)
-    m = compare(run.t_s, run.q_rad, rep.q_rad)
+    m = compare_trajectories(run.t_s, run.q_rad, rep.q_rad)
     tot = [a + b for a, b in zip(loads, reps)]
     return {"bag": os.path.basename(path), "duration_s": run.duration_s, "samples": int(run.t_s.size),
             "model": "rig" if rep.rig_active else "nominal",

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from exo_rig.config import JOINT_NAMES
 from exo_rig.config import effective_model, load_config, with_overrides
 from exo_sim.replay import replay
 from test_validate_fixtures import (default_bag, default_config, rig_bag, rig_config,  # noqa: F401
@@ -127,7 +128,7 @@ def test_identify_rig_bag_recovers_the_rig_parameters(rig_bag, rig_config, capsy
     c = s["correlation"]
     assert c["f1"]["k0"] == pytest.approx(c["k0"]["f1"]) and c["f1"]["f1"] == pytest.approx(1.0)
     before, after = s["rms_error_deg"]["before"], s["rms_error_deg"]["after"]
-    for j in ("hip", "knee"):
+    for j in JOINT_NAMES:
         assert before[j] > 0.5
         assert after[j] < 0.5 * before[j]                                 # measured: 60x smaller
         assert s["bags"][0]["rms_error_deg"]["after"][j] == pytest.approx(after[j])
@@ -140,7 +141,7 @@ def test_identify_rig_bag_recovers_the_rig_parameters(rig_bag, rig_config, capsy
     rc, out, err = run_cli(capsys, "replay", str(rig_bag), "--config", str(out_cfg), "--json")
     assert rc == 0, err
     rep = json.loads(out)
-    for j in ("hip", "knee"):
+    for j in JOINT_NAMES:
         assert rep["joints"][j]["rms_error_deg"] == pytest.approx(after[j], rel=1e-6)
 
 

@@ -104,9 +104,9 @@ def test_compare_trajectories():
     assert c["hip"]["correlation"] == pytest.approx(math.cos(2 * math.pi * 0.02 / 4), rel=1e-4)
     assert c["hip"]["amplitude_ratio"] == pytest.approx(1.0, rel=1e-3)
     # hip: 25° · 2 sin(πτ/T) peak difference
-    assert c["hip"]["max_difference_deg"] == pytest.approx(50 * math.sin(math.pi * 0.02 / 4), rel=1e-3)
-    assert c["knee"]["mean_difference_deg"] == pytest.approx(0.5, rel=1e-9)
-    assert c["knee"]["rms_difference_deg"] == pytest.approx(0.5, rel=1e-9)
+    assert c["hip"]["max_error_deg"] == pytest.approx(50 * math.sin(math.pi * 0.02 / 4), rel=1e-3)
+    assert c["knee"]["mean_error_deg"] == pytest.approx(0.5, rel=1e-9)
+    assert c["knee"]["rms_error_deg"] == pytest.approx(0.5, rel=1e-9)
     assert c["knee"]["phase_lag_s"] == pytest.approx(0.0, abs=1e-7)
     assert c["knee"]["correlation"] == pytest.approx(1.0, abs=1e-12)
     flat = compare_trajectories(t, a, np.zeros_like(a))

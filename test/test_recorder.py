@@ -11,9 +11,9 @@ import pytest
 from ros_fixtures import start_python, stop_process
 from test_bag import check_with_both_readers, plain, read_with_mcap
 
+from exo_rig.config import JOINT_NAMES as JOINTS
 from exo_tools import bag
 
-JOINTS = ["hip", "knee"]
 
 
 def _js(k: int):

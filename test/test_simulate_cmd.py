@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from exo_rig.config import JOINT_NAMES
 from exo_rig.config import default_config_path, load_config, with_overrides
 from exo_tools import cli
 from exo_tools.simulate import run_closed_loop
@@ -41,7 +42,7 @@ def test_json_summary_through_the_installed_command():
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert set(out) == {"joints", "settings", "outputs"}
-    for joint in ("hip", "knee"):
+    for joint in JOINT_NAMES:
         assert set(out["joints"][joint]) == {"rms_error_deg", "max_error_deg", "max_abs_delta_p_bar",
                                              "saturated_fraction"}
     assert out["joints"]["hip"]["rms_error_deg"] == pytest.approx(0.31, abs=0.03)

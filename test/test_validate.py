@@ -4,12 +4,14 @@ import math
 
 import numpy as np
 import pytest
+from exo_rig.config import JOINT_NAMES
 from exo_rig.config import effective_model
 from test_validate_fixtures import (default_bag, default_config, khz_bag, rig_bag, rig_config,  # noqa: F401
                                     short_arrays, write_bag_arrays)
 
 from exo_tools import cli
-from exo_tools.validate import ValidationError, compare, find_gaps, initial_velocity, load_run, validate_bag
+from exo_tools.metrics import compare_trajectories as compare
+from exo_tools.validate import ValidationError, find_gaps, initial_velocity, load_run, validate_bag
 
 
 def run_cli(capsys, *argv):
@@ -25,7 +27,7 @@ def test_replay_of_a_default_bag_reproduces_the_run_exactly(default_bag, default
     v = validate_bag(default_bag, default_config)
     err = np.abs(v.replay.q_rad - v.run.q_rad)
     assert err.max() < 1e-9                      # rad; in fact bit for bit
-    for j in ("hip", "knee"):
+    for j in JOINT_NAMES:
         m = v.summary["joints"][j]
         assert m["rms_error_deg"] < 1e-7 and m["max_error_deg"] < 1e-7
         assert m["correlation"] == pytest.approx(1.0, abs=1e-12)
@@ -44,7 +46,7 @@ def test_cli_json_keys_and_plot(default_bag, capsys, tmp_path):
     assert rc == 0, err
     s = json.loads(out)
     assert set(s["joints"]) == {"hip", "knee"}
-    for j in ("hip", "knee"):
+    for j in JOINT_NAMES:
         assert {"rms_error_deg", "max_error_deg", "correlation", "phase_lag_s"} <= set(s["joints"][j])
     assert s["bag"]["duration_s"] == pytest.approx(12.0, abs=1e-3)
     assert s["bag"]["joint_states"] == 24000
@@ -72,7 +74,7 @@ def test_window_starts_from_the_recorded_state(default_bag, default_config):
 
 def test_rig_bag_through_the_nominal_model_differs_in_amplitude_and_phase(rig_bag, default_config):
     s = validate_bag(rig_bag, default_config).summary
-    for j in ("hip", "knee"):
+    for j in JOINT_NAMES:
         m = s["joints"][j]
         assert m["rms_error_deg"] > 0.5          # clearly visible (measured 1.8° / 2.8°)
         assert m["max_error_deg"] > 1.0
@@ -87,7 +89,7 @@ def test_rig_bag_through_the_rig_model_matches_to_encoder_resolution(rig_bag, ri
     s = validate_bag(rig_bag, rig_config).summary
     assert s["replay"]["model"].startswith("rig")
     res_deg = math.degrees(rig_config.rig.encoder.resolution_rad)
-    for j in ("hip", "knee"):
+    for j in JOINT_NAMES:
         assert s["joints"][j]["rms_error_deg"] < res_deg  # quantisation of q0 and of the samples
         assert abs(s["joints"][j]["phase_lag_s"]) < 0.002
 
@@ -266,7 +268,7 @@ def test_log_time_replays_a_delayed_loop_exactly(tmp_path, default_config):
     write_bag(r, path)
     by_stamp = validate_bag(path, default_config).summary["joints"]
     by_log = validate_bag(path, default_config, command_time="log")
-    for j in ("hip", "knee"):
+    for j in JOINT_NAMES:
         assert by_stamp[j]["rms_error_deg"] > 0.01 and by_stamp[j]["phase_lag_s"] < 0  # model ahead
         assert by_log.summary["joints"][j]["max_error_deg"] < 1e-7
     assert by_log.summary["bag"]["command_time"] == "log"

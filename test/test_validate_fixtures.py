@@ -10,6 +10,7 @@
 """
 import numpy as np
 import pytest
+from exo_rig.config import JOINT_NAMES
 from exo_rig.config import default_config_path, load_config, with_overrides
 
 from exo_tools import bag as bagmod
@@ -25,7 +26,7 @@ def test_fixture_module_is_importable():
 
 def write_bag_arrays(path, t_s, q, dq, dp, *, js_keep=None, cmd_keep=None, velocity=True,
                      js_type=None, cmd_type=None, topics=("/joint_states", "/valve_command"),
-                     names=("hip", "knee"), cmd_names=None, t0_ns=1_700_000_000_000_000_000):
+                     names=JOINT_NAMES, cmd_names=None, t0_ns=1_700_000_000_000_000_000):
     """A bag of /joint_states + /valve_command from arrays (stamps = t0 + t_s, log = stamp).
     ``js_keep``/``cmd_keep``: boolean masks of the messages to write (gaps)."""
     n = len(t_s)
@@ -39,7 +40,7 @@ def write_bag_arrays(path, t_s, q, dq, dp, *, js_keep=None, cmd_keep=None, veloc
             w.add_topic("/valve_command", cmd_type)
         for k in range(n):
             ts = t0_ns + int(round(t_s[k] * 1e9))
-            order = [("hip", "knee").index(j) if j in ("hip", "knee") else i for i, j in enumerate(names)]
+            order = [JOINT_NAMES.index(j) if j in JOINT_NAMES else i for i, j in enumerate(names)]
             if "/joint_states" in topics and js_keep[k]:
                 if js_type in (None, "sensor_msgs/msg/JointState"):
                     msg = bagmod.joint_state_msg(ts, names, [q[k][i] for i in order],
@@ -48,7 +49,7 @@ def write_bag_arrays(path, t_s, q, dq, dp, *, js_keep=None, cmd_keep=None, veloc
                     msg = bagmod.valve_command_msg(ts, names, [q[k][i] for i in order])
                 w.write("/joint_states", msg, ts)
             if "/valve_command" in topics and cmd_keep[k]:
-                order_c = [("hip", "knee").index(j) if j in ("hip", "knee") else i
+                order_c = [JOINT_NAMES.index(j) if j in JOINT_NAMES else i
                            for i, j in enumerate(cmd_names)]
                 if cmd_type in (None, "exo_msgs/msg/ValveCommand"):
                     msg = bagmod.valve_command_msg(ts, cmd_names, [dp[k][i] for i in order_c])

@@ -18,6 +18,7 @@ from typing import Callable, Optional, Sequence
 import pytest
 
 from diagnostic_msgs.msg import DiagnosticArray
+from exo_rig.config import JOINT_NAMES
 from exo_msgs.msg import ControllerState, PlantDiagnostics, ValveCommand
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -27,7 +28,7 @@ from exo_rig.ros_common import (NS_PER_S, diagnostics_qos, make_executor, set_st
                                 stamp_ns, stream_qos)
 from ros_fixtures import close_executor, ros_env, spin_until
 
-JOINTS = ["hip", "knee"]
+JOINTS = list(JOINT_NAMES)
 
 
 @pytest.fixture

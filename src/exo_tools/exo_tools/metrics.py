@@ -25,14 +25,14 @@ from collections.abc import Sequence
 from typing import Optional
 
 import numpy as np
+from exo_rig.config import JOINT_NAMES as JOINTS
 
 __all__ = ["JOINTS", "window_mask", "tracking_metrics", "result_metrics", "compare_trajectories",
            "phase_lag", "rms", "TRACKING_KEYS", "COMPARISON_KEYS"]
 
-JOINTS = ("hip", "knee")
 TRACKING_KEYS = ("rms_error_deg", "max_error_deg", "mean_error_deg", "max_abs_delta_p_bar",
                  "saturated_fraction", "samples")
-COMPARISON_KEYS = ("rms_difference_deg", "max_difference_deg", "mean_difference_deg",
+COMPARISON_KEYS = ("rms_error_deg", "max_error_deg", "mean_error_deg",
                    "correlation", "amplitude_ratio", "phase_lag_s", "samples")
 
 
@@ -188,15 +188,31 @@ def phase_lag(t_s, a, b, max_lag_s: Optional[float] = None) -> float:
     return float((m + delta) * dt)
 
 
+def _uniform(t_s: np.ndarray, *cols):
+    """(t, cols) on a uniform grid at the median spacing (linear interpolation) if the
+    samples are not uniformly spaced already (a recording with gaps)."""
+    d = np.diff(t_s)
+    if d.size == 0:
+        return (t_s,) + cols
+    dt = float(np.median(d))
+    if np.max(np.abs(d - dt)) <= 1e-3 * dt:
+        return (t_s,) + cols
+    n = int(math.floor((t_s[-1] - t_s[0]) / dt)) + 1
+    tu = t_s[0] + np.arange(n) * dt
+    return (tu,) + tuple(np.column_stack([np.interp(tu, t_s, c[:, j]) for j in range(c.shape[1])])
+                         for c in cols)
+
+
 def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: Optional[float] = None,
                          t_end_s: Optional[float] = None, joints: Sequence[str] = JOINTS,
                          max_lag_s: Optional[float] = 1.0) -> dict:
     """How b differs from a (e.g. a = measured, b = model replay), per joint over the window:
 
-    ``rms_difference_deg``, ``max_difference_deg`` (max |b − a|), ``mean_difference_deg``
-    (signed b − a), ``correlation`` (Pearson), ``amplitude_ratio`` (std b / std a),
-    ``phase_lag_s`` (b behind a, :func:`phase_lag`, searched within ±max_lag_s),
-    ``samples``.  Undefined values (a constant signal) are None, so the dict is JSON-safe."""
+    ``rms_error_deg``, ``max_error_deg`` (max |b − a|), ``mean_error_deg`` (signed b − a),
+    ``correlation`` (Pearson), ``amplitude_ratio`` (std b / std a), ``phase_lag_s`` (b
+    behind a, :func:`phase_lag`, searched within ±max_lag_s; on a uniform resampling if the
+    times have gaps), ``samples``.  RMS, max, mean and correlation use the samples as they
+    are.  Undefined values (a constant signal) are None, so the dict is JSON-safe."""
     t = np.asarray(t_s, dtype=float).reshape(-1)
     n = t.shape[0]
     a = _columns(a_rad, "a_rad", n)
@@ -208,6 +224,7 @@ def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: Optional[float] = None
     if m == 0:
         raise ValueError(f"no samples in the window [{t_start_s}, {t_end_s}) s")
     tw, aw, bw = t[mask], a[mask], b[mask]
+    tu, au, bu = _uniform(tw, aw, bw)
     out = {}
     for j, name in enumerate(joints):
         x, y = aw[:, j], bw[:, j]
@@ -217,14 +234,17 @@ def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: Optional[float] = None
             corr = float(np.mean((x - x.mean()) * (y - y.mean())) / (sx * sy))
         else:
             corr = None
-        lag = phase_lag(tw, x, y, max_lag_s) if m >= 3 else math.nan
+        try:
+            lag = phase_lag(tu, au[:, j], bu[:, j], max_lag_s) if m >= 3 else math.nan
+        except ValueError:
+            lag = math.nan
         out[name] = {
-            "rms_difference_deg": float(np.sqrt(np.mean(d * d))),
-            "max_difference_deg": float(np.max(np.abs(d))),
-            "mean_difference_deg": float(np.mean(d)),
+            "rms_error_deg": float(np.sqrt(np.mean(d * d))),
+            "max_error_deg": float(np.max(np.abs(d))),
+            "mean_error_deg": float(np.mean(d)),
             "correlation": corr,
             "amplitude_ratio": sy / sx if sx > 0.0 else None,
-            "phase_lag_s": None if math.isnan(lag) else lag,
+            "phase_lag_s": None if math.isnan(lag) else float(lag),
             "samples": m,
         }
     return out

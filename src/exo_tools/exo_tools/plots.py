@@ -26,11 +26,11 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .metrics import compare_trajectories, tracking_metrics
+from exo_rig.config import JOINT_NAMES as JOINTS
 
 __all__ = ["plot_control_signals", "plot_tracking", "plot_replay", "fig8_figure", "save_fig8",
            "save_figure", "FIG8_DELTA_P_LIMITS_BAR", "JOINT_TITLES"]
 
-JOINTS = ("hip", "knee")
 JOINT_TITLES = {"hip": "Hip", "knee": "Knee"}
 #: ΔP axis range of Fig. 8 per joint [bar]
 FIG8_DELTA_P_LIMITS_BAR = {"hip": 3.0, "knee": 4.0}
@@ -202,7 +202,7 @@ def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, t_model_s=None,
         if cmp is not None:
             c = cmp[name]
             lag = c["phase_lag_s"]
-            text += f" — RMS diff. {c['rms_difference_deg']:.2f}°"
+            text += f" — RMS diff. {c['rms_error_deg']:.2f}°"
             if lag is not None:
                 lag_ms = 0.0 if abs(lag) < 5e-5 else lag * 1e3    # no "-0.0 ms"
                 text += f", model lag {lag_ms:+.1f} ms"

@@ -11,9 +11,10 @@ measured joint angles (``/joint_states``, sensor_msgs/JointState, joints ``hip``
   the bag's own command times, whatever their rate) through a config's model from the
   first recorded state (position of the first JointState, velocity from its velocity
   field or, if empty, a local quadratic fit of the first positions);
-* :func:`compare` gives per joint the RMS and maximum of simulated − measured [deg], the
-  signed mean, the correlation, the amplitude ratio and the phase lag
-  (:func:`exo_tools.metrics.phase_lag`; **positive = the simulation lags the measurement**);
+* :func:`exo_tools.metrics.compare_trajectories` gives per joint the RMS and maximum of
+  simulated − measured [deg], the signed mean, the correlation, the amplitude ratio and the
+  phase lag (:func:`exo_tools.metrics.phase_lag`; **positive = the simulation lags the
+  measurement**);
 * :func:`validate_bag` does all three and returns a JSON-ready summary plus the arrays.
 
 Times: ``t_s`` of a run is relative to its first JointState (the replay start);
@@ -38,7 +39,7 @@ from . import metrics
 __all__ = [
     "ValidationError", "BagRun", "ReplayOutput", "JOINT_TOPIC", "COMMAND_TOPIC", "JOINT_TYPE",
     "COMMAND_TYPE", "DEFAULT_MAX_GAP_S", "load_run", "find_gaps", "initial_velocity", "replay_run",
-    "compare", "validate_bag", "to_run_data",
+    "validate_bag", "to_run_data",
 ]
 
 JOINT_TOPIC = "/joint_states"
@@ -379,55 +380,6 @@ def replay_run(cfg: Config, run: BagRun, rig: Optional[bool] = None) -> ReplayOu
     return ReplayOutput(r.t_s, q_grid, q_at, active, time.perf_counter() - t0)
 
 
-# ------------------------------------------------------------------------------------ metrics
-
-
-def _uniform(t_s: np.ndarray, *cols):
-    """(t, cols) on a uniform grid at the median spacing (linear interpolation) if the
-    samples are not uniformly spaced already."""
-    d = np.diff(t_s)
-    dt = float(np.median(d))
-    if d.size and np.max(np.abs(d - dt)) <= 1e-3 * dt:
-        return (t_s,) + cols
-    n = int(math.floor((t_s[-1] - t_s[0]) / dt)) + 1
-    tu = t_s[0] + np.arange(n) * dt
-    return (tu,) + tuple(np.column_stack([np.interp(tu, t_s, c[:, j]) for j in range(c.shape[1])])
-                         for c in cols)
-
-
-def compare(t_s, q_measured_rad, q_simulated_rad, *, max_lag_s: float = 1.0) -> dict:
-    """Per joint: ``rms_error_deg``, ``max_error_deg`` (max |sim − meas|), ``mean_error_deg``
-    (signed sim − meas), ``correlation`` (Pearson, meas vs sim), ``amplitude_ratio`` (std sim /
-    std meas), ``phase_lag_s`` (positive = the simulation lags the measurement; normalised
-    cross-correlation peak within ±max_lag_s, :func:`exo_tools.metrics.phase_lag`),
-    ``samples``.  RMS/max/mean/correlation use the samples as they are; the phase lag uses a
-    uniform resampling if the times have gaps.  Undefined values are None."""
-    t = np.asarray(t_s, dtype=float)
-    a = np.asarray(q_measured_rad, dtype=float)
-    b = np.asarray(q_simulated_rad, dtype=float)
-    tu, au, bu = _uniform(t, a, b)
-    out = {}
-    for j, name in enumerate(JOINT_NAMES):
-        x, y = a[:, j], b[:, j]
-        e = np.degrees(y - x)
-        sx, sy = float(np.std(x)), float(np.std(y))
-        corr = float(np.mean((x - x.mean()) * (y - y.mean())) / (sx * sy)) if sx > 0 and sy > 0 else None
-        try:
-            lag = metrics.phase_lag(tu, au[:, j], bu[:, j], max_lag_s)
-        except ValueError:
-            lag = math.nan
-        out[name] = {
-            "rms_error_deg": float(np.sqrt(np.mean(e * e))),
-            "max_error_deg": float(np.max(np.abs(e))),
-            "mean_error_deg": float(np.mean(e)),
-            "correlation": corr,
-            "amplitude_ratio": sy / sx if sx > 0 else None,
-            "phase_lag_s": None if not math.isfinite(lag) else float(lag),
-            "samples": int(t.size),
-        }
-    return out
-
-
 # ------------------------------------------------------------------------------------ all together
 
 
@@ -449,7 +401,7 @@ def validate_bag(path, cfg: Config, *, rig: Optional[bool] = None, start_s: Opti
                    command_time=command_time, joint_topic=joint_topic, command_topic=command_topic)
     t_load = time.perf_counter() - t0
     rep = replay_run(cfg, run, rig=rig)
-    joints = compare(run.t_s, run.q_rad, rep.q_rad, max_lag_s=max_lag_s)
+    joints = metrics.compare_trajectories(run.t_s, run.q_rad, rep.q_rad, max_lag_s=max_lag_s)
     summary = {
         "joints": joints,
         "bag": run.info,
