@@ -82,12 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMANDS:
-        try:
-            module = _load(name)
-        except ModuleNotFoundError as err:
-            if err.name != SUBCOMMANDS[name]:
-                raise
-            continue  # not built yet
+        module = _load(name)
         cmd = sub.add_parser(name, help=module.HELP, description=module.__doc__,
                              formatter_class=argparse.RawDescriptionHelpFormatter)
         cmd.add_argument("--json", action="store_true",
