@@ -55,7 +55,8 @@ class MonitorNode:
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        from exo_rig.ros_common import cdr_stamp_ns, diagnostics_qos
+        from exo_rig.codec import cdr_stamp_ns
+        from exo_rig.ros_common import diagnostics_qos
 
         from .bag import standard_topics
         from .recorder_node import import_message_type
