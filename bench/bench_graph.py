@@ -46,7 +46,9 @@ TARGET_FRESH_PCT = 95.0
 BARE_PUBLISHER = textwrap.dedent("""
     import sys, time, rclpy
     from sensor_msgs.msg import JointState
-    from exo_rig.ros_common import stream_qos, sleep_until_ns, set_stamp
+    from exo_rig.contract import set_stamp
+    from exo_rig.nodes import sleep_until_ns
+    from exo_rig.qos import stream_qos
     rclpy.init()
     node = rclpy.create_node("bare_publisher")
     pub = node.create_publisher(JointState, "joint_states", stream_qos())
@@ -237,7 +239,7 @@ def run(args) -> dict:
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
                                            "AMENT_PREFIX_PATH")})
-    from exo_rig.ros_common import default_config_file
+    from exo_rig.nodes import default_config_file
     config = args.config or default_config_file()
     out = Path(args.out or ROOT / "runs" / time.strftime("bench_graph_%Y%m%d_%H%M%S"))
     out.mkdir(parents=True, exist_ok=False)

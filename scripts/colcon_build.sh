@@ -13,7 +13,8 @@ colcon --log-base build/colcon-log build \
     --event-handlers console_cohesion- summary+ \
     --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$VIRTUAL_ENV/bin/python"
 status=0
-for exe in exo_sim/plant exo_control/controller exo_tools/reference exo_tools/recorder; do
+for exe in exo_sim/plant exo_control/controller exo_tools/reference exo_tools/recorder \
+        exo_rig/bridge_template; do
     pkg="${exe%%/*}"
     if [ ! -x "install/$pkg/lib/$exe" ]; then
         echo "colcon: install/$pkg/lib/$exe is missing or not executable" >&2; status=1

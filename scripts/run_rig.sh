@@ -62,7 +62,7 @@ while [ $# -gt 0 ]; do
 done
 [ -f "$PARAMS" ] || { echo "run_rig: no params file $PARAMS" >&2; exit 2; }
 if [ -z "$CONFIG" ]; then
-    CONFIG="$("$PY" -c 'from exo_rig.ros_common import default_config_file; print(default_config_file())')" \
+    CONFIG="$("$PY" -c 'from exo_rig.nodes import default_config_file; print(default_config_file())')" \
         || { echo "run_rig: cannot find the default experiment config" >&2; exit 2; }
 fi
 [ -f "$CONFIG" ] || { echo "run_rig: no config file $CONFIG" >&2; exit 2; }

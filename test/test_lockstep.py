@@ -12,7 +12,9 @@ from sensor_msgs.msg import JointState
 
 from conformance.harness import BIG_DEPTH, DT_NS, NodeProcess
 from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
-from exo_rig.ros_common import default_config_file, stamp_ns, stream_qos
+from exo_rig.contract import stamp_ns
+from exo_rig.nodes import default_config_file
+from exo_rig.qos import stream_qos
 from exo_tools.simulate import run_closed_loop
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -18,8 +18,10 @@ from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
 from exo_control.control_loop import Mode, control_loop_from_config
 from exo_control.controller_node import ControllerNode
 from exo_rig.config import load_config
-from exo_rig.ros_common import (NS_PER_S, default_config_file, encode_joint_trajectory,
-                                reference_qos, stamp_ns, stream_qos)
+from exo_rig.contract import NS_PER_S, stamp_ns
+from exo_rig.nodes import default_config_file
+from exo_rig.qos import reference_qos, stream_qos
+from exo_rig.ros_common import encode_joint_trajectory
 from exo_tools.simulate import make_reference
 from sensor_msgs.msg import JointState
 

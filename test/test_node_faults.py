@@ -17,7 +17,9 @@ from ros_fixtures import spin_until, wait_for_publishers, wait_for_subscribers
 from conformance.harness import BIG_DEPTH, DT_NS, NodeProcess, Probe, Watch, is_finite, last_stamp
 from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtures)
 from exo_rig.config import load_config
-from exo_rig.ros_common import NS_PER_S, default_config_file, stamp_ns, stream_qos
+from exo_rig.contract import NS_PER_S, stamp_ns
+from exo_rig.nodes import default_config_file
+from exo_rig.qos import stream_qos
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PARAMS = os.path.join(ROOT, "config", "nodes.yaml")

@@ -14,7 +14,9 @@ from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
 from exo_rig.config import load_config
 from exo_sim.plant import Plant
 from exo_sim.plant_node import PlantNode
-from exo_rig.ros_common import default_config_file, stamp_ns, stream_qos
+from exo_rig.contract import stamp_ns
+from exo_rig.nodes import default_config_file
+from exo_rig.qos import stream_qos
 from exo_msgs.msg import ValveCommand
 
 CFG = load_config(default_config_file())
@@ -144,6 +146,10 @@ GARBAGE = {
                    lambda t: valve_command(t, (1.0, 1.0, 1.0), names=JOINTS),
                    lambda t: valve_command(t, (1.0, 1.0), pressure_a=(5.0,), pressure_b=(3.0,))],
     "future_stamp": [lambda t: valve_command(t + DT_NS, (3.0, 3.0))],
+    # older than the command timeout (20 ms = 40 samples), or a zero stamp once time has
+    # moved on (a stamp left unset): never applied, a rejection of its own
+    "stale_stamp": [lambda t: valve_command(t - 41 * DT_NS, (3.0, 3.0)),
+                    lambda t: valve_command(0 if t > DT_NS else -50 * DT_NS, (3.0, 3.0))],
 }
 
 
@@ -171,7 +177,7 @@ def test_garbage_commands_are_rejected_counted_and_never_integrated(start_plant,
     for reason, makes in GARBAGE.items():
         assert int(values[f"rejected_{reason}"]) >= n * len(makes), reason
     assert int(values["commands_accepted"]) >= n
-    assert plant.counts["commands_rejected"] >= n * sum(len(m) for m in GARBAGE.values())
+    assert plant.gate.counts["rejected"] >= n * sum(len(m) for m in GARBAGE.values())
 
 
 def test_out_of_range_delta_p_is_clipped_to_the_limit_and_counted(start_plant, probe_node,
@@ -184,7 +190,7 @@ def test_out_of_range_delta_p_is_clipped_to_the_limit_and_counted(start_plant, p
     spin_until(executor, lambda: len(probe.plant_diagnostics) > 20, 20, "samples")
     applied = [tuple(m.delta_p_applied) for _, m in probe.plant_diagnostics[1:21]]
     assert set(applied) == {(2.0, -3.5)}
-    assert plant.counts["commands_clipped"] >= 20
+    assert plant.gate.counts["clipped"] >= 20
 
 
 def test_default_limit_is_the_nominal_pressure(start_plant, probe_node, executor):
@@ -308,7 +314,7 @@ def test_a_stall_steps_the_leg_over_the_lost_periods_unpublished(ros_context, st
         t0, dp = 7 * 10**9, (1.2, -0.8)
         node._prepare_sample(t0)
         node._send_sample()                       # sample 0, at t0
-        node._cmd = (t0, dp)                      # its command (what _on_command stores)
+        node.gate.held = (t0, dp)                 # its command (what the gate holds)
         node._step()                              # the tick from sample 0 to sample 1
         node._prepare_sample(t0 + DT_NS)
         node._step_unpublished(stall_periods)     # the loop woke stall_periods too late
@@ -322,6 +328,6 @@ def test_a_stall_steps_the_leg_over_the_lost_periods_unpublished(ros_context, st
         assert node.tick == stall_periods         # the next sample sent is 1 + stall_periods
         assert node.plant.state == ref.state      # bit for bit
         assert node.safe_state == (stall_periods > timeout_ticks)
-        assert node.counts["safe_state_entries"] == (1 if stall_periods > timeout_ticks else 0)
+        assert node.gate.counts["safe_state_entries"] == (1 if stall_periods > timeout_ticks else 0)
     finally:
         node.destroy_node()

@@ -13,9 +13,10 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from conformance.harness import DT_NS, JOINTS, joint_state, spin_for
 from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
 from exo_rig.config import load_config, with_overrides
-from exo_rig.ros_common import (NS_PER_S, CdrError, decode_joint_trajectory,
-                                default_config_file, encode_joint_trajectory, reference_qos,
-                                stamp_ns, stream_qos)
+from exo_rig.contract import NS_PER_S, stamp_ns
+from exo_rig.nodes import default_config_file
+from exo_rig.qos import reference_qos, stream_qos
+from exo_rig.ros_common import CdrError, decode_joint_trajectory, encode_joint_trajectory
 from exo_tools.reference_node import ReferenceNode
 from exo_tools.simulate import make_reference
 from exo_tools.trajectories import write_trajectory_csv

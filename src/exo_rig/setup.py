@@ -20,7 +20,8 @@ setup(
     zip_safe=True,
     maintainer="Exoskeleton rig software team",
     maintainer_email="rig-software@example.org",
-    description="The PMA exoskeleton rig contract: configuration, QoS, message codec, node plumbing.",
+    description="The PMA exoskeleton rig contract: configuration, topics, QoS, message codec, "
+                "command gate, node plumbing and parameters, and the hardware bridge template.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["bridge_template = exo_rig.bridge_template:main"]},
 )

@@ -23,8 +23,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from exo_rig.ros_common import (NS_PER_S, diagnostics_qos, make_executor, set_stamp,
-                                stamp_ns, stream_qos)
+from exo_rig.contract import NS_PER_S, set_stamp, stamp_ns
+from exo_rig.nodes import make_executor
+from exo_rig.qos import diagnostics_qos, stream_qos
 from ros_fixtures import close_executor, ros_env, spin_until
 
 JOINTS = ["hip", "knee"]

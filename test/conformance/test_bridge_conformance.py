@@ -30,8 +30,9 @@ from conformance.harness import (BIG_DEPTH, JOINTS, NodeProcess, Probe, Watch, c
                                  is_finite, last_stamp)
 from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtures)
 from exo_control.factory import make_controller
-from exo_rig.ros_common import (NS_PER_S, decode_stamped_arrays, stamp_ns, stream_qos,
-                                valve_command_layout)
+from exo_rig.contract import NS_PER_S, stamp_ns
+from exo_rig.qos import stream_qos
+from exo_rig.ros_common import decode_stamped_arrays, valve_command_layout
 from sensor_msgs.msg import JointState
 
 BRIDGE_CMD = os.environ.get("EXO_BRIDGE_CMD") or f"{sys.executable} -m exo_sim.plant_node"

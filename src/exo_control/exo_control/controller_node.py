@@ -25,7 +25,6 @@ of the plant, only the topic contract (docs/TOPICS.md, docs/BRIDGE_CONTRACT.md):
 """
 from __future__ import annotations
 
-import bisect
 import collections
 import math
 import sys
@@ -43,15 +42,17 @@ from trajectory_msgs.msg import JointTrajectory
 from exo_control.common import validate_gains
 from exo_control.control_loop import ControlLoop, Mode
 from exo_control.factory import GAIN_KEYS, KINDS
-from exo_rig.config import JOINT_NAMES
-from exo_rig.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
-                                declare_realtime_priority, declare_config_file,
-                                decode_joint_trajectory, diagnostic_status, diagnostics_qos,
-                                decode_stamped_arrays, load_experiment_config, percentiles,
-                                reference_qos, run_node, seconds_to_ns, stream_qos,
-                                controller_state_layout, valve_command_layout)
+from exo_control.reference_windows import ReferenceWindows
+from exo_rig.contract import (CONTROLLER_STATE, DIAGNOSTICS, JOINT_NAMES, JOINT_STATES,
+                              NS_PER_S, REFERENCE, VALVE_COMMAND, seconds_to_ns)
+from exo_rig.nodes import (OK, WARN, Throttled, apply_realtime_priority, diagnostic_status,
+                           load_experiment_config, percentiles, run_node)
+from exo_rig.params import (CONFIG_FILE, DIAGNOSTICS_PERIOD_S, LOOP_MODE, QOS_DEPTH,
+                            REALTIME_PRIORITY, Param, declare_parameters, table)
+from exo_rig.qos import diagnostics_qos, reference_qos, stream_qos
+from exo_rig.ros_common import (CdrError, controller_state_layout, decode_stamped_arrays,
+                                valve_command_layout)
 
-MODES = ("realtime", "lockstep")
 NAN = math.nan
 
 # parameter suffix -> (unit, description, range)
@@ -69,61 +70,42 @@ P0_PARAMS = {
 }
 
 
-class ReferenceWindows:
-    """The reference windows received so far, looked up by sample stamp (integer ns).
-
-    A window is (epoch_ns, absolute point times, positions in controller joint order); the
-    newest window that holds a point within ``tolerance_ns`` of the stamp wins.
-    """
-
-    def __init__(self, joint_names, tolerance_ns: int, keep: int = 32) -> None:
-        self.joint_names = tuple(joint_names)
-        self.tolerance_ns = tolerance_ns
-        self.keep = keep
-        self.windows: collections.deque = collections.deque()
-        self.received = 0
-
-    def add(self, data: bytes) -> None:
-        """Store a window from its CDR bytes; ValueError (with the reason) if unusable."""
-        epoch, names, times, positions = decode_joint_trajectory(data)
-        if not times:
-            raise ValueError("window without points")
-        try:
-            index = [names.index(j) for j in self.joint_names]
-        except ValueError:
-            raise ValueError(f"joint_names {names} lack one of {list(self.joint_names)}") from None
-        if len(set(names)) != len(names):
-            raise ValueError(f"duplicate joint_names {names}")
-        n = len(names)
-        if any(len(p) != n for p in positions):
-            raise ValueError(f"points must have {n} positions each")
-        absolute = [epoch + t for t in times]
-        if any(b <= a for a, b in zip(absolute, absolute[1:])):
-            raise ValueError("time_from_start must increase")
-        if index != list(range(len(self.joint_names))) or n != len(self.joint_names):
-            positions = [tuple(p[i] for i in index) for p in positions]
-        self.windows.append((epoch, absolute, positions))
-        self.received += 1
-        while len(self.windows) > self.keep:
-            self.windows.popleft()
-
-    def lookup(self, t_ns: int):
-        """(epoch_ns, q_ref tuple) of the sample at ``t_ns``, or None if no window has it."""
-        tol = self.tolerance_ns
-        for epoch, times, positions in reversed(self.windows):
-            if times[0] - tol <= t_ns <= times[-1] + tol:
-                i = bisect.bisect_left(times, t_ns - tol)
-                if i < len(times) and abs(times[i] - t_ns) <= tol:
-                    return epoch, positions[i]
-        return None
-
-    def covered_until_ns(self) -> Optional[int]:
-        return max((w[1][-1] for w in self.windows), default=None)
-
-    def prune(self, before_ns: int) -> None:
-        """Forget windows that end before ``before_ns`` (the feedback has moved past them)."""
-        while self.windows and self.windows[0][1][-1] < before_ns:
-            self.windows.popleft()
+def parameter_table(cfg) -> tuple:
+    """The controller's parameters; gains, P0, control start and law default to ``cfg``."""
+    rows = [
+        CONFIG_FILE,
+        LOOP_MODE.with_default("realtime"),
+        REALTIME_PRIORITY,
+        Param("autostart", "bool", True, "configure and activate at start-up"),
+        Param("feedback_timeout_s", "float", 0.02,
+              "[s] joint_states older than this (realtime: receive time vs. stamp), or a gap "
+              "between samples longer than this, is stale feedback: delta_p = 0 and reset",
+              range=(0.0, 10.0)),
+        Param("lockstep_reference_wait_s", "float", 5.0,
+              "[s, wall] lockstep: a held sample whose reference has not arrived after this "
+              "is answered as a stale reference", range=(0.0, 1e6)),
+        QOS_DEPTH,
+        DIAGNOSTICS_PERIOD_S,
+        Param("sample_time_s", "float", float(cfg.controller.sample_time_s),
+              "[s] controller sample time T (the JointState period); default from the config",
+              range=(1e-6, 10.0)),
+        Param("controller_type", "str", cfg.controller.type,
+              "control law: psmc | pid | pid_antiwindup", read_only=False, choices=KINDS),
+        Param("control_start_s", "float", float(cfg.experiment.control_start_s),
+              "[s] experiment time (since the reference epoch) from which control is on; "
+              "delta_p = 0 (mode WAITING) before", range=(0.0, 1e9), read_only=False),
+    ]
+    nominal = cfg.model.nominal_pressure_bar
+    for joint in JOINT_NAMES:
+        g = getattr(cfg.controller.joints, joint)
+        for key, (unit, text, rng) in GAIN_PARAMS.items():
+            rows.append(Param(f"{joint}.{key}", "float", float(getattr(g, key)),
+                              f"[{unit}] {joint}: {text}", range=rng, read_only=False))
+        p0 = getattr(nominal, joint)
+        for (key, text), value in zip(P0_PARAMS.items(), (p0.a, p0.b)):
+            rows.append(Param(f"{joint}.{key}", "float", float(value), f"[bar] {joint}: {text}",
+                              range=(0.0, 100.0), read_only=False))
+    return table(rows)
 
 
 class ControllerNode(LifecycleNode):
@@ -132,60 +114,24 @@ class ControllerNode(LifecycleNode):
     def __init__(self, node_name: str = "controller", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self._warn = Throttled(self.get_logger())
-        config_file = declare_config_file(self)
+        config_file = declare_parameters(self, (CONFIG_FILE,))["config_file"]
         cfg = load_experiment_config(self, config_file)
         self.config = cfg
-        self.joint_names = tuple(JOINT_NAMES)
-
-        self.mode = declare(self, "mode", "realtime",
-                            "'realtime': stale feedback or reference -> safe output; "
-                            "'lockstep' (sim time): a sample the reference does not cover yet "
-                            "is held until its window arrives", read_only=True,
-                            constraints="realtime|lockstep")
-        if self.mode not in MODES:
-            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
-        self.realtime_priority = declare_realtime_priority(self, self.mode == "realtime")
-        self.autostart = declare(self, "autostart", True,
-                                 "configure and activate at start-up", read_only=True)
-        self.feedback_timeout_s = declare(
-            self, "feedback_timeout_s", 0.02,
-            "[s] joint_states older than this (realtime: receive time vs. stamp), or a gap "
-            "between samples longer than this, is stale feedback: delta_p = 0 and reset",
-            range_=(0.0, 10.0), read_only=True)
-        self.lockstep_reference_wait_s = declare(
-            self, "lockstep_reference_wait_s", 5.0,
-            "[s, wall] lockstep: a held sample whose reference has not arrived after this is "
-            "answered as a stale reference", range_=(0.0, 1e6), read_only=True)
-        self.qos_depth = declare(self, "qos_depth", 100,
-                                 "history depth of the stream topics (docs/TOPICS.md)",
-                                 range_=(1, 100_000), read_only=True)
-        self.diagnostics_period_s = declare(self, "diagnostics_period_s", 1.0,
-                                            "[s] period of /diagnostics (wall clock)",
-                                            range_=(0.05, 60.0), read_only=True)
-        self.sample_time_s = declare(
-            self, "sample_time_s", float(cfg.controller.sample_time_s),
-            "[s] controller sample time T (the JointState period); default from the config",
-            range_=(1e-6, 10.0), read_only=True)
-        self.controller_type = declare(self, "controller_type", cfg.controller.type,
-                                       "control law: psmc | pid | pid_antiwindup",
-                                       constraints="|".join(KINDS))
-        self.control_start_s = declare(
-            self, "control_start_s", float(cfg.experiment.control_start_s),
-            "[s] experiment time (since the reference epoch) from which control is on; "
-            "delta_p = 0 (mode WAITING) before", range_=(0.0, 1e9))
-        self.gains = {}
-        self.p0 = {}
-        nominal = cfg.model.nominal_pressure_bar
-        for joint in self.joint_names:
-            g = getattr(cfg.controller.joints, joint)
-            self.gains[joint] = {}
-            for key, (unit, text, rng) in GAIN_PARAMS.items():
-                self.gains[joint][key] = declare(self, f"{joint}.{key}", float(getattr(g, key)),
-                                                 f"[{unit}] {joint}: {text}", range_=rng)
-            p0 = getattr(nominal, joint)
-            self.p0[joint] = [declare(self, f"{joint}.{key}", float(value),
-                                      f"[bar] {joint}: {text}", range_=(0.0, 100.0))
-                              for (key, text), value in zip(P0_PARAMS.items(), (p0.a, p0.b))]
+        self.joint_names = JOINT_NAMES
+        p = declare_parameters(self, [r for r in parameter_table(cfg) if r is not CONFIG_FILE])
+        self.mode = p["mode"]
+        self.realtime_priority = apply_realtime_priority(self, p["realtime_priority"],
+                                                         self.mode == "realtime")
+        self.autostart = p["autostart"]
+        self.feedback_timeout_s = p["feedback_timeout_s"]
+        self.lockstep_reference_wait_s = p["lockstep_reference_wait_s"]
+        self.qos_depth = p["qos_depth"]
+        self.diagnostics_period_s = p["diagnostics_period_s"]
+        self.sample_time_s = p["sample_time_s"]
+        self.controller_type = p["controller_type"]
+        self.control_start_s = p["control_start_s"]
+        self.gains = {j: {key: p[f"{j}.{key}"] for key in GAIN_PARAMS} for j in self.joint_names}
+        self.p0 = {j: [p[f"{j}.{key}"] for key in P0_PARAMS] for j in self.joint_names}
         self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
         problem = self._check(self.controller_type, self.gains, self.p0)
         if problem:
@@ -200,7 +146,7 @@ class ControllerNode(LifecycleNode):
         self.active = False
         self._pending: collections.deque = collections.deque()  # lockstep: (msg, wall time)
         self._reset_counters()
-        self._status_pub = self.create_publisher(DiagnosticArray, "/diagnostics",
+        self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS,
                                                  diagnostics_qos())
         self._status_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -251,10 +197,7 @@ class ControllerNode(LifecycleNode):
         return kind, start, gains, p0
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        for p in params:
-            if isinstance(p.value, float) and not math.isfinite(p.value):
-                return SetParametersResult(successful=False,
-                                           reason=f"{p.name} must be finite, got {p.value!r}")
+        # (finite values, ranges and types: exo_rig.params; here the rules between them)
         kind, start, gains, p0 = self._proposed(params)
         problem = self._check(kind, gains, p0)
         if not problem and not (math.isfinite(start) and start >= 0.0):
@@ -292,12 +235,12 @@ class ControllerNode(LifecycleNode):
     def on_configure(self, state) -> TransitionCallbackReturn:
         self.loop = self._make_loop()
         qos = stream_qos(self.qos_depth)
-        self._cmd_pub = self.create_lifecycle_publisher(ValveCommand, "valve_command", qos)
-        self._state_pub = self.create_lifecycle_publisher(ControllerState, "controller_state",
+        self._cmd_pub = self.create_lifecycle_publisher(ValveCommand, VALVE_COMMAND, qos)
+        self._state_pub = self.create_lifecycle_publisher(ControllerState, CONTROLLER_STATE,
                                                           qos)
-        self._js_sub = self.create_subscription(JointState, "joint_states",
+        self._js_sub = self.create_subscription(JointState, JOINT_STATES,
                                                 self._on_joint_state, qos, raw=True)
-        self._ref_sub = self.create_subscription(JointTrajectory, "reference",
+        self._ref_sub = self.create_subscription(JointTrajectory, REFERENCE,
                                                  self._on_reference, reference_qos(), raw=True)
         if self.mode == "lockstep":
             self._pending_timer = self.create_timer(
@@ -516,6 +459,8 @@ class ControllerNode(LifecycleNode):
         mode = loop.mode.name if (loop is not None and self.active) else "INACTIVE"
         age = (time.monotonic() - self._last_receive) if self._last_receive else None
         covered = self.references.covered_until_ns()
+        epoch = self.references.epoch_ns()
+        now_ns = self.get_clock().now().nanoseconds
         values = {
             "lifecycle_state": state, "mode": mode, "loop": self.mode,
             "controller_type": self.controller_type,
@@ -529,7 +474,9 @@ class ControllerNode(LifecycleNode):
             "held_for_reference": c["held_for_reference"], "held_now": len(self._pending),
             "reference_windows": self.references.received,
             "reference_rejected": c["reference_rejected"],
-            "reference_covered_until_s": covered / 1e9 if covered is not None else "",
+            # experiment time up to which the reference is held, and how far ahead of now
+            "reference_covered_until_s": (covered - epoch) / 1e9 if covered is not None else "",
+            "reference_ahead_s": (covered - now_ns) / 1e9 if covered is not None else "",
             "ticks_tracking": c[Mode.TRACKING], "ticks_waiting": c[Mode.WAITING],
             "ticks_safe": c[Mode.SAFE_STALE_FEEDBACK] + c[Mode.SAFE_STALE_REFERENCE]
             + c[Mode.SAFE_BAD_INPUT], "undecodable_feedback": c["undecodable_feedback"],

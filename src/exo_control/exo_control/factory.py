@@ -19,6 +19,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Union
 
+from exo_rig.contract import JOINT_NAMES
+
 from .pid import PIDController
 from .psmc import ProxySlidingModeController
 
@@ -58,7 +60,7 @@ def make_controller(kind: str, K: float, B: float, L: float, H: float,
 
 
 def make_controllers(section: Mapping,
-                     joints: tuple[str, ...] = ("hip", "knee")
+                     joints: tuple[str, ...] = JOINT_NAMES
                      ) -> dict[str, Controller]:
     """One controller per joint from the ``controller`` config section.
 

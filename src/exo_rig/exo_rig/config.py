@@ -39,6 +39,8 @@ from typing import Any, Mapping, Optional, Tuple
 
 import yaml
 
+from exo_rig.contract import JOINT_NAMES
+
 __all__ = [
     "ConfigError", "Config", "ModelConfig", "AlphaConfig", "LinksConfig", "PmaConfig",
     "MusclePressures", "NominalPressures", "JointLimit", "JointLimitsConfig",
@@ -51,7 +53,6 @@ __all__ = [
     "default_config_path",
 ]
 
-JOINT_NAMES = ("hip", "knee")
 
 
 class ConfigError(ValueError):

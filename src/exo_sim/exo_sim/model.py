@@ -22,10 +22,11 @@ import math
 from typing import Optional, Tuple
 
 from exo_rig.config import Config, ModelConfig, effective_model
+from exo_rig.contract import JOINT_NAMES
 
 __all__ = ["Model", "JOINTS"]
 
-JOINTS = ("hip", "knee")
+JOINTS = JOINT_NAMES
 _HALF_PI = 0.5 * math.pi
 
 Pair = Tuple[float, float]

@@ -19,6 +19,7 @@ import random
 from typing import NamedTuple, Optional, Tuple
 
 from exo_rig.config import Config, ModelConfig, effective_model
+from exo_rig.contract import JOINT_NAMES
 from .model import Model
 
 __all__ = ["Plant", "PlantDiverged", "model_constants", "build_step_function", "inline_step_source",
@@ -330,7 +331,7 @@ class Plant:
     State: ``t_s`` [s], ``q`` (θ_hip, θ_knee) [rad], ``dq`` [rad/s], plain floats.
     """
 
-    joint_names = ("hip", "knee")
+    joint_names = JOINT_NAMES
 
     def __init__(self, config: Config, rig: Optional[bool] = None, *,
                  step_s: Optional[float] = None, method: Optional[str] = None):

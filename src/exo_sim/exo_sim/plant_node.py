@@ -36,7 +36,6 @@ Two loops (parameter ``mode``):
 from __future__ import annotations
 
 import gc
-import math
 import struct
 import sys
 import threading
@@ -52,27 +51,71 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from exo_rig.command_gate import (DEFAULT_COMMAND_TIMEOUT_S,
+                                  CommandGate, default_delta_p_limits)
+from exo_rig.contract import (CLOCK, DIAGNOSTICS, JOINT_STATES, NS_PER_S, PLANT_DIAGNOSTICS,
+                              VALVE_COMMAND, seconds_to_ns)
+from exo_rig.nodes import (OK, WARN, Throttled, apply_realtime_priority, diagnostic_status,
+                           load_experiment_config, percentiles, run_node, sleep_until_ns)
+from exo_rig.params import (CONFIG_FILE, DIAGNOSTICS_PERIOD_S, LOOP_MODE, QOS_DEPTH,
+                            REALTIME_PRIORITY, Param, declare_parameters, table)
+from exo_rig.qos import diagnostics_qos, stream_qos
+from exo_rig.ros_common import joint_state_layout, plant_diagnostics_layout
 from exo_sim.plant import Plant
-from exo_rig.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
-                                declare_realtime_priority,
-                                declare_config_file, decode_stamped_arrays,
-                                diagnostic_status, diagnostics_qos, joint_state_layout,
-                                load_experiment_config, plant_diagnostics_layout,
-                                percentiles, run_node, seconds_to_ns, sleep_until_ns,
-                                stream_qos)
 
-MODES = ("realtime", "lockstep")
 _CDR_HEADER = b"\x00\x01\x00\x00"
 _CLOCK = struct.Struct("<4siI")   # rosgraph_msgs/Clock: builtin_interfaces/Time
 
-# Reasons a ValveCommand is rejected (keys of the rejected_* diagnostics).
-REJECT_NON_FINITE = "non_finite"
-REJECT_NAMES = "bad_names"
-REJECT_LENGTH = "bad_length"
-REJECT_FUTURE = "future_stamp"
-REJECT_UNDECODABLE = "undecodable"
-REJECT_REASONS = (REJECT_NON_FINITE, REJECT_NAMES, REJECT_LENGTH, REJECT_FUTURE,
-                  REJECT_UNDECODABLE)
+#: The plant's parameters (``delta_p_limit_bar`` defaults to min(P0a, P0b) of the config).
+PARAMETERS = table(
+    CONFIG_FILE,
+    LOOP_MODE.with_default("realtime"),
+    REALTIME_PRIORITY,
+    Param("command_timeout_s", "float", DEFAULT_COMMAND_TIMEOUT_S,
+          "[s] a held command older than this (its stamp vs. the sample a step starts "
+          "from) puts the valves in the safe state (delta_p = 0, nominal pressures)",
+          range=(1e-6, 10.0)),
+    Param("delta_p_limit_bar", "float[]", [0.0],
+          "[bar] per joint (hip, knee): |delta_p| above this is clipped (and counted); "
+          "default min(P0a, P0b) of the config, so no muscle pressure goes negative",
+          range=(0.0, 100.0)),
+    Param("diagnostics_decimation", "int", 1,
+          "publish plant_diagnostics every N samples (0 = never)", range=(0, 1_000_000)),
+    DIAGNOSTICS_PERIOD_S,
+    QOS_DEPTH,
+    Param("duration_s", "float", 0.0,
+          "[s] stop after the sample at this time and exit (0 = run until shut down)",
+          range=(0.0, 1e9)),
+    Param("wait_for_subscribers", "int", 0,
+          "before the first sample, wait until joint_states has this many subscribers "
+          "(lockstep also waits for a valve_command publisher)", range=(0, 1000)),
+    Param("start_delay_s", "float", 0.0,
+          "[s, wall] after the peers are there, wait this long before the first sample (so "
+          "that a recorder that has just subscribed is ready for the stream)",
+          range=(0.0, 60.0)),
+    Param("wait_timeout_s", "float", 30.0,
+          "[s] give up waiting for subscribers after this and start anyway (0 = wait "
+          "forever)", range=(0.0, 1e6)),
+    Param("final_ack_timeout_s", "float", 5.0,
+          "[s, wall] after duration_s, wait up to this long for every subscriber to "
+          "acknowledge the samples before exiting (a slow recorder loses none)",
+          range=(0.0, 600.0)),
+    Param("lockstep_wait_s", "float", 2.0,
+          "[s, wall] lockstep: how long to wait for the command of the last sample before "
+          "stepping anyway under the command timeout rules", range=(0.001, 1e6)),
+    Param("lockstep_republish_s", "float", 0.1,
+          "[s, wall] lockstep: while waiting, re-publish the last sample this often (a node "
+          "that joined late gets it)", range=(0.001, 1e6)),
+    Param("command_wait_s", "float", 0.0003,
+          "[s] realtime: wait up to this long past a deadline for the command that answers "
+          "the last sample before stepping with the held one (the simulated rig has no "
+          "computational delay, as in the offline loop; a bridge has none of this)",
+          range=(0.0, 0.01)),
+    Param("max_catchup_ticks", "int", 20,
+          "realtime: when the loop is this many periods late, step the leg over the lost "
+          "periods without publishing them instead of catching up in a burst of samples "
+          "(counted as resyncs)", range=(1, 1_000_000)),
+)
 
 
 class PlantNode(Node):
@@ -82,105 +125,51 @@ class PlantNode(Node):
     def __init__(self, node_name: str = "plant", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self._warn = Throttled(self.get_logger())
-        config_file = declare_config_file(self)
+        # The config first: the clip limits default to its nominal pressures.
+        config_file = declare_parameters(self, (CONFIG_FILE,))["config_file"]
         self.config = load_experiment_config(self, config_file)
         self.plant = Plant(self.config)
         self.joint_names = tuple(self.plant.joint_names)
-        n = len(self.joint_names)
-
-        self.mode = declare(self, "mode", "realtime",
-                            "loop: 'realtime' (own wall-clock loop on absolute deadlines) or "
-                            "'lockstep' (publish /clock, step when the command for the last "
-                            "sample has arrived)", read_only=True, constraints="realtime|lockstep")
-        if self.mode not in MODES:
-            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
-        self.realtime_priority = declare_realtime_priority(self, self.mode == "realtime")
-        self.command_timeout_s = declare(
-            self, "command_timeout_s", 0.02,
-            "[s] a held command older than this (its stamp vs. the sample a step starts "
-            "from) puts the valves in the safe state (delta_p = 0, nominal pressures)",
-            range_=(0.0, 10.0), read_only=True)
-        p0 = self.plant.model_config.nominal_pressure_bar
-        default_limits = [min(getattr(p0, j).a, getattr(p0, j).b) for j in self.joint_names]
-        self.delta_p_limit_bar = list(declare(
-            self, "delta_p_limit_bar", default_limits,
-            "[bar] per joint (hip, knee): |delta_p| above this is clipped (and counted); "
-            "default min(P0a, P0b) of the config, so no muscle pressure goes negative",
-            read_only=True))
-        if len(self.delta_p_limit_bar) != n or not all(
-                math.isfinite(x) and x >= 0.0 for x in self.delta_p_limit_bar):
-            raise ValueError(f"parameter delta_p_limit_bar must be {n} finite values >= 0")
-        self.diagnostics_decimation = declare(
-            self, "diagnostics_decimation", 1,
-            "publish plant_diagnostics every N samples (0 = never)", range_=(0, 1_000_000),
-            read_only=True)
-        self.diagnostics_period_s = declare(
-            self, "diagnostics_period_s", 1.0, "[s] period of /diagnostics (wall clock)",
-            range_=(0.05, 60.0), read_only=True)
-        qos_depth = declare(self, "qos_depth", 100,
-                            "history depth of the stream topics (docs/TOPICS.md)",
-                            range_=(1, 100_000), read_only=True)
-        self.duration_s = declare(
-            self, "duration_s", 0.0,
-            "[s] stop after the sample at this time and exit (0 = run until shut down)",
-            range_=(0.0, 1e9), read_only=True)
-        self.wait_for_subscribers = declare(
-            self, "wait_for_subscribers", 0,
-            "before the first sample, wait until joint_states has this many subscribers "
-            "(lockstep also waits for a valve_command publisher)", range_=(0, 1000),
-            read_only=True)
-        self.start_delay_s = declare(
-            self, "start_delay_s", 0.0,
-            "[s, wall] after the peers are there, wait this long before the first sample (so "
-            "that a recorder that has just subscribed is ready for the stream)",
-            range_=(0.0, 60.0), read_only=True)
-        self.wait_timeout_s = declare(
-            self, "wait_timeout_s", 30.0,
-            "[s] give up waiting for subscribers after this and start anyway (0 = wait forever)",
-            range_=(0.0, 1e6), read_only=True)
-        self.final_ack_timeout_s = declare(
-            self, "final_ack_timeout_s", 5.0,
-            "[s, wall] after duration_s, wait up to this long for every subscriber to "
-            "acknowledge the samples before exiting (a slow recorder loses none)",
-            range_=(0.0, 600.0), read_only=True)
-        self.lockstep_wait_s = declare(
-            self, "lockstep_wait_s", 2.0,
-            "[s, wall] lockstep: how long to wait for the command of the last sample before "
-            "stepping anyway under the command timeout rules", range_=(0.001, 1e6),
-            read_only=True)
-        self.lockstep_republish_s = declare(
-            self, "lockstep_republish_s", 0.1,
-            "[s, wall] lockstep: while waiting, re-publish the last sample this often (a node "
-            "that joined late gets it)", range_=(0.001, 1e6), read_only=True)
-        self.command_wait_s = declare(
-            self, "command_wait_s", 0.0003,
-            "[s] realtime: wait up to this long past a deadline for the command that answers "
-            "the last sample before stepping with the held one (the simulated rig has no "
-            "computational delay, as in the offline loop; a bridge has none of this)",
-            range_=(0.0, 0.01), read_only=True)
-        self.max_catchup_ticks = declare(
-            self, "max_catchup_ticks", 20,
-            "realtime: when the loop is this many periods late, step the leg over the lost "
-            "periods without publishing them instead of catching up in a burst of samples "
-            "(counted as resyncs)", range_=(1, 1_000_000),
-            read_only=True)
+        limits = default_delta_p_limits(self.plant.model_config.nominal_pressure_bar,
+                                        self.joint_names)
+        p = declare_parameters(self, [row.with_default(limits)
+                                      if row.name == "delta_p_limit_bar" else row
+                                      for row in PARAMETERS if row is not CONFIG_FILE])
+        self.mode = p["mode"]
+        self.realtime_priority = apply_realtime_priority(self, p["realtime_priority"],
+                                                         self.mode == "realtime")
+        self.command_timeout_s = p["command_timeout_s"]
+        self.delta_p_limit_bar = list(p["delta_p_limit_bar"])
+        self.gate = CommandGate(self.joint_names, self.delta_p_limit_bar,
+                                self.command_timeout_s)
+        self.diagnostics_decimation = p["diagnostics_decimation"]
+        self.diagnostics_period_s = p["diagnostics_period_s"]
+        qos_depth = p["qos_depth"]
+        self.duration_s = p["duration_s"]
+        self.wait_for_subscribers = p["wait_for_subscribers"]
+        self.start_delay_s = p["start_delay_s"]
+        self.wait_timeout_s = p["wait_timeout_s"]
+        self.final_ack_timeout_s = p["final_ack_timeout_s"]
+        self.lockstep_wait_s = p["lockstep_wait_s"]
+        self.lockstep_republish_s = p["lockstep_republish_s"]
+        self.command_wait_s = p["command_wait_s"]
+        self.max_catchup_ticks = p["max_catchup_ticks"]
 
         # Timing: one published sample per control period, integrated in whole model steps.
         sample_s = self.config.controller.sample_time_s
         self.dt_ns = seconds_to_ns(sample_s)
         self.substeps = max(1, int(round(sample_s / self.plant.step_s)))
-        self._timeout_ns = seconds_to_ns(self.command_timeout_s)
         self._end_tick = (int(round(self.duration_s * NS_PER_S / self.dt_ns))
                           if self.duration_s > 0.0 else -1)
 
         qos = stream_qos(qos_depth)
-        self._js_pub = self.create_publisher(JointState, "joint_states", qos)
-        self._diag_pub = self.create_publisher(PlantDiagnostics, "plant_diagnostics", qos)
-        self._status_pub = self.create_publisher(DiagnosticArray, "/diagnostics",
+        self._js_pub = self.create_publisher(JointState, JOINT_STATES, qos)
+        self._diag_pub = self.create_publisher(PlantDiagnostics, PLANT_DIAGNOSTICS, qos)
+        self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS,
                                                  diagnostics_qos())
-        self._clock_pub = (self.create_publisher(ClockMsg, "/clock", qos)
+        self._clock_pub = (self.create_publisher(ClockMsg, CLOCK, qos)
                            if self.mode == "lockstep" else None)
-        self._cmd_sub = self.create_subscription(ValveCommand, "valve_command",
+        self._cmd_sub = self.create_subscription(ValveCommand, VALVE_COMMAND,
                                                  self._on_command, qos, raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
@@ -191,10 +180,7 @@ class PlantNode(Node):
         self._pd_layout = plant_diagnostics_layout(self.joint_names)
         self._js_bytes = self._clock_bytes = b""
 
-        # Command slot, written by the executor thread: (stamp_ns, (dp per joint, plant order)).
-        self._cmd: Optional[tuple] = None
-        self._index = {name: i for i, name in enumerate(self.joint_names)}
-        self._names = list(self.joint_names)
+        # The held command is the gate's (written by the executor thread, see _cmd).
         self._awaited_ns = -1          # stamp whose command the loop waits for
         self._cmd_event = threading.Event()
         self._reset_requested = False
@@ -203,18 +189,14 @@ class PlantNode(Node):
         # Loop state (main thread).
         self.tick = -1                 # index of the last published sample
         self.stamp_ns = -1             # its stamp
-        self.applied = (0.0,) * n      # ΔP applied over the last step
-        self.safe_state = True         # no command yet
+        self.applied = (0.0,) * len(self.joint_names)   # ΔP applied over the last step
 
         # Counters (read by the diagnostics timer; ints under the GIL).
         self.counts = {
-            "commands_received": 0, "commands_accepted": 0, "commands_rejected": 0,
-            "commands_clipped": 0, "commands_late": 0, "commands_out_of_order": 0,
             "ticks": 0, "ticks_fresh_command": 0, "ticks_held_command": 0, "ticks_safe": 0,
-            "safe_state_entries": 0, "overruns": 0, "resyncs": 0, "resets": 0,
+            "overruns": 0, "resyncs": 0, "resets": 0,
             "lockstep_timeouts": 0, "ticks_waited_for_command": 0,
         }
-        self.rejected = {r: 0 for r in REJECT_REASONS}
         self._publish_times: list = []
         self._round_trips: list = []     # sample published -> its command received [ns]
         self._publish_delays: list = []  # realtime: sample published - its deadline [ns]
@@ -227,66 +209,32 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ commands (executor)
 
-    def _reject(self, reason: str, detail: str) -> None:
-        self.counts["commands_rejected"] += 1
-        self.rejected[reason] += 1
-        self._warn("rejected", f"rejected valve_command ({reason}: {detail}); "
-                               f"{self.counts['commands_rejected']} rejected so far")
+    @property
+    def _cmd(self) -> Optional[tuple]:
+        """The held command (stamp_ns, ΔP per joint in plant order), or None."""
+        return self.gate.held
+
+    @property
+    def safe_state(self) -> bool:
+        return self.gate.safe_state
 
     def _on_command(self, data: bytes) -> None:
-        """valve_command, taken raw: the fields are read straight from the CDR bytes
+        """valve_command, taken raw: the gate reads the fields straight from the CDR bytes
         (rclpy's conversion to a message object costs more than the model step)."""
-        self.counts["commands_received"] += 1
-        try:
-            t_ns, names, (dp, pa, pb) = decode_stamped_arrays(data)
-        except CdrError as exc:
-            self._reject(REJECT_UNDECODABLE, str(exc))
+        gate = self.gate
+        verdict = gate.offer_cdr(data, self.stamp_ns)
+        if not verdict.accepted:
+            if verdict.reason:
+                self._warn("rejected", f"rejected valve_command ({verdict.reason}: "
+                                       f"{verdict.detail}); {gate.counts['rejected']} "
+                                       "rejected so far")
             return
-        n = len(self.joint_names)
-        if len(names) != n or set(names) != set(self.joint_names):
-            self._reject(REJECT_NAMES, f"name={names}, expected {list(self.joint_names)}")
-            return
-        if len(dp) != n or len(pa) not in (0, n) or len(pb) not in (0, n):
-            self._reject(REJECT_LENGTH, f"{n} joints but delta_p/pressure_a/pressure_b have "
-                                        f"{len(dp)}/{len(pa)}/{len(pb)}")
-            return
-        for seq in (dp, pa, pb):
-            for x in seq:
-                if not math.isfinite(x):
-                    self._reject(REJECT_NON_FINITE, f"delta_p={list(dp)}")
-                    return
-        if t_ns > self.stamp_ns:
-            self._reject(REJECT_FUTURE, f"stamp {t_ns} ns after the newest sample "
-                                        f"{self.stamp_ns} ns")
-            return
-        held = self._cmd
-        if held is not None and t_ns <= held[0]:
-            if t_ns < held[0]:
-                self.counts["commands_out_of_order"] += 1
-            return  # a repeat or an older command: the newest is held
-        if names == self._names:
-            values = list(dp)
-        else:
-            values = [0.0] * n
-            for name, x in zip(names, dp):
-                values[self._index[name]] = x
-        clipped = False
-        for i, lim in enumerate(self.delta_p_limit_bar):
-            if values[i] > lim:
-                values[i], clipped = lim, True
-            elif values[i] < -lim:
-                values[i], clipped = -lim, True
-        if clipped:
-            self.counts["commands_clipped"] += 1
-            self._warn("clipped", f"clipped valve_command delta_p={list(dp)} to "
-                                  f"+-{self.delta_p_limit_bar} bar; "
-                                  f"{self.counts['commands_clipped']} clipped so far")
-        if t_ns < self.stamp_ns:
-            self.counts["commands_late"] += 1   # its sample has already been stepped past
-        else:
+        if verdict.clipped:
+            self._warn("clipped", f"clipped valve_command {verdict.detail}; "
+                                  f"{gate.counts['clipped']} clipped so far")
+        t_ns = gate.held[0]
+        if not verdict.late:
             self._round_trips.append(time.monotonic_ns() - self._published_at)
-        self.counts["commands_accepted"] += 1
-        self._cmd = (t_ns, tuple(values))
         if t_ns >= self._awaited_ns >= 0:
             self._cmd_event.set()
 
@@ -368,27 +316,26 @@ class PlantNode(Node):
     def _choose_command(self):
         """ΔP for the step that starts from the last published sample (ZOH of the newest
         command, or the safe state), with the bookkeeping of the counters."""
-        cmd = self._cmd
+        gate = self.gate
         counts = self.counts
         counts["ticks"] += 1
-        if cmd is not None and self.stamp_ns - cmd[0] <= self._timeout_ns:
-            if self.safe_state:
-                self.safe_state = False
+        was_safe = gate.safe_state
+        dp = gate.select(self.stamp_ns)   # the timeout rule
+        if not gate.safe_state:
+            if was_safe:
                 self.get_logger().info("valve commands present: leaving the safe state")
-            if cmd[0] == self.stamp_ns:
+            if gate.held[0] == self.stamp_ns:
                 counts["ticks_fresh_command"] += 1
             else:
                 counts["ticks_held_command"] += 1
-            return cmd[1]
+            return dp
         counts["ticks_safe"] += 1
-        if not self.safe_state:
-            self.safe_state = True
-            counts["safe_state_entries"] += 1
-            age = "none" if cmd is None else f"{(self.stamp_ns - cmd[0]) / 1e6:.1f} ms old"
+        if not was_safe:
             self.get_logger().warning(
-                f"valve command timeout (newest: {age}, limit {self.command_timeout_s * 1e3:g} "
-                "ms): valves in the safe state (delta_p = 0, nominal pressures)")
-        return (0.0,) * len(self.joint_names)
+                f"valve command timeout (newest: {gate.age_text(self.stamp_ns)}, limit "
+                f"{self.command_timeout_s * 1e3:g} ms): valves in the safe state (delta_p = 0, "
+                "nominal pressures)")
+        return dp
 
     def _step(self) -> None:
         """Step the model over one sample period (ZOH of the chosen command)."""
@@ -576,17 +523,17 @@ class PlantNode(Node):
             "resets": c["resets"], "lockstep_timeouts": c["lockstep_timeouts"],
             "sim_time_s": max(0, self.stamp_ns) / 1e9 if self.mode == "lockstep" else "",
         }
+        g, gc_ = self.gate, self.gate.counts
         cmd_values = {
-            "safe_state": self.safe_state, "safe_state_entries": c["safe_state_entries"],
+            "safe_state": g.safe_state, "safe_state_entries": gc_["safe_state_entries"],
             "command_timeout_s": self.command_timeout_s,
             "delta_p_applied_bar": list(self.applied),
             "delta_p_limit_bar": list(self.delta_p_limit_bar),
-            "commands_received": c["commands_received"],
-            "commands_accepted": c["commands_accepted"],
-            "commands_rejected": c["commands_rejected"],
-            **{f"rejected_{k}": v for k, v in self.rejected.items()},
-            "commands_clipped": c["commands_clipped"], "commands_late": c["commands_late"],
-            "commands_out_of_order": c["commands_out_of_order"],
+            "commands_received": gc_["received"], "commands_accepted": gc_["accepted"],
+            "commands_rejected": gc_["rejected"],
+            **{f"rejected_{k}": v for k, v in g.rejected.items()},
+            "commands_clipped": gc_["clipped"], "commands_late": gc_["late"],
+            "commands_repeated": gc_["repeated"],
             "round_trip_p50_ms": rt50 / 1e6, "round_trip_p99_ms": rt99 / 1e6,
             "ticks_fresh_command_pct": 100.0 * c["ticks_fresh_command"] / stepped,
             "ticks_held_command": c["ticks_held_command"], "ticks_safe": c["ticks_safe"],
@@ -602,8 +549,8 @@ class PlantNode(Node):
             loop_level, loop_msg = OK, f"{rate:.0f} Hz"
         if self.safe_state:
             cmd_level, cmd_msg = WARN, "safe state: no recent valve command (delta_p = 0)"
-        elif c["commands_rejected"]:
-            cmd_level, cmd_msg = WARN, f"{c['commands_rejected']} commands rejected"
+        elif gc_["rejected"]:
+            cmd_level, cmd_msg = WARN, f"{gc_['rejected']} commands rejected"
         else:
             cmd_level, cmd_msg = OK, "commands applied"
         array = DiagnosticArray()

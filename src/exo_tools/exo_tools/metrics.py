@@ -26,10 +26,12 @@ from typing import Optional
 
 import numpy as np
 
+from exo_rig.contract import JOINT_NAMES
+
 __all__ = ["JOINTS", "window_mask", "tracking_metrics", "result_metrics", "compare_trajectories",
            "phase_lag", "rms", "TRACKING_KEYS", "COMPARISON_KEYS"]
 
-JOINTS = ("hip", "knee")
+JOINTS = JOINT_NAMES
 TRACKING_KEYS = ("rms_error_deg", "max_error_deg", "mean_error_deg", "max_abs_delta_p_bar",
                  "saturated_fraction", "samples")
 COMPARISON_KEYS = ("rms_difference_deg", "max_difference_deg", "mean_difference_deg",

@@ -25,12 +25,14 @@ from typing import Optional
 import numpy as np
 from matplotlib.figure import Figure
 
+from exo_rig.contract import JOINT_NAMES
+
 from .metrics import compare_trajectories, tracking_metrics
 
 __all__ = ["plot_control_signals", "plot_tracking", "plot_replay", "fig8_figure", "save_fig8",
            "save_figure", "FIG8_DELTA_P_LIMITS_BAR", "JOINT_TITLES"]
 
-JOINTS = ("hip", "knee")
+JOINTS = JOINT_NAMES
 JOINT_TITLES = {"hip": "Hip", "knee": "Knee"}
 #: ΔP axis range of Fig. 8 per joint [bar]
 FIG8_DELTA_P_LIMITS_BAR = {"hip": 3.0, "knee": 4.0}

@@ -25,6 +25,7 @@ the number of messages per topic. After a SIGKILL, `exo bag recover` rebuilds a 
 from __future__ import annotations
 
 import importlib
+import inspect
 import signal
 import sys
 import threading
@@ -37,11 +38,33 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
+from exo_rig.params import Param, declare_parameters, table
+
 from .bag import BagError, BagWriter, Qos, standard_topics
 
 DEFAULT_TOPICS = ["/joint_states", "/valve_command", "/controller_state", "/reference",
                   "/plant_diagnostics", "/diagnostics"]
 SUBSCRIPTION_DEPTH = 1000
+
+PARAMETERS = table(
+    Param("output", "str", "", "bag directory to create ('' = runs/recording_<YYYYmmdd_HHMMSS>); "
+          "an existing one is never overwritten"),
+    Param("topics", "str[]", list(DEFAULT_TOPICS), "topics to record"),
+    Param("discovery_period_s", "float", 0.5,
+          "[s] how often the graph is searched for publishers of topics not yet recorded",
+          range=(0.05, 60.0)),
+    Param("chunk_size", "int", 256 * 1024, "[bytes] MCAP chunk size", range=(1024, 1 << 30)),
+    Param("chunk_interval_s", "float", 0.25,
+          "[s] a chunk is written at least this often (a SIGKILL loses at most about this much)",
+          range=(0.001, 3600.0)),
+)
+
+# The callback takes (message, info): rclpy picks the callback kind from the callable's
+# signature, and rclpy 7.1's EventsExecutor then passes both as ONE tuple while the other
+# executors pass two arguments. The callback accepts either form and declares the two.
+_MESSAGE_AND_INFO = inspect.Signature([
+    inspect.Parameter("message", inspect.Parameter.POSITIONAL_ONLY),
+    inspect.Parameter("info", inspect.Parameter.POSITIONAL_ONLY)])
 _INFINITE_NS = 2**63 - 1
 
 
@@ -110,18 +133,13 @@ class Recorder(Node):
 
     def __init__(self, **node_kwargs: Any):
         super().__init__("recorder", **node_kwargs)
-        self.declare_parameter("output", "")
-        self.declare_parameter("topics", list(DEFAULT_TOPICS))
-        self.declare_parameter("discovery_period_s", 0.5)
-        self.declare_parameter("chunk_size", 256 * 1024)
-        self.declare_parameter("chunk_interval_s", 0.25)
-        output = self.get_parameter("output").value or default_output()
-        topics = [str(t) for t in self.get_parameter("topics").value]
-        period = float(self.get_parameter("discovery_period_s").value)
-        interval = float(self.get_parameter("chunk_interval_s").value)
+        p = declare_parameters(self, PARAMETERS)
+        output = p["output"] or default_output()
+        topics = list(p["topics"])
+        period = p["discovery_period_s"]
+        interval = p["chunk_interval_s"]
         try:
-            self.writer = BagWriter(output, chunk_size=int(self.get_parameter("chunk_size").value),
-                                    chunk_interval_s=interval)
+            self.writer = BagWriter(output, chunk_size=p["chunk_size"], chunk_interval_s=interval)
         except BagError:
             self.destroy_node()
             raise
@@ -168,11 +186,6 @@ class Recorder(Node):
                 continue
             qos = subscription_qos(profiles)
             sub = self.create_subscription(msg_type, topic, self._callback_for(topic), qos, raw=True)
-            # rclpy 7.1's EventsExecutor passes (message, info) as ONE argument to callbacks
-            # that want message info, while the other executors pass two; the callback takes
-            # either, so its type is set here (rclpy's signature check would call it
-            # message-only).
-            sub._callback_type = Subscription.CallbackType.WithMessageInfo
             self._subs[topic] = sub
             self._types[topic] = type_name
             self._pending.remove(topic)
@@ -200,6 +213,7 @@ class Recorder(Node):
             recv = info.get("received_timestamp") or now()
             write(topic, data, recv, info.get("source_timestamp") or recv)
 
+        on_message.__signature__ = _MESSAGE_AND_INFO
         return on_message
 
     def _flush(self) -> None:

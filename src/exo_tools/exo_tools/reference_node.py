@@ -35,15 +35,39 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from exo_rig.config import JOINT_NAMES, with_overrides
-from exo_rig.ros_common import (NS_PER_S, declare, declare_config_file,
-                                encode_joint_trajectory, load_experiment_config, reference_qos,
-                                run_node, seconds_to_ns, stamp_ns, stream_qos)
+from exo_rig.config import with_overrides
+from exo_rig.contract import (JOINT_NAMES, JOINT_STATES, NS_PER_S, REFERENCE, seconds_to_ns,
+                              stamp_ns)
+from exo_rig.nodes import load_experiment_config, run_node
+from exo_rig.params import CONFIG_FILE, Param, declare_parameters, table
+from exo_rig.qos import reference_qos, stream_qos
+from exo_rig.ros_common import encode_joint_trajectory
 from exo_tools.simulate import REFERENCE_TYPES, make_reference
 
 TIME_ORIGINS = ("first_joint_state", "zero", "now")
 _STAMP = struct.Struct("<iI")
-JOINTS = tuple(JOINT_NAMES)
+
+PARAMETERS = table(
+    CONFIG_FILE,
+    Param("reference_type", "str", "",
+          "trajectory: sinusoid | step | ramp | gait | csv ('' = the config's reference.type); "
+          "its parameters come from the config's block of that name",
+          choices=("",) + tuple(REFERENCE_TYPES)),
+    Param("csv_file", "str", "",
+          "CSV file to play (reference_type csv; '' = the config's reference.csv.path)"),
+    Param("time_origin", "str", "first_joint_state",
+          "experiment epoch: first_joint_state | zero | now", choices=TIME_ORIGINS),
+    Param("window_s", "float", 0.5, "[s] length of one window", range=(0.001, 60.0)),
+    Param("lead_s", "float", 1.0, "[s] a window is published this long before its start",
+          range=(0.0, 3600.0)),
+    Param("check_period_s", "float", 0.02,
+          "[s, wall] how often the node checks whether a window is due", range=(0.001, 10.0)),
+    Param("qos_depth", "int", 10, "history depth of /reference (transient local)",
+          range=(1, 10_000)),
+    Param("duration_s", "float", 0.0,
+          "[s] no windows start at or after this experiment time (0 = publish for ever)",
+          range=(0.0, 1e9)),
+)
 
 
 class ReferenceNode(Node):
@@ -51,40 +75,18 @@ class ReferenceNode(Node):
 
     def __init__(self, node_name: str = "reference", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        config_file = declare_config_file(self)
-        cfg = load_experiment_config(self, config_file)
-        kind = declare(self, "reference_type", "",
-                       "trajectory: sinusoid | step | ramp | gait | csv "
-                       "('' = the config's reference.type); its parameters come from the "
-                       "config's block of that name", read_only=True)
-        csv_file = declare(self, "csv_file", "",
-                           "CSV file to play (reference_type csv; '' = the config's "
-                           "reference.csv.path)", read_only=True)
-        self.time_origin = declare(self, "time_origin", "first_joint_state",
-                                   "experiment epoch: first_joint_state | zero | now",
-                                   read_only=True, constraints="|".join(TIME_ORIGINS))
-        if self.time_origin not in TIME_ORIGINS:
-            raise ValueError(f"time_origin must be one of {TIME_ORIGINS}, got "
-                             f"{self.time_origin!r}")
-        self.window_s = declare(self, "window_s", 0.5, "[s] length of one window",
-                                range_=(0.001, 60.0), read_only=True)
-        self.lead_s = declare(self, "lead_s", 1.0,
-                              "[s] a window is published this long before its start",
-                              range_=(0.0, 3600.0), read_only=True)
-        check_period_s = declare(self, "check_period_s", 0.02,
-                                 "[s, wall] how often the node checks whether a window is due",
-                                 range_=(0.001, 10.0), read_only=True)
-        qos_depth = declare(self, "qos_depth", 10,
-                            "history depth of /reference (transient local)",
-                            range_=(1, 10_000), read_only=True)
-        self.duration_s = declare(self, "duration_s", 0.0,
-                                  "[s] no windows start at or after this experiment time "
-                                  "(0 = publish for ever)", range_=(0.0, 1e9), read_only=True)
+        p = declare_parameters(self, PARAMETERS)
+        cfg = load_experiment_config(self, p["config_file"])
+        kind, csv_file = p["reference_type"], p["csv_file"]
+        self.time_origin = p["time_origin"]
+        self.window_s = p["window_s"]
+        self.lead_s = p["lead_s"]
+        check_period_s = p["check_period_s"]
+        qos_depth = p["qos_depth"]
+        self.duration_s = p["duration_s"]
 
         overrides = {}
         if kind:
-            if kind not in REFERENCE_TYPES:
-                raise ValueError(f"reference_type must be one of {REFERENCE_TYPES}, got {kind!r}")
             overrides["reference.type"] = kind
         if csv_file:
             overrides["reference.csv.path"] = os.path.abspath(os.path.expanduser(csv_file))
@@ -99,7 +101,7 @@ class ReferenceNode(Node):
         self._lead_ns = seconds_to_ns(self.lead_s)
         self._end_ns = seconds_to_ns(self.duration_s) if self.duration_s > 0 else None
 
-        self._pub = self.create_publisher(JointTrajectory, "reference", reference_qos(qos_depth))
+        self._pub = self.create_publisher(JointTrajectory, REFERENCE, reference_qos(qos_depth))
         self.epoch_ns: Optional[int] = None
         self.next_window = 0
         self._js_sub = None
@@ -111,7 +113,7 @@ class ReferenceNode(Node):
             while first * self.window_samples * self.dt_ns <= self._lead_ns:
                 self._ready[first] = self._encode(first, 0)
                 first += 1
-            self._js_sub = self.create_subscription(JointState, "joint_states",
+            self._js_sub = self.create_subscription(JointState, JOINT_STATES,
                                                     self._on_joint_state, stream_qos())
         elif self.time_origin == "zero":
             self.epoch_ns = 0
@@ -170,7 +172,7 @@ class ReferenceNode(Node):
             pos.append(q)
             vel.append(dq)
             acc.append(ddq)
-        return encode_joint_trajectory(epoch_ns, JOINTS, times, pos, vel, acc)
+        return encode_joint_trajectory(epoch_ns, JOINT_NAMES, times, pos, vel, acc)
 
 
 def main(args=None) -> None:

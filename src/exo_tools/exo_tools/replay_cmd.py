@@ -25,6 +25,8 @@ import math
 import os
 from pathlib import Path
 
+from exo_rig.contract import JOINT_NAMES
+
 from .cli import CliError, load_cli_config
 
 HELP = "replay a bag's ΔP through the model; RMS/max error, correlation, phase lag per joint (Fig. 8 row 3)"
@@ -116,7 +118,7 @@ def save_replay_plot(path, validation, title: str | None = None) -> str:
                       control_start_s=control_start_of(run), title=title)
     # the paper's wording per panel: "Real hip angle" / "Simulated hip angle", time 0-30 s
     period = run.info.get("gaps", {}).get("joint_states", {}).get("nominal_period_s") or 0.0
-    for ax, joint in zip(fig.axes, ("hip", "knee")):
+    for ax, joint in zip(fig.axes, JOINT_NAMES):
         m = s["joints"][joint]
         ax.set_xlim(float(t[0]), float(t[-1]) + period)
         ax.set_title(f"{joint.capitalize()} joint: simulated vs real angle", fontsize=9.5)

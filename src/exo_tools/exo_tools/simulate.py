@@ -67,6 +67,7 @@ from exo_control.control_loop import Mode, control_loop_from_config
 from exo_control.pid import PIDController
 from exo_control.psmc import ProxySlidingModeController
 from exo_rig.config import Config, config_to_dict, load_config, with_overrides
+from exo_rig.contract import JOINT_NAMES
 from exo_sim.plant import STEP_ERRORS, Plant
 
 from .trajectories import Trajectory, make_trajectory
@@ -77,7 +78,7 @@ __all__ = ["SimulationResult", "PlantDiagnosticsRecord", "run_closed_loop", "mak
            "model_replay", "recompute_diagnostics", "write_bag", "write_csv", "csv_columns", "BAG_TOPICS",
            "resolve_config", "JOINTS", "CONTROLLERS", "REFERENCE_TYPES"]
 
-JOINTS = ("hip", "knee")
+JOINTS = JOINT_NAMES
 CONTROLLERS = ("psmc", "pid", "pid_antiwindup")
 REFERENCE_TYPES = ("sinusoid", "step", "ramp", "gait", "csv")
 

@@ -123,6 +123,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from exo_rig.contract import JOINT_NAMES
+
 __all__ = [
     "JOINTS", "DEFAULT_JOINT_LIMITS_RAD", "GAIT_SPEEDS", "GAIT_DATA_FILE",
     "TrajectorySample", "TrajectoryWindow", "Trajectory",
@@ -133,7 +135,7 @@ __all__ = [
     "TRAJECTORY_TYPES",
 ]
 
-JOINTS = ("hip", "knee")
+JOINTS = JOINT_NAMES
 DEFAULT_JOINT_LIMITS_RAD = ((-math.pi / 2, math.pi / 2),
                             (-math.pi / 2, math.pi / 2))
 GAIT_SPEEDS = ("VerySlow", "Slow", "Free", "Fast", "VeryFast")

@@ -1,0 +1,87 @@
+"""The reference windows a controller has received, looked up by sample stamp (pure).
+
+The reference node publishes the reference as trajectory_msgs/JointTrajectory windows
+ahead of time (docs/TOPICS.md): ``header.stamp`` = the experiment epoch, point i at
+``time_from_start`` = the experiment time of its sample. The controller evaluates the
+reference at a JointState stamp by the point whose absolute time (epoch +
+time_from_start) equals it to within a tolerance (half a sample period); the newest
+window that has such a point wins. A stamp no window covers is a stale reference.
+"""
+from __future__ import annotations
+
+import bisect
+import collections
+from typing import Optional, Sequence
+
+from exo_rig.ros_common import decode_joint_trajectory
+
+
+class ReferenceWindows:
+    """The windows received so far, looked up by sample stamp (integer ns).
+
+    A window is (epoch_ns, absolute point times [ns], positions in ``joint_names`` order
+    [rad]); at most ``keep`` windows are held (the oldest go first).
+    """
+
+    def __init__(self, joint_names: Sequence[str], tolerance_ns: int, keep: int = 32) -> None:
+        self.joint_names = tuple(joint_names)
+        self.tolerance_ns = tolerance_ns
+        self.keep = keep
+        self.windows: collections.deque = collections.deque()
+        self.received = 0
+
+    def add(self, data: bytes) -> None:
+        """Store a window from its CDR bytes; ValueError (CdrError for bytes that do not
+        parse) with the reason if it is unusable."""
+        self.add_window(*decode_joint_trajectory(data))
+
+    def add_window(self, epoch_ns: int, names: Sequence[str], times_ns: Sequence[int],
+                   positions: Sequence[Sequence[float]]) -> None:
+        """Store a decoded window: epoch, joint names, time_from_start of each point [ns],
+        positions of each point (in ``names`` order); ValueError if it is unusable."""
+        names = list(names)
+        if not times_ns:
+            raise ValueError("window without points")
+        try:
+            index = [names.index(j) for j in self.joint_names]
+        except ValueError:
+            raise ValueError(f"joint_names {names} lack one of {list(self.joint_names)}") from None
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate joint_names {names}")
+        n = len(names)
+        if any(len(p) != n for p in positions):
+            raise ValueError(f"points must have {n} positions each")
+        absolute = [epoch_ns + t for t in times_ns]
+        if any(b <= a for a, b in zip(absolute, absolute[1:])):
+            raise ValueError("time_from_start must increase")
+        if index != list(range(len(self.joint_names))) or n != len(self.joint_names):
+            positions = [tuple(p[i] for i in index) for p in positions]
+        else:
+            positions = [tuple(p) for p in positions]
+        self.windows.append((epoch_ns, absolute, positions))
+        self.received += 1
+        while len(self.windows) > self.keep:
+            self.windows.popleft()
+
+    def lookup(self, t_ns: int):
+        """(epoch_ns, q_ref tuple) of the sample at ``t_ns``, or None if no window has it."""
+        tol = self.tolerance_ns
+        for epoch, times, positions in reversed(self.windows):
+            if times[0] - tol <= t_ns <= times[-1] + tol:
+                i = bisect.bisect_left(times, t_ns - tol)
+                if i < len(times) and abs(times[i] - t_ns) <= tol:
+                    return epoch, positions[i]
+        return None
+
+    def covered_until_ns(self) -> Optional[int]:
+        """The absolute time [ns] of the last point held, or None without windows."""
+        return max((w[1][-1] for w in self.windows), default=None)
+
+    def epoch_ns(self) -> Optional[int]:
+        """The epoch of the newest window (experiment time 0), or None without windows."""
+        return self.windows[-1][0] if self.windows else None
+
+    def prune(self, before_ns: int) -> None:
+        """Forget windows that end before ``before_ns`` (the feedback has moved past them)."""
+        while self.windows and self.windows[0][1][-1] < before_ns:
+            self.windows.popleft()

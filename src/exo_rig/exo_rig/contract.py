@@ -1,0 +1,90 @@
+"""The topic contract of the rig graph, as data (pure Python, no rclpy).
+
+What every node, bag, tool and hardware bridge must agree on (docs/TOPICS.md,
+docs/BRIDGE_CONTRACT.md): the joint names, the topic names and types, the QoS of each
+topic, the units, and the time stamps as integer nanoseconds. ``exo_rig.qos`` turns the
+QoS rows into rclpy profiles; the bag writer stores them as the offered QoS.
+
+Units everywhere: rad, rad/s, N·m, bar, s; stamps are integer ns (matched exactly, never
+as floats). Joints are always matched by name, never by position alone.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: The rig's joints, in the order every array of the project uses (the one definition).
+JOINT_NAMES = ("hip", "knee")
+
+NS_PER_S = 1_000_000_000
+
+# Topic names (relative, so a namespace or a remap applies; /diagnostics and /clock are global).
+JOINT_STATES = "joint_states"
+VALVE_COMMAND = "valve_command"
+CONTROLLER_STATE = "controller_state"
+REFERENCE = "reference"
+PLANT_DIAGNOSTICS = "plant_diagnostics"
+DIAGNOSTICS = "/diagnostics"
+CLOCK = "/clock"
+
+#: History depth of the 2 kHz streams: a reader may lag 50 ms without losing a sample.
+STREAM_DEPTH = 100
+REFERENCE_DEPTH = 10
+DIAGNOSTICS_DEPTH = 10
+
+
+@dataclass(frozen=True)
+class TopicQos:
+    """The QoS a topic is offered with (rclpy names, lower case)."""
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    history: str = "keep_last"
+    depth: int = STREAM_DEPTH
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str          # relative name (global for /diagnostics, /clock)
+    type_name: str     # pkg/msg/Type
+    qos: TopicQos
+    meaning: str
+
+
+STREAM_QOS = TopicQos()
+REFERENCE_QOS = TopicQos(durability="transient_local", depth=REFERENCE_DEPTH)
+DIAGNOSTICS_QOS = TopicQos(depth=DIAGNOSTICS_DEPTH)
+
+#: Every topic of the graph. Every stream is reliable: a lost JointState or ValveCommand
+#: is a lost tick. The reference is transient local, so a late controller gets the windows.
+TOPICS = {t.name: t for t in (
+    Topic(JOINT_STATES, "sensor_msgs/msg/JointState", STREAM_QOS,
+          "encoder samples, one per control period; position rad, velocity rad/s, effort N·m"),
+    Topic(VALVE_COMMAND, "exo_msgs/msg/ValveCommand", STREAM_QOS,
+          "delta_p [bar] per joint, header.stamp = the JointState it answers"),
+    Topic(CONTROLLER_STATE, "exo_msgs/msg/ControllerState", STREAM_QOS,
+          "the controller's view of each answered sample"),
+    Topic(REFERENCE, "trajectory_msgs/msg/JointTrajectory", REFERENCE_QOS,
+          "reference windows; header.stamp = the experiment epoch"),
+    Topic(PLANT_DIAGNOSTICS, "exo_msgs/msg/PlantDiagnostics", STREAM_QOS,
+          "the ΔP applied over each step, pressures, forces, safe state"),
+    Topic(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS,
+          "node health, 1 Hz"),
+    Topic(CLOCK, "rosgraph_msgs/msg/Clock", STREAM_QOS, "sim time, lockstep only"),
+)}
+
+
+# ----------------------------------------------------------------------------- time stamps
+
+
+def stamp_ns(stamp) -> int:
+    """A builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def set_stamp(stamp, t_ns: int) -> None:
+    """Write integer nanoseconds into a builtin_interfaces/Time in place."""
+    stamp.sec, stamp.nanosec = divmod(t_ns, NS_PER_S)
+
+
+def seconds_to_ns(t_s: float) -> int:
+    """Seconds (a config or parameter value) to integer nanoseconds, rounded."""
+    return int(round(t_s * NS_PER_S))

@@ -1,0 +1,271 @@
+"""Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges).
+
+The pure cores never import rclpy; this module and the node modules do. What lives here:
+
+- the experiment config of a node (its installed default, loading it with a log line),
+- a sleep until an absolute CLOCK_MONOTONIC deadline (``clock_nanosleep`` with
+  ``TIMER_ABSTIME``; Python 3.11 has no ``time.clock_nanosleep``, so it is called from libc),
+- throttled logging cheap enough for a 2 kHz path,
+- real-time scheduling of the node's threads,
+- DiagnosticStatus construction and percentiles,
+- ``main()`` plumbing around the EventsExecutor (:func:`run_node`).
+
+The topic contract is ``exo_rig.contract`` (with ``exo_rig.qos``), the parameter tables
+``exo_rig.params``, the message codec ``exo_rig.ros_common``.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import errno
+import math
+import os
+import sys
+import threading
+import time
+from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+
+from exo_rig.contract import NS_PER_S
+
+# ----------------------------------------------------------------------------- config
+
+def default_config_file() -> str:
+    """share/exo_rig/config/default.yaml of the installed exo_rig (ament index), else the
+    source tree's config/default.yaml."""
+    try:
+        from ament_index_python.packages import (PackageNotFoundError,
+                                                 get_package_share_directory)
+        try:
+            path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
+            if os.path.isfile(path):
+                return path
+        except (PackageNotFoundError, ValueError, KeyError, LookupError):
+            pass
+    except ImportError:
+        pass
+    from exo_rig.config import default_config_path
+    return default_config_path("default.yaml")
+
+
+def load_experiment_config(node, path: str):
+    """Load the experiment config (exo_rig.config.load_config), logging which file."""
+    from exo_rig.config import load_config
+    path = os.path.expanduser(path)
+    cfg = load_config(path)
+    node.get_logger().info(f"experiment config: {path}")
+    return cfg
+
+
+# ----------------------------------------------------------------------------- time
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+def _load_clock_nanosleep():
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.clock_nanosleep
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_clock_nanosleep = _load_clock_nanosleep() if sys.platform.startswith("linux") else None
+_TIMER_ABSTIME = 1
+
+
+def sleep_until_ns(deadline_ns: int) -> None:
+    """Sleep until ``time.monotonic_ns() >= deadline_ns`` (an absolute CLOCK_MONOTONIC time).
+
+    Uses ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` (the GIL is released while it
+    sleeps), so the loop's period does not drift with the work done in each tick. Returns at
+    once if the deadline has passed. Elsewhere than Linux it falls back to ``time.sleep``.
+    """
+    if _clock_nanosleep is not None:
+        ts = _Timespec(deadline_ns // NS_PER_S, deadline_ns % NS_PER_S)
+        while _clock_nanosleep(time.CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None) \
+                == errno.EINTR:
+            pass  # a signal: Python runs its handlers when we return; sleep on
+        return
+    remaining = deadline_ns - time.monotonic_ns()
+    if remaining > 0:
+        time.sleep(remaining / NS_PER_S)
+
+
+# ----------------------------------------------------------------------------- logging
+
+
+class Throttled:
+    """Log at most once per ``period_s`` per key, cheaply.
+
+    rclpy's ``throttle_duration_sec`` inspects the caller's frame on every call (tens of
+    microseconds or more), too slow for a condition that can hold on every 2 kHz tick. This
+    checks a monotonic clock first and only then calls the logger; the message says how
+    many were suppressed.
+    """
+
+    def __init__(self, logger, period_s: float = 1.0) -> None:
+        self.logger = logger
+        self.period_ns = int(period_s * NS_PER_S)
+        self._next: dict = {}
+        self._suppressed: dict = {}
+
+    def __call__(self, key: str, text, level: str = "warning") -> None:
+        now = time.monotonic_ns()
+        if now < self._next.get(key, 0):
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._next[key] = now + self.period_ns
+        n = self._suppressed.pop(key, 0)
+        message = text() if callable(text) else text
+        if n:
+            message += f" (and {n} more like it in the last {self.period_ns / NS_PER_S:g} s)"
+        getattr(self.logger, level)(message)
+
+
+# ----------------------------------------------------------------------------- scheduling
+
+
+def apply_realtime_priority(node, priority: int, applies: bool = True) -> int:
+    """Put every thread of the process under SCHED_FIFO with ``priority`` (> 0), as a rig
+    computer runs its control loop, so that other processes do not delay the 2 kHz path
+    (parameter ``realtime_priority`` of exo_rig.params.REALTIME_PRIORITY). It needs the
+    right to (root or CAP_SYS_NICE); without it the node warns and runs on normal
+    scheduling. With ``applies`` false (lockstep: timing does not matter there) it does
+    nothing. Returns the priority in force (0 = normal scheduling)."""
+    if priority <= 0 or not applies:
+        return 0
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        node.get_logger().warning(f"realtime_priority {priority} not granted ({exc}): "
+                                  "normal scheduling")
+        return 0
+    node.get_logger().info(f"threads on SCHED_FIFO priority {priority}")
+    return priority
+
+
+# ----------------------------------------------------------------------------- diagnostics
+
+OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
+                          DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    return str(value)
+
+
+def diagnostic_status(name: str, hardware_id: str, level, message: str,
+                      values: Mapping[str, Any]) -> DiagnosticStatus:
+    """A DiagnosticStatus; ``values`` become KeyValue pairs (floats with 6 digits)."""
+    if isinstance(level, int):
+        level = bytes([level])
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                            values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
+
+
+def percentiles(values: Sequence[float], qs: Iterable[float]) -> list:
+    """Nearest-rank percentiles of ``values`` (NaN for an empty sequence)."""
+    data = sorted(values)
+    n = len(data)
+    out = []
+    for q in qs:
+        if n == 0:
+            out.append(math.nan)
+        else:
+            out.append(data[min(n - 1, max(0, int(math.ceil(q / 100.0 * n)) - 1))])
+    return out
+
+
+# ----------------------------------------------------------------------------- main()
+
+
+def make_executor(context=None):
+    """The EventsExecutor (rclpy.experimental): 2 kHz callbacks at a fraction of the CPU of
+    the SingleThreadedExecutor (shared/design/ROS_ENV.md). Spin it with :func:`spin`."""
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def spin(executor, context=None, stop: Optional[threading.Event] = None,
+         period_s: float = 0.1) -> None:
+    """Spin until the context shuts down (or ``stop`` is set).
+
+    A loop of ``spin_once(timeout)``: with the rclpy 7.1 wheels, ``EventsExecutor.spin()``
+    (and ``spin_until_future_complete``) busy-loop at 65-100 % of a core, dispatch nothing
+    when called from a second thread and ignore shut-down, while ``spin_once`` blocks
+    properly, dispatches at 2 kHz (about 30 % of a core) and wakes up on shut-down.
+    """
+    context = context or executor.context
+    try:
+        while context.ok() and not (stop is not None and stop.is_set()):
+            executor.spin_once(timeout_sec=period_s)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+def spin_in_thread(executor, context=None, stop: Optional[threading.Event] = None,
+                   name: str = "executor") -> threading.Thread:
+    """:func:`spin` in a daemon thread; it ends when the context shuts down or ``stop`` is
+    set (then call ``executor.wake()`` to end it at once)."""
+    thread = threading.Thread(target=spin, args=(executor, context, stop), name=name,
+                              daemon=True)
+    thread.start()
+    return thread
+
+
+def run_node(make_node: Callable[[], Any], args=None,
+             body: Optional[Callable[[Any, Any], None]] = None) -> int:
+    """``main()`` of a rig node: init, build the node, spin it with the EventsExecutor,
+    clean shut-down on SIGINT/SIGTERM. With ``body(node, executor)`` the executor spins in a
+    second thread and ``body`` runs in the main thread (the plant's own loop); otherwise
+    the main thread spins. Returns the process exit code (1 if the node failed)."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    executor = make_executor()
+    stop = threading.Event()
+    thread = None
+    try:
+        node = make_node()
+        executor.add_node(node)
+        if body is None:
+            spin(executor)
+        else:
+            thread = spin_in_thread(executor, stop=stop)
+            body(node, executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - report why the node died, then exit non-zero
+        if not executor.context.ok():
+            return code  # shut down (SIGINT) while publishing: a normal stop
+        code = 1
+        logger = node.get_logger() if node is not None else rclpy.logging.get_logger("exo")
+        logger.fatal(f"{type(exc).__name__}: {exc}")
+        if os.environ.get("EXO_TRACEBACK"):
+            import traceback
+            traceback.print_exc()
+    finally:
+        stop.set()
+        if thread is not None:
+            executor.wake()
+            thread.join(timeout=2.0)
+        if node is not None:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,218 @@
+"""Node parameters declared from one table per node, by one function.
+
+Each node lists its parameters as :class:`Param` rows (name, type, default, range,
+description, read-only, choices) and calls :func:`declare_parameters` once. That function
+gives every row a descriptor (shown by ``ros2 param describe``), checks choices, and
+accepts integers for float parameters both at start-up (``-p duration_s:=30``) and at run
+time (``ros2 param set /controller hip.K_bar_per_rad 80``), with rclpy's public API only:
+
+- at start-up a float row is first declared dynamically typed, so that an integer
+  override is taken as it is, then declared again, typed, with the value as a float
+  (rclpy's pre-set callbacks do not run for declarations);
+- at run time a pre-set parameters callback turns an integer into a float for the float
+  rows, before rclpy checks the type.
+
+The rows every rig node shares are here too (``config_file``, ``realtime_priority``, ...).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, Callable, Iterable, Mapping, Optional, Sequence, Union
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.parameter import Parameter
+
+KINDS = ("float", "int", "bool", "str", "float[]", "int[]", "str[]")
+
+_PYTHON_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
+_PARAMETER_TYPES = {
+    "float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER, "bool": Parameter.Type.BOOL,
+    "str": Parameter.Type.STRING, "float[]": Parameter.Type.DOUBLE_ARRAY,
+    "int[]": Parameter.Type.INTEGER_ARRAY, "str[]": Parameter.Type.STRING_ARRAY,
+}
+
+
+@dataclass(frozen=True)
+class Param:
+    """One node parameter.
+
+    ``kind``: float | int | bool | str | float[] | int[] | str[]. ``default``: a value of
+    that kind, or a function of no argument giving it (evaluated at declaration, e.g. a
+    path found through the ament index). ``range``: (lo, hi), inclusive, enforced by rclpy
+    on every later set (and on each element of a list by :func:`declare_parameters`).
+    ``choices``: the allowed values of a str parameter. ``description`` starts with the unit
+    in brackets where there is one.
+    """
+    name: str
+    kind: str
+    default: Any
+    description: str
+    range: Optional[Sequence[float]] = None
+    read_only: bool = True
+    choices: Sequence[str] = ()
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"parameter {self.name}: kind {self.kind!r} is not one of {KINDS}")
+
+    def with_default(self, default: Any) -> "Param":
+        """The same row with another default (e.g. taken from the experiment config)."""
+        return replace(self, default=default)
+
+    def descriptor(self) -> ParameterDescriptor:
+        desc = ParameterDescriptor(name=self.name, description=self.description,
+                                   read_only=self.read_only,
+                                   additional_constraints="|".join(self.choices),
+                                   type=_PARAMETER_TYPES[self.kind].value)
+        if self.range is not None:
+            lo, hi = self.range
+            if self.kind == "int":
+                desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
+            elif self.kind == "float":
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=float(lo), to_value=float(hi), step=0.0)]
+        return desc
+
+
+class ParameterError(ValueError):
+    """A parameter value the node cannot start with; the message names the parameter."""
+
+
+def _as_kind(row: Param, value: Any) -> Any:
+    """``value`` as the row's kind (integers accepted for floats); ParameterError if not."""
+    kind = row.kind
+    if kind.endswith("[]"):
+        item = _PYTHON_TYPES[kind[:-2]]
+        if not isinstance(value, (list, tuple)) or isinstance(value, str):
+            raise ParameterError(f"parameter {row.name} must be a list of {kind[:-2]}, "
+                                 f"got {value!r}")
+        return [_scalar(row, item, v) for v in value]
+    return _scalar(row, _PYTHON_TYPES[kind], value)
+
+
+def _scalar(row: Param, item: type, value: Any) -> Any:
+    if item is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if not isinstance(value, item) or (item is not bool and isinstance(value, bool)):
+        raise ParameterError(f"parameter {row.name} must be of type {row.kind}, got {value!r}")
+    return value
+
+
+def check_value(row: Param, value: Any) -> str:
+    """'' if ``value`` (already of the row's kind) is allowed, else the reason."""
+    values = value if row.kind.endswith("[]") else [value]
+    for v in values:
+        if isinstance(v, float) and not math.isfinite(v):
+            return f"{row.name} must be finite, got {v!r}"
+        if row.range is not None and isinstance(v, (int, float)) and not isinstance(v, bool):
+            lo, hi = row.range
+            if not lo <= v <= hi:
+                return f"{row.name} must lie in [{lo:g}, {hi:g}], got {v!r}"
+    if row.choices and value not in row.choices:
+        return f"{row.name} must be one of {', '.join(row.choices)}, got {value!r}"
+    return ""
+
+
+def _coerce_integers(rows: Mapping[str, Param]) -> Callable[[list], list]:
+    """A pre-set parameters callback: integers become floats for the float rows."""
+    def coerce(parameters: list) -> list:
+        out = []
+        for p in parameters:
+            row = rows.get(p.name)
+            if row is not None and row.kind == "float" and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            elif row is not None and row.kind == "float[]" \
+                    and p.type_ == Parameter.Type.INTEGER_ARRAY:
+                p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
+            out.append(p)
+        return out
+    return coerce
+
+
+def _check_changes(rows: Mapping[str, Param]) -> Callable[[list], SetParametersResult]:
+    """An on-set parameters callback: finite values, list ranges and choices of the rows."""
+    def check(parameters: list) -> SetParametersResult:
+        for p in parameters:
+            row = rows.get(p.name)
+            if row is None:
+                continue
+            problem = check_value(row, p.value)
+            if problem:
+                return SetParametersResult(successful=False, reason=problem)
+        return SetParametersResult(successful=True)
+    return check
+
+
+def declare_parameters(node, table: Iterable[Param]) -> dict:
+    """Declare every row of ``table`` on ``node`` and return {name: value} (the override
+    given at start-up, else the default). Raises ParameterError with the parameter's name
+    when a start-up value has the wrong type, lies outside the range or the choices."""
+    rows = {row.name: row for row in table}
+    values = {}
+    for row in rows.values():
+        default = row.default() if callable(row.default) else row.default
+        default = _as_kind(row, default)
+        if row.kind.endswith("[]") and not default:
+            raise ValueError(f"parameter {row.name}: an empty list default has no type")
+        if row.kind in ("float", "float[]"):
+            # An integer given at start-up must not fail the typed declaration: read the
+            # given value through a dynamically typed declaration first.
+            given = node.declare_parameter(
+                row.name, default, ParameterDescriptor(dynamic_typing=True)).value
+            node.undeclare_parameter(row.name)
+            value = _as_kind(row, given)
+            problem = check_value(row, value)
+            if problem:
+                raise ParameterError(problem)
+            value = node.declare_parameter(row.name, value, row.descriptor(),
+                                           ignore_override=True).value
+        else:
+            try:
+                value = node.declare_parameter(row.name, default, row.descriptor()).value
+            except Exception as exc:  # noqa: BLE001 - rclpy's type or range refusal
+                raise ParameterError(f"parameter {row.name}: {exc}") from None
+            problem = check_value(row, value)
+            if problem:
+                raise ParameterError(problem)
+        values[row.name] = value
+    node.add_pre_set_parameters_callback(_coerce_integers(rows))
+    node.add_on_set_parameters_callback(_check_changes(rows))
+    return values
+
+
+# ----------------------------------------------------------------------------- shared rows
+
+
+def _default_config_file() -> str:
+    from exo_rig.nodes import default_config_file
+    return default_config_file()
+
+
+CONFIG_FILE = Param(
+    "config_file", "str", _default_config_file,
+    "experiment configuration file (YAML, exo_rig.config layout): model, controller gains, "
+    "reference, experiment timing; default: the installed share/exo_rig/config/default.yaml")
+REALTIME_PRIORITY = Param(
+    "realtime_priority", "int", 0,
+    "SCHED_FIFO priority of the node's threads (1-98; 0 = normal scheduling; ignored in "
+    "lockstep; without the right to it the node warns and runs normally)", range=(0, 98))
+DIAGNOSTICS_PERIOD_S = Param("diagnostics_period_s", "float", 1.0,
+                             "[s] period of /diagnostics (wall clock)", range=(0.05, 60.0))
+QOS_DEPTH = Param("qos_depth", "int", 100, "history depth of the stream topics "
+                  "(docs/TOPICS.md)", range=(1, 100_000))
+LOOP_MODE = Param("mode", "str", "realtime", "loop: 'realtime' (wall clock) or 'lockstep' "
+                  "(sim time, deterministic)", choices=("realtime", "lockstep"))
+
+
+def table(*rows: Union[Param, Iterable[Param]]) -> tuple:
+    """A node's table from rows and groups of rows; a name given twice is an error."""
+    out: list = []
+    for r in rows:
+        out.extend([r] if isinstance(r, Param) else r)
+    names = [r.name for r in out]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f"parameters given twice: {repeated}")
+    return tuple(out)

@@ -1,0 +1,31 @@
+"""rclpy QoS profiles of the topic contract (the rows of ``exo_rig.contract.TOPICS``)."""
+from __future__ import annotations
+
+from typing import Optional
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from exo_rig.contract import DIAGNOSTICS_QOS, REFERENCE_QOS, STREAM_QOS, TopicQos
+
+
+def profile(qos: TopicQos, depth: Optional[int] = None) -> QoSProfile:
+    """The rclpy profile of a contract QoS row (``depth`` replaces the row's depth)."""
+    return QoSProfile(depth=qos.depth if depth is None else depth,
+                      history=HistoryPolicy[qos.history.upper()],
+                      reliability=ReliabilityPolicy[qos.reliability.upper()],
+                      durability=DurabilityPolicy[qos.durability.upper()])
+
+
+def stream_qos(depth: int = STREAM_QOS.depth) -> QoSProfile:
+    """joint_states, valve_command, controller_state, plant_diagnostics, clock."""
+    return profile(STREAM_QOS, depth)
+
+
+def reference_qos(depth: int = REFERENCE_QOS.depth) -> QoSProfile:
+    """reference: transient local, so a late (or restarted) controller gets the windows."""
+    return profile(REFERENCE_QOS, depth)
+
+
+def diagnostics_qos() -> QoSProfile:
+    """/diagnostics (1 Hz)."""
+    return profile(DIAGNOSTICS_QOS)
