@@ -371,3 +371,42 @@ def test_invalid_config_gains_refuse_to_start(ros_context):
     with pytest.raises(ValueError, match="P0"):
         ControllerNode(context=ros_context, parameter_overrides=[
             Parameter("knee.P0a_bar", value=3.0)])
+
+
+def test_integers_are_accepted_for_float_parameters_at_start_up_and_at_run_time(
+        start_controller, rig):
+    # `-p hip.K_bar_per_rad:=80` gives an integer override, as these do
+    node = start_controller(**{"hip.K_bar_per_rad": 80, "control_start_s": 3})
+    value = node.get_parameter("hip.K_bar_per_rad").value
+    assert value == 80.0 and isinstance(value, float)
+    assert node.gains["hip"]["K_bar_per_rad"] == 80.0 and node.control_start_s == 3.0
+    # `ros2 param set /controller hip.K_bar_per_rad 90` sends an INTEGER parameter
+    (result,) = set_params(rig.node, rig.executor, **{"hip.K_bar_per_rad": 90})
+    assert result.successful, result.reason
+    value = node.get_parameter("hip.K_bar_per_rad").value
+    assert value == 90.0 and isinstance(value, float)
+    assert node.gains["hip"]["K_bar_per_rad"] == 90.0
+    assert node.describe_parameter("hip.K_bar_per_rad").type == Parameter.Type.DOUBLE.value
+    (result,) = set_params(rig.node, rig.executor, **{"hip.K_bar_per_rad": "ninety"})
+    assert not result.successful
+    (result,) = set_params(rig.node, rig.executor, **{"hip.K_bar_per_rad": -5})
+    assert not result.successful and "K" in result.reason
+
+
+def test_a_wrongly_typed_start_up_value_names_the_parameter(ros_context):
+    with pytest.raises(ValueError, match="hip.K_bar_per_rad"):
+        ControllerNode(context=ros_context, parameter_overrides=[
+            Parameter("hip.K_bar_per_rad", value="eighty")])
+
+
+def test_reference_coverage_reads_in_experiment_time_and_time_ahead(start_controller, rig):
+    node = start_controller(diagnostics_period_s=0.1)
+    rig.connect()
+    epoch = rig.node.get_clock().now().nanoseconds
+    rig.publish_window(node, window(K_START, 400, epoch=epoch))
+    values = rig.probe.wait_for_diagnostics(
+        rig.executor, "controller", lambda v: v.get("reference_covered_until_s"), 5)
+    # the last point held: sample K_START + 399 = 5.1995 s of experiment time, about
+    # 5.2 s after now (not an absolute time such as 1.79746e+09)
+    assert float(values["reference_covered_until_s"]) == pytest.approx(5.1995)
+    assert 3.0 < float(values["reference_ahead_s"]) <= 5.2

@@ -270,3 +270,42 @@ def test_log_time_replays_a_delayed_loop_exactly(tmp_path, default_config):
         assert by_stamp[j]["rms_error_deg"] > 0.01 and by_stamp[j]["phase_lag_s"] < 0  # model ahead
         assert by_log.summary["joints"][j]["max_error_deg"] < 1e-7
     assert by_log.summary["bag"]["command_time"] == "log"
+
+
+def test_replay_skips_the_commands_the_plant_rejects(short_arrays, tmp_path, default_config,
+                                                     capsys):
+    """One malformed /valve_command (other joint names, wrong length) in a bag: the plant
+    rejected it live, so the replay skips it, says so, and equals the replay of the bag
+    without it (what the plant applied)."""
+    from exo_tools import bag as bagmod
+    t = short_arrays[0]
+    k = 3000
+    ts = 1_700_000_000_000_000_000 + int(round(t[k] * 1e9))
+    bad = [bagmod.valve_command_msg(ts, ("hip", "ankle"), [2.5, 2.5]),          # other names
+           bagmod.valve_command_msg(ts, ("hip", "knee"), [2.5, 2.5, 2.5])]      # wrong length
+    clean = validate_bag(write_bag_arrays(tmp_path / "clean", *short_arrays), default_config)
+    path = write_bag_arrays(tmp_path / "dirty", *short_arrays, extra_commands={k: bad})
+    dirty = validate_bag(path, default_config)
+    assert dirty.summary["bag"]["valve_commands_skipped"] == {"bad_names": 1, "bad_length": 1}
+    assert any("skipped" in w and "bad_names 1" in w for w in dirty.summary["warnings"])
+    np.testing.assert_array_equal(dirty.replay.q_rad, clean.replay.q_rad)
+    np.testing.assert_array_equal(dirty.run.dp_bar, clean.run.dp_bar)
+    rc, _, err = run_cli(capsys, "replay", str(path), "--start", "0.5", "--end", "1.0")
+    assert rc == 0 and "skipped" in err
+
+
+def test_replay_holds_the_safe_state_past_the_command_timeout(short_arrays, tmp_path,
+                                                              default_config):
+    """Commands stop for 30 ms (longer than the plant's 20 ms timeout, shorter than the gap
+    limit): the plant went to ΔP = 0 at the first sample past the timeout, so the replay
+    does too."""
+    t, q, dq, dp = short_arrays
+    gap = (t > 1.0) & (t < 1.03)
+    path = write_bag_arrays(tmp_path / "pause", *short_arrays, cmd_keep=~gap)
+    run = load_run(path, cfg=default_config)
+    last = int(np.flatnonzero(t <= 1.0)[-1])
+    expiry_s = t[last] + 0.02
+    i = int(np.searchsorted(run.cmd_t_s + run.t_offset_s, expiry_s, side="right"))
+    assert run.cmd_t_s[i] + run.t_offset_s == pytest.approx(t[last + 41])   # first sample past it
+    assert tuple(run.dp_bar[i]) == (0.0, 0.0)
+    assert run.info["safe_state_entries"] == 1

@@ -25,9 +25,11 @@ def test_fixture_module_is_importable():
 
 def write_bag_arrays(path, t_s, q, dq, dp, *, js_keep=None, cmd_keep=None, velocity=True,
                      js_type=None, cmd_type=None, topics=("/joint_states", "/valve_command"),
-                     names=("hip", "knee"), cmd_names=None, t0_ns=1_700_000_000_000_000_000):
+                     names=("hip", "knee"), cmd_names=None, t0_ns=1_700_000_000_000_000_000,
+                     extra_commands=None):
     """A bag of /joint_states + /valve_command from arrays (stamps = t0 + t_s, log = stamp).
-    ``js_keep``/``cmd_keep``: boolean masks of the messages to write (gaps)."""
+    ``js_keep``/``cmd_keep``: boolean masks of the messages to write (gaps);
+    ``extra_commands``: {k: [valve_command_msg, ...]} written just before command k."""
     n = len(t_s)
     js_keep = np.ones(n, bool) if js_keep is None else js_keep
     cmd_keep = np.ones(n, bool) if cmd_keep is None else cmd_keep
@@ -47,6 +49,8 @@ def write_bag_arrays(path, t_s, q, dq, dp, *, js_keep=None, cmd_keep=None, veloc
                 else:
                     msg = bagmod.valve_command_msg(ts, names, [q[k][i] for i in order])
                 w.write("/joint_states", msg, ts)
+            for extra in (extra_commands or {}).get(k, ()):
+                w.write("/valve_command", extra, ts)
             if "/valve_command" in topics and cmd_keep[k]:
                 order_c = [("hip", "knee").index(j) if j in ("hip", "knee") else i
                            for i, j in enumerate(cmd_names)]

@@ -17,6 +17,7 @@ The rows every rig node shares are here too (``config_file``, ``realtime_priorit
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Iterable, Mapping, Optional, Sequence, Union
 
@@ -177,9 +178,17 @@ def declare_parameters(node, table: Iterable[Param]) -> dict:
             if problem:
                 raise ParameterError(problem)
         values[row.name] = value
-    node.add_pre_set_parameters_callback(_coerce_integers(rows))
-    node.add_on_set_parameters_callback(_check_changes(rows))
+    known = _ROWS.get(node)
+    if known is None:
+        # One pre-set callback per node: rclpy concatenates the lists that several return.
+        known = _ROWS[node] = {}
+        node.add_pre_set_parameters_callback(_coerce_integers(known))
+        node.add_on_set_parameters_callback(_check_changes(known))
+    known.update(rows)
     return values
+
+
+_ROWS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()   # node -> its rows
 
 
 # ----------------------------------------------------------------------------- shared rows

@@ -31,7 +31,10 @@ from typing import Optional
 
 import numpy as np
 
-from exo_rig.config import Config, JOINT_NAMES
+from exo_rig.command_gate import (DEFAULT_COMMAND_TIMEOUT_S, CommandGate,
+                                  default_delta_p_limits)
+from exo_rig.config import Config
+from exo_rig.contract import JOINT_NAMES
 
 from . import metrics
 
@@ -49,6 +52,10 @@ COMMAND_TYPE = "exo_msgs/msg/ValveCommand"
 DEFAULT_MAX_GAP_S = 0.05
 #: window of the quadratic fit for the initial velocity when the bag has none [s]
 VELOCITY_FIT_WINDOW_S = 0.02
+#: clock difference tolerated between the bridge's and the controller's send times when a
+#: command's stamp is judged against the samples sent before it (the contract: "well
+#: under a millisecond")
+SEND_CLOCK_TOLERANCE_NS = 1_000_000
 
 
 class ValidationError(ValueError):
@@ -176,17 +183,109 @@ def initial_velocity(t_s: np.ndarray, q_rad: np.ndarray, window_s: float = VELOC
     return tuple(out)
 
 
+@dataclass(frozen=True)
+class GatedCommands:
+    """The commands of a bag as the plant applied them (:func:`gate_commands`)."""
+    t_ns: np.ndarray          # (M,) stamps of the accepted commands, increasing
+    log_time_ns: np.ndarray   # (M,) their log (receive) times
+    dp_bar: np.ndarray        # (M, 2) ΔP (hip, knee) after clipping [bar]
+    received: int
+    rejected: dict            # reason -> count (only reasons that occurred)
+    repeated: int
+    clipped: int
+    safe_t_ns: np.ndarray     # stamps of the samples where the timeout put the valves at P0
+
+
+def _newest_sample_before(js_t_ns, js_publish_ns, cmd_publish_ns):
+    """Per command, the newest JointState stamp sent before the command was sent (send
+    times: the bag's publish times, + SEND_CLOCK_TOLERANCE_NS); None when the bag has no
+    send times (then no command is judged a future stamp). Where the bag lacks samples
+    just after that one (a gap the recorder lost, not the plant), any stamp before the
+    next recorded sample counts as sent."""
+    if cmd_publish_ns.size == 0 or js_t_ns.size < 2 or not np.all(cmd_publish_ns > 0) \
+            or not np.all(js_publish_ns > 0):
+        return None
+    order = np.argsort(js_publish_ns, kind="stable")
+    sent = js_publish_ns[order]
+    stamps = js_t_ns[order]
+    newest = np.maximum.accumulate(stamps)
+    period = float(np.median(np.diff(np.sort(js_t_ns))))
+    idx = np.searchsorted(sent, cmd_publish_ns + SEND_CLOCK_TOLERANCE_NS, side="right") - 1
+    before = np.where(idx >= 0, newest[np.maximum(idx, 0)], -1)
+    after = np.where(idx + 1 < stamps.size, stamps[np.minimum(idx + 1, stamps.size - 1)], -1)
+    in_gap = (after - before) > 1.5 * period
+    return np.where(in_gap, after - 1, before)
+
+
+def _rows(col, n: int) -> list:
+    """A column of per-message float sequences as a list of tuples."""
+    if isinstance(col, np.ndarray):
+        return [tuple(r) for r in col.tolist()] if col.ndim == 2 else [()] * n
+    return [tuple(np.asarray(r, dtype=float).tolist()) for r in col]
+
+
+def gate_commands(cols: dict, js_t_ns: np.ndarray, js_publish_ns: np.ndarray, gate: CommandGate
+                  ) -> GatedCommands:
+    """Pass a bag's ValveCommands (``BagReader.columns`` of the topic, in receive order)
+    through the plant's command gate, and apply its timeout rule on the bag's samples.
+
+    Each command is judged as the plant judged it live: against the newest sample sent
+    before it (for the future-stamp rule) and the command held at the time (newest wins,
+    stale stamps, repeats). Rejected commands are skipped, not fatal. Where the held
+    command expired before the next accepted one, the valves went to the safe state at the
+    first sample past its expiry; ``safe_t_ns`` are those samples."""
+    n = len(cols["log_time_ns"])
+    stamps = (np.asarray(cols["header.stamp.sec"], dtype=np.int64) * 1_000_000_000
+              + np.asarray(cols["header.stamp.nanosec"], dtype=np.int64))
+    newest = _newest_sample_before(np.asarray(js_t_ns, dtype=np.int64),
+                                   np.asarray(js_publish_ns, dtype=np.int64),
+                                   np.asarray(cols["publish_time_ns"], dtype=np.int64))
+    names = cols["name"]
+    dp, pa, pb = (_rows(cols[k], n) for k in ("delta_p", "pressure_a", "pressure_b"))
+    log = np.asarray(cols["log_time_ns"], dtype=np.int64)
+    keep, values = [], []
+    stamp_list = stamps.tolist()
+    newest_list = newest.tolist() if newest is not None else [None] * n
+    for i in range(n):
+        verdict = gate.offer(stamp_list[i], names[i], dp[i], pa[i], pb[i], newest_list[i])
+        if verdict.accepted:
+            keep.append(i)
+            values.append(gate.held[1])
+    keep = np.asarray(keep, dtype=np.int64)
+    t_ok = stamps[keep]
+    dp_ok = np.asarray(values, dtype=float).reshape(len(keep), len(gate.joint_names))
+    # the timeout rule between accepted commands, on the bag's sample stamps
+    samples = np.sort(np.asarray(js_t_ns, dtype=np.int64))
+    safe = []
+    for a, b in zip(t_ok[:-1].tolist(), t_ok[1:].tolist()):
+        expiry = gate.expiry_ns(a)
+        if b > expiry:
+            j = int(np.searchsorted(samples, expiry, side="right"))
+            if j < samples.size and samples[j] < b:
+                safe.append(int(samples[j]))
+    return GatedCommands(t_ok, log[keep], dp_ok, n,
+                         {k: v for k, v in gate.rejected.items() if v},
+                         gate.counts["repeated"], gate.counts["clipped"],
+                         np.asarray(safe, dtype=np.int64))
+
+
 def load_run(path, *, start_s: Optional[float] = None, end_s: Optional[float] = None,
              max_gap_s: Optional[float] = DEFAULT_MAX_GAP_S, allow_gaps: bool = False,
              command_time: str = "stamp", joint_topic: str = JOINT_TOPIC,
-             command_topic: str = COMMAND_TOPIC) -> BagRun:
+             command_topic: str = COMMAND_TOPIC, cfg: Optional[Config] = None,
+             command_timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> BagRun:
     """Read the commands and measured angles of a bag and check them.
 
     ``start_s``/``end_s``: window in s from the bag's first JointState.  ``command_time``:
     ``"stamp"`` (header.stamp: the JointState the command answers, the topic contract) or
     ``"log"`` (the bag's log time: when the recorder received it).  A gap (interval without
     JointStates or commands) longer than ``max_gap_s`` raises :class:`ValidationError`
-    unless ``allow_gaps`` (then it is a warning); shorter gaps are reported in ``info``."""
+    unless ``allow_gaps`` (then it is a warning); shorter gaps are reported in ``info``.
+
+    The commands go through the plant's command gate (:func:`gate_commands`): the ones the
+    plant rejected are skipped and reported, |ΔP| is clipped to min(P0a, P0b) of ``cfg``'s
+    model (default: the installed default config), and where the held command was older
+    than ``command_timeout_s`` the replay holds ΔP = 0, as the plant did."""
     bag = _require_bag()
     if command_time not in ("stamp", "log"):
         raise ValidationError(f"command_time must be 'stamp' or 'log', got {command_time!r}")
@@ -200,7 +299,8 @@ def load_run(path, *, start_s: Optional[float] = None, end_s: Optional[float] = 
         _check_topics(reader, joint_topic, command_topic)
         try:
             js = bag.read_joint_states(reader, joint_topic)
-            vc = bag.read_valve_commands(reader, command_topic)
+            reader.topic(command_topic, COMMAND_TYPE)
+            vc_cols = reader.columns(command_topic)
         except bag.BagError as err:
             raise ValidationError(str(err)) from None
         bag_info = {"path": path, "duration_s": reader.duration_ns / 1e9,
@@ -225,21 +325,43 @@ def load_run(path, *, start_s: Optional[float] = None, end_s: Optional[float] = 
     if t_js.size < 3:
         raise ValidationError(f"{joint_topic}: only {t_js.size} usable JointState message(s); need at least 3")
 
-    # ---- commands
-    ccols = _columns_for(vc.names, command_topic, "ValveCommands")
-    t_vc = np.asarray(vc.t_ns if command_time == "stamp" else vc.log_time_ns, dtype=np.int64)
-    keep, dup_vc = _sorted_unique(t_vc)
+    # ---- commands: as the plant's command gate took them
+    if cfg is None:
+        from exo_rig.config import default_config_path, load_config
+        cfg = load_config(default_config_path("default.yaml"))
+    gate = CommandGate(JOINT_NAMES, default_delta_p_limits(cfg.model.nominal_pressure_bar,
+                                                           JOINT_NAMES), command_timeout_s)
+    gated = gate_commands(vc_cols, np.asarray(js.t_ns, dtype=np.int64),
+                          np.asarray(js.publish_time_ns, dtype=np.int64), gate)
+    if gated.rejected:
+        what = ", ".join(f"{k} {v}" for k, v in gated.rejected.items())
+        warnings.append(f"{command_topic}: {sum(gated.rejected.values())} command(s) the plant "
+                        f"rejects skipped ({what}); the command held before is held on")
+    dup_vc = gated.repeated
     if dup_vc:
-        warnings.append(f"{command_topic}: {dup_vc} command(s) with a repeated stamp replaced by the later one")
-    dp_all = np.asarray(vc.delta_p, dtype=float)[keep][:, ccols]
-    t_vc = t_vc[keep]
-    good = np.all(np.isfinite(dp_all), axis=1)
-    if not np.all(good):
-        warnings.append(f"{command_topic}: {int((~good).sum())} command(s) with a non-finite ΔP dropped "
-                        f"(the previous command is held)")
-        dp_all, t_vc = dp_all[good], t_vc[good]
+        warnings.append(f"{command_topic}: {dup_vc} repeat(s) of the held command's stamp ignored")
+    if gated.clipped:
+        warnings.append(f"{command_topic}: {gated.clipped} command(s) clipped to ±min(P0a, P0b) "
+                        f"= {list(gate.limits)} bar")
+    # t_recv: the commands received and accepted (gaps are judged on them); t_vc, dp_all:
+    # the series the plant applied (with the safe-state entries of the timeout rule)
+    if command_time == "stamp":
+        t_recv = gated.t_ns
+        t_vc = np.concatenate([gated.t_ns, gated.safe_t_ns])
+        dp_all = np.concatenate([gated.dp_bar, np.zeros((gated.safe_t_ns.size, len(JOINT_NAMES)))])
+        order = np.argsort(t_vc, kind="stable")
+        t_vc, dp_all = t_vc[order], dp_all[order]
+        if gated.safe_t_ns.size:
+            warnings.append(f"{command_topic}: {gated.safe_t_ns.size} time(s) the held command "
+                            f"expired ({command_timeout_s * 1e3:g} ms timeout) before the next "
+                            f"one: ΔP = 0 (the safe state) from the first sample past it")
+    else:
+        order = np.argsort(gated.log_time_ns, kind="stable")
+        t_vc, dp_all = gated.log_time_ns[order], gated.dp_bar[order]
+        t_recv = t_vc
     if t_vc.size == 0:
-        raise ValidationError(f"{command_topic}: no usable ValveCommand message")
+        raise ValidationError(f"{command_topic}: no usable ValveCommand message "
+                              f"({gated.received} received, all rejected by the plant's rules)")
 
     bag_t0 = int(t_js[0])
     matched = int(np.isin(t_vc, t_js).sum()) if command_time == "stamp" else None
@@ -250,7 +372,7 @@ def load_run(path, *, start_s: Optional[float] = None, end_s: Optional[float] = 
 
     # ---- gaps over the whole bag, with the nominal period of each topic
     gaps_js = find_gaps(t_js)
-    gaps_vc = find_gaps(t_vc)
+    gaps_vc = find_gaps(t_recv)
 
     # ---- window: start at a JointState at or after the first command; end where commands end
     sel = np.ones(t_js.size, dtype=bool)
@@ -284,7 +406,10 @@ def load_run(path, *, start_s: Optional[float] = None, end_s: Optional[float] = 
 
     # gaps inside the window decide acceptance
     wg_js = find_gaps(t_sel, gaps_js["nominal_period_s"] and gaps_js["nominal_period_s"] * 1e9)
-    wg_vc = find_gaps(np.concatenate([t_cmd, [w1]]) if t_cmd[-1] < w1 else t_cmd,
+    r0 = max(int(np.searchsorted(t_recv, w0, side="right")) - 1, 0)
+    t_got = t_recv[r0:int(np.searchsorted(t_recv, w1, side="right"))].copy()
+    t_got[0] = w0
+    wg_vc = find_gaps(np.concatenate([t_got, [w1]]) if t_got[-1] < w1 else t_got,
                       gaps_vc["nominal_period_s"] and gaps_vc["nominal_period_s"] * 1e9)
     limit = math.inf if max_gap_s is None else float(max_gap_s)
     for topic, g, what in ((command_topic, wg_vc, "commands (ΔP held over the gap)"),
@@ -317,7 +442,10 @@ def load_run(path, *, start_s: Optional[float] = None, end_s: Optional[float] = 
     info = {
         **bag_info,
         "joint_states": int(js.t_ns.size),
-        "valve_commands": int(vc.t_ns.size),
+        "valve_commands": gated.received,
+        "valve_commands_skipped": dict(gated.rejected),
+        "valve_commands_clipped": gated.clipped,
+        "safe_state_entries": int(gated.safe_t_ns.size) if command_time == "stamp" else None,
         "joint_states_used": int(t_s.size),
         "valve_commands_used": int(cmd_t_s.size),
         "sample_rate_hz": rate,
@@ -446,7 +574,8 @@ def validate_bag(path, cfg: Config, *, rig: Optional[bool] = None, start_s: Opti
     ``{"joints": {"hip": {...}, "knee": {...}}, "bag": {...}, "replay": {...}, "warnings": [...]}``."""
     t0 = time.perf_counter()
     run = load_run(path, start_s=start_s, end_s=end_s, max_gap_s=max_gap_s, allow_gaps=allow_gaps,
-                   command_time=command_time, joint_topic=joint_topic, command_topic=command_topic)
+                   command_time=command_time, joint_topic=joint_topic, command_topic=command_topic,
+                   cfg=cfg)
     t_load = time.perf_counter() - t0
     rep = replay_run(cfg, run, rig=rig)
     joints = compare(run.t_s, run.q_rad, rep.q_rad, max_lag_s=max_lag_s)
