@@ -14,6 +14,7 @@ from ros_fixtures import spin_until, start_python, stop_process, wait_for_publis
 PREFIX = Path(sys.prefix)
 ROOT = Path(__file__).resolve().parents[1]
 EXECUTABLES = {
+    "exo_rig": ["bridge_template"],
     "exo_sim": ["plant"],
     "exo_control": ["controller"],
     "exo_tools": ["reference", "recorder"],
@@ -131,3 +132,32 @@ def test_package_xml_declares_every_ros_interface_package_imported(package):
                 for m in _ROS_IMPORT.findall(f.read_text(encoding="utf-8"))}
     assert imported, "no ROS interface import found: the pattern is wrong"
     assert imported - declared == set(), f"{package}/package.xml lacks {imported - declared}"
+
+
+def test_controller_imports_no_simulator_and_no_offline_tools():
+    """The controller installs with exo_rig and exo_msgs alone: its import closure holds
+    no exo_sim or exo_tools module (a fresh interpreter, as `ros2 run` starts it)."""
+    code = ("import exo_control.controller_node, sys; "
+            "print(sorted(m for m in sys.modules if m.startswith(('exo_sim', 'exo_tools'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]", out
+
+
+def test_bridge_template_imports_only_the_contract():
+    code = ("import exo_rig.bridge_template, sys; "
+            "print(sorted(m for m in sys.modules if m.startswith(('exo_sim', 'exo_tools', "
+            "'exo_control'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]", out
+
+
+@pytest.mark.parametrize("package,forbidden", [("exo_control", ("exo_sim", "exo_tools")),
+                                               ("exo_rig", ("exo_sim", "exo_tools",
+                                                            "exo_control"))])
+def test_package_xml_names_no_simulator_or_tools_dependency(package, forbidden):
+    text = (ROOT / "src" / package / "package.xml").read_text()
+    deps = set(re.findall(r"<(?:\w+_)?depend>([^<]+)</(?:\w+_)?depend>", text))
+    assert "exo_rig" in deps or package == "exo_rig"
+    assert not deps & set(forbidden), f"{package}/package.xml depends on {deps & set(forbidden)}"

@@ -91,19 +91,20 @@ class SimulatedDriver(Driver):
         self._dp = [0.0] * n
         self._pressures = ([p[0] for p in self.nominal_pressure_bar],
                            [p[1] for p in self.nominal_pressure_bar])
-        self._t_ns: Optional[int] = None
+        self.t_ns: Optional[int] = None   # CLOCK_MONOTONIC time of the state [ns]
 
-    def _advance(self, now_ns: int) -> None:
-        if self._t_ns is None:
-            self._t_ns = now_ns
+    def advance_to(self, now_ns: int) -> None:
+        """Integrate the leg up to ``now_ns`` (CLOCK_MONOTONIC) with the pressures held."""
+        if self.t_ns is None:
+            self.t_ns = now_ns
             return
         h = self.step_ns / NS_PER_S
         j, b, k, kt = (self.inertia_kg_m2, self.damping_n_m_s_per_rad,
                        self.stiffness_n_m_per_rad, self.torque_n_m_per_bar)
         stop = self.stop_rad
         q, dq, dp = self.q, self.dq, self._dp
-        while self._t_ns + self.step_ns <= now_ns:
-            self._t_ns += self.step_ns
+        while self.t_ns + self.step_ns <= now_ns:
+            self.t_ns += self.step_ns
             for i in range(len(q)):
                 dq[i] += h * (kt * dp[i] - b * dq[i] - k * q[i]) / j
                 q[i] += h * dq[i]
@@ -112,12 +113,12 @@ class SimulatedDriver(Driver):
                     dq[i] = 0.0
 
     def read(self) -> Reading:
-        self._advance(time.monotonic_ns())
+        self.advance_to(time.monotonic_ns())
         return Reading(tuple(self.q), tuple(self.dq),
                        tuple(self.torque_n_m_per_bar * x for x in self._dp))
 
     def write(self, pressure_a_bar: Sequence[float], pressure_b_bar: Sequence[float]) -> None:
-        self._advance(time.monotonic_ns())
+        self.advance_to(time.monotonic_ns())
         self._pressures = (list(pressure_a_bar), list(pressure_b_bar))
         self._dp = [((pa - p0[0]) - (pb - p0[1])) / 2.0 for pa, pb, p0 in
                     zip(pressure_a_bar, pressure_b_bar, self.nominal_pressure_bar)]
