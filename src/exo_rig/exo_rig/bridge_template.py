@@ -25,6 +25,7 @@ driver in exo_rig.bridge_driver), so a rig's own driver needs no change here:
 """
 from __future__ import annotations
 
+import gc
 import importlib
 import sys
 import threading
@@ -176,6 +177,11 @@ class BridgeNode(Node):
         """Sample, publish, apply the selected ΔP; until shut down."""
         driver, gate, dt = self.driver, self.gate, self.dt_ns
         driver.open()
+        gc.collect()
+        gc.freeze()   # start-up objects out of the collector's way: shorter pauses per tick
+        # The loop wakes every period and must get the GIL at once; by default a thread
+        # that holds it (a callback in the executor thread) keeps it up to 5 ms.
+        sys.setswitchinterval(min(sys.getswitchinterval(), dt / NS_PER_S / 5))
         self._apply(self._zeros)
         deadline = time.monotonic_ns() + dt
         offset = self.get_clock().now().nanoseconds - time.monotonic_ns()
