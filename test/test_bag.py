@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 from exo_rig import codec
-from exo_rig.config import JOINT_NAMES as JOINTS
+from exo_rig.contract import JOINT_NAMES as JOINTS
 from exo_tools import bag
 from exo_tools.bag_mcap import MAGIC, McapWriter, scan
 from exo_tools.bag_schema import encoder, flat_kinds, message_definition, type_hash, typestore

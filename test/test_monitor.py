@@ -108,7 +108,7 @@ def test_the_monitor_counts_real_topics_and_reads_diagnostics(ros_context, execu
     from sensor_msgs.msg import JointState
 
     from exo_rig.codec import valve_command_layout
-    from exo_rig.ros_common import diagnostics_qos, stream_qos
+    from exo_rig.qos import diagnostics_qos, stream_qos
     from ros_fixtures import spin_until
 
     node = rclpy.create_node("fake_rig", context=ros_context)
@@ -158,7 +158,7 @@ def test_ctrl_c_ends_the_monitor_cleanly(ros_context, executor):
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from exo_rig.ros_common import stream_qos
+    from exo_rig.qos import stream_qos
 
     node = rclpy.create_node("fake_rig", context=ros_context)
     js = node.create_publisher(JointState, "/joint_states", stream_qos())

@@ -18,7 +18,8 @@ Environment (all optional; `make conformance` passes BRIDGE_* make variables thr
   EXO_BRIDGE_COMMAND_TIMEOUT_S   its command timeout [s] (default 0.02; the contract allows <= 0.05)
   EXO_BRIDGE_RATE_HZ             its sample rate [Hz] (default 2000)
   EXO_BRIDGE_SLACK_S             timing slack for the safe-state check [s] (default 0.002)
-  EXO_BRIDGE_RESET_SERVICE       its std_srvs/Trigger reset service, '' = none (default /plant/reset)
+  EXO_BRIDGE_RESET_SERVICE       its std_srvs/Trigger reset service, '' = none (default: the
+                                 plant's /plant/reset; none for another EXO_BRIDGE_CMD)
 
 The node runs in this test run's ROS domain with discovery on loopback, started once for
 the module and stopped with SIGINT. Some tests move the leg (a setpoint 20 deg / 30 deg):
@@ -37,15 +38,17 @@ from conformance.harness import (BIG_DEPTH, JOINTS, NodeProcess, Probe, Watch, c
                                  is_finite, last_stamp)
 from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtures)
 from exo_control.factory import make_controller
-from exo_rig.codec import (decode_stamped_arrays, valve_command_layout)
-from exo_rig.ros_common import (NS_PER_S, stamp_ns, stream_qos)
+from exo_rig.codec import decode_stamped_arrays, valve_command_layout
+from exo_rig.contract import NS_PER_S, stamp_ns
+from exo_rig.qos import stream_qos
 from sensor_msgs.msg import JointState
 
 BRIDGE_CMD = os.environ.get("EXO_BRIDGE_CMD") or f"{sys.executable} -m exo_sim.plant_node"
 TIMEOUT_S = float(os.environ.get("EXO_BRIDGE_COMMAND_TIMEOUT_S", "0.02"))
 RATE_HZ = float(os.environ.get("EXO_BRIDGE_RATE_HZ", "2000"))
 SLACK_S = float(os.environ.get("EXO_BRIDGE_SLACK_S", "0.002"))
-RESET_SERVICE = os.environ.get("EXO_BRIDGE_RESET_SERVICE", "/plant/reset")
+RESET_SERVICE = os.environ.get("EXO_BRIDGE_RESET_SERVICE",
+                               "" if os.environ.get("EXO_BRIDGE_CMD") else "/plant/reset")
 DT_NS = int(round(NS_PER_S / RATE_HZ))
 MAX_TIMEOUT_S = 0.05
 SETPOINT = (math.radians(20.0), math.radians(30.0))

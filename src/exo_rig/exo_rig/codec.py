@@ -25,7 +25,8 @@ import struct
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-NS_PER_S = 1_000_000_000
+from exo_rig.contract import NS_PER_S
+
 CDR_LE = b"\x00\x01\x00\x00"
 
 __all__ = [

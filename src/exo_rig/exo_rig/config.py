@@ -39,6 +39,8 @@ from typing import Any, Mapping, Optional, Tuple
 
 import yaml
 
+from exo_rig.contract import JOINT_NAMES
+
 __all__ = [
     "ConfigError", "Config", "ModelConfig", "AlphaConfig", "LinksConfig", "PmaConfig",
     "MusclePressures", "NominalPressures", "JointLimit", "JointLimitsConfig",
@@ -51,7 +53,6 @@ __all__ = [
     "default_config_path", "yaml_scalar",
 ]
 
-JOINT_NAMES = ("hip", "knee")
 #: controller.type: the controllers of exo_control
 CONTROLLER_TYPES = ("psmc", "pid", "pid_antiwindup")
 #: reference.type: the trajectories of exo_tools.trajectories

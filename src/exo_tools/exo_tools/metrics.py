@@ -25,7 +25,8 @@ from collections.abc import Sequence
 from typing import Optional
 
 import numpy as np
-from exo_rig.config import JOINT_NAMES as JOINTS
+from exo_rig.contract import JOINT_NAMES as JOINTS
+
 
 __all__ = ["JOINTS", "window_mask", "tracking_metrics", "result_metrics", "compare_trajectories",
            "phase_lag", "rms", "TRACKING_KEYS", "COMPARISON_KEYS"]

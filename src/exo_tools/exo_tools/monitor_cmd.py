@@ -56,7 +56,7 @@ class MonitorNode:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         from exo_rig.codec import cdr_stamp_ns
-        from exo_rig.ros_common import diagnostics_qos
+        from exo_rig.qos import diagnostics_qos
 
         from .bag import standard_topics
         from .recorder_node import import_message_type
@@ -128,7 +128,7 @@ def run(args: argparse.Namespace, progress) -> None:
     import rclpy
     from rclpy.context import Context
 
-    from exo_rig.ros_common import make_executor, spin_in_thread
+    from exo_rig.nodes import make_executor, spin_in_thread
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = os.environ.get("ROS_DOMAIN_ID", "0")

@@ -25,8 +25,9 @@ from typing import Optional
 import numpy as np
 from matplotlib.figure import Figure
 
+
 from .metrics import compare_trajectories, tracking_metrics
-from exo_rig.config import JOINT_NAMES as JOINTS
+from exo_rig.contract import JOINT_NAMES as JOINTS
 
 __all__ = ["plot_control_signals", "plot_tracking", "plot_replay", "fig8_figure", "save_fig8",
            "save_figure", "FIG8_DELTA_P_LIMITS_BAR", "JOINT_TITLES"]

@@ -67,7 +67,7 @@ from exo_control.control_loop import Mode, control_loop_from_config
 from exo_control.pid import PIDController
 from exo_control.psmc import ProxySlidingModeController
 from exo_rig.config import CONTROLLER_TYPES as CONTROLLERS
-from exo_rig.config import JOINT_NAMES as JOINTS
+from exo_rig.contract import JOINT_NAMES as JOINTS
 from exo_rig.config import Config, load_config, with_overrides
 from exo_sim.plant import STEP_ERRORS, Plant
 

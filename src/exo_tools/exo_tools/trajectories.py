@@ -97,7 +97,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from exo_rig.config import JOINT_NAMES as JOINTS
+from exo_rig.contract import JOINT_NAMES as JOINTS
 from exo_rig.config import GAIT_SPEEDS, REFERENCE_TYPES, Config, ReferenceConfig
 
 __all__ = [
