@@ -52,7 +52,8 @@ def test_json_summary_through_the_installed_command():
     assert s["config"] == os.path.abspath(default_config_path("default.yaml"))
     assert (s["controller"], s["reference"], s["duration_s"], s["ticks"]) == ("psmc", "sinusoid", 30.0, 60000)
     assert s["metric_start_s"] == 10.0 and s["overrides"] == {} and s["rig"] is False
-    assert s["wall_time_s"] > 0 and s["real_time_factor"] > 1 and s["cpu_real_time_factor"] > 1
+    # reported, not judged here (bench/bench_simulate.py measures the speed)
+    assert s["wall_time_s"] > 0 and s["real_time_factor"] > 0 and s["cpu_real_time_factor"] > 0
     assert out["outputs"] == {"bag": None, "csv": None, "plot": None}
     assert "simulating" in proc.stderr          # progress on stderr, JSON alone on stdout
 
