@@ -62,6 +62,30 @@ def rms(x, axis=0) -> np.ndarray:
     return np.sqrt(np.mean(x * x, axis=axis))
 
 
+def _in_window(t_s, a, b, names, t_start_s, t_end_s, joints):
+    """(t, a, b, mask) of two per-joint series over the window [t_start_s, t_end_s);
+    ValueError for mismatched shapes or an empty window."""
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    n = t.shape[0]
+    a = _columns(a, names[0], n)
+    b = _columns(b, names[1], n)
+    if a.shape != b.shape or a.shape[1] != len(joints):
+        raise ValueError(f"{names[0]} {a.shape} and {names[1]} {b.shape} must have one column per "
+                         f"joint {tuple(joints)}")
+    mask = window_mask(t, t_start_s, t_end_s)
+    if not mask.any():
+        raise ValueError(f"no samples in the window [{t_start_s}, {t_end_s}) s "
+                         f"(data covers {t[0] if n else 'nothing'} … {t[-1] if n else ''} s)")
+    return t[mask], a[mask], b[mask], mask
+
+
+def _error_stats(e_deg: np.ndarray) -> dict:
+    """RMS, max |e| and signed mean of one joint's error [deg]."""
+    return {"rms_error_deg": float(np.sqrt(np.mean(e_deg * e_deg))),
+            "max_error_deg": float(np.max(np.abs(e_deg))),
+            "mean_error_deg": float(np.mean(e_deg))}
+
+
 def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
                      t_start_s: Optional[float] = None, t_end_s: Optional[float] = None,
                      joints: Sequence[str] = JOINTS) -> dict:
@@ -70,27 +94,16 @@ def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
     ``saturated_fraction`` (0…1, None without ``saturated``), ``samples``.
 
     e = q_ref − q.  Raises ValueError for mismatched shapes or an empty window."""
-    t = np.asarray(t_s, dtype=float).reshape(-1)
-    n = t.shape[0]
-    ref = _columns(q_ref_rad, "q_ref_rad", n)
-    q = _columns(q_rad, "q_rad", n)
-    if ref.shape != q.shape or ref.shape[1] != len(joints):
-        raise ValueError(f"q_ref_rad {ref.shape} and q_rad {q.shape} must have one column per joint {tuple(joints)}")
-    mask = window_mask(t, t_start_s, t_end_s)
-    m = int(mask.sum())
-    if m == 0:
-        raise ValueError(f"no samples in the window [{t_start_s}, {t_end_s}) s "
-                         f"(data covers {t[0] if n else 'nothing'} … {t[-1] if n else ''} s)")
-    e = np.degrees(ref[mask] - q[mask])
+    t, ref, q, mask = _in_window(t_s, q_ref_rad, q_rad, ("q_ref_rad", "q_rad"), t_start_s, t_end_s,
+                                 joints)
+    n, m = mask.shape[0], t.shape[0]
+    e = np.degrees(ref - q)
     dp = None if delta_p_bar is None else _columns(delta_p_bar, "delta_p_bar", n)[mask]
     sat = None if saturated is None else np.asarray(saturated, dtype=bool).reshape(n, -1)[mask]
     out = {}
     for j, name in enumerate(joints):
-        ej = e[:, j]
         out[name] = {
-            "rms_error_deg": float(np.sqrt(np.mean(ej * ej))),
-            "max_error_deg": float(np.max(np.abs(ej))),
-            "mean_error_deg": float(np.mean(ej)),
+            **_error_stats(e[:, j]),
             "max_abs_delta_p_bar": None if dp is None else float(np.max(np.abs(dp[:, j]))),
             "saturated_fraction": None if sat is None else float(np.mean(sat[:, j])),
             "samples": m,
@@ -213,22 +226,12 @@ def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: Optional[float] = None
     behind a, :func:`phase_lag`, searched within ±max_lag_s; on a uniform resampling if the
     times have gaps), ``samples``.  RMS, max, mean and correlation use the samples as they
     are.  Undefined values (a constant signal) are None, so the dict is JSON-safe."""
-    t = np.asarray(t_s, dtype=float).reshape(-1)
-    n = t.shape[0]
-    a = _columns(a_rad, "a_rad", n)
-    b = _columns(b_rad, "b_rad", n)
-    if a.shape != b.shape or a.shape[1] != len(joints):
-        raise ValueError(f"a_rad {a.shape} and b_rad {b.shape} must have one column per joint {tuple(joints)}")
-    mask = window_mask(t, t_start_s, t_end_s)
-    m = int(mask.sum())
-    if m == 0:
-        raise ValueError(f"no samples in the window [{t_start_s}, {t_end_s}) s")
-    tw, aw, bw = t[mask], a[mask], b[mask]
+    tw, aw, bw, _ = _in_window(t_s, a_rad, b_rad, ("a_rad", "b_rad"), t_start_s, t_end_s, joints)
+    m = tw.shape[0]
     tu, au, bu = _uniform(tw, aw, bw)
     out = {}
     for j, name in enumerate(joints):
         x, y = aw[:, j], bw[:, j]
-        d = np.degrees(y - x)
         sx, sy = float(np.std(x)), float(np.std(y))
         if sx > 0.0 and sy > 0.0:
             corr = float(np.mean((x - x.mean()) * (y - y.mean())) / (sx * sy))
@@ -239,9 +242,7 @@ def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: Optional[float] = None
         except ValueError:
             lag = math.nan
         out[name] = {
-            "rms_error_deg": float(np.sqrt(np.mean(d * d))),
-            "max_error_deg": float(np.max(np.abs(d))),
-            "mean_error_deg": float(np.mean(d)),
+            **_error_stats(np.degrees(y - x)),
             "correlation": corr,
             "amplitude_ratio": sy / sx if sx > 0.0 else None,
             "phase_lag_s": None if math.isnan(lag) else float(lag),
