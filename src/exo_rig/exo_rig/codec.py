@@ -32,7 +32,7 @@ __all__ = [
     "CdrError", "CDR_LE", "FLAT_TYPES", "FlatMessage", "FlatType", "flat_type",
     "joint_state_layout", "valve_command_layout", "plant_diagnostics_layout",
     "controller_state_layout", "decode_stamped_arrays", "encode_joint_trajectory",
-    "decode_joint_trajectory", "HEADER", "STRING", "STRINGS", "DOUBLES", "U8", "BOOL", "BOOLS",
+    "decode_joint_trajectory", "cdr_stamp_ns", "HEADER", "STRING", "STRINGS", "DOUBLES", "U8", "BOOL", "BOOLS",
 ]
 
 
@@ -424,6 +424,13 @@ def _header_and_names(buf, u32, i32u32):
 
 
 _DOUBLES = {n: struct.Struct(f"<{n}d").unpack_from for n in range(1, 9)}
+
+
+def cdr_stamp_ns(data: bytes) -> int:
+    """``header.stamp`` [ns] of a message that begins with a std_msgs/Header, read from its
+    little-endian CDR bytes without decoding the rest (a monitor counting 2 kHz streams)."""
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec * NS_PER_S + nanosec
 
 
 def decode_stamped_arrays(data: bytes, n_arrays: int = 3):
