@@ -1,5 +1,5 @@
 # Entry points of the workspace. `make run` and `make test` set up on their own.
-.PHONY: setup run test test-realtime conformance colcon bench clean help
+.PHONY: setup run lint test test-realtime conformance colcon bench clean help
 SHELL := /bin/bash
 VENV := .venv
 ENV := source scripts/env.sh &&
@@ -7,7 +7,8 @@ ENV := source scripts/env.sh &&
 help:
 	@echo "make setup   - create .venv, install pinned deps, build exo_msgs, install the packages"
 	@echo "make run     - the paper's 30 s experiment through the node graph; bag under runs/"
-	@echo "make test    - the test suite (without the wall-clock tests; its last line says so)"
+	@echo "make lint    - ruff over the whole tree (ruff.toml)"
+	@echo "make test    - lint, then the test suite (without the wall-clock tests; its last line says so)"
 	@echo "make test-realtime - the wall-clock tests (node faults, bridge conformance)"
 	@echo "make conformance [BRIDGE=\"COMMAND\"] - the bridge conformance suite against the"
 	@echo "               simulated plant, or against COMMAND (a command that starts a bridge)"
@@ -20,7 +21,10 @@ setup:
 run: setup
 	@$(ENV) bash scripts/run_rig.sh
 
-test: setup
+lint: setup
+	@$(ENV) ruff check .
+
+test: lint
 	@$(ENV) python -m pytest
 
 test-realtime: setup

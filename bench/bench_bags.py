@@ -35,7 +35,7 @@ os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 from exo_rig import codec  # noqa: E402 - after AMENT_PREFIX_PATH
 from exo_rig.config import JOINT_NAMES  # noqa: E402
 from exo_tools import bag  # noqa: E402
-from exo_tools.bag_schema import encoder, message_definition, type_hash, typestore  # noqa: E402
+from exo_tools.bag_schema import message_definition, type_hash, typestore  # noqa: E402
 
 JS, VC, CS = "sensor_msgs/msg/JointState", "exo_msgs/msg/ValveCommand", "exo_msgs/msg/ControllerState"
 TOPICS = {"/joint_states": JS, "/valve_command": VC, "/controller_state": CS}
@@ -145,10 +145,8 @@ def bench_write(tmp: Path, repeats: int, seconds: float = 60.0) -> dict:
     out = {}
     for name, fn in (("exo_tools.bag (hand-written)", ours), ("mcap Writer", mcap_writer),
                      ("rosbags Writer (MCAP)", rosbags_writer)):
-        counter = iter(range(10**6))
-
-        def once(fn=fn, name=name):
-            path = tmp / f"w_{abs(hash(name))}_{next(counter)}"
+        def once(fn=fn):
+            path = tmp / "written"
             fn(path)
             shutil.rmtree(path)
         out[name] = median_of(once, repeats) / total * 1e6
@@ -177,7 +175,7 @@ def bench_load(tmp: Path, repeats: int) -> dict:
 
         cols = {"/joint_states": [], "/valve_command": []}
         with AnyReader([path]) as reader:
-            for conn, t, raw in reader.messages():
+            for conn, _t, raw in reader.messages():
                 m = reader.deserialize(raw, conn.msgtype)
                 if conn.topic == "/joint_states":
                     cols[conn.topic].append((m.header.stamp.sec, m.header.stamp.nanosec, m.position,

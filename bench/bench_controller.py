@@ -21,8 +21,14 @@ import tempfile
 import time
 
 from exo_control.factory import make_controller
-from exo_tools.trajectories import (CsvTrajectory, GaitTrajectory, RampTrajectory, SinusoidTrajectory,
-                                    StepTrajectory, write_trajectory_csv)
+from exo_tools.trajectories import (
+    CsvTrajectory,
+    GaitTrajectory,
+    RampTrajectory,
+    SinusoidTrajectory,
+    StepTrajectory,
+    write_trajectory_csv,
+)
 
 T = 0.0005
 GAINS = dict(K=60.0, B=2.0, L=300.0, H=0.2, F=3.0)

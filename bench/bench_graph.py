@@ -72,7 +72,7 @@ BARE_PUBLISHER = textwrap.dedent("""
 
 
 def cpu_seconds(pid: int) -> float:
-    """utime + stime of a process (all its threads) in seconds."""
+    """Utime + stime of a process (all its threads) in seconds."""
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -169,6 +169,7 @@ def plant_statuses(path: Path):
 
 def analyse_graph(path: Path, config: str, plant_counters: dict, plant_seconds: list) -> dict:
     import numpy as np
+
     from exo_rig.config import load_config
     from exo_tools import bag
     from exo_tools.metrics import tracking_metrics

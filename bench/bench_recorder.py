@@ -40,8 +40,9 @@ T0_NS = 1_000_000_000_000  # stamps: T0 + k * period
 def publisher_main(rate: float, duration: float) -> int:
     """The publisher process: waits for the recorder, publishes, prints JSON lines."""
     import rclpy
-    from exo_msgs.msg import ControllerState, ValveCommand
     from sensor_msgs.msg import JointState
+
+    from exo_msgs.msg import ControllerState, ValveCommand
 
     rclpy.init()
     node = rclpy.create_node("bench_publisher")
@@ -221,7 +222,8 @@ def main() -> int:
               f"(publisher achieved {end['rate_hz']:.0f} Hz per topic)")
         for topic, r in results["topics"].items():
             print(f"  {topic:18s} received {r['received']:7d} ({r['received_per_s']:7.0f}/s)  lost {r['lost']}  "
-                  f"duplicates {r['duplicates']}  latency p50 {r['latency_ms_p50']:.3f} ms p99 {r['latency_ms_p99']:.3f} ms")
+                  f"duplicates {r['duplicates']}  latency p50 {r['latency_ms_p50']:.3f} ms "
+                  f"p99 {r['latency_ms_p99']:.3f} ms")
         print(f"  total received {results['received_per_s_total']:.0f} messages/s, lost {results['lost_total']}")
         print(f"  recorder CPU {results['recorder_cpu_percent']:.1f} % of one core; bag {results['bag_mb']:.1f} MB")
         print(f"  load joint states + valve commands of {results['load_30s_bag_source']}: "

@@ -26,10 +26,9 @@ import tempfile
 import time
 
 from exo_rig.config import default_config_path, effective_model, load_config, with_overrides
-
 from exo_tools.identify import identify
-from exo_tools.simulate import run_closed_loop, write_bag
 from exo_tools.metrics import compare_trajectories
+from exo_tools.simulate import run_closed_loop, write_bag
 from exo_tools.validate import load_run, replay_run, to_run_data
 
 SHORT = {"experiment.control_start_s": 1.0, "reference.sinusoid.start_s": 1.0,

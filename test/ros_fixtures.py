@@ -4,7 +4,7 @@ import os
 import subprocess
 import sys
 import time
-from typing import Callable, Union
+from collections.abc import Callable
 
 import pytest
 
@@ -48,7 +48,7 @@ def close_executor(exe) -> None:
 
 
 def spin_until(executor, condition: Callable[[], bool], timeout_s: float,
-               what: Union[str, Callable[[], str]] = "condition") -> None:
+               what: str | Callable[[], str] = "condition") -> None:
     """Spin `executor` until `condition()` is true; fail the test after `timeout_s`, saying
     `what` was awaited (a callable is asked at that moment, so it can tell what is missing)."""
     deadline = time.monotonic() + timeout_s

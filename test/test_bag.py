@@ -9,8 +9,8 @@ from __future__ import annotations
 import json
 import math
 import time
-from types import SimpleNamespace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -62,7 +62,7 @@ def read_with_mcap(mcap_path: Path) -> tuple[dict[str, list], object]:
     out: dict[str, list] = {}
     with open(mcap_path, "rb") as fh:
         reader = make_reader(fh, validate_crcs=True, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+        for _schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
             out.setdefault(channel.topic, []).append(
                 (message.log_time, message.publish_time, decoded, bytes(message.data)))
         summary = reader.get_summary()
@@ -385,9 +385,9 @@ def test_metadata_and_mcap_are_what_rosbag2_jazzy_expects(tmp_path):
     _, (summary, header, mmeta) = read_with_mcap(path / "run_0.mcap")
     assert header.profile == "ros2" and header.library
     assert yaml.safe_load(mmeta["rosbag2"]["serialized_metadata"]) == meta
-    for sid, s in summary.schemas.items():
+    for s in summary.schemas.values():
         assert s.encoding == "ros2msg" and s.data.decode() == message_definition(s.name)
-    for cid, ch in summary.channels.items():
+    for ch in summary.channels.values():
         assert ch.message_encoding == "cdr"
         assert set(ch.metadata) == {"offered_qos_profiles", "topic_type_hash"}
         assert yaml.safe_load(ch.metadata["offered_qos_profiles"]) == \

@@ -6,9 +6,17 @@ import os
 
 import pytest
 
-from exo_rig.config import (ConfigError, config_from_dict, config_to_dict, dump_config,
-                            effective_model, load_config, model_with_overrides, parse_override,
-                            with_overrides)
+from exo_rig.config import (
+    ConfigError,
+    config_from_dict,
+    config_to_dict,
+    dump_config,
+    effective_model,
+    load_config,
+    model_with_overrides,
+    parse_override,
+    with_overrides,
+)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT = os.path.join(ROOT, "config", "default.yaml")

@@ -2,6 +2,7 @@
 import math
 
 import pytest
+
 from exo_control.control_loop import ControlLoop, Mode
 
 GAINS = {

@@ -4,15 +4,12 @@ import math
 
 import numpy as np
 import pytest
-from exo_rig.config import JOINT_NAMES
-from exo_rig.config import effective_model, load_config, with_overrides
-from exo_sim.replay import replay
-from test_validate_fixtures import (default_bag, default_config, rig_bag, rig_config,  # noqa: F401
-                                    short_arrays)
+from test_validate_fixtures import default_bag, default_config, rig_bag, rig_config, short_arrays  # noqa: F401
 
+from exo_rig.config import JOINT_NAMES, effective_model, load_config, with_overrides
+from exo_sim.replay import replay
 from exo_tools import cli
-from exo_tools.identify import (IdentifyError, RunData, flatten_config, identify, replay_members,
-                                resolve_params)
+from exo_tools.identify import IdentifyError, RunData, flatten_config, identify, replay_members, resolve_params
 from exo_tools.validate import load_run, to_run_data
 
 

@@ -6,12 +6,11 @@ import os
 import time
 
 import numpy as np
-from exo_msgs.msg import ControllerState, ValveCommand
+from conformance.harness import BIG_DEPTH, DT_NS, NodeProcess, executor, probe_node  # noqa: F401 (fixtures)
 from ros_fixtures import spin_until, wait_for_publishers
 from sensor_msgs.msg import JointState
 
-from conformance.harness import BIG_DEPTH, DT_NS, NodeProcess
-from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
+from exo_msgs.msg import ControllerState, ValveCommand
 from exo_rig.ros_common import default_config_file, stamp_ns, stream_qos
 from exo_tools.simulate import run_closed_loop
 

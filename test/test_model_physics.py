@@ -151,7 +151,8 @@ def test_full_pair_torque_equals_tau0_plus_tau1_dp():
 
 def test_printed_tau1_sign_is_a_small_difference():
     corrected, printed = model(), model(**{"model.tau1_sign": "paper"})
-    diff = max(abs(corrected.pair_torque_affine("hip", th, dth)[1] - printed.pair_torque_affine("hip", th, dth)[1]) * 3.0
+    diff = max(abs(corrected.pair_torque_affine("hip", th, dth)[1]
+                   - printed.pair_torque_affine("hip", th, dth)[1]) * 3.0
                for th in np.linspace(-1.5, 1.5, 31) for dth in (-2.0, 2.0))
     assert 0.0 < diff < 2e-3  # MODEL.md I-3: <= 1e-3 N m, numerically irrelevant
 

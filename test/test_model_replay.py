@@ -31,7 +31,8 @@ def closed_loop(cfg, seconds, rig=None):
         if t >= ref.start_s:
             for i, (j, g) in enumerate(zip((ref.hip, ref.knee), gains)):
                 K, B, L, H, F = g.K_bar_per_rad, g.B_bar_s_per_rad, g.L_bar_per_rad_s, g.H_s, g.F_bar
-                qd = math.radians(j.center_deg - j.amplitude_deg * math.cos(2 * math.pi * (t - ref.start_s) / ref.period_s))
+                phase = 2 * math.pi * (t - ref.start_s) / ref.period_s
+                qd = math.radians(j.center_deg - j.amplitude_deg * math.cos(phase))
                 qd0, q0 = last[i] or (qd, q[i])
                 sigma = qd - q[i] + H * ((qd - qd0) - (q[i] - q0)) / h
                 star = (B + K * h + L * h * h) / (H + h) * sigma + (K * H - B + L * H * h) / (H + h) * da[i] + L * a[i]

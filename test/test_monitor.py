@@ -104,12 +104,12 @@ def test_nothing_found_is_one_line_and_exit_1():
 def test_the_monitor_counts_real_topics_and_reads_diagnostics(ros_context, executor):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from exo_msgs.msg import ValveCommand
+    from ros_fixtures import spin_until
     from sensor_msgs.msg import JointState
 
+    from exo_msgs.msg import ValveCommand
     from exo_rig.codec import valve_command_layout
     from exo_rig.ros_common import diagnostics_qos, stream_qos
-    from ros_fixtures import spin_until
 
     node = rclpy.create_node("fake_rig", context=ros_context)
     executor.add_node(node)

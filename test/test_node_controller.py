@@ -5,23 +5,22 @@ feedback; bad feedback; repeats; run-time parameters with refusals; the lifecycl
 import math
 
 import pytest
-from exo_msgs.msg import ControllerState as CS
+from conformance.harness import DT_NS, JOINTS, Probe, executor, joint_state, probe_node, spin_for  # noqa: F401 (fixtures)
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from ros_fixtures import spin_until, wait_for_subscribers
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from conformance.harness import DT_NS, JOINTS, Probe, joint_state, spin_for
-from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
 from exo_control.control_loop import Mode, control_loop_from_config
 from exo_control.controller_node import ControllerNode
-from exo_rig.config import load_config
+from exo_msgs.msg import ControllerState as CS
 from exo_rig.codec import encode_joint_trajectory
-from exo_rig.ros_common import (NS_PER_S, default_config_file, reference_qos, stamp_ns, stream_qos)
+from exo_rig.config import load_config
+from exo_rig.ros_common import NS_PER_S, default_config_file, reference_qos, stamp_ns, stream_qos
 from exo_tools.trajectories import make_reference
-from sensor_msgs.msg import JointState
 
 CFG = load_config(default_config_file())
 TRAJ = make_reference(CFG)
@@ -134,7 +133,7 @@ def test_window_joint_order_is_by_name(start_controller, rig):
 
 
 def test_lockstep_holds_a_sample_until_its_window_arrives(start_controller, rig):
-    node = start_controller(mode="lockstep")
+    start_controller(mode="lockstep")
     rig.connect()
     k = K_START + 5
     rig.send(EPOCH + k * DT_NS, measured(k), answer=False)
@@ -248,7 +247,7 @@ def test_a_repeated_sample_gets_the_same_command_and_the_loop_steps_once(start_c
         first = tuple(first.delta_p)
         n = len(rig.probe.valve_commands)
         rig.send(EPOCH + k * DT_NS, q, answer=False)
-        spin_until(rig.executor, lambda: len(rig.probe.valve_commands) > n, 10, "repeat answered")
+        spin_until(rig.executor, lambda n=n: len(rig.probe.valve_commands) > n, 10, "repeat answered")
         again = rig.probe.valve_commands[n][1]
         assert first == dp and tuple(again.delta_p) == dp
         assert stamp_ns(again.header.stamp) == EPOCH + k * DT_NS

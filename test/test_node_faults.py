@@ -11,11 +11,21 @@ import os
 import time
 
 import pytest
-from exo_msgs.msg import ValveCommand
+from conformance.harness import (  # noqa: F401 (fixtures)
+    BIG_DEPTH,
+    DT_NS,
+    NodeProcess,
+    Probe,
+    Watch,
+    executor,
+    is_finite,
+    last_stamp,
+    no_gc,
+    probe_node,
+)
 from ros_fixtures import spin_until, wait_for_publishers, wait_for_subscribers
 
-from conformance.harness import BIG_DEPTH, DT_NS, NodeProcess, Probe, Watch, is_finite, last_stamp
-from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtures)
+from exo_msgs.msg import ValveCommand
 from exo_rig.config import load_config
 from exo_rig.ros_common import NS_PER_S, default_config_file, stamp_ns, stream_qos
 

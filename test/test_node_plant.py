@@ -5,17 +5,27 @@ import math
 import threading
 
 import pytest
+from conformance.harness import (  # noqa: F401 (fixtures)
+    DT_NS,
+    JOINTS,
+    Probe,
+    Watch,
+    call_trigger,
+    executor,
+    is_finite,
+    last_stamp,
+    probe_node,
+    stamps,
+    valve_command,
+)
 from rclpy.parameter import Parameter
 from ros_fixtures import spin_until, wait_for_subscribers
 
-from conformance.harness import (DT_NS, JOINTS, Probe, Watch, call_trigger, is_finite,
-                                 last_stamp, stamps, valve_command)
-from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
+from exo_msgs.msg import ValveCommand
 from exo_rig.config import load_config
+from exo_rig.ros_common import default_config_file, stamp_ns, stream_qos
 from exo_sim.plant import Plant
 from exo_sim.plant_node import PlantNode
-from exo_rig.ros_common import default_config_file, stamp_ns, stream_qos
-from exo_msgs.msg import ValveCommand
 
 CFG = load_config(default_config_file())
 
@@ -238,7 +248,7 @@ def test_command_timeout_puts_the_valves_in_the_safe_state_until_commands_return
 
 def test_realtime_samples_on_the_grid_near_wall_time(start_plant, probe_node, executor):
     probe = Probe(probe_node)
-    plant = start_plant(diagnostics_period_s=0.2)
+    start_plant(diagnostics_period_s=0.2)
     spin_until(executor, lambda: len(probe.joint_states) > 1500, 15, "1500 samples")
     ts = stamps(probe.joint_states)
     steps = [b - a for a, b in zip(ts, ts[1:])]

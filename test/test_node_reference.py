@@ -6,17 +6,16 @@ import subprocess
 import sys
 
 import pytest
+from conformance.harness import DT_NS, JOINTS, executor, joint_state, probe_node, spin_for  # noqa: F401 (fixtures)
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from ros_fixtures import spin_until, wait_for_subscribers
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from conformance.harness import DT_NS, JOINTS, joint_state, spin_for
-from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
+from exo_rig.codec import CdrError, decode_joint_trajectory, encode_joint_trajectory
 from exo_rig.config import load_config, with_overrides
-from exo_rig.codec import (CdrError, decode_joint_trajectory, encode_joint_trajectory)
-from exo_rig.ros_common import (NS_PER_S, default_config_file, reference_qos, stamp_ns, stream_qos)
+from exo_rig.ros_common import NS_PER_S, default_config_file, reference_qos, stamp_ns, stream_qos
 from exo_tools.reference_node import ReferenceNode
 from exo_tools.trajectories import make_reference, write_trajectory_csv
 

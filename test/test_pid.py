@@ -19,7 +19,7 @@ def pid(anti_windup=False, **kw):
 
 
 def test_law_matches_hand_computation():
-    """u = K e + B (e − e_prev)/T + L Σ T e, unclipped here."""
+    """U = K e + B (e − e_prev)/T + L Σ T e, unclipped here."""
     c = pid(F=1e9)
     c.reset(0.0, 0.0)
     errors = [0.01, 0.02, 0.015, -0.005, 0.0, 0.03]

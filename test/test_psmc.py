@@ -306,7 +306,7 @@ def closed_loop_step(ctrl, q0=10 * DEG, q1=40 * DEG, t_end=5.0):
     for _ in range(int(t_end / T)):
         u = ctrl.update(q1, q)
 
-        def f(q_, v_):
+        def f(q_, v_, u=u):
             return v_, (c * u - k * q_ - b * v_) / J
         k1 = f(q, v)
         k2 = f(q + 0.5 * T * k1[0], v + 0.5 * T * k1[1])

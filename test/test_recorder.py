@@ -15,7 +15,6 @@ from exo_rig.config import JOINT_NAMES as JOINTS
 from exo_tools import bag
 
 
-
 def _js(k: int):
     from sensor_msgs.msg import JointState
 
@@ -70,13 +69,13 @@ def _publish_at(rate_hz: float, n: int, publish) -> None:
 
 def test_recorder_in_process_records_every_message_byte_for_byte(ros_context, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
-    from exo_msgs.msg import ValveCommand
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+    from exo_msgs.msg import ValveCommand
     from exo_tools.recorder_node import Recorder
 
     out = tmp_path / "rec"
@@ -171,8 +170,9 @@ RECORDER = ["-m", "exo_tools.recorder_node", "--ros-args", "-p", "topics:=[/join
 
 def _publisher_node(ros_context):
     import rclpy
-    from exo_msgs.msg import ValveCommand
     from sensor_msgs.msg import JointState
+
+    from exo_msgs.msg import ValveCommand
 
     node = rclpy.create_node("bench_source", context=ros_context)
     return node, node.create_publisher(JointState, "/joint_states", 100), \

@@ -11,8 +11,7 @@ from exo_control.control_loop import Mode, control_loop_from_config
 from exo_rig.config import default_config_path, load_config, with_overrides
 from exo_sim.plant import Plant
 from exo_tools.metrics import result_metrics
-from exo_tools.simulate import (SimulationResult, model_replay, recompute_diagnostics,
-                                run_closed_loop)
+from exo_tools.simulate import SimulationResult, model_replay, recompute_diagnostics, run_closed_loop
 from exo_tools.trajectories import StepTrajectory, make_trajectory
 
 CONFIG_DIR = default_config_path("default.yaml").rsplit("/", 1)[0]

@@ -2,7 +2,6 @@
 readers), CSV, plot, and the error paths.  The bag library's own tests cover its format;
 these check what the simulation puts into it."""
 import json
-import math
 import os
 import struct
 import subprocess
@@ -12,8 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from exo_rig.config import JOINT_NAMES
-from exo_rig.config import default_config_path, load_config, with_overrides
+from exo_rig.config import JOINT_NAMES, default_config_path, load_config, with_overrides
 from exo_tools import cli
 from exo_tools.simulate import run_closed_loop
 

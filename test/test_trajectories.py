@@ -7,9 +7,18 @@ import pytest
 
 from exo_rig.config import ConfigError, default_config_path, load_config, with_overrides
 from exo_tools.trajectories import (
-    CsvTrajectory, GaitTrajectory, RampTrajectory, SinusoidTrajectory,
-    StepTrajectory, TrajectorySample, load_gait_data, make_reference, make_trajectory,
-    read_trajectory_csv, write_trajectory_csv)
+    CsvTrajectory,
+    GaitTrajectory,
+    RampTrajectory,
+    SinusoidTrajectory,
+    StepTrajectory,
+    TrajectorySample,
+    load_gait_data,
+    make_reference,
+    make_trajectory,
+    read_trajectory_csv,
+    write_trajectory_csv,
+)
 
 DEG = math.pi / 180.0
 CFG = load_config(default_config_path("default.yaml"))

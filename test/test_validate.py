@@ -4,11 +4,17 @@ import math
 
 import numpy as np
 import pytest
-from exo_rig.config import JOINT_NAMES
-from exo_rig.config import effective_model
-from test_validate_fixtures import (default_bag, default_config, khz_bag, rig_bag, rig_config,  # noqa: F401
-                                    short_arrays, write_bag_arrays)
+from test_validate_fixtures import (  # noqa: F401
+    default_bag,
+    default_config,
+    khz_bag,
+    rig_bag,
+    rig_config,
+    short_arrays,
+    write_bag_arrays,
+)
 
+from exo_rig.config import JOINT_NAMES, effective_model
 from exo_tools import cli
 from exo_tools.metrics import compare_trajectories as compare
 from exo_tools.validate import ValidationError, find_gaps, initial_velocity, load_run, validate_bag
@@ -258,9 +264,9 @@ def test_rig_overrides_are_what_the_bag_differs_by(rig_config):
 def test_log_time_replays_a_delayed_loop_exactly(tmp_path, default_config):
     """A loop with a 3 ms command delay: the stamps say which JointState a command answers,
     the log times when the plant applied it (exo_tools.simulate.write_bag)."""
-    from exo_rig.config import with_overrides
     from test_validate_fixtures import SHORT_START
 
+    from exo_rig.config import with_overrides
     from exo_tools.simulate import run_closed_loop, write_bag
 
     r = run_closed_loop(with_overrides(default_config, SHORT_START), duration_s=3.0, loop_delay_ticks=6)

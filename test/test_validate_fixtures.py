@@ -10,9 +10,8 @@
 """
 import numpy as np
 import pytest
-from exo_rig.config import JOINT_NAMES
-from exo_rig.config import default_config_path, load_config, with_overrides
 
+from exo_rig.config import JOINT_NAMES, default_config_path, load_config, with_overrides
 from exo_tools import bag as bagmod
 from exo_tools.simulate import run_closed_loop, write_bag
 

@@ -3,7 +3,6 @@ and a two-process round trip of exo_msgs/ValveCommand."""
 import os
 import re
 import stat
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -89,6 +88,7 @@ PUBLISHER = textwrap.dedent(
 
 def test_valve_command_crosses_processes_intact(executor):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     from exo_msgs.msg import ValveCommand
 
     count = 300

@@ -1,5 +1,4 @@
 """Packaging of exo_control (ament_python): colcon on a full ROS 2 install, pip in the venv."""
-from glob import glob
 
 from setuptools import find_packages, setup
 

@@ -1,5 +1,4 @@
 """Packaging of exo_tools (ament_python): colcon on a full ROS 2 install, pip in the venv."""
-from glob import glob
 
 from setuptools import find_packages, setup
 
@@ -18,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer="Exoskeleton rig software team",
     maintainer_email="rig-software@example.org",
-    description="Reference trajectories, MCAP recorder, offline simulation, bag replay and identification for the PMA exoskeleton rig.",
+    description=("Reference trajectories, MCAP recorder, offline simulation, bag replay and identification "
+                 "for the PMA exoskeleton rig."),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

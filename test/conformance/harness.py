@@ -13,20 +13,18 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
 
 import pytest
-
 from diagnostic_msgs.msg import DiagnosticArray
-from exo_rig.config import JOINT_NAMES
-from exo_msgs.msg import ControllerState, PlantDiagnostics, ValveCommand
+from ros_fixtures import close_executor, ros_env, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from exo_rig.ros_common import (NS_PER_S, diagnostics_qos, make_executor, set_stamp,
-                                stamp_ns, stream_qos)
-from ros_fixtures import close_executor, ros_env, spin_until
+from exo_msgs.msg import ControllerState, PlantDiagnostics, ValveCommand
+from exo_rig.config import JOINT_NAMES
+from exo_rig.ros_common import NS_PER_S, diagnostics_qos, make_executor, set_stamp, stamp_ns, stream_qos
 
 JOINTS = list(JOINT_NAMES)
 
@@ -66,8 +64,8 @@ BIG_DEPTH = 100_000  # keep everything: a slow test reader must not lose samples
 
 
 def valve_command(stamp: int, delta_p: Sequence[float], names: Sequence[str] = JOINTS,
-                  pressure_a: Optional[Sequence[float]] = None,
-                  pressure_b: Optional[Sequence[float]] = None, p0: float = 4.0) -> ValveCommand:
+                  pressure_a: Sequence[float] | None = None,
+                  pressure_b: Sequence[float] | None = None, p0: float = 4.0) -> ValveCommand:
     msg = ValveCommand()
     set_stamp(msg.header.stamp, stamp)
     msg.name = list(names)
@@ -114,7 +112,7 @@ class Probe:
         self.controller_states: list = []
         self.diagnostics: list = []
         self.clock: list = []
-        self.on_joint_state: Optional[Callable] = None
+        self.on_joint_state: Callable | None = None
         types = {"joint_states": (JointState, self.joint_states, stream_qos(depth)),
                  "plant_diagnostics": (PlantDiagnostics, self.plant_diagnostics,
                                        stream_qos(depth)),
@@ -176,7 +174,7 @@ class Watch:
     (or from index ``start``) satisfies ``predicate``; each call only looks at the new
     ones, so it can be a spin_until condition at 2 kHz. ``hit`` is that message."""
 
-    def __init__(self, messages: list, predicate: Callable, start: Optional[int] = None):
+    def __init__(self, messages: list, predicate: Callable, start: int | None = None):
         self.messages = messages
         self.predicate = predicate
         self.index = len(messages) if start is None else start
@@ -218,7 +216,7 @@ class NodeProcess:
     """A node of ours in a child process (own process group, this test's ROS domain),
     stopped with SIGINT to its group (``ros2 run`` wrappers do not forward signals)."""
 
-    def __init__(self, args: Sequence[str], name: str = "", log_dir: Optional[str] = None):
+    def __init__(self, args: Sequence[str], name: str = "", log_dir: str | None = None):
         self.args = list(args)
         self.name = name or os.path.basename(self.args[0])
         self.log_path = None
@@ -232,7 +230,7 @@ class NodeProcess:
             out.close()
 
     @classmethod
-    def module(cls, module: str, *ros_args: str, name: str = "", log_dir: Optional[str] = None):
+    def module(cls, module: str, *ros_args: str, name: str = "", log_dir: str | None = None):
         args = [sys.executable, "-m", module]
         if ros_args:
             args += ["--ros-args", *ros_args]
@@ -240,7 +238,7 @@ class NodeProcess:
 
     @classmethod
     def command(cls, command: str, *ros_args: str, name: str = "",
-                log_dir: Optional[str] = None):
+                log_dir: str | None = None):
         args = shlex.split(command)
         if ros_args:
             args += (["--ros-args"] if "--ros-args" not in args else []) + list(ros_args)
@@ -273,7 +271,7 @@ class NodeProcess:
                 self.proc.wait()
         return self.proc.returncode
 
-    def wait(self, timeout_s: float) -> Optional[int]:
+    def wait(self, timeout_s: float) -> int | None:
         try:
             return self.proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:

@@ -1,4 +1,4 @@
-"""Bridge conformance suite: does a node honour docs/BRIDGE_CONTRACT.md?
+r"""Bridge conformance suite: does a node honour docs/BRIDGE_CONTRACT.md?
 
 Runs against any command that starts a node speaking the bridge contract in the test's ROS
 domain; the simulated plant is the default:
@@ -30,16 +30,26 @@ import sys
 import time
 
 import pytest
-from exo_msgs.msg import ValveCommand
 from ros_fixtures import spin_until, wait_for_subscribers
-
-from conformance.harness import (BIG_DEPTH, JOINTS, NodeProcess, Probe, Watch, call_trigger,
-                                 is_finite, last_stamp)
-from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtures)
-from exo_control.factory import make_controller
-from exo_rig.codec import (decode_stamped_arrays, valve_command_layout)
-from exo_rig.ros_common import (NS_PER_S, stamp_ns, stream_qos)
 from sensor_msgs.msg import JointState
+
+from conformance.harness import (  # noqa: F401 (fixtures)
+    BIG_DEPTH,
+    JOINTS,
+    NodeProcess,
+    Probe,
+    Watch,
+    call_trigger,
+    executor,
+    is_finite,
+    last_stamp,
+    no_gc,
+    probe_node,
+)
+from exo_control.factory import make_controller
+from exo_msgs.msg import ValveCommand
+from exo_rig.codec import decode_stamped_arrays, valve_command_layout
+from exo_rig.ros_common import NS_PER_S, stamp_ns, stream_qos
 
 BRIDGE_CMD = os.environ.get("EXO_BRIDGE_CMD") or f"{sys.executable} -m exo_sim.plant_node"
 TIMEOUT_S = float(os.environ.get("EXO_BRIDGE_COMMAND_TIMEOUT_S", "0.02"))

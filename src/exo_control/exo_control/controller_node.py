@@ -30,10 +30,8 @@ import collections
 import math
 import sys
 import time
-from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from exo_msgs.msg import ControllerState, ValveCommand
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
@@ -43,13 +41,32 @@ from trajectory_msgs.msg import JointTrajectory
 from exo_control.common import validate_gains
 from exo_control.control_loop import ControlLoop, Mode
 from exo_control.factory import GAIN_KEYS, KINDS
+from exo_msgs.msg import ControllerState, ValveCommand
+from exo_rig.codec import (
+    CdrError,
+    controller_state_layout,
+    decode_joint_trajectory,
+    decode_stamped_arrays,
+    valve_command_layout,
+)
 from exo_rig.config import JOINT_NAMES
-from exo_rig.codec import (CdrError, controller_state_layout, decode_joint_trajectory,
-                           decode_stamped_arrays, valve_command_layout)
-from exo_rig.ros_common import (NS_PER_S, OK, Throttled, WARN, declare, declare_config_file,
-                                declare_realtime_priority, diagnostic_status, diagnostics_qos,
-                                load_experiment_config, percentiles, reference_qos, run_node,
-                                seconds_to_ns, stream_qos)
+from exo_rig.ros_common import (
+    NS_PER_S,
+    OK,
+    WARN,
+    Throttled,
+    declare,
+    declare_config_file,
+    declare_realtime_priority,
+    diagnostic_status,
+    diagnostics_qos,
+    load_experiment_config,
+    percentiles,
+    reference_qos,
+    run_node,
+    seconds_to_ns,
+    stream_qos,
+)
 
 MODES = ("realtime", "lockstep")
 NAN = math.nan
@@ -117,7 +134,7 @@ class ReferenceWindows:
                     return epoch, positions[i]
         return None
 
-    def covered_until_ns(self) -> Optional[int]:
+    def covered_until_ns(self) -> int | None:
         return max((w[1][-1] for w in self.windows), default=None)
 
     def prune(self, before_ns: int) -> None:
@@ -195,7 +212,7 @@ class ControllerNode(LifecycleNode):
 
         self.dt_ns = seconds_to_ns(self.sample_time_s)
         self._timeout_ns = seconds_to_ns(self.feedback_timeout_s)
-        self.loop: Optional[ControlLoop] = None
+        self.loop: ControlLoop | None = None
         self.references = ReferenceWindows(self.joint_names, self.dt_ns // 2)
         self.active = False
         self._pending: collections.deque = collections.deque()  # lockstep: (msg, wall time)

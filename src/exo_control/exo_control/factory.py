@@ -13,8 +13,6 @@ The kinds are the config's ``controller.type`` choices (``exo_rig.config.CONTROL
 
 from __future__ import annotations
 
-from typing import Union
-
 from exo_rig.config import CONTROLLER_TYPES as KINDS
 
 from .pid import PIDController
@@ -31,7 +29,7 @@ GAIN_KEYS = {
     "F_bar": "F",
 }
 
-Controller = Union[ProxySlidingModeController, PIDController]
+Controller = ProxySlidingModeController | PIDController
 
 
 def make_controller(kind: str, K: float, B: float, L: float, H: float,

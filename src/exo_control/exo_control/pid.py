@@ -41,8 +41,7 @@ samples takes its difference over the n + 1 sample gap.
 
 from __future__ import annotations
 
-from .common import (ControllerBase, Fault, Gains, InlineUpdate, is_finite_number,
-                     saturation_lines, validate_gains)
+from .common import ControllerBase, Fault, Gains, InlineUpdate, is_finite_number, saturation_lines, validate_gains
 
 __all__ = ["PIDController"]
 

@@ -65,8 +65,7 @@ fault, call :meth:`reset` instead.
 
 from __future__ import annotations
 
-from .common import (ControllerBase, Fault, Gains, InlineUpdate, is_finite_number,
-                     saturation_lines, validate_gains)
+from .common import ControllerBase, Fault, Gains, InlineUpdate, is_finite_number, saturation_lines, validate_gains
 
 __all__ = ["ProxySlidingModeController"]
 
@@ -264,7 +263,7 @@ class ProxySlidingModeController(ControllerBase):
 
     @property
     def integral_rad_s(self) -> float:
-        """a = ∫(proxy − object) dt (rad·s); L·a is the integral term."""
+        """A = ∫(proxy − object) dt (rad·s); L·a is the integral term."""
         return self._a
 
     def __repr__(self) -> str:

@@ -34,8 +34,9 @@ import re
 import sys
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional, Tuple
+from typing import Any
 
 import yaml
 
@@ -46,7 +47,8 @@ __all__ = [
     "JointGains", "ControllerJoints", "ControllerConfig",
     "SinusoidJoint", "SinusoidReference", "FromTo", "StepReference", "RampReference",
     "GaitReference", "CsvReference", "ReferenceConfig", "JointAnglesDeg", "ExperimentConfig",
-    "JOINT_NAMES", "CONTROLLER_TYPES", "REFERENCE_TYPES", "GAIT_SPEEDS", "load_config", "config_from_dict", "config_to_dict", "dump_config",
+    "JOINT_NAMES", "CONTROLLER_TYPES", "REFERENCE_TYPES", "GAIT_SPEEDS", "load_config",
+    "config_from_dict", "config_to_dict", "dump_config",
     "with_overrides", "model_with_overrides", "parse_override", "effective_model",
     "default_config_path", "yaml_scalar",
 ]
@@ -80,6 +82,7 @@ def _spec(doc, *, gt=None, ge=None, le=None, choices=None, path=False, default=d
 class AlphaConfig:
     """Knee transmission ratio α (MODEL.md 1.5): α = alpha0 + alpha1·cos(θ_j), j = hip
     (``cos_hip``) or knee (``cos_knee``); ``const``: α = alpha0 (alpha1 unused)."""
+
     mode: str = _spec("cos_hip | cos_knee | const", choices=("cos_hip", "cos_knee", "const"))
     alpha0: float = _spec("constant part of alpha [-]")
     alpha1: float = _spec("cosine amplitude of alpha [-]")
@@ -88,6 +91,7 @@ class AlphaConfig:
 @dataclass(frozen=True)
 class LinksConfig:
     """Thigh (1) and shank (2) of the two-link leg (Table I; l_i, MODEL.md I-10)."""
+
     m1_kg: float = _spec("thigh mass [kg]", gt=0.0)
     m2_kg: float = _spec("shank mass [kg]", gt=0.0)
     a1_m: float = _spec("thigh length [m]", gt=0.0)
@@ -101,6 +105,7 @@ class LinksConfig:
 @dataclass(frozen=True)
 class PmaConfig:
     """Three-element PMA model (eq. 2-3): F = f0 + f1 P - (k0 + k1 P) x - (b0 + b1 P) dx/dt."""
+
     f0_n: float = _spec("contractile force offset [N]", ge=0.0)
     f1_n_per_bar: float = _spec("contractile force per bar [N/bar]", ge=0.0)
     k0_n_per_m: float = _spec("spring stiffness [N/m]", ge=0.0)
@@ -115,6 +120,7 @@ class PmaConfig:
 @dataclass(frozen=True)
 class MusclePressures:
     """Nominal pressures of a joint's muscle pair: a = flexor (inflated by +ΔP), b = extensor."""
+
     a: float = _spec("P0a, flexor nominal pressure [bar]", ge=0.0)
     b: float = _spec("P0b, extensor nominal pressure [bar]", ge=0.0)
 
@@ -142,6 +148,7 @@ class JointLimit:
 @dataclass(frozen=True)
 class JointLimitsConfig:
     """Penalty joint stops, push only (a spring-damper acting only beyond the limit)."""
+
     hip: JointLimit = _spec("hip stops")
     knee: JointLimit = _spec("knee stops")
     stop_stiffness_n_m_per_rad: float = _spec("stop spring [N m/rad]", ge=0.0)
@@ -151,6 +158,7 @@ class JointLimitsConfig:
 @dataclass(frozen=True)
 class ModelConfig:
     """Plant physics (MODEL.md section 1); every printed-paper variant is an option here."""
+
     convention: str = _spec("anatomical (theta1 from downward vertical, I-6) | paper (from horizontal)",
                             choices=("anatomical", "paper"))
     mass_matrix: str = _spec("lagrangian (M11 with 2 k2, I-1) | paper (printed M11)",
@@ -167,7 +175,7 @@ class ModelConfig:
     links: LinksConfig = _spec("two-link leg")
     pma: PmaConfig = _spec("pneumatic muscle parameters (Table I)")
     nominal_pressure_bar: NominalPressures = _spec("P0a, P0b per joint [bar]")
-    pressure_clip_bar: Optional[Tuple[float, float]] = _spec(
+    pressure_clip_bar: tuple[float, float] | None = _spec(
         "null or [min, max]: clip Pa, Pb [bar]")
     joint_limits: JointLimitsConfig = _spec("joint stops")
 
@@ -185,6 +193,7 @@ class IntegratorConfig:
 @dataclass(frozen=True)
 class ValveConfig:
     """Per-muscle valve + line: first-order lag after a transport delay, clipped to supply."""
+
     time_constant_s: float = _spec("first-order pressure lag, 0 = none [s]", ge=0.0)
     transport_delay_s: float = _spec("transport delay, rounded to whole steps, 0 = none [s]", ge=0.0)
     supply_min_bar: float = _spec("lowest deliverable pressure [bar]", ge=0.0)
@@ -207,6 +216,7 @@ class EncoderConfig:
 class RigConfig:
     """Real-rig imperfections (MODEL.md section 6). ``enabled`` switches all of them; with it
     off (the default) the plant is the nominal ideal model."""
+
     enabled: bool = _spec("use valve, encoder and parameter mismatch below")
     valve: ValveConfig = _spec("valve and line dynamics")
     encoder: EncoderConfig = _spec("angle measurement")
@@ -221,6 +231,7 @@ class RigConfig:
 @dataclass(frozen=True)
 class JointGains:
     """PSMC / PID gains of one joint (MODEL.md 1.7: K=kp, B=kd, L=ki, H=lambda, F bound)."""
+
     K_bar_per_rad: float = _spec("proportional gain [bar/rad]", ge=0.0)
     B_bar_s_per_rad: float = _spec("derivative gain [bar s/rad]", ge=0.0)
     L_bar_per_rad_s: float = _spec("integral gain [bar/(rad s)]", ge=0.0)
@@ -255,6 +266,7 @@ class SinusoidJoint:
 @dataclass(frozen=True)
 class SinusoidReference:
     """q = c - A cos(2 pi (t - start_s) / period_s); held at c - A before start_s."""
+
     period_s: float = _spec("period [s]", gt=0.0)
     start_s: float = _spec("start time [s]", ge=0.0)
     hip: SinusoidJoint = _spec("hip")
@@ -270,6 +282,7 @@ class FromTo:
 @dataclass(frozen=True)
 class StepReference:
     """q = from before time_s, to from time_s on."""
+
     time_s: float = _spec("step time [s]", ge=0.0)
     hip: FromTo = _spec("hip")
     knee: FromTo = _spec("knee")
@@ -278,6 +291,7 @@ class StepReference:
 @dataclass(frozen=True)
 class RampReference:
     """q = from before start_s, linear to `to` at end_s, held after."""
+
     start_s: float = _spec("ramp start [s]", ge=0.0)
     end_s: float = _spec("ramp end, > start_s [s]", ge=0.0)
     hip: FromTo = _spec("hip")
@@ -287,11 +301,12 @@ class RampReference:
 @dataclass(frozen=True)
 class GaitReference:
     """Normative gait cycle (mean of the data file's band), repeated from start_s."""
+
     speed: str = _spec("VerySlow | Slow | Free | Fast | VeryFast",
                        choices=GAIT_SPEEDS)
     cycle_time_s: float = _spec("duration of one gait cycle [s]", gt=0.0)
     start_s: float = _spec("start of the first cycle [s]", ge=0.0)
-    data_path: Optional[str] = _spec("gait data CSV, relative to this config file; null = the project's copy",
+    data_path: str | None = _spec("gait data CSV, relative to this config file; null = the project's copy",
                                      path=True, default=None)
 
 
@@ -304,12 +319,13 @@ class CsvReference:
 class ReferenceConfig:
     """``type`` selects one block; only that block is required, the others are optional
     (None when absent) and validated when present.  ``params`` is the active block."""
+
     type: str = _spec("sinusoid | step | ramp | gait | csv", choices=REFERENCE_TYPES)
-    sinusoid: Optional[SinusoidReference] = _spec("paper sinusoid (MODEL.md 4)", default=None)
-    step: Optional[StepReference] = _spec("step", default=None)
-    ramp: Optional[RampReference] = _spec("ramp", default=None)
-    gait: Optional[GaitReference] = _spec("normative gait", default=None)
-    csv: Optional[CsvReference] = _spec("samples from a CSV file", default=None)
+    sinusoid: SinusoidReference | None = _spec("paper sinusoid (MODEL.md 4)", default=None)
+    step: StepReference | None = _spec("step", default=None)
+    ramp: RampReference | None = _spec("ramp", default=None)
+    gait: GaitReference | None = _spec("normative gait", default=None)
+    csv: CsvReference | None = _spec("samples from a CSV file", default=None)
 
     @property
     def params(self):
@@ -326,7 +342,7 @@ class JointAnglesDeg:
     knee: float = _spec("knee [deg]")
 
     @property
-    def rad(self) -> Tuple[float, float]:
+    def rad(self) -> tuple[float, float]:
         return (math.radians(self.hip), math.radians(self.knee))
 
 
@@ -469,7 +485,7 @@ def _deep_copy(value):
 class _Ctx:
     """Where values came from, so that an error names the file that set the key."""
 
-    def __init__(self, source: str, origins: Optional[dict] = None, chain: tuple = ()):
+    def __init__(self, source: str, origins: dict | None = None, chain: tuple = ()):
         self.source = source
         self.origins = origins or {}
         self.chain = chain or (source,)  # files, base first
@@ -524,7 +540,7 @@ def _schema(cls):
             if f.metadata.get("internal"):
                 continue  # Config.source
             tp, optional = hints[f.name], False
-            if typing.get_origin(tp) is typing.Union:  # Optional[X]
+            if typing.get_origin(tp) in (typing.Union, types.UnionType):  # X | None
                 tp, optional = [a for a in typing.get_args(tp) if a is not type(None)][0], True
             origin = typing.get_origin(tp)
             if dataclasses.is_dataclass(tp):
@@ -621,20 +637,24 @@ def _check_model(m: ModelConfig, prefix: str, ctx: _Ctx):
     """Cross-field physical checks of a model section (prefix = its dotted location)."""
     lk = m.links
     if lk.l1_m > lk.a1_m:
-        raise ctx.error(f"{prefix}.links.l1_m", f"centre of mass must lie on the thigh (<= a1_m = {lk.a1_m}), got {lk.l1_m}",
+        raise ctx.error(f"{prefix}.links.l1_m",
+                        f"centre of mass must lie on the thigh (<= a1_m = {lk.a1_m}), got {lk.l1_m}",
                         [f"{prefix}.links.a1_m"])
     if lk.l2_m > lk.a2_m:
-        raise ctx.error(f"{prefix}.links.l2_m", f"centre of mass must lie on the shank (<= a2_m = {lk.a2_m}), got {lk.l2_m}",
+        raise ctx.error(f"{prefix}.links.l2_m",
+                        f"centre of mass must lie on the shank (<= a2_m = {lk.a2_m}), got {lk.l2_m}",
                         [f"{prefix}.links.a2_m"])
     al = m.alpha
     if al.mode == "const":
         if not al.alpha0 > 0.0:
-            raise ctx.error(f"{prefix}.alpha.alpha0", f"must be > 0 for mode const, got {al.alpha0}", [f"{prefix}.alpha.mode"])
+            raise ctx.error(f"{prefix}.alpha.alpha0", f"must be > 0 for mode const, got {al.alpha0}",
+                            [f"{prefix}.alpha.mode"])
     else:
         if al.alpha0 < 0.0:
             raise ctx.error(f"{prefix}.alpha.alpha0", f"must be >= 0, got {al.alpha0}")
         if not al.alpha0 + al.alpha1 > 0.0:
-            raise ctx.error(f"{prefix}.alpha.alpha1", f"alpha0 + alpha1 (alpha at 0 deg) must be > 0, got {al.alpha0 + al.alpha1}",
+            raise ctx.error(f"{prefix}.alpha.alpha1",
+                            f"alpha0 + alpha1 (alpha at 0 deg) must be > 0, got {al.alpha0 + al.alpha1}",
                             [f"{prefix}.alpha.alpha0", f"{prefix}.alpha.mode"])
     clip = m.pressure_clip_bar
     if clip is not None and not 0.0 <= clip[0] < clip[1]:
@@ -674,7 +694,8 @@ def _check(cfg: Config, ctx: _Ctx):
         _check_model(eff, "rig.model_overrides", ctx)
     v = cfg.rig.valve
     if not v.supply_min_bar < v.supply_max_bar:
-        raise ctx.error("rig.valve.supply_max_bar", f"must be > supply_min_bar = {v.supply_min_bar}, got {v.supply_max_bar}",
+        raise ctx.error("rig.valve.supply_max_bar",
+                        f"must be > supply_min_bar = {v.supply_min_bar}, got {v.supply_max_bar}",
                         ["rig.valve.supply_min_bar"])
 
     # controller vs plant
@@ -710,7 +731,8 @@ def _check(cfg: Config, ctx: _Ctx):
     # experiment
     ex = cfg.experiment
     if ex.control_start_s > ex.duration_s:
-        raise ctx.error("experiment.control_start_s", f"must be <= duration_s = {ex.duration_s}, got {ex.control_start_s}",
+        raise ctx.error("experiment.control_start_s",
+                        f"must be <= duration_s = {ex.duration_s}, got {ex.control_start_s}",
                         ["experiment.duration_s"])
     if not ex.metric_start_s < ex.duration_s:
         raise ctx.error("experiment.metric_start_s", f"must be < duration_s = {ex.duration_s}, got {ex.metric_start_s}",
@@ -803,7 +825,7 @@ def with_overrides(cfg: Config, overrides: Mapping[str, Any]) -> Config:
     return dataclasses.replace(out, source=cfg.source)
 
 
-def parse_override(text: str) -> Tuple[str, Any]:
+def parse_override(text: str) -> tuple[str, Any]:
     """``"model.pma.f1_n_per_bar=540"`` -> ``("model.pma.f1_n_per_bar", 540.0)`` (value read as YAML)."""
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
@@ -833,7 +855,7 @@ def model_with_overrides(model: ModelConfig, overrides: Mapping[str, Any],
     return out
 
 
-def effective_model(cfg: Config, rig: Optional[bool] = None) -> ModelConfig:
+def effective_model(cfg: Config, rig: bool | None = None) -> ModelConfig:
     """The model a plant simulates: the nominal ``cfg.model``, or with ``rig.model_overrides``
     applied when the rig is active (``rig`` True, or None and ``cfg.rig.enabled``)."""
     active = cfg.rig.enabled if rig is None else bool(rig)
@@ -903,4 +925,5 @@ def default_config_path(name: str = "default.yaml") -> str:
     for c in candidates:
         if os.path.isfile(c):
             return os.path.normpath(c)
-    raise ConfigError(f"{name}: config file not found (looked in: {', '.join(os.path.normpath(c) for c in candidates)})")
+    looked = ", ".join(os.path.normpath(c) for c in candidates)
+    raise ConfigError(f"{name}: config file not found (looked in: {looked})")

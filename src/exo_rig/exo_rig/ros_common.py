@@ -25,7 +25,8 @@ import os
 import sys
 import threading
 import time
-from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -119,7 +120,7 @@ def sleep_until_ns(deadline_ns: int) -> None:
 
 
 def declare(node, name: str, default: Any, description: str, *,
-            read_only: bool = False, range_: Optional[Sequence[float]] = None,
+            read_only: bool = False, range_: Sequence[float] | None = None,
             constraints: str = "") -> Any:
     """Declare a parameter with a descriptor and return its value (override or default).
 
@@ -170,8 +171,7 @@ def default_config_file() -> str:
     """share/exo_rig/config/default.yaml of the installed exo_rig (ament index), else the
     source tree's config/default.yaml."""
     try:
-        from ament_index_python.packages import (PackageNotFoundError,
-                                                 get_package_share_directory)
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
         try:
             path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
             if os.path.isfile(path):
@@ -296,7 +296,7 @@ def make_executor(context=None):
     return EventsExecutor(context=context)
 
 
-def spin(executor, context=None, stop: Optional[threading.Event] = None,
+def spin(executor, context=None, stop: threading.Event | None = None,
          period_s: float = 0.1) -> None:
     """Spin until the context shuts down (or ``stop`` is set).
 
@@ -313,7 +313,7 @@ def spin(executor, context=None, stop: Optional[threading.Event] = None,
         pass
 
 
-def spin_in_thread(executor, context=None, stop: Optional[threading.Event] = None,
+def spin_in_thread(executor, context=None, stop: threading.Event | None = None,
                    name: str = "executor") -> threading.Thread:
     """:func:`spin` in a daemon thread; it ends when the context shuts down or ``stop`` is
     set (then call ``executor.wake()`` to end it at once)."""
@@ -324,7 +324,7 @@ def spin_in_thread(executor, context=None, stop: Optional[threading.Event] = Non
 
 
 def run_node(make_node: Callable[[], Any], args=None,
-             body: Optional[Callable[[Any, Any], None]] = None) -> int:
+             body: Callable[[Any, Any], None] | None = None) -> int:
     """``main()`` of a rig node: init, build the node, spin it with the EventsExecutor,
     clean shut-down on SIGINT/SIGTERM. With ``body(node, executor)`` the executor spins in a
     second thread and ``body`` runs in the main thread (the plant's own loop); otherwise

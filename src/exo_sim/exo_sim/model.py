@@ -19,7 +19,6 @@ so that in joint coordinates M_θ = T M_ψ T and N_θ = T N_ψ with T = diag(1, 
 """
 
 import math
-from typing import Optional, Tuple
 
 from exo_rig.config import Config, ModelConfig, effective_model
 
@@ -28,7 +27,7 @@ __all__ = ["Model", "JOINTS"]
 JOINTS = ("hip", "knee")
 _HALF_PI = 0.5 * math.pi
 
-Pair = Tuple[float, float]
+Pair = tuple[float, float]
 
 
 class Model:
@@ -59,7 +58,7 @@ class Model:
         self.d_stop = jl.stop_damping_n_m_s_per_rad
 
     @classmethod
-    def from_config(cls, cfg: Config, rig: Optional[bool] = False) -> "Model":
+    def from_config(cls, cfg: Config, rig: bool | None = False) -> "Model":
         """Model of ``cfg``; ``rig=True`` (or None with ``cfg.rig.enabled``) applies the rig's
         parameter mismatch ``rig.model_overrides``."""
         return cls(effective_model(cfg, rig))
@@ -76,20 +75,20 @@ class Model:
             pb = min(max(pb, lo), hi)
         return pa, pb
 
-    def damping_coefficients(self, rising: bool = True) -> Tuple[Pair, Pair]:
+    def damping_coefficients(self, rising: bool = True) -> tuple[Pair, Pair]:
         """((b0a, b1a), (b0b, b1b)).  ``fixed``: a inflation, b deflation.  ``switch``: by the
         sign of dΔP/dt, ``rising`` = ΔP increasing (a inflates, b deflates) else the reverse."""
         if self.config.damping == "fixed" or rising:
             return self.b_inflation, self.b_deflation
         return self.b_deflation, self.b_inflation
 
-    def contraction(self, theta: float, dtheta: float) -> Tuple[float, float, float, float]:
+    def contraction(self, theta: float, dtheta: float) -> tuple[float, float, float, float]:
         """Eq. 4: (xa, xb, ẋa, ẋb) [m, m/s]; xa = r(π/2 + θ), xb = r(π/2 − θ)."""
         r = self.r
         return r * (_HALF_PI + theta), r * (_HALF_PI - theta), r * dtheta, -r * dtheta
 
     def muscle_forces(self, joint: str, theta: float, dtheta: float, dp: float = 0.0,
-                      rising: bool = True, pressures: Optional[Pair] = None) -> Pair:
+                      rising: bool = True, pressures: Pair | None = None) -> Pair:
         """Massless eq. 3 per muscle: F = f(P) − k(P) x − b(P) ẋ [N] (positive = tension).
 
         ``pressures`` = (Pa, Pb) overrides eq. 1 (e.g. valve outputs).  ``tau1_sign: paper``
@@ -115,7 +114,7 @@ class Model:
         return self.r
 
     def pair_torque(self, joint: str, theta: float, dtheta: float, dp: float,
-                    rising: bool = True, pressures: Optional[Pair] = None) -> float:
+                    rising: bool = True, pressures: Pair | None = None) -> float:
         """Full-form eq. 5-6: τJ = τa − τb = (Fa − Fb)·arm [N·m], knee before α."""
         fa, fb = self.muscle_forces(joint, theta, dtheta, dp, rising, pressures)
         return (fa - fb) * self.moment_arm(theta)
@@ -167,7 +166,7 @@ class Model:
 
     # ---------------------------------------------------------------- rigid body (eq. 13)
 
-    def to_psi(self, q: Pair, dq: Pair = (0.0, 0.0)) -> Tuple[Pair, Pair]:
+    def to_psi(self, q: Pair, dq: Pair = (0.0, 0.0)) -> tuple[Pair, Pair]:
         """Joint angles θ -> paper coordinates ψ (and velocities)."""
         s = self.s
         return (q[0] + self.psi1_offset, s * q[1]), (dq[0], s * dq[1])

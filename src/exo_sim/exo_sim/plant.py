@@ -16,9 +16,10 @@ Joint coordinates and signs as in :mod:`exo_sim.model`: q = (θ_hip, θ_knee) [r
 import linecache
 import math
 import random
-from typing import NamedTuple, Optional, Tuple
+from typing import NamedTuple
 
 from exo_rig.config import Config, ModelConfig, effective_model
+
 from .model import Model
 
 __all__ = ["Plant", "PlantDiverged", "model_constants", "build_step_function", "inline_step_source",
@@ -198,7 +199,7 @@ def _step_inputs(m: ModelConfig, method: str, lag: bool) -> list:
     return args
 
 
-def _step_body(e: _Emitter, method: str, lag: bool) -> Tuple[str, str, str, str]:
+def _step_body(e: _Emitter, method: str, lag: bool) -> tuple[str, str, str, str]:
     """Emit one step from the state (q1, q2, w1, w2) and the inputs of :func:`_step_inputs`;
     return the expressions of the new (q1, q2, w1, w2)."""
     m = e.m
@@ -228,7 +229,7 @@ def _step_body(e: _Emitter, method: str, lag: bool) -> Tuple[str, str, str, str]
     return ("q1 + H*w1n", "q2 + H*w2n", "w1n", "w2n")
 
 
-def _source(m: ModelConfig, method: str, lag: bool, vector: bool) -> Tuple[str, list]:
+def _source(m: ModelConfig, method: str, lag: bool, vector: bool) -> tuple[str, list]:
     """Source of ``_make(constants...) -> step`` and the constant names ``_make`` takes."""
     e = _Emitter(m, vector)
     consts = step_constant_names(m)
@@ -257,7 +258,7 @@ def step_constants(m: ModelConfig, step_s: float) -> dict:
     return c
 
 
-def inline_step_source(m: ModelConfig, method: str, lag: bool, base: int) -> Tuple[list, tuple]:
+def inline_step_source(m: ModelConfig, method: str, lag: bool, base: int) -> tuple[list, tuple]:
     """The scalar step as lines to paste into other generated code (the fused closed loop of
     :mod:`exo_tools.simulate`), indented by ``base`` levels: the same lines as the generated
     :attr:`Plant.step` uses, so the same float operations.
@@ -276,7 +277,7 @@ _GEN_COUNT = [0]
 
 
 def build_step_function(m: ModelConfig, step_s: float, method: str = "rk4", lag: bool = False,
-                        vector: bool = False, constants: Optional[dict] = None):
+                        vector: bool = False, constants: dict | None = None):
     """Compile the step function for model ``m``.
 
     Scalar (``vector=False``): ``step(q1, q2, w1, w2, dph, dpk[, riseh, risek])`` with the
@@ -332,8 +333,8 @@ class Plant:
 
     joint_names = ("hip", "knee")
 
-    def __init__(self, config: Config, rig: Optional[bool] = None, *,
-                 step_s: Optional[float] = None, method: Optional[str] = None):
+    def __init__(self, config: Config, rig: bool | None = None, *,
+                 step_s: float | None = None, method: str | None = None):
         self.config = config
         self.rig_active = config.rig.enabled if rig is None else bool(rig)
         self.model_config = effective_model(config, self.rig_active)
@@ -369,8 +370,8 @@ class Plant:
 
     # ------------------------------------------------------------------ state
 
-    def reset(self, q_rad: Optional[Tuple[float, float]] = None,
-              dq_rad_s: Tuple[float, float] = (0.0, 0.0), t_s: float = 0.0) -> None:
+    def reset(self, q_rad: tuple[float, float] | None = None,
+              dq_rad_s: tuple[float, float] = (0.0, 0.0), t_s: float = 0.0) -> None:
         """Put the leg at ``q_rad`` (default: ``experiment.initial_position_deg``) with
         velocity ``dq_rad_s`` at time ``t_s``; ΔP = 0, valves settled at P0, delay line full
         of P0, noise generator reseeded."""
@@ -395,15 +396,15 @@ class Plant:
         return self._t0 + self.tick * self.step_s
 
     @property
-    def q(self) -> Tuple[float, float]:
+    def q(self) -> tuple[float, float]:
         return self._x[0], self._x[1]
 
     @property
-    def dq(self) -> Tuple[float, float]:
+    def dq(self) -> tuple[float, float]:
         return self._x[2], self._x[3]
 
     @property
-    def state(self) -> Tuple[float, float, float, float]:
+    def state(self) -> tuple[float, float, float, float]:
         """(q_hip, q_knee, dq_hip, dq_knee)."""
         return self._x
 
@@ -570,7 +571,7 @@ class Plant:
 
     # ------------------------------------------------------------------ outputs
 
-    def measured_position(self) -> Tuple[float, float]:
+    def measured_position(self) -> tuple[float, float]:
         """Joint angles as the encoders report them [rad]: with the rig active, true angle
         plus seeded Gaussian noise, rounded to the nearest count; else the true angle.
         Repeated calls within one tick return the same sample."""
@@ -588,7 +589,7 @@ class Plant:
             self._meas_tick = self.tick
         return self._meas
 
-    def muscle_pressures(self) -> Tuple[Tuple[float, float], Tuple[float, float]]:
+    def muscle_pressures(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """((Pa, Pb) hip, (Pa, Pb) knee) [bar] now: valve outputs, or eq. 1 of the last ΔP."""
         if self._valve:
             p = self._pv

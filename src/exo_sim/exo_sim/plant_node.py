@@ -41,10 +41,8 @@ import struct
 import sys
 import threading
 import time
-from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from exo_msgs.msg import PlantDiagnostics, ValveCommand
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -52,13 +50,26 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from exo_msgs.msg import PlantDiagnostics, ValveCommand
+from exo_rig.codec import CdrError, decode_stamped_arrays, joint_state_layout, plant_diagnostics_layout
+from exo_rig.ros_common import (
+    NS_PER_S,
+    OK,
+    WARN,
+    Throttled,
+    declare,
+    declare_config_file,
+    declare_realtime_priority,
+    diagnostic_status,
+    diagnostics_qos,
+    load_experiment_config,
+    percentiles,
+    run_node,
+    seconds_to_ns,
+    sleep_until_ns,
+    stream_qos,
+)
 from exo_sim.plant import Plant
-from exo_rig.codec import (CdrError, decode_stamped_arrays, joint_state_layout,
-                           plant_diagnostics_layout)
-from exo_rig.ros_common import (NS_PER_S, OK, Throttled, WARN, declare, declare_config_file,
-                                declare_realtime_priority, diagnostic_status, diagnostics_qos,
-                                load_experiment_config, percentiles, run_node, seconds_to_ns,
-                                sleep_until_ns, stream_qos)
 
 MODES = ("realtime", "lockstep")
 _CDR_HEADER = b"\x00\x01\x00\x00"
@@ -191,7 +202,7 @@ class PlantNode(Node):
         self._js_bytes = self._clock_bytes = b""
 
         # Command slot, written by the executor thread: (stamp_ns, (dp per joint, plant order)).
-        self._cmd: Optional[tuple] = None
+        self._cmd: tuple | None = None
         self._index = {name: i for i, name in enumerate(self.joint_names)}
         self._names = list(self.joint_names)
         self._awaited_ns = -1          # stamp whose command the loop waits for

@@ -8,11 +8,13 @@ bit for bit.  :func:`batch_replay` replays one input through many parameter sets
 
 import dataclasses
 import math
-from typing import Any, Mapping, NamedTuple, Optional, Sequence, Union
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from exo_rig.config import Config, ConfigError, ModelConfig, model_with_overrides
+
 from .plant import Plant, build_step_function, model_constants
 
 __all__ = ["ReplayResult", "BatchReplayResult", "replay", "batch_replay", "zoh_indices"]
@@ -57,7 +59,7 @@ def _grid(t, t_end_s, step_s):
 
 
 def replay(config: Config, t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0),
-           t_end_s: Optional[float] = None, step_s: Optional[float] = None,
+           t_end_s: float | None = None, step_s: float | None = None,
            rig: bool = False) -> ReplayResult:
     """Integrate the plant open loop from state (q0, dq0) at ``t_s[0]`` to ``t_end_s``
     (default ``t_s[-1]``) with ΔP (N×2, hip/knee, bar) held between its samples.
@@ -127,9 +129,9 @@ def _members(config: Config, param_sets) -> list:
     return out
 
 
-def batch_replay(config: Config, param_sets: Union[Sequence[Mapping[str, Any]], Mapping[str, Any]],
-                 t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0), t_end_s: Optional[float] = None,
-                 step_s: Optional[float] = None, output_stride: int = 1) -> BatchReplayResult:
+def batch_replay(config: Config, param_sets: Sequence[Mapping[str, Any]] | Mapping[str, Any],
+                 t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0), t_end_s: float | None = None,
+                 step_s: float | None = None, output_stride: int = 1) -> BatchReplayResult:
     """Replay one input through B parameter sets of the nominal model at once.
 
     ``param_sets``: a list of B dicts of dotted-key overrides (``{"model.pma.f1_n_per_bar":

@@ -92,6 +92,7 @@ def _policy(value: Any, table: dict[int, str], default: str) -> str:
 @dataclass(frozen=True)
 class Qos:
     """A QoS profile as rosbag2 stores it (durations in ns, None = infinite)."""
+
     reliability: str = "reliable"
     durability: str = "volatile"
     history: str = "keep_last"
@@ -117,7 +118,7 @@ class Qos:
         }
 
     @classmethod
-    def from_rosbag2(cls, d: Mapping[str, Any]) -> "Qos":
+    def from_rosbag2(cls, d: Mapping[str, Any]) -> Qos:
         """From a rosbag2 QoS mapping: version 9 (strings) or 8 and older (integers)."""
         return cls(
             reliability=_policy(d.get("reliability"), _RELIABILITY, "reliable"),
@@ -166,6 +167,7 @@ def qos_list_from_yaml(text: Any) -> list[Qos]:
 @dataclass(frozen=True)
 class TopicSpec:
     """Type and QoS of a topic of the rig graph."""
+
     type_name: str
     qos: Qos
 
@@ -562,7 +564,7 @@ class BagWriter:
             }
             return dict(self._summary)
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -573,6 +575,7 @@ class BagWriter:
 @dataclass(frozen=True)
 class TopicInfo:
     """A topic of a bag."""
+
     name: str
     type_name: str
     count: int
@@ -852,7 +855,7 @@ class BagReader:
         """
         layout = self._layout(topic)
         parts = []
-        for mf, buf, log, pub, doffs, dlens, _chans in self._locations([topic]):
+        for _mf, buf, log, pub, doffs, dlens, _chans in self._locations([topic]):
             try:
                 cols = flat_columns(layout, buf, doffs, dlens)
             except CdrError as err:
@@ -880,7 +883,7 @@ class BagReader:
         for mf in getattr(self, "_files", []):
             mf.close()
 
-    def __enter__(self) -> "BagReader":
+    def __enter__(self) -> BagReader:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -945,7 +948,7 @@ class PlantDiagnosticsArrays(_Stamped):
     safe_state: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
 
-def _with_reader(bag: "BagReader | str | os.PathLike", fn):
+def _with_reader(bag: BagReader | str | os.PathLike, fn):
     if isinstance(bag, BagReader):
         return fn(bag)
     with BagReader(bag) as reader:
@@ -1011,7 +1014,7 @@ def _load_joint_fields(reader: BagReader, topic: str, type_name: str, fields: Se
     return out, cols
 
 
-def read_joint_states(bag: "BagReader | str | os.PathLike", topic: str = "/joint_states") -> JointStates:
+def read_joint_states(bag: BagReader | str | os.PathLike, topic: str = "/joint_states") -> JointStates:
     """All sensor_msgs/JointState of a topic as numpy arrays (see JointStates)."""
     def load(r: BagReader) -> JointStates:
         out, _ = _load_joint_fields(r, topic, "sensor_msgs/msg/JointState", ("position", "velocity", "effort"))
@@ -1019,7 +1022,7 @@ def read_joint_states(bag: "BagReader | str | os.PathLike", topic: str = "/joint
     return _with_reader(bag, load)
 
 
-def read_valve_commands(bag: "BagReader | str | os.PathLike", topic: str = "/valve_command") -> ValveCommands:
+def read_valve_commands(bag: BagReader | str | os.PathLike, topic: str = "/valve_command") -> ValveCommands:
     """All exo_msgs/ValveCommand of a topic as numpy arrays (see ValveCommands)."""
     def load(r: BagReader) -> ValveCommands:
         out, _ = _load_joint_fields(r, topic, "exo_msgs/msg/ValveCommand", ("delta_p", "pressure_a", "pressure_b"))
@@ -1027,7 +1030,7 @@ def read_valve_commands(bag: "BagReader | str | os.PathLike", topic: str = "/val
     return _with_reader(bag, load)
 
 
-def read_controller_state(bag: "BagReader | str | os.PathLike",
+def read_controller_state(bag: BagReader | str | os.PathLike,
                           topic: str = "/controller_state") -> ControllerStates:
     """All exo_msgs/ControllerState of a topic as numpy arrays (see ControllerStates)."""
     def load(r: BagReader) -> ControllerStates:
@@ -1041,7 +1044,7 @@ def read_controller_state(bag: "BagReader | str | os.PathLike",
     return _with_reader(bag, load)
 
 
-def read_plant_diagnostics(bag: "BagReader | str | os.PathLike",
+def read_plant_diagnostics(bag: BagReader | str | os.PathLike,
                            topic: str = "/plant_diagnostics") -> PlantDiagnosticsArrays:
     """All exo_msgs/PlantDiagnostics of a topic as numpy arrays (see PlantDiagnosticsArrays)."""
     def load(r: BagReader) -> PlantDiagnosticsArrays:
@@ -1107,7 +1110,7 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
                 pass
     skipped: list[str] = []
     with BagWriter(out, overwrite=overwrite, custom_data=custom or None) as writer:
-        for f, r in results:
+        for _f, r in results:
             topic_of: dict[int, str] = {}
             for cid, ch in sorted(r.channels.items()):
                 schema = r.schemas.get(ch.schema_id)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from exo_rig.codec import BOOL, BOOLS, DOUBLES, HEADER, STRING, STRINGS, U8, FlatType
+from exo_rig.codec import BOOL, BOOLS, DOUBLES, HEADER, STRING, U8, FlatType
 
 from .bag_mcap import gather
 

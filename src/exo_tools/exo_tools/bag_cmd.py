@@ -1,18 +1,19 @@
 """Inspect and recover the rig's bags (rosbag2 Jazzy MCAP bags; see docs/BAGS.md).
 
-  exo bag info BAG [--json]
-      topics, types, message counts, rates (each over its topic's own first-to-last
-      message span), QoS, start time and duration of a bag
-      directory (or a bare .mcap file)
-  exo bag recover BROKEN OUT [--overwrite] [--json]
-      rebuild a complete, readable bag OUT from what a killed recorder left at BROKEN
-      (a .mcap without summary/footer, no metadata.yaml): every complete chunk is kept
+exo bag info BAG [--json]
+topics, types, message counts, rates (each over its topic's own first-to-last
+message span), QoS, start time and duration of a bag
+directory (or a bare .mcap file)
+exo bag recover BROKEN OUT [--overwrite] [--json]
+rebuild a complete, readable bag OUT from what a killed recorder left at BROKEN
+(a .mcap without summary/footer, no metadata.yaml): every complete chunk is kept
 """
 from __future__ import annotations
 
 import argparse
 import datetime as _dt
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from .cli import CliError, add_output_option
 

@@ -19,9 +19,9 @@ import struct
 import time
 import zlib
 from array import array
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -399,6 +399,7 @@ def decompress(compression: str, data: bytes, size: int) -> bytes:
 @dataclass
 class ChunkView:
     """The records of one chunk: buf[start:end] (buf = the file map or decompressed bytes)."""
+
     buf: object
     start: int
     end: int
@@ -477,7 +478,7 @@ class McapFile:
             raise McapTruncatedError(f"{self.path} has no summary section")
         end = self.summary_offset_start or fpos
         metadata_offsets = []
-        for op, pos, length in iter_records(buf, self.summary_start, end):
+        for op, pos, _length in iter_records(buf, self.summary_start, end):
             if op == OP_SCHEMA:
                 s = _parse_schema(buf, pos)
                 self.schemas[s.id] = s
@@ -561,7 +562,7 @@ class McapFile:
                     parts_ch.append(np.full(n // 16, cid, dtype=np.uint16))
             else:  # no message indexes: walk the chunk
                 offs, chans = [], []
-                for op, pos, length in iter_records(view.buf, view.start, view.end):
+                for op, pos, _length in iter_records(view.buf, view.start, view.end):
                     if op == OP_MESSAGE:
                         (cid,) = _U16.unpack_from(view.buf, pos)
                         if cid in channel_ids:
@@ -613,6 +614,7 @@ def message_fields(buf, offsets: np.ndarray):
 @dataclass
 class ScanResult:
     """What a lenient walk over an MCAP file found."""
+
     buf: object
     header: tuple[str, str] | None
     schemas: dict[int, SchemaRecord]

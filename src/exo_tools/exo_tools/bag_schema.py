@@ -123,7 +123,7 @@ def _resolve(base: str, package: str) -> str:
     raise SchemaError(f"cannot resolve field type {base!r}")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_definition(type_name: str) -> str:
     """The full `ros2msg` schema text of a message type, as rosbag2 (Jazzy) writes it."""
     root = normalize_type_name(type_name)
@@ -172,7 +172,7 @@ def typestore(type_name: str, definition: str | None = None):
     return store
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def type_hash(type_name: str) -> str:
     """The RIHS01 type hash of an installed message type ("" if it is not installed)."""
     full = normalize_type_name(type_name)

@@ -24,7 +24,8 @@ import importlib
 import json
 import os
 import sys
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 # subcommand -> module implementing it (imported only when that subcommand runs)
 SUBCOMMANDS = {
@@ -39,6 +40,7 @@ SUBCOMMANDS = {
 class CliError(Exception):
     """A problem with the user's input: reported in one line, exit code 2 (a subclass may
     set another ``exit_code``, e.g. 1 for "nothing found")."""
+
     exit_code = 2
 
 
@@ -50,8 +52,7 @@ def load_cli_config(args: argparse.Namespace, preset: dict | None = None,
 
     Returns (absolute path, Config, the --set overrides as a dict). Raises CliError naming
     the file, key or option at fault; ``hint(err)`` may add advice to a bad override."""
-    from exo_rig.config import (ConfigError, default_config_path, load_config,
-                                parse_override, with_overrides)
+    from exo_rig.config import ConfigError, default_config_path, load_config, parse_override, with_overrides
 
     path = args.config
     try:

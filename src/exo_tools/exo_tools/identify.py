@@ -34,13 +34,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Optional, Sequence
+from typing import Any
 
 import numpy as np
 
-from exo_rig.config import (Config, ConfigError, ModelConfig, effective_model, model_with_overrides,
-                            with_overrides)
+from exo_rig.config import Config, ConfigError, ModelConfig, effective_model, model_with_overrides, with_overrides
 from exo_sim.plant import build_step_function
 from exo_sim.replay import numeric_model_keys
 
@@ -64,6 +64,7 @@ class RunData:
     ``t_s`` (N,) JointState times [s] (t_s[0] = 0 = replay start), ``q_rad`` (N, 2) measured
     angles; ``cmd_t_s`` (M,) command times [s] and ``dp_bar`` (M, 2) ΔP (hip, knee), held
     (ZOH) from each command time to the next; ``q0_rad``/``dq0_rad_s`` the initial state."""
+
     t_s: np.ndarray
     q_rad: np.ndarray
     cmd_t_s: np.ndarray
@@ -145,6 +146,7 @@ def _get(cfg: Config, dotted: str) -> float:
 @dataclass(frozen=True)
 class ParamSpec:
     """One unknown: ``name`` as reported, the dotted ``keys`` it sets (value·weight each)."""
+
     name: str
     keys: tuple
     weights: tuple
@@ -213,7 +215,8 @@ def resolve_params(names: Sequence[str], cfg: Config) -> tuple:
             if total <= 0.0:
                 raise IdentifyError(f"{key}: the starting sum is {total}; set a positive start value")
             specs.append(ParamSpec(key, (ka, kb), (va / total, vb / total), total, abs(total),
-                                   max(_lower_bound(cfg, ka)[0], 0.0), note=f"{ka.split('.')[-1]} : {kb.split('.')[-1]} = {va:g} : {vb:g} fixed"))
+                                   max(_lower_bound(cfg, ka)[0], 0.0),
+                                   note=f"{ka.split('.')[-1]} : {kb.split('.')[-1]} = {va:g} : {vb:g} fixed"))
             if key == "b1_sum":
                 warnings.append("b1_sum: the pressure dependence of the damping is negligible with Table I "
                                 "(MODEL.md I-4); expect a huge uncertainty")
@@ -244,7 +247,7 @@ def resolve_params(names: Sequence[str], cfg: Config) -> tuple:
 # -------------------------------------------------------------------------------- replay engine
 
 
-def flatten_config(cfg: Config, rig: Optional[bool] = None) -> Config:
+def flatten_config(cfg: Config, rig: bool | None = None) -> Config:
     """The config whose ``model`` is the model a replay of ``cfg`` simulates: with the rig
     active (``rig`` True, or None and ``cfg.rig.enabled``) ``rig.model_overrides`` are folded
     into ``model`` and cleared, so that ``model.*`` keys can be varied directly."""
@@ -259,12 +262,13 @@ def flatten_config(cfg: Config, rig: Optional[bool] = None) -> Config:
 @dataclass
 class _Prepared:
     """A run on the integration grid of step h."""
+
     n: int                  # number of steps
     dph: list
     dpk: list
     dp_grid: np.ndarray     # (n, 2) ΔP held over each step
     meas_idx: np.ndarray    # (N,) grid index of each JointState (or fractional)
-    meas_w: Optional[np.ndarray]  # None if every JointState is on the grid, else interpolation weights
+    meas_w: np.ndarray | None  # None if every JointState is on the grid, else interpolation weights
     run: RunData
 
 
@@ -378,7 +382,7 @@ def _at_meas(states: np.ndarray, prep: _Prepared) -> np.ndarray:
 
 
 def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Sequence,
-                   valve: bool = False, prepared: Optional[list] = None) -> list:
+                   valve: bool = False, prepared: list | None = None) -> list:
     """Replay every run through every member (a dict of dotted overrides: ``model.*`` keys
     and ``rig.valve.time_constant_s``) of config ``cfg`` (flattened, see :func:`flatten_config`).
 
@@ -396,7 +400,8 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
         model_over = {k[len("model."):]: v for k, v in mem.items() if k.startswith("model.")}
         tau = float(mem.get("rig.valve.time_constant_s", cfg.rig.valve.time_constant_s))
         try:
-            mc = model_with_overrides(cfg.model, model_over, f"{cfg.source} (identification)") if model_over else cfg.model
+            mc = (model_with_overrides(cfg.model, model_over, f"{cfg.source} (identification)")
+                  if model_over else cfg.model)
             if not tau >= 0.0:
                 raise ConfigError(f"rig.valve.time_constant_s: must be >= 0, got {tau}")
         except ConfigError:
@@ -499,10 +504,10 @@ class IdentifyResult:
 
 
 def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
-             max_time_s: Optional[float] = None, max_iterations: int = 30,
-             valve: Optional[bool] = None, rel_step: float = 1e-6,
-             progress: Optional[Callable[[str], None]] = None,
-             rig: Optional[bool] = None) -> IdentifyResult:
+             max_time_s: float | None = None, max_iterations: int = 30,
+             valve: bool | None = None, rel_step: float = 1e-6,
+             progress: Callable[[str], None] | None = None,
+             rig: bool | None = None) -> IdentifyResult:
     """Fit the parameters ``names`` (short names or dotted keys, see :data:`ALIASES`) to
     ``runs`` by least squares on the replay residuals (rad, hip and knee, all runs stacked).
 
@@ -621,7 +626,8 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         sol = least_squares(fun, x_start, jac=jac, bounds=(lower, upper), method=_METHOD[0],
                             x_scale=1.0, max_nfev=max_iterations, xtol=1e-8, ftol=1e-8, gtol=1e-8)
         x_hat = sol.x
-        status = {0: "iteration limit", 1: "gtol", 2: "ftol", 3: "xtol", 4: "ftol+xtol"}.get(sol.status, str(sol.status))
+        status = {0: "iteration limit", 1: "gtol", 2: "ftol", 3: "xtol",
+                  4: "ftol+xtol"}.get(sol.status, str(sol.status))
         status = "converged" if sol.status > 0 else status
     except _Timeout:
         x_hat = best["x"]
@@ -706,7 +712,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
                           time.perf_counter() - t_start, warnings, overrides, use_valve, ac, ar1_factor)
 
 
-def fitted_config(cfg: Config, result: IdentifyResult, rig: Optional[bool] = None) -> Config:
+def fitted_config(cfg: Config, result: IdentifyResult, rig: bool | None = None) -> Config:
     """``cfg`` (flattened) with the fitted values; if the valve dynamics were part of the fit,
     the rig section is enabled (its valve is then part of the identified model)."""
     rig_active = cfg.rig.enabled if rig is None else bool(rig)

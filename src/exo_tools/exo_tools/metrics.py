@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Optional
 
 import numpy as np
+
 from exo_rig.config import JOINT_NAMES as JOINTS
 
 __all__ = ["JOINTS", "window_mask", "tracking_metrics", "result_metrics", "compare_trajectories",
@@ -45,7 +45,7 @@ def _columns(x, name: str, n: int) -> np.ndarray:
     return a
 
 
-def window_mask(t_s, t_start_s: Optional[float] = None, t_end_s: Optional[float] = None) -> np.ndarray:
+def window_mask(t_s, t_start_s: float | None = None, t_end_s: float | None = None) -> np.ndarray:
     """Boolean mask of t_start ≤ t < t_end (None = open).  A tolerance of 1e-9 s absorbs
     round-off in tick times (t_k = k·Ts)."""
     t = np.asarray(t_s, dtype=float)
@@ -87,7 +87,7 @@ def _error_stats(e_deg: np.ndarray) -> dict:
 
 
 def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
-                     t_start_s: Optional[float] = None, t_end_s: Optional[float] = None,
+                     t_start_s: float | None = None, t_end_s: float | None = None,
                      joints: Sequence[str] = JOINTS) -> dict:
     """Per joint over the window: ``rms_error_deg``, ``max_error_deg`` (max |e|),
     ``mean_error_deg`` (signed), ``max_abs_delta_p_bar`` (None without ΔP),
@@ -111,7 +111,7 @@ def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
     return out
 
 
-def result_metrics(result, t_start_s: Optional[float] = None, t_end_s: Optional[float] = None,
+def result_metrics(result, t_start_s: float | None = None, t_end_s: float | None = None,
                    *, measured: bool = False) -> dict:
     """:func:`tracking_metrics` of a SimulationResult: error of the true angle (or, with
     ``measured``, of the encoder view), ΔP as applied to the plant, the controller's
@@ -124,7 +124,7 @@ def result_metrics(result, t_start_s: Optional[float] = None, t_end_s: Optional[
                             t_start_s=t_start_s, t_end_s=t_end_s)
 
 
-def phase_lag(t_s, a, b, max_lag_s: Optional[float] = None) -> float:
+def phase_lag(t_s, a, b, max_lag_s: float | None = None) -> float:
     """Time by which ``b`` lags ``a`` [s]: b(t) ≈ g·a(t − lag) + c (negative = b leads).
 
     1. Whole samples: normalised cross-correlation — a fixed central window of ``a`` (the
@@ -216,9 +216,9 @@ def _uniform(t_s: np.ndarray, *cols):
                          for c in cols)
 
 
-def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: Optional[float] = None,
-                         t_end_s: Optional[float] = None, joints: Sequence[str] = JOINTS,
-                         max_lag_s: Optional[float] = 1.0) -> dict:
+def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: float | None = None,
+                         t_end_s: float | None = None, joints: Sequence[str] = JOINTS,
+                         max_lag_s: float | None = 1.0) -> dict:
     """How b differs from a (e.g. a = measured, b = model replay), per joint over the window:
 
     ``rms_error_deg``, ``max_error_deg`` (max |b − a|), ``mean_error_deg`` (signed b − a),

@@ -19,7 +19,8 @@ beside them).
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 NS_PER_S = 1_000_000_000
 SAMPLE_TOPIC = "/joint_states"

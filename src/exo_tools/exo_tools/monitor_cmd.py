@@ -33,6 +33,7 @@ TRACKING_DECIMATION = 20   # decode every 20th /controller_state (100 Hz at 2 kH
 
 class NothingFound(CliError):
     """No rig in this ROS domain: one line, exit status 1."""
+
     exit_code = 1
 
 

@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from typing import Optional
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from .metrics import compare_trajectories, tracking_metrics
 from exo_rig.config import JOINT_NAMES as JOINTS
+
+from .metrics import compare_trajectories, tracking_metrics
 
 __all__ = ["plot_control_signals", "plot_tracking", "plot_replay", "fig8_figure", "save_fig8",
            "save_figure", "FIG8_DELTA_P_LIMITS_BAR", "JOINT_TITLES"]
@@ -41,7 +41,7 @@ _C_MODEL = "#d62728"
 _C_DP = "#2ca02c"
 
 
-def _cols(x, n: Optional[int] = None) -> np.ndarray:
+def _cols(x, n: int | None = None) -> np.ndarray:
     a = np.asarray(x, dtype=float)
     if a.ndim == 1:
         a = a[:, None]
@@ -57,7 +57,7 @@ def _pair(axes, n: int = 2):
     return axes
 
 
-def _mark_start(ax, t_start: Optional[float], label: bool):
+def _mark_start(ax, t_start: float | None, label: bool):
     if t_start is None:
         return
     ax.axvline(t_start, color="0.6", lw=0.8, ls=":", zorder=0)
@@ -95,7 +95,7 @@ def _decimate(t, y, max_buckets: int = 3000):
 
 
 def _headroom(ax, *arrays_deg, top: float = 0.30, bottom: float = 0.06):
-    """y limits leaving room above the curves for the legend."""
+    """Y limits leaving room above the curves for the legend."""
     lo = min(float(np.nanmin(a)) for a in arrays_deg)
     hi = max(float(np.nanmax(a)) for a in arrays_deg)
     span = (hi - lo) or 1.0
@@ -103,8 +103,8 @@ def _headroom(ax, *arrays_deg, top: float = 0.30, bottom: float = 0.06):
 
 
 def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOINTS,
-                         limits_bar: Optional[dict] = None, bounds_bar: Optional[dict] = None,
-                         control_start_s: Optional[float] = None, title_prefix: str = "") -> list:
+                         limits_bar: dict | None = None, bounds_bar: dict | None = None,
+                         control_start_s: float | None = None, title_prefix: str = "") -> list:
     """Row 1: ΔP per joint.  ``limits_bar`` = y axis half-range per joint (default Fig. 8:
     ±3 hip, ±4 knee); ``bounds_bar`` = the controller bound F per joint, drawn dashed."""
     axes = _pair(axes, len(joints))
@@ -130,7 +130,7 @@ def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOIN
 
 def plot_tracking(axes, t_s, q_ref_rad, q_rad, *, joints: Sequence[str] = JOINTS,
                   labels: Sequence[str] = ("reference", "measured"),
-                  metric_start_s: Optional[float] = None, control_start_s: Optional[float] = None,
+                  metric_start_s: float | None = None, control_start_s: float | None = None,
                   title_prefix: str = "") -> list:
     """Row 2: reference (dashed) and measured angle per joint [deg]; with
     ``metric_start_s`` the RMS error from then on is written in the panel."""
@@ -161,8 +161,8 @@ def plot_tracking(axes, t_s, q_ref_rad, q_rad, *, joints: Sequence[str] = JOINTS
 def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, t_model_s=None,
                 joints: Sequence[str] = JOINTS,
                 labels: Sequence[str] = ("measured", "model (replayed ΔP)"),
-                metric_start_s: Optional[float] = None, control_start_s: Optional[float] = None,
-                title: Optional[str] = None, title_prefix: str = "", path=None):
+                metric_start_s: float | None = None, control_start_s: float | None = None,
+                title: str | None = None, title_prefix: str = "", path=None):
     """Row 3 (the paper's model check): measured angle against the model's response to the
     recorded ΔP, per joint [deg].
 
@@ -219,8 +219,8 @@ def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, t_model_s=None,
     return axes
 
 
-def fig8_figure(result, replay_q_rad=None, *, replay_t_s=None, title: Optional[str] = None,
-                metric_start_s: Optional[float] = None) -> Figure:
+def fig8_figure(result, replay_q_rad=None, *, replay_t_s=None, title: str | None = None,
+                metric_start_s: float | None = None) -> Figure:
     """The Fig. 8 layout for a SimulationResult: ΔP applied | tracking (reference vs
     measured) | model replay of the applied ΔP vs measured.  ``replay_q_rad`` (N, 2) is the
     model response (see :func:`exo_tools.simulate.model_replay`); None leaves row 3 out."""

@@ -2,7 +2,8 @@
 ``python -m exo_tools.reference_node``).
 
 Publishes the experiment's reference (the config's ``reference`` section, or the type
-named by parameter ``reference_type``: sinusoid as in the paper, step, ramp, gait, csv) on ``reference`` as trajectory_msgs/JointTrajectory *windows*, ahead of time, so
+named by parameter ``reference_type``: sinusoid as in the paper, step, ramp, gait, csv) on
+``reference`` as trajectory_msgs/JointTrajectory *windows*, ahead of time, so
 that the controller holds the exact sample of every JointState stamp (docs/TOPICS.md):
 
 - ``header.stamp`` = the experiment epoch (experiment time 0) in ROS time;
@@ -27,17 +28,25 @@ from __future__ import annotations
 import os
 import struct
 import sys
-from typing import Optional
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from exo_rig.config import JOINT_NAMES, REFERENCE_TYPES, with_overrides
 from exo_rig.codec import encode_joint_trajectory
-from exo_rig.ros_common import (NS_PER_S, declare, declare_config_file, load_experiment_config,
-                                reference_qos, run_node, seconds_to_ns, stamp_ns, stream_qos)
+from exo_rig.config import JOINT_NAMES, REFERENCE_TYPES, with_overrides
+from exo_rig.ros_common import (
+    NS_PER_S,
+    declare,
+    declare_config_file,
+    load_experiment_config,
+    reference_qos,
+    run_node,
+    seconds_to_ns,
+    stamp_ns,
+    stream_qos,
+)
 from exo_tools.trajectories import make_reference
 
 TIME_ORIGINS = ("first_joint_state", "zero", "now")
@@ -99,7 +108,7 @@ class ReferenceNode(Node):
         self._end_ns = seconds_to_ns(self.duration_s) if self.duration_s > 0 else None
 
         self._pub = self.create_publisher(JointTrajectory, "reference", reference_qos(qos_depth))
-        self.epoch_ns: Optional[int] = None
+        self.epoch_ns: int | None = None
         self.next_window = 0
         self._js_sub = None
         self._ready = {}   # window index -> bytes encoded with epoch 0 (stamp patched later)

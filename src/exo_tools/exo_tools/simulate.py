@@ -57,8 +57,8 @@ import linecache
 import math
 import os
 import time
-from collections.abc import Mapping
-from typing import Any, Callable, Optional, Union
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -138,7 +138,7 @@ class SimulationResult:
     wall_time_s: float                   # wall time of the run (reference sampling + loop)
     cpu_time_s: float                    # CPU time of the same (unaffected by other processes)
     fast_path: bool = False              # the fused loop ran (else the Plant/ControlLoop objects)
-    _diagnostics: Optional[PlantDiagnosticsRecord] = dataclasses.field(default=None, repr=False)
+    _diagnostics: PlantDiagnosticsRecord | None = dataclasses.field(default=None, repr=False)
 
     # ------------------------------------------------------------------ derived
     @property
@@ -185,7 +185,7 @@ class SimulationResult:
             d = self._diagnostics = recompute_diagnostics(self, decimation=1)
         return d.effort_n_m
 
-    def window(self, t_start_s: Optional[float] = None, t_end_s: Optional[float] = None) -> np.ndarray:
+    def window(self, t_start_s: float | None = None, t_end_s: float | None = None) -> np.ndarray:
         """Boolean mask of the rows with t_start ≤ t < t_end (default: metric window)."""
         if t_start_s is None:
             t_start_s = self.config.experiment.metric_start_s
@@ -197,14 +197,14 @@ class SimulationResult:
 
 # ---------------------------------------------------------------------- set-up helpers
 
-def resolve_config(config: Union[Config, str, os.PathLike]) -> Config:
+def resolve_config(config: Config | str | os.PathLike) -> Config:
     """A :class:`Config`, or the path of a YAML file to load."""
     if isinstance(config, Config):
         return config
     return load_config(config)
 
 
-def _apply_overrides(config: Config, controller: Optional[str], reference: Any) -> Config:
+def _apply_overrides(config: Config, controller: str | None, reference: Any) -> Config:
     over = {}
     if controller is not None:
         if controller not in CONTROLLERS:
@@ -217,12 +217,12 @@ def _apply_overrides(config: Config, controller: Optional[str], reference: Any) 
 
 # ---------------------------------------------------------------------- the loop
 
-def run_closed_loop(config: Union[Config, str, os.PathLike], controller: Optional[str] = None,
-                    duration_s: Optional[float] = None, reference: Any = None,
-                    loop_delay_ticks: int = 0, rig: Optional[bool] = None, *,
-                    t0_s: float = 0.0, initial_position_rad: Optional[tuple] = None,
+def run_closed_loop(config: Config | str | os.PathLike, controller: str | None = None,
+                    duration_s: float | None = None, reference: Any = None,
+                    loop_delay_ticks: int = 0, rig: bool | None = None, *,
+                    t0_s: float = 0.0, initial_position_rad: tuple | None = None,
                     diagnostics_decimation: int = 0,
-                    progress: Optional[Callable[[float], None]] = None,
+                    progress: Callable[[float], None] | None = None,
                     fast: bool = True) -> SimulationResult:
     """Run the closed loop offline and record every tick.
 
@@ -490,7 +490,7 @@ def _compiled(src: str):
     return fn
 
 
-def _fused_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Optional[SimulationResult]:
+def _fused_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> SimulationResult | None:
     """The fast path: the run as one generated function (see the comment above), or None
     where it does not apply and :func:`_loop` runs instead: diagnostics inside the loop,
     controllers without an inline twin, a non-finite start (time or state) or a reference
@@ -589,7 +589,7 @@ def recompute_diagnostics(result: SimulationResult, decimation: int = 1) -> Plan
     return _diag_record(result, diags)
 
 
-def model_replay(result: SimulationResult, config: Optional[Config] = None, *, rig: bool = False,
+def model_replay(result: SimulationResult, config: Config | None = None, *, rig: bool = False,
                  measured_start: bool = True):
     """The paper's model check (Fig. 8, third row): the run's applied ΔP replayed open loop
     through the model (:func:`exo_sim.replay.replay`, ZOH at the run's ticks).
@@ -624,8 +624,8 @@ def _ns(t_s: float) -> int:
 def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
               diagnostics_decimation: int = 1, reference_window_s: float = 0.1,
               reference_period_s: float = 0.08, reference_lead_s: float = 0.05,
-              custom_data: Optional[Mapping[str, str]] = None,
-              progress: Optional[Callable[[float], None]] = None) -> dict:
+              custom_data: Mapping[str, str] | None = None,
+              progress: Callable[[float], None] | None = None) -> dict:
     """Write a run as the live node graph records it, through :class:`exo_tools.bag.BagWriter`.
 
     One sample per controller period (the live plant publishes one JointState per control

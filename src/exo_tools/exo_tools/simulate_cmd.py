@@ -1,4 +1,4 @@
-"""Run the paper's Fig. 8 experiment offline (no ROS): plant + controller + reference in
+r"""Run the paper's Fig. 8 experiment offline (no ROS): plant + controller + reference in
 one process, stepped exactly like the lockstep node graph (exo_tools.simulate).
 
 Prints the tracking metrics per joint over the metric window (default from
@@ -20,11 +20,11 @@ import math
 import os
 import time
 
-from .cli import CliError, add_output_option, load_cli_config
-from .metrics import result_metrics
 from exo_rig.config import CONTROLLER_TYPES as CONTROLLERS
 from exo_rig.config import REFERENCE_TYPES
 
+from .cli import CliError, add_output_option, load_cli_config
+from .metrics import result_metrics
 from .simulate import model_replay, run_closed_loop, write_bag, write_csv
 
 HELP = "run the Fig. 8 experiment offline (closed loop, no ROS); metrics, bag, CSV, plot"

@@ -97,8 +97,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from exo_rig.config import JOINT_NAMES as JOINTS
 from exo_rig.config import GAIT_SPEEDS, REFERENCE_TYPES, Config, ReferenceConfig
+from exo_rig.config import JOINT_NAMES as JOINTS
 
 __all__ = [
     "JOINTS", "DEFAULT_JOINT_LIMITS_RAD", "GAIT_SPEEDS", "GAIT_DATA_FILE",
@@ -717,7 +717,7 @@ class CsvTrajectory(Trajectory):
                     knee_rad: Sequence[float], interpolation: str = "linear",
                     start_time_s: float = 0.0,
                     joint_limits_rad: Sequence[Sequence[float]] | None = None
-                    ) -> "CsvTrajectory":
+                    ) -> CsvTrajectory:
         """Same as the file version, from arrays (rad); same validation."""
         t = np.asarray(time_s, dtype=float)
         h = np.asarray(hip_rad, dtype=float)

@@ -28,11 +28,10 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 
-from exo_rig.config import Config, JOINT_NAMES
+from exo_rig.config import JOINT_NAMES, Config
 
 from . import metrics
 
@@ -67,7 +66,7 @@ def _require_bag():
 # ------------------------------------------------------------------------------------ gaps
 
 
-def find_gaps(t_ns: np.ndarray, nominal_dt_ns: Optional[float] = None, factor: float = 1.5) -> dict:
+def find_gaps(t_ns: np.ndarray, nominal_dt_ns: float | None = None, factor: float = 1.5) -> dict:
     """Intervals between consecutive stamps longer than ``factor`` × the nominal period
     (default: the median interval).  Returns a JSON-ready dict: ``count``, ``longest_s``
     (longest interval without a sample), ``missing_samples`` (estimated, all gaps),
@@ -102,6 +101,7 @@ def find_gaps(t_ns: np.ndarray, nominal_dt_ns: Optional[float] = None, factor: f
 @dataclass(frozen=True)
 class BagRun:
     """Commands and measured angles of (a window of) one bag, ready for a replay."""
+
     path: str
     t_s: np.ndarray            # (N,) JointState times from the first one in the window [s]
     q_rad: np.ndarray          # (N, 2) measured angles (hip, knee) [rad]
@@ -177,8 +177,8 @@ def initial_velocity(t_s: np.ndarray, q_rad: np.ndarray, window_s: float = VELOC
     return tuple(out)
 
 
-def load_run(path, *, start_s: Optional[float] = None, end_s: Optional[float] = None,
-             max_gap_s: Optional[float] = DEFAULT_MAX_GAP_S, allow_gaps: bool = False,
+def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
+             max_gap_s: float | None = DEFAULT_MAX_GAP_S, allow_gaps: bool = False,
              command_time: str = "stamp", joint_topic: str = JOINT_TOPIC,
              command_topic: str = COMMAND_TOPIC) -> BagRun:
     """Read the commands and measured angles of a bag and check them.
@@ -353,7 +353,7 @@ class ReplayOutput:
     wall_time_s: float
 
 
-def replay_run(cfg: Config, run: BagRun, rig: Optional[bool] = None) -> ReplayOutput:
+def replay_run(cfg: Config, run: BagRun, rig: bool | None = None) -> ReplayOutput:
     """Replay ``run``'s commands open loop through ``cfg``'s model (rig extensions when
     ``rig`` is True, or None and ``cfg.rig.enabled``: valve dynamics and
     ``rig.model_overrides``; encoders play no part in a replay) from its first state, and
@@ -390,8 +390,8 @@ class Validation:
     summary: dict
 
 
-def validate_bag(path, cfg: Config, *, rig: Optional[bool] = None, start_s: Optional[float] = None,
-                 end_s: Optional[float] = None, max_gap_s: Optional[float] = DEFAULT_MAX_GAP_S,
+def validate_bag(path, cfg: Config, *, rig: bool | None = None, start_s: float | None = None,
+                 end_s: float | None = None, max_gap_s: float | None = DEFAULT_MAX_GAP_S,
                  allow_gaps: bool = False, command_time: str = "stamp", max_lag_s: float = 1.0,
                  joint_topic: str = JOINT_TOPIC, command_topic: str = COMMAND_TOPIC) -> Validation:
     """Load, replay and compare (see the module doc).  ``summary`` is JSON-ready:
