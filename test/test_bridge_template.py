@@ -5,12 +5,11 @@ fault. (The full contract, timing included, is the conformance suite's:
 import threading
 
 import pytest
-from exo_msgs.msg import ValveCommand
+from conformance.harness import JOINTS, Probe, executor, probe_node, valve_command  # noqa: F401 (fixtures)
 from rclpy.parameter import Parameter
 from ros_fixtures import spin_until, wait_for_publishers, wait_for_subscribers
 
-from conformance.harness import JOINTS, Probe, valve_command
-from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
+from exo_msgs.msg import ValveCommand
 from exo_rig.bridge_driver import Driver, DriverFault, Reading, SimulatedDriver
 from exo_rig.bridge_template import BridgeNode
 from exo_rig.contract import stamp_ns
@@ -21,6 +20,7 @@ P0 = ((4.0, 3.0), (5.0, 4.5))
 
 class RecordingDriver(Driver):
     """Fixed encoder readings; every valve write kept; faults on request."""
+
     nominal_pressure_bar = P0
 
     def __init__(self):

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from exo_rig.command_gate import (REJECT_REASONS, CommandGate, default_delta_p_limits)
-from exo_rig.config import default_config_path, load_config
 from exo_rig.codec import valve_command_layout
+from exo_rig.command_gate import REJECT_REASONS, CommandGate, default_delta_p_limits
+from exo_rig.config import default_config_path, load_config
 
 DT = 500_000
 T0 = 1_000 * 10**9

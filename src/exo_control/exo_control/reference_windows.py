@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import bisect
 import collections
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 from exo_rig.codec import decode_joint_trajectory
 
@@ -73,11 +73,11 @@ class ReferenceWindows:
                     return epoch, positions[i]
         return None
 
-    def covered_until_ns(self) -> Optional[int]:
+    def covered_until_ns(self) -> int | None:
         """The absolute time [ns] of the last point held, or None without windows."""
         return max((w[1][-1] for w in self.windows), default=None)
 
-    def epoch_ns(self) -> Optional[int]:
+    def epoch_ns(self) -> int | None:
         """The epoch of the newest window (experiment time 0), or None without windows."""
         return self.windows[-1][0] if self.windows else None
 

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import math
 import time
-from typing import NamedTuple, Optional, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 from exo_rig.contract import JOINT_NAMES, NS_PER_S
 
@@ -26,6 +27,7 @@ class DriverFault(RuntimeError):
 
 class Reading(NamedTuple):
     """One encoder sample, per joint in the driver's joint order."""
+
     position_rad: Sequence[float]
     velocity_rad_s: Sequence[float]
     effort_n_m: Sequence[float] = ()     # actuator torque; empty if the rig cannot measure it
@@ -54,11 +56,11 @@ class Driver:
         if the valves cannot be set."""
         raise NotImplementedError
 
-    def measured_pressures(self) -> Optional[tuple]:
+    def measured_pressures(self) -> tuple | None:
         """(pressure_a, pressure_b) per joint as measured [bar], or None if not measured."""
         return None
 
-    def reset(self) -> Optional[str]:
+    def reset(self) -> str | None:
         """Bring the rig to a defined state, if it can (the reset service); returns what it
         did, or None if this rig has no such thing."""
         return None
@@ -91,7 +93,7 @@ class SimulatedDriver(Driver):
         self._dp = [0.0] * n
         self._pressures = ([p[0] for p in self.nominal_pressure_bar],
                            [p[1] for p in self.nominal_pressure_bar])
-        self.t_ns: Optional[int] = None   # CLOCK_MONOTONIC time of the state [ns]
+        self.t_ns: int | None = None   # CLOCK_MONOTONIC time of the state [ns]
 
     def advance_to(self, now_ns: int) -> None:
         """Integrate the leg up to ``now_ns`` (CLOCK_MONOTONIC) with the pressures held."""

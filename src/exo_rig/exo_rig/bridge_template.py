@@ -32,22 +32,36 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from exo_msgs.msg import PlantDiagnostics, ValveCommand
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from exo_msgs.msg import PlantDiagnostics, ValveCommand
 from exo_rig.bridge_driver import Driver, DriverFault
-from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, MAX_COMMAND_TIMEOUT_S, CommandGate
-from exo_rig.contract import (DIAGNOSTICS, JOINT_STATES, NS_PER_S, PLANT_DIAGNOSTICS,
-                              VALVE_COMMAND, seconds_to_ns)
-from exo_rig.nodes import (OK, WARN, Throttled, apply_realtime_priority, diagnostic_status,
-                           percentiles, run_node, sleep_until_ns)
-from exo_rig.params import (DIAGNOSTICS_PERIOD_S, QOS_DEPTH, REALTIME_PRIORITY, Param,
-                            ParameterError, declare_parameters, table)
-from exo_rig.qos import diagnostics_qos, stream_qos
 from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
+from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, MAX_COMMAND_TIMEOUT_S, CommandGate
+from exo_rig.contract import DIAGNOSTICS, JOINT_STATES, NS_PER_S, PLANT_DIAGNOSTICS, VALVE_COMMAND, seconds_to_ns
+from exo_rig.nodes import (
+    OK,
+    WARN,
+    Throttled,
+    apply_realtime_priority,
+    diagnostic_status,
+    percentiles,
+    run_node,
+    sleep_until_ns,
+)
+from exo_rig.params import (
+    DIAGNOSTICS_PERIOD_S,
+    QOS_DEPTH,
+    REALTIME_PRIORITY,
+    Param,
+    ParameterError,
+    declare_parameters,
+    table,
+)
+from exo_rig.qos import diagnostics_qos, stream_qos
 
 SIMULATED_DRIVER = "exo_rig.bridge_driver:SimulatedDriver"
 

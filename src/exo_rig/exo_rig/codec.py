@@ -33,7 +33,7 @@ __all__ = [
     "CdrError", "CDR_LE", "FLAT_TYPES", "FlatMessage", "FlatType", "flat_type",
     "joint_state_layout", "valve_command_layout", "plant_diagnostics_layout",
     "controller_state_layout", "decode_stamped_arrays", "encode_joint_trajectory",
-    "decode_joint_trajectory", "HEADER", "STRING", "STRINGS", "DOUBLES", "U8", "BOOL", "BOOLS",
+    "decode_joint_trajectory", "cdr_stamp_ns", "HEADER", "STRING", "STRINGS", "DOUBLES", "U8", "BOOL", "BOOLS",
 ]
 
 

@@ -26,11 +26,11 @@ loop; the held command is one tuple, replaced whole.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Optional, Sequence
 
-from exo_rig.contract import NS_PER_S
 from exo_rig.codec import CdrError, decode_stamped_arrays
+from exo_rig.contract import NS_PER_S
 
 REJECT_UNDECODABLE = "undecodable"
 REJECT_NAMES = "bad_names"
@@ -57,6 +57,7 @@ def default_delta_p_limits(nominal_pressure_bar, joint_names: Sequence[str]) -> 
 @dataclass(frozen=True)
 class Verdict:
     """What the gate did with one command."""
+
     accepted: bool
     reason: str = ""       # a REJECT_* when rejected
     detail: str = ""       # for the warning
@@ -92,7 +93,7 @@ class CommandGate:
         self._known = frozenset(self.joint_names)
         self._index = {name: i for i, name in enumerate(self.joint_names)}
         self._zeros = (0.0,) * n
-        self.held: Optional[tuple] = None   # (stamp_ns, ΔP per joint in gate order)
+        self.held: tuple | None = None   # (stamp_ns, ΔP per joint in gate order)
         self.safe_state = True
         self.counts = {"received": 0, "accepted": 0, "rejected": 0, "clipped": 0, "late": 0,
                        "repeated": 0, "safe_state_entries": 0}
@@ -116,7 +117,7 @@ class CommandGate:
 
     def offer(self, stamp_ns: int, names: Sequence[str], delta_p: Sequence[float],
               pressure_a: Sequence[float] = (), pressure_b: Sequence[float] = (),
-              newest_sample_ns: Optional[int] = None) -> Verdict:
+              newest_sample_ns: int | None = None) -> Verdict:
         """Judge one command against the newest sample published so far (stamp [ns];
         None: no future-stamp check) and hold it if accepted."""
         self.counts["received"] += 1

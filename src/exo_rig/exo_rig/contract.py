@@ -35,6 +35,7 @@ DIAGNOSTICS_DEPTH = 10
 @dataclass(frozen=True)
 class TopicQos:
     """The QoS a topic is offered with (rclpy names, lower case)."""
+
     reliability: str = "reliable"
     durability: str = "volatile"
     history: str = "keep_last"

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import math
 import weakref
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Callable, Iterable, Mapping, Optional, Sequence, Union
+from typing import Any
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.parameter import Parameter
 
 KINDS = ("float", "int", "bool", "str", "float[]", "int[]", "str[]")
@@ -46,11 +46,12 @@ class Param:
     ``choices``: the allowed values of a str parameter. ``description`` starts with the unit
     in brackets where there is one.
     """
+
     name: str
     kind: str
     default: Any
     description: str
-    range: Optional[Sequence[float]] = None
+    range: Sequence[float] | None = None
     read_only: bool = True
     choices: Sequence[str] = ()
 
@@ -58,7 +59,7 @@ class Param:
         if self.kind not in KINDS:
             raise ValueError(f"parameter {self.name}: kind {self.kind!r} is not one of {KINDS}")
 
-    def with_default(self, default: Any) -> "Param":
+    def with_default(self, default: Any) -> Param:
         """The same row with another default (e.g. taken from the experiment config)."""
         return replace(self, default=default)
 
@@ -188,7 +189,7 @@ def declare_parameters(node, table: Iterable[Param]) -> dict:
     return values
 
 
-_ROWS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()   # node -> its rows
+_ROWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()   # node -> its rows
 
 
 # ----------------------------------------------------------------------------- shared rows
@@ -215,7 +216,7 @@ LOOP_MODE = Param("mode", "str", "realtime", "loop: 'realtime' (wall clock) or '
                   "(sim time, deterministic)", choices=("realtime", "lockstep"))
 
 
-def table(*rows: Union[Param, Iterable[Param]]) -> tuple:
+def table(*rows: Param | Iterable[Param]) -> tuple:
     """A node's table from rows and groups of rows; a name given twice is an error."""
     out: list = []
     for r in rows:

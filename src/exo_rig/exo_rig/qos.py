@@ -1,14 +1,12 @@
 """rclpy QoS profiles of the topic contract (the rows of ``exo_rig.contract.TOPICS``)."""
 from __future__ import annotations
 
-from typing import Optional
-
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from exo_rig.contract import DIAGNOSTICS_QOS, REFERENCE_QOS, STREAM_QOS, TopicQos
 
 
-def profile(qos: TopicQos, depth: Optional[int] = None) -> QoSProfile:
+def profile(qos: TopicQos, depth: int | None = None) -> QoSProfile:
     """The rclpy profile of a contract QoS row (``depth`` replaces the row's depth)."""
     return QoSProfile(depth=qos.depth if depth is None else depth,
                       history=HistoryPolicy[qos.history.upper()],

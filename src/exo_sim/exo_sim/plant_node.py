@@ -40,10 +40,8 @@ import struct
 import sys
 import threading
 import time
-from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from exo_msgs.msg import PlantDiagnostics, ValveCommand
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -51,16 +49,32 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from exo_rig.command_gate import (DEFAULT_COMMAND_TIMEOUT_S,
-                                  CommandGate, default_delta_p_limits)
-from exo_rig.contract import (CLOCK, DIAGNOSTICS, JOINT_STATES, NS_PER_S, PLANT_DIAGNOSTICS,
-                              VALVE_COMMAND, seconds_to_ns)
-from exo_rig.nodes import (OK, WARN, Throttled, apply_realtime_priority, diagnostic_status,
-                           load_experiment_config, percentiles, run_node, sleep_until_ns)
-from exo_rig.params import (CONFIG_FILE, DIAGNOSTICS_PERIOD_S, LOOP_MODE, QOS_DEPTH,
-                            REALTIME_PRIORITY, Param, declare_parameters, table)
-from exo_rig.qos import diagnostics_qos, stream_qos
+from exo_msgs.msg import PlantDiagnostics, ValveCommand
 from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
+from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
+from exo_rig.contract import CLOCK, DIAGNOSTICS, JOINT_STATES, NS_PER_S, PLANT_DIAGNOSTICS, VALVE_COMMAND, seconds_to_ns
+from exo_rig.nodes import (
+    OK,
+    WARN,
+    Throttled,
+    apply_realtime_priority,
+    diagnostic_status,
+    load_experiment_config,
+    percentiles,
+    run_node,
+    sleep_until_ns,
+)
+from exo_rig.params import (
+    CONFIG_FILE,
+    DIAGNOSTICS_PERIOD_S,
+    LOOP_MODE,
+    QOS_DEPTH,
+    REALTIME_PRIORITY,
+    Param,
+    declare_parameters,
+    table,
+)
+from exo_rig.qos import diagnostics_qos, stream_qos
 from exo_sim.plant import Plant
 
 _CDR_HEADER = b"\x00\x01\x00\x00"
@@ -210,7 +224,7 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ commands (executor)
 
     @property
-    def _cmd(self) -> Optional[tuple]:
+    def _cmd(self) -> tuple | None:
         """The held command (stamp_ns, ΔP per joint in plant order), or None."""
         return self.gate.held
 
