@@ -67,10 +67,10 @@ def test_simulate_plot_onto_an_existing_png_through_the_installed_command(tmp_pa
     png = tmp_path / "X.png"
     png.write_bytes(b"not really a png")
     args = [sys.executable, "-m", "exo_tools.cli", "simulate", "--duration", "0.2", "--plot", str(png)]
-    proc = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 2 and "already exists" in proc.stderr
     assert png.read_bytes() == b"not really a png"
-    proc = subprocess.run(args + ["--overwrite"], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(args + ["--overwrite"], capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
     assert png.read_bytes().startswith(b"\x89PNG")
 

@@ -20,12 +20,12 @@ def _env(**extra):
 
 def _pytest(*args, **env):
     return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *args],
-                          cwd=ROOT, env=_env(**env), capture_output=True, text=True, timeout=300)
+                          cwd=ROOT, env=_env(**env), capture_output=True, text=True, timeout=300, check=False)
 
 
 def test_make_conformance_with_a_bridge_that_exits_fails_and_says_why():
     proc = subprocess.run(["make", "-s", "conformance", "BRIDGE=/bin/false"], cwd=ROOT, env=_env(),
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120, check=False)
     out = proc.stdout + proc.stderr
     assert proc.returncode != 0, out
     assert "the bridge ('/bin/false') exited with status 1" in out

@@ -94,10 +94,10 @@ def help_texts():
     yield from walk(cli.build_parser(), "exo")
     for script in ("run_rig.sh",):
         proc = subprocess.run(["bash", str(ROOT / "scripts" / script), "--help"], cwd=ROOT,
-                              capture_output=True, text=True, timeout=60)
+                              capture_output=True, text=True, timeout=60, check=False)
         yield f"scripts/{script} --help", proc.stdout
     proc = subprocess.run([sys.executable, "-m", "exo_tools.rig_report", "--help"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=60, check=False)
     yield "python -m exo_tools.rig_report --help", proc.stdout
 
 

@@ -19,7 +19,9 @@ beside them).
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from itertools import pairwise
+from typing import Any
 
 NS_PER_S = 1_000_000_000
 SAMPLE_TOPIC = "/joint_states"
@@ -60,18 +62,19 @@ class TopicWindow:
 
 
 def nearest_rank(values: Sequence[float], q: float) -> float:
-    """Nearest-rank percentile ``q`` (0-100) of ``values``; NaN when empty."""
+    """Nearest-rank percentile ``q`` (0-100) of ``values`` (numpy's inverted CDF); NaN
+    when empty."""
     if not values:
         return math.nan
-    data = sorted(values)
-    return data[min(len(data) - 1, max(0, int(math.ceil(q / 100.0 * len(data))) - 1))]
+    import numpy as np
+    return float(np.percentile(values, q, method="inverted_cdf"))
 
 
 def stream_figures(recv_ns: Sequence[int], stamps: Sequence[int], window_s: float) -> dict:
     """Rate [Hz] over the window, and the largest stamp gap [ms] in it (a gap the sender
     made: lost or late samples), of one stream's window."""
     n = len(recv_ns)
-    gap = max((b - a for a, b in zip(stamps, stamps[1:])), default=None)
+    gap = max((b - a for a, b in pairwise(stamps)), default=None)
     return {"rate_hz": n / window_s if window_s > 0 else math.nan, "messages": n,
             "stamp_gap_max_ms": gap / 1e6 if gap is not None else None}
 
@@ -198,8 +201,8 @@ def _num(value, fmt: str = ".1f", unit: str = "") -> str:
 
 def format_view(snap: dict, domain: str = "") -> str:
     """A screen of the snapshot: streams, loop, plant, controller, tracking, rejections."""
-    lines = [f"exo monitor{f'  (ROS domain {domain})' if domain else ''}  window "
-             f"{snap['window_s']:.2f} s"]
+    title = f"exo monitor{f'  (ROS domain {domain})' if domain else ''}"
+    lines = [f"{title}  window {snap['window_s']:.2f} s"]
     lines.append(f"  {'topic':<20}{'rate Hz':>10}{'messages':>10}{'stamp gap max':>16}")
     for topic, f in snap["topics"].items():
         lines.append(f"  {topic:<20}{_num(f['rate_hz']):>10}{f['messages']:>10}"

@@ -53,9 +53,13 @@ class MonitorNode:
     def __init__(self, context, monitor: Monitor, topics) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
         from exo_rig.ros_common import cdr_stamp_ns, diagnostics_qos
+        from rclpy.qos import (
+            DurabilityPolicy,
+            HistoryPolicy,
+            QoSProfile,
+            ReliabilityPolicy,
+        )
 
         from .bag import standard_topics
         from .recorder_node import import_message_type
@@ -125,9 +129,8 @@ def run(args: argparse.Namespace, progress) -> None:
     to print)."""
     _check(args)
     import rclpy
-    from rclpy.context import Context
-
     from exo_rig.ros_common import make_executor, spin_in_thread
+    from rclpy.context import Context
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = os.environ.get("ROS_DOMAIN_ID", "0")
@@ -165,7 +168,7 @@ def run(args: argparse.Namespace, progress) -> None:
                 print(text, flush=True)
             except BrokenPipeError:
                 quiet_broken_pipe()
-                return None
+                return
             if args.duration is not None and time.monotonic() - started >= args.duration:
                 break
     except KeyboardInterrupt:
@@ -179,4 +182,4 @@ def run(args: argparse.Namespace, progress) -> None:
             executor.remove_node(node.node)
             node.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
-    return None
+    return

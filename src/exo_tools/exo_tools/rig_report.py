@@ -39,7 +39,12 @@ def _mode_names() -> dict:
 def preflight(config: str | None, duration: str | None, controller: str | None = None,
               reference: str | None = None) -> tuple[str, float]:
     """(absolute config path, duration [s]) of a run, or UsageError saying what is wrong."""
-    from exo_rig.config import ConfigError, default_config_path, load_config, with_overrides
+    from exo_rig.config import (
+        ConfigError,
+        default_config_path,
+        load_config,
+        with_overrides,
+    )
 
     if duration is not None:
         try:
@@ -151,6 +156,7 @@ def build_summary(bag_path: str, config: str, checks: dict) -> dict:
     """The run's summary; every part that cannot be computed becomes a failed check with its
     reason instead of an exception."""
     from exo_rig.config import load_config
+
     from exo_tools.bag import BagError, BagReader
     from exo_tools.validate import ValidationError
 
