@@ -26,7 +26,6 @@ from exo_rig.config import load_config
 from exo_rig.contract import stamp_ns
 from exo_rig.nodes import default_config_file
 from exo_rig.qos import stream_qos
-from exo_rig.ros_common import default_config_file, stamp_ns, stream_qos
 from exo_sim.plant import Plant
 from exo_sim.plant_node import PlantNode
 

@@ -52,7 +52,6 @@ from exo_msgs.msg import ValveCommand
 from exo_rig.codec import decode_stamped_arrays, valve_command_layout
 from exo_rig.contract import NS_PER_S, stamp_ns
 from exo_rig.qos import stream_qos
-from exo_rig.ros_common import NS_PER_S, stamp_ns, stream_qos
 
 BRIDGE_CMD = os.environ.get("EXO_BRIDGE_CMD") or f"{sys.executable} -m exo_sim.plant_node"
 TIMEOUT_S = float(os.environ.get("EXO_BRIDGE_COMMAND_TIMEOUT_S", "0.02"))

@@ -167,7 +167,7 @@ def run(args: argparse.Namespace, progress) -> None:
                 print(text, flush=True)
             except BrokenPipeError:
                 quiet_broken_pipe()
-                return None
+                return
             if args.duration is not None and time.monotonic() - started >= args.duration:
                 break
     except KeyboardInterrupt:
@@ -181,4 +181,4 @@ def run(args: argparse.Namespace, progress) -> None:
             executor.remove_node(node.node)
             node.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
-    return None
+    return
