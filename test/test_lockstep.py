@@ -53,6 +53,9 @@ def test_lockstep_graph_equals_the_offline_loop(probe_node, executor, tmp_path):
                          ("position", "velocity", "effort"))
     vc, vc_sub = collect(probe_node, ValveCommand, "valve_command", ("delta_p",))
     cs, cs_sub = collect(probe_node, ControllerState, "controller_state", ("mode",))
+    # The offline run first: while it ran, this single-threaded probe would not spin, fall
+    # behind the graph, and lose the samples still unacknowledged when the plant exits.
+    offline = run_closed_loop(config, duration_s=DURATION_S)
     common = ("--params-file", PARAMS, "-p", f"config_file:={config}")
     procs = [
         NodeProcess.module("exo_tools.reference_node", *common, "-p", "use_sim_time:=true",
@@ -75,7 +78,6 @@ def test_lockstep_graph_equals_the_offline_loop(probe_node, executor, tmp_path):
             "-p", "start_delay_s:=0.5", "-p", f"qos_depth:={BIG_DEPTH}", log_dir=str(tmp_path))
         procs.append(plant)
         wait_for_publishers(executor, js_sub, timeout_s=60)
-        offline = run_closed_loop(config, duration_s=DURATION_S)   # meanwhile, offline
         complete = lambda: len(js) > n and len(vc) > n and len(cs) > n  # noqa: E731
         spin_until(executor, lambda: complete() or not plant.alive(), 600, "the lockstep run")
         assert plant.wait(30) == 0, f"plant failed:\n{plant.log()}"
