@@ -6,7 +6,7 @@ import pytest
 
 from exo_rig.command_gate import (REJECT_REASONS, CommandGate, default_delta_p_limits)
 from exo_rig.config import default_config_path, load_config
-from exo_rig.ros_common import valve_command_layout
+from exo_rig.codec import valve_command_layout
 
 DT = 500_000
 T0 = 1_000 * 10**9

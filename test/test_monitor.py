@@ -107,8 +107,8 @@ def test_the_monitor_counts_real_topics_and_reads_diagnostics(ros_context, execu
     from exo_msgs.msg import ValveCommand
     from sensor_msgs.msg import JointState
 
+    from exo_rig.codec import valve_command_layout
     from exo_rig.qos import diagnostics_qos, stream_qos
-    from exo_rig.ros_common import valve_command_layout
     from ros_fixtures import spin_until
 
     node = rclpy.create_node("fake_rig", context=ros_context)

@@ -18,11 +18,11 @@ from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
 from exo_control.control_loop import Mode, control_loop_from_config
 from exo_control.controller_node import ControllerNode
 from exo_rig.config import load_config
+from exo_rig.codec import encode_joint_trajectory
 from exo_rig.contract import NS_PER_S, stamp_ns
 from exo_rig.nodes import default_config_file
 from exo_rig.qos import reference_qos, stream_qos
-from exo_rig.ros_common import encode_joint_trajectory
-from exo_tools.simulate import make_reference
+from exo_tools.trajectories import make_reference
 from sensor_msgs.msg import JointState
 
 CFG = load_config(default_config_file())

@@ -2,7 +2,7 @@
 import pytest
 
 from exo_control.reference_windows import ReferenceWindows
-from exo_rig.ros_common import CdrError, encode_joint_trajectory
+from exo_rig.codec import CdrError, encode_joint_trajectory
 
 DT = 500_000
 EPOCH = 50 * 10**9

@@ -18,6 +18,7 @@ from typing import Callable, Optional, Sequence
 import pytest
 
 from diagnostic_msgs.msg import DiagnosticArray
+from exo_rig.config import JOINT_NAMES
 from exo_msgs.msg import ControllerState, PlantDiagnostics, ValveCommand
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -28,7 +29,7 @@ from exo_rig.nodes import make_executor
 from exo_rig.qos import diagnostics_qos, stream_qos
 from ros_fixtures import close_executor, ros_env, spin_until
 
-JOINTS = ["hip", "knee"]
+JOINTS = list(JOINT_NAMES)
 
 
 @pytest.fixture

@@ -43,6 +43,8 @@ from exo_control.common import validate_gains
 from exo_control.control_loop import ControlLoop, Mode
 from exo_control.factory import GAIN_KEYS, KINDS
 from exo_control.reference_windows import ReferenceWindows
+from exo_rig.codec import (CdrError, controller_state_layout, decode_stamped_arrays,
+                           valve_command_layout)
 from exo_rig.contract import (CONTROLLER_STATE, DIAGNOSTICS, JOINT_NAMES, JOINT_STATES,
                               NS_PER_S, REFERENCE, VALVE_COMMAND, seconds_to_ns)
 from exo_rig.nodes import (OK, WARN, Throttled, apply_realtime_priority, diagnostic_status,
@@ -50,8 +52,6 @@ from exo_rig.nodes import (OK, WARN, Throttled, apply_realtime_priority, diagnos
 from exo_rig.params import (CONFIG_FILE, DIAGNOSTICS_PERIOD_S, LOOP_MODE, QOS_DEPTH,
                             REALTIME_PRIORITY, Param, declare_parameters, table)
 from exo_rig.qos import diagnostics_qos, reference_qos, stream_qos
-from exo_rig.ros_common import (CdrError, controller_state_layout, decode_stamped_arrays,
-                                valve_command_layout)
 
 NAN = math.nan
 
@@ -245,7 +245,7 @@ class ControllerNode(LifecycleNode):
         if self.mode == "lockstep":
             self._pending_timer = self.create_timer(
                 0.05, self._check_pending, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        # The streams are published as CDR bytes written into fixed layouts (ros_common).
+        # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
         self._vc_layout = valve_command_layout(self.joint_names)
         self._cs_layouts = {}
         self._zeros = (0.0,) * len(self.joint_names)

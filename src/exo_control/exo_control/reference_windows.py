@@ -13,7 +13,7 @@ import bisect
 import collections
 from typing import Optional, Sequence
 
-from exo_rig.ros_common import decode_joint_trajectory
+from exo_rig.codec import decode_joint_trajectory
 
 
 class ReferenceWindows:

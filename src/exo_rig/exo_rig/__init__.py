@@ -5,8 +5,8 @@ nowhere else:
 
 - ``exo_rig.contract``: joint names, topic names and types, QoS rows, units, stamps;
 - ``exo_rig.config``: the configuration schema and its one loader;
-- ``exo_rig.ros_common``: the codec of the rig's messages (CDR of the flat streams and of
-  the reference windows);
+- ``exo_rig.codec``: the codec of the rig's messages, shared by the nodes and the bags (CDR
+  of the flat streams and of the reference windows);
 - ``exo_rig.command_gate``: what a rig does with the commands it receives (acceptance,
   clipping, newest wins, the command timeout and the safe state);
 - ``exo_rig.qos``, ``exo_rig.params``, ``exo_rig.nodes``: the ROS side (QoS profiles,

@@ -47,7 +47,7 @@ from exo_rig.nodes import (OK, WARN, Throttled, apply_realtime_priority, diagnos
 from exo_rig.params import (DIAGNOSTICS_PERIOD_S, QOS_DEPTH, REALTIME_PRIORITY, Param,
                             ParameterError, declare_parameters, table)
 from exo_rig.qos import diagnostics_qos, stream_qos
-from exo_rig.ros_common import joint_state_layout, plant_diagnostics_layout
+from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
 
 SIMULATED_DRIVER = "exo_rig.bridge_driver:SimulatedDriver"
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 from exo_rig.contract import NS_PER_S
-from exo_rig.ros_common import CdrError, decode_stamped_arrays
+from exo_rig.codec import CdrError, decode_stamped_arrays
 
 REJECT_UNDECODABLE = "undecodable"
 REJECT_NAMES = "bad_names"

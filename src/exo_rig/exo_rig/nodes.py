@@ -11,7 +11,7 @@ The pure cores never import rclpy; this module and the node modules do. What liv
 - ``main()`` plumbing around the EventsExecutor (:func:`run_node`).
 
 The topic contract is ``exo_rig.contract`` (with ``exo_rig.qos``), the parameter tables
-``exo_rig.params``, the message codec ``exo_rig.ros_common``.
+``exo_rig.params``, the message codec ``exo_rig.codec``.
 """
 from __future__ import annotations
 

@@ -60,7 +60,7 @@ from exo_rig.nodes import (OK, WARN, Throttled, apply_realtime_priority, diagnos
 from exo_rig.params import (CONFIG_FILE, DIAGNOSTICS_PERIOD_S, LOOP_MODE, QOS_DEPTH,
                             REALTIME_PRIORITY, Param, declare_parameters, table)
 from exo_rig.qos import diagnostics_qos, stream_qos
-from exo_rig.ros_common import joint_state_layout, plant_diagnostics_layout
+from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
 from exo_sim.plant import Plant
 
 _CDR_HEADER = b"\x00\x01\x00\x00"
@@ -175,7 +175,7 @@ class PlantNode(Node):
         self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-        # The streams are published as CDR bytes written into fixed layouts (ros_common).
+        # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
         self._js_layout = joint_state_layout(self.joint_names)
         self._pd_layout = plant_diagnostics_layout(self.joint_names)
         self._js_bytes = self._clock_bytes = b""
