@@ -161,3 +161,12 @@ def test_package_xml_names_no_simulator_or_tools_dependency(package, forbidden):
     deps = set(re.findall(r"<(?:\w+_)?depend>([^<]+)</(?:\w+_)?depend>", text))
     assert "exo_rig" in deps or package == "exo_rig"
     assert not deps & set(forbidden), f"{package}/package.xml depends on {deps & set(forbidden)}"
+
+
+def test_reference_node_imports_neither_the_offline_loop_nor_the_controllers():
+    code = ("import exo_tools.reference_node, sys; "
+            "print(sorted(m for m in sys.modules if m.startswith(('exo_sim', 'exo_control', "
+            "'exo_tools.simulate'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]", out
