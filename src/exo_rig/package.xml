@@ -3,7 +3,7 @@
 <package format="3">
   <name>exo_rig</name>
   <version>0.1.0</version>
-  <description>The PMA exoskeleton rig contract: configuration schema and loader, topic QoS, message codec, node plumbing.</description>
+  <description>The PMA exoskeleton rig contract: joint names, topics and QoS, configuration schema and loader, message codec, command gate, node plumbing and parameter tables, and the hardware bridge template (ros2 run exo_rig bridge_template).</description>
   <maintainer email="rig-software@example.org">Exoskeleton rig software team</maintainer>
   <license>Apache-2.0</license>
 
