@@ -6,16 +6,15 @@ import subprocess
 import sys
 
 import pytest
+from conformance.harness import DT_NS, JOINTS, executor, joint_state, probe_node, spin_for  # noqa: F401 (fixtures)
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from ros_fixtures import spin_until, wait_for_subscribers
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from conformance.harness import DT_NS, JOINTS, joint_state, spin_for
-from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
-from exo_rig.config import load_config, with_overrides
 from exo_rig.codec import CdrError, decode_joint_trajectory, encode_joint_trajectory
+from exo_rig.config import load_config, with_overrides
 from exo_rig.contract import NS_PER_S, stamp_ns
 from exo_rig.nodes import default_config_file
 from exo_rig.qos import reference_qos, stream_qos

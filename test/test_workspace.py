@@ -90,6 +90,7 @@ PUBLISHER = textwrap.dedent(
 
 def test_valve_command_crosses_processes_intact(executor):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     from exo_msgs.msg import ValveCommand
 
     count = 300

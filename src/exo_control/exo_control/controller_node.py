@@ -29,10 +29,8 @@ import collections
 import math
 import sys
 import time
-from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from exo_msgs.msg import ControllerState, ValveCommand
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
@@ -43,14 +41,38 @@ from exo_control.common import validate_gains
 from exo_control.control_loop import ControlLoop, Mode
 from exo_control.factory import GAIN_KEYS, KINDS
 from exo_control.reference_windows import ReferenceWindows
-from exo_rig.codec import (CdrError, controller_state_layout, decode_stamped_arrays,
-                           valve_command_layout)
-from exo_rig.contract import (CONTROLLER_STATE, DIAGNOSTICS, JOINT_NAMES, JOINT_STATES,
-                              NS_PER_S, REFERENCE, VALVE_COMMAND, seconds_to_ns)
-from exo_rig.nodes import (OK, WARN, Throttled, apply_realtime_priority, diagnostic_status,
-                           load_experiment_config, percentiles, run_node)
-from exo_rig.params import (CONFIG_FILE, DIAGNOSTICS_PERIOD_S, LOOP_MODE, QOS_DEPTH,
-                            REALTIME_PRIORITY, Param, declare_parameters, table)
+from exo_msgs.msg import ControllerState, ValveCommand
+from exo_rig.codec import CdrError, controller_state_layout, decode_stamped_arrays, valve_command_layout
+from exo_rig.contract import (
+    CONTROLLER_STATE,
+    DIAGNOSTICS,
+    JOINT_NAMES,
+    JOINT_STATES,
+    NS_PER_S,
+    REFERENCE,
+    VALVE_COMMAND,
+    seconds_to_ns,
+)
+from exo_rig.nodes import (
+    OK,
+    WARN,
+    Throttled,
+    apply_realtime_priority,
+    diagnostic_status,
+    load_experiment_config,
+    percentiles,
+    run_node,
+)
+from exo_rig.params import (
+    CONFIG_FILE,
+    DIAGNOSTICS_PERIOD_S,
+    LOOP_MODE,
+    QOS_DEPTH,
+    REALTIME_PRIORITY,
+    Param,
+    declare_parameters,
+    table,
+)
 from exo_rig.qos import diagnostics_qos, reference_qos, stream_qos
 
 NAN = math.nan
@@ -141,7 +163,7 @@ class ControllerNode(LifecycleNode):
 
         self.dt_ns = seconds_to_ns(self.sample_time_s)
         self._timeout_ns = seconds_to_ns(self.feedback_timeout_s)
-        self.loop: Optional[ControlLoop] = None
+        self.loop: ControlLoop | None = None
         self.references = ReferenceWindows(self.joint_names, self.dt_ns // 2)
         self.active = False
         self._pending: collections.deque = collections.deque()  # lockstep: (msg, wall time)

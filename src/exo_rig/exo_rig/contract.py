@@ -12,10 +12,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from exo_rig.codec import NS_PER_S  # noqa: F401 (part of the contract: stamps in integer ns)
-
 #: The rig's joints, in the order every array of the project uses (the one definition).
 JOINT_NAMES = ("hip", "knee")
+
+NS_PER_S = 1_000_000_000
 
 # Topic names (relative, so a namespace or a remap applies; /diagnostics and /clock are global).
 JOINT_STATES = "joint_states"
@@ -35,6 +35,7 @@ DIAGNOSTICS_DEPTH = 10
 @dataclass(frozen=True)
 class TopicQos:
     """The QoS a topic is offered with (rclpy names, lower case)."""
+
     reliability: str = "reliable"
     durability: str = "volatile"
     history: str = "keep_last"

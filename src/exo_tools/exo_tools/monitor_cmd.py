@@ -33,6 +33,7 @@ TRACKING_DECIMATION = 20   # decode every 20th /controller_state (100 Hz at 2 kH
 
 class NothingFound(CliError):
     """No rig in this ROS domain: one line, exit status 1."""
+
     exit_code = 1
 
 
@@ -166,7 +167,7 @@ def run(args: argparse.Namespace, progress) -> None:
                 print(text, flush=True)
             except BrokenPipeError:
                 quiet_broken_pipe()
-                return None
+                return
             if args.duration is not None and time.monotonic() - started >= args.duration:
                 break
     except KeyboardInterrupt:
@@ -180,4 +181,4 @@ def run(args: argparse.Namespace, progress) -> None:
             executor.remove_node(node.node)
             node.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
-    return None
+    return

@@ -2,7 +2,8 @@
 ``python -m exo_tools.reference_node``).
 
 Publishes the experiment's reference (the config's ``reference`` section, or the type
-named by parameter ``reference_type``: sinusoid as in the paper, step, ramp, gait, csv) on ``reference`` as trajectory_msgs/JointTrajectory *windows*, ahead of time, so
+named by parameter ``reference_type``: sinusoid as in the paper, step, ramp, gait, csv) on
+``reference`` as trajectory_msgs/JointTrajectory *windows*, ahead of time, so
 that the controller holds the exact sample of every JointState stamp (docs/TOPICS.md):
 
 - ``header.stamp`` = the experiment epoch (experiment time 0) in ROS time;
@@ -27,7 +28,6 @@ from __future__ import annotations
 import os
 import struct
 import sys
-from typing import Optional
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -36,8 +36,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from exo_rig.codec import encode_joint_trajectory
 from exo_rig.config import REFERENCE_TYPES, with_overrides
-from exo_rig.contract import (JOINT_NAMES, JOINT_STATES, NS_PER_S, REFERENCE, seconds_to_ns,
-                              stamp_ns)
+from exo_rig.contract import JOINT_NAMES, JOINT_STATES, NS_PER_S, REFERENCE, seconds_to_ns, stamp_ns
 from exo_rig.nodes import load_experiment_config, run_node
 from exo_rig.params import CONFIG_FILE, Param, declare_parameters, table
 from exo_rig.qos import reference_qos, stream_qos
@@ -101,7 +100,7 @@ class ReferenceNode(Node):
         self._end_ns = seconds_to_ns(self.duration_s) if self.duration_s > 0 else None
 
         self._pub = self.create_publisher(JointTrajectory, REFERENCE, reference_qos(qos_depth))
-        self.epoch_ns: Optional[int] = None
+        self.epoch_ns: int | None = None
         self.next_window = 0
         self._js_sub = None
         self._ready = {}   # window index -> bytes encoded with epoch 0 (stamp patched later)

@@ -24,7 +24,7 @@ import argparse
 import math
 import os
 
-from exo_rig.config import JOINT_NAMES
+from exo_rig.contract import JOINT_NAMES
 
 from .cli import CliError, add_output_option, load_cli_config
 
