@@ -1,4 +1,5 @@
-"""exo_sim.plant: the generated integrator against the reference model, stepping, stops."""
+"""exo_sim.plant: the plant step is classical RK4 / semi-implicit Euler of the model's
+equations (checked against an independent numpy integrator), stepping, stops."""
 
 import itertools
 import math
@@ -9,7 +10,7 @@ import pytest
 
 from exo_sim.config import load_config, with_overrides
 from exo_sim.model import Model
-from exo_sim.plant import Plant, build_step_function
+from exo_sim.plant import Plant
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CFG = load_config(os.path.join(ROOT, "config", "default.yaml"))
@@ -36,35 +37,37 @@ OPTIONS = list(itertools.product(
 
 
 @pytest.mark.parametrize("arm, conv, mass, damp, tension, alpha, tau1, clip", OPTIONS)
-def test_generated_step_matches_reference_model(arm, conv, mass, damp, tension, alpha, tau1, clip):
+def test_plant_step_is_rk4_of_the_model(arm, conv, mass, damp, tension, alpha, tau1, clip):
     cfg = with_overrides(CFG, {"model.moment_arm": arm, "model.convention": conv, "model.mass_matrix": mass,
                                "model.damping": damp, "model.tension_only": tension, "model.alpha.mode": alpha,
                                "model.alpha.alpha0": 0.2, "model.pressure_clip_bar": clip,
                                "model.tau1_sign": tau1})
     mdl = Model(cfg.model)
-    h = 0.0005
-    fn, _ = build_step_function(cfg.model, h, "rk4")
+    plant = Plant(cfg)
+    h = plant.step_s
     rng = np.random.default_rng(abs(hash((arm, conv, mass, damp, tension, alpha, tau1, str(clip)))) % 2**32)
     states = [rng.uniform([-1.4, -1.4, -4, -4], [1.4, 1.4, 4, 4]) for _ in range(3)]
     states += [(D(91.0), D(-92.0), 3.0, -2.0), (D(91.0), D(-92.0), -6.0, 6.0)]  # in the stops
     for x in states:
         dp = tuple(rng.uniform(-3.8, 3.8, 2))
-        rising = (bool(rng.integers(2)), bool(rng.integers(2)))
-        args = (*x, *dp) + (rising if damp == "switch" else ())
-        got = np.array(fn(*args))
-        want = reference_rk4(mdl, x, dp, h, rising if damp == "switch" else (True, True))
+        plant.reset(x[:2], x[2:])
+        plant.step(*dp)   # from ΔP = 0: a muscle inflates if its ΔP rose (switched damping)
+        got = np.array(plant.state)
+        want = reference_rk4(mdl, x, dp, h, (dp[0] > 0.0, dp[1] > 0.0))
         assert np.all(np.abs(got - want) <= 1e-12 * (1.0 + np.abs(want))), (x, got - want)
 
 
 def test_sie_step_matches_reference_model():
     mdl = Model(CFG.model)
-    h = 0.0005
-    fn, _ = build_step_function(CFG.model, h, "sie")
+    plant = Plant(CFG, method="sie")
+    h = plant.step_s
     x, dp = (0.3, 0.9, 1.0, -2.0), (1.2, -0.4)
     a = mdl.accelerations(x[:2], x[2:], dp)
     w = (x[2] + h * a[0], x[3] + h * a[1])
     want = (x[0] + h * w[0], x[1] + h * w[1], w[0], w[1])
-    assert np.allclose(fn(*x, *dp), want, rtol=1e-13, atol=1e-13)
+    plant.reset(x[:2], x[2:])
+    plant.step(*dp)
+    assert np.allclose(plant.state, want, rtol=1e-13, atol=1e-13)
 
 
 def test_reset_time_and_state():

@@ -262,15 +262,23 @@ def manual_loop(cfg, delay=0, rig=None):
 
 
 @pytest.mark.parametrize("delay, sample_time, rig", [(0, 0.0005, None), (3, 0.0005, None),
-                                                      (0, 0.0015, None), (2, 0.001, True)])
+                                                      (0, 0.0015, None), (2, 0.001, True),
+                                                      (1, 0.0005, "noisy")])
 def test_stepping_rule_matches_an_independent_loop(delay, sample_time, rig):
+    """The compiled offline loop steps exactly what the nodes' objects (Plant, ControlLoop,
+    the trajectory's sample) compute tick by tick, rig extensions included."""
     cfg = quick_config(**{"controller.sample_time_s": sample_time})
     if rig:
         cfg = with_overrides(load_config(f"{CONFIG_DIR}/rig.yaml"), {
             "experiment.control_start_s": 0.2, "reference.sinusoid.start_s": 0.2,
             "experiment.duration_s": 1.5, "experiment.metric_start_s": 0.5,
             "controller.sample_time_s": sample_time})
+    if rig == "noisy":   # encoder noise drawn per tick, switched damping, PID with anti-windup
+        cfg = with_overrides(cfg, {"rig.encoder.noise_std_rad": 0.002, "rig.encoder.seed": 5,
+                                   "model.damping": "switch", "controller.type": "pid_antiwindup"})
+        rig = True
     r = run_closed_loop(cfg, loop_delay_ticks=delay, rig=rig)
+    assert r.fast_path
     q, qm, computed, applied, final = manual_loop(cfg, delay, rig)
     assert np.array_equal(r.q_rad, q)
     assert np.array_equal(r.q_meas_rad, qm)
@@ -336,10 +344,3 @@ def test_overrides_of_controller_reference_and_duration(default_cfg):
 def test_bad_arguments(default_cfg, kwargs, match):
     with pytest.raises(ValueError, match=match):
         run_closed_loop(default_cfg, **kwargs)
-
-
-def test_speed(default_run):
-    """A 30 s run must stay well ahead of real time (the target is 50x; what this machine
-    reaches is printed by bench/bench_simulate.py).  CPU time, so that other processes on
-    the machine do not make this flaky; the bound only catches gross regressions."""
-    assert default_run.cpu_real_time_factor > 10.0

@@ -91,28 +91,25 @@ class ControllerState:
     integral_rad_s: float
 
 
-class InlineUpdate(NamedTuple):
-    """A controller's law as source lines for generated code (the fused offline closed loop
-    of ``exo_tools.simulate``), at relative indent 0; see ``inline_source`` of the
-    controllers."""
+# ---------------------------------------------------------------------------
+# Rules shared by the control laws.  Plain functions of floats: the controller node runs
+# them as Python, the offline loop compiles the very same functions (exo_sim.jit).
+# ---------------------------------------------------------------------------
 
-    constants: dict  # name -> value the lines read
-    init: list       # lines once before the loop: the read-outs before any update
-    reset: list      # lines: reset(q, qr, 0.0)
-    update: list     # lines: update(qr, q) for finite inputs
+def saturate(u: float, F: float) -> tuple:
+    """The output clip of every controller: (F·sat(u/F), saturated), |output| ≤ F bar and
+    saturated when |u| ≥ F."""
+    if u >= F:
+        return F, True
+    if u <= -F:
+        return -F, True
+    return u, False
 
 
-def saturation_lines(out: str, j: str) -> list:
-    """Source lines of the output clip to ±F (``F_<j>``, ``NF_<j>``), setting ``st_<j>``:
-    the same comparisons, in the same order, as the controllers' ``update``."""
-    return [
-        f"if {out} >= F_{j}:",
-        f"    {out} = F_{j}; st_{j} = True",
-        f"elif {out} <= NF_{j}:",
-        f"    {out} = NF_{j}; st_{j} = True",
-        "else:",
-        f"    st_{j} = False",
-    ]
+def integral_for_output(u0: float, L: float) -> float:
+    """The integral state (rad·s) whose integral term L·I delivers ``u0`` bar (bumpless
+    start); 0 when L = 0 (there is no integral term to hold it)."""
+    return u0 / L if L > 0.0 else 0.0
 
 
 class JointController(Protocol):
@@ -197,14 +194,18 @@ def finite_arg(name: str, x: object) -> float:
 
 
 class ControllerBase:
-    """State and read-out shared by the PSMC and the PID.
+    """State, read-out, reset and update shared by the PSMC and the PID.
 
-    Subclasses provide ``_apply_gains(gains)``, ``_scale_integral(factor)``,
-    ``integral_rad_s``, ``proxy_offset_rad``, ``reset`` and ``update``.
+    A subclass names its law: ``_law_update(c, q, qr, mem, gap)`` -> (output, saturated,
+    error, σ, proxy, mem) and ``_law_reset(c, q, qr, u0)`` -> (mem, integral part of the
+    output), plain functions of floats over the coefficient tuple ``c`` (from
+    ``_coefficients(gains, T)``) and the law's memory tuple ``mem``, and where in ``mem``
+    its integral state (``_integral_index``) and proxy offset (``_offset_index``, None for
+    none) are.
     """
 
     __slots__ = (
-        "_T", "_gains", "_L", "_F", "_initialised", "_missed",
+        "_T", "_gains", "_L", "_F", "_coef", "_mem", "_initialised", "_missed",
         # outputs of the last update
         "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
     )
@@ -213,12 +214,113 @@ class ControllerBase:
         self._T = validate_sample_time(T)
         self._initialised = False
         self._missed = 0
+        self._mem = (0.0, 0.0, 0.0, 0.0)
         self._out = 0.0
         self._err = 0.0
         self._sigma = 0.0
         self._proxy = 0.0
         self._sat = False
         self._fault = Fault.OK
+
+    def _apply_gains(self, g: Gains) -> None:
+        self._gains = g
+        self._L = g.L
+        self._F = g.F
+        self._coef = self._coefficients(g, self._T)
+
+    def _scale_integral(self, factor: float) -> None:
+        mem = list(self._mem)
+        mem[self._integral_index] *= factor
+        self._mem = tuple(mem)
+
+    @property
+    def integral_rad_s(self) -> float:
+        """The integral state (rad·s): PSMC a = ∫(proxy − object) dt, PID I = Σ T e; L times
+        it is the integral term."""
+        return self._mem[self._integral_index]
+
+    @property
+    def proxy_offset_rad(self) -> float:
+        """∇a = proxy − object (rad); 0.0 for a law without a proxy (the PID)."""
+        return 0.0 if self._offset_index is None else self._mem[self._offset_index]
+
+    def _repr_extra(self) -> str:
+        return ""
+
+    def __repr__(self) -> str:
+        g = self._gains
+        return (f"{type(self).__name__}(K={g.K}, B={g.B}, L={g.L}, H={g.H}, F={g.F}, "
+                f"T={self._T}{self._repr_extra()})")
+
+    @property
+    def coefficients(self) -> tuple:
+        """The law's coefficient tuple for the current gains (what its update function takes)."""
+        return self._coef
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
+              output_bar: float = 0.0) -> float:
+        """Restart the controller at the measured position.
+
+        Sets the integral state so that the integral term produces ``output_bar``
+        (clipped to ±F; with L = 0 the start is from 0 bar) and the previous samples of
+        the backward differences to (q_meas, q_ref), so the first update has no
+        derivative kick (PSMC: the proxy is put on the object).  Clears the fault.
+
+        Args:
+            q_meas_rad: measured joint angle (rad).
+            q_ref_rad: reference at the reset (rad); default q_meas.
+            output_bar: output to continue from (bar), e.g. the command that is
+                currently applied.
+
+        Returns:
+            The integral part of the output after the reset (bar).
+
+        Raises:
+            ValueError: if an argument is not a finite number.
+        """
+        q, qr, u0 = self._reset_args(q_meas_rad, q_ref_rad, output_bar)
+        self._mem, integral_part = self._law_reset(self._coef, q, qr, u0)
+        self._initialised = True
+        self._missed = 0
+        self._err = qr - q
+        self._sigma = qr - q
+        self._proxy = q
+        self._out = integral_part
+        self._sat = False
+        self._fault = Fault.OK
+        return self._out
+
+    # ----------------------------------------------------------------- update
+    def update(self, q_ref_rad: float, q_meas_rad: float) -> float:
+        """One control sample: return ΔP (bar) to hold for the next T.
+
+        Args:
+            q_ref_rad: reference angle q_ref(k) (rad).
+            q_meas_rad: measured angle q(k) (rad).
+
+        Returns:
+            The output in [−F, F] bar; 0.0 if an input is bad (see :attr:`fault`).
+        """
+        if not is_finite_number(q_meas_rad):
+            return self._reject(Fault.BAD_MEASUREMENT)
+        if not is_finite_number(q_ref_rad):
+            return self._reject(Fault.BAD_REFERENCE)
+        q = float(q_meas_rad)
+        qr = float(q_ref_rad)
+        if not self._initialised:
+            self.reset(q, qr, 0.0)
+        # the differences span the samples rejected since the last valid one (no kick)
+        out, sat, err, sigma, proxy, self._mem = self._law_update(
+            self._coef, q, qr, self._mem, self._missed + 1)
+        self._missed = 0
+        self._out = out
+        self._err = err
+        self._sigma = sigma
+        self._proxy = proxy
+        self._sat = sat
+        self._fault = Fault.OK
+        return out
 
     # ------------------------------------------------------------------ gains
     def set_gains(self, K: float | None = None, B: float | None = None,

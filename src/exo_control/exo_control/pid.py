@@ -41,10 +41,50 @@ samples takes its difference over the n + 1 sample gap.
 
 from __future__ import annotations
 
-from .common import (ControllerBase, Fault, Gains, InlineUpdate, is_finite_number,
-                     saturation_lines, validate_gains)
+from .common import ControllerBase, Gains, integral_for_output, saturate, validate_gains
 
-__all__ = ["PIDController"]
+__all__ = ["PIDController", "pid_coefficients", "pid_update", "pid_reset"]
+
+
+# ---------------------------------------------------------------------------
+# The law: plain functions of floats (the controller node runs them as Python; the
+# offline loop compiles these same functions, see exo_sim.jit.compile_plain).
+# ---------------------------------------------------------------------------
+
+def pid_coefficients(g: Gains, T: float, anti_windup: bool = False) -> tuple:
+    """(K, B/T, L, F, H/T, T, anti-windup 1.0/0.0) for gains g = (K, B, L, H, F), sample time T."""
+    return (g.K, g.B / T, g.L, g.F, g.H / T, T, 1.0 if anti_windup else 0.0)
+
+
+def pid_reset(c, q: float, qr: float, u0: float) -> tuple:
+    """Memory after a reset: I = u0/L, e(k−1) = q_ref − q; returns (memory, L·I)."""
+    L = c[2]
+    integral = integral_for_output(u0, L)
+    return (qr - q, integral, 0.0, 0.0), L * integral
+
+
+def pid_update(c, q: float, qr: float, mem, gap: int) -> tuple:
+    """One sample of the law (module docstring) from memory mem = (e(k−1), I(k−1), 0, 0);
+    ``gap`` = samples since the last valid one (the difference is taken over it, no kick).
+
+    Returns (u(k) [bar], saturated, e [rad], σ = e + H∇e [rad], proxy = q [rad], memory)."""
+    K, B_over_T, L, F, H_over_T, T, anti_windup = c[0], c[1], c[2], c[3], c[4], c[5], c[6]
+    e_prev, integral = mem[0], mem[1]
+    e = qr - q
+    de = e - e_prev
+    if gap > 1:
+        de /= gap
+    integral_new = integral + T * e
+    pd = K * e + B_over_T * de
+    u = pd + L * integral_new
+    if anti_windup != 0.0 and ((u > F and e > 0.0) or (u < -F and e < 0.0)):
+        # conditional integration: this increment would only push the output further into
+        # the bound, so it is not integrated
+        u = pd + L * integral
+    else:
+        integral = integral_new
+    out, sat = saturate(u, F)
+    return out, sat, e, e + H_over_T * de, q, (e, integral, 0.0, 0.0)
 
 
 class PIDController(ControllerBase):
@@ -65,15 +105,20 @@ class PIDController(ControllerBase):
         ValueError: for an invalid gain or sample time.
     """
 
-    __slots__ = ("_K", "_B_over_T", "_H_over_T", "_anti_windup", "_I", "_e_prev")
+    __slots__ = ("_anti_windup",)
+    _integral_index = 1   # I in the memory (e(k−1), I, 0, 0)
+    _offset_index = None  # no proxy
+    _law_reset = staticmethod(pid_reset)
+    _law_update = staticmethod(pid_update)
 
     def __init__(self, K: float, B: float, L: float, H: float, F: float,
                  T: float, anti_windup: bool = False) -> None:
         self._init_common(T)
         self._anti_windup = bool(anti_windup)
-        self._I = 0.0
-        self._e_prev = 0.0
         self._apply_gains(validate_gains(K, B, L, H, F))
+
+    def _coefficients(self, g: Gains, T: float) -> tuple:
+        return pid_coefficients(g, T, self._anti_windup)
 
     @property
     def kind(self) -> str:
@@ -84,145 +129,5 @@ class PIDController(ControllerBase):
     def anti_windup(self) -> bool:
         return self._anti_windup
 
-    # ------------------------------------------------------------------ gains
-    def _apply_gains(self, g: Gains) -> None:
-        self._gains = g
-        self._K = g.K
-        self._B_over_T = g.B / self._T
-        self._L = g.L
-        self._F = g.F
-        self._H_over_T = g.H / self._T
-
-    def _scale_integral(self, factor: float) -> None:
-        self._I *= factor
-
-    # ------------------------------------------------------------------ reset
-    def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
-              output_bar: float = 0.0) -> float:
-        """Restart: I = u0/L (u0 = ``output_bar`` clipped to ±F; 0 if L = 0),
-        e(k−1) = q_ref − q_meas; clears the fault.
-
-        Returns:
-            The integral part of the output after the reset, L·I (bar).
-
-        Raises:
-            ValueError: if an argument is not a finite number.
-        """
-        q, qr, u0 = self._reset_args(q_meas_rad, q_ref_rad, output_bar)
-        L = self._L
-        self._I = u0 / L if L > 0.0 else 0.0
-        e = qr - q
-        self._e_prev = e
-        self._initialised = True
-        self._missed = 0
-        self._err = e
-        self._sigma = e
-        self._proxy = q
-        self._out = L * self._I
-        self._sat = False
-        self._fault = Fault.OK
-        return self._out
-
-    # ----------------------------------------------------------------- update
-    def update(self, q_ref_rad: float, q_meas_rad: float) -> float:
-        """One control sample: return ΔP (bar) to hold for the next T.
-
-        Returns 0.0 if an input is bad (see :attr:`fault`).
-        """
-        if not is_finite_number(q_meas_rad):
-            return self._reject(Fault.BAD_MEASUREMENT)
-        if not is_finite_number(q_ref_rad):
-            return self._reject(Fault.BAD_REFERENCE)
-        q = float(q_meas_rad)
-        qr = float(q_ref_rad)
-        if not self._initialised:
-            self.reset(q, qr, 0.0)
-        e = qr - q
-        de = e - self._e_prev
-        if self._missed:
-            de /= self._missed + 1  # difference over the gap, no kick
-            self._missed = 0
-        I_new = self._I + self._T * e
-        pd = self._K * e + self._B_over_T * de
-        u = pd + self._L * I_new
-        F = self._F
-        if self._anti_windup and ((u > F and e > 0.0) or (u < -F and e < 0.0)):
-            # Conditional integration: this increment would only push the
-            # output further into the bound, so it is not integrated.
-            u = pd + self._L * self._I
-        else:
-            self._I = I_new
-        if u >= F:
-            out = F
-            sat = True
-        elif u <= -F:
-            out = -F
-            sat = True
-        else:
-            out = u
-            sat = False
-        self._e_prev = e
-        self._out = out
-        self._err = e
-        self._sigma = e + self._H_over_T * de
-        self._proxy = q
-        self._sat = sat
-        self._fault = Fault.OK
-        return out
-
-    # ------------------------------------------------------- generated code
-    def inline_source(self, j: str, q: str, qr: str, out: str) -> InlineUpdate:
-        """:meth:`reset` ``(q, qr, 0.0)`` and :meth:`update` ``(qr, q)`` for finite inputs as
-        source lines, with the same float operations in the same order (the fused offline
-        loop of ``exo_tools.simulate``; test/test_fast_loop.py checks it bit for bit).
-
-        ``q``/``qr`` name the measured/reference angle (rad); the update sets ``out`` (ΔP,
-        bar) and ``px_<j>``, ``sg_<j>``, ``st_<j>`` (proxy position = q, σ, saturated).  All
-        other names end in ``_<j>``.  The gains are those of now.
-        """
-        L = self._L
-        c = {f"K_{j}": self._K, f"BOT_{j}": self._B_over_T, f"HOT_{j}": self._H_over_T,
-             f"L_{j}": L, f"F_{j}": self._F, f"NF_{j}": -self._F, f"T_{j}": self._T,
-             f"I0_{j}": 0.0 / L if L > 0.0 else 0.0,   # reset: I = u0/L with u0 = 0
-             f"PX0_{j}": self._proxy, f"SG0_{j}": self._sigma, f"ST0_{j}": self._sat}
-        init = [f"px_{j} = PX0_{j}; sg_{j} = SG0_{j}; st_{j} = ST0_{j}"]
-        reset = [f"i_{j} = I0_{j}; ep_{j} = {qr} - {q}"]
-        update = [
-            f"e_{j} = {qr} - {q}",
-            f"de_{j} = e_{j} - ep_{j}",
-            f"in_{j} = i_{j} + T_{j}*e_{j}",
-            f"pd_{j} = K_{j}*e_{j} + BOT_{j}*de_{j}",
-            f"{out} = pd_{j} + L_{j}*in_{j}",
-        ]
-        if self._anti_windup:  # conditional integration
-            update += [
-                f"if ({out} > F_{j} and e_{j} > 0.0) or ({out} < NF_{j} and e_{j} < 0.0):",
-                f"    {out} = pd_{j} + L_{j}*i_{j}",
-                "else:",
-                f"    i_{j} = in_{j}",
-            ]
-        else:
-            update.append(f"i_{j} = in_{j}")
-        update += [
-            *saturation_lines(out, j),
-            f"ep_{j} = e_{j}",
-            f"sg_{j} = e_{j} + HOT_{j}*de_{j}",
-            f"px_{j} = {q}",
-        ]
-        return InlineUpdate(c, init, reset, update)
-
-    @property
-    def proxy_offset_rad(self) -> float:
-        """Always 0.0: the PID has no proxy."""
-        return 0.0
-
-    @property
-    def integral_rad_s(self) -> float:
-        """I = Σ T e (rad·s); L·I is the integral term."""
-        return self._I
-
-    def __repr__(self) -> str:
-        g = self._gains
-        return (f"PIDController(K={g.K}, B={g.B}, L={g.L}, H={g.H}, "
-                f"F={g.F}, T={self._T}, anti_windup={self._anti_windup})")
-
+    def _repr_extra(self) -> str:
+        return f", anti_windup={self._anti_windup}"

@@ -1,9 +1,10 @@
 """Open-loop replay of a recorded ΔP command through the model (the paper's Fig. 8 check).
 
-:func:`replay` drives a :class:`exo_sim.plant.Plant` with the samples held (ZOH), so that
-feeding it the per-tick commands of a closed-loop run at the same step reproduces that run
-bit for bit.  :func:`batch_replay` replays one input through many parameter sets at once
-(numpy over the batch dimension, same generated arithmetic) for identification.
+:func:`replay` runs the plant step of :mod:`exo_sim.physics` (the one the plant node calls
+per tick) in a compiled loop with the samples held (ZOH), so that feeding it the per-tick
+commands of a closed-loop run at the same step reproduces that run bit for bit.
+:func:`batch_replay` replays one input through many parameter sets, each through the same
+compiled loop.
 """
 
 import dataclasses
@@ -12,8 +13,9 @@ from typing import Any, Mapping, NamedTuple, Optional, Sequence, Union
 
 import numpy as np
 
+from . import physics as ph
 from .config import Config, ConfigError, ModelConfig, model_with_overrides
-from .plant import Plant, build_step_function, model_constants
+from .plant import Plant, diverged_error, plant_parameters, settled_state
 
 __all__ = ["ReplayResult", "BatchReplayResult", "replay", "batch_replay", "zoh_indices"]
 
@@ -71,17 +73,21 @@ def replay(config: Config, t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0),
     h = plant.step_s
     t0, n, grid = _grid(t, t_end_s, h)
     idx = zoh_indices(t, grid[:-1], h)
-    dph = dp[idx, 0].tolist()
-    dpk = dp[idx, 1].tolist()
     plant.reset(q0_rad, dq0_rad_s, t_s=t0)
-    states = [plant.state]
-    step = plant.step
-    for k in range(n):
-        step(dph[k], dpk[k])
-        states.append(plant.state)
-    x = np.array(states, dtype=float)
+    st, line = plant.state_arrays()
+    x = _run(st, line, plant.prm, plant.opt, dp[idx], t0, h)
     return ReplayResult(grid, x[:, :2], x[:, 2:])
 
+
+def _run(st, line, prm, opt, dp_steps: np.ndarray, t0: float, h: float) -> np.ndarray:
+    """States (n + 1, 4) of the compiled open-loop run with ``dp_steps`` (n, 2) held over the
+    steps; PlantDiverged (as from :meth:`Plant.step`) if the state becomes non-finite."""
+    out = np.empty((dp_steps.shape[0] + 1, 4))
+    done = ph.replay_steps(st, line, prm, opt, np.ascontiguousarray(dp_steps[:, 0]),
+                           np.ascontiguousarray(dp_steps[:, 1]), out)
+    if done < dp_steps.shape[0]:
+        raise diverged_error(t0 + done * h, tuple(out[done].tolist()), "non-finite state")
+    return out
 
 
 def numeric_model_keys(m: ModelConfig, prefix: str = "") -> list:
@@ -137,47 +143,24 @@ def batch_replay(config: Config, param_sets: Union[Sequence[Mapping[str, Any]], 
     Only numeric model parameters may vary; each member is validated like a config.
     ``q0_rad``/``dq0_rad_s``: (2,) for all members or (B, 2).  Output every
     ``output_stride`` steps (memory: B·K·2·2 floats).  Member i equals
-    ``replay(with_overrides(config, param_sets[i]), ...)`` to round-off (~1e-12 rad)."""
+    ``replay(with_overrides(config, param_sets[i]), ...)`` exactly (the same compiled loop)."""
     t, dp = _input(t_s, delta_p_bar)
     members = _members(config, param_sets)
     b = len(members)
     base_model = config.model
-    per = [model_constants(model_with_overrides(base_model, m, f"{config.source} (batch member {i})"))
-           for i, m in enumerate(members)]
-    consts = {}
-    for name in per[0]:
-        col = np.array([c[name] for c in per], dtype=float)
-        consts[name] = float(col[0]) if np.all(col == col[0]) else col  # scalars are faster
+    models = [model_with_overrides(base_model, m, f"{config.source} (batch member {i})")
+              for i, m in enumerate(members)]
     h = float(config.integrator.step_s if step_s is None else step_s)
     method = config.integrator.method
-    fn, _ = build_step_function(base_model, h, method, lag=False, vector=True, constants=consts)
     t0, n, grid = _grid(t, t_end_s, h)
-    idx = zoh_indices(t, grid[:-1], h)
-    dph = dp[idx, 0].tolist()
-    dpk = dp[idx, 1].tolist()
-    switch = base_model.damping == "switch"
-
+    dp_steps = dp[zoh_indices(t, grid[:-1], h)]
     q0 = np.broadcast_to(np.asarray(q0_rad, dtype=float), (b, 2))
     dq0 = np.broadcast_to(np.asarray(dq0_rad_s, dtype=float), (b, 2))
-    x = (q0[:, 0].copy(), q0[:, 1].copy(), dq0[:, 0].copy(), dq0[:, 1].copy())
     stride = max(1, int(output_stride))
-    out_k = list(range(0, n + 1, stride))
-    out = np.empty((len(out_k), 4, b))
-    out[0] = x
-    j = 1
-    last, rise = (0.0, 0.0), [True, True]
-    for k in range(n):
-        if switch:  # same rule as Plant._update_rise
-            if dph[k] != last[0]:
-                rise[0] = dph[k] > last[0]
-            if dpk[k] != last[1]:
-                rise[1] = dpk[k] > last[1]
-            last = (dph[k], dpk[k])
-            x = fn(*x, dph[k], dpk[k], rise[0], rise[1])
-        else:
-            x = fn(*x, dph[k], dpk[k])
-        if (k + 1) % stride == 0:
-            out[j] = x
-            j += 1
-    res = out.transpose(2, 0, 1)  # (B, K, 4)
+    out_k = np.arange(0, n + 1, stride)
+    res = np.empty((b, out_k.size, 4))
+    for i, mc in enumerate(models):
+        prm, opt = plant_parameters(mc, h, method)
+        st, line = settled_state(prm, opt, q0[i], dq0[i])
+        res[i] = _run(st, line, prm, opt, dp_steps, t0, h)[out_k]
     return BatchReplayResult(grid[out_k], res[:, :, :2], res[:, :, 2:])

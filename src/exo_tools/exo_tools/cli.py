@@ -26,6 +26,7 @@ SUBCOMMANDS = {
     "replay": "exo_tools.replay_cmd",
     "identify": "exo_tools.identify_cmd",
     "bag": "exo_tools.bag_cmd",
+    "sweep": "exo_tools.sweep_cmd",
 }
 
 

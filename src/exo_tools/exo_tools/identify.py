@@ -9,13 +9,9 @@ stacked, in rad).  :func:`identify` minimises the sum of squares with
 Jacobian computed here: all perturbed parameter sets of one Jacobian are replayed as one
 batch (:func:`replay_members`).
 
-Why not :func:`exo_sim.replay.batch_replay`?  It is exact, but its numpy step costs about
-0.4 ms per step whatever the batch size, while the generated scalar step of
-:mod:`exo_sim.plant` costs about 7 µs; for the 2-10 members of a Jacobian B scalar replays
-are 5-50x faster (docs/NOTES_replay.md).  The replay here uses the very same generated
-step function as :class:`exo_sim.plant.Plant`, so a member with no valve is bit-for-bit
-equal to :func:`exo_sim.replay.replay`, and one with valve dynamics equals
-``replay(..., rig=True)`` to round-off (the valve filter is vectorised with lfilter).
+Each replay runs the compiled plant step of :mod:`exo_sim.physics` (the one the plant node
+and :func:`exo_sim.replay.replay` run) in a compiled loop, valve dynamics included, so a
+member equals ``replay(...)`` (``rig=True`` with valve dynamics) bit for bit.
 
 Identifiability (shared/design/MODEL.md, docs/VALIDATION.md):
 
@@ -39,9 +35,10 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from exo_sim.config import (Config, ConfigError, ModelConfig, effective_model, model_with_overrides,
+from exo_sim.config import (Config, ConfigError, effective_model, model_with_overrides,
                             with_overrides)
-from exo_sim.plant import build_step_function
+from exo_sim import physics as ph
+from exo_sim.plant import plant_parameters, settled_state
 from exo_sim.replay import numeric_model_keys
 
 __all__ = [
@@ -260,9 +257,8 @@ def flatten_config(cfg: Config, rig: Optional[bool] = None) -> Config:
 class _Prepared:
     """A run on the integration grid of step h."""
     n: int                  # number of steps
-    dph: list
-    dpk: list
-    dp_grid: np.ndarray     # (n, 2) ΔP held over each step
+    dp_hip: np.ndarray      # (n,) ΔP held over each step [bar]
+    dp_knee: np.ndarray
     meas_idx: np.ndarray    # (N,) grid index of each JointState (or fractional)
     meas_w: Optional[np.ndarray]  # None if every JointState is on the grid, else interpolation weights
     run: RunData
@@ -282,89 +278,7 @@ def _prepare(run: RunData, h: float) -> _Prepared:
     else:
         k0 = np.minimum(np.floor(pos).astype(np.int64), max(n - 1, 0))
         meas_idx, w = k0, np.clip(pos - k0, 0.0, 1.0)
-    return _Prepared(n, dp[:, 0].tolist(), dp[:, 1].tolist(), dp, meas_idx, w, run)
-
-
-def _valve_rows(mc: ModelConfig, cfg: Config, prep: _Prepared, h: float, method: str,
-                tau: float, delay_s: float) -> list:
-    """Muscle pressures over each step after the valve (same rules as Plant._step_valve):
-    12 values per step (start, mid, end × ah, bh, ak, bk) for RK4, 4 for SIE."""
-    v = cfg.rig.valve
-    lo, hi = v.supply_min_bar, v.supply_max_bar
-    if mc.pressure_clip_bar is not None:
-        lo, hi = max(lo, mc.pressure_clip_bar[0]), min(hi, mc.pressure_clip_bar[1])
-    npb = mc.nominal_pressure_bar
-    p0 = np.clip(np.array([npb.hip.a, npb.hip.b, npb.knee.a, npb.knee.b]), lo, hi)
-    dp = prep.dp_grid
-    cmd = np.empty((prep.n, 4))
-    cmd[:, 0] = npb.hip.a + dp[:, 0]
-    cmd[:, 1] = npb.hip.b - dp[:, 0]
-    cmd[:, 2] = npb.knee.a + dp[:, 1]
-    cmd[:, 3] = npb.knee.b - dp[:, 1]
-    np.clip(cmd, lo, hi, out=cmd)
-    nd = int(round(delay_s / h))
-    if nd:  # transport delay: the line starts full of the settled pressures
-        cmd = np.vstack([np.broadcast_to(p0, (min(nd, prep.n), 4)), cmd[:max(prep.n - nd, 0)]])
-    cmd_rows = cmd.tolist()
-    if not tau > 0.0:  # no lag: the pressure is the (delayed) command over the whole step
-        return [c * 3 for c in cmd_rows] if method == "rk4" else cmd_rows
-    eh, ef = math.exp(-0.5 * h / tau), math.exp(-h / tau)
-    # exact first-order response to a command held over the step, in Plant's arithmetic
-    a, b, c, d = p0.tolist()
-    rows = []
-    ap = rows.append
-    rk4 = method == "rk4"
-    for ua, ub, uc, ud in cmd_rows:
-        ea = ua + (a - ua) * ef
-        eb = ub + (b - ub) * ef
-        ec = uc + (c - uc) * ef
-        ed = ud + (d - ud) * ef
-        if rk4:
-            ap((a, b, c, d, ua + (a - ua) * eh, ub + (b - ub) * eh, uc + (c - uc) * eh, ud + (d - ud) * eh,
-                ea, eb, ec, ed))
-        else:
-            ap((a, b, c, d))
-        a, b, c, d = ea, eb, ec, ed
-    return rows
-
-
-def _rise(dp_grid: np.ndarray) -> tuple:
-    """Plant._update_rise over the grid: True while ΔP of that joint last rose (start True)."""
-    out = []
-    for j in range(2):
-        x = dp_grid[:, j]
-        prev = np.concatenate([[0.0], x[:-1]])
-        chg = x != prev
-        val = np.where(chg, x > prev, False)
-        last = np.where(chg, np.arange(x.size), -1)
-        last = np.maximum.accumulate(last)
-        r = np.where(last >= 0, val[np.maximum(last, 0)], True)
-        out.append(r.tolist())
-    return out[0], out[1]
-
-
-def _integrate(fn, x, prep: _Prepared, rows, switch: bool) -> np.ndarray:
-    out = [x]
-    ap = out.append
-    if rows is None and not switch:
-        for a, b in zip(prep.dph, prep.dpk):
-            x = fn(x[0], x[1], x[2], x[3], a, b)
-            ap(x)
-    elif rows is None:
-        rh, rk = _rise(prep.dp_grid)
-        for a, b, c, d in zip(prep.dph, prep.dpk, rh, rk):
-            x = fn(x[0], x[1], x[2], x[3], a, b, c, d)
-            ap(x)
-    elif not switch:
-        for r in rows:
-            x = fn(x[0], x[1], x[2], x[3], *r)
-            ap(x)
-    else:
-        rh, rk = _rise(prep.dp_grid)
-        for r, c, d in zip(rows, rh, rk):
-            x = fn(x[0], x[1], x[2], x[3], *r, c, d)
-            ap(x)
-    return np.array(out, dtype=float)
+    return _Prepared(n, np.ascontiguousarray(dp[:, 0]), np.ascontiguousarray(dp[:, 1]), meas_idx, w, run)
 
 
 def _at_meas(states: np.ndarray, prep: _Prepared) -> np.ndarray:
@@ -390,7 +304,6 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
     method = cfg.integrator.method
     if prepared is None:
         prepared = [r if isinstance(r, _Prepared) else _prepare(r, h) for r in runs]
-    switch = cfg.model.damping == "switch"
     out = []
     for mem in members:
         model_over = {k[len("model."):]: v for k, v in mem.items() if k.startswith("model.")}
@@ -402,22 +315,16 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
         except ConfigError:
             out.append(None)
             continue
-        fn, _ = build_step_function(mc, h, method, lag=valve)
+        prm, opt = plant_parameters(mc, h, method, valve=dataclasses.replace(
+            cfg.rig.valve, time_constant_s=tau) if valve else None)
         res = []
-        try:
-            with np.errstate(all="ignore"):
-                for prep in prepared:
-                    rows = (_valve_rows(mc, cfg, prep, h, method, tau, cfg.rig.valve.transport_delay_s)
-                            if valve else None)
-                    x0 = (float(prep.run.q0_rad[0]), float(prep.run.q0_rad[1]),
-                          float(prep.run.dq0_rad_s[0]), float(prep.run.dq0_rad_s[1]))
-                    states = _integrate(fn, x0, prep, rows, switch)
-                    q = _at_meas(states, prep)
-                    if not np.all(np.isfinite(q)):
-                        raise OverflowError("non-finite state")
-                    res.append(q)
-        except (ValueError, OverflowError, ZeroDivisionError):
-            res = None
+        for prep in prepared:
+            st, line = settled_state(prm, opt, prep.run.q0_rad, prep.run.dq0_rad_s)
+            states = np.empty((prep.n + 1, 4))
+            if ph.replay_steps(st, line, prm, opt, prep.dp_hip, prep.dp_knee, states) < prep.n:
+                res = None   # diverged
+                break
+            res.append(_at_meas(states, prep))
         out.append(res)
     return out
 

@@ -23,8 +23,8 @@ Plant diagnostics (muscle pressures and forces, actuator torque = JointState eff
 as much as a plant step, so by default they are *not* evaluated inside the loop: the first
 access to :attr:`SimulationResult.diagnostics` (or :attr:`SimulationResult.effort_n_m`)
 re-runs the plant with the recorded applied ΔP (bit-for-bit the same trajectory, checked)
-and calls :meth:`Plant.diagnostics` at every tick.  ``diagnostics_decimation=n`` evaluates
-them inside the loop instead, every n ticks (1 = every tick, what a bag needs).
+and evaluates the plant's diagnostics function at every tick.  ``diagnostics_decimation=n``
+records them with the run, every n ticks (1 = every tick, what a bag needs).
 
 Diagnostics of row k are what the live plant publishes with the sample at t_k: the state at
 t_k with the command applied over the previous step (``delta_p_bar`` of row k =
@@ -35,16 +35,12 @@ Outputs: :func:`write_bag` (the live graph's topics through :mod:`exo_tools.bag`
 ΔP through the model, Fig. 8 third row); metrics in :mod:`exo_tools.metrics`, figures in
 :mod:`exo_tools.plots`, the command line in :mod:`exo_tools.simulate_cmd` (``exo simulate``).
 
-Speed: by default the loop runs as one generated function (the fast path, :func:`_fused_loop`):
-the plant step, encoder and valve, both controllers and the reference pasted in as
-straight-line float code, taken from ``inline_source`` twins written next to the Plant,
-PSMC/PID and trajectory code with the same float operations in the same order.  It gives
+Speed: by default the loop runs compiled (the fast path, :mod:`exo_tools.closed_loop`): the
+plant step, encoder and control laws of the nodes -- the same functions, compiled from their
+one source -- in one loop over the reference and encoder noise sampled up front.  It gives
 the same record bit for bit as stepping the Plant and ControlLoop objects (``fast=False``,
-what the ROS nodes do; test/test_fast_loop.py checks every shipped config), 1.7–1.9 times
-as fast (6.5–11 µs a tick on the 2-core dev machine, ~45k of its ~60k CPU instructions
-the RK4 step).  Cases it does not cover
-(diagnostics inside the loop, bad inputs, custom controllers) run on the objects.
-bench/bench_simulate.py compares the two.  The garbage collector is paused during the loop.
+what the ROS nodes do).  Non-finite inputs (start or reference) run on the objects, whose
+rules handle them.  The garbage collector is paused during the loop.
 
 Pure Python + numpy (no rclpy).  Units: rad, rad/s, bar, N, N·m, s.  Joint order (hip, knee).
 """
@@ -53,7 +49,6 @@ from __future__ import annotations
 import dataclasses
 import gc
 import itertools
-import linecache
 import math
 import os
 import time
@@ -62,13 +57,12 @@ from typing import Any, Callable, Optional, Union
 
 import numpy as np
 
-from exo_control.common import SAFE_OUTPUT_BAR
 from exo_control.control_loop import Mode, control_loop_from_config
-from exo_control.pid import PIDController
-from exo_control.psmc import ProxySlidingModeController
+from exo_sim import physics
 from exo_sim.config import Config, config_to_dict, load_config, with_overrides
-from exo_sim.plant import STEP_ERRORS, Plant
+from exo_sim.plant import Plant, diverged_error
 
+from .closed_loop import RECORD, run_loop, sample_reference
 from .trajectories import Trajectory, make_trajectory
 
 _flatten = itertools.chain.from_iterable
@@ -139,7 +133,7 @@ class SimulationResult:
     final_state: tuple                   # (q_hip, q_knee, dq_hip, dq_knee) at t_N
     wall_time_s: float                   # wall time of the run (reference sampling + loop)
     cpu_time_s: float                    # CPU time of the same (unaffected by other processes)
-    fast_path: bool = False              # the fused loop ran (else the Plant/ControlLoop objects)
+    fast_path: bool = False              # the compiled loop ran (else the Plant/ControlLoop objects)
     _diagnostics: Optional[PlantDiagnosticsRecord] = dataclasses.field(default=None, repr=False)
 
     # ------------------------------------------------------------------ derived
@@ -264,7 +258,7 @@ def run_closed_loop(config: Union[Config, str, os.PathLike], controller: Optiona
         diagnostics_decimation: 0 = plant diagnostics on demand (exact re-run after the loop);
             n ≥ 1 = :meth:`Plant.diagnostics` inside the loop every n ticks.
         progress: called with the fraction done (0…1) a few times during the run.
-        fast: use the fused loop where it applies (see :func:`_fused_loop`); False runs the
+        fast: use the compiled loop where it applies (see :func:`_compiled_loop`); False runs the
             Plant and ControlLoop objects tick by tick.  Both give the same result bit for bit
             (``result.fast_path`` tells which ran).
 
@@ -302,7 +296,7 @@ def run_closed_loop(config: Union[Config, str, os.PathLike], controller: Optiona
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        result = _fused_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) if fast else None
+        result = _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) if fast else None
         return result or _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress)
     finally:
         if gc_was_enabled:
@@ -311,7 +305,7 @@ def run_closed_loop(config: Union[Config, str, os.PathLike], controller: Optiona
 
 def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> SimulationResult:
     """The general path: the Plant and ControlLoop objects stepped tick by tick, as the ROS
-    nodes do (the reference of the fast path, :func:`_fused_loop`)."""
+    nodes do (and what the fast path, :func:`_compiled_loop`, equals)."""
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
     # The reference of every tick, evaluated up front: the same floats as sampling it in the
@@ -400,179 +394,68 @@ def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Simulat
     return result
 
 
-# ---------------------------------------------------------------------- the fused loop
-#
-# The fast path of run_closed_loop: one generated function runs the whole loop with the
-# plant step, the encoder and valve, the two controllers and the reference pasted in as
-# straight-line code on local variables (no method calls, attribute lookups or tuples per
-# tick except the one record row).  Each piece comes from the class it mirrors
-# (Plant.inline_source, <controller>.inline_source, Trajectory.inline_source), written next
-# to the readable code with the same float operations in the same order, so the result
-# equals the object path (_loop, what the ROS nodes run) bit for bit; test/test_fast_loop.py
-# checks that for every shipped config.  The source depends only on the structure of the
-# case (rig parts, controller kinds, reference type, delay, ...); numbers are arguments, so
-# one compiled function serves every config of that structure.
+# ---------------------------------------------------------------------- the compiled loop
 
-_FUSED_CACHE: dict = {}   # generated source -> compiled fused_loop
-
-
-def _indent(lines, level: int) -> list:
-    return ["    " * level + line for line in lines]
+def _first_control_tick(loop, n: int, nc: int, h: float, t0: float) -> int:
+    """The first control tick k (a multiple of nc) that ControlLoop.compute does not hold
+    before the start (its own rule, bisected: the ticks before the start come first)."""
+    lo, hi = 0, (n + nc - 1) // nc   # in control ticks; hi: none in range
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if loop.before_start(t0 + mid * nc * h):
+            lo = mid + 1
+        else:
+            hi = mid
+    return min(lo * nc, n)
 
 
-def _merge_constants(into: dict, more: dict) -> None:
-    for name, value in more.items():
-        if name in into and into[name] is not value:
-            raise RuntimeError(f"fused loop: two pieces define the constant {name}")
-        into[name] = value
-
-
-def _fused_source(plant, traj, loop, n: int, nc: int, delay: int, progress):
-    """(source, constants, record columns, reference inlined) of the fused loop, or None if
-    a piece has no inline twin (a custom controller)."""
-    ctrls = loop.controllers
-    if len(ctrls) != 2 or any(type(c) not in (ProxySlidingModeController, PIDController) for c in ctrls):
+def _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Optional[SimulationResult]:
+    """The fast path: the run as one compiled loop (:mod:`exo_tools.closed_loop`) over the
+    same functions the nodes run, or None where the object path (:func:`_loop`) applies: a
+    non-finite start (time or state) or reference (ControlLoop's rules for bad inputs)."""
+    if not (math.isfinite(t0) and all(map(math.isfinite, plant.state))):
         return None
-    consts = {"SAFE": SAFE_OUTPUT_BAR}
-    pl = plant.inline_source(tick="k")
-    _merge_constants(consts, pl.constants)
-    ref = traj.inline_source("t_now")
-    if ref is not None and any(isinstance(v, float) and not math.isfinite(v) for v in ref[0].values()):
-        ref = None   # keep the object path's finiteness rules: sample it instead
-    if ref is not None:
-        _merge_constants(consts, ref[0])
-    qm1, qm2 = pl.measured
-    out = ("u_h", "u_k") if delay else ("dph", "dpk")   # controller output; dph, dpk = applied
-    parts = [c.inline_source(j, qm, qr, o) for c, j, qm, qr, o in
-             zip(ctrls, "hk", (qm1, qm2), ("r_qh", "r_qk"), out)]
-    for part in parts:
-        _merge_constants(consts, part.constants)
-
-    cols = ["q1", "q2", "w1", "w2"]
-    if pl.measure:
-        cols += [qm1, qm2]
-    if ref is not None:
-        cols += ["r_qh", "r_qk", "r_dh", "r_dk", "r_ah", "r_ak"]
-    cols += [out[0], out[1], "px_h", "px_k", "sg_h", "sg_k", "st_h", "st_k"]
-    if delay:
-        cols += ["dph", "dpk"]
-
-    body = list(pl.init)
-    for part in parts:
-        body += part.init
-    body.append(f"{out[0]} = {out[1]} = SAFE")   # ControlLoop output before the start
-    if delay:   # ring of the commands not yet applied (0 bar before the first)
-        consts["DELAY"] = delay
-        body += ["dph = dpk = 0.0", "pend_h = [0.0]*DELAY; pend_k = [0.0]*DELAY; pi = 0"]
-    if nc > 1:
-        consts["NC"] = nc
-        body.append("cnt = 0   # ticks to the next control tick")
-    if progress is not None:   # as _loop: every n//20 ticks, after the step
-        consts.update(_progress=progress, N_REP=max(1, n // 20))
-        body.append("k_rep = N_REP")
-    # kf = float(k), counted: T0 + kf*H is t0 + k·h of _loop without the mixed int*float op
-    body += ["k = 0; kf = 0.0", "try:", "    for k in range(n):"]
-    tick = []
-    if ref is not None:
-        tick += ["t_now = T0 + kf*H; kf += 1.0"] + ref[1]
-    else:
-        tick.append("r_q = refs_q[k]; r_qh = r_q[0]; r_qk = r_q[1]")
-    tick += pl.measure
-    # ControlLoop.compute: WAITING (0 bar) before tick k_on, the reset on the measured leg at
-    # k_on, then both updates (finite inputs: always TRACKING)
-    control = ["if k == k_on:"] + _indent(parts[0].reset + parts[1].reset, 1)
-    control += parts[0].update + parts[1].update
-    tick.append("if k >= k_on:")
-    if nc > 1:   # every nc-th tick from k_on (a multiple of nc); held between
-        tick += ["    if cnt == 0:", "        cnt = NC"] + _indent(control, 2) + ["    cnt -= 1"]
-    else:
-        tick += _indent(control, 1)
-    if delay:
-        tick += ["dph = pend_h[pi]; pend_h[pi] = u_h; dpk = pend_k[pi]; pend_k[pi] = u_k",
-                 "pi += 1",
-                 "if pi == DELAY: pi = 0"]
-    tick.append(f"rows += ({', '.join(cols)})")   # one flat list: cheaper than a tuple a row
-    tick += pl.step
-    if progress is not None:
-        tick += ["if k == k_rep:", "    _progress(k / n)", "    k_rep += N_REP"]
-    body += _indent(tick, 2)
-    # a step that fails (math domain, 1/0) is the plant diverging, as in Plant.step
-    body += ["except STEP_ERRORS as exc:", "    " + pl.on_error, "return q1, q2, w1, w2"]
-    consts["STEP_ERRORS"] = STEP_ERRORS
-    src = [f"def fused_loop(n, k_on, rows, refs_q, {', '.join(sorted(consts))}):"] + _indent(body, 1)
-    return "\n".join(src) + "\n", consts, cols, ref is not None
-
-
-def _compiled(src: str):
-    fn = _FUSED_CACHE.get(src)
-    if fn is None:
-        name = f"<exo_tools.simulate fused loop #{len(_FUSED_CACHE) + 1}>"
-        linecache.cache[name] = (len(src), None, src.splitlines(True), name)   # readable tracebacks
-        glb: dict = {}
-        exec(compile(src, name, "exec"), glb)
-        fn = _FUSED_CACHE[src] = glb["fused_loop"]
-    return fn
-
-
-def _fused_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Optional[SimulationResult]:
-    """The fast path: the run as one generated function (see the comment above), or None
-    where it does not apply and :func:`_loop` runs instead: diagnostics inside the loop,
-    controllers without an inline twin, a non-finite start (time or state) or a reference
-    with non-finite positions (the object path has rules for bad inputs; the fused loop
-    assumes good ones)."""
-    if dec or not (math.isfinite(t0) and all(map(math.isfinite, plant.state))):
-        return None
-    gen = _fused_source(plant, traj, loop, n, nc, delay, progress)
-    if gen is None:
-        return None
-    src, consts, cols, ref_inline = gen
-    # the first control tick of ControlLoop.compute (its own start rule)
-    k_on = next((k for k in range(0, n, nc) if not loop.before_start(t0 + k * h)), n)
-    fn = _compiled(src)
-
     wall0 = time.perf_counter()
     cpu0 = time.process_time()
-    refs = refs_q = None
-    if not ref_inline:   # sampled up front, as in _loop
-        sample = traj.sample
-        refs = [sample(t0 + k * h) for k in range(n)]
-        refs_q = [r[0] for r in refs]
-        total = sum(map(sum, refs_q))
-        if total - total != 0.0:
-            return None   # a non-finite (or huge) reference: the object path's rules apply
-    rows: list = []
-    final = fn(n, k_on, rows, refs_q, **consts)
+    ref = sample_reference(traj, t0, n, h)   # the reference of every tick, up front
+    if not np.all(np.isfinite(ref)):
+        return None
+    noise = np.array([plant.noise_sample() for _ in range(n)]) if plant.noise_std_rad > 0.0 else np.zeros((n, 2))
+    # the first control tick of ControlLoop.compute (its own start rule)
+    k_on = _first_control_tick(loop, n, nc, h, t0)
+    c_h, c_k = loop.controllers
+    st, line = plant.state_arrays()
+    rec, done = run_loop(st, line, plant.prm, plant.opt, loop.kind, c_h.coefficients,
+                         c_k.coefficients, ref[:, 0:2], noise, k_on, nc, delay)
+    if done < n:   # as Plant.step: the message shows the state the step started from
+        raise diverged_error(t0 + done * h, tuple(rec[done, 0:4].tolist()), "non-finite state")
     if progress is not None:
         progress(1.0)
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-
-    tab = np.fromiter(rows, float, len(rows)).reshape(n, len(cols))   # row k = the record of tick k
-    col = {name: i for i, name in enumerate(cols)}
+    col = {name: i for i, name in enumerate(RECORD)}
 
     def pick(*names):   # (N, len(names)) copy of the named record columns
-        return tab[:, [col[c] for c in names]]
+        return rec[:, [col[c] for c in names]]
 
-    q = pick("q1", "q2")
-    if ref_inline:
-        ref_arr = pick("r_qh", "r_qk", "r_dh", "r_dk", "r_ah", "r_ak")
-    else:
-        ref_arr = _table(map(_flatten, refs), 6)
-    computed = pick("u_h", "u_k") if delay else pick("dph", "dpk")
-    return SimulationResult(
+    result = SimulationResult(
         config=cfg, controller_type=cfg.controller.type,
         reference_type=getattr(traj, "type_name", "custom"),
         rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
-        t_s=t0 + h * np.arange(n, dtype=float),   # = t0 + k·h of the loop, bit for bit
-        q_rad=q, dq_rad_s=pick("w1", "w2"),
-        q_meas_rad=pick("qm1", "qm2") if "qm1" in col else q.copy(),
-        q_ref_rad=ref_arr[:, 0:2], dq_ref_rad_s=ref_arr[:, 2:4], ddq_ref_rad_s2=ref_arr[:, 4:6],
-        delta_p_applied_bar=pick("dph", "dpk") if delay else computed.copy(),
-        delta_p_computed_bar=computed,
-        control_tick=(np.arange(n) % nc) == 0, proxy_position_rad=pick("px_h", "px_k"),
-        sliding_variable_rad=pick("sg_h", "sg_k"), saturated=pick("st_h", "st_k").astype(bool),
+        t_s=t0 + h * np.arange(n, dtype=float),   # = t0 + k·h, bit for bit
+        q_rad=pick("q_hip", "q_knee"), dq_rad_s=pick("w_hip", "w_knee"),
+        q_meas_rad=pick("qm_hip", "qm_knee"),
+        q_ref_rad=ref[:, 0:2], dq_ref_rad_s=ref[:, 2:4], ddq_ref_rad_s2=ref[:, 4:6],
+        delta_p_applied_bar=pick("applied_hip", "applied_knee"),
+        delta_p_computed_bar=pick("out_hip", "out_knee"),
+        control_tick=(np.arange(n) % nc) == 0, proxy_position_rad=pick("proxy_hip", "proxy_knee"),
+        sliding_variable_rad=pick("sigma_hip", "sigma_knee"),
+        saturated=pick("saturated_hip", "saturated_knee").astype(bool),
         mode=np.where(np.arange(n) >= k_on, Mode.TRACKING, Mode.WAITING).astype(np.uint8),
-        final_state=final, wall_time_s=wall, cpu_time_s=cpu, fast_path=True)
+        final_state=tuple(st[:4].tolist()), wall_time_s=wall, cpu_time_s=cpu, fast_path=True)
+    if dec:
+        result._diagnostics = recompute_diagnostics(result, decimation=dec)
+    return result
 
 
 def _table(rows, width: int) -> np.ndarray:
@@ -591,26 +474,34 @@ def _diag_record(result: SimulationResult, diags: list) -> PlantDiagnosticsRecor
 def recompute_diagnostics(result: SimulationResult, decimation: int = 1) -> PlantDiagnosticsRecord:
     """Plant diagnostics of a finished run, every ``decimation`` ticks: a fresh Plant of the
     run's config is driven with the recorded applied ΔP from the recorded initial state (the
-    same arithmetic, so the same states bit for bit — checked) and asked for
-    :meth:`Plant.diagnostics` at each tick."""
+    same compiled step, so the same states bit for bit — checked) and
+    :func:`exo_sim.physics.diagnostics` is evaluated before the step of each such tick."""
     dec = max(1, int(decimation))
     plant = Plant(result.config, rig=result.rig_active)
     q0 = result.q_rad[0]
     dq0 = result.dq_rad_s[0]
     plant.reset(q_rad=(float(q0[0]), float(q0[1])), dq_rad_s=(float(dq0[0]), float(dq0[1])),
                 t_s=float(result.t_s[0]))
-    dph = result.delta_p_applied_bar[:, 0].tolist()
-    dpk = result.delta_p_applied_bar[:, 1].tolist()
-    step, diag = plant.step, plant.diagnostics
-    diags = []
-    for k in range(result.n_ticks):
-        if k % dec == 0:
-            diags.append((k, diag()))
-        step(dph[k], dpk[k])
-    if plant.state != tuple(result.final_state):
+    st, line = plant.state_arrays()
+    applied = result.delta_p_applied_bar
+    idx = np.arange(0, result.n_ticks, dec)
+    out = np.empty((idx.size, physics.N_DIAGNOSTICS))
+    final = physics.diagnostics_along(st, line, plant.prm, plant.opt, np.ascontiguousarray(applied[:, 0]),
+                                      np.ascontiguousarray(applied[:, 1]), dec, out)
+    if final != tuple(result.final_state):
         raise RuntimeError("recompute_diagnostics: the re-run did not reproduce the recorded run "
-                           f"(final state {plant.state} != {result.final_state})")
-    return _diag_record(result, diags)
+                           f"(final state {final} != {result.final_state})")
+    col = {name: i for i, name in enumerate(physics.DIAGNOSTICS)}
+
+    def pair(stem):
+        return out[:, [col[f"{stem}_hip"], col[f"{stem}_knee"]]]
+    # the command held over the step that ended at the sample (0 before the first step)
+    held = np.vstack([np.zeros((1, 2)), applied[:-1]])[idx]
+    return PlantDiagnosticsRecord(
+        index=idx, t_s=result.t_s[idx], delta_p_bar=held, pressure_a_bar=pair("pressure_a"),
+        pressure_b_bar=pair("pressure_b"), force_a_n=pair("force_a"), force_b_n=pair("force_b"),
+        pair_torque_n_m=pair("pair_torque"), alpha=out[:, col["alpha"]].copy(),
+        effort_n_m=pair("effort"), stop_torque_n_m=pair("stop_torque"))
 
 
 def model_replay(result: SimulationResult, config: Optional[Config] = None, *, rig: bool = False,

@@ -163,6 +163,63 @@ class TrajectoryWindow(NamedTuple):
 
 
 # --------------------------------------------------------------------------
+# the analytic laws: plain functions of floats, (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) at t [s]
+# from a parameter tuple p.  The classes below call them; the offline loop compiles these
+# same functions to sample a whole run at once (exo_tools.closed_loop).
+# --------------------------------------------------------------------------
+def sinusoid_point(t, p):
+    """q_j = c_j − A_j cos(w (t − start)) for t ≥ start, held at c_j − A_j before;
+    p = (start [s], w [rad/s], c_hip, c_knee, A_hip, A_knee [rad])."""
+    start, w, ch, ck, ah, ak = p[0], p[1], p[2], p[3], p[4], p[5]
+    if t < start:
+        return ch - ah, ck - ak, 0.0, 0.0, 0.0, 0.0
+    ph = w * (t - start)
+    c = math.cos(ph)
+    s = math.sin(ph)
+    w2 = w * w
+    return ch - ah * c, ck - ak * c, ah * w * s, ak * w * s, ah * w2 * c, ak * w2 * c
+
+
+def step_point(t, p):
+    """``from`` before the step time, ``to`` from it on; p = (t_step [s], from_hip,
+    from_knee, to_hip, to_knee [rad])."""
+    if t >= p[0]:
+        return p[3], p[4], 0.0, 0.0, 0.0, 0.0
+    return p[1], p[2], 0.0, 0.0, 0.0, 0.0
+
+
+def ramp_point(t, p):
+    """Linear from ``from`` at start to ``to`` at end, held outside; p = (start, end [s],
+    from_hip, from_knee, to_hip, to_knee [rad], v_hip, v_knee [rad/s])."""
+    if t < p[0]:
+        return p[2], p[3], 0.0, 0.0, 0.0, 0.0
+    if t >= p[1]:
+        return p[4], p[5], 0.0, 0.0, 0.0, 0.0
+    s = t - p[0]
+    return p[2] + p[6] * s, p[3] + p[7] * s, p[6], p[7], 0.0, 0.0
+
+
+def constant_point(t, p):
+    """The posture p = (q_hip, q_knee) [rad] at rest."""
+    return p[0], p[1], 0.0, 0.0, 0.0, 0.0
+
+
+def clamp_to_limits(x, limits):
+    """A sample x = (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) clamped to limits = (lo_h, hi_h,
+    lo_k, hi_k) [rad]: a clamped joint rests on its limit (no velocity, no acceleration)."""
+    qh, qk, dh, dk, ah, ak = x[0], x[1], x[2], x[3], x[4], x[5]
+    if qh < limits[0]:
+        qh, dh, ah = limits[0], 0.0, 0.0
+    elif qh > limits[1]:
+        qh, dh, ah = limits[1], 0.0, 0.0
+    if qk < limits[2]:
+        qk, dk, ak = limits[2], 0.0, 0.0
+    elif qk > limits[3]:
+        qk, dk, ak = limits[3], 0.0, 0.0
+    return qh, qk, dh, dk, ah, ak
+
+
+# --------------------------------------------------------------------------
 # base class
 # --------------------------------------------------------------------------
 class Trajectory:
@@ -191,8 +248,15 @@ class Trajectory:
                            if not k.startswith("_"))
         return f"{type(self).__name__}({params})"
 
+    #: The analytic trajectories' law: a plain function ``law(t, args)`` of floats (below,
+    #: compiled as is by the offline loop) with the instance's ``_law_args`` tuple.
+    _law = None
+    _law_args: tuple = ()
+
     def _eval(self, t: float) -> tuple[float, float, float, float, float, float]:
-        raise NotImplementedError
+        if self._law is None:
+            raise NotImplementedError
+        return self._law(t, self._law_args)
 
     def sample(self, t_s: float) -> TrajectorySample:
         """Position, velocity, acceleration of (hip, knee) at t_s (s),
@@ -204,40 +268,12 @@ class Trajectory:
         t = float(t_s)
         if not math.isfinite(t):
             raise ValueError(f"t_s must be finite (got {t_s!r})")
-        qh, qk, dh, dk, ah, ak = self._eval(t)
-        # Clamped joint: it rests on the limit, so no velocity/acceleration.
-        if qh < self._lo_h:
-            qh, dh, ah = self._lo_h, 0.0, 0.0
-        elif qh > self._hi_h:
-            qh, dh, ah = self._hi_h, 0.0, 0.0
-        if qk < self._lo_k:
-            qk, dk, ak = self._lo_k, 0.0, 0.0
-        elif qk > self._hi_k:
-            qk, dk, ak = self._hi_k, 0.0, 0.0
+        qh, qk, dh, dk, ah, ak = clamp_to_limits(self._eval(t), self._limits_flat)
         return TrajectorySample((qh, qk), (dh, dk), (ah, ak))
 
-    def inline_source(self, t: str) -> tuple[dict, list] | None:
-        """:meth:`sample` at the time named ``t`` (a finite float) as source lines for
-        generated code (the fused offline loop of :mod:`exo_tools.simulate`): the same float
-        operations in the same order, setting ``r_qh, r_qk, r_dh, r_dk, r_ah, r_ak``
-        (position rad, velocity rad/s, acceleration rad/s² of hip and knee); other names
-        start with ``r_`` (constants ``REF_``).  Returns (constants, lines), or None for a
-        trajectory without such a twin (then the caller samples it).
-        """
-        cls = type(self)
-        # only a class that defines the twin of its own _eval (a subclass may change the law)
-        if cls.sample is not Trajectory.sample or "_inline_eval" not in cls.__dict__:
-            return None
-        consts, lines = self._inline_eval(t)
-        consts.update(REF_LOH=self._lo_h, REF_HIH=self._hi_h, REF_LOK=self._lo_k, REF_HIK=self._hi_k)
-        for j, J in (("h", "H"), ("k", "K")):  # the clamp of sample()
-            lines += [f"if r_q{j} < REF_LO{J}: r_q{j} = REF_LO{J}; r_d{j} = 0.0; r_a{j} = 0.0",
-                      f"elif r_q{j} > REF_HI{J}: r_q{j} = REF_HI{J}; r_d{j} = 0.0; r_a{j} = 0.0"]
-        return consts, lines
-
-    def _inline_eval(self, t: str) -> tuple[dict, list]:
-        """(constants, lines) of ``_eval`` for :meth:`inline_source` (subclasses)."""
-        raise NotImplementedError
+    @property
+    def _limits_flat(self) -> tuple:
+        return (self._lo_h, self._hi_h, self._lo_k, self._hi_k)
 
     def sample_window(self, t0_s: float, n: int, dt_s: float) -> TrajectoryWindow:
         """Samples at t0_s + i·dt_s, i = 0 … n−1 (times computed, not
@@ -293,36 +329,9 @@ class SinusoidTrajectory(Trajectory):
         self.period_s = _positive("period_s", period_s)
         self.start_time_s = _finite("start_time_s", start_time_s)
         self._w = _TWO_PI / self.period_s
+        self._law_args = (self.start_time_s, self._w, *self.center_rad, *self.amplitude_rad)
 
-    def _eval(self, t):
-        ch, ck = self.center_rad
-        Ah, Ak = self.amplitude_rad
-        if t < self.start_time_s:
-            return ch - Ah, ck - Ak, 0.0, 0.0, 0.0, 0.0
-        w = self._w
-        ph = w * (t - self.start_time_s)
-        c = math.cos(ph)
-        s = math.sin(ph)
-        w2 = w * w
-        return (ch - Ah * c, ck - Ak * c, Ah * w * s, Ak * w * s,
-                Ah * w2 * c, Ak * w2 * c)
-
-    def _inline_eval(self, t):
-        (ch, ck), (Ah, Ak), w = self.center_rad, self.amplitude_rad, self._w
-        w2 = w * w
-        # products of constants that _eval forms first (left to right) are formed once here
-        c = {"REF_START": self.start_time_s, "REF_W": w, "REF_CH": ch, "REF_CK": ck, "REF_AH": Ah,
-             "REF_AK": Ak, "REF_QH0": ch - Ah, "REF_QK0": ck - Ak, "REF_AHW": Ah * w, "REF_AKW": Ak * w,
-             "REF_AHW2": Ah * w2, "REF_AKW2": Ak * w2, "_sin": math.sin, "_cos": math.cos}
-        return c, [
-            f"if {t} < REF_START:",
-            "    r_qh = REF_QH0; r_qk = REF_QK0; r_dh = r_dk = r_ah = r_ak = 0.0",
-            "else:",
-            f"    r_ph = REF_W*({t} - REF_START)",
-            "    r_c = _cos(r_ph); r_s = _sin(r_ph)",
-            "    r_qh = REF_CH - REF_AH*r_c; r_qk = REF_CK - REF_AK*r_c",
-            "    r_dh = REF_AHW*r_s; r_dk = REF_AKW*r_s",
-            "    r_ah = REF_AHW2*r_c; r_ak = REF_AKW2*r_c"]
+    _law = staticmethod(sinusoid_point)
 
 
 class StepTrajectory(Trajectory):
@@ -344,20 +353,9 @@ class StepTrajectory(Trajectory):
         self.from_rad = _pair("from_rad", from_rad)
         self.to_rad = _pair("to_rad", to_rad)
         self.step_time_s = _finite("step_time_s", step_time_s)
+        self._law_args = (self.step_time_s, *self.from_rad, *self.to_rad)
 
-    def _eval(self, t):
-        qh, qk = self.to_rad if t >= self.step_time_s else self.from_rad
-        return qh, qk, 0.0, 0.0, 0.0, 0.0
-
-    def _inline_eval(self, t):
-        c = {"REF_TS": self.step_time_s, "REF_TOH": self.to_rad[0], "REF_TOK": self.to_rad[1],
-             "REF_FRH": self.from_rad[0], "REF_FRK": self.from_rad[1]}
-        return c, [
-            f"if {t} >= REF_TS:",
-            "    r_qh = REF_TOH; r_qk = REF_TOK",
-            "else:",
-            "    r_qh = REF_FRH; r_qk = REF_FRK",
-            "r_dh = r_dk = r_ah = r_ak = 0.0"]
+    _law = staticmethod(step_point)
 
 
 class RampTrajectory(Trajectory):
@@ -387,32 +385,9 @@ class RampTrajectory(Trajectory):
         d = self.end_time_s - self.start_time_s
         self._v = ((self.to_rad[0] - self.from_rad[0]) / d,
                    (self.to_rad[1] - self.from_rad[1]) / d)
+        self._law_args = (self.start_time_s, self.end_time_s, *self.from_rad, *self.to_rad, *self._v)
 
-    def _eval(self, t):
-        if t < self.start_time_s:
-            qh, qk = self.from_rad
-            return qh, qk, 0.0, 0.0, 0.0, 0.0
-        if t >= self.end_time_s:
-            qh, qk = self.to_rad
-            return qh, qk, 0.0, 0.0, 0.0, 0.0
-        vh, vk = self._v
-        s = t - self.start_time_s
-        return (self.from_rad[0] + vh * s, self.from_rad[1] + vk * s,
-                vh, vk, 0.0, 0.0)
-
-    def _inline_eval(self, t):
-        c = {"REF_START": self.start_time_s, "REF_END": self.end_time_s, "REF_FRH": self.from_rad[0],
-             "REF_FRK": self.from_rad[1], "REF_TOH": self.to_rad[0], "REF_TOK": self.to_rad[1],
-             "REF_VH": self._v[0], "REF_VK": self._v[1]}
-        return c, [
-            f"if {t} < REF_START:",
-            "    r_qh = REF_FRH; r_qk = REF_FRK; r_dh = r_dk = 0.0",
-            f"elif {t} >= REF_END:",
-            "    r_qh = REF_TOH; r_qk = REF_TOK; r_dh = r_dk = 0.0",
-            "else:",
-            f"    r_s = {t} - REF_START",
-            "    r_qh = REF_FRH + REF_VH*r_s; r_qk = REF_FRK + REF_VK*r_s; r_dh = REF_VH; r_dk = REF_VK",
-            "r_ah = r_ak = 0.0"]
+    _law = staticmethod(ramp_point)
 
 
 class ConstantTrajectory(Trajectory):
@@ -424,13 +399,9 @@ class ConstantTrajectory(Trajectory):
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
         self.q_rad = _pair("q_rad", q_rad)
+        self._law_args = self.q_rad
 
-    def _eval(self, t):
-        return self.q_rad[0], self.q_rad[1], 0.0, 0.0, 0.0, 0.0
-
-    def _inline_eval(self, t):
-        return {"REF_QH": self.q_rad[0], "REF_QK": self.q_rad[1]}, [
-            "r_qh = REF_QH; r_qk = REF_QK; r_dh = r_dk = r_ah = r_ak = 0.0"]
+    _law = staticmethod(constant_point)
 
 
 # --------------------------------------------------------------------------

@@ -1,0 +1,85 @@
+"""How the project compiles its physics and control laws: numba, with an on-disk cache.
+
+:func:`njit` is ``numba.njit`` with the project's settings:
+
+* ``cache=True``: the machine code is kept on disk, so only the first process after a change
+  compiles (a few seconds per entry point); later processes load it (milliseconds).
+* ``error_model="numpy"``: a division by zero gives inf/NaN instead of raising, as in plain
+  float arithmetic on a diverging state; the callers test the state for finiteness.
+* no ``fastmath``: IEEE arithmetic in the written order, so a law compiled here gives the
+  same floats as the same law run as plain Python (the controller node runs the control laws
+  that way; the offline loop compiles them) and as any other compiled caller.
+
+numba caches each function against its own source file only: a compiled caller in one module
+would not notice a change of a function it calls in another.  So the cache directory is keyed
+by a hash of every module whose functions are compiled (:data:`COMPILED_MODULES`): changing
+any of them starts a fresh cache (one cold compile), and no stale machine code is ever loaded.
+The directory is ``$EXO_NUMBA_CACHE_DIR`` (default ``~/.cache/exo/numba``) / ``<hash>``.
+
+:func:`compile_plain` compiles a plain Python function written elsewhere (the control laws of
+:mod:`exo_control`, which itself does not need numba) together with the plain functions it
+calls, so that one source serves both the plain-Python node and the compiled offline loop.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import types
+
+import numba
+
+__all__ = ["njit", "compile_plain", "COMPILED_MODULES", "cache_dir"]
+
+#: Modules with functions compiled through this module (the cache key covers their sources).
+COMPILED_MODULES = ("exo_sim.jit", "exo_sim.physics", "exo_control.common", "exo_control.psmc",
+                    "exo_control.pid", "exo_tools.trajectories", "exo_tools.closed_loop")
+
+
+def _sources_hash() -> str:
+    digest = hashlib.sha256(numba.__version__.encode())
+    for name in COMPILED_MODULES:
+        try:
+            spec = importlib.util.find_spec(name)
+        except ImportError:   # parent package not installed: not part of this process
+            spec = None
+        if spec is not None and spec.origin and os.path.isfile(spec.origin):
+            with open(spec.origin, "rb") as f:
+                digest.update(name.encode() + b"\0" + f.read())
+    return digest.hexdigest()[:16]
+
+
+def cache_dir() -> str:
+    """The numba cache directory of this process (see the module docstring)."""
+    base = os.environ.get("EXO_NUMBA_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "exo", "numba")
+    return os.path.join(base, _sources_hash())
+
+
+numba.config.CACHE_DIR = cache_dir()
+
+
+def njit(fn):
+    """``numba.njit`` with the project's settings (module docstring)."""
+    return numba.njit(cache=True, error_model="numpy")(fn)
+
+
+_COMPILED: dict = {}
+
+
+def compile_plain(fn):
+    """``fn`` (a plain Python function of floats and tuples) compiled by :func:`njit`, with
+    every plain function of the project's packages that it calls compiled the same way (the
+    compiled copy sees compiled callees; ``fn`` itself stays plain Python)."""
+    hit = _COMPILED.get(fn)
+    if hit is not None:
+        return hit
+    glb = dict(fn.__globals__)
+    for name in fn.__code__.co_names:
+        callee = glb.get(name)
+        if isinstance(callee, types.FunctionType) and callee.__module__ in COMPILED_MODULES:
+            glb[name] = compile_plain(callee)
+    clone = types.FunctionType(fn.__code__, glb, fn.__name__, fn.__defaults__, fn.__closure__)
+    clone.__module__, clone.__qualname__, clone.__doc__ = fn.__module__, fn.__qualname__, fn.__doc__
+    out = _COMPILED[fn] = njit(clone)
+    return out
