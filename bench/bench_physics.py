@@ -48,7 +48,10 @@ def _median_us_per_call(fn, n, repeats):
 
 def measure(part: str, repeats: int, bag_dir: str) -> dict:
     """One part of the measurements in this interpreter (whatever exo_* it imports)."""
-    from exo_sim.config import default_config_path, load_config, with_overrides
+    try:
+        from exo_rig.config import default_config_path, load_config, with_overrides
+    except ImportError:   # a checkout from before the exo_rig package
+        from exo_sim.config import default_config_path, load_config, with_overrides
     from exo_sim.plant import Plant
 
     dflt = load_config(default_config_path("default.yaml"))

@@ -1,10 +1,10 @@
 """Speed of the offline closed loop (`exo_tools.simulate.run_closed_loop`).
 
 Runs the default 30 s Fig. 8 experiment on both paths of run_closed_loop, alternating them
-in one process so that both see the same machine: the fused loop (the fast path, one
-generated function per config structure) and the general path (the Plant and ControlLoop
-objects tick by tick, what the ROS nodes run).  For each it prints simulated seconds per
-wall second (median of several runs; the target is >= 50x, i.e. 30 s in < 0.6 s), the same
+in one process so that both see the same machine: the compiled loop (the fast path,
+exo_tools.closed_loop) and the general path (the Plant and ControlLoop objects tick by tick,
+what the ROS nodes run).  For each it prints simulated seconds per wall second (median of
+several runs; the target is >= 300x, i.e. 30 s in < 0.1 s), the same
 per CPU second of this process (what it costs on an idle core: other processes on the
 machine change the wall figure, not this one), the whole call including set-up and the
 conversion to numpy, and µs per tick.  It checks that both paths give the same record, and
@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from exo_control.control_loop import control_loop_from_config
-from exo_sim.config import default_config_path, load_config
+from exo_rig.config import default_config_path, load_config
 from exo_sim.plant import Plant
 from exo_tools.simulate import make_reference, run_closed_loop
 
@@ -92,7 +92,7 @@ def main() -> None:
     ap.add_argument("--config", default=None)
     args = ap.parse_args()
     cfg = load_config(args.config or default_config_path("default.yaml"))
-    for fast in (True, False):   # warm-up (imports, code generation)
+    for fast in (True, False):   # warm-up (imports, compilation or the cache)
         run_closed_loop(cfg, duration_s=1.0, fast=fast)
     times = {True: ([], [], []), False: ([], [], [])}   # wall, cpu, whole call
     last = {}
@@ -107,14 +107,14 @@ def main() -> None:
             last[fast] = r
     r = last[True]
     if not r.fast_path:
-        raise SystemExit("the fast path did not run for this config (see simulate._fused_loop)")
+        raise SystemExit("the fast path did not run for this config (see simulate._compiled_loop)")
     sim = r.duration_s
     med = {fast: [statistics.median(v) for v in times[fast]] for fast in times}
     print(f"offline closed loop: {sim:g} s simulated ({r.n_ticks} ticks of {r.step_s * 1e3:g} ms), "
           f"{r.controller_type}, {r.reference_type}, rig {'on' if r.rig_active else 'off'}, "
           f"median of {args.runs} runs per path (alternating)")
     paths = (True, False)
-    print(f"  {'':46s} {'fast (fused)':>17s}  {'general':>17s}")
+    print(f"  {'':46s} {'fast (compiled)':>17s}  {'general':>17s}")
     rows = (("simulated s per wall s  (reference + loop)", 0),
             ("simulated s per CPU s   (reference + loop)", 1),
             ("simulated s per wall s  (whole call, + arrays)", 2))
@@ -123,7 +123,7 @@ def main() -> None:
     print(f"  {'CPU µs per tick':46s} " + "  ".join(f"{med[f][1] / r.n_ticks * 1e6:17.2f}" for f in paths))
     print(f"  fast path {med[False][0] / med[True][0]:.2f}x (wall), {med[False][1] / med[True][1]:.2f}x (CPU) "
           f"faster; records bit-identical: {same_record(last[True], last[False])}")
-    print(f"  target: >= 50 x  ({sim / 50:.2f} s for {sim:g} s)")
+    print(f"  target: >= 300 x  ({sim / 300:.2f} s for {sim:g} s)")
     print("general path, per tick, CPU µs per call (timed alone):")
     parts = pieces(cfg)
     for name, us in parts.items():

@@ -2,8 +2,8 @@
 #   ros2 run exo_sim plant --ros-args --params-file config/nodes.yaml
 # Only node matters live here: loop mode, rates, timeouts, QoS depth. The model, the
 # controller gains, the reference and the experiment timing come from the experiment config
-# (parameter config_file, default: the installed share/exo_sim/config/default.yaml), read
-# with exo_sim.config. Later --params-file / -p arguments override these values.
+# (parameter config_file, default: the installed share/exo_rig/config/default.yaml), read
+# with exo_rig.config. Later --params-file / -p arguments override these values.
 # `/**/name` matches the node in any namespace. Units are in the parameter names.
 
 /**/plant:

@@ -16,9 +16,9 @@ import random
 from typing import Optional, Tuple
 
 import numpy as np
+from exo_rig.config import Config, ModelConfig, ValveConfig, effective_model
 
 from . import physics as ph
-from .config import Config, ModelConfig, ValveConfig, effective_model
 from .model import Model
 
 __all__ = ["Plant", "PlantDiverged", "diverged_error", "plant_parameters"]

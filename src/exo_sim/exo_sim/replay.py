@@ -13,8 +13,9 @@ from typing import Any, Mapping, NamedTuple, Optional, Sequence, Union
 
 import numpy as np
 
+from exo_rig.config import Config, ConfigError, ModelConfig, model_with_overrides
+
 from . import physics as ph
-from .config import Config, ConfigError, ModelConfig, model_with_overrides
 from .plant import Plant, diverged_error, plant_parameters, settled_state
 
 __all__ = ["ReplayResult", "BatchReplayResult", "replay", "batch_replay", "zoh_indices"]

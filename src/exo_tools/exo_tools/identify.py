@@ -13,7 +13,7 @@ Each replay runs the compiled plant step of :mod:`exo_sim.physics` (the one the 
 and :func:`exo_sim.replay.replay` run) in a compiled loop, valve dynamics included, so a
 member equals ``replay(...)`` (``rig=True`` with valve dynamics) bit for bit.
 
-Identifiability (shared/design/MODEL.md, docs/VALIDATION.md):
+Identifiability (docs/MODEL.md, docs/VALIDATION.md):
 
 * the joint damping depends only on b0_inflation + b0_deflation (I-11), so both together
   are fitted as their sum ``b0_sum`` with the ratio of the starting config fixed;
@@ -35,7 +35,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from exo_sim.config import (Config, ConfigError, effective_model, model_with_overrides,
+from exo_rig.config import (Config, ConfigError, effective_model, model_with_overrides,
                             with_overrides)
 from exo_sim import physics as ph
 from exo_sim.plant import plant_parameters, settled_state
@@ -116,7 +116,7 @@ _ZERO_SCALE = {"model.alpha.alpha0": 0.1, "rig.valve.time_constant_s": 0.02}
 
 def _lower_bound(cfg: Config, dotted: str) -> tuple:
     """(lower bound, strict) of a numeric key from the config schema (``gt``/``ge`` of the
-    field); alpha0 >= 0 in the cosine modes (exo_sim.config._check_model)."""
+    field); alpha0 >= 0 in the cosine modes (exo_rig.config._check_model)."""
     if dotted == "model.alpha.alpha0":
         return (0.0, False) if cfg.model.alpha.mode != "const" else (0.0, True)
     obj: Any = cfg

@@ -58,8 +58,8 @@ from typing import Any, Callable, Optional, Union
 import numpy as np
 
 from exo_control.control_loop import Mode, control_loop_from_config
+from exo_rig.config import Config, config_to_dict, load_config, with_overrides
 from exo_sim import physics
-from exo_sim.config import Config, config_to_dict, load_config, with_overrides
 from exo_sim.plant import Plant, diverged_error
 
 from .closed_loop import RECORD, run_loop, sample_reference

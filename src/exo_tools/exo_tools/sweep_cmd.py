@@ -14,7 +14,7 @@ Without --random the points are every combination of the --vary values (a grid);
 --random N they are N points drawn uniformly (ranges: uniform in [LO, HI]; lists: one of
 the values) with --seed.  Points run on --jobs worker processes (default: every core).
 
-The output directory (--out, required) holds sweep.json (what the sweep is), points.jsonl
+The output directory (--out, required; never replaced, whatever --overwrite says) holds sweep.json (what the sweep is), points.jsonl
 (one line per finished point, written as points finish), table.csv and plot.png (with
 matplotlib: a heat map of the RMS errors for two grid keys, the RMS errors against the value
 for one, otherwise the sensitivity of the RMS errors to each key: standardised regression
@@ -42,7 +42,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .cli import CliError, load_cli_config
+from .cli import CliError, add_output_option, load_cli_config
 
 HELP = "closed-loop runs over a grid or random sample of config values, in parallel; metrics table, plot"
 
@@ -70,8 +70,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="metric window start (default: experiment.metric_start_s)")
     parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None,
                         help="force the rig extensions on/off (default: rig.enabled)")
-    parser.add_argument("--csv", metavar="FILE", help="also write the table to FILE (must not exist)")
-    parser.add_argument("--plot", metavar="FILE.png", help="also draw the plot to FILE (must not exist)")
+    add_output_option(parser, "--csv", metavar="FILE", help="also write the table to FILE")
+    add_output_option(parser, "--plot", suffixes=(".png",), metavar="FILE.png",
+                      help="also draw the plot to FILE.png")
 
 
 # ---------------------------------------------------------------------- the swept values
@@ -117,7 +118,7 @@ def _typed(value, nominal):
 
 def parse_axis(text: str, cfg, random: bool) -> Axis:
     """One --vary KEY=SPEC (module docstring) against the base config."""
-    from exo_sim.config import ConfigError, parse_override
+    from exo_rig.config import ConfigError, parse_override
 
     key, sep, spec = text.partition("=")
     key, spec = key.strip(), spec.strip()
@@ -182,7 +183,7 @@ _BASE = {}
 
 
 def _init_worker(config_path: str, sets: dict, settings: dict) -> None:
-    from exo_sim.config import load_config
+    from exo_rig.config import load_config
 
     _BASE.update(cfg=load_config(config_path), sets=sets, settings=settings)
 
@@ -190,7 +191,7 @@ def _init_worker(config_path: str, sets: dict, settings: dict) -> None:
 def run_point(cfg, sets: dict, values: dict, settings: dict) -> dict:
     """The metrics of one point: the loaded config ``cfg`` with the sweep's ``--set``
     overrides and the point's ``values`` applied together, run as `exo simulate` runs it."""
-    from exo_sim.config import ConfigError, with_overrides
+    from exo_rig.config import ConfigError, with_overrides
     from exo_sim.plant import PlantDiverged
 
     from .metrics import result_metrics
@@ -355,11 +356,6 @@ def run(args: argparse.Namespace, progress) -> dict:
         raise CliError(f"--jobs must be >= 1, got {args.jobs}")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise CliError(f"--duration must be > 0 s, got {args.duration}")
-    for opt, value in (("--csv", args.csv), ("--plot", args.plot)):
-        if value is not None and os.path.exists(value):
-            raise CliError(f"{opt} {value}: already exists; refusing to overwrite (choose another path)")
-        if value is not None and not Path(value).resolve().parent.is_dir():
-            raise CliError(f"{opt} {value}: directory {Path(value).resolve().parent} does not exist")
     axes = [parse_axis(text, cfg, args.random is not None) for text in args.vary]
     keys = [a.key for a in axes]
     if len(set(keys)) != len(keys):
