@@ -48,10 +48,10 @@ def _median_us_per_call(fn, n, repeats):
 
 def measure(part: str, repeats: int, bag_dir: str) -> dict:
     """One part of the measurements in this interpreter (whatever exo_* it imports)."""
-    try:
-        from exo_rig.config import default_config_path, load_config, with_overrides
-    except ImportError:   # a checkout from before the exo_rig package
+    try:   # a checkout from before the exo_rig package has its own loader in exo_sim
         from exo_sim.config import default_config_path, load_config, with_overrides
+    except ImportError:
+        from exo_rig.config import default_config_path, load_config, with_overrides
     from exo_sim.plant import Plant
 
     dflt = load_config(default_config_path("default.yaml"))

@@ -6,8 +6,8 @@ one by one, for tests and statics), :mod:`exo_sim.replay` (replay, batch replay)
 identification and the offline closed loop (compiled loops calling the same functions).
 A change of a law here changes it everywhere.
 
-The equations are those of the model (the paper's eq. 1-13 with the corrections the project
-settled on; docs/ARCHITECTURE.md):
+The equations are those of docs/MODEL.md (the paper's eq. 1-13 with the corrections the
+project settled on):
 
 * eq. 1   muscle pressures        Pa = P0a + ΔP, Pb = P0b − ΔP   (optionally clipped)
 * eq. 2-3 muscle force (massless) F = f0 + f1 P − (k0 + k1 P) x − (b0 + b1 P) ẋ
