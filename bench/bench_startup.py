@@ -5,8 +5,9 @@ compiled modules, or on a new machine) and a warm one (the cache that cold run f
     python bench/bench_startup.py [--baseline SRC] [--domain 28] [--repeats 3]
 
 - plant node: wall time from starting ``python -m exo_sim.plant_node`` (config/nodes.yaml,
-  the default config) to the first /joint_states sample received by this process;
-- ``exo simulate --duration 1 --json``: wall time of the whole command.
+  the default config) to the first /joint_states sample received by this process, and the
+  CPU time the node process had used by then (robust to other load on the machine);
+- ``exo simulate --duration 1 --json``: wall and CPU time of the whole command.
 
 ``--baseline SRC``: the same for a source tree of another commit (PYTHONPATH at its
 packages; it has no cache, so it is measured once per repeat).  ROS: loopback only, domain
@@ -38,18 +39,30 @@ def _env(src: str, cache: str, domain: int) -> dict:
     return env
 
 
-def node_first_sample_s(src: str, cache: str, domain: int, timeout_s: float = 300.0) -> float:
-    """Seconds from starting the plant node to its first /joint_states sample here."""
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def node_first_sample_s(src: str, cache: str, domain: int, timeout_s: float = 600.0) -> tuple:
+    """(wall s, CPU s of the node) from starting the plant node to its first /joint_states
+    sample here."""
     import rclpy
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
     root = src or ROOT
     config = os.path.join(root, "config", "default.yaml")
-    got = []
+    got, cpu = [], []
     node = rclpy.create_node("bench_startup_probe")
-    node.create_subscription(JointState, "joint_states", lambda m: got.append(time.perf_counter()),
-                             QoSProfile(depth=10))
+
+    def first(msg):
+        if not got:
+            got.append(time.perf_counter())
+            cpu.append(_cpu_s(proc.pid))
+    node.create_subscription(JointState, "joint_states", first, QoSProfile(depth=10))
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "exo_sim.plant_node", "--ros-args", "--params-file",
                              os.path.join(root, "config", "nodes.yaml"), "-p", f"config_file:={config}"],
@@ -69,14 +82,18 @@ def node_first_sample_s(src: str, cache: str, domain: int, timeout_s: float = 30
         node.destroy_node()
     if not got:
         raise SystemExit(f"bench_startup: no sample from the plant node of {src or 'this checkout'}")
-    return got[0] - t0
+    return got[0] - t0, cpu[0]
 
 
-def simulate_s(src: str, cache: str, domain: int) -> float:
+def simulate_s(src: str, cache: str, domain: int) -> tuple:
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "exo_tools.cli", "simulate", "--duration", "1", "--json"],
                    env=_env(src, cache, domain), check=True, capture_output=True, cwd=src or ROOT)
-    return time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.perf_counter() - t0, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def main(argv=None) -> None:
@@ -106,10 +123,12 @@ def main(argv=None) -> None:
                                                        args.domain))
     finally:
         rclpy.shutdown()
-    print(f"start-up, wall s (median of {args.repeats}; cold = empty numba cache, warm = filled):")
+    print(f"start-up (median of {args.repeats}; cold = empty numba cache, warm = filled), wall s / CPU s:")
     for name, values in rows.items():
         if values:
-            print(f"  {name:20s} {statistics.median(values):7.2f}   (all: {', '.join(f'{v:.2f}' for v in values)})")
+            wall, cpu = statistics.median(v[0] for v in values), statistics.median(v[1] for v in values)
+            print(f"  {name:20s} {wall:7.2f} wall  {cpu:6.2f} CPU   "
+                  f"(all: {', '.join(f'{v[0]:.2f}/{v[1]:.2f}' for v in values)})")
     print("  target: the plant node's first sample <= 3 s with a warm cache")
 
 

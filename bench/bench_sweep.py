@@ -34,15 +34,21 @@ def main(argv=None) -> None:
     cmd += [a for k in KEYS for a in ("--vary", f"{k}=-20%:+20%")]
     if args.jobs:
         cmd += ["--jobs", str(args.jobs)]
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)   # the command and its workers
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if proc.returncode != 0:
         raise SystemExit(f"bench_sweep: exo sweep failed:\n{proc.stderr}")
     s = json.loads(proc.stdout)
     print(f"exo sweep, {s['points']} random points of the 30 s experiment (4 PMA parameters ±20 %), "
           f"{s['jobs']} processes:")
-    print(f"  whole command {wall:.1f} s wall ({wall / max(1, s['ran']):.3f} s per point); "
+    print(f"  whole command {wall:.1f} s wall ({wall / max(1, s['ran']):.3f} s per point), {cpu:.1f} CPU s "
+          f"over all processes ({cpu / s['jobs']:.1f} s per core); "
           f"inside the sweep {s['wall_time_s']:.1f} s; {s['ran']} ran, {s['failed']} failed")
     rms = [r["knee_rms_error_deg"] for r in s["table"] if r["status"] == "ok"]
     if rms:

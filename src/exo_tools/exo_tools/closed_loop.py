@@ -78,7 +78,7 @@ def _reference_grid(law, p, limits, t0, h, out):
 def sample_reference(traj: Trajectory, t0_s: float, n: int, step_s: float) -> np.ndarray:
     """(n, 6) samples (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) of ``traj`` at t0 + k·step_s, the
     same floats as ``traj.sample`` there: the analytic trajectories' laws compiled, any other
-    trajectory through its own ``sample_window``."""
+    trajectory sampled tick by tick."""
     cls = type(traj)
     law = cls._law
     if cls.sample is Trajectory.sample and cls._eval is Trajectory._eval and law in _TRAJECTORY_LAWS:
@@ -86,8 +86,11 @@ def sample_reference(traj: Trajectory, t0_s: float, n: int, step_s: float) -> np
         _reference_grid(_TRAJECTORY_LAWS[law], np.asarray(traj._law_args, dtype=float),
                         np.asarray(traj._limits_flat, dtype=float), float(t0_s), float(step_s), out)
         return out
-    w = traj.sample_window(t0_s, n, step_s)
-    return np.hstack([w.q_rad, w.dq_rad_s, w.ddq_rad_s2])
+    out = np.empty((int(n), 6))
+    for k in range(int(n)):
+        q, dq, ddq = traj.sample(t0_s + k * step_s)
+        out[k] = (*q, *dq, *ddq)
+    return out
 
 
 # ---------------------------------------------------------------------- the loop
