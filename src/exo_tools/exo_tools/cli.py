@@ -34,6 +34,7 @@ SUBCOMMANDS = {
     "identify": "exo_tools.identify_cmd",
     "bag": "exo_tools.bag_cmd",
     "monitor": "exo_tools.monitor_cmd",
+    "sweep": "exo_tools.sweep_cmd",
 }
 
 
