@@ -13,7 +13,8 @@ from exo_tools import bag, cli
 JOINTS = ["hip", "knee"]
 # Every option of the CLI that writes a file or a directory.
 OUTPUTS = {("simulate", "--out"), ("simulate", "--csv"), ("simulate", "--plot"),
-           ("replay", "--plot"), ("identify", "--out-config"), ("bag recover", "out")}
+           ("replay", "--plot"), ("identify", "--out-config"), ("bag recover", "out"),
+           ("sweep", "--csv"), ("sweep", "--plot")}
 
 
 def declared_outputs():
@@ -39,7 +40,9 @@ def _argv(command, flag, path, tmp_path):
     """A command line whose only output is ``flag`` = ``path``."""
     words = command.split()
     positional = {"replay": [str(tmp_path / "bag")], "identify": [str(tmp_path / "bag")],
-                  "bag recover": [str(tmp_path / "broken")]}.get(command, [])
+                  "bag recover": [str(tmp_path / "broken")],
+                  "sweep": ["--out", str(tmp_path / "sweep"), "--vary", "model.pma.f1_n_per_bar=500,600"],
+                  }.get(command, [])
     if flag == "out":
         return [*words, *positional, str(path)]
     return [*words, *positional, flag, str(path)]

@@ -174,7 +174,7 @@ def test_two_names_for_one_key_are_refused(default_config):
 
 def test_time_limit_returns_the_best_so_far(rig_bag, capsys, tmp_path):
     rc, out, err = run_cli(capsys, "identify", str(rig_bag), "--params", "f1,k0", "--end", "3",
-                           "--max-time", "0.2", "--json", "--out-config", str(tmp_path / "f.yaml"),
+                           "--max-time", "0.001", "--json", "--out-config", str(tmp_path / "f.yaml"),
                            "--out-format", "base")
     assert rc == 0, err
     s = json.loads(out)
