@@ -151,7 +151,7 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     import rclpy
     from sensor_msgs.msg import JointState
     from exo_msgs.msg import ValveCommand
-    from exo_sim.ros_common import (joint_state_layout, make_executor, sleep_until_ns,
+    from exo_rig.ros_common import (joint_state_layout, make_executor, sleep_until_ns,
                                     spin_in_thread, stream_qos)
     ros_setup()
     rclpy.init()
@@ -233,7 +233,7 @@ def role_floor_echo(priority: int) -> None:
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
     from exo_msgs.msg import ValveCommand
-    from exo_sim.ros_common import spin, stream_qos
+    from exo_rig.ros_common import spin, stream_qos
     ros_setup()
     rclpy.init()
     node = rclpy.create_node("controller")
@@ -253,7 +253,7 @@ def role_probe(timeout_s: float) -> None:
     from rcl_interfaces.srv import GetParameters
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
-    from exo_sim.ros_common import stream_qos
+    from exo_rig.ros_common import stream_qos
     ros_setup()
     t0 = time.monotonic()
     rclpy.init()
@@ -323,32 +323,46 @@ def me(*args: str) -> list:
 
 
 class Prober(threading.Thread):
-    """Starts a probe every ``period_s`` until stopped; keeps their results."""
+    """Starts a probe every ``period_s`` (each one on its own, however long the previous one
+    takes) until stopped; keeps their results with their start times."""
 
     def __init__(self, env: dict, period_s: float, logs: Path) -> None:
         super().__init__(daemon=True)
         self.env, self.period_s, self.logs = env, period_s, logs
         self.results = []
         self._halt = threading.Event()
+        self._running = []   # (start unix s, Popen)
 
-    def run(self) -> None:
-        n = 0
-        while not self._halt.wait(self.period_s):
-            n += 1
-            started = time.time()
-            proc = subprocess.run(me("--role", "probe"), env=self.env, capture_output=True,
-                                  text=True, timeout=60)
+    def _collect(self, wait: bool) -> None:
+        for item in list(self._running):
+            started, proc = item
+            if proc.poll() is None and not wait:
+                continue
             try:
-                result = json.loads(proc.stdout.strip().splitlines()[-1])
+                out, err = proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, err = proc.communicate()
+            try:
+                result = json.loads(out.strip().splitlines()[-1])
             except (ValueError, IndexError):
-                result = {"message": False, "parameter": None, "error": proc.stderr[-300:]}
+                result = {"message": False, "parameter": None, "error": err[-300:]}
             result["started_unix_s"] = started
             self.results.append(result)
+            self._running.remove(item)
+
+    def run(self) -> None:
+        while not self._halt.wait(self.period_s):
+            proc = subprocess.Popen(me("--role", "probe"), env=self.env, text=True,
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+            self._running.append((time.time(), proc))
+            self._collect(wait=False)
 
     def stop(self) -> list:
         self._halt.set()
-        self.join(timeout=70)
-        return self.results
+        self.join(timeout=10)
+        self._collect(wait=True)
+        return sorted(self.results, key=lambda r: r["started_unix_s"])
 
 
 def probe_figures(results: list) -> dict:
@@ -356,7 +370,7 @@ def probe_figures(results: list) -> dict:
     totals = sorted(r["total_s"] for r in results if "total_s" in r)
     return {"probes": len(results), "succeeded": len(ok),
             "total_s_median": totals[len(totals) // 2] if totals else None,
-            "total_s_max": totals[-1] if totals else None}
+            "total_s_max": totals[-1] if totals else None, "each": results}
 
 
 def run_floor(label: str, args, env: dict, logs: Path) -> dict:
@@ -455,7 +469,7 @@ def analyse_graph(bag_path: Path, config: str) -> dict:
     out = {"joint_states": gaps(js.t_ns), "valve_command": gaps(vc.t_ns),
            "plant": plant, "controller": ctrl}
     # samples the plant published vs. in the bag (the plant's final status is its count)
-    published = int(plant.get("samples", -1))
+    published = int(plant.get("samples_published", -1))
     out["joint_states"]["published_by_plant"] = published
     out["joint_states"]["missing_in_bag"] = published - int(js.t_ns.size) if published >= 0 \
         else None
@@ -503,7 +517,7 @@ def run_graph(args, env: dict, out: Path, logs: Path) -> dict:
               "nodes": {w.name: w.figures(30.0) for w in watched}}
     if not (out / "graph" / "metadata.yaml").exists():
         raise SystemExit(f"bench_soak: no finished bag (see {logs})")
-    from exo_sim.ros_common import default_config_file
+    from exo_rig.ros_common import default_config_file
     result.update(analyse_graph(out / "graph", args.config or default_config_file()))
     return result
 
@@ -521,6 +535,7 @@ def checks(report: dict) -> dict:
     entries = int(g["plant"].get("safe_state_entries", -1))
     fresh = float(g["plant"].get("ticks_fresh_command_pct", "nan"))
     c = {
+        "run_rig_exit==0": (g["run_rig_exit"], g["run_rig_exit"] == 0),
         "joint_state_rate_hz>=1999": (g["joint_states"].get("rate_hz", 0), 
                                       g["joint_states"].get("rate_hz", 0) >= 1999.0),
         "joint_states_all_in_bag": (g["joint_states"].get("missing_in_bag"),

@@ -15,6 +15,8 @@
                                   # without the right to it the node warns and runs normally)
     diagnostics_decimation: 10    # plant_diagnostics every 10th sample (200 Hz): on a 2-core machine
                                   # the 2 kHz stream (plant + recorder) costs the loop its margin
+    effort_decimation: 10         # joint_states effort (a second muscle-model evaluation) on every
+                                  # 10th sample, with plant_diagnostics; empty on the others (1 = all)
     diagnostics_period_s: 1.0     # /diagnostics
     qos_depth: 100                # docs/TOPICS.md
     duration_s: 0.0               # 0 = run until shut down (scripts/run_rig.sh sets 30 s)
@@ -34,6 +36,9 @@
     realtime_priority: 48         # SCHED_FIFO priority of the controller's threads (0 = normal)
     feedback_timeout_s: 0.02      # older feedback, or a longer gap -> delta_p = 0 and reset
     lockstep_reference_wait_s: 5.0
+    state_decimation: 10          # controller_state for every 10th sample (200 Hz) in realtime: a
+                                  # second 2 kHz stream costs controller and recorder about a
+                                  # third of their CPU (1 = every sample; lockstep: always 1)
     qos_depth: 100
     diagnostics_period_s: 1.0
     # controller_type, control_start_s, <joint>.{K_bar_per_rad, B_bar_s_per_rad,

@@ -140,7 +140,7 @@ else
     SIM=()
     REF_ARGS=(-p time_origin:=first_joint_state)
     SUBSCRIBERS=3   # controller, recorder, reference (takes the first sample as its epoch)
-    DEPTH=() DELAY=()
+    DEPTH=() DELAY=(-p wait_for_first_command:=true)   # the controller starts with its reference
 fi
 CTRL_ARGS=()
 [ -n "$CONTROLLER" ] && CTRL_ARGS+=(-p "controller_type:=$CONTROLLER")
@@ -162,7 +162,8 @@ CHRT="$HELPER_CHRT" start_node reference exo_tools reference exo_tools.reference
 start_node controller exo_control controller exo_control.controller_node "${COMMON[@]}" \
     ${SIM[@]+"${SIM[@]}"} -p "mode:=$MODE" ${DEPTH[@]+"${DEPTH[@]}"} ${CTRL_ARGS[@]+"${CTRL_ARGS[@]}"}
 start_node plant exo_sim plant exo_sim.plant_node "${COMMON[@]}" -p "mode:=$MODE" \
-    -p "duration_s:=$DURATION" -p "wait_for_subscribers:=$SUBSCRIBERS" ${DEPTH[@]+"${DEPTH[@]}"} \
+    -p "duration_s:=$DURATION" -p "wait_for_subscribers:=$SUBSCRIBERS" -p wait_for_recorder:=recorder \
+    ${DEPTH[@]+"${DEPTH[@]}"} \
     ${DELAY[@]+"${DELAY[@]}"}
 
 # The plant ends the experiment: it exits 0 after its duration. Any other exit is a death.

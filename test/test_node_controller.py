@@ -369,3 +369,47 @@ def test_invalid_config_gains_refuse_to_start(ros_context):
     with pytest.raises(ValueError, match="P0"):
         ControllerNode(context=ros_context, parameter_overrides=[
             Parameter("knee.P0a_bar", value=3.0)])
+
+
+def test_realtime_start_holds_the_first_sample_until_the_first_window(start_controller, rig):
+    """Start-up: the reference takes its epoch from the first sample, so its first window
+    comes just after it. The controller holds that sample until the window arrives and
+    answers it as a normal tick (no safe output, no stale-reference warning)."""
+    node = start_controller(mode="realtime", feedback_timeout_s=1.0, state_decimation=1)
+    rig.connect()
+    epoch = now_grid(rig.node)
+    k = K_START - 4   # WAITING: before the control start
+    rig.send(epoch + k * DT_NS, measured(k), answer=False)
+    spin_for(rig.executor, 0.2)
+    assert not rig.probe.valve_commands, "answered before any reference window arrived"
+    rig.ref.publish(window(k, 20, epoch=epoch))
+    spin_until(rig.executor, lambda: rig.probe.valve_commands and rig.probe.controller_states,
+               10, "the held sample's answer")
+    cmd, st = rig.probe.valve_commands[0][1], rig.probe.controller_states[0][1]
+    assert stamp_ns(cmd.header.stamp) == epoch + k * DT_NS
+    assert st.mode == CS.MODE_WAITING and tuple(cmd.delta_p) == (0.0, 0.0)
+    assert node.counts["stale_reference"] == 0 and node.counts["held_for_reference"] == 1
+
+
+def test_realtime_start_without_a_reference_answers_safe_after_the_feedback_timeout(
+        start_controller, rig):
+    node = start_controller(mode="realtime", feedback_timeout_s=0.05)
+    rig.connect()
+    epoch = now_grid(rig.node)
+    cmd, st = rig.send(epoch + K_START * DT_NS, measured(K_START))
+    assert st.mode == CS.MODE_SAFE_STALE_REFERENCE and tuple(cmd.delta_p) == (0.0, 0.0)
+    assert node.counts["stale_reference"] == 1
+
+
+def test_realtime_controller_state_decimation(start_controller, rig):
+    node = start_controller(mode="realtime", feedback_timeout_s=1.0, state_decimation=4)
+    rig.connect()
+    epoch = now_grid(rig.node)
+    rig.publish_window(node, window(K_START, 40, epoch=epoch))
+    for k in range(K_START, K_START + 12):
+        rig.send(epoch + k * DT_NS, measured(k), answer=False)
+    spin_until(rig.executor, lambda: len(rig.probe.valve_commands) >= 12, 10, "12 commands")
+    spin_for(rig.executor, 0.2)
+    assert len(rig.probe.valve_commands) == 12   # every sample answered
+    assert [stamp_ns(m.header.stamp) for _, m in rig.probe.controller_states] == [
+        epoch + k * DT_NS for k in range(K_START + 3, K_START + 12, 4)]

@@ -9,7 +9,7 @@ from rclpy.parameter import Parameter
 from ros_fixtures import spin_until, wait_for_subscribers
 
 from conformance.harness import (DT_NS, JOINTS, Probe, Watch, call_trigger, is_finite,
-                                 last_stamp, stamps, valve_command)
+                                 last_stamp, spin_for, stamps, valve_command)
 from conformance.harness import executor, probe_node  # noqa: F401 (fixtures)
 from exo_rig.config import load_config
 from exo_sim.plant import Plant
@@ -325,3 +325,65 @@ def test_a_stall_steps_the_leg_over_the_lost_periods_unpublished(ros_context, st
         assert node.counts["safe_state_entries"] == (1 if stall_periods > timeout_ticks else 0)
     finally:
         node.destroy_node()
+
+
+def test_realtime_start_waits_for_the_command_answering_the_first_sample(start_plant, probe_node,
+                                                                         executor):
+    """wait_for_first_command: one sample, then nothing until its command; the next sample
+    is on the same grid, and the wait is not reported as a stall."""
+    probe = Probe(probe_node)
+    pub = probe_node.create_publisher(ValveCommand, "valve_command", stream_qos())
+    plant = start_plant(wait_for_first_command=True, wait_for_subscribers=1, wait_timeout_s=60.0)
+    wait_for_subscribers(executor, pub)
+    spin_until(executor, lambda: probe.joint_states, 15, "the first sample")
+    spin_for(executor, 0.3)
+    assert len(probe.joint_states) == 1, "a second sample before the first one was answered"
+    t0 = stamps(probe.joint_states)[0]
+    pub.publish(valve_command(t0, (0.0, 0.0)))
+    spin_until(executor, lambda: len(probe.joint_states) > 20, 15, "samples after the answer")
+    ts = stamps(probe.joint_states)
+    assert ts[1] - t0 >= 0.3e9 and (ts[1] - t0) % DT_NS == 0, "the next sample, on the grid"
+    assert all(b > a and (b - a) % DT_NS == 0 for a, b in zip(ts, ts[1:]))
+    waited = (ts[1] - t0) // DT_NS - 1   # periods stepped unpublished while waiting
+    assert plant.counts["periods_unpublished"] < waited, "the start wait counted as a stall"
+
+
+def test_start_waits_until_the_recorder_subscribes_to_every_topic(start_plant, ros_context,
+                                                                  probe_node, executor):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from exo_msgs.msg import ControllerState, PlantDiagnostics
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+    from exo_rig.ros_common import RIG_TOPICS
+    probe = Probe(probe_node)
+    recorder = rclpy_node("rig_recorder", ros_context)
+    executor.add_node(recorder)
+    types = {"/joint_states": JointState, "/valve_command": ValveCommand,
+             "/controller_state": ControllerState, "/reference": JointTrajectory,
+             "/plant_diagnostics": PlantDiagnostics, "/diagnostics": DiagnosticArray}
+    assert set(types) == set(RIG_TOPICS)
+    plant = start_plant(wait_for_recorder="rig_recorder", wait_timeout_s=60.0)
+    for topic in RIG_TOPICS[:-1]:
+        recorder.create_subscription(types[topic], topic, lambda _m: None, stream_qos())
+    spin_for(executor, 0.5)
+    assert not probe.joint_states, "a sample before the recorder subscribed to every topic"
+    assert plant._unrecorded_topics() == [RIG_TOPICS[-1]]
+    recorder.create_subscription(types[RIG_TOPICS[-1]], RIG_TOPICS[-1], lambda _m: None,
+                                 stream_qos())
+    spin_until(executor, lambda: probe.joint_states, 15, "samples once everything is recorded")
+
+
+def rclpy_node(name, context):
+    import rclpy
+    return rclpy.create_node(name, context=context)
+
+
+def test_realtime_effort_on_every_nth_sample(start_plant, probe_node, executor):
+    probe = Probe(probe_node)
+    start_plant(effort_decimation=4)
+    spin_until(executor, lambda: len(probe.joint_states) > 40, 15, "40 samples")
+    t0 = stamps(probe.joint_states)[0]
+    for _, msg in probe.joint_states[:40]:
+        k = (stamp_ns(msg.header.stamp) - t0) // DT_NS
+        assert len(msg.effort) == (2 if k % 4 == 0 else 0), k
+        assert len(msg.position) == len(msg.velocity) == 2

@@ -159,6 +159,18 @@ class ControllerNode(LifecycleNode):
         self.qos_depth = declare(self, "qos_depth", 100,
                                  "history depth of the stream topics (docs/TOPICS.md)",
                                  range_=(1, 100_000), read_only=True)
+        self.writer_depth = declare(
+            self, "writer_depth", 2000,
+            "history kept by the node's stream publishers: how many samples a reliable "
+            "subscriber that fell behind (a busy recorder) can still have repeated (2000 = "
+            "1 s at 2 kHz); subscriptions keep qos_depth", range_=(1, 1_000_000), read_only=True)
+        self.state_decimation = declare(
+            self, "state_decimation", 1,
+            "realtime: publish controller_state for every N-th answered sample (1 = every "
+            "one; valve_command always answers every sample); lockstep publishes every one",
+            range_=(1, 1_000_000), read_only=True)
+        if self.mode == "lockstep":
+            self.state_decimation = 1
         self.diagnostics_period_s = declare(self, "diagnostics_period_s", 1.0,
                                             "[s] period of /diagnostics (wall clock)",
                                             range_=(0.05, 60.0), read_only=True)
@@ -292,16 +304,19 @@ class ControllerNode(LifecycleNode):
     def on_configure(self, state) -> TransitionCallbackReturn:
         self.loop = self._make_loop()
         qos = stream_qos(self.qos_depth)
-        self._cmd_pub = self.create_lifecycle_publisher(ValveCommand, "valve_command", qos)
+        kept = stream_qos(max(self.qos_depth, self.writer_depth))
+        self._cmd_pub = self.create_lifecycle_publisher(ValveCommand, "valve_command", kept)
         self._state_pub = self.create_lifecycle_publisher(ControllerState, "controller_state",
-                                                          qos)
+                                                          kept)
         self._js_sub = self.create_subscription(JointState, "joint_states",
                                                 self._on_joint_state, qos, raw=True)
         self._ref_sub = self.create_subscription(JointTrajectory, "reference",
                                                  self._on_reference, reference_qos(), raw=True)
-        if self.mode == "lockstep":
-            self._pending_timer = self.create_timer(
-                0.05, self._check_pending, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # Held samples (lockstep: until their window arrives; realtime: only before the
+        # first window, at start-up) are answered as a stale reference after a while.
+        self._pending_timer = self.create_timer(
+            0.01 if self.mode == "realtime" else 0.05, self._check_pending,
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
         # The streams are published as CDR bytes written into fixed layouts (ros_common).
         self._vc_layout = valve_command_layout(self.joint_names)
         self._cs_layouts = {}
@@ -376,13 +391,18 @@ class ControllerNode(LifecycleNode):
             self._handle(sample)
 
     def _check_pending(self) -> None:
-        """Lockstep: answer samples held too long as a stale reference."""
-        limit = self.lockstep_reference_wait_s
+        """Answer samples held too long as a stale reference (lockstep: after
+        lockstep_reference_wait_s; realtime, at start-up: after feedback_timeout_s)."""
+        if not self._pending:
+            return
+        realtime = self.mode == "realtime"
+        limit = self.feedback_timeout_s if realtime else self.lockstep_reference_wait_s
         now = time.monotonic()
         while self._pending and now - self._pending[0][1] > limit:
             sample, _ = self._pending.popleft()
-            self._warn("lockstep_wait", f"lockstep: no reference for t = {sample[0] / 1e9:.4f} "
-                                        f"s after {limit:g} s: safe output")
+            self._warn("reference_wait", f"{self.mode}: no reference window for t = "
+                                         f"{sample[0] / 1e9:.4f} s after {limit:g} s (is the "
+                                         "reference node running?): safe output")
             self._answer(sample[0], self._positions(sample), None, stale_reference=True)
 
     def _on_joint_state(self, data: bytes) -> None:
@@ -446,14 +466,18 @@ class ControllerNode(LifecycleNode):
             self.counts["feedback_gaps"] += 1
         stale_feedback = False
         if self.mode == "realtime":
-            age = self.get_clock().now().nanoseconds - t_ns
+            # Stamps are wall-clock ROS time in realtime; time.time_ns() is that clock
+            # without the two objects per tick that Clock.now() creates.
+            age = time.time_ns() - t_ns
             if age > self._timeout_ns:
                 stale_feedback = True
                 self.counts["stale_feedback"] += 1
                 self._warn("stale_feedback",
                            f"stale joint_states ({age / 1e6:.1f} ms old): safe output")
         ref = self.references.lookup(t_ns)
-        if ref is None and self.mode == "lockstep":
+        # Before its first window (start-up: the reference takes its epoch from the first
+        # sample) a realtime sample is held too, for at most feedback_timeout_s.
+        if ref is None and (self.mode == "lockstep" or not self.references.received):
             self._pending.append((sample, time.monotonic()))
             self.counts["held_for_reference"] += 1
             return
@@ -481,9 +505,11 @@ class ControllerNode(LifecycleNode):
                                      [pb - x for (_, pb), x in zip(p0, dp)])
         self._cmd_pub.publish(cmd)
         self._last_command = cmd
-        self.counts["commands"] += 1
-        self.counts[loop.mode] += 1
-        self._publish_state(t_ns, loop, q, q_ref, dp)
+        counts = self.counts
+        counts["commands"] += 1
+        counts[loop.mode] += 1
+        if counts["commands"] % self.state_decimation == 0:
+            self._publish_state(t_ns, loop, q, q_ref, dp)
         self._compute_us.append((time.perf_counter() - t0) * 1e6)
         if self.counts["commands"] % 1000 == 0:
             self.references.prune(t_ns - NS_PER_S)

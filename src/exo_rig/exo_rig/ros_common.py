@@ -17,6 +17,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import errno
+import gc
 import math
 import os
 import struct
@@ -35,6 +36,12 @@ NS_PER_S = 1_000_000_000
 
 # ----------------------------------------------------------------------------- QoS
 # docs/TOPICS.md. Every stream is reliable: a lost JointState or ValveCommand is a lost tick.
+
+
+# What a run of the rig records (the recorder's default topics; the plant waits for a recorder
+# to subscribe to each of them before its first sample).
+RIG_TOPICS = ("/joint_states", "/valve_command", "/controller_state", "/reference",
+              "/plant_diagnostics", "/diagnostics")
 
 
 def stream_qos(depth: int = 100) -> QoSProfile:
@@ -373,11 +380,12 @@ class FlatMessage:
         return bytes(buf)
 
 
-def joint_state_layout(names: Sequence[str]) -> FlatMessage:
-    """sensor_msgs/JointState: stamp, names, position, velocity, effort (one per joint)."""
+def joint_state_layout(names: Sequence[str], effort: bool = True) -> FlatMessage:
+    """sensor_msgs/JointState: stamp, names, position, velocity, effort (one per joint; with
+    ``effort`` false an empty effort array, and ``encode`` takes no effort values)."""
     n = len(names)
     return FlatMessage([("stamp",), ("strings", list(names)), ("doubles", n),
-                        ("doubles", n), ("doubles", n)])
+                        ("doubles", n), ("doubles", n if effort else 0)])
 
 
 def valve_command_layout(names: Sequence[str]) -> FlatMessage:
@@ -507,7 +515,33 @@ class Throttled:
         message = text() if callable(text) else text
         if n:
             message += f" (and {n} more like it in the last {self.period_ns / NS_PER_S:g} s)"
-        getattr(self.logger, level)(message)
+        # One call site per severity: rclpy refuses a call site whose severity changes.
+        if level == "info":
+            self.logger.info(message)
+        elif level == "error":
+            self.logger.error(message)
+        else:
+            self.logger.warning(message)
+
+
+class GcPauses:
+    """Counts the garbage collector's runs and its longest pause [ns] in this process (the
+    collector stops every thread that needs the GIL while it runs)."""
+
+    def __init__(self) -> None:
+        self.collections = 0
+        self.max_ns = 0
+        self._start = 0
+        gc.callbacks.append(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._start = time.monotonic_ns()
+        else:
+            self.collections += 1
+            pause = time.monotonic_ns() - self._start
+            if pause > self.max_ns:
+                self.max_ns = pause
 
 
 # ----------------------------------------------------------------------------- scheduling
@@ -624,6 +658,10 @@ def run_node(make_node: Callable[[], Any], args=None,
     try:
         node = make_node()
         executor.add_node(node)
+        # Start-up objects (modules, parameters, the model) out of the collector's way: a
+        # full collection then walks only what the run itself allocates.
+        gc.collect()
+        gc.freeze()
         if body is None:
             spin(executor)
         else:

@@ -53,7 +53,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from exo_sim.plant import Plant
-from exo_rig.ros_common import (NS_PER_S, OK, WARN, CdrError, Throttled, declare,
+from exo_rig.ros_common import (NS_PER_S, OK, RIG_TOPICS, WARN, CdrError, GcPauses, Throttled,
+                                declare,
                                 declare_realtime_priority,
                                 declare_config_file, decode_stamped_arrays,
                                 diagnostic_status, diagnostics_qos, joint_state_layout,
@@ -114,12 +115,25 @@ class PlantNode(Node):
             self, "diagnostics_decimation", 1,
             "publish plant_diagnostics every N samples (0 = never)", range_=(0, 1_000_000),
             read_only=True)
+        self.effort_decimation = declare(
+            self, "effort_decimation", 1,
+            "realtime: joint_states carries effort (actuator torque, a second evaluation of "
+            "the muscle model) on every N-th sample and an empty effort on the others "
+            "(1 = every sample, 0 = never); lockstep always carries it",
+            range_=(0, 1_000_000), read_only=True)
+        if self.mode == "lockstep":
+            self.effort_decimation = 1
         self.diagnostics_period_s = declare(
             self, "diagnostics_period_s", 1.0, "[s] period of /diagnostics (wall clock)",
             range_=(0.05, 60.0), read_only=True)
         qos_depth = declare(self, "qos_depth", 100,
                             "history depth of the stream topics (docs/TOPICS.md)",
                             range_=(1, 100_000), read_only=True)
+        self.writer_depth = declare(
+            self, "writer_depth", 2000,
+            "history kept by the node's stream publishers: how many samples a reliable "
+            "subscriber that fell behind (a busy recorder) can still have repeated (2000 = "
+            "1 s at 2 kHz); subscriptions keep qos_depth", range_=(1, 1_000_000), read_only=True)
         self.duration_s = declare(
             self, "duration_s", 0.0,
             "[s] stop after the sample at this time and exit (0 = run until shut down)",
@@ -128,6 +142,19 @@ class PlantNode(Node):
             self, "wait_for_subscribers", 0,
             "before the first sample, wait until joint_states has this many subscribers "
             "(lockstep also waits for a valve_command publisher)", range_=(0, 1000),
+            read_only=True)
+        self.wait_for_recorder = declare(
+            self, "wait_for_recorder", "",
+            "before the first sample, wait until the node of this name (a recorder) "
+            "subscribes to every topic of the run (joint_states, valve_command, "
+            "controller_state, reference, plant_diagnostics, /diagnostics); '' = do not wait",
+            read_only=True)
+        self.wait_for_first_command = declare(
+            self, "wait_for_first_command", False,
+            "realtime: after the first sample, wait (at most wait_timeout_s) for the command "
+            "that answers it before the next one, so that the controller starts with its "
+            "reference (the reference takes its epoch from that sample); the leg is stepped "
+            "over the periods waited, unpublished, under the usual command rules",
             read_only=True)
         self.start_delay_s = declare(
             self, "start_delay_s", 0.0,
@@ -174,8 +201,9 @@ class PlantNode(Node):
                           if self.duration_s > 0.0 else -1)
 
         qos = stream_qos(qos_depth)
-        self._js_pub = self.create_publisher(JointState, "joint_states", qos)
-        self._diag_pub = self.create_publisher(PlantDiagnostics, "plant_diagnostics", qos)
+        kept = stream_qos(max(qos_depth, self.writer_depth))
+        self._js_pub = self.create_publisher(JointState, "joint_states", kept)
+        self._diag_pub = self.create_publisher(PlantDiagnostics, "plant_diagnostics", kept)
         self._status_pub = self.create_publisher(DiagnosticArray, "/diagnostics",
                                                  diagnostics_qos())
         self._clock_pub = (self.create_publisher(ClockMsg, "/clock", qos)
@@ -188,6 +216,7 @@ class PlantNode(Node):
 
         # The streams are published as CDR bytes written into fixed layouts (ros_common).
         self._js_layout = joint_state_layout(self.joint_names)
+        self._js_layout_no_effort = joint_state_layout(self.joint_names, effort=False)
         self._pd_layout = plant_diagnostics_layout(self.joint_names)
         self._js_bytes = self._clock_bytes = b""
 
@@ -212,8 +241,12 @@ class PlantNode(Node):
             "commands_clipped": 0, "commands_late": 0, "commands_out_of_order": 0,
             "ticks": 0, "ticks_fresh_command": 0, "ticks_held_command": 0, "ticks_safe": 0,
             "safe_state_entries": 0, "overruns": 0, "resyncs": 0, "resets": 0,
-            "lockstep_timeouts": 0, "ticks_waited_for_command": 0,
+            "lockstep_timeouts": 0, "ticks_waited_for_command": 0, "periods_unpublished": 0,
+            "samples_published": 0,
         }
+        self._late_max_ns = 0            # worst lateness of the loop over the run
+        self._publish_max_ns = 0         # longest joint_states publish call over the run
+        self._gc: Optional[GcPauses] = None   # installed when the loop starts
         self.rejected = {r: 0 for r in REJECT_REASONS}
         self._publish_times: list = []
         self._round_trips: list = []     # sample published -> its command received [ns]
@@ -317,6 +350,7 @@ class PlantNode(Node):
             self._stop.wait(self.start_delay_s)
         gc.collect()
         gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses per tick
+        self._gc = GcPauses()
         # The loop wakes every 0.5 ms and must get the GIL at once; by default a thread
         # that holds it (a callback in the executor thread) keeps it up to 5 ms.
         sys.setswitchinterval(min(sys.getswitchinterval(), self.dt_ns / NS_PER_S / 5))
@@ -340,30 +374,80 @@ class PlantNode(Node):
                     f"{pub.topic_name}: not every subscriber acknowledged the last samples "
                     f"within {self.final_ack_timeout_s:g} s")
 
+    def _unrecorded_topics(self) -> list:
+        """The run's topics that the node ``wait_for_recorder`` does not subscribe to yet."""
+        name = self.wait_for_recorder
+        if not name:
+            return []
+        return [topic for topic in RIG_TOPICS
+                if not any(info.node_name == name
+                           for info in self.get_subscriptions_info_by_topic(topic))]
+
     def _wait_for_peers(self) -> bool:
         need_subs = self.wait_for_subscribers
-        need_cmd = self.mode == "lockstep"
-        if need_subs <= 0 and not need_cmd:
+        need_cmd = self.mode == "lockstep" or self.wait_for_first_command
+        if need_subs <= 0 and not need_cmd and not self.wait_for_recorder:
             return True
         deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s > 0 else None
         logged = False
         while self._running():
             subs = self._js_pub.get_subscription_count()
             pubs = self._cmd_sub.get_publisher_count()
-            if subs >= need_subs and (pubs >= 1 or not need_cmd):
+            unrecorded = self._unrecorded_topics()
+            if subs >= need_subs and (pubs >= 1 or not need_cmd) and not unrecorded:
                 return True
             if deadline is not None and time.monotonic() > deadline:
+                missing = []
+                if subs < need_subs:
+                    missing.append(f"{subs}/{need_subs} joint_states subscribers")
+                if need_cmd and pubs < 1:
+                    missing.append("no valve_command publisher (controller not active?)")
+                if unrecorded:
+                    missing.append(f"{self.wait_for_recorder} not subscribed to "
+                                   f"{', '.join(unrecorded)}")
                 self.get_logger().warning(
-                    f"starting without peers: {subs}/{need_subs} joint_states subscribers, "
-                    f"{pubs} valve_command publishers after {self.wait_timeout_s:g} s")
+                    f"starting after {self.wait_timeout_s:g} s without: {'; '.join(missing)}")
                 return True
             if not logged:
                 self.get_logger().info(
                     f"waiting for {need_subs} joint_states subscriber(s)"
-                    + (" and a valve_command publisher" if need_cmd else ""))
+                    + (" and a valve_command publisher" if need_cmd else "")
+                    + (f" and {self.wait_for_recorder} on every topic"
+                       if self.wait_for_recorder else ""))
                 logged = True
             time.sleep(0.01)
         return False
+
+    def _await_first_command(self, deadline: int) -> int:
+        """Realtime start: after the first sample (sent at ``deadline``), wait for the command
+        answering it (at most wait_timeout_s), then step the leg over the periods that have
+        gone by, unpublished (a start, not a stall: not counted), and send the next sample on
+        the grid. Returns that sample's deadline."""
+        t0 = self.stamp_ns
+        limit = (time.monotonic_ns() + seconds_to_ns(self.wait_timeout_s)
+                 if self.wait_timeout_s > 0 else None)
+        while self._running():
+            cmd = self._cmd
+            if cmd is not None and cmd[0] >= t0:
+                break
+            if limit is not None and time.monotonic_ns() > limit:
+                self.get_logger().warning(
+                    f"no valve_command answered the first sample within {self.wait_timeout_s:g} "
+                    "s (controller not active, or without its reference?): running on")
+                break
+            self._cmd_event.wait(0.005)
+            self._cmd_event.clear()
+        dt = self.dt_ns
+        self._step()
+        self._prepare_sample(self.stamp_ns + dt)
+        behind = max(0, (time.monotonic_ns() - deadline) // dt)
+        deadline += dt
+        if behind:
+            self._step_unpublished(behind, stall=False)
+            deadline += behind * dt
+        sleep_until_ns(deadline)
+        self._send_sample()
+        return deadline
 
     def _choose_command(self):
         """ΔP for the step that starts from the last published sample (ZOH of the newest
@@ -374,7 +458,10 @@ class PlantNode(Node):
         if cmd is not None and self.stamp_ns - cmd[0] <= self._timeout_ns:
             if self.safe_state:
                 self.safe_state = False
-                self.get_logger().info("valve commands present: leaving the safe state")
+                # Throttled: after a stall the state may flip every few ticks, and a log line
+                # costs the loop more than a tick's budget.
+                self._warn("leave_safe", "valve commands present: leaving the safe state",
+                           level="info")
             if cmd[0] == self.stamp_ns:
                 counts["ticks_fresh_command"] += 1
             else:
@@ -385,9 +472,10 @@ class PlantNode(Node):
             self.safe_state = True
             counts["safe_state_entries"] += 1
             age = "none" if cmd is None else f"{(self.stamp_ns - cmd[0]) / 1e6:.1f} ms old"
-            self.get_logger().warning(
+            self._warn("safe_state", lambda: (
                 f"valve command timeout (newest: {age}, limit {self.command_timeout_s * 1e3:g} "
-                "ms): valves in the safe state (delta_p = 0, nominal pressures)")
+                f"ms): valves in the safe state (delta_p = 0, nominal pressures); "
+                f"{counts['safe_state_entries']} entries so far"))
         return (0.0,) * len(self.joint_names)
 
     def _step(self) -> None:
@@ -407,7 +495,7 @@ class PlantNode(Node):
                 plant.step(*dp)
         self.applied = dp
 
-    def _step_unpublished(self, periods: int) -> None:
+    def _step_unpublished(self, periods: int, stall: bool = True) -> None:
         """Step the leg over ``periods`` sample periods after the prepared (unsent) sample,
         publishing none of them: the newest command held, or the safe state once it is older
         than the command timeout (the same rule as every tick), then prepare the sample at
@@ -416,6 +504,8 @@ class PlantNode(Node):
         t_ns = self._next_t_ns
         if self._end_tick >= 0:  # not past the end of the run
             periods = min(periods, max(0, self._end_tick - self.tick - 1))
+        if stall:
+            self.counts["periods_unpublished"] += periods
         for _ in range(periods):
             self.stamp_ns = t_ns          # the age of the held command counts on unseen samples
             self.tick += 1                # sample indices stay t0 + tick·Ts (duration_s too)
@@ -426,15 +516,24 @@ class PlantNode(Node):
     def _prepare_sample(self, t_ns: int) -> None:
         """Encode the current state as the sample at ``t_ns`` (sent by _send_sample)."""
         plant = self.plant
-        d = plant.diagnostics()
-        effort = d["effort_n_m"]
+        k = self.tick + 1
         self._next_t_ns = t_ns
-        self._next_js = self._js_layout.encode(t_ns, plant.measured_position(), plant.dq, effort)
-        dec = self.diagnostics_decimation
+        # Forces, pressures and torques are a second evaluation of the muscle model: only
+        # for the samples that carry them (effort_decimation, diagnostics_decimation).
+        dec, edec = self.diagnostics_decimation, self.effort_decimation
+        with_diag = dec > 0 and k % dec == 0
+        with_effort = edec > 0 and k % edec == 0
+        d = plant.diagnostics() if with_diag or with_effort else None
+        if with_effort:
+            self._next_js = self._js_layout.encode(t_ns, plant.measured_position(), plant.dq,
+                                                   d["effort_n_m"])
+        else:
+            self._next_js = self._js_layout_no_effort.encode(t_ns, plant.measured_position(),
+                                                             plant.dq)
         self._next_pd = self._pd_layout.encode(
             t_ns, self.applied, d["pressure_a_bar"], d["pressure_b_bar"], d["force_a_n"],
-            d["force_b_n"], effort, d["stop_torque_n_m"], self.safe_state) \
-            if dec and (self.tick + 1) % dec == 0 else None
+            d["force_b_n"], d["effort_n_m"], d["stop_torque_n_m"], self.safe_state) \
+            if with_diag else None
 
     def _send_sample(self) -> None:
         t_ns = self._next_t_ns
@@ -442,12 +541,18 @@ class PlantNode(Node):
         self._awaited_ns = t_ns      # the command the next step waits for
         self.tick += 1
         self.stamp_ns = t_ns
+        self.counts["samples_published"] += 1
         if self._clock_pub is not None:
             self._clock_bytes = _CLOCK.pack(_CDR_HEADER, *divmod(t_ns, NS_PER_S))
             self._clock_pub.publish(self._clock_bytes)
         self._js_bytes = self._next_js
+        before = time.monotonic_ns()
         self._js_pub.publish(self._js_bytes)
-        self._published_at = time.monotonic_ns()
+        self._published_at = after = time.monotonic_ns()
+        if after - before > self._publish_max_ns:
+            # The middleware can block a writer (a full history waiting for a reader's
+            # acknowledgement): measured, because it stops the loop.
+            self._publish_max_ns = after - before
         self._publish_times.append(self._published_at)
         if self._next_pd is not None:
             self._diag_pub.publish(self._next_pd)
@@ -475,6 +580,8 @@ class PlantNode(Node):
         self._prepare_sample(deadline + offset)
         sleep_until_ns(deadline)
         self._send_sample()
+        if self.wait_for_first_command:
+            deadline = self._await_first_command(deadline)
         max_late = self.max_catchup_ticks * dt
         wait_ns = seconds_to_ns(self.command_wait_s)
         event = self._cmd_event
@@ -500,6 +607,8 @@ class PlantNode(Node):
             self._prepare_sample(self.stamp_ns + dt)
             sleep_until_ns(deadline)
             late = time.monotonic_ns() - deadline
+            if late > self._late_max_ns:
+                self._late_max_ns = late
             if late > max_late:
                 # Far behind (a stall): no burst of stale samples; the leg moves on over the
                 # lost periods unseen, as a physical one would.
@@ -517,6 +626,16 @@ class PlantNode(Node):
         if self._done():
             sleep_until_ns(deadline + dt)  # let the last command arrive (for the bag)
             self.get_logger().info(f"duration {self.duration_s:g} s reached: stopping")
+            self._publish_status()  # the run's final counters, for the bag
+            c = self.counts
+            self.get_logger().info(
+                f"run: {self.tick + 1} samples, {c['ticks_fresh_command']} fresh-command ticks "
+                f"({100.0 * c['ticks_fresh_command'] / max(1, c['ticks']):.2f} %), "
+                f"{c['safe_state_entries']} safe-state entries, {c['resyncs']} stalls "
+                f"({c['periods_unpublished']} periods stepped unpublished), worst lateness "
+                f"{self._late_max_ns / 1e6:.1f} ms, {c['overruns']} overruns, longest publish "
+                f"{self._publish_max_ns / 1e6:.1f} ms, longest garbage collection "
+                f"{self._gc.max_ns / 1e6:.1f} ms ({self._gc.collections} collections)")
 
     def _run_lockstep(self) -> None:
         wait_ns = seconds_to_ns(self.lockstep_wait_s)
@@ -573,6 +692,12 @@ class PlantNode(Node):
             "publish_delay_p50_ms": d50 / 1e6, "publish_delay_p99_ms": d99 / 1e6,
             "publish_delay_max_ms": dmax / 1e6,
             "samples": ticks + 1, "overruns": c["overruns"], "resyncs": c["resyncs"],
+            "periods_unpublished": c["periods_unpublished"],
+            "samples_published": c["samples_published"],
+            "loop_lateness_max_ms": self._late_max_ns / 1e6,
+            "publish_max_ms": self._publish_max_ns / 1e6,
+            "gc_collections": self._gc.collections if self._gc else 0,
+            "gc_pause_max_ms": self._gc.max_ns / 1e6 if self._gc else 0.0,
             "resets": c["resets"], "lockstep_timeouts": c["lockstep_timeouts"],
             "sim_time_s": max(0, self.stamp_ns) / 1e9 if self.mode == "lockstep" else "",
         }

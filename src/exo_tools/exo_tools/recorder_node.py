@@ -37,10 +37,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
+from exo_rig.ros_common import RIG_TOPICS
+
 from .bag import BagError, BagWriter, Qos, standard_topics
 
-DEFAULT_TOPICS = ["/joint_states", "/valve_command", "/controller_state", "/reference",
-                  "/plant_diagnostics", "/diagnostics"]
+DEFAULT_TOPICS = list(RIG_TOPICS)
 SUBSCRIPTION_DEPTH = 1000
 _INFINITE_NS = 2**63 - 1
 
