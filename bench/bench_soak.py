@@ -149,10 +149,16 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     """The floor's loop side: one JointState every 0.5 ms on absolute deadlines, waits for
     its echo; prints its figures as JSON."""
     import rclpy
+    from exo_rig.ros_common import (
+        joint_state_layout,
+        make_executor,
+        sleep_until_ns,
+        spin_in_thread,
+        stream_qos,
+    )
     from sensor_msgs.msg import JointState
+
     from exo_msgs.msg import ValveCommand
-    from exo_rig.ros_common import (joint_state_layout, make_executor, sleep_until_ns,
-                                    spin_in_thread, stream_qos)
     ros_setup()
     rclpy.init()
     node = rclpy.create_node("floor_loop")
@@ -230,10 +236,11 @@ def role_floor_echo(priority: int) -> None:
     ``controller_type`` parameter, so that the probe does the same against it as against the
     graph)."""
     import rclpy
+    from exo_rig.ros_common import spin, stream_qos
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
+
     from exo_msgs.msg import ValveCommand
-    from exo_rig.ros_common import spin, stream_qos
     ros_setup()
     rclpy.init()
     node = rclpy.create_node("controller")
@@ -250,10 +257,10 @@ def role_floor_echo(priority: int) -> None:
 def role_probe(timeout_s: float) -> None:
     """A short-lived participant: one /joint_states message, one controller parameter."""
     import rclpy
+    from exo_rig.ros_common import stream_qos
     from rcl_interfaces.srv import GetParameters
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
-    from exo_rig.ros_common import stream_qos
     ros_setup()
     t0 = time.monotonic()
     rclpy.init()
@@ -294,7 +301,7 @@ class Child:
     def __init__(self, name: str, args: list, env: dict, log: Path, capture: bool = False):
         self.name = name
         self.log = log
-        self._out = open(log, "w")
+        self._out = open(log, "w")  # noqa: SIM115 - open for the child's lifetime, closed in stop()
         self.proc = subprocess.Popen(args, env=env, cwd=ROOT, start_new_session=True,
                                      stdout=subprocess.PIPE if capture else self._out,
                                      stderr=self._out, text=True)
@@ -459,6 +466,7 @@ def gaps(t_ns) -> dict:
 
 def analyse_graph(bag_path: Path, config: str) -> dict:
     import numpy as np
+
     from exo_tools import bag
     js = bag.read_joint_states(bag_path)
     vc = bag.read_valve_commands(bag_path)

@@ -539,9 +539,7 @@ class GcPauses:
             self._start = time.monotonic_ns()
         else:
             self.collections += 1
-            pause = time.monotonic_ns() - self._start
-            if pause > self.max_ns:
-                self.max_ns = pause
+            self.max_ns = max(self.max_ns, time.monotonic_ns() - self._start)
 
 
 # ----------------------------------------------------------------------------- scheduling

@@ -6,7 +6,8 @@ from a valve/encoder bridge:
 
 - ``joint_states`` (sensor_msgs/JointState): one sample per control period (0.5 ms), names
   ``hip``, ``knee``, position [rad] (the encoder view: exact floats unless the rig config
-  adds quantisation/noise), velocity [rad/s], effort = actuator torque at the joint [N·m],
+  adds quantisation/noise), velocity [rad/s], effort = actuator torque at the joint [N·m]
+  (realtime: on every ``effort_decimation``-th sample, empty on the others),
   ``header.stamp`` = the time of the sample.
 - ``valve_command`` (exo_msgs/ValveCommand): the newest valid command is held (ZOH) until
   the next one. A command is *newest* by stamp; its stamp names the JointState it answers.
@@ -549,7 +550,7 @@ class PlantNode(Node):
         before = time.monotonic_ns()
         self._js_pub.publish(self._js_bytes)
         self._published_at = after = time.monotonic_ns()
-        if after - before > self._publish_max_ns:
+        if after - before > self._publish_max_ns:  # noqa: PLR1730 - cheaper than max()
             # The middleware can block a writer (a full history waiting for a reader's
             # acknowledgement): measured, because it stops the loop.
             self._publish_max_ns = after - before
@@ -607,7 +608,7 @@ class PlantNode(Node):
             self._prepare_sample(self.stamp_ns + dt)
             sleep_until_ns(deadline)
             late = time.monotonic_ns() - deadline
-            if late > self._late_max_ns:
+            if late > self._late_max_ns:  # noqa: PLR1730 - a compare is cheaper than max()
                 self._late_max_ns = late
             if late > max_late:
                 # Far behind (a stall): no burst of stale samples; the leg moves on over the
