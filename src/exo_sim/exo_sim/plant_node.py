@@ -54,12 +54,11 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from exo_sim.plant import Plant
-from exo_rig.ros_common import (NS_PER_S, OK, RIG_TOPICS, WARN, CdrError, GcPauses, Throttled,
-                                declare,
-                                declare_realtime_priority,
-                                declare_config_file, decode_stamped_arrays,
-                                diagnostic_status, diagnostics_qos, joint_state_layout,
-                                load_experiment_config, plant_diagnostics_layout,
+from exo_rig.codec import (CdrError, decode_stamped_arrays, joint_state_layout,
+                           plant_diagnostics_layout)
+from exo_rig.ros_common import (NS_PER_S, OK, RIG_TOPICS, WARN, GcPauses, Throttled, declare,
+                                declare_config_file, declare_realtime_priority,
+                                diagnostic_status, diagnostics_qos, load_experiment_config,
                                 percentiles, run_node, seconds_to_ns, sleep_until_ns,
                                 stream_qos)
 
@@ -215,7 +214,7 @@ class PlantNode(Node):
         self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-        # The streams are published as CDR bytes written into fixed layouts (ros_common).
+        # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
         self._js_layout = joint_state_layout(self.joint_names)
         self._js_layout_no_effort = joint_state_layout(self.joint_names, effort=False)
         self._pd_layout = plant_diagnostics_layout(self.joint_names)
@@ -530,7 +529,7 @@ class PlantNode(Node):
                                                    d["effort_n_m"])
         else:
             self._next_js = self._js_layout_no_effort.encode(t_ns, plant.measured_position(),
-                                                             plant.dq)
+                                                             plant.dq, ())
         self._next_pd = self._pd_layout.encode(
             t_ns, self.applied, d["pressure_a_bar"], d["pressure_b_bar"], d["force_a_n"],
             d["force_b_n"], d["effort_n_m"], d["stop_torque_n_m"], self.safe_state) \
