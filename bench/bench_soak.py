@@ -149,10 +149,16 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     """The floor's loop side: one JointState every 0.5 ms on absolute deadlines, waits for
     its echo; prints its figures as JSON."""
     import rclpy
-    from exo_msgs.msg import ValveCommand
     from exo_rig.codec import joint_state_layout
-    from exo_rig.ros_common import make_executor, sleep_until_ns, spin_in_thread, stream_qos
+    from exo_rig.ros_common import (
+        make_executor,
+        sleep_until_ns,
+        spin_in_thread,
+        stream_qos,
+    )
     from sensor_msgs.msg import JointState
+
+    from exo_msgs.msg import ValveCommand
     ros_setup()
     rclpy.init()
     node = rclpy.create_node("floor_loop")
