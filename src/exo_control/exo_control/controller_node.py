@@ -47,7 +47,8 @@ from exo_rig.config import JOINT_NAMES
 from exo_rig.codec import (CdrError, controller_state_layout, decode_joint_trajectory,
                            decode_stamped_arrays, valve_command_layout)
 from exo_rig.ros_common import (NS_PER_S, OK, Throttled, WARN, declare, declare_config_file,
-                                declare_realtime_priority, diagnostic_status, diagnostics_qos,
+                                declare_realtime_priority, declare_writer_depth,
+                                diagnostic_status, diagnostics_qos,
                                 load_experiment_config, percentiles, reference_qos, run_node,
                                 seconds_to_ns, stream_qos)
 
@@ -159,11 +160,7 @@ class ControllerNode(LifecycleNode):
         self.qos_depth = declare(self, "qos_depth", 100,
                                  "history depth of the stream topics (docs/TOPICS.md)",
                                  range_=(1, 100_000), read_only=True)
-        self.writer_depth = declare(
-            self, "writer_depth", 2000,
-            "history kept by the node's stream publishers: how many samples a reliable "
-            "subscriber that fell behind (a busy recorder) can still have repeated (2000 = "
-            "1 s at 2 kHz); subscriptions keep qos_depth", range_=(1, 1_000_000), read_only=True)
+        self.writer_depth = declare_writer_depth(self)
         self.state_decimation = declare(
             self, "state_decimation", 1,
             "realtime: publish controller_state for every N-th answered sample (1 = every "

@@ -257,6 +257,15 @@ class GcPauses:
 # ----------------------------------------------------------------------------- scheduling
 
 
+def declare_writer_depth(node) -> int:
+    """Parameter ``writer_depth`` (read-only) of the nodes that publish the 2 kHz streams."""
+    return declare(node, "writer_depth", 2000,
+                   "history kept by the node's stream publishers: how many samples a reliable "
+                   "subscriber that fell behind (a busy recorder) can still have repeated "
+                   "(2000 = 1 s at 2 kHz); subscriptions keep qos_depth",
+                   range_=(1, 1_000_000), read_only=True)
+
+
 def declare_realtime_priority(node, applies: bool = True) -> int:
     """Parameter ``realtime_priority`` (read-only): > 0 puts every thread of the process
     under SCHED_FIFO with that priority, as a rig computer would run its control loop, so

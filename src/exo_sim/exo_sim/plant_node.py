@@ -58,6 +58,7 @@ from exo_rig.codec import (CdrError, decode_stamped_arrays, joint_state_layout,
                            plant_diagnostics_layout)
 from exo_rig.ros_common import (NS_PER_S, OK, RIG_TOPICS, WARN, GcPauses, Throttled, declare,
                                 declare_config_file, declare_realtime_priority,
+                                declare_writer_depth,
                                 diagnostic_status, diagnostics_qos, load_experiment_config,
                                 percentiles, run_node, seconds_to_ns, sleep_until_ns,
                                 stream_qos)
@@ -129,11 +130,7 @@ class PlantNode(Node):
         qos_depth = declare(self, "qos_depth", 100,
                             "history depth of the stream topics (docs/TOPICS.md)",
                             range_=(1, 100_000), read_only=True)
-        self.writer_depth = declare(
-            self, "writer_depth", 2000,
-            "history kept by the node's stream publishers: how many samples a reliable "
-            "subscriber that fell behind (a busy recorder) can still have repeated (2000 = "
-            "1 s at 2 kHz); subscriptions keep qos_depth", range_=(1, 1_000_000), read_only=True)
+        self.writer_depth = declare_writer_depth(self)
         self.duration_s = declare(
             self, "duration_s", 0.0,
             "[s] stop after the sample at this time and exit (0 = run until shut down)",
