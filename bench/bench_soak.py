@@ -57,7 +57,7 @@ PLANT_PRIORITY, CONTROLLER_PRIORITY = 50, 48   # as config/nodes.yaml
 
 
 def cpu_seconds(pid: int) -> float:
-    """utime + stime of a process (all its threads) [s]."""
+    """Utime + stime of a process (all its threads) [s]."""
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -149,16 +149,13 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     """The floor's loop side: one JointState every 0.5 ms on absolute deadlines, waits for
     its echo; prints its figures as JSON."""
     import rclpy
-    from exo_rig.codec import joint_state_layout
-    from exo_rig.ros_common import (
-        make_executor,
-        sleep_until_ns,
-        spin_in_thread,
-        stream_qos,
-    )
     from sensor_msgs.msg import JointState
 
     from exo_msgs.msg import ValveCommand
+    from exo_rig.codec import joint_state_layout
+    from exo_rig.contract import JOINT_NAMES
+    from exo_rig.nodes import make_executor, sleep_until_ns, spin_in_thread
+    from exo_rig.qos import stream_qos
     ros_setup()
     rclpy.init()
     node = rclpy.create_node("floor_loop")
@@ -178,7 +175,7 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     executor.add_node(node)
     stop = threading.Event()
     spin_in_thread(executor, stop=stop)
-    layout = joint_state_layout(["hip", "knee"])
+    layout = joint_state_layout(JOINT_NAMES)
     give_up = time.monotonic() + 30.0
     while (pub.get_subscription_count() < 1 or node.count_publishers("valve_command") < 1) \
             and time.monotonic() < give_up:
@@ -236,11 +233,12 @@ def role_floor_echo(priority: int) -> None:
     ``controller_type`` parameter, so that the probe does the same against it as against the
     graph)."""
     import rclpy
-    from exo_rig.ros_common import spin, stream_qos
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
     from exo_msgs.msg import ValveCommand
+    from exo_rig.nodes import spin
+    from exo_rig.qos import stream_qos
     ros_setup()
     rclpy.init()
     node = rclpy.create_node("controller")
@@ -257,10 +255,11 @@ def role_floor_echo(priority: int) -> None:
 def role_probe(timeout_s: float) -> None:
     """A short-lived participant: one /joint_states message, one controller parameter."""
     import rclpy
-    from exo_rig.ros_common import stream_qos
     from rcl_interfaces.srv import GetParameters
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
+
+    from exo_rig.qos import stream_qos
     ros_setup()
     t0 = time.monotonic()
     rclpy.init()
@@ -408,7 +407,7 @@ def run_floor(label: str, args, env: dict, logs: Path) -> dict:
     try:
         result = json.loads(out.strip().splitlines()[-1])
     except (ValueError, IndexError):
-        raise SystemExit(f"bench_soak: the floor loop gave no result (log {loop.log})")
+        raise SystemExit(f"bench_soak: the floor loop gave no result (log {loop.log})") from None
     cpu = {w.name: w.figures(3.0).get("cpu_pct", float("nan")) for w in watched}
     result.update({"cpu_pct": cpu, "cpu_steal_pct": steal_pct(steal0, steal1),
                    "probes": probe_figures(probes)})
@@ -467,6 +466,7 @@ def gaps(t_ns) -> dict:
 def analyse_graph(bag_path: Path, config: str) -> dict:
     import numpy as np
 
+    from exo_rig.contract import JOINT_NAMES
     from exo_tools import bag
     js = bag.read_joint_states(bag_path)
     vc = bag.read_valve_commands(bag_path)
@@ -490,9 +490,9 @@ def analyse_graph(bag_path: Path, config: str) -> dict:
         err = np.degrees(np.abs(cs.reference - cs.position))
         if tracking.any():
             out["tracking_max_error_deg"] = {j: float(err[tracking, i].max())
-                                             for i, j in enumerate(("hip", "knee"))}
+                                             for i, j in enumerate(JOINT_NAMES)}
             out["tracking_rms_deg"] = {j: float(np.sqrt(np.mean(err[tracking, i] ** 2)))
-                                       for i, j in enumerate(("hip", "knee"))}
+                                       for i, j in enumerate(JOINT_NAMES)}
         modes = {int(m): int(n) for m, n in zip(*np.unique(cs.mode, return_counts=True))}
         out["controller_modes"] = modes
     return out
@@ -525,7 +525,7 @@ def run_graph(args, env: dict, out: Path, logs: Path) -> dict:
               "nodes": {w.name: w.figures(30.0) for w in watched}}
     if not (out / "graph" / "metadata.yaml").exists():
         raise SystemExit(f"bench_soak: no finished bag (see {logs})")
-    from exo_rig.ros_common import default_config_file
+    from exo_rig.nodes import default_config_file
     result.update(analyse_graph(out / "graph", args.config or default_config_file()))
     return result
 
@@ -544,7 +544,7 @@ def checks(report: dict) -> dict:
     fresh = float(g["plant"].get("ticks_fresh_command_pct", "nan"))
     c = {
         "run_rig_exit==0": (g["run_rig_exit"], g["run_rig_exit"] == 0),
-        "joint_state_rate_hz>=1999": (g["joint_states"].get("rate_hz", 0), 
+        "joint_state_rate_hz>=1999": (g["joint_states"].get("rate_hz", 0),
                                       g["joint_states"].get("rate_hz", 0) >= 1999.0),
         "joint_states_all_in_bag": (g["joint_states"].get("missing_in_bag"),
                                     g["joint_states"].get("missing_in_bag") == 0),

@@ -26,6 +26,7 @@ trap 'stop; exit 130' INT TERM
 run exo_tools recorder --ros-args -p "output:=runs/ros2_run_$(date +%Y%m%d_%H%M%S)"
 run exo_tools reference "${ARGS[@]}" -p time_origin:=first_joint_state
 run exo_control controller "${ARGS[@]}"
-run exo_sim plant "${ARGS[@]}" -p "duration_s:=${1:-30}" -p wait_for_subscribers:=3
+run exo_sim plant "${ARGS[@]}" -p "duration_s:=${1:-30}" -p wait_for_subscribers:=3 \
+    -p wait_for_recorder:=recorder -p wait_for_first_command:=true
 wait "${GROUPS_[3]}"   # the plant ends the experiment (or a signal ends the wait)
 stop

@@ -1,4 +1,4 @@
-"""Bridge conformance suite: does a node honour docs/BRIDGE_CONTRACT.md?
+r"""Bridge conformance suite: does a node honour docs/BRIDGE_CONTRACT.md?
 
 Runs against any command that starts a node speaking the bridge contract in the test's ROS
 domain; the simulated plant is the default:
@@ -18,7 +18,8 @@ Environment (all optional; `make conformance` passes BRIDGE_* make variables thr
   EXO_BRIDGE_COMMAND_TIMEOUT_S   its command timeout [s] (default 0.02; the contract allows <= 0.05)
   EXO_BRIDGE_RATE_HZ             its sample rate [Hz] (default 2000)
   EXO_BRIDGE_SLACK_S             timing slack for the safe-state check [s] (default 0.002)
-  EXO_BRIDGE_RESET_SERVICE       its std_srvs/Trigger reset service, '' = none (default /plant/reset)
+  EXO_BRIDGE_RESET_SERVICE       its std_srvs/Trigger reset service, '' = none (default: the
+                                 plant's /plant/reset; none for another EXO_BRIDGE_CMD)
 
 The node runs in this test run's ROS domain with discovery on loopback, started once for
 the module and stopped with SIGINT. Some tests move the leg (a setpoint 20 deg / 30 deg):
@@ -30,22 +31,34 @@ import sys
 import time
 
 import pytest
-from exo_msgs.msg import ValveCommand
 from ros_fixtures import spin_until, wait_for_subscribers
-
-from conformance.harness import (BIG_DEPTH, JOINTS, NodeProcess, Probe, Watch, call_trigger,
-                                 is_finite, last_stamp)
-from conformance.harness import executor, no_gc, probe_node  # noqa: F401 (fixtures)
-from exo_control.factory import make_controller
-from exo_rig.codec import (decode_stamped_arrays, valve_command_layout)
-from exo_rig.ros_common import (NS_PER_S, stamp_ns, stream_qos)
 from sensor_msgs.msg import JointState
+
+from conformance.harness import (  # noqa: F401 (fixtures)  # noqa: F401 (fixtures)
+    BIG_DEPTH,
+    JOINTS,
+    NodeProcess,
+    Probe,
+    Watch,
+    call_trigger,
+    executor,
+    is_finite,
+    last_stamp,
+    no_gc,
+    probe_node,
+)
+from exo_control.factory import make_controller
+from exo_msgs.msg import ValveCommand
+from exo_rig.codec import decode_stamped_arrays, valve_command_layout
+from exo_rig.contract import NS_PER_S, stamp_ns
+from exo_rig.qos import stream_qos
 
 BRIDGE_CMD = os.environ.get("EXO_BRIDGE_CMD") or f"{sys.executable} -m exo_sim.plant_node"
 TIMEOUT_S = float(os.environ.get("EXO_BRIDGE_COMMAND_TIMEOUT_S", "0.02"))
 RATE_HZ = float(os.environ.get("EXO_BRIDGE_RATE_HZ", "2000"))
 SLACK_S = float(os.environ.get("EXO_BRIDGE_SLACK_S", "0.002"))
-RESET_SERVICE = os.environ.get("EXO_BRIDGE_RESET_SERVICE", "/plant/reset")
+RESET_SERVICE = os.environ.get("EXO_BRIDGE_RESET_SERVICE",
+                               "" if os.environ.get("EXO_BRIDGE_CMD") else "/plant/reset")
 DT_NS = int(round(NS_PER_S / RATE_HZ))
 MAX_TIMEOUT_S = 0.05
 SETPOINT = (math.radians(20.0), math.radians(30.0))

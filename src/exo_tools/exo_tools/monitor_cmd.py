@@ -33,6 +33,7 @@ TRACKING_DECIMATION = 20   # decode every 20th /controller_state (100 Hz at 2 kH
 
 class NothingFound(CliError):
     """No rig in this ROS domain: one line, exit status 1."""
+
     exit_code = 1
 
 
@@ -56,7 +57,7 @@ class MonitorNode:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         from exo_rig.codec import cdr_stamp_ns
-        from exo_rig.ros_common import diagnostics_qos
+        from exo_rig.qos import diagnostics_qos
 
         from .bag import standard_topics
         from .recorder_node import import_message_type
@@ -128,7 +129,7 @@ def run(args: argparse.Namespace, progress) -> None:
     import rclpy
     from rclpy.context import Context
 
-    from exo_rig.ros_common import make_executor, spin_in_thread
+    from exo_rig.nodes import make_executor, spin_in_thread
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = os.environ.get("ROS_DOMAIN_ID", "0")
@@ -166,7 +167,7 @@ def run(args: argparse.Namespace, progress) -> None:
                 print(text, flush=True)
             except BrokenPipeError:
                 quiet_broken_pipe()
-                return None
+                return
             if args.duration is not None and time.monotonic() - started >= args.duration:
                 break
     except KeyboardInterrupt:
@@ -180,4 +181,4 @@ def run(args: argparse.Namespace, progress) -> None:
             executor.remove_node(node.node)
             node.node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
-    return None
+    return

@@ -39,7 +39,12 @@ def _mode_names() -> dict:
 def preflight(config: str | None, duration: str | None, controller: str | None = None,
               reference: str | None = None) -> tuple[str, float]:
     """(absolute config path, duration [s]) of a run, or UsageError saying what is wrong."""
-    from exo_rig.config import ConfigError, default_config_path, load_config, with_overrides
+    from exo_rig.config import (
+        ConfigError,
+        default_config_path,
+        load_config,
+        with_overrides,
+    )
 
     if duration is not None:
         try:

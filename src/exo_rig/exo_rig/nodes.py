@@ -1,19 +1,18 @@
-"""rclpy helpers shared by the rig's nodes (plant, controller, reference, recorder, bridges).
+"""Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges).
 
-The pure cores (``exo_rig.config``, ``exo_sim.plant``, ``exo_control.*``,
-``exo_tools.trajectories``) never import rclpy; this module and the node modules do.
-What lives here:
+The pure cores never import rclpy; this module and the node modules do. What lives here:
 
-- the QoS of every topic of docs/TOPICS.md (one place, so nodes and tests agree),
-- integer-nanosecond time stamps (stamps are matched exactly, never as floats),
+- the experiment config of a node (its installed default, loading it with a log line),
 - a sleep until an absolute CLOCK_MONOTONIC deadline (``clock_nanosleep`` with
   ``TIMER_ABSTIME``; Python 3.11 has no ``time.clock_nanosleep``, so it is called from libc),
-- parameter declaration with descriptors (description with units, range, read-only),
-- the experiment config file: the ``config_file`` parameter and its default,
-- DiagnosticStatus construction, ``main()`` plumbing around the EventsExecutor.
+- throttled logging cheap enough for a 2 kHz path,
+- the garbage collector's pauses, counted (:class:`GcPauses`),
+- real-time scheduling of the node's threads,
+- DiagnosticStatus construction and percentiles,
+- ``main()`` plumbing around the EventsExecutor (:func:`run_node`).
 
-The CDR codec of the messages the nodes publish and take raw is ``exo_rig.codec``
-(pure Python, shared with the bags).
+The topic contract is ``exo_rig.contract`` (with ``exo_rig.qos``), the parameter tables
+``exo_rig.params``, the message codec ``exo_rig.codec``.
 """
 from __future__ import annotations
 
@@ -26,63 +25,44 @@ import os
 import sys
 import threading
 import time
-from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from exo_rig.codec import NS_PER_S
+from exo_rig.contract import NS_PER_S
 
-# ----------------------------------------------------------------------------- QoS
-# docs/TOPICS.md. Every stream is reliable: a lost JointState or ValveCommand is a lost tick.
+# ----------------------------------------------------------------------------- config
 
-
-# What a run of the rig records (the recorder's default topics; the plant waits for a recorder
-# to subscribe to each of them before its first sample).
-RIG_TOPICS = ("/joint_states", "/valve_command", "/controller_state", "/reference",
-              "/plant_diagnostics", "/diagnostics")
-
-
-def stream_qos(depth: int = 100) -> QoSProfile:
-    """joint_states, valve_command, controller_state, plant_diagnostics, clock."""
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
-def reference_qos(depth: int = 10) -> QoSProfile:
-    """reference: transient local, so a late (or restarted) controller gets the windows."""
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+def default_config_file() -> str:
+    """share/exo_rig/config/default.yaml of the installed exo_rig (ament index), else the
+    source tree's config/default.yaml."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        try:
+            path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
+            if os.path.isfile(path):
+                return path
+        except (PackageNotFoundError, ValueError, KeyError, LookupError):
+            pass
+    except ImportError:
+        pass
+    from exo_rig.config import default_config_path
+    return default_config_path("default.yaml")
 
 
-def diagnostics_qos() -> QoSProfile:
-    """/diagnostics (1 Hz)."""
-    return QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+def load_experiment_config(node, path: str):
+    """Load the experiment config (exo_rig.config.load_config), logging which file."""
+    from exo_rig.config import load_config
+    path = os.path.expanduser(path)
+    cfg = load_config(path)
+    node.get_logger().info(f"experiment config: {path}")
+    return cfg
 
 
 # ----------------------------------------------------------------------------- time
-
-
-def stamp_ns(stamp) -> int:
-    """A builtin_interfaces/Time as integer nanoseconds."""
-    return stamp.sec * NS_PER_S + stamp.nanosec
-
-
-def set_stamp(stamp, t_ns: int) -> None:
-    """Write integer nanoseconds into a builtin_interfaces/Time in place."""
-    stamp.sec, stamp.nanosec = divmod(t_ns, NS_PER_S)
-
-
-def seconds_to_ns(t_s: float) -> int:
-    """Seconds (a config or parameter value) to integer nanoseconds, rounded."""
-    return int(round(t_s * NS_PER_S))
 
 
 class _Timespec(ctypes.Structure):
@@ -120,83 +100,6 @@ def sleep_until_ns(deadline_ns: int) -> None:
     remaining = deadline_ns - time.monotonic_ns()
     if remaining > 0:
         time.sleep(remaining / NS_PER_S)
-
-
-# ----------------------------------------------------------------------------- parameters
-
-
-def declare(node, name: str, default: Any, description: str, *,
-            read_only: bool = False, range_: Optional[Sequence[float]] = None,
-            constraints: str = "") -> Any:
-    """Declare a parameter with a descriptor and return its value (override or default).
-
-    ``range_`` = (lo, hi) becomes a floating-point or integer range (inclusive) that rclpy
-    enforces on every later set; ``constraints`` is free text shown by
-    ``ros2 param describe``.
-    """
-    desc = ParameterDescriptor(name=name, description=description, read_only=read_only,
-                               additional_constraints=constraints)
-    if range_ is not None:
-        lo, hi = range_
-        if isinstance(default, bool):
-            pass
-        elif isinstance(default, int):
-            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
-        elif isinstance(default, float):
-            desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
-                                                            to_value=float(hi), step=0.0)]
-    if isinstance(default, (list, tuple)) and not default:
-        raise ValueError(f"parameter {name}: an empty default has no type")
-    # `-p duration_s:=30` arrives as an integer: accept it for a float parameter.
-    overrides = getattr(node, "_parameter_overrides", {})
-    given = overrides.get(name)
-    if given is not None and isinstance(default, float) and not isinstance(default, bool):
-        from rclpy.parameter import Parameter
-        if given.type_ == Parameter.Type.INTEGER:
-            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
-    elif given is not None and isinstance(default, (list, tuple)) and default \
-            and isinstance(default[0], float):
-        from rclpy.parameter import Parameter
-        if given.type_ == Parameter.Type.INTEGER_ARRAY:
-            overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY,
-                                        [float(v) for v in given.value])
-    return node.declare_parameter(name, default, desc).value
-
-
-def declare_config_file(node) -> str:
-    """The ``config_file`` parameter of every rig node (read-only): the experiment config
-    (model, controller, reference, experiment), loaded with ``exo_rig.config.load_config``."""
-    path = declare(node, "config_file", default_config_file(),
-                   "experiment configuration file (YAML, exo_rig.config layout): model, "
-                   "controller gains, reference, experiment timing; default: the installed "
-                   "share/exo_rig/config/default.yaml", read_only=True)
-    return os.path.expanduser(path)
-
-
-def default_config_file() -> str:
-    """share/exo_rig/config/default.yaml of the installed exo_rig (ament index), else the
-    source tree's config/default.yaml."""
-    try:
-        from ament_index_python.packages import (PackageNotFoundError,
-                                                 get_package_share_directory)
-        try:
-            path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
-            if os.path.isfile(path):
-                return path
-        except (PackageNotFoundError, ValueError, KeyError, LookupError):
-            pass
-    except ImportError:
-        pass
-    from exo_rig.config import default_config_path
-    return default_config_path("default.yaml")
-
-
-def load_experiment_config(node, path: str):
-    """Load the experiment config (exo_rig.config.load_config), logging which file."""
-    from exo_rig.config import load_config
-    cfg = load_config(path)
-    node.get_logger().info(f"experiment config: {path}")
-    return cfg
 
 
 # ----------------------------------------------------------------------------- logging
@@ -257,35 +160,23 @@ class GcPauses:
 # ----------------------------------------------------------------------------- scheduling
 
 
-def declare_writer_depth(node) -> int:
-    """Parameter ``writer_depth`` (read-only) of the nodes that publish the 2 kHz streams."""
-    return declare(node, "writer_depth", 2000,
-                   "history kept by the node's stream publishers: how many samples a reliable "
-                   "subscriber that fell behind (a busy recorder) can still have repeated "
-                   "(2000 = 1 s at 2 kHz); subscriptions keep qos_depth",
-                   range_=(1, 1_000_000), read_only=True)
-
-
-def declare_realtime_priority(node, applies: bool = True) -> int:
-    """Parameter ``realtime_priority`` (read-only): > 0 puts every thread of the process
-    under SCHED_FIFO with that priority, as a rig computer would run its control loop, so
-    that other processes do not delay the 2 kHz path. It needs the right to (root or
-    CAP_SYS_NICE); without it the node warns and runs on normal scheduling. With
-    ``applies`` false (lockstep: timing does not matter there) it is declared but ignored."""
-    priority = declare(node, "realtime_priority", 0,
-                       "SCHED_FIFO priority of the node's threads (1-98; 0 = normal "
-                       "scheduling; ignored in lockstep)", range_=(0, 98), read_only=True)
-    if priority > 0 and not applies:
+def apply_realtime_priority(node, priority: int, applies: bool = True) -> int:
+    """Put every thread of the process under SCHED_FIFO with ``priority`` (> 0), as a rig
+    computer runs its control loop, so that other processes do not delay the 2 kHz path
+    (parameter ``realtime_priority`` of exo_rig.params.REALTIME_PRIORITY). It needs the
+    right to (root or CAP_SYS_NICE); without it the node warns and runs on normal
+    scheduling. With ``applies`` false (lockstep: timing does not matter there) it does
+    nothing. Returns the priority in force (0 = normal scheduling)."""
+    if priority <= 0 or not applies:
         return 0
-    if priority > 0:
-        try:
-            for tid in os.listdir("/proc/self/task"):
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
-        except (OSError, AttributeError) as exc:
-            node.get_logger().warning(f"realtime_priority {priority} not granted ({exc}): "
-                                      "normal scheduling")
-            return 0
-        node.get_logger().info(f"threads on SCHED_FIFO priority {priority}")
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        node.get_logger().warning(f"realtime_priority {priority} not granted ({exc}): "
+                                  "normal scheduling")
+        return 0
+    node.get_logger().info(f"threads on SCHED_FIFO priority {priority}")
     return priority
 
 
@@ -336,7 +227,7 @@ def make_executor(context=None):
     return EventsExecutor(context=context)
 
 
-def spin(executor, context=None, stop: Optional[threading.Event] = None,
+def spin(executor, context=None, stop: threading.Event | None = None,
          period_s: float = 0.1) -> None:
     """Spin until the context shuts down (or ``stop`` is set).
 
@@ -353,7 +244,7 @@ def spin(executor, context=None, stop: Optional[threading.Event] = None,
         pass
 
 
-def spin_in_thread(executor, context=None, stop: Optional[threading.Event] = None,
+def spin_in_thread(executor, context=None, stop: threading.Event | None = None,
                    name: str = "executor") -> threading.Thread:
     """:func:`spin` in a daemon thread; it ends when the context shuts down or ``stop`` is
     set (then call ``executor.wake()`` to end it at once)."""
@@ -364,7 +255,7 @@ def spin_in_thread(executor, context=None, stop: Optional[threading.Event] = Non
 
 
 def run_node(make_node: Callable[[], Any], args=None,
-             body: Optional[Callable[[Any, Any], None]] = None) -> int:
+             body: Callable[[Any, Any], None] | None = None) -> int:
     """``main()`` of a rig node: init, build the node, spin it with the EventsExecutor,
     clean shut-down on SIGINT/SIGTERM. With ``body(node, executor)`` the executor spins in a
     second thread and ``body`` runs in the main thread (the plant's own loop); otherwise
