@@ -244,12 +244,16 @@ class BridgeNode(Node):
                 dp = gate.select(stamp)
                 applied = self._zeros if self.faulted else dp
                 safe = self.faulted or gate.safe_state
+                # Throttled, as in the plant: after a stall the state may flip every few
+                # ticks, and a log line costs the loop more than a tick's budget.
                 if safe and not was_safe:
-                    self.get_logger().warning(
-                        f"safe state (newest command {gate.age_text(stamp)}, timeout "
-                        f"{gate.command_timeout_s * 1e3:g} ms): valves at P0")
+                    self._warn("safe_state",
+                               f"safe state (newest command {gate.age_text(stamp)}, timeout "
+                               f"{gate.command_timeout_s * 1e3:g} ms): valves at P0; "
+                               f"{gate.counts['safe_state_entries']} entries so far")
                 elif was_safe and not safe:
-                    self.get_logger().info("valve commands present: leaving the safe state")
+                    self._warn("leave_safe", "valve commands present: leaving the safe state",
+                               level="info")
                 was_safe = safe
                 self._apply(applied)
                 deadline += dt

@@ -366,11 +366,12 @@ def _layout(type_name: str, **constants) -> FlatMessage:
     return flat_type(type_name).message(const)
 
 
-def joint_state_layout(names: Sequence[str]) -> FlatMessage:
-    """sensor_msgs/JointState: stamp, names, position, velocity, effort (one per joint)."""
+def joint_state_layout(names: Sequence[str], effort: bool = True) -> FlatMessage:
+    """sensor_msgs/JointState: stamp, names, position, velocity, effort (one per joint; with
+    ``effort`` false an empty effort array, to be given as ``()``)."""
     n = len(names)
     return _layout("sensor_msgs/msg/JointState", name=tuple(names), position=n, velocity=n,
-                   effort=n)
+                   effort=n if effort else 0)
 
 
 def valve_command_layout(names: Sequence[str]) -> FlatMessage:

@@ -72,6 +72,11 @@ TOPICS = {t.name: t for t in (
     Topic(CLOCK, "rosgraph_msgs/msg/Clock", STREAM_QOS, "sim time, lockstep only"),
 )}
 
+#: What a run of the rig records, as absolute names (the recorder's default topics; the
+#: plant's ``wait_for_recorder`` waits for a recorder to subscribe to each of them).
+RIG_TOPICS = tuple(name if name.startswith("/") else "/" + name for name in (
+    JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, REFERENCE, PLANT_DIAGNOSTICS, DIAGNOSTICS))
+
 
 # ----------------------------------------------------------------------------- time stamps
 

@@ -6,6 +6,7 @@ The pure cores never import rclpy; this module and the node modules do. What liv
 - a sleep until an absolute CLOCK_MONOTONIC deadline (``clock_nanosleep`` with
   ``TIMER_ABSTIME``; Python 3.11 has no ``time.clock_nanosleep``, so it is called from libc),
 - throttled logging cheap enough for a 2 kHz path,
+- the garbage collector's pauses, counted (:class:`GcPauses`),
 - real-time scheduling of the node's threads,
 - DiagnosticStatus construction and percentiles,
 - ``main()`` plumbing around the EventsExecutor (:func:`run_node`).
@@ -18,6 +19,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import errno
+import gc
 import math
 import os
 import sys
@@ -128,7 +130,31 @@ class Throttled:
         message = text() if callable(text) else text
         if n:
             message += f" (and {n} more like it in the last {self.period_ns / NS_PER_S:g} s)"
-        getattr(self.logger, level)(message)
+        # One call site per severity: rclpy refuses a call site whose severity changes.
+        if level == "info":
+            self.logger.info(message)
+        elif level == "error":
+            self.logger.error(message)
+        else:
+            self.logger.warning(message)
+
+
+class GcPauses:
+    """Counts the garbage collector's runs and its longest pause [ns] in this process (the
+    collector stops every thread that needs the GIL while it runs)."""
+
+    def __init__(self) -> None:
+        self.collections = 0
+        self.max_ns = 0
+        self._start = 0
+        gc.callbacks.append(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._start = time.monotonic_ns()
+        else:
+            self.collections += 1
+            self.max_ns = max(self.max_ns, time.monotonic_ns() - self._start)
 
 
 # ----------------------------------------------------------------------------- scheduling
@@ -243,6 +269,10 @@ def run_node(make_node: Callable[[], Any], args=None,
     try:
         node = make_node()
         executor.add_node(node)
+        # Start-up objects (modules, parameters, the model) out of the collector's way: a
+        # full collection then walks only what the run itself allocates.
+        gc.collect()
+        gc.freeze()
         if body is None:
             spin(executor)
         else:

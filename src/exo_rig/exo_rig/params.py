@@ -212,6 +212,11 @@ DIAGNOSTICS_PERIOD_S = Param("diagnostics_period_s", "float", 1.0,
                              "[s] period of /diagnostics (wall clock)", range=(0.05, 60.0))
 QOS_DEPTH = Param("qos_depth", "int", 100, "history depth of the stream topics "
                   "(docs/TOPICS.md)", range=(1, 100_000))
+WRITER_DEPTH = Param(
+    "writer_depth", "int", 2000,
+    "history kept by the node's stream publishers: how many samples a reliable subscriber "
+    "that fell behind (a busy recorder) can still have repeated (2000 = 1 s at 2 kHz); "
+    "subscriptions keep qos_depth", range=(1, 1_000_000))
 LOOP_MODE = Param("mode", "str", "realtime", "loop: 'realtime' (wall clock) or 'lockstep' "
                   "(sim time, deterministic)", choices=("realtime", "lockstep"))
 

@@ -6,7 +6,8 @@ from a valve/encoder bridge:
 
 - ``joint_states`` (sensor_msgs/JointState): one sample per control period (0.5 ms), names
   ``hip``, ``knee``, position [rad] (the encoder view: exact floats unless the rig config
-  adds quantisation/noise), velocity [rad/s], effort = actuator torque at the joint [N·m],
+  adds quantisation/noise), velocity [rad/s], effort = actuator torque at the joint [N·m]
+  (realtime: on every ``effort_decimation``-th sample, empty on the others),
   ``header.stamp`` = the time of the sample.
 - ``valve_command`` (exo_msgs/ValveCommand): the newest valid command is held (ZOH) until
   the next one. A command is *newest* by stamp; its stamp names the JointState it answers.
@@ -52,10 +53,20 @@ from std_srvs.srv import Trigger
 from exo_msgs.msg import PlantDiagnostics, ValveCommand
 from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
-from exo_rig.contract import CLOCK, DIAGNOSTICS, JOINT_STATES, NS_PER_S, PLANT_DIAGNOSTICS, VALVE_COMMAND, seconds_to_ns
+from exo_rig.contract import (
+    CLOCK,
+    DIAGNOSTICS,
+    JOINT_STATES,
+    NS_PER_S,
+    PLANT_DIAGNOSTICS,
+    RIG_TOPICS,
+    VALVE_COMMAND,
+    seconds_to_ns,
+)
 from exo_rig.nodes import (
     OK,
     WARN,
+    GcPauses,
     Throttled,
     apply_realtime_priority,
     diagnostic_status,
@@ -70,6 +81,7 @@ from exo_rig.params import (
     LOOP_MODE,
     QOS_DEPTH,
     REALTIME_PRIORITY,
+    WRITER_DEPTH,
     Param,
     declare_parameters,
     table,
@@ -95,14 +107,28 @@ PARAMETERS = table(
           range=(0.0, 100.0)),
     Param("diagnostics_decimation", "int", 1,
           "publish plant_diagnostics every N samples (0 = never)", range=(0, 1_000_000)),
+    Param("effort_decimation", "int", 1,
+          "realtime: joint_states carries effort (actuator torque, a second evaluation of "
+          "the muscle model) on every N-th sample and an empty effort on the others "
+          "(1 = every sample, 0 = never); lockstep always carries it", range=(0, 1_000_000)),
     DIAGNOSTICS_PERIOD_S,
     QOS_DEPTH,
+    WRITER_DEPTH,
     Param("duration_s", "float", 0.0,
           "[s] stop after the sample at this time and exit (0 = run until shut down)",
           range=(0.0, 1e9)),
     Param("wait_for_subscribers", "int", 0,
           "before the first sample, wait until joint_states has this many subscribers "
           "(lockstep also waits for a valve_command publisher)", range=(0, 1000)),
+    Param("wait_for_recorder", "str", "",
+          "before the first sample, wait until the node of this name (a recorder) "
+          "subscribes to every topic of the run (joint_states, valve_command, "
+          "controller_state, reference, plant_diagnostics, /diagnostics); '' = do not wait"),
+    Param("wait_for_first_command", "bool", False,
+          "realtime: after the first sample, wait (at most wait_timeout_s) for the command "
+          "that answers it before the next one, so that the controller starts with its "
+          "reference (the reference takes its epoch from that sample); the leg is stepped "
+          "over the periods waited, unpublished, under the usual command rules"),
     Param("start_delay_s", "float", 0.0,
           "[s, wall] after the peers are there, wait this long before the first sample (so "
           "that a recorder that has just subscribed is ready for the stream)",
@@ -157,10 +183,15 @@ class PlantNode(Node):
         self.gate = CommandGate(self.joint_names, self.delta_p_limit_bar,
                                 self.command_timeout_s)
         self.diagnostics_decimation = p["diagnostics_decimation"]
+        # Lockstep always carries effort (its bag must equal exo simulate's).
+        self.effort_decimation = p["effort_decimation"] if self.mode == "realtime" else 1
         self.diagnostics_period_s = p["diagnostics_period_s"]
         qos_depth = p["qos_depth"]
+        self.writer_depth = p["writer_depth"]
         self.duration_s = p["duration_s"]
         self.wait_for_subscribers = p["wait_for_subscribers"]
+        self.wait_for_recorder = p["wait_for_recorder"]
+        self.wait_for_first_command = p["wait_for_first_command"]
         self.start_delay_s = p["start_delay_s"]
         self.wait_timeout_s = p["wait_timeout_s"]
         self.final_ack_timeout_s = p["final_ack_timeout_s"]
@@ -177,8 +208,9 @@ class PlantNode(Node):
                           if self.duration_s > 0.0 else -1)
 
         qos = stream_qos(qos_depth)
-        self._js_pub = self.create_publisher(JointState, JOINT_STATES, qos)
-        self._diag_pub = self.create_publisher(PlantDiagnostics, PLANT_DIAGNOSTICS, qos)
+        kept = stream_qos(max(qos_depth, self.writer_depth))
+        self._js_pub = self.create_publisher(JointState, JOINT_STATES, kept)
+        self._diag_pub = self.create_publisher(PlantDiagnostics, PLANT_DIAGNOSTICS, kept)
         self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS,
                                                  diagnostics_qos())
         self._clock_pub = (self.create_publisher(ClockMsg, CLOCK, qos)
@@ -191,6 +223,7 @@ class PlantNode(Node):
 
         # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
         self._js_layout = joint_state_layout(self.joint_names)
+        self._js_layout_no_effort = joint_state_layout(self.joint_names, effort=False)
         self._pd_layout = plant_diagnostics_layout(self.joint_names)
         self._js_bytes = self._clock_bytes = b""
 
@@ -209,8 +242,12 @@ class PlantNode(Node):
         self.counts = {
             "ticks": 0, "ticks_fresh_command": 0, "ticks_held_command": 0, "ticks_safe": 0,
             "overruns": 0, "resyncs": 0, "resets": 0,
-            "lockstep_timeouts": 0, "ticks_waited_for_command": 0,
+            "lockstep_timeouts": 0, "ticks_waited_for_command": 0, "periods_unpublished": 0,
+            "samples_published": 0,
         }
+        self._late_max_ns = 0            # worst lateness of the loop over the run
+        self._publish_max_ns = 0         # longest joint_states publish call over the run
+        self._gc: GcPauses | None = None   # installed when the loop starts
         self._publish_times: list = []
         self._round_trips: list = []     # sample published -> its command received [ns]
         self._publish_delays: list = []  # realtime: sample published - its deadline [ns]
@@ -279,6 +316,7 @@ class PlantNode(Node):
             self._stop.wait(self.start_delay_s)
         gc.collect()
         gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses per tick
+        self._gc = GcPauses()
         # The loop wakes every 0.5 ms and must get the GIL at once; by default a thread
         # that holds it (a callback in the executor thread) keeps it up to 5 ms.
         sys.setswitchinterval(min(sys.getswitchinterval(), self.dt_ns / NS_PER_S / 5))
@@ -302,30 +340,80 @@ class PlantNode(Node):
                     f"{pub.topic_name}: not every subscriber acknowledged the last samples "
                     f"within {self.final_ack_timeout_s:g} s")
 
+    def _unrecorded_topics(self) -> list:
+        """The run's topics that the node ``wait_for_recorder`` does not subscribe to yet."""
+        name = self.wait_for_recorder
+        if not name:
+            return []
+        return [topic for topic in RIG_TOPICS
+                if not any(info.node_name == name
+                           for info in self.get_subscriptions_info_by_topic(topic))]
+
     def _wait_for_peers(self) -> bool:
         need_subs = self.wait_for_subscribers
-        need_cmd = self.mode == "lockstep"
-        if need_subs <= 0 and not need_cmd:
+        need_cmd = self.mode == "lockstep" or self.wait_for_first_command
+        if need_subs <= 0 and not need_cmd and not self.wait_for_recorder:
             return True
         deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s > 0 else None
         logged = False
         while self._running():
             subs = self._js_pub.get_subscription_count()
             pubs = self._cmd_sub.get_publisher_count()
-            if subs >= need_subs and (pubs >= 1 or not need_cmd):
+            unrecorded = self._unrecorded_topics()
+            if subs >= need_subs and (pubs >= 1 or not need_cmd) and not unrecorded:
                 return True
             if deadline is not None and time.monotonic() > deadline:
+                missing = []
+                if subs < need_subs:
+                    missing.append(f"{subs}/{need_subs} joint_states subscribers")
+                if need_cmd and pubs < 1:
+                    missing.append("no valve_command publisher (controller not active?)")
+                if unrecorded:
+                    missing.append(f"{self.wait_for_recorder} not subscribed to "
+                                   f"{', '.join(unrecorded)}")
                 self.get_logger().warning(
-                    f"starting without peers: {subs}/{need_subs} joint_states subscribers, "
-                    f"{pubs} valve_command publishers after {self.wait_timeout_s:g} s")
+                    f"starting after {self.wait_timeout_s:g} s without: {'; '.join(missing)}")
                 return True
             if not logged:
                 self.get_logger().info(
                     f"waiting for {need_subs} joint_states subscriber(s)"
-                    + (" and a valve_command publisher" if need_cmd else ""))
+                    + (" and a valve_command publisher" if need_cmd else "")
+                    + (f" and {self.wait_for_recorder} on every topic"
+                       if self.wait_for_recorder else ""))
                 logged = True
             time.sleep(0.01)
         return False
+
+    def _await_first_command(self, deadline: int) -> int:
+        """Realtime start: after the first sample (sent at ``deadline``), wait for the command
+        answering it (at most wait_timeout_s), then step the leg over the periods that have
+        gone by, unpublished (a start, not a stall: not counted), and send the next sample on
+        the grid. Returns that sample's deadline."""
+        t0 = self.stamp_ns
+        limit = (time.monotonic_ns() + seconds_to_ns(self.wait_timeout_s)
+                 if self.wait_timeout_s > 0 else None)
+        while self._running():
+            cmd = self._cmd
+            if cmd is not None and cmd[0] >= t0:
+                break
+            if limit is not None and time.monotonic_ns() > limit:
+                self.get_logger().warning(
+                    f"no valve_command answered the first sample within {self.wait_timeout_s:g} "
+                    "s (controller not active, or without its reference?): running on")
+                break
+            self._cmd_event.wait(0.005)
+            self._cmd_event.clear()
+        dt = self.dt_ns
+        self._step()
+        self._prepare_sample(self.stamp_ns + dt)
+        behind = max(0, (time.monotonic_ns() - deadline) // dt)
+        deadline += dt
+        if behind:
+            self._step_unpublished(behind, stall=False)
+            deadline += behind * dt
+        sleep_until_ns(deadline)
+        self._send_sample()
+        return deadline
 
     def _choose_command(self):
         """ΔP for the step that starts from the last published sample (ZOH of the newest
@@ -337,7 +425,10 @@ class PlantNode(Node):
         dp = gate.select(self.stamp_ns)   # the timeout rule
         if not gate.safe_state:
             if was_safe:
-                self.get_logger().info("valve commands present: leaving the safe state")
+                # Throttled: after a stall the state may flip every few ticks, and a log line
+                # costs the loop more than a tick's budget.
+                self._warn("leave_safe", "valve commands present: leaving the safe state",
+                           level="info")
             if gate.held[0] == self.stamp_ns:
                 counts["ticks_fresh_command"] += 1
             else:
@@ -345,10 +436,10 @@ class PlantNode(Node):
             return dp
         counts["ticks_safe"] += 1
         if not was_safe:
-            self.get_logger().warning(
+            self._warn("safe_state", lambda: (
                 f"valve command timeout (newest: {gate.age_text(self.stamp_ns)}, limit "
                 f"{self.command_timeout_s * 1e3:g} ms): valves in the safe state (delta_p = 0, "
-                "nominal pressures)")
+                f"nominal pressures); {gate.counts['safe_state_entries']} entries so far"))
         return dp
 
     def _step(self) -> None:
@@ -368,7 +459,7 @@ class PlantNode(Node):
                 plant.step(*dp)
         self.applied = dp
 
-    def _step_unpublished(self, periods: int) -> None:
+    def _step_unpublished(self, periods: int, stall: bool = True) -> None:
         """Step the leg over ``periods`` sample periods after the prepared (unsent) sample,
         publishing none of them: the newest command held, or the safe state once it is older
         than the command timeout (the same rule as every tick), then prepare the sample at
@@ -377,6 +468,8 @@ class PlantNode(Node):
         t_ns = self._next_t_ns
         if self._end_tick >= 0:  # not past the end of the run
             periods = min(periods, max(0, self._end_tick - self.tick - 1))
+        if stall:
+            self.counts["periods_unpublished"] += periods
         for _ in range(periods):
             self.stamp_ns = t_ns          # the age of the held command counts on unseen samples
             self.tick += 1                # sample indices stay t0 + tick·Ts (duration_s too)
@@ -387,15 +480,24 @@ class PlantNode(Node):
     def _prepare_sample(self, t_ns: int) -> None:
         """Encode the current state as the sample at ``t_ns`` (sent by _send_sample)."""
         plant = self.plant
-        d = plant.diagnostics()
-        effort = d["effort_n_m"]
+        k = self.tick + 1
         self._next_t_ns = t_ns
-        self._next_js = self._js_layout.encode(t_ns, plant.measured_position(), plant.dq, effort)
-        dec = self.diagnostics_decimation
+        # Forces, pressures and torques are a second evaluation of the muscle model: only
+        # for the samples that carry them (effort_decimation, diagnostics_decimation).
+        dec, edec = self.diagnostics_decimation, self.effort_decimation
+        with_diag = dec > 0 and k % dec == 0
+        with_effort = edec > 0 and k % edec == 0
+        d = plant.diagnostics() if with_diag or with_effort else None
+        if with_effort:
+            self._next_js = self._js_layout.encode(t_ns, plant.measured_position(), plant.dq,
+                                                   d["effort_n_m"])
+        else:
+            self._next_js = self._js_layout_no_effort.encode(t_ns, plant.measured_position(),
+                                                             plant.dq, ())
         self._next_pd = self._pd_layout.encode(
             t_ns, self.applied, d["pressure_a_bar"], d["pressure_b_bar"], d["force_a_n"],
-            d["force_b_n"], effort, d["stop_torque_n_m"], self.safe_state) \
-            if dec and (self.tick + 1) % dec == 0 else None
+            d["force_b_n"], d["effort_n_m"], d["stop_torque_n_m"], self.safe_state) \
+            if with_diag else None
 
     def _send_sample(self) -> None:
         t_ns = self._next_t_ns
@@ -403,12 +505,18 @@ class PlantNode(Node):
         self._awaited_ns = t_ns      # the command the next step waits for
         self.tick += 1
         self.stamp_ns = t_ns
+        self.counts["samples_published"] += 1
         if self._clock_pub is not None:
             self._clock_bytes = _CLOCK.pack(_CDR_HEADER, *divmod(t_ns, NS_PER_S))
             self._clock_pub.publish(self._clock_bytes)
         self._js_bytes = self._next_js
+        before = time.monotonic_ns()
         self._js_pub.publish(self._js_bytes)
-        self._published_at = time.monotonic_ns()
+        self._published_at = after = time.monotonic_ns()
+        if after - before > self._publish_max_ns:  # noqa: PLR1730 - cheaper than max()
+            # The middleware can block a writer (a full history waiting for a reader's
+            # acknowledgement): measured, because it stops the loop.
+            self._publish_max_ns = after - before
         self._publish_times.append(self._published_at)
         if self._next_pd is not None:
             self._diag_pub.publish(self._next_pd)
@@ -436,6 +544,8 @@ class PlantNode(Node):
         self._prepare_sample(deadline + offset)
         sleep_until_ns(deadline)
         self._send_sample()
+        if self.wait_for_first_command:
+            deadline = self._await_first_command(deadline)
         max_late = self.max_catchup_ticks * dt
         wait_ns = seconds_to_ns(self.command_wait_s)
         event = self._cmd_event
@@ -461,6 +571,8 @@ class PlantNode(Node):
             self._prepare_sample(self.stamp_ns + dt)
             sleep_until_ns(deadline)
             late = time.monotonic_ns() - deadline
+            if late > self._late_max_ns:  # noqa: PLR1730 - a compare is cheaper than max()
+                self._late_max_ns = late
             if late > max_late:
                 # Far behind (a stall): no burst of stale samples; the leg moves on over the
                 # lost periods unseen, as a physical one would.
@@ -478,6 +590,16 @@ class PlantNode(Node):
         if self._done():
             sleep_until_ns(deadline + dt)  # let the last command arrive (for the bag)
             self.get_logger().info(f"duration {self.duration_s:g} s reached: stopping")
+            self._publish_status()  # the run's final counters, for the bag
+            c = self.counts
+            self.get_logger().info(
+                f"run: {self.tick + 1} samples, {c['ticks_fresh_command']} fresh-command ticks "
+                f"({100.0 * c['ticks_fresh_command'] / max(1, c['ticks']):.2f} %), "
+                f"{self.gate.counts['safe_state_entries']} safe-state entries, {c['resyncs']} stalls "
+                f"({c['periods_unpublished']} periods stepped unpublished), worst lateness "
+                f"{self._late_max_ns / 1e6:.1f} ms, {c['overruns']} overruns, longest publish "
+                f"{self._publish_max_ns / 1e6:.1f} ms, longest garbage collection "
+                f"{self._gc.max_ns / 1e6:.1f} ms ({self._gc.collections} collections)")
 
     def _run_lockstep(self) -> None:
         wait_ns = seconds_to_ns(self.lockstep_wait_s)
@@ -534,6 +656,12 @@ class PlantNode(Node):
             "publish_delay_p50_ms": d50 / 1e6, "publish_delay_p99_ms": d99 / 1e6,
             "publish_delay_max_ms": dmax / 1e6,
             "samples": ticks + 1, "overruns": c["overruns"], "resyncs": c["resyncs"],
+            "periods_unpublished": c["periods_unpublished"],
+            "samples_published": c["samples_published"],
+            "loop_lateness_max_ms": self._late_max_ns / 1e6,
+            "publish_max_ms": self._publish_max_ns / 1e6,
+            "gc_collections": self._gc.collections if self._gc else 0,
+            "gc_pause_max_ms": self._gc.max_ns / 1e6 if self._gc else 0.0,
             "resets": c["resets"], "lockstep_timeouts": c["lockstep_timeouts"],
             "sim_time_s": max(0, self.stamp_ns) / 1e9 if self.mode == "lockstep" else "",
         }
