@@ -1,4 +1,4 @@
-"""The compiled physics against another checkout, measured side by side in one session.
+"""The compiled physics against another checkout, measured side by side in one run.
 
     python bench/bench_physics.py [--baseline SRC] [--repeats 5] [--skip-identify] [--json]
 
