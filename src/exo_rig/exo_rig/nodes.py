@@ -254,6 +254,19 @@ def spin_in_thread(executor, context=None, stop: threading.Event | None = None,
     return thread
 
 
+def close_executor(executor, thread: threading.Thread | None, node=None) -> None:
+    """Tear down what :func:`spin_in_thread` started: wake the executor and join its thread
+    (after the caller has set the thread's stop event or shut its context down), destroy
+    ``node`` if there is one, then shut the executor down."""
+    if thread is not None:
+        executor.wake()
+        thread.join(timeout=2.0)
+    if node is not None:
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown(timeout_sec=1.0)
+
+
 def run_node(make_node: Callable[[], Any], args=None,
              body: Callable[[Any, Any], None] | None = None) -> int:
     """``main()`` of a rig node: init, build the node, spin it with the EventsExecutor,
@@ -291,12 +304,6 @@ def run_node(make_node: Callable[[], Any], args=None,
             traceback.print_exc()
     finally:
         stop.set()
-        if thread is not None:
-            executor.wake()
-            thread.join(timeout=2.0)
-        if node is not None:
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown(timeout_sec=1.0)
+        close_executor(executor, thread, node)
         rclpy.try_shutdown()
     return code

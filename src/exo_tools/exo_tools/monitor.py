@@ -23,11 +23,20 @@ from collections.abc import Mapping, Sequence
 from itertools import pairwise
 from typing import Any
 
-NS_PER_S = 1_000_000_000
-SAMPLE_TOPIC = "/joint_states"
-COMMAND_TOPIC = "/valve_command"
-STREAM_TOPICS = ("/joint_states", "/valve_command", "/controller_state", "/plant_diagnostics",
-                 "/reference")
+from exo_rig.contract import (
+    CONTROLLER_STATE,
+    JOINT_NAMES,
+    JOINT_STATES,
+    NS_PER_S,
+    PLANT_DIAGNOSTICS,
+    REFERENCE,
+    VALVE_COMMAND,
+)
+
+SAMPLE_TOPIC = "/" + JOINT_STATES
+COMMAND_TOPIC = "/" + VALVE_COMMAND
+STREAM_TOPICS = tuple("/" + t for t in (JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, PLANT_DIAGNOSTICS,
+                                        REFERENCE))
 
 # /diagnostics keys shown per node (when the node publishes them)
 PLANT_KEYS = ("safe_state", "safe_state_entries", "rate_hz", "period_p99_ms",
@@ -121,7 +130,7 @@ class Monitor:
     """The state behind `exo monitor`: the stream windows, the last /diagnostics of each
     node, and the sampled tracking errors."""
 
-    def __init__(self, topics: Sequence[str] = STREAM_TOPICS, joints: Sequence[str] = ("hip", "knee"),
+    def __init__(self, topics: Sequence[str] = STREAM_TOPICS, joints: Sequence[str] = JOINT_NAMES,
                  start_ns: int = 0) -> None:
         self.windows = {t: TopicWindow(t) for t in topics}
         self.joints = tuple(joints)

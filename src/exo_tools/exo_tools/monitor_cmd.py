@@ -129,7 +129,7 @@ def run(args: argparse.Namespace, progress) -> None:
     import rclpy
     from rclpy.context import Context
 
-    from exo_rig.nodes import make_executor, spin_in_thread
+    from exo_rig.nodes import close_executor, make_executor, spin_in_thread
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = os.environ.get("ROS_DOMAIN_ID", "0")
@@ -174,11 +174,5 @@ def run(args: argparse.Namespace, progress) -> None:
         pass
     finally:
         context.try_shutdown()
-        if thread is not None:
-            executor.wake()
-            thread.join(timeout=2.0)
-        if node is not None:
-            executor.remove_node(node.node)
-            node.node.destroy_node()
-        executor.shutdown(timeout_sec=1.0)
+        close_executor(executor, thread, node.node if node is not None else None)
     return
