@@ -466,7 +466,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         return mem
 
     def residuals_of(xs):
-        if max_time_s is not None and time.perf_counter() - t_start > max_time_s:
+        if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s:
             raise _Timeout()
         sims = replay_members(flat, members_of(xs), runs, valve=use_valve, prepared=prepared)
         counters["replays"] += len(xs)
@@ -516,6 +516,9 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         f"{', '.join(s.name for s in specs)}; valve dynamics {'on' if use_valve else 'off'}")
     for w in warnings:
         say(f"identify: warning: {w}")
+    # The time limit applies to the search alone: the start and the final estimate are always
+    # evaluated, so a limit reached early still returns the best estimate so far.
+    time_limit_s = None
     r_start = fun(x_start)
     if 0.5 * float(r_start @ r_start) >= 0.5 * n_res * penalty ** 2 * 0.999:
         raise IdentifyError("the starting model cannot replay these runs (invalid or diverging)")
@@ -529,6 +532,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         r_before = r_start
     cost_before = 0.5 * float(r_before @ r_before)
     status = "converged"
+    time_limit_s = max_time_s
     try:
         sol = least_squares(fun, x_start, jac=jac, bounds=(lower, upper), method=_METHOD[0],
                             x_scale=1.0, max_nfev=max_iterations, xtol=1e-8, ftol=1e-8, gtol=1e-8)
@@ -541,6 +545,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         status = f"time limit ({max_time_s} s): best estimate so far"
         warnings.append(f"stopped at the time limit of {max_time_s} s before convergence")
         say(f"identify: warning: {warnings[-1]}")
+    time_limit_s = None
     if best["cost"] < 0.5 * float(fun(x_hat) @ fun(x_hat)):
         x_hat = best["x"]
     r_hat = fun(x_hat)
@@ -548,10 +553,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     if last_jac[0] == x_hat.tobytes():
         J = last_jac[1]
     else:
-        saved = max_time_s
-        max_time_s = None
         J = jac(x_hat)
-        max_time_s = saved
     cost_after = 0.5 * float(r_hat @ r_hat)
     n_warn_before = len(warnings)
     dof = max(n_res - p, 1)
