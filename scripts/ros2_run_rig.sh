@@ -9,12 +9,17 @@
 # orphan. So: `set -m` gives every background job its own process group (with SIGINT at its
 # default), and the script signals the whole group, `ros2 run` and node alike. Without the
 # `ros2` command (a pip-only install) the venv's lib/PKG/EXE wrappers stand in for it.
+# The nodes run on a loop domain of their own (ROS_DOMAIN_ID + 1, or EXO_LOOP_DOMAIN_ID);
+# the recorder shows them on ROS_DOMAIN_ID, where `ros2` commands cannot stall the loop
+# (docs/REALTIME.md).
 set -u -m
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-42}"
+LOOP="${EXO_LOOP_DOMAIN_ID:-$((ROS_DOMAIN_ID + 1))}"
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 ARGS=(--ros-args --params-file "$ROOT/config/nodes.yaml")
 run() {  # PKG EXE ARGS...: start a node in its own process group, remember its group
-    if command -v ros2 >/dev/null; then ros2 run "$@" & else "${VIRTUAL_ENV:?source scripts/env.sh}/lib/$1/$2" "${@:3}" & fi
+    if command -v ros2 >/dev/null; then ROS_DOMAIN_ID=$LOOP ros2 run "$@" &
+    else ROS_DOMAIN_ID=$LOOP "${VIRTUAL_ENV:?source scripts/env.sh}/lib/$1/$2" "${@:3}" & fi
     GROUPS_+=("$!")
 }
 stop() {  # SIGINT to every group (last started first), then wait for all
@@ -23,7 +28,8 @@ stop() {  # SIGINT to every group (last started first), then wait for all
 }
 GROUPS_=()
 trap 'stop; exit 130' INT TERM
-run exo_tools recorder --ros-args -p "output:=runs/ros2_run_$(date +%Y%m%d_%H%M%S)"
+run exo_tools recorder --ros-args -p "output:=runs/ros2_run_$(date +%Y%m%d_%H%M%S)" \
+    -p "relay_domain_id:=$ROS_DOMAIN_ID"
 run exo_tools reference "${ARGS[@]}" -p time_origin:=first_joint_state
 run exo_control controller "${ARGS[@]}"
 run exo_sim plant "${ARGS[@]}" -p "duration_s:=${1:-30}" -p wait_for_subscribers:=3 \

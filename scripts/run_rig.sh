@@ -7,6 +7,7 @@
 # usage: scripts/run_rig.sh [--lockstep] [--duration S] [--config FILE] [--params FILE]
 #                           [--output DIR] [--controller psmc|pid|pid_antiwindup]
 #                           [--reference sinusoid|step|ramp|gait|csv] [--no-summary] [--no-rt]
+#                           [--loop-domain N|off]
 #   --lockstep    plant publishes /clock and steps on each command; all nodes on sim time
 #   --duration    experiment length in s, > 0 (default: experiment.duration_s of the config)
 #   --config      experiment config (default: the installed share/exo_rig/config/default.yaml)
@@ -18,6 +19,10 @@
 #                 on SCHED_FIFO as config/nodes.yaml says, recorder and reference started with
 #                 `chrt -f 40`, below them, so that neither starves; needs the right to, else
 #                 the nodes warn and run normally)
+#   --loop-domain the ROS domain the rig's nodes run on (default: EXO_LOOP_DOMAIN_ID, else
+#                 ROS_DOMAIN_ID + 1); the recorder shows the rig on ROS_DOMAIN_ID (topics
+#                 relayed, services forwarded), so a ros2 command there never meets the
+#                 2 kHz loop (docs/REALTIME.md). `off`: every node on ROS_DOMAIN_ID
 #
 # Every option is checked before anything starts. Nodes start with `ros2 run PKG EXE` where
 # the ros2 command exists, else with the venv's lib/PKG/EXE wrappers, else `python -m
@@ -50,16 +55,20 @@ command -v "$PY" >/dev/null 2>&1 || PY=python3
 
 MODE=realtime DURATION="" CONFIG="" PARAMS="$ROOT/config/nodes.yaml" OUTPUT="" CONTROLLER="" REFERENCE=""
 SUMMARY=1 RT=1
+if [ -n "${EXO_LOOP_DOMAIN_ID:-}" ]; then LOOP_DOMAIN="$EXO_LOOP_DOMAIN_ID"
+elif [ "$ROS_DOMAIN_ID" -lt 101 ] 2>/dev/null; then LOOP_DOMAIN=$((ROS_DOMAIN_ID + 1))
+else LOOP_DOMAIN=$((ROS_DOMAIN_ID - 1)); fi
 RT_HELPERS=40   # SCHED_FIFO priority of recorder and reference (plant 50, controller 48)
-usage() { sed -n '7,19p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '7,24p' "$0" | sed 's/^# \{0,1\}//'; }
 usage_error() { echo "run_rig: $*; see scripts/run_rig.sh --help" >&2; exit 2; }
 while [ $# -gt 0 ]; do
     case "$1" in
-        --duration|--config|--params|--output|--controller|--reference)
+        --duration|--config|--params|--output|--controller|--reference|--loop-domain)
             [ $# -ge 2 ] && [ -n "$2" ] && [ "${2#--}" = "$2" ] || usage_error "$1 needs a value"
             case "$1" in
                 --duration) DURATION="$2" ;; --config) CONFIG="$2" ;; --params) PARAMS="$2" ;;
                 --output) OUTPUT="$2" ;; --controller) CONTROLLER="$2" ;; --reference) REFERENCE="$2" ;;
+                --loop-domain) LOOP_DOMAIN="$2" ;;
             esac
             shift ;;
         --lockstep) MODE=lockstep ;;
@@ -71,6 +80,12 @@ while [ $# -gt 0 ]; do
     shift
 done
 [ -f "$PARAMS" ] || usage_error "--params $PARAMS: no such file"
+if [ "$LOOP_DOMAIN" = off ]; then
+    LOOP_DOMAIN="$ROS_DOMAIN_ID"
+elif ! [[ "$LOOP_DOMAIN" =~ ^[0-9]+$ ]] || [ "$LOOP_DOMAIN" -lt 1 ] || [ "$LOOP_DOMAIN" -gt 232 ] \
+        || [ "$LOOP_DOMAIN" = "$ROS_DOMAIN_ID" ]; then
+    usage_error "--loop-domain $LOOP_DOMAIN: a ROS domain 1-232 other than ROS_DOMAIN_ID=$ROS_DOMAIN_ID, or off"
+fi
 # Config, duration, controller and reference, checked by the project's own rules.
 PREFLIGHT=(preflight ${CONFIG:+--config "$CONFIG"} ${DURATION:+--duration "$DURATION"}
            ${CONTROLLER:+--controller "$CONTROLLER"} ${REFERENCE:+--reference "$REFERENCE"})
@@ -101,7 +116,7 @@ set -m  # every background job gets its own process group (pgid = its pid)
 start_node() {  # name pkg exe module args...   (CHRT: optional scheduling prefix)
     local name="$1" pkg="$2" exe="$3" module="$4"; shift 4
     local cmd
-    cmd="${CHRT:+$CHRT }$(launcher "$pkg" "$exe" "$module")"
+    cmd="${CHRT:+$CHRT }env ROS_DOMAIN_ID=$LOOP_DOMAIN $(launcher "$pkg" "$exe" "$module")"
     # shellcheck disable=SC2086
     $cmd "$@" >"$LOGS/$name.log" 2>&1 &
     NAMES+=("$name"); PIDS+=("$!")
@@ -158,11 +173,18 @@ elif command -v chrt >/dev/null 2>&1 && chrt -f "$RT_HELPERS" true 2>/dev/null; 
 fi
 [ -n "$REFERENCE" ] && REF_ARGS+=(-p "reference_type:=$REFERENCE")
 
-echo "[run_rig] $MODE run of $DURATION s, config $CONFIG, domain $ROS_DOMAIN_ID, bag $OUTPUT" >&2
+RELAY=()
+if [ "$LOOP_DOMAIN" != "$ROS_DOMAIN_ID" ]; then
+    RELAY=(-p "relay_domain_id:=$ROS_DOMAIN_ID")
+    WHERE="loop domain $LOOP_DOMAIN, shown on domain $ROS_DOMAIN_ID"
+else
+    WHERE="domain $ROS_DOMAIN_ID"
+fi
+echo "[run_rig] $MODE run of $DURATION s, config $CONFIG, $WHERE, bag $OUTPUT" >&2
 # The recorder stays on wall time (its discovery timer would wait for /clock, which starts
 # only once the plant sees the recorder: a deadlock); it logs receive times anyway.
 CHRT="$HELPER_CHRT" start_node recorder exo_tools recorder exo_tools.recorder_node --ros-args \
-    -p "output:=$OUTPUT"
+    -p "output:=$OUTPUT" ${RELAY[@]+"${RELAY[@]}"}
 CHRT="$HELPER_CHRT" start_node reference exo_tools reference exo_tools.reference_node \
     "${COMMON[@]}" ${SIM[@]+"${SIM[@]}"} "${REF_ARGS[@]}"
 start_node controller exo_control controller exo_control.controller_node "${COMMON[@]}" \

@@ -85,3 +85,10 @@ def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> int:
             proc.kill()
             proc.wait()
     return proc.returncode
+
+
+def other_domain_id() -> int:
+    """A second ROS domain for this test process (1-101, never 0, not its own): the user's
+    domain of a rig whose loop runs on the test's own domain."""
+    own = int(os.environ["ROS_DOMAIN_ID"])
+    return 1 + (own - 1 + 50) % 101

@@ -53,6 +53,9 @@ def start_rig(*args):
     (["--config", "no/such.yaml"], "no such file"),
     (["--controller", "lqr"], "controller.type"),
     (["--frobnicate"], "unknown option --frobnicate"),
+    (["--loop-domain", "abc"], "--loop-domain abc: a ROS domain 1-232"),
+    (["--loop-domain", "0"], "--loop-domain 0: a ROS domain 1-232"),
+    (["--loop-domain", os.environ["ROS_DOMAIN_ID"]], "other than ROS_DOMAIN_ID"),
 ])
 def test_usage_errors_exit_2_at_once_with_one_line(args, message, tmp_path):
     proc = run_rig(*args, "--output", str(tmp_path / "bag"), timeout=60)
@@ -76,6 +79,9 @@ def test_a_lockstep_run_passes_and_saves_its_summary(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     logs = Path(f"{out}_logs")
     assert f"logs: {logs}" in proc.stderr and f"summary: {logs / 'summary.json'}" in proc.stderr
+    own = int(os.environ["ROS_DOMAIN_ID"])
+    loop = own + 1 if own < 101 else own - 1
+    assert f"loop domain {loop}, shown on domain {own}" in proc.stderr   # the default
     summary = json.loads((logs / "summary.json").read_text())
     assert set(summary["checks"]) == {"nodes", "shutdown", "bag", "tracking", "replay"}
     assert all(v is None for v in summary["checks"].values())

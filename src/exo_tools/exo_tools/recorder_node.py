@@ -10,6 +10,10 @@ Parameters:
   chunk_size          MCAP chunk size in bytes (default 262144)
   chunk_interval_s    a chunk is written at least this often (default 0.25 s): a SIGKILL
                       loses at most about this much
+  relay_domain_id     -1 (default), or the ROS domain on which the rig is shown while it
+                      runs on a loop domain of its own: every recorded message is
+                      republished there and the services of the rig's nodes answered there
+                      (exo_tools.gateway; docs/REALTIME.md)
 
 Each topic is subscribed when its first publisher appears, with the type the graph
 reports and a QoS that matches the publishers' offered QoS (reliable only if all offer
@@ -42,6 +46,7 @@ from exo_rig.contract import RIG_TOPICS
 from exo_rig.params import Param, declare_parameters, table
 
 from .bag import BagError, BagWriter, Qos, standard_topics
+from .gateway import Gateway, full_node_name
 
 DEFAULT_TOPICS = list(RIG_TOPICS)
 SUBSCRIPTION_DEPTH = 1000
@@ -57,6 +62,9 @@ PARAMETERS = table(
     Param("chunk_interval_s", "float", 0.25,
           "[s] a chunk is written at least this often (a SIGKILL loses at most about this much)",
           range=(0.001, 3600.0)),
+    Param("relay_domain_id", "int", -1,
+          "-1, or the ROS domain on which the recorded topics are republished and the rig's "
+          "services answered (the rig then runs on the recorder's own domain)", range=(-1, 232)),
 )
 
 # The callback takes (message, info): rclpy picks the callback kind from the callable's
@@ -138,6 +146,10 @@ class Recorder(Node):
         topics = list(p["topics"])
         period = p["discovery_period_s"]
         interval = p["chunk_interval_s"]
+        if p["relay_domain_id"] == self.context.get_domain_id():
+            self.destroy_node()
+            raise BagError(f"relay_domain_id {p['relay_domain_id']} is the recorder's own domain: "
+                           "the rig's loop domain and the relay domain must differ")
         try:
             self.writer = BagWriter(output, chunk_size=p["chunk_size"], chunk_interval_s=interval)
         except BagError:
@@ -152,6 +164,12 @@ class Recorder(Node):
         self._close_lock = threading.Lock()
         self._closed = False
         self.summary: dict[str, Any] | None = None
+        self.gateway: Gateway | None = None
+        relay_domain = p["relay_domain_id"]
+        if relay_domain >= 0:
+            self.gateway = Gateway(self, relay_domain)
+            self.get_logger().info(f"relaying the rig from domain {self.context.get_domain_id()} "
+                                   f"to domain {relay_domain}")
         self.get_logger().info(f"recording {', '.join(topics)} to {self.output.resolve()}")
         self._discovery_timer = self.create_timer(max(period, 0.05), self._discover)
         # regular wake-ups: close a chunk that has been open for chunk_interval_s (so a kill
@@ -163,6 +181,8 @@ class Recorder(Node):
     def _discover(self) -> None:
         if self._closed:
             return
+        if self.gateway is not None:
+            self.gateway.discover()
         for topic in list(self._pending):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
@@ -185,7 +205,13 @@ class Recorder(Node):
                 self._pending.remove(topic)
                 continue
             qos = subscription_qos(profiles)
-            sub = self.create_subscription(msg_type, topic, self._callback_for(topic), qos, raw=True)
+            relay = None
+            if self.gateway is not None:
+                first = next(i for i in infos if i.topic_type == type_name)
+                relay = self.gateway.relay(topic, msg_type, qos,
+                                           full_node_name(first.node_name, first.node_namespace))
+            sub = self.create_subscription(msg_type, topic, self._callback_for(topic, relay), qos,
+                                           raw=True)
             self._subs[topic] = sub
             self._types[topic] = type_name
             self._pending.remove(topic)
@@ -201,7 +227,7 @@ class Recorder(Node):
                 self.get_logger().warning(f"{topic}: a best-effort publisher joined after the reliable "
                                           f"subscription was made; its messages are not recorded")
 
-    def _callback_for(self, topic: str):
+    def _callback_for(self, topic: str, relay=None):
         write = self.writer.write_raw
         now = time.time_ns
 
@@ -212,6 +238,8 @@ class Recorder(Node):
                 data, info = args[0], args[1]
             recv = info.get("received_timestamp") or now()
             write(topic, data, recv, info.get("source_timestamp") or recv)
+            if relay is not None:
+                relay(data)
 
         on_message.__signature__ = _MESSAGE_AND_INFO
         return on_message
@@ -237,6 +265,8 @@ class Recorder(Node):
                 except Exception:  # noqa: BLE001 - context already shut down
                     pass
             self._subs.clear()
+            if self.gateway is not None:
+                self.gateway.close()
             self.summary = self.writer.close()
             log = self.get_logger()
             log.info(f"bag closed: {self.output.resolve()} ({self.summary['message_count']} messages, "
