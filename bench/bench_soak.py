@@ -505,6 +505,8 @@ def run_graph(args, env: dict, out: Path, logs: Path) -> dict:
            "--output", str(out / "graph"), "--no-summary"]
     if args.no_rt:
         cmd.append("--no-rt")
+    if args.single_domain:
+        cmd += ["--loop-domain", "off"]
     rig = Child("run_rig", cmd, env, logs / "run_rig.log")
     pids = node_pids(rig.proc.pid)
     watched = [Watched(n, p) for n, p in pids.items()]
@@ -584,6 +586,7 @@ def print_report(r: dict) -> None:
     print(f"bench_soak: {r['minutes']:g} min, domain {r['domain']}, "
           f"{'CPU hog beside, ' if r['cpu_hog'] else ''}"
           f"{'normal scheduling' if r['no_rt'] else 'real-time as config/nodes.yaml'}, "
+          f"{'nodes on that domain' if r['single_domain'] else 'nodes on a loop domain'}, "
           f"load {r['loadavg_before'][0]:.2f} before")
     print(floor_line("before", r["floor_before"]))
     print(floor_line("after", r["floor_after"]))
@@ -620,6 +623,10 @@ def main() -> int:
     p.add_argument("--probe-period", type=float, default=5.0, help="[s] (default 5)")
     p.add_argument("--no-probe", action="store_true", help="no participants coming and going")
     p.add_argument("--no-rt", action="store_true", help="normal scheduling for every node")
+    p.add_argument("--single-domain", action="store_true",
+                   help="the rig's nodes on --domain itself, with the probes (run_rig.sh "
+                        "--loop-domain off); by default they run on a loop domain and the "
+                        "recorder shows them on --domain")
     p.add_argument("--config", help="experiment config (default: the installed default.yaml)")
     p.add_argument("--out", help="directory (default runs/bench_soak_<time>)")
     p.add_argument("--json", help="write the report as JSON to this file")
@@ -654,7 +661,8 @@ def main() -> int:
     logs = out / "logs"
     logs.mkdir()
     report = {"minutes": args.minutes, "domain": args.domain, "cpu_hog": args.cpu_hog,
-              "no_rt": args.no_rt, "loadavg_before": os.getloadavg(), "out": str(out)}
+              "no_rt": args.no_rt, "single_domain": args.single_domain,
+              "loadavg_before": os.getloadavg(), "out": str(out)}
     hog = Child("hog", me("--role", "hog"), env, logs / "hog.log") if args.cpu_hog else None
     try:
         report["floor_before"] = run_floor("before", args, env, logs)

@@ -213,9 +213,9 @@ DIAGNOSTICS_PERIOD_S = Param("diagnostics_period_s", "float", 1.0,
 QOS_DEPTH = Param("qos_depth", "int", 100, "history depth of the stream topics "
                   "(docs/TOPICS.md)", range=(1, 100_000))
 WRITER_DEPTH = Param(
-    "writer_depth", "int", 2000,
+    "writer_depth", "int", 5000,
     "history kept by the node's stream publishers: how many samples a reliable subscriber "
-    "that fell behind (a busy recorder) can still have repeated (2000 = 1 s at 2 kHz); "
+    "that fell behind (a busy recorder) can still have repeated (5000 = 2.5 s at 2 kHz); "
     "subscriptions keep qos_depth", range=(1, 1_000_000))
 LOOP_MODE = Param("mode", "str", "realtime", "loop: 'realtime' (wall clock) or 'lockstep' "
                   "(sim time, deterministic)", choices=("realtime", "lockstep"))
