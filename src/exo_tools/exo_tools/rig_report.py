@@ -11,9 +11,15 @@ report of a finished run. No rclpy.
 
 The summary holds the run's checks (the script's own: nodes alive, clean shut-down, a
 finished bag; and the replay of the bag through the model), the tracking metrics from the
-bag's /controller_state with the time spent in each controller mode by name, the model
-replay's metrics (as `exo replay`), and the last counters each node published on
+bag's /controller_state with the time spent in each controller mode by name, the loop's
+run-wide figures from the bag (sample rate, sample period, round trip: ``loop_figures``),
+the model replay's metrics (as `exo replay`), and the last counters each node published on
 /diagnostics.
+
+The nodes' per-second figures (rate_hz, period_*, round_trip_*, publish_delay_*) describe
+the last window of /diagnostics only, which is empty once the run has ended; they are not
+counters and are left out of the counters (the run-wide figures come from the bag). A
+figure that is not available is left out, never shown as 0 or NaN.
 """
 from __future__ import annotations
 
@@ -83,16 +89,41 @@ def _check_list(pairs) -> dict:
     return checks
 
 
+# /diagnostics keys that are figures of the last window of a status (about a second), not
+# counters of the run: empty (0 Hz, NaN) in the status a node publishes after its last sample
+WINDOW_KEYS = frozenset({
+    "rate_hz", "period_p50_ms", "period_p99_ms", "period_max_ms",
+    "publish_delay_p50_ms", "publish_delay_p99_ms", "publish_delay_max_ms",
+    "round_trip_p50_ms", "round_trip_p99_ms",
+})
+
+
 def node_counters(reader) -> dict:
     """The last key/values of each /diagnostics status in the bag, by status name, with
-    numbers as numbers."""
+    numbers as numbers; without the per-window figures (WINDOW_KEYS) and without values
+    that were not available (NaN, empty)."""
     if "/diagnostics" not in reader.topics:
         return {}
     last = {}
     for m in reader.messages(["/diagnostics"]):
         for status in m.message.status:
-            last[status.name] = {kv.key: _number(kv.value) for kv in status.values}
+            values = {}
+            for kv in status.values:
+                if kv.key in WINDOW_KEYS:
+                    continue
+                value = _number(kv.value)
+                if isinstance(value, str) and (not value.strip() or _not_a_number(value)):
+                    continue
+                values[kv.key] = value
+            last[status.name] = values
     return last
+
+
+def _not_a_number(text: str) -> bool:
+    try:
+        return not math.isfinite(float(text))
+    except ValueError:
+        return False
 
 
 def _number(text: str):
@@ -139,6 +170,79 @@ def tracking(reader, cfg) -> dict:
     }
 
 
+def _percentiles_ms(values_ns) -> dict:
+    import numpy as np
+
+    p50, p99, pmax = np.percentile(values_ns, (50, 99, 100), method="inverted_cdf") / 1e6
+    return {"p50_ms": float(p50), "p99_ms": float(p99), "max_ms": float(pmax)}
+
+
+def loop_figures(reader) -> dict:
+    """Run-wide figures of the plant's loop, from the samples and commands in the bag
+    (/joint_states, /valve_command); a figure the bag cannot give is left out.
+
+    * ``samples``, ``duration_s``, ``sample_rate_hz``: from the JointState stamps (samples
+      in the bag per second of sample time); ``missing_samples``: periods of the stamp grid
+      (its median step) without a sample in the bag (unpublished by the plant or lost by
+      the recorder).
+    * ``rate_hz`` and ``period``: samples in the bag per wall-clock second, and the time
+      between samples one period apart by stamp (the loop's jitter, not the holes), from
+      the bag's send times (the publisher's source timestamps), else from its receive times
+      (``clock`` says which); left out when the bag has neither (an offline bag logs each
+      message at its stamp).
+    * ``round_trip`` and ``answered_pct``: each command is matched to the sample with its
+      stamp (the topic contract); the round trip is the first command's receive time minus
+      its sample's send time (else its sample's receive time), as the recorder saw them.
+      Left out without receive times or without /valve_command.
+    """
+    import numpy as np
+
+    from exo_tools import bag
+
+    js = bag.read_joint_states(reader)
+    if js.t_ns.size == 0:
+        raise ValueError("the bag has no joint states")
+    # one row per stamp (a republished sample counts once: its first reception), by stamp
+    received = np.argsort(js.log_time_ns, kind="stable")
+    stamps, first = np.unique(np.asarray(js.t_ns, dtype=np.int64)[received], return_index=True)
+    log = np.asarray(js.log_time_ns, dtype=np.int64)[received][first]
+    sent = np.asarray(js.publish_time_ns, dtype=np.int64)[received][first]
+    span_ns = int(stamps[-1] - stamps[0])
+    out: dict[str, Any] = {"samples": int(stamps.size), "duration_s": span_ns / 1e9}
+    steps = np.diff(stamps)
+    step_ns = int(np.median(steps)) if steps.size else 0
+    if span_ns > 0 and step_ns > 0:
+        out["sample_rate_hz"] = (stamps.size - 1) / (span_ns / 1e9)
+        out["missing_samples"] = max(0, int(round(span_ns / step_ns)) + 1 - int(stamps.size))
+    has_receive = bool(np.any(log != stamps))          # else logged at the stamps (offline)
+    has_send = has_receive and bool(np.all(sent > 0)) and bool(np.any(sent != log))
+    wall = sent if has_send else log if has_receive else None
+    if wall is not None and wall.size > 1:
+        out["clock"] = "send times" if has_send else "receive times"
+        wall_span = int(wall.max() - wall.min())
+        if wall_span > 0:
+            out["rate_hz"] = (wall.size - 1) / (wall_span / 1e9)
+        adjacent = steps == step_ns
+        if np.any(adjacent):
+            out["period"] = _percentiles_ms(np.diff(wall)[adjacent])
+    if has_receive and "/valve_command" in reader.topics:
+        vc = bag.read_valve_commands(reader)
+        if vc.t_ns.size:
+            order = np.argsort(vc.log_time_ns, kind="stable")
+            v_stamp = np.asarray(vc.t_ns, dtype=np.int64)[order]
+            v_recv = np.asarray(vc.log_time_ns, dtype=np.int64)[order]
+            cmd_stamp, cmd_first = np.unique(v_stamp, return_index=True)   # first command per stamp
+            idx = np.clip(np.searchsorted(stamps, cmd_stamp), 0, stamps.size - 1)
+            hit = stamps[idx] == cmd_stamp
+            if np.any(hit):
+                origin = (sent if has_send else log)[idx[hit]]
+                out["round_trip_from"] = ("sample sent -> command received" if has_send
+                                          else "sample received -> command received")
+                out["round_trip"] = _percentiles_ms(v_recv[cmd_first[hit]] - origin)
+                out["answered_pct"] = 100.0 * int(np.count_nonzero(hit)) / stamps.size
+    return out
+
+
 def replay(path: str, cfg) -> dict:
     """`exo replay`'s figures for the bag (raises ValidationError when it cannot replay)."""
     from exo_tools.validate import validate_bag
@@ -168,6 +272,10 @@ def build_summary(bag_path: str, config: str, checks: dict) -> dict:
     try:
         with BagReader(bag_path) as reader:
             summary["counters"] = node_counters(reader)
+            try:
+                summary["loop"] = loop_figures(reader)
+            except (BagError, ValueError, KeyError):
+                pass    # no joint states: the tracking check says so
             try:
                 summary["tracking"] = tracking(reader, cfg)
                 summary["checks"]["tracking"] = None
@@ -200,6 +308,16 @@ def _fixed(value, digits: int = 3) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
+def _spread(p: dict | None) -> str:
+    if not p:
+        return "n/a"
+    return f"p50 {p['p50_ms']:.3f} / p99 {p['p99_ms']:.3f} / max {p['max_ms']:.3f} ms"
+
+
+def _opt(value, fmt: str, unit: str = "") -> str:
+    return "n/a" if value is None else f"{value:{fmt}}{unit}"
+
+
 def format_summary(summary: dict) -> str:
     """The summary as a person reads it: checks first, then figures, a few per line."""
     lines = ["checks:"]
@@ -221,6 +339,18 @@ def format_summary(summary: dict) -> str:
         total = sum(tr["controller_modes"].values()) or 1
         lines.append("  controller modes: " + ", ".join(
             f"{name} {n} ({100 * n / total:.1f} %)" for name, n in tr["controller_modes"].items()))
+    lp = summary.get("loop")
+    if lp:
+        clock = f" ({lp['clock']})" if "clock" in lp else ""
+        lines.append(f"loop (from the bag, the whole run): {lp['samples']} samples over "
+                     f"{_fixed(lp['duration_s'])} s of stamps "
+                     f"({_opt(lp.get('sample_rate_hz'), '.1f', ' per s')}, "
+                     f"{_opt(lp.get('missing_samples'), 'd')} missing); rate "
+                     f"{_opt(lp.get('rate_hz'), '.1f', ' Hz')}{clock}, sample period "
+                     f"{_spread(lp.get('period'))}")
+        lines.append(f"  round trip ({lp.get('round_trip_from', 'no receive times in the bag')}): "
+                     f"{_spread(lp.get('round_trip'))}, samples answered "
+                     f"{_opt(lp.get('answered_pct'), '.2f', ' %')}")
     rp = summary.get("replay")
     if rp:
         lines.append(f"model replay ({rp['model']} model, {_fixed(rp['duration_s'])} s):")
