@@ -4,12 +4,15 @@
 One run, side by side: the rig as `make run` starts it (scripts/run_rig.sh, real time) is run
 ``--repeats`` times without and with `exo monitor --json` beside it, alternating (without,
 with, without, with, ...), so that both see the same machine. Each rig run's figures come
-from its summary.json (the plant's /diagnostics counters at the end of the run and the
-tracking metrics from its bag); the monitor's from its JSON lines.
+from its summary.json: the loop's run-wide figures from its bag (rate, round trip: the
+summary's ``loop`` block), the plant's /diagnostics counters at the end of the run, and the
+tracking metrics from its bag; the monitor's from its JSON lines.
 
-Printed per run and as medians per side:
-  rig:     fresh-command share [%], round trip p50/p99 [ms], loop rate [Hz], safe-state
-           entries, hip/knee tracking RMS [deg]
+Printed per run and as medians per side (a figure a run could not give is "-" and stays out
+of the median):
+  rig:     fresh-command share [%], round trip p50/p99 [ms] (sample sent -> command received,
+           as the recorder saw them), loop rate [Hz] (samples in the bag per wall-clock
+           second), safe-state entries, hip/knee tracking RMS [deg]
   monitor: /joint_states and /valve_command rate [Hz] (median of its 1 s windows, the first
            and last dropped), samples answered [%], CPU [% of one core] over its lifetime
 
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import statistics
@@ -69,34 +73,68 @@ def rig_run(out: Path, duration: float, env: dict, with_monitor: bool) -> dict:
     summary_path = Path(f"{out}_logs") / "summary.json"
     if not summary_path.is_file():
         raise SystemExit(f"bench_monitor: the rig run left no summary ({rig.returncode}): {err[-800:]}")
-    summary = json.loads(summary_path.read_text())
-    plant = next((v for k, v in summary.get("counters", {}).items() if k.endswith("valve commands")), {})
-    loop = next((v for k, v in summary.get("counters", {}).items() if k.endswith(": loop")), {})
-    joints = summary.get("tracking", {}).get("joints", {})
-    figures = {
-        "monitor": with_monitor, "rig_exit": rig.returncode,
-        "fresh_pct": plant.get("ticks_fresh_command_pct"),
-        "round_trip_p50_ms": plant.get("round_trip_p50_ms"),
-        "round_trip_p99_ms": plant.get("round_trip_p99_ms"),
-        "loop_rate_hz": loop.get("rate_hz"),
-        "safe_state_entries": plant.get("safe_state_entries"),
-        "hip_rms_deg": joints.get("hip", {}).get("rms_error_deg"),
-        "knee_rms_deg": joints.get("knee", {}).get("rms_error_deg"),
-    }
+    figures = {"monitor": with_monitor, "rig_exit": rig.returncode,
+               **rig_figures(json.loads(summary_path.read_text()))}
     if with_monitor:
-        busy = [s for s in lines if s["topics"]["/joint_states"]["messages"] > 0][1:-1]
-
-        def median_of(get):
-            values = [v for v in (get(s) for s in busy) if v is not None]
-            return statistics.median(values) if values else None
-        figures.update({
-            "monitor_windows": len(busy),
-            "monitor_joint_states_hz": median_of(lambda s: s["topics"]["/joint_states"]["rate_hz"]),
-            "monitor_valve_command_hz": median_of(lambda s: s["topics"]["/valve_command"]["rate_hz"]),
-            "monitor_answered_pct": median_of(lambda s: s["loop"]["answered_pct"]),
-            "monitor_cpu_pct": cpu,
-        })
+        figures.update(monitor_figures(lines, cpu))
     return figures
+
+
+def number(value):
+    """``value`` if it is a finite number, else None (text, booleans, NaN, missing)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def rig_figures(summary: dict) -> dict:
+    """A rig run's figures from its summary.json: the loop's run-wide figures from the bag
+    (the summary's ``loop`` block), the plant's counters, the tracking metrics."""
+    counters = summary.get("counters", {})
+    plant = next((v for k, v in counters.items() if k.endswith("valve commands")), {})
+    loop = summary.get("loop", {})
+    round_trip = loop.get("round_trip") or {}
+    joints = summary.get("tracking", {}).get("joints", {})
+    return {
+        "fresh_pct": number(plant.get("ticks_fresh_command_pct")),
+        "round_trip_p50_ms": number(round_trip.get("p50_ms")),
+        "round_trip_p99_ms": number(round_trip.get("p99_ms")),
+        "loop_rate_hz": number(loop.get("rate_hz")),
+        "safe_state_entries": number(plant.get("safe_state_entries")),
+        "hip_rms_deg": number(joints.get("hip", {}).get("rms_error_deg")),
+        "knee_rms_deg": number(joints.get("knee", {}).get("rms_error_deg")),
+    }
+
+
+def monitor_figures(lines: list, cpu: float | None) -> dict:
+    """The monitor's figures from its --json lines: medians over its 1 s windows with
+    samples (the first and last dropped) of the numbers it reported."""
+    busy = [s for s in lines if s["topics"]["/joint_states"]["messages"] > 0][1:-1]
+
+    def median_of(get):
+        values = [v for v in (number(get(s)) for s in busy) if v is not None]
+        return statistics.median(values) if values else None
+    return {
+        "monitor_windows": len(busy),
+        "monitor_joint_states_hz": median_of(lambda s: s["topics"]["/joint_states"]["rate_hz"]),
+        "monitor_valve_command_hz": median_of(lambda s: s["topics"]["/valve_command"]["rate_hz"]),
+        "monitor_answered_pct": median_of(lambda s: s["loop"]["answered_pct"]),
+        "monitor_cpu_pct": number(cpu),
+    }
+
+
+def side_medians(runs: list, keys: list) -> dict:
+    """Per side (without / with the monitor), the median of each figure over the runs that
+    have it as a number."""
+    medians = {}
+    for side in (False, True):
+        rows = [r for r in runs if r["monitor"] == side]
+        per_key = {}
+        for k in keys:
+            values = [v for v in (number(r.get(k)) for r in rows) if v is not None]
+            per_key[k] = statistics.median(values) if values else None
+        medians["with" if side else "without"] = per_key
+    return medians
 
 
 def _fmt(v) -> str:
@@ -126,12 +164,7 @@ def main() -> int:
     print(f"{'run':<10}" + "".join(f"{k:>26}" for k in keys))
     for r in runs:
         print(f"{'with' if r['monitor'] else 'without':<10}" + "".join(f"{_fmt(r.get(k)):>26}" for k in keys))
-    medians = {}
-    for side in (False, True):
-        rows = [r for r in runs if r["monitor"] == side]
-        medians["with" if side else "without"] = {
-            k: statistics.median(vals) if (vals := [r[k] for r in rows if r.get(k) is not None]) else None
-            for k in keys}
+    medians = side_medians(runs, keys)
     for side, m in medians.items():
         print(f"{'median ' + side:<10}" + "".join(f"{_fmt(m[k]):>26}" for k in keys))
     if args.json:
