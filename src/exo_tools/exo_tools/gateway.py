@@ -3,41 +3,52 @@
 Why the rig runs on a domain of its own (docs/REALTIME.md, cause 1): with Fast DDS's
 shared-memory transport, the first message a participant sends to a newly discovered
 participant opens that participant's shared-memory port and checks its health, and that
-check can sleep 333 ms (up to 1 s when the newcomer is starved of CPU) while holding the
-lock every send of the participant takes. rclpy's ``publish`` keeps the GIL while it waits.
-So every ``ros2`` command, monitor or probe that joins the domain of a 2 kHz node can
-freeze that node's loop for a third of a second. Nodes on a loop domain that only the
-rig's own processes join never meet a newcomer after start-up.
+check can sleep 333 ms (1 s when the newcomer is starved of CPU) holding the lock every
+send of the participant takes; rclpy's ``publish`` keeps the GIL meanwhile. So every
+``ros2`` command, monitor or probe that joins the domain of a 2 kHz node can freeze that
+node for a third of a second. The rig's nodes therefore run on a loop domain that only
+they join, and nothing on the loop domain may freeze either: a process there that stops
+reading holds up the writers that feed it.
 
-The recorder is the one process on both domains (it receives every stream anyway). With
-``relay_domain_id`` it creates a second rclpy context on that domain and:
+So the user's domain gets a process of its own, the gateway (``python -m
+exo_tools.gateway``), started and fed by the recorder (``relay_domain_id``) over a pipe:
 
-- republishes each message it records (raw CDR bytes, the QoS the publishers offered),
-  from a node of the publisher's name, so ``ros2 topic echo/hz /joint_states`` and
+- the recorder hands each message it records to the gateway (a queue and a writer thread,
+  so the recorder never waits for it); the gateway republishes it (raw CDR, the QoS the
+  publishers offered) from a node of the publisher's name, so ``ros2 topic echo/hz`` and
   ``exo monitor`` work there as on a single domain;
-- answers every service of the rig's nodes there (parameters, lifecycle, ``~/reset``) by
-  forwarding the call to the node on the loop domain and returning its response, so
-  ``ros2 param get/set``, ``ros2 lifecycle get/set`` and ``ros2 service call`` work there.
+- the gateway answers every service of the rig's nodes (parameters, lifecycle,
+  ``~/reset``) on the user's domain: it passes the request to the recorder, which calls
+  the node on the loop domain (whose ports it has open anyway: it reads their streams) and
+  passes the response back.
 
-A wait inside the middleware then stalls the recorder's relay, never a loop: the loop
-writers keep ``writer_depth`` samples for it (config/nodes.yaml), so nothing recorded is
-lost. The relay is one way: a message published on the user's domain does not reach
-the loop (drive the plant from outside on a single domain, as the conformance suite does).
+A wait inside the middleware then stalls the gateway, never a loop node. The relay is one
+way: nothing published on the user's domain reaches the loop.
+
+Frames on the pipes: ``kind`` (1 byte), ``ident`` (u32), payload length (u32), payload.
+recorder → gateway: ``T`` declare topic ``ident`` (JSON), ``D`` a message of topic
+``ident``, ``S`` declare service ``ident`` (JSON), ``A`` the response to call ``ident``;
+gateway → recorder: ``R`` call ``ident``: service id (u32) + the serialised request.
 """
 from __future__ import annotations
 
+import collections
+import json
+import os
+import struct
+import subprocess
+import sys
 import threading
 from collections.abc import Callable
 from typing import Any
 
-import rclpy
-from rclpy.node import Node
-from rclpy.qos import QoSProfile
-
-from exo_rig.nodes import Throttled, spin_in_thread
-
+HEADER = struct.Struct("<cII")
+SERVICE_ID = struct.Struct("<I")
 #: [s] how long a forwarded call waits for the node on the loop domain
 FORWARD_TIMEOUT_S = 2.0
+#: frames the recorder keeps for a gateway that fell behind (about 10 s of the rig's
+#: streams); past that the newest messages are not relayed (counted in ``relay_dropped``)
+MAX_QUEUED_FRAMES = 50_000
 #: a service every rclpy node of Jazzy answers itself (the mirror node too): not forwarded
 OWN_SERVICE_SUFFIX = "/get_type_description"
 
@@ -56,62 +67,121 @@ def full_node_name(name: str, namespace: str) -> str:
     return (namespace.rstrip("/") + "/" + name) if namespace not in ("", "/") else "/" + name
 
 
-class Gateway:
-    """The user's domain side of a node on the loop domain (``loop_node``).
+def frame(kind: bytes, ident: int, payload: bytes) -> bytes:
+    return HEADER.pack(kind, ident, len(payload)) + payload
 
-    Call :meth:`relay` for each topic to show, :meth:`discover` now and then (it mirrors the
-    services of nodes that appeared on the loop domain), :meth:`close` at the end.
+
+def read_frames(stream) -> Any:
+    """Yield (kind, ident, payload) from a binary stream until it ends."""
+    while True:
+        head = stream.read(HEADER.size)
+        if len(head) < HEADER.size:
+            return
+        kind, ident, size = HEADER.unpack(head)
+        payload = stream.read(size) if size else b""
+        if len(payload) < size:
+            return
+        yield kind, ident, payload
+
+
+# ----------------------------------------------------------------------------- recorder side
+
+
+class GatewayLink:
+    """The recorder's end: starts the gateway on ``domain_id`` and feeds it.
+
+    Call :meth:`relay_topic` once per recorded topic (returns the function that relays one
+    message), :meth:`mirror_services` now and then from the recorder's executor (it also
+    answers the calls that came in), :meth:`close` at the end. Nothing here waits on the
+    gateway: frames go through a bounded queue to a writer thread.
     """
 
-    def __init__(self, loop_node: Node, domain_id: int,
-                 forward_timeout_s: float = FORWARD_TIMEOUT_S) -> None:
-        from rclpy.signals import SignalHandlerOptions
+    def __init__(self, loop_node, domain_id: int, forward_timeout_s: float = FORWARD_TIMEOUT_S):
+        from exo_rig.nodes import Throttled
         self.loop_node = loop_node
         self.domain_id = int(domain_id)
         self.forward_timeout_s = forward_timeout_s
-        self._log = loop_node.get_logger()
-        self._warn = Throttled(self._log, 5.0)
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=self.domain_id,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        self._mirrors: dict[str, Node] = {}
-        self._services: dict[str, Any] = {}  # forwarded service name -> (service, client)
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        # SingleThreadedExecutor, not the EventsExecutor: a forwarded call blocks its
-        # callback until the loop domain answers (completed by the loop node's executor)
-        from rclpy.executors import SingleThreadedExecutor
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self._thread = spin_in_thread(self.executor, self.context, self._stop, name="gateway")
+        self._warn = Throttled(loop_node.get_logger(), 5.0)
+        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "exo_tools.gateway", "--timeout", str(forward_timeout_s)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        self._queue: collections.deque = collections.deque()
+        self._ready = threading.Condition()
+        self._closed = False
+        self.relay_dropped = 0
         self.forwarded_calls = 0
         self.failed_calls = 0
+        self._topics = 0
+        self._services: dict[str, Any] = {}   # service name -> (ident, client, srv type) or None
+        self._by_ident: list = []
+        self._calls: collections.deque = collections.deque()   # (call id, service ident, request)
+        self._writer = threading.Thread(target=self._write_loop, name="gateway-writer", daemon=True)
+        self._reader = threading.Thread(target=self._read_loop, name="gateway-reader", daemon=True)
+        self._writer.start()
+        self._reader.start()
 
-    def mirror(self, full_name: str) -> Node:
-        """The node named ``full_name`` on the user's domain (made on first use)."""
-        with self._lock:
-            node = self._mirrors.get(full_name)
-            if node is None:
-                namespace, _, name = full_name.rpartition("/")
-                node = Node(name, namespace=namespace or "/", context=self.context,
-                            start_parameter_services=False, enable_rosout=False)
-                self._mirrors[full_name] = node
-                self.executor.add_node(node)
-            return node
+    # -- the pipe
+    def _send(self, data: bytes, droppable: bool = False) -> None:
+        with self._ready:
+            if self._closed:
+                return
+            if droppable and len(self._queue) >= MAX_QUEUED_FRAMES:
+                self.relay_dropped += 1
+                return
+            self._queue.append(data)
+            self._ready.notify()
 
-    def relay(self, topic: str, msg_type: Any, qos: QoSProfile,
-              publisher_node: str) -> Callable[[bytes], None]:
-        """A publisher of ``topic`` on the user's domain, on the mirror of
-        ``publisher_node``; returns its ``publish`` (takes the serialised message)."""
-        publisher = self.mirror(publisher_node).create_publisher(msg_type, topic, qos)
-        return publisher.publish
+    def _write_loop(self) -> None:
+        out = self.proc.stdin
+        while True:
+            with self._ready:
+                while not self._queue and not self._closed:
+                    self._ready.wait()
+                if not self._queue and self._closed:
+                    break
+                batch = b"".join(self._queue.popleft() for _ in range(min(len(self._queue), 256)))
+            try:
+                out.write(batch)   # blocks (without the GIL) while the gateway is behind
+                out.flush()
+            except (BrokenPipeError, ValueError, OSError):
+                break
+        try:
+            out.close()
+        except OSError:
+            pass
 
-    def discover(self) -> None:
-        """Mirror the services of every node on the loop domain not mirrored yet."""
-        if self._stop.is_set():
+    def _read_loop(self) -> None:
+        for kind, ident, payload in read_frames(self.proc.stdout):
+            if kind == b"R" and len(payload) >= SERVICE_ID.size:
+                (service_ident,) = SERVICE_ID.unpack_from(payload)
+                self._calls.append((ident, service_ident, payload[SERVICE_ID.size:]))
+
+    # -- topics
+    def relay_topic(self, topic: str, type_name: str, qos, publisher_node: str) -> Callable[[bytes], None]:
+        """Declare ``topic`` to the gateway; returns the function relaying one serialised
+        message (drops it, counted, if the gateway is more than MAX_QUEUED_FRAMES behind)."""
+        ident = self._topics
+        self._topics += 1
+        spec = {"topic": topic, "type": type_name, "node": publisher_node,
+                "reliability": qos.reliability.name.lower(), "durability": qos.durability.name.lower(),
+                "depth": int(qos.depth)}
+        self._send(frame(b"T", ident, json.dumps(spec).encode()))
+        send, pack = self._send, HEADER.pack
+
+        def relay(data: bytes) -> None:
+            send(pack(b"D", ident, len(data)) + data, True)
+        return relay
+
+    # -- services
+    def mirror_services(self) -> None:
+        """Declare the services of loop-domain nodes not declared yet, and start the calls
+        the gateway passed in (called from the recorder's executor, so that the clients'
+        responses come back through it)."""
+        if self._closed:
             return
         node = self.loop_node
         for name, namespace in node.get_node_names_and_namespaces():
-            full = full_node_name(name, namespace)
             try:
                 services = node.get_service_names_and_types_by_node(name, namespace)
             except Exception:  # noqa: BLE001 - the node left between the two queries
@@ -122,40 +192,183 @@ class Gateway:
                 try:
                     srv_type = import_interface(types[0])
                 except (ImportError, AttributeError) as err:
-                    self._warn(f"import:{service}", f"{service}: cannot import {types[0]} "
-                                       f"({err}); not forwarded")
+                    self._warn(f"import:{service}", f"{service}: cannot import {types[0]} ({err}); "
+                               "not forwarded")
                     self._services[service] = None
                     continue
+                ident = len(self._by_ident)
                 client = node.create_client(srv_type, service)
-                server = self.mirror(full).create_service(
-                    srv_type, service, self._forwarder(service, client))
-                self._services[service] = (server, client)
+                self._services[service] = (ident, client, srv_type)
+                self._by_ident.append((service, client, srv_type))
+                spec = {"service": service, "type": types[0], "node": full_node_name(name, namespace)}
+                self._send(frame(b"S", ident, json.dumps(spec).encode()))
+        self.start_calls()
 
-    def _forwarder(self, service: str, client) -> Callable[[Any, Any], Any]:
-        def forward(request: Any, response: Any) -> Any:
-            done = threading.Event()
+    def start_calls(self) -> None:
+        """Call the loop-domain services for the requests the gateway passed in (from the
+        recorder's executor, which then delivers the responses)."""
+        from rclpy.serialization import deserialize_message, serialize_message
+        while self._calls:
+            call, service_ident, data = self._calls.popleft()
+            service, client, srv_type = self._by_ident[service_ident]
+            try:
+                request = deserialize_message(data, srv_type.Request)
+            except Exception:  # noqa: BLE001 - a frame we cannot read: answer empty
+                self._answer(call, serialize_message(srv_type.Response()), ok=False)
+                continue
+            if not client.service_is_ready():
+                self._warn(f"call:{service}", f"{service}: not available on the loop domain")
+                self._answer(call, serialize_message(srv_type.Response()), ok=False)
+                continue
             future = client.call_async(request)
-            future.add_done_callback(lambda _f: done.set())
-            if done.wait(self.forward_timeout_s) and future.result() is not None:
-                self.forwarded_calls += 1
-                return future.result()
-            client.remove_pending_request(future)
+
+            def done(f, call=call, srv_type=srv_type):
+                result = f.result()
+                ok = result is not None
+                self._answer(call, serialize_message(result if ok else srv_type.Response()), ok)
+            future.add_done_callback(done)
+
+    def _answer(self, call: int, data: bytes, ok: bool) -> None:
+        if ok:
+            self.forwarded_calls += 1
+        else:
             self.failed_calls += 1
-            self._warn(f"call:{service}", f"{service}: no answer from the loop domain "
-                               f"within {self.forward_timeout_s:g} s; an empty response was sent")
-            return response
-        return forward
+        self._send(frame(b"A", call, data))
 
     def close(self) -> None:
-        """Destroy the mirror nodes and shut the user's domain context down (idempotent)."""
-        if self._stop.is_set():
-            return
-        self._stop.set()
-        self.executor.wake()
-        self._thread.join(timeout=2.0)
-        for node in list(self._mirrors.values()):
-            self.executor.remove_node(node)
+        """Close the pipe (the gateway then leaves the user's domain) and wait for it."""
+        with self._ready:
+            if self._closed:
+                return
+            self._closed = True
+            self._ready.notify()
+        self._writer.join(timeout=5.0)
+        try:
+            self.proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            self.proc.terminate()
+            self.proc.wait(timeout=5.0)
+        self._reader.join(timeout=2.0)
+
+
+# ----------------------------------------------------------------------------- gateway process
+
+
+class _Gateway:
+    """The process on the user's domain: publishers and services on mirror nodes."""
+
+    def __init__(self, timeout_s: float) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        self.rclpy = rclpy
+        self.timeout_s = timeout_s
+        self.executor = SingleThreadedExecutor()
+        self.mirrors: dict[str, Any] = {}
+        self.publishers: dict[int, Any] = {}
+        self.services: dict[int, Any] = {}
+        self.waiting: dict[int, list] = {}   # call id -> [event, response bytes]
+        self.next_call = 0
+        self.lock = threading.Lock()
+        self.out = sys.stdout.buffer
+        self.out_lock = threading.Lock()
+
+    def mirror(self, full_name: str):
+        node = self.mirrors.get(full_name)
+        if node is None:
+            namespace, _, name = full_name.rpartition("/")
+            node = self.rclpy.create_node(name, namespace=namespace or "/",
+                                          start_parameter_services=False, enable_rosout=False)
+            self.mirrors[full_name] = node
+            self.executor.add_node(node)
+        return node
+
+    def declare_topic(self, ident: int, spec: dict) -> None:
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=spec["depth"],
+                         reliability=ReliabilityPolicy[spec["reliability"].upper()],
+                         durability=DurabilityPolicy[spec["durability"].upper()])
+        node = self.mirror(spec["node"])
+        self.publishers[ident] = node.create_publisher(import_interface(spec["type"]), spec["topic"], qos)
+
+    def declare_service(self, ident: int, spec: dict) -> None:
+        srv_type = import_interface(spec["type"])
+        self.services[ident] = self.mirror(spec["node"]).create_service(
+            srv_type, spec["service"], self._forwarder(ident, srv_type))
+
+    def _forwarder(self, service_ident: int, srv_type) -> Callable[[Any, Any], Any]:
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        def forward(request: Any, response: Any) -> Any:
+            event = threading.Event()
+            with self.lock:
+                call = self.next_call
+                self.next_call += 1
+                self.waiting[call] = [event, None]
+            data = SERVICE_ID.pack(service_ident) + serialize_message(request)
+            with self.out_lock:
+                self.out.write(frame(b"R", call, data))
+                self.out.flush()
+            answered = event.wait(self.timeout_s)
+            with self.lock:
+                _, reply = self.waiting.pop(call)
+            if not answered or reply is None:
+                return response
+            return deserialize_message(reply, srv_type.Response)
+        return forward
+
+    def answer(self, call: int, data: bytes) -> None:
+        with self.lock:
+            slot = self.waiting.get(call)
+            if slot is not None:
+                slot[1] = data
+                slot[0].set()
+
+    def read(self) -> None:
+        """Apply the recorder's frames until its pipe closes."""
+        for kind, ident, payload in read_frames(sys.stdin.buffer):
+            if kind == b"D":
+                publisher = self.publishers.get(ident)
+                if publisher is not None:
+                    publisher.publish(payload)
+            elif kind == b"A":
+                self.answer(ident, payload)
+            elif kind == b"T":
+                self.declare_topic(ident, json.loads(payload))
+            elif kind == b"S":
+                self.declare_service(ident, json.loads(payload))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m exo_tools.gateway``: started by the recorder, not by hand."""
+    import argparse
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from exo_rig.nodes import spin_in_thread
+    parser = argparse.ArgumentParser(description="the rig's gateway to the user's ROS domain "
+                                     "(started by the recorder with relay_domain_id)")
+    parser.add_argument("--timeout", type=float, default=FORWARD_TIMEOUT_S)
+    args = parser.parse_args(argv)
+    # the recorder stops it by closing the pipe; Ctrl-C reaches the whole process group
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    gateway = _Gateway(args.timeout)
+    stop = threading.Event()
+    thread = spin_in_thread(gateway.executor, stop=stop, name="gateway")
+    try:
+        gateway.read()
+    finally:
+        stop.set()
+        gateway.executor.wake()
+        thread.join(timeout=2.0)
+        for node in list(gateway.mirrors.values()):
             node.destroy_node()
-        self._mirrors.clear()
-        self.executor.shutdown(timeout_sec=1.0)
-        self.context.try_shutdown()
+        gateway.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

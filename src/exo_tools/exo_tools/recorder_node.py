@@ -11,9 +11,9 @@ Parameters:
   chunk_interval_s    a chunk is written at least this often (default 0.25 s): a SIGKILL
                       loses at most about this much
   relay_domain_id     -1 (default), or the ROS domain on which the rig is shown while it
-                      runs on a loop domain of its own: every recorded message is
-                      republished there and the services of the rig's nodes answered there
-                      (exo_tools.gateway; docs/REALTIME.md)
+                      runs on a loop domain of its own: a gateway process republishes every
+                      recorded message there and answers the services of the rig's nodes
+                      there (exo_tools.gateway; docs/REALTIME.md)
 
 Each topic is subscribed when its first publisher appears, with the type the graph
 reports and a QoS that matches the publishers' offered QoS (reliable only if all offer
@@ -46,7 +46,7 @@ from exo_rig.contract import RIG_TOPICS
 from exo_rig.params import Param, declare_parameters, table
 
 from .bag import BagError, BagWriter, Qos, standard_topics
-from .gateway import Gateway, full_node_name
+from .gateway import GatewayLink, full_node_name
 
 DEFAULT_TOPICS = list(RIG_TOPICS)
 SUBSCRIPTION_DEPTH = 1000
@@ -164,10 +164,11 @@ class Recorder(Node):
         self._close_lock = threading.Lock()
         self._closed = False
         self.summary: dict[str, Any] | None = None
-        self.gateway: Gateway | None = None
+        self.gateway: GatewayLink | None = None
         relay_domain = p["relay_domain_id"]
         if relay_domain >= 0:
-            self.gateway = Gateway(self, relay_domain)
+            self.gateway = GatewayLink(self, relay_domain)
+            self._calls_timer = self.create_timer(0.02, self.gateway.start_calls)
             self.get_logger().info(f"relaying the rig from domain {self.context.get_domain_id()} "
                                    f"to domain {relay_domain}")
         self.get_logger().info(f"recording {', '.join(topics)} to {self.output.resolve()}")
@@ -182,7 +183,7 @@ class Recorder(Node):
         if self._closed:
             return
         if self.gateway is not None:
-            self.gateway.discover()
+            self.gateway.mirror_services()
         for topic in list(self._pending):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
@@ -208,8 +209,8 @@ class Recorder(Node):
             relay = None
             if self.gateway is not None:
                 first = next(i for i in infos if i.topic_type == type_name)
-                relay = self.gateway.relay(topic, msg_type, qos,
-                                           full_node_name(first.node_name, first.node_namespace))
+                relay = self.gateway.relay_topic(topic, type_name, qos,
+                                                 full_node_name(first.node_name, first.node_namespace))
             sub = self.create_subscription(msg_type, topic, self._callback_for(topic, relay), qos,
                                            raw=True)
             self._subs[topic] = sub
