@@ -21,6 +21,13 @@ def _spin_both(executors, condition, timeout_s: float, what: str) -> None:
             exe.spin_once(timeout_sec=0.005)
 
 
+def _spin_for(executors, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        for exe in executors:
+            exe.spin_once(timeout_sec=0.005)
+
+
 @pytest.fixture
 def user_context():
     import rclpy
@@ -77,6 +84,14 @@ def test_gateway_relays_topics_and_forwards_parameter_services(ros_context, user
         _spin_both(exes, lambda: sub.get_publisher_count() >= 1, 20.0,
                    "the relayed /joint_states on the user's domain")
         _spin_both(exes, lambda: pub.get_subscription_count() >= 1, 10.0, "the recorder's subscription")
+        # discovery is not symmetric: relay warm-up samples until one arrives on the user's side
+        deadline = time.monotonic() + 20.0
+        while not received:
+            assert time.monotonic() < deadline, "no relayed sample within 20 s"
+            pub.publish(_joint_state(-1))
+            _spin_for(exes, 0.1)
+        _spin_for(exes, 0.5)   # the last warm-up samples arrive
+        received.clear()
         sent = [_joint_state(k) for k in range(50)]
         for msg in sent:
             pub.publish(msg)
@@ -115,7 +130,8 @@ def test_gateway_relays_topics_and_forwards_parameter_services(ros_context, user
                 node.destroy_node()
             exe.shutdown()
     from exo_tools.bag import read_joint_states
-    assert len(read_joint_states(tmp_path / "bag").t_ns) == 50
+    stamps = read_joint_states(tmp_path / "bag").t_ns.tolist()   # warm-ups (9 s), then the 50
+    assert stamps[-50:] == [(10 + k) * 10**9 for k in range(50)] and set(stamps[:-50]) == {9 * 10**9}
 
 
 def test_recorder_refuses_to_relay_onto_its_own_domain(ros_context, tmp_path):
