@@ -39,6 +39,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -49,6 +50,8 @@ FORWARD_TIMEOUT_S = 2.0
 #: frames the recorder keeps for a gateway that fell behind (about 10 s of the rig's
 #: streams); past that the newest messages are not relayed (counted in ``relay_dropped``)
 MAX_QUEUED_FRAMES = 50_000
+#: [s] how often the recorder's writer thread hands the queued frames to the gateway
+WRITE_PERIOD_S = 0.005
 #: a service every rclpy node of Jazzy answers itself (the mirror node too): not forwarded
 OWN_SERVICE_SUFFIX = "/get_type_description"
 
@@ -107,7 +110,6 @@ class GatewayLink:
             [sys.executable, "-m", "exo_tools.gateway", "--timeout", str(forward_timeout_s)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
         self._queue: collections.deque = collections.deque()
-        self._ready = threading.Condition()
         self._closed = False
         self.relay_dropped = 0
         self.forwarded_calls = 0
@@ -123,24 +125,25 @@ class GatewayLink:
 
     # -- the pipe
     def _send(self, data: bytes, droppable: bool = False) -> None:
-        with self._ready:
-            if self._closed:
-                return
-            if droppable and len(self._queue) >= MAX_QUEUED_FRAMES:
-                self.relay_dropped += 1
-                return
-            self._queue.append(data)
-            self._ready.notify()
+        # No lock and no wake-up per message (the 2 kHz streams pass here): deque appends
+        # are atomic, and the writer thread drains the queue every WRITE_PERIOD_S.
+        if self._closed:
+            return
+        if droppable and len(self._queue) >= MAX_QUEUED_FRAMES:
+            self.relay_dropped += 1
+            return
+        self._queue.append(data)
 
     def _write_loop(self) -> None:
-        out = self.proc.stdin
+        out, queue = self.proc.stdin, self._queue
         while True:
-            with self._ready:
-                while not self._queue and not self._closed:
-                    self._ready.wait()
-                if not self._queue and self._closed:
+            closing = self._closed
+            if not queue:
+                if closing:
                     break
-                batch = b"".join(self._queue.popleft() for _ in range(min(len(self._queue), 256)))
+                time.sleep(WRITE_PERIOD_S)
+                continue
+            batch = b"".join(queue.popleft() for _ in range(min(len(queue), 512)))
             try:
                 out.write(batch)   # blocks (without the GIL) while the gateway is behind
                 out.flush()
@@ -237,11 +240,9 @@ class GatewayLink:
 
     def close(self) -> None:
         """Close the pipe (the gateway then leaves the user's domain) and wait for it."""
-        with self._ready:
-            if self._closed:
-                return
-            self._closed = True
-            self._ready.notify()
+        if self._closed:
+            return
+        self._closed = True
         self._writer.join(timeout=5.0)
         try:
             self.proc.wait(timeout=10.0)
@@ -353,6 +354,13 @@ def main(argv: list[str] | None = None) -> int:
     # the recorder stops it by closing the pipe; Ctrl-C reaches the whole process group
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Not real-time: the recorder may run on SCHED_FIFO, and the gateway must only ever
+    # take what the rig leaves (its threads, made after this, inherit it).
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.nice(10)
+    except (OSError, AttributeError):
+        pass
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     gateway = _Gateway(args.timeout)
     stop = threading.Event()
