@@ -45,8 +45,9 @@ from typing import Any
 
 HEADER = struct.Struct("<cII")
 SERVICE_ID = struct.Struct("<I")
-#: [s] how long a forwarded call waits for the node on the loop domain
-FORWARD_TIMEOUT_S = 2.0
+#: [s] how long a forwarded call waits for the node on the loop domain (generous: beside
+#: a real-time rig, processes at normal priority may wait seconds for a core)
+FORWARD_TIMEOUT_S = 10.0
 #: frames the recorder keeps for a gateway that fell behind (about 10 s of the rig's
 #: streams); past that the newest messages are not relayed (counted in ``relay_dropped``)
 MAX_QUEUED_FRAMES = 50_000
@@ -313,6 +314,8 @@ class _Gateway:
             with self.lock:
                 _, reply = self.waiting.pop(call)
             if not answered or reply is None:
+                print(f"gateway: no answer from the loop domain within {self.timeout_s:g} s: "
+                      "an empty response was sent", file=sys.stderr, flush=True)
                 return response
             return deserialize_message(reply, srv_type.Response)
         return forward
@@ -333,10 +336,13 @@ class _Gateway:
                     publisher.publish(payload)
             elif kind == b"A":
                 self.answer(ident, payload)
-            elif kind == b"T":
-                self.declare_topic(ident, json.loads(payload))
-            elif kind == b"S":
-                self.declare_service(ident, json.loads(payload))
+            elif kind in (b"T", b"S"):
+                spec = json.loads(payload)
+                try:
+                    (self.declare_topic if kind == b"T" else self.declare_service)(ident, spec)
+                except Exception as err:  # noqa: BLE001 - one bad declaration, not the gateway
+                    print(f"gateway: {spec}: not shown ({type(err).__name__}: {err})",
+                          file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -355,10 +361,9 @@ def main(argv: list[str] | None = None) -> int:
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Not real-time: the recorder may run on SCHED_FIFO, and the gateway must only ever
-    # take what the rig leaves (its threads, made after this, inherit it).
+    # take what the rig leaves, like any other tool (its threads, made after this, inherit it).
     try:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        os.nice(10)
     except (OSError, AttributeError):
         pass
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
