@@ -60,7 +60,7 @@ class MonitorNode:
         from exo_rig.qos import diagnostics_qos
 
         from .bag import standard_topics
-        from .recorder_node import import_message_type
+        from .gateway import import_interface
 
         self.node = rclpy.create_node("exo_monitor", context=context)
         self.monitor = monitor
@@ -83,7 +83,7 @@ class MonitorNode:
                 def callback(data, take=take):
                     take(now(), cdr_stamp_ns(data))
             self.subscriptions.append(self.node.create_subscription(
-                import_message_type(spec.type_name), topic, callback, qos, raw=True))
+                import_interface(spec.type_name), topic, callback, qos, raw=True))
         self.subscriptions.append(self.node.create_subscription(
             DiagnosticArray, "/diagnostics", self._diagnostics, diagnostics_qos()))
 

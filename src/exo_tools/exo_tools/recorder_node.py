@@ -28,7 +28,6 @@ the number of messages per topic. After a SIGKILL, `exo bag recover` rebuilds a 
 """
 from __future__ import annotations
 
-import importlib
 import inspect
 import signal
 import sys
@@ -46,7 +45,7 @@ from exo_rig.contract import RIG_TOPICS
 from exo_rig.params import Param, declare_parameters, table
 
 from .bag import BagError, BagWriter, Qos, standard_topics
-from .gateway import GatewayLink, full_node_name
+from .gateway import GatewayLink, full_node_name, import_interface
 
 DEFAULT_TOPICS = list(RIG_TOPICS)
 SUBSCRIPTION_DEPTH = 1000
@@ -78,15 +77,6 @@ _INFINITE_NS = 2**63 - 1
 
 def default_output() -> str:
     return str(Path("runs") / time.strftime("recording_%Y%m%d_%H%M%S"))
-
-
-def import_message_type(type_name: str):
-    """`pkg/msg/Type` -> the rosidl Python class."""
-    parts = type_name.split("/")
-    if len(parts) != 3:
-        raise ImportError(f"not a message type name: {type_name}")
-    module = importlib.import_module(f"{parts[0]}.{parts[1]}")
-    return getattr(module, parts[2])
 
 
 def _duration_ns(d: Any) -> int | None:
@@ -193,7 +183,7 @@ class Recorder(Node):
             if len(types) > 1:
                 self.get_logger().warning(f"{topic}: publishers of several types {types}; recording {type_name}")
             try:
-                msg_type = import_message_type(type_name)
+                msg_type = import_interface(type_name)
             except (ImportError, AttributeError) as err:
                 self.get_logger().error(f"{topic}: cannot import type {type_name} ({err}); not recorded")
                 self._pending.remove(topic)
