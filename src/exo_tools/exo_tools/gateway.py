@@ -95,9 +95,9 @@ class GatewayLink:
     """The recorder's end: starts the gateway on ``domain_id`` and feeds it.
 
     Call :meth:`relay_topic` once per recorded topic (returns the function that relays one
-    message), :meth:`mirror_services` now and then from the recorder's executor (it also
-    answers the calls that came in), :meth:`close` at the end. Nothing here waits on the
-    gateway: frames go through a bounded queue to a writer thread.
+    message), :meth:`mirror_services` now and then and :meth:`start_calls` often, both from
+    the recorder's executor, :meth:`close` at the end. Nothing here waits on the gateway:
+    frames go through a bounded queue to a writer thread.
     """
 
     def __init__(self, loop_node, domain_id: int, forward_timeout_s: float = FORWARD_TIMEOUT_S):
@@ -116,8 +116,8 @@ class GatewayLink:
         self.forwarded_calls = 0
         self.failed_calls = 0
         self._topics = 0
-        self._services: dict[str, Any] = {}   # service name -> (ident, client, srv type) or None
-        self._by_ident: list = []
+        self._seen_services: set[str] = set()   # declared, or not forwardable
+        self._by_ident: list = []               # service ident -> (name, client, srv type)
         self._calls: collections.deque = collections.deque()   # (call id, service ident, request)
         self._writer = threading.Thread(target=self._write_loop, name="gateway-writer", daemon=True)
         self._reader = threading.Thread(target=self._read_loop, name="gateway-reader", daemon=True)
@@ -171,17 +171,17 @@ class GatewayLink:
                 "reliability": qos.reliability.name.lower(), "durability": qos.durability.name.lower(),
                 "depth": int(qos.depth)}
         self._send(frame(b"T", ident, json.dumps(spec).encode()))
-        send, pack = self._send, HEADER.pack
+        send = self._send
 
         def relay(data: bytes) -> None:
-            send(pack(b"D", ident, len(data)) + data, True)
+            send(frame(b"D", ident, data), True)
         return relay
 
     # -- services
     def mirror_services(self) -> None:
-        """Declare the services of loop-domain nodes not declared yet, and start the calls
-        the gateway passed in (called from the recorder's executor, so that the clients'
-        responses come back through it)."""
+        """Declare to the gateway the services of loop-domain nodes not declared yet, each
+        with a client on the loop domain (made from the recorder's executor, which then
+        delivers its responses)."""
         if self._closed:
             return
         node = self.loop_node
@@ -191,22 +191,20 @@ class GatewayLink:
             except Exception:  # noqa: BLE001 - the node left between the two queries
                 continue
             for service, types in services:
-                if service in self._services or not types or service.endswith(OWN_SERVICE_SUFFIX):
+                if service in self._seen_services or not types or service.endswith(OWN_SERVICE_SUFFIX):
                     continue
+                self._seen_services.add(service)
                 try:
                     srv_type = import_interface(types[0])
                 except (ImportError, AttributeError) as err:
                     self._warn(f"import:{service}", f"{service}: cannot import {types[0]} ({err}); "
                                "not forwarded")
-                    self._services[service] = None
                     continue
                 ident = len(self._by_ident)
                 client = node.create_client(srv_type, service)
-                self._services[service] = (ident, client, srv_type)
                 self._by_ident.append((service, client, srv_type))
                 spec = {"service": service, "type": types[0], "node": full_node_name(name, namespace)}
                 self._send(frame(b"S", ident, json.dumps(spec).encode()))
-        self.start_calls()
 
     def start_calls(self) -> None:
         """Call the loop-domain services for the requests the gateway passed in (from the
