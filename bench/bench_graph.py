@@ -32,12 +32,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import textwrap
 import time
 from pathlib import Path
+
+from _procs import stop_group
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_RATE_HZ = 1990.0
@@ -109,14 +110,7 @@ class Node:
         return self.proc.poll() is None
 
     def stop(self, timeout: float = 15.0) -> int:
-        if self.alive():
-            os.killpg(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
-        return self.proc.returncode
+        return stop_group(self.proc, timeout)
 
 
 def extra(assignments) -> list:

@@ -47,6 +47,8 @@ import threading
 import time
 from pathlib import Path
 
+from _procs import stop_group
+
 ROOT = Path(__file__).resolve().parents[1]
 DT_NS = 500_000
 COMMAND_TIMEOUT_MS = 20.0
@@ -309,19 +311,9 @@ class Child:
         return self.proc.poll() is None
 
     def stop(self, timeout: float = 15.0) -> int:
-        if self.alive():
-            os.killpg(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGTERM)
-                try:
-                    self.proc.wait(5)
-                except subprocess.TimeoutExpired:
-                    os.killpg(self.proc.pid, signal.SIGKILL)
-                    self.proc.wait()
+        code = stop_group(self.proc, timeout)
         self._out.close()
-        return self.proc.returncode
+        return code
 
 
 def me(*args: str) -> list:

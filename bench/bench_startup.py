@@ -18,12 +18,13 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import signal
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+
+from _procs import stop_group
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGES = ("exo_rig", "exo_sim", "exo_control", "exo_tools")
@@ -72,13 +73,7 @@ def node_first_sample_s(src: str, cache: str, domain: int, timeout_s: float = 60
         while not got and time.perf_counter() - t0 < timeout_s and proc.poll() is None:
             rclpy.spin_once(node, timeout_sec=0.05)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(20)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+        stop_group(proc, 20.0)
         node.destroy_node()
     if not got:
         raise SystemExit(f"bench_startup: no sample from the plant node of {src or 'this checkout'}")
