@@ -34,7 +34,7 @@ import pytest
 from ros_fixtures import spin_until, wait_for_subscribers
 from sensor_msgs.msg import JointState
 
-from conformance.harness import (  # noqa: F401 (fixtures)  # noqa: F401 (fixtures)
+from conformance.harness import (  # noqa: F401 (fixtures)
     BIG_DEPTH,
     JOINTS,
     NodeProcess,
