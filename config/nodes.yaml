@@ -19,6 +19,7 @@
                                   # 10th sample, with plant_diagnostics; empty on the others (1 = all)
     diagnostics_period_s: 1.0     # /diagnostics
     qos_depth: 100                # docs/TOPICS.md
+    input_reliability: best_effort  # realtime valve_command taken as it comes (docs/TOPICS.md)
     duration_s: 0.0               # 0 = run until shut down (scripts/run_rig.sh sets 30 s)
     wait_for_subscribers: 0       # joint_states subscribers to wait for before the first sample
     wait_timeout_s: 30.0
@@ -39,7 +40,9 @@
     state_decimation: 10          # controller_state for every 10th sample (200 Hz) in realtime: a
                                   # second 2 kHz stream costs controller and recorder about a
                                   # third of their CPU (1 = every sample; lockstep: always 1)
-    qos_depth: 100
+    qos_depth: 1                  # joint_states kept for the controller: the newest only, so a
+                                  # late controller answers the newest sample, not a queue
+    input_reliability: best_effort  # realtime input taken as it comes (docs/TOPICS.md)
     diagnostics_period_s: 1.0
     # controller_type, control_start_s, <joint>.{K_bar_per_rad, B_bar_s_per_rad,
     # L_bar_per_rad_s, H_s, F_bar, P0a_bar, P0b_bar}: default from the experiment config;

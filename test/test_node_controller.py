@@ -3,6 +3,7 @@ equals the shared ControlLoop fed the same samples; WAITING before the control s
 sample beyond the reference held (lockstep) or answered safe (realtime); stale and gappy
 feedback; bad feedback; repeats; run-time parameters with refusals; the lifecycle."""
 import math
+import time
 
 import pytest
 from conformance.harness import DT_NS, JOINTS, Probe, executor, joint_state, probe_node, spin_for  # noqa: F401 (fixtures)
@@ -442,7 +443,8 @@ def test_realtime_start_without_a_reference_answers_safe_after_the_feedback_time
 
 
 def test_realtime_controller_state_decimation(start_controller, rig):
-    node = start_controller(mode="realtime", feedback_timeout_s=1.0, state_decimation=4)
+    node = start_controller(mode="realtime", feedback_timeout_s=1.0, state_decimation=4,
+                            qos_depth=100)   # keep every sample of the burst below
     rig.connect()
     epoch = now_grid(rig.node)
     rig.publish_window(node, window(K_START, 40, epoch=epoch))
@@ -453,3 +455,28 @@ def test_realtime_controller_state_decimation(start_controller, rig):
     assert len(rig.probe.valve_commands) == 12   # every sample answered
     assert [stamp_ns(m.header.stamp) for _, m in rig.probe.controller_states] == [
         epoch + k * DT_NS for k in range(K_START + 3, K_START + 12, 4)]
+
+
+@pytest.mark.parametrize("reliability", ["best_effort", "reliable"])
+def test_a_late_realtime_controller_answers_the_newest_sample_not_a_queue(
+        start_controller, rig, reliability):
+    """Twelve samples arrive while the controller cannot run (the executor is not spun):
+    with the default input QoS (best effort, the newest sample only) it answers the newest
+    one alone; a reader that keeps and repeats (reliable, 100 deep) answers the stale queue."""
+    node = start_controller(mode="realtime", feedback_timeout_s=1.0,
+                            **({} if reliability == "best_effort"
+                               else {"input_reliability": reliability, "qos_depth": 100}))
+    rig.connect()
+    (info,) = rig.node.get_subscriptions_info_by_topic("/joint_states")
+    assert info.qos_profile.reliability.name.lower() == reliability
+    epoch = now_grid(rig.node)
+    rig.publish_window(node, window(K_START, 40, epoch=epoch))
+    stamps = [epoch + k * DT_NS for k in range(K_START, K_START + 12)]
+    for k, stamp in zip(range(K_START, K_START + 12), stamps):
+        rig.send(stamp, measured(k), answer=False)
+    time.sleep(0.3)   # all of them delivered to the controller's reader meanwhile
+    spin_until(rig.executor, lambda: stamps[-1] in
+               [stamp_ns(m.header.stamp) for _, m in rig.probe.valve_commands], 10, "newest")
+    spin_for(rig.executor, 0.2)
+    answered = [stamp_ns(m.header.stamp) for _, m in rig.probe.valve_commands]
+    assert answered == (stamps[-1:] if reliability == "best_effort" else stamps)

@@ -176,3 +176,47 @@ def test_the_reference_node_imports_no_offline_loop_and_no_controller():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
+
+
+def _thread_priorities(pid):
+    """{thread name: [SCHED_FIFO priorities]} of a running process."""
+    import os
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/comm") as f:
+            name = f.read().strip()
+        out.setdefault(name, []).append(os.sched_getparam(int(tid)).sched_priority)
+    return out
+
+
+def test_a_real_time_node_runs_its_shared_memory_reception_above_every_loop(tmp_path):
+    """Started under `chrt -f 40` (as scripts/run_rig.sh starts the reference), the node's
+    Fast DDS shared-memory reception threads run at RECEPTION_PRIORITY, above the plant's
+    and controller's loops, and every other thread stays at 40."""
+    import shutil
+    import time
+
+    from conformance.harness import NodeProcess
+
+    from exo_rig.nodes import RECEPTION_PRIORITY
+    if shutil.which("chrt") is None:
+        pytest.skip("chrt is not installed")
+    probe = subprocess.run(["chrt", "-f", "40", "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip("no right to SCHED_FIFO here")
+    node = NodeProcess(["chrt", "-f", "40", sys.executable, "-m", "exo_tools.reference_node"],
+                       name="reference", log_dir=str(tmp_path))
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and "reception threads" not in node.log():
+            assert node.alive(), node.log()
+            time.sleep(0.2)
+        threads = _thread_priorities(node.pid)
+    finally:
+        node.stop()
+    reception = {n: p for n, p in threads.items()
+                 if n.startswith("dds.shm.") and n != "dds.shm.wdog"}
+    assert reception, f"no shared-memory reception thread among {sorted(threads)}"
+    assert all(p == [RECEPTION_PRIORITY] * len(p) for p in reception.values()), threads
+    others = [p for n, ps in threads.items() if n not in reception for p in ps]
+    assert others and set(others) == {40}, threads

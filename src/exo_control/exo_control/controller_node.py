@@ -66,6 +66,7 @@ from exo_rig.nodes import (
 from exo_rig.params import (
     CONFIG_FILE,
     DIAGNOSTICS_PERIOD_S,
+    INPUT_RELIABILITY,
     LOOP_MODE,
     QOS_DEPTH,
     REALTIME_PRIORITY,
@@ -74,7 +75,7 @@ from exo_rig.params import (
     declare_parameters,
     table,
 )
-from exo_rig.qos import diagnostics_qos, reference_qos, stream_qos
+from exo_rig.qos import diagnostics_qos, loop_input_qos, reference_qos, stream_qos
 
 NAN = math.nan
 
@@ -107,7 +108,8 @@ def parameter_table(cfg) -> tuple:
         Param("lockstep_reference_wait_s", "float", 5.0,
               "[s, wall] lockstep: a held sample whose reference has not arrived after this "
               "is answered as a stale reference", range=(0.0, 1e6)),
-        QOS_DEPTH,
+        QOS_DEPTH.with_default(1),
+        INPUT_RELIABILITY,
         WRITER_DEPTH,
         Param("state_decimation", "int", 1,
               "realtime: publish controller_state for every N-th answered sample (1 = every "
@@ -154,6 +156,7 @@ class ControllerNode(LifecycleNode):
         self.feedback_timeout_s = p["feedback_timeout_s"]
         self.lockstep_reference_wait_s = p["lockstep_reference_wait_s"]
         self.qos_depth = p["qos_depth"]
+        self.input_reliability = p["input_reliability"]
         self.writer_depth = p["writer_depth"]
         # Lockstep publishes every controller_state (its bag must equal exo simulate's).
         self.state_decimation = p["state_decimation"] if self.mode == "realtime" else 1
@@ -265,13 +268,16 @@ class ControllerNode(LifecycleNode):
 
     def on_configure(self, state) -> TransitionCallbackReturn:
         self.loop = self._make_loop()
-        qos = stream_qos(self.qos_depth)
         kept = stream_qos(max(self.qos_depth, self.writer_depth))
         self._cmd_pub = self.create_lifecycle_publisher(ValveCommand, VALVE_COMMAND, kept)
         self._state_pub = self.create_lifecycle_publisher(ControllerState, CONTROLLER_STATE,
                                                           kept)
-        self._js_sub = self.create_subscription(JointState, JOINT_STATES,
-                                                self._on_joint_state, qos, raw=True)
+        # Depth 1 in real time: a sample the loop could not take in time is replaced by the
+        # newest, so a late controller answers the newest sample, never a queue of old ones.
+        self._js_sub = self.create_subscription(
+            JointState, JOINT_STATES, self._on_joint_state,
+            loop_input_qos(self.input_reliability if self.mode == "realtime" else "reliable",
+                           self.qos_depth), raw=True)
         self._ref_sub = self.create_subscription(JointTrajectory, REFERENCE,
                                                  self._on_reference, reference_qos(), raw=True)
         # Held samples (lockstep: until their window arrives; realtime: only before the

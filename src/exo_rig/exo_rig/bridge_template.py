@@ -54,6 +54,7 @@ from exo_rig.nodes import (
 )
 from exo_rig.params import (
     DIAGNOSTICS_PERIOD_S,
+    INPUT_RELIABILITY,
     QOS_DEPTH,
     REALTIME_PRIORITY,
     Param,
@@ -61,7 +62,7 @@ from exo_rig.params import (
     declare_parameters,
     table,
 )
-from exo_rig.qos import diagnostics_qos, stream_qos
+from exo_rig.qos import diagnostics_qos, loop_input_qos, stream_qos
 
 SIMULATED_DRIVER = "exo_rig.bridge_driver:SimulatedDriver"
 
@@ -84,6 +85,7 @@ PARAMETERS = table(
           "whole periods) instead of catching up in a burst", range=(1, 1_000_000)),
     DIAGNOSTICS_PERIOD_S,
     QOS_DEPTH,
+    INPUT_RELIABILITY,
     REALTIME_PRIORITY,
 )
 
@@ -129,8 +131,9 @@ class BridgeNode(Node):
         self._js_pub = self.create_publisher(JointState, JOINT_STATES, qos)
         self._pd_pub = self.create_publisher(PlantDiagnostics, PLANT_DIAGNOSTICS, qos)
         self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, diagnostics_qos())
-        self._cmd_sub = self.create_subscription(ValveCommand, VALVE_COMMAND, self._on_command,
-                                                 qos, raw=True)
+        self._cmd_sub = self.create_subscription(
+            ValveCommand, VALVE_COMMAND, self._on_command,
+            loop_input_qos(p["input_reliability"], p["qos_depth"]), raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._status_timer = self.create_timer(p["diagnostics_period_s"], self._publish_status,
                                                clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -51,11 +51,17 @@ class Topic:
 
 
 STREAM_QOS = TopicQos()
+#: What a real-time loop subscribes its 2 kHz input with (the controller /joint_states, the
+#: plant or a bridge /valve_command): it takes what arrives and never waits for a lost
+#: sample to be repeated. A reliable reader hands on no later sample until a lost one has
+#: been repeated, so one loss puts the loop behind by a repair cycle, and a reader behind
+#: stays behind by its whole history. The offering writers stay reliable for the recorder.
+LOOP_INPUT_QOS = TopicQos(reliability="best_effort")
 REFERENCE_QOS = TopicQos(durability="transient_local", depth=REFERENCE_DEPTH)
 DIAGNOSTICS_QOS = TopicQos(depth=DIAGNOSTICS_DEPTH)
 
-#: Every topic of the graph. Every stream is reliable: a lost JointState or ValveCommand
-#: is a lost tick. The reference is transient local, so a late controller gets the windows.
+#: Every topic of the graph, with the QoS it is offered with: every stream reliable, so
+#: that the recorder keeps every message. The reference is transient local, so a late controller gets the windows.
 TOPICS = {t.name: t for t in (
     Topic(JOINT_STATES, "sensor_msgs/msg/JointState", STREAM_QOS,
           "encoder samples, one per control period; position rad, velocity rad/s, effort N·m"),

@@ -180,6 +180,45 @@ def apply_realtime_priority(node, priority: int, applies: bool = True) -> int:
     return priority
 
 
+#: SCHED_FIFO priority of the middleware's shared-memory reception threads in a real-time
+#: node: above every loop thread of the rig (plant 50, controller 48, recorder and reference
+#: 40; config/nodes.yaml, scripts/run_rig.sh). A reception thread that cannot run for about
+#: a second gets its port declared broken by the middleware, and the port's readers never
+#: hear on it again (docs/REALTIME.md, cause 1). They take a few per cent of a core.
+RECEPTION_PRIORITY = 60
+_RECEPTION_THREAD = "dds.shm."       # Fast DDS names them dds.shm.<port>
+_WATCHDOG_THREAD = "dds.shm.wdog"
+
+
+def raise_reception_threads(logger=None) -> int:
+    """When the process runs on SCHED_FIFO (its own ``realtime_priority`` or ``chrt``), put
+    the middleware's shared-memory reception threads at ``max(RECEPTION_PRIORITY, the
+    process's priority + 1)``. Call it once the node exists (its participant's threads are
+    started with it). Returns how many threads were raised."""
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_FIFO:
+            return 0
+        priority = min(max(RECEPTION_PRIORITY, os.sched_getparam(0).sched_priority + 1),
+                       os.sched_get_priority_max(os.SCHED_FIFO))
+        raised = 0
+        for tid in os.listdir("/proc/self/task"):
+            try:
+                with open(f"/proc/self/task/{tid}/comm") as f:
+                    name = f.read().strip()
+            except OSError:
+                continue   # the thread ended meanwhile
+            if name.startswith(_RECEPTION_THREAD) and name != _WATCHDOG_THREAD:
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+                raised += 1
+    except (OSError, AttributeError) as exc:
+        if logger is not None:
+            logger.warning(f"reception threads not raised ({exc})")
+        return 0
+    if logger is not None and raised:
+        logger.info(f"{raised} shared-memory reception threads on SCHED_FIFO priority {priority}")
+    return raised
+
+
 # ----------------------------------------------------------------------------- diagnostics
 
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
@@ -281,6 +320,7 @@ def run_node(make_node: Callable[[], Any], args=None,
     thread = None
     try:
         node = make_node()
+        raise_reception_threads(node.get_logger())
         executor.add_node(node)
         # Start-up objects (modules, parameters, the model) out of the collector's way: a
         # full collection then walks only what the run itself allocates.

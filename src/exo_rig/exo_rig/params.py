@@ -217,6 +217,13 @@ WRITER_DEPTH = Param(
     "history kept by the node's stream publishers: how many samples a reliable subscriber "
     "that fell behind (a busy recorder) can still have repeated (5000 = 2.5 s at 2 kHz); "
     "subscriptions keep qos_depth", range=(1, 1_000_000))
+INPUT_RELIABILITY = Param(
+    "input_reliability", "str", "best_effort",
+    "realtime: reliability of the node's 2 kHz input (joint_states of the controller, "
+    "valve_command of the plant or bridge): 'best_effort' takes the samples as they "
+    "come; 'reliable' holds every later sample until a lost one is repeated, which can "
+    "leave the loop behind (docs/TOPICS.md); lockstep is always reliable",
+    choices=("best_effort", "reliable"))
 LOOP_MODE = Param("mode", "str", "realtime", "loop: 'realtime' (wall clock) or 'lockstep' "
                   "(sim time, deterministic)", choices=("realtime", "lockstep"))
 

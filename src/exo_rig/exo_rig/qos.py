@@ -3,7 +3,13 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from exo_rig.contract import DIAGNOSTICS_QOS, REFERENCE_QOS, STREAM_QOS, TopicQos
+from exo_rig.contract import (
+    DIAGNOSTICS_QOS,
+    LOOP_INPUT_QOS,
+    REFERENCE_QOS,
+    STREAM_QOS,
+    TopicQos,
+)
 
 
 def profile(qos: TopicQos, depth: int | None = None) -> QoSProfile:
@@ -17,6 +23,13 @@ def profile(qos: TopicQos, depth: int | None = None) -> QoSProfile:
 def stream_qos(depth: int = STREAM_QOS.depth) -> QoSProfile:
     """joint_states, valve_command, controller_state, plant_diagnostics, clock."""
     return profile(STREAM_QOS, depth)
+
+
+def loop_input_qos(reliability: str, depth: int) -> QoSProfile:
+    """The 2 kHz input of a loop node: ``reliability`` 'best_effort' (real time, the
+    contract's LOOP_INPUT_QOS) or 'reliable' (lockstep, where every sample is awaited)."""
+    row = LOOP_INPUT_QOS if reliability == LOOP_INPUT_QOS.reliability else STREAM_QOS
+    return profile(row, depth)
 
 
 def reference_qos(depth: int = REFERENCE_QOS.depth) -> QoSProfile:

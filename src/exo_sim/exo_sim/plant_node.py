@@ -78,6 +78,7 @@ from exo_rig.nodes import (
 from exo_rig.params import (
     CONFIG_FILE,
     DIAGNOSTICS_PERIOD_S,
+    INPUT_RELIABILITY,
     LOOP_MODE,
     QOS_DEPTH,
     REALTIME_PRIORITY,
@@ -86,7 +87,7 @@ from exo_rig.params import (
     declare_parameters,
     table,
 )
-from exo_rig.qos import diagnostics_qos, stream_qos
+from exo_rig.qos import diagnostics_qos, loop_input_qos, stream_qos
 from exo_sim.plant import Plant
 
 _CDR_HEADER = b"\x00\x01\x00\x00"
@@ -113,6 +114,7 @@ PARAMETERS = table(
           "(1 = every sample, 0 = never); lockstep always carries it", range=(0, 1_000_000)),
     DIAGNOSTICS_PERIOD_S,
     QOS_DEPTH,
+    INPUT_RELIABILITY,
     WRITER_DEPTH,
     Param("duration_s", "float", 0.0,
           "[s] stop after the sample at this time and exit (0 = run until shut down)",
@@ -215,8 +217,10 @@ class PlantNode(Node):
                                                  diagnostics_qos())
         self._clock_pub = (self.create_publisher(ClockMsg, CLOCK, qos)
                            if self.mode == "lockstep" else None)
-        self._cmd_sub = self.create_subscription(ValveCommand, VALVE_COMMAND,
-                                                 self._on_command, qos, raw=True)
+        self._cmd_sub = self.create_subscription(
+            ValveCommand, VALVE_COMMAND, self._on_command,
+            loop_input_qos(p["input_reliability"] if self.mode == "realtime" else "reliable",
+                           qos_depth), raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -42,6 +42,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProf
 from rclpy.subscription import Subscription
 
 from exo_rig.contract import RIG_TOPICS
+from exo_rig.nodes import raise_reception_threads
 from exo_rig.params import Param, declare_parameters, table
 
 from .bag import BagError, BagWriter, Qos, standard_topics
@@ -292,6 +293,7 @@ def main(args: list[str] | None = None) -> int:
 
             get_logger("recorder").error(str(err))
             return 1
+        raise_reception_threads(node.get_logger())
         executor = EventsExecutor()
         executor.add_node(node)
         try:
