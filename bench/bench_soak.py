@@ -157,7 +157,7 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     from exo_rig.codec import joint_state_layout
     from exo_rig.contract import JOINT_NAMES
     from exo_rig.nodes import make_executor, sleep_until_ns, spin_in_thread
-    from exo_rig.qos import stream_qos
+    from exo_rig.qos import loop_input_qos, stream_qos
     ros_setup()
     rclpy.init()
     node = rclpy.create_node("floor_loop")
@@ -172,7 +172,10 @@ def role_floor_loop(seconds: float, priority: int) -> None:
         echo[1] = time.monotonic_ns()
         event.set()
 
-    node.create_subscription(ValveCommand, "valve_command", on_echo, stream_qos(), raw=True)
+    # The same input QoS as the plant's and the controller's (best effort), so that the
+    # floor and the graph differ only by the work the graph does.
+    node.create_subscription(ValveCommand, "valve_command", on_echo,
+                             loop_input_qos("best_effort", 100), raw=True)
     executor = make_executor()
     executor.add_node(node)
     stop = threading.Event()
@@ -240,14 +243,15 @@ def role_floor_echo(priority: int) -> None:
 
     from exo_msgs.msg import ValveCommand
     from exo_rig.nodes import spin
-    from exo_rig.qos import stream_qos
+    from exo_rig.qos import loop_input_qos, stream_qos
     ros_setup()
     rclpy.init()
     node = rclpy.create_node("controller")
     node.declare_parameter("controller_type", "echo")
     set_fifo(priority)
     pub = node.create_publisher(ValveCommand, "valve_command", stream_qos())
-    node.create_subscription(JointState, "joint_states", pub.publish, stream_qos(), raw=True)
+    node.create_subscription(JointState, "joint_states", pub.publish,
+                             loop_input_qos("best_effort", 1), raw=True)
     executor = EventsExecutor()
     executor.add_node(node)
     spin(executor)
@@ -643,6 +647,11 @@ def main() -> int:
 
     if not 1 <= args.domain <= 101:
         p.error("--domain must be 1-101 (0 is shared with other processes here)")
+    try:
+        import rclpy  # noqa: F401 - every part of the soak needs it
+    except ImportError:
+        p.error("rclpy is not importable: run it in the venv (source scripts/env.sh, or "
+                ".venv/bin/python bench/bench_soak.py)")
     env = dict(os.environ)
     env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain))
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)

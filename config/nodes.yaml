@@ -13,6 +13,8 @@
     command_wait_s: 0.0003        # wait this long past a deadline for the fresh command
     realtime_priority: 50         # SCHED_FIFO priority of the plant's threads (0 = normal scheduling;
                                   # without the right to it the node warns and runs normally)
+    reception_priority: 60        # the middleware's shared-memory reception threads, above every
+                                  # loop (0 = as the other threads; docs/REALTIME.md)
     diagnostics_decimation: 10    # plant_diagnostics every 10th sample (200 Hz): on a 2-core machine
                                   # the 2 kHz stream (plant + recorder) costs the loop its margin
     effort_decimation: 10         # joint_states effort (a second muscle-model evaluation) on every
@@ -35,6 +37,7 @@
     mode: realtime                # realtime | lockstep (hold a sample until its reference arrives)
     autostart: true               # configure + activate at start-up
     realtime_priority: 48         # SCHED_FIFO priority of the controller's threads (0 = normal)
+    reception_priority: 60
     feedback_timeout_s: 0.02      # older feedback, or a longer gap -> delta_p = 0 and reset
     lockstep_reference_wait_s: 5.0
     state_decimation: 10          # controller_state for every 10th sample (200 Hz) in realtime: a
@@ -55,6 +58,7 @@
     lead_s: 1.0                   # each window is published this long before its start
     check_period_s: 0.02
     qos_depth: 10
+    reception_priority: 60        # its own threads: normal, or what `chrt` gives them
     duration_s: 0.0               # 0 = windows for ever
     reference_type: ""            # "" = the config's reference.type
     csv_file: ""                  # reference_type csv: file to play ("" = config's)

@@ -165,9 +165,10 @@ else
 fi
 CTRL_ARGS=()
 [ -n "$CONTROLLER" ] && CTRL_ARGS+=(-p "controller_type:=$CONTROLLER")
-HELPER_CHRT=""
+HELPER_CHRT="" REC_ARGS=()
 if [ "$MODE" = lockstep ] || [ $RT = 0 ]; then
-    COMMON+=(-p realtime_priority:=0)
+    COMMON+=(-p realtime_priority:=0 -p reception_priority:=0)
+    REC_ARGS=(-p reception_priority:=0)
 elif command -v chrt >/dev/null 2>&1 && chrt -f "$RT_HELPERS" true 2>/dev/null; then
     HELPER_CHRT="chrt -f $RT_HELPERS"
 fi
@@ -184,7 +185,7 @@ echo "[run_rig] $MODE run of $DURATION s, config $CONFIG, $WHERE, bag $OUTPUT" >
 # The recorder stays on wall time (its discovery timer would wait for /clock, which starts
 # only once the plant sees the recorder: a deadlock); it logs receive times anyway.
 CHRT="$HELPER_CHRT" start_node recorder exo_tools recorder exo_tools.recorder_node --ros-args \
-    -p "output:=$OUTPUT" ${RELAY[@]+"${RELAY[@]}"}
+    -p "output:=$OUTPUT" ${RELAY[@]+"${RELAY[@]}"} ${REC_ARGS[@]+"${REC_ARGS[@]}"}
 CHRT="$HELPER_CHRT" start_node reference exo_tools reference exo_tools.reference_node \
     "${COMMON[@]}" ${SIM[@]+"${SIM[@]}"} "${REF_ARGS[@]}"
 start_node controller exo_control controller exo_control.controller_node "${COMMON[@]}" \

@@ -189,22 +189,22 @@ def _thread_priorities(pid):
     return out
 
 
-def test_a_real_time_node_runs_its_shared_memory_reception_above_every_loop(tmp_path):
-    """Started under `chrt -f 40` (as scripts/run_rig.sh starts the reference), the node's
-    Fast DDS shared-memory reception threads run at RECEPTION_PRIORITY, above the plant's
-    and controller's loops, and every other thread stays at 40."""
+@pytest.mark.parametrize("chrt", [["chrt", "-f", "40"], []], ids=["fifo40", "normal"])
+def test_the_shared_memory_reception_threads_run_above_every_loop(tmp_path, chrt):
+    """Started under `chrt -f 40` (as scripts/run_rig.sh starts the reference) or on normal
+    scheduling, the node's Fast DDS shared-memory reception threads run at
+    reception_priority (60, above the plant's and controller's loops) and every other
+    thread keeps what the process was given."""
     import shutil
     import time
 
     from conformance.harness import NodeProcess
 
-    from exo_rig.nodes import RECEPTION_PRIORITY
-    if shutil.which("chrt") is None:
-        pytest.skip("chrt is not installed")
-    probe = subprocess.run(["chrt", "-f", "40", "true"], capture_output=True)
-    if probe.returncode != 0:
+    from exo_rig.params import RECEPTION_PRIORITY
+    if shutil.which("chrt") is None or subprocess.run(
+            ["chrt", "-f", "40", "true"], capture_output=True).returncode != 0:
         pytest.skip("no right to SCHED_FIFO here")
-    node = NodeProcess(["chrt", "-f", "40", sys.executable, "-m", "exo_tools.reference_node"],
+    node = NodeProcess([*chrt, sys.executable, "-m", "exo_tools.reference_node"],
                        name="reference", log_dir=str(tmp_path))
     try:
         deadline = time.monotonic() + 20
@@ -217,6 +217,6 @@ def test_a_real_time_node_runs_its_shared_memory_reception_above_every_loop(tmp_
     reception = {n: p for n, p in threads.items()
                  if n.startswith("dds.shm.") and n != "dds.shm.wdog"}
     assert reception, f"no shared-memory reception thread among {sorted(threads)}"
-    assert all(p == [RECEPTION_PRIORITY] * len(p) for p in reception.values()), threads
-    others = [p for n, ps in threads.items() if n not in reception for p in ps]
-    assert others and set(others) == {40}, threads
+    assert all(p == [RECEPTION_PRIORITY.default] * len(p) for p in reception.values()), threads
+    others = {p for n, ps in threads.items() if n not in reception for p in ps}
+    assert others == ({40} if chrt else {0}), threads

@@ -70,6 +70,7 @@ from exo_rig.params import (
     LOOP_MODE,
     QOS_DEPTH,
     REALTIME_PRIORITY,
+    RECEPTION_PRIORITY,
     WRITER_DEPTH,
     Param,
     declare_parameters,
@@ -100,6 +101,7 @@ def parameter_table(cfg) -> tuple:
         CONFIG_FILE,
         LOOP_MODE.with_default("realtime"),
         REALTIME_PRIORITY,
+        RECEPTION_PRIORITY,
         Param("autostart", "bool", True, "configure and activate at start-up"),
         Param("feedback_timeout_s", "float", 0.02,
               "[s] joint_states older than this (realtime: receive time vs. stamp), or a gap "
@@ -150,8 +152,8 @@ class ControllerNode(LifecycleNode):
         self.joint_names = JOINT_NAMES
         p = declare_parameters(self, [r for r in parameter_table(cfg) if r is not CONFIG_FILE])
         self.mode = p["mode"]
-        self.realtime_priority = apply_realtime_priority(self, p["realtime_priority"],
-                                                         self.mode == "realtime")
+        self.realtime_priority = apply_realtime_priority(
+            self, p["realtime_priority"], p["reception_priority"], self.mode == "realtime")
         self.autostart = p["autostart"]
         self.feedback_timeout_s = p["feedback_timeout_s"]
         self.lockstep_reference_wait_s = p["lockstep_reference_wait_s"]

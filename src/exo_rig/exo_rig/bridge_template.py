@@ -57,6 +57,7 @@ from exo_rig.params import (
     INPUT_RELIABILITY,
     QOS_DEPTH,
     REALTIME_PRIORITY,
+    RECEPTION_PRIORITY,
     Param,
     ParameterError,
     declare_parameters,
@@ -87,6 +88,7 @@ PARAMETERS = table(
     QOS_DEPTH,
     INPUT_RELIABILITY,
     REALTIME_PRIORITY,
+    RECEPTION_PRIORITY,
 )
 
 
@@ -121,7 +123,8 @@ class BridgeNode(Node):
         limits = list(p["delta_p_limit_bar"])
         if limits == [-1.0]:
             limits = [min(a, b) for a, b in self.p0]
-        self.realtime_priority = apply_realtime_priority(self, p["realtime_priority"])
+        self.realtime_priority = apply_realtime_priority(self, p["realtime_priority"],
+                                                         p["reception_priority"])
         self.gate = CommandGate(self.joint_names, limits, p["command_timeout_s"])
         self.dt_ns = seconds_to_ns(p["sample_time_s"])
         self.decimation = p["diagnostics_decimation"]

@@ -160,63 +160,63 @@ class GcPauses:
 # ----------------------------------------------------------------------------- scheduling
 
 
-def apply_realtime_priority(node, priority: int, applies: bool = True) -> int:
-    """Put every thread of the process under SCHED_FIFO with ``priority`` (> 0), as a rig
-    computer runs its control loop, so that other processes do not delay the 2 kHz path
-    (parameter ``realtime_priority`` of exo_rig.params.REALTIME_PRIORITY). It needs the
-    right to (root or CAP_SYS_NICE); without it the node warns and runs on normal
-    scheduling. With ``applies`` false (lockstep: timing does not matter there) it does
-    nothing. Returns the priority in force (0 = normal scheduling)."""
-    if priority <= 0 or not applies:
-        return 0
-    try:
-        for tid in os.listdir("/proc/self/task"):
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        node.get_logger().warning(f"realtime_priority {priority} not granted ({exc}): "
-                                  "normal scheduling")
-        return 0
-    node.get_logger().info(f"threads on SCHED_FIFO priority {priority}")
-    return priority
-
-
-#: SCHED_FIFO priority of the middleware's shared-memory reception threads in a real-time
-#: node: above every loop thread of the rig (plant 50, controller 48, recorder and reference
-#: 40; config/nodes.yaml, scripts/run_rig.sh). A reception thread that cannot run for about
-#: a second gets its port declared broken by the middleware, and the port's readers never
-#: hear on it again (docs/REALTIME.md, cause 1). They take a few per cent of a core.
-RECEPTION_PRIORITY = 60
 _RECEPTION_THREAD = "dds.shm."       # Fast DDS names them dds.shm.<port>
 _WATCHDOG_THREAD = "dds.shm.wdog"
 
 
-def raise_reception_threads(logger=None) -> int:
-    """When the process runs on SCHED_FIFO (its own ``realtime_priority`` or ``chrt``), put
-    the middleware's shared-memory reception threads at ``max(RECEPTION_PRIORITY, the
-    process's priority + 1)``. Call it once the node exists (its participant's threads are
-    started with it). Returns how many threads were raised."""
-    try:
-        if os.sched_getscheduler(0) != os.SCHED_FIFO:
-            return 0
-        priority = min(max(RECEPTION_PRIORITY, os.sched_getparam(0).sched_priority + 1),
-                       os.sched_get_priority_max(os.SCHED_FIFO))
-        raised = 0
-        for tid in os.listdir("/proc/self/task"):
-            try:
-                with open(f"/proc/self/task/{tid}/comm") as f:
-                    name = f.read().strip()
-            except OSError:
-                continue   # the thread ended meanwhile
-            if name.startswith(_RECEPTION_THREAD) and name != _WATCHDOG_THREAD:
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
-                raised += 1
-    except (OSError, AttributeError) as exc:
-        if logger is not None:
-            logger.warning(f"reception threads not raised ({exc})")
+def apply_realtime_priority(node, priority: int, reception_priority: int = 0,
+                            applies: bool = True) -> int:
+    """Real-time scheduling of a rig node (exo_rig.params REALTIME_PRIORITY and
+    RECEPTION_PRIORITY), once the node exists (its middleware threads start with it).
+
+    ``priority`` > 0: every thread of the process on SCHED_FIFO ``priority``, as a rig
+    computer runs its control loop; threads started later inherit it. 0 leaves the
+    process's threads as they are (normal scheduling, or what ``chrt`` gave them).
+    ``reception_priority`` > 0: then the middleware's shared-memory reception threads on
+    SCHED_FIFO ``reception_priority``, above every loop thread: a reception thread that
+    cannot run for about a second gets its port declared broken, and the node never hears on
+    that port again (docs/REALTIME.md, cause 1). Both need the right to (root or
+    CAP_SYS_NICE); without it the node warns and runs on what it has. With ``applies``
+    false (lockstep: timing does not matter there) nothing changes. Returns the priority
+    of the node's own threads in force (0 = normal scheduling)."""
+    if not applies:
         return 0
-    if logger is not None and raised:
-        logger.info(f"{raised} shared-memory reception threads on SCHED_FIFO priority {priority}")
-    return raised
+    log = node.get_logger()
+    try:
+        if priority > 0:
+            for tid in os.listdir("/proc/self/task"):
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            log.info(f"threads on SCHED_FIFO priority {priority}")
+    except (OSError, AttributeError) as exc:
+        log.warning(f"realtime_priority {priority} not granted ({exc}): normal scheduling")
+        return 0
+    if reception_priority > 0:
+        try:
+            raised = 0
+            for tid in os.listdir("/proc/self/task"):
+                try:
+                    with open(f"/proc/self/task/{tid}/comm") as f:
+                        name = f.read().strip()
+                except OSError:
+                    continue   # the thread ended meanwhile
+                if name.startswith(_RECEPTION_THREAD) and name != _WATCHDOG_THREAD:
+                    os.sched_setscheduler(int(tid), os.SCHED_FIFO,
+                                          os.sched_param(reception_priority))
+                    raised += 1
+            log.info(f"{raised} shared-memory reception threads on SCHED_FIFO priority "
+                     f"{reception_priority}")
+        except (OSError, AttributeError) as exc:
+            log.warning(f"reception_priority {reception_priority} not granted ({exc})")
+    return priority if priority > 0 else _own_fifo_priority()
+
+
+def _own_fifo_priority() -> int:
+    try:
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            return os.sched_getparam(0).sched_priority
+    except (OSError, AttributeError):
+        pass
+    return 0
 
 
 # ----------------------------------------------------------------------------- diagnostics
@@ -320,7 +320,6 @@ def run_node(make_node: Callable[[], Any], args=None,
     thread = None
     try:
         node = make_node()
-        raise_reception_threads(node.get_logger())
         executor.add_node(node)
         # Start-up objects (modules, parameters, the model) out of the collector's way: a
         # full collection then walks only what the run itself allocates.

@@ -208,6 +208,13 @@ REALTIME_PRIORITY = Param(
     "realtime_priority", "int", 0,
     "SCHED_FIFO priority of the node's threads (1-98; 0 = normal scheduling; ignored in "
     "lockstep; without the right to it the node warns and runs normally)", range=(0, 98))
+RECEPTION_PRIORITY = Param(
+    "reception_priority", "int", 60,
+    "SCHED_FIFO priority of the middleware's shared-memory reception threads (1-98; 0 = as "
+    "the node's other threads; ignored in lockstep; without the right to it they run "
+    "normally): above every loop thread of the rig, so that a node whose own threads wait "
+    "for the CPU still takes its messages and its ports are never declared broken "
+    "(docs/REALTIME.md)", range=(0, 98))
 DIAGNOSTICS_PERIOD_S = Param("diagnostics_period_s", "float", 1.0,
                              "[s] period of /diagnostics (wall clock)", range=(0.05, 60.0))
 QOS_DEPTH = Param("qos_depth", "int", 100, "history depth of the stream topics "

@@ -82,6 +82,7 @@ from exo_rig.params import (
     LOOP_MODE,
     QOS_DEPTH,
     REALTIME_PRIORITY,
+    RECEPTION_PRIORITY,
     WRITER_DEPTH,
     Param,
     declare_parameters,
@@ -98,6 +99,7 @@ PARAMETERS = table(
     CONFIG_FILE,
     LOOP_MODE.with_default("realtime"),
     REALTIME_PRIORITY,
+    RECEPTION_PRIORITY,
     Param("command_timeout_s", "float", DEFAULT_COMMAND_TIMEOUT_S,
           "[s] a held command older than this (its stamp vs. the sample a step starts "
           "from) puts the valves in the safe state (delta_p = 0, nominal pressures)",
@@ -178,8 +180,8 @@ class PlantNode(Node):
                                       if row.name == "delta_p_limit_bar" else row
                                       for row in PARAMETERS if row is not CONFIG_FILE])
         self.mode = p["mode"]
-        self.realtime_priority = apply_realtime_priority(self, p["realtime_priority"],
-                                                         self.mode == "realtime")
+        self.realtime_priority = apply_realtime_priority(
+            self, p["realtime_priority"], p["reception_priority"], self.mode == "realtime")
         self.command_timeout_s = p["command_timeout_s"]
         self.delta_p_limit_bar = list(p["delta_p_limit_bar"])
         self.gate = CommandGate(self.joint_names, self.delta_p_limit_bar,

@@ -42,8 +42,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProf
 from rclpy.subscription import Subscription
 
 from exo_rig.contract import RIG_TOPICS
-from exo_rig.nodes import raise_reception_threads
-from exo_rig.params import Param, declare_parameters, table
+from exo_rig.nodes import apply_realtime_priority
+from exo_rig.params import RECEPTION_PRIORITY, Param, declare_parameters, table
 
 from .bag import BagError, BagWriter, Qos, standard_topics
 from .gateway import GatewayLink, full_node_name, import_interface
@@ -65,6 +65,7 @@ PARAMETERS = table(
     Param("relay_domain_id", "int", -1,
           "-1, or the ROS domain on which the recorded topics are republished and the rig's "
           "services answered (the rig then runs on the recorder's own domain)", range=(-1, 232)),
+    RECEPTION_PRIORITY,
 )
 
 # The callback takes (message, info): rclpy picks the callback kind from the callable's
@@ -133,6 +134,7 @@ class Recorder(Node):
     def __init__(self, **node_kwargs: Any):
         super().__init__("recorder", **node_kwargs)
         p = declare_parameters(self, PARAMETERS)
+        apply_realtime_priority(self, 0, p["reception_priority"])   # its threads: chrt's
         output = p["output"] or default_output()
         topics = list(p["topics"])
         period = p["discovery_period_s"]
@@ -293,7 +295,6 @@ def main(args: list[str] | None = None) -> int:
 
             get_logger("recorder").error(str(err))
             return 1
-        raise_reception_threads(node.get_logger())
         executor = EventsExecutor()
         executor.add_node(node)
         try:

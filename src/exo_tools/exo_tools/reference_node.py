@@ -37,8 +37,8 @@ from trajectory_msgs.msg import JointTrajectory
 from exo_rig.codec import encode_joint_trajectory
 from exo_rig.config import REFERENCE_TYPES, with_overrides
 from exo_rig.contract import JOINT_NAMES, JOINT_STATES, NS_PER_S, REFERENCE, seconds_to_ns, stamp_ns
-from exo_rig.nodes import load_experiment_config, run_node
-from exo_rig.params import CONFIG_FILE, Param, declare_parameters, table
+from exo_rig.nodes import apply_realtime_priority, load_experiment_config, run_node
+from exo_rig.params import CONFIG_FILE, RECEPTION_PRIORITY, Param, declare_parameters, table
 from exo_rig.qos import reference_qos, stream_qos
 from exo_tools.trajectories import make_reference
 
@@ -65,6 +65,7 @@ PARAMETERS = table(
     Param("duration_s", "float", 0.0,
           "[s] no windows start at or after this experiment time (0 = publish for ever)",
           range=(0.0, 1e9)),
+    RECEPTION_PRIORITY,
 )
 
 
@@ -74,6 +75,7 @@ class ReferenceNode(Node):
     def __init__(self, node_name: str = "reference", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         p = declare_parameters(self, PARAMETERS)
+        apply_realtime_priority(self, 0, p["reception_priority"])   # its threads: chrt's
         cfg = load_experiment_config(self, p["config_file"])
         kind, csv_file = p["reference_type"], p["csv_file"]
         self.time_origin = p["time_origin"]
