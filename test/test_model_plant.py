@@ -146,3 +146,18 @@ def test_sie_and_rk4_agree_roughly():
         b.step(*dp)
         worst = max(worst, abs(a.q[0] - b.q[0]), abs(a.q[1] - b.q[1]))
     assert D(1e-4) < worst < D(0.2)  # MODEL.md: SIE errors of about 0.03-0.05 deg
+
+
+def test_warm_up_leaves_the_plant_and_its_noise_draws_untouched():
+    """warm_up() runs the per-tick path on a twin: the warmed plant then gives the same
+    encoder readings (seeded noise included) and states, tick for tick, as a cold one."""
+    cfg = with_overrides(CFG, {"rig.enabled": True, "rig.encoder.noise_std_rad": 1e-3})
+    cold, warm = Plant(cfg), Plant(cfg)
+    warm.warm_up()
+    for k in range(50):
+        dp = (0.5 * math.sin(0.1 * k), -0.3)
+        assert warm.measured_position() == cold.measured_position()
+        assert warm.diagnostics() == cold.diagnostics()
+        warm.step(*dp)
+        cold.step(*dp)
+    assert warm.measured_position() == cold.measured_position() and warm.t_s == cold.t_s

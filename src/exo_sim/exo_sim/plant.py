@@ -225,6 +225,17 @@ class Plant:
         p = ph.pressures_now(self._st, self.prm, self.opt)
         return (p[0], p[1]), (p[2], p[3])
 
+    def warm_up(self) -> None:
+        """Call every compiled function of the per-tick path once, on a copy of the plant (the
+        state and the noise draws stay untouched). A compiled function's first call in a
+        process loads its machine code (compiles it, the first time): hundreds of ms, which a
+        real-time loop must not spend on its first tick."""
+        twin = Plant(self.config, self.rig_active, step_s=self.step_s, method=self.method)
+        twin.measured_position()
+        twin.diagnostics()
+        twin.step(0.0, 0.0)
+        twin.measured_position()
+
     def diagnostics(self) -> dict:
         """Muscle pressures, forces and torques at the current state (each a (hip, knee)
         tuple): ``delta_p_bar`` (last command), ``pressure_a_bar``, ``pressure_b_bar``,

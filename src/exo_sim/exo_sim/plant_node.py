@@ -173,6 +173,7 @@ class PlantNode(Node):
         config_file = declare_parameters(self, (CONFIG_FILE,))["config_file"]
         self.config = load_experiment_config(self, config_file)
         self.plant = Plant(self.config)
+        self.plant.warm_up()   # the first sample goes out on time, not after loading code
         self.joint_names = tuple(self.plant.joint_names)
         limits = default_delta_p_limits(self.plant.model_config.nominal_pressure_bar,
                                         self.joint_names)
