@@ -335,13 +335,17 @@ class Prober(threading.Thread):
         self._halt = threading.Event()
         self._running = []   # (start unix s, Popen)
 
-    def _collect(self, wait: bool) -> None:
+    def _collect(self, wait: bool, grace_s: float = 10.0) -> None:
+        """Read the finished probes (with ``wait``: all of them, killing those still running
+        ``grace_s`` from now: a probe can hang in its participant's teardown after it has
+        printed its result, and a starved one may never get that far)."""
+        give_up = time.monotonic() + grace_s
         for item in list(self._running):
             started, proc = item
             if proc.poll() is None and not wait:
                 continue
             try:
-                out, err = proc.communicate(timeout=60)
+                out, err = proc.communicate(timeout=max(0.1, give_up - time.monotonic()))
             except subprocess.TimeoutExpired:
                 proc.kill()
                 out, err = proc.communicate()
