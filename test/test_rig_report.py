@@ -110,3 +110,28 @@ def test_an_offline_bag_has_no_wall_clock_figures(tmp_path, capsys):
     assert "rate n/a" in line and "period n/a" in line
     assert "round trip (no receive times in the bag): n/a" in out
     assert "nan" not in out.lower()
+
+
+def test_tracking_leaves_out_the_ticks_without_a_reference_and_counts_them(tmp_path, capsys):
+    """Ticks answered in SAFE_STALE_REFERENCE carry no reference (NaN): the RMS error is over
+    the others, never NaN, and the summary says how many were left out."""
+    from exo_msgs.msg import ControllerState as CS
+    path = tmp_path / "run"
+    error_deg, stale = 0.5, range(300, 400)
+    with bag.BagWriter(path) as writer:
+        writer.add_standard_topics(["/joint_states", "/controller_state"])
+        for k in range(N):
+            t = T0 + k * DT
+            ref = (math.nan, math.nan) if k in stale else (0.1 + math.radians(error_deg), 0.2)
+            mode = CS.MODE_SAFE_STALE_REFERENCE if k in stale else CS.MODE_TRACKING
+            writer.write("/joint_states", bag.joint_state_msg(t, JOINTS, (0.1, 0.2), (0, 0), (0, 0)), t)
+            writer.write("/controller_state", bag.controller_state_msg(
+                t, JOINTS, "psmc", mode, ref, (0.1, 0.2), (0, 0), (0.1, 0.2), (0, 0),
+                (False, False), (0.0, 0.0)), t)
+    from exo_rig.config import load_config
+    with bag.BagReader(path) as reader:
+        tr = rig_report.tracking(reader, load_config(CONFIG))
+    assert tr["without_reference"] == len(stale)
+    assert tr["joints"]["hip"]["rms_error_deg"] == pytest.approx(error_deg)
+    assert tr["joints"]["knee"]["rms_error_deg"] == pytest.approx(0.0)
+    assert tr["joints"]["hip"]["samples"] == N - len(stale)

@@ -157,6 +157,9 @@ def tracking(reader, cfg) -> dict:
     names = _mode_names()
     modes, counts = np.unique(cs.mode, return_counts=True)
     period_ms = np.diff(js.t_ns) / 1e6
+    # A tick answered without a reference (SAFE_STALE_REFERENCE) has none to be compared
+    # with: the errors are over the ticks that had one, and the others are counted.
+    with_ref = np.isfinite(cs.reference).all(axis=1)
     return {
         "joint_states": int(js.t_ns.size),
         "controller_states": int(cs.t_ns.size),
@@ -165,7 +168,9 @@ def tracking(reader, cfg) -> dict:
         "controller_modes": {names.get(int(m), f"mode {int(m)}"): int(n)
                              for m, n in zip(modes, counts)},
         "metric_start_s": float(start),
-        "joints": tracking_metrics(t, cs.reference, cs.position, cs.delta_p, cs.saturated,
+        "without_reference": int(np.count_nonzero(~with_ref & (t >= start))),
+        "joints": tracking_metrics(t[with_ref], cs.reference[with_ref], cs.position[with_ref],
+                                   cs.delta_p[with_ref], cs.saturated[with_ref],
                                    t_start_s=start),
     }
 
@@ -329,7 +334,9 @@ def format_summary(summary: dict) -> str:
     if tr:
         lines.append(f"tracking (from the bag, t >= {tr['metric_start_s']:g} s): "
                      f"{tr['joint_states']} joint states over {_fixed(tr['duration_s'])} s, "
-                     f"longest sample period {_fmt(tr['sample_period_max_ms'])} ms")
+                     f"longest sample period {_fmt(tr['sample_period_max_ms'])} ms"
+                     + (f"; {tr['without_reference']} controller states without a reference "
+                        "left out" if tr.get("without_reference") else ""))
         for joint, m in tr["joints"].items():
             sat = m.get("saturated_fraction")
             lines.append(f"  {joint:<5} RMS error {_fixed(m.get('rms_error_deg'))} deg, max "
