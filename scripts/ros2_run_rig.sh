@@ -22,18 +22,14 @@ run() {  # PKG EXE ARGS...: start a node in its own process group, remember its 
     else ROS_DOMAIN_ID=$LOOP "${VIRTUAL_ENV:?source scripts/env.sh}/lib/$1/$2" "${@:3}" & fi
     GROUPS_+=("$!")
 }
-stop() {  # SIGINT to every group (last started first), again to those left after 5 and 10 s
-    # (a node that `ros2 run` had not started yet when the first one came), SIGKILL after 20 s
-    local t i
+stop() {  # SIGINT to each group (last started first); again after 5 and 10 s to what is
+          # left (a node that ros2 run had not started yet), SIGKILL after 20 s
     for ((t = 0; t < 20; t++)); do
-        if [ $((t % 5)) = 0 ]; then
-            for ((i = ${#GROUPS_[@]} - 1; i >= 0; i--)); do kill -INT -- "-${GROUPS_[$i]}" 2>/dev/null; done
-        fi
+        ((t % 5)) || for ((i = ${#GROUPS_[@]} - 1; i >= 0; i--)); do kill -INT -- "-${GROUPS_[$i]}" 2>/dev/null; done
         jobs -pr | grep -q . || break
         sleep 1
     done
-    for i in "${GROUPS_[@]}"; do kill -KILL -- "-$i" 2>/dev/null; done
-    wait
+    for g in "${GROUPS_[@]}"; do kill -KILL -- "-$g" 2>/dev/null; done; wait
 }
 GROUPS_=()
 trap 'stop; exit 130' INT TERM

@@ -278,8 +278,8 @@ class ControllerNode(LifecycleNode):
         # newest, so a late controller answers the newest sample, never a queue of old ones.
         self._js_sub = self.create_subscription(
             JointState, JOINT_STATES, self._on_joint_state,
-            loop_input_qos(self.input_reliability if self.mode == "realtime" else "reliable",
-                           self.qos_depth), raw=True)
+            loop_input_qos(self.input_reliability, self.qos_depth, self.mode == "lockstep"),
+            raw=True)
         self._ref_sub = self.create_subscription(JointTrajectory, REFERENCE,
                                                  self._on_reference, reference_qos(), raw=True)
         # Held samples (lockstep: until their window arrives; realtime: only before the

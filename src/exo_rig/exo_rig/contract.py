@@ -61,7 +61,8 @@ REFERENCE_QOS = TopicQos(durability="transient_local", depth=REFERENCE_DEPTH)
 DIAGNOSTICS_QOS = TopicQos(depth=DIAGNOSTICS_DEPTH)
 
 #: Every topic of the graph, with the QoS it is offered with: every stream reliable, so
-#: that the recorder keeps every message. The reference is transient local, so a late controller gets the windows.
+#: that the recorder keeps every message. The reference is transient local, so a late
+#: controller gets the windows.
 TOPICS = {t.name: t for t in (
     Topic(JOINT_STATES, "sensor_msgs/msg/JointState", STREAM_QOS,
           "encoder samples, one per control period; position rad, velocity rad/s, effort N·m"),

@@ -177,8 +177,8 @@ def apply_realtime_priority(node, priority: int, reception_priority: int = 0,
     cannot run for about a second gets its port declared broken, and the node never hears on
     that port again (docs/REALTIME.md, cause 1). Both need the right to (root or
     CAP_SYS_NICE); without it the node warns and runs on what it has. With ``applies``
-    false (lockstep: timing does not matter there) nothing changes. Returns the priority
-    of the node's own threads in force (0 = normal scheduling)."""
+    false (lockstep: timing does not matter there) nothing changes. Returns the
+    ``priority`` granted to the node's threads (0 = none given)."""
     if not applies:
         return 0
     log = node.get_logger()
@@ -207,16 +207,7 @@ def apply_realtime_priority(node, priority: int, reception_priority: int = 0,
                      f"{reception_priority}")
         except (OSError, AttributeError) as exc:
             log.warning(f"reception_priority {reception_priority} not granted ({exc})")
-    return priority if priority > 0 else _own_fifo_priority()
-
-
-def _own_fifo_priority() -> int:
-    try:
-        if os.sched_getscheduler(0) == os.SCHED_FIFO:
-            return os.sched_getparam(0).sched_priority
-    except (OSError, AttributeError):
-        pass
-    return 0
+    return priority
 
 
 # ----------------------------------------------------------------------------- diagnostics

@@ -25,11 +25,12 @@ def stream_qos(depth: int = STREAM_QOS.depth) -> QoSProfile:
     return profile(STREAM_QOS, depth)
 
 
-def loop_input_qos(reliability: str, depth: int) -> QoSProfile:
-    """The 2 kHz input of a loop node: ``reliability`` 'best_effort' (real time, the
-    contract's LOOP_INPUT_QOS) or 'reliable' (lockstep, where every sample is awaited)."""
-    row = LOOP_INPUT_QOS if reliability == LOOP_INPUT_QOS.reliability else STREAM_QOS
-    return profile(row, depth)
+def loop_input_qos(reliability: str, depth: int, lockstep: bool = False) -> QoSProfile:
+    """The 2 kHz input of a loop node (parameter ``input_reliability``): 'best_effort' (the
+    contract's LOOP_INPUT_QOS) or 'reliable'; in lockstep always reliable, since there every
+    sample is awaited."""
+    best_effort = reliability == LOOP_INPUT_QOS.reliability and not lockstep
+    return profile(LOOP_INPUT_QOS if best_effort else STREAM_QOS, depth)
 
 
 def reference_qos(depth: int = REFERENCE_QOS.depth) -> QoSProfile:

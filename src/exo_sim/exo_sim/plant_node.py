@@ -222,8 +222,8 @@ class PlantNode(Node):
                            if self.mode == "lockstep" else None)
         self._cmd_sub = self.create_subscription(
             ValveCommand, VALVE_COMMAND, self._on_command,
-            loop_input_qos(p["input_reliability"] if self.mode == "realtime" else "reliable",
-                           qos_depth), raw=True)
+            loop_input_qos(p["input_reliability"], qos_depth, self.mode == "lockstep"),
+            raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
