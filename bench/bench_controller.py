@@ -21,14 +21,8 @@ import tempfile
 import time
 
 from exo_control.factory import make_controller
-from exo_tools.trajectories import (
-    CsvTrajectory,
-    GaitTrajectory,
-    RampTrajectory,
-    SinusoidTrajectory,
-    StepTrajectory,
-    write_trajectory_csv,
-)
+from exo_rig.config import default_config_path, load_config, with_overrides
+from exo_tools.trajectories import CsvTrajectory, GaitTrajectory, make_trajectory, write_trajectory_csv
 
 T = 0.0005
 GAINS = dict(K=60.0, B=2.0, L=300.0, H=0.2, F=3.0)
@@ -99,16 +93,16 @@ def main(argv: list[str] | None = None) -> int:
     print("trajectories (both joints, one sample):")
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "ref.csv")
-        src = SinusoidTrajectory()
+        cfg = load_config(default_config_path())
+        kinds = {k: make_trajectory(with_overrides(cfg, {"reference.type": k}).reference)
+                 for k in ("sinusoid", "step", "ramp", "gait")}   # config/default.yaml's blocks
+        src = kinds["sinusoid"]
         times = [i * 0.001 for i in range(30001)]  # 30 s at 1 kHz
         write_trajectory_csv(path, times, [src.sample(t).q_rad[0] for t in times],
                              [src.sample(t).q_rad[1] for t in times])
         trajs = {
-            "sinusoid": src,
-            "step": StepTrajectory(),
-            "ramp": RampTrajectory(),
-            "gait": GaitTrajectory(),
-            "gait (inside the blend)": GaitTrajectory(start_time_s=4.0, blend_time_s=30.0),
+            **kinds,
+            "gait (inside the blend)": GaitTrajectory("Free", 4.0, 4.0, blend_time_s=30.0),
             "csv linear (30001 rows)": CsvTrajectory(path, "linear"),
             "csv cubic (30001 rows)": CsvTrajectory(path, "cubic"),
         }

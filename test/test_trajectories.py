@@ -65,7 +65,7 @@ def test_sinusoid_paper_values():
 
 
 def test_sinusoid_derivatives_numerically():
-    tr = SinusoidTrajectory()
+    tr = make_reference(CFG)
     num_derivative_check(tr, np.linspace(5.1, 20.0, 37))
 
 
@@ -81,8 +81,8 @@ def test_sinusoid_from_config_layout():
 # clamping
 # --------------------------------------------------------------------------
 def test_clamping_sets_derivatives_to_zero():
-    tr = SinusoidTrajectory(center_rad=(0.0, 0.0), amplitude_rad=(2.0, 1.0),
-                            joint_limits_rad=((-1.0, 1.0), (-1.5, 1.5)))
+    tr = SinusoidTrajectory(center_rad=(0.0, 0.0), amplitude_rad=(2.0, 1.0), period_s=4.0,
+                            start_time_s=5.0, joint_limits_rad=((-1.0, 1.0), (-1.5, 1.5)))
     q, dq, ddq = tr.sample(5.0 + 1.0)  # hip: −2 cos(π/2) … mid: not clamped
     assert abs(q[0]) < 1.0 and dq[0] != 0.0
     q, dq, ddq = tr.sample(5.0 + 2.0)  # hip would be +2 rad
@@ -104,8 +104,8 @@ def test_limits_via_factory():
     tr = make_reference(cfg)
     q, dq, _ = tr.sample(7.0)
     assert q == pytest.approx((30 * DEG, 60 * DEG)) and dq == (0.0, 0.0)
-    with pytest.raises(ValueError, match="lower"):
-        SinusoidTrajectory(joint_limits_rad=((1.0, -1.0), (-1.0, 1.0)))
+    with pytest.raises(ConfigError, match="joint_limits.hip.upper_deg"):
+        with_overrides(CFG, {"model.joint_limits.hip.lower_deg": 10, "model.joint_limits.hip.upper_deg": -10})
 
 
 # --------------------------------------------------------------------------
@@ -199,7 +199,7 @@ def test_gait_bad_speed():
     with pytest.raises(ValueError, match="speed"):
         reference(type="gait", **{"gait.speed": "Jogging"})
     with pytest.raises(ValueError, match="speed"):
-        GaitTrajectory(speed="Jogging")
+        GaitTrajectory(speed="Jogging", cycle_time_s=1.0, start_time_s=0.0)
     tr = reference(type="gait", **{"gait.speed": "Slow", "gait.cycle_time_s": 2.0})
     assert tr.sample(6.0) == GaitTrajectory(speed="Slow", cycle_time_s=2.0, start_time_s=5.0).sample(6.0)
 
@@ -208,7 +208,7 @@ def test_gait_bad_speed():
 # csv
 # --------------------------------------------------------------------------
 def test_csv_round_trip(tmp_path):
-    src = SinusoidTrajectory(start_time_s=0.0, period_s=2.0)
+    src = reference(**{"sinusoid.start_s": 0.0, "sinusoid.period_s": 2.0})
     wt, wq = window(src, 0.0, 401, 0.01)
     path = tmp_path / "ref.csv"
     write_trajectory_csv(path, wt, wq[:, 0], wq[:, 1], comment="test\nround trip")
@@ -283,10 +283,10 @@ def test_the_config_is_the_one_schema():
         assert tr.type_name == kind
     with pytest.raises(ValueError, match="a Trajectory"):
         make_reference(CFG, {"type": "step"})
-    step = StepTrajectory()
+    step = StepTrajectory((0.0, 0.0), (0.1, 0.1), 1.0)
     assert make_reference(CFG, step) is step
 
 
 def test_samples_are_finite_numbers_only():
     with pytest.raises(ValueError):
-        SinusoidTrajectory().sample(math.nan)
+        make_reference(CFG).sample(math.nan)

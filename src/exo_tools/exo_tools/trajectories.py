@@ -1,89 +1,22 @@
 """Reference trajectories for the two joints (hip, knee); pure Python, no rclpy.
 
-Every trajectory gives position, velocity and acceleration
-(rad, rad/s, rad/s²) of both joints at a time t (s)::
+A trajectory gives position, velocity and acceleration (rad, rad/s, rad/s²) of both joints at
+a time t (s)::
 
     traj = make_reference(load_config("config/default.yaml"))
     (q_hip, q_knee), (dq_hip, dq_knee), (ddq_hip, ddq_knee) = traj.sample(7.3)
 
-:meth:`Trajectory.sample` is the per-tick path: plain floats, O(1) (or
-O(log n) for CSV playback), no numpy.
+:meth:`Trajectory.sample` is the per-tick path: plain floats, O(1) (O(log n) for CSV
+playback), no numpy. Joint order (hip, knee), anatomical angles, flexion positive
+(docs/ARCHITECTURE.md). Each position is clamped to its joint limits (default ±π/2, the
+model's validity range); a clamped joint has velocity and acceleration 0.
 
-Conventions: joint order (hip, knee); anatomical angles (hip flexion from the
-downward vertical, knee flexion; flexion positive), as in ARCHITECTURE.md.
-Angles are rad in code and degrees in the configuration (``<name>_deg``).
-
-Joint limits: each joint's position is clamped to its limits (default ±π/2,
-the validity range of MODEL.md eq. 4); where a joint is clamped its velocity
-and acceleration are 0.
-
-Types (class — ``type`` in a spec)
-----------------------------------
-``SinusoidTrajectory`` — ``"sinusoid"`` (the paper's Fig. 8, MODEL.md §4)::
-
-    q = c − A cos(2π (t − start)/period)   for t ≥ start
-    q = c − A  (held, zero velocity)       for t < start
-    defaults: hip c = 20°, A = 25°; knee c = 37.5°, A = 32.5°;
-              period 4 s; start 5 s
-
-``StepTrajectory`` — ``"step"``: ``from`` before the step time, ``to`` from
-then on (no smoothing; velocity and acceleration are 0).  Defaults: the
-MODEL.md §5 step test, hip 10° → 40°, knee 20° → 65°, at 5 s.
-
-``RampTrajectory`` — ``"ramp"``: ``from`` until the start time, linear to
-``to`` at the end time, then held (velocity constant on [start, end),
-acceleration 0).  Defaults: hip −5° → 45°, knee 5° → 70°, 5 s → 10 s.
-
-``ConstantTrajectory``: hold a posture (default 0°, 0°); for code, not a config type.
-
-``GaitTrajectory`` — ``"gait"``: periodic normal walking from the project's
-copy of the Schwartz et al. 2008 normative data (``exo_tools/data``, CC BY-SA
-4.0, see its README).  The mean of each joint is the average of the two band
-columns (mean − SD, mean + SD).  The 51 samples (0…100 % in 2 % steps) are
-closed into one period by replacing the 0 % and 100 % values by their
-average (they differ by up to ≈ 1°), and interpolated with a periodic cubic
-spline, so position, velocity and acceleration are continuous and the other
-data points are reproduced exactly.  Parameters: speed (VerySlow | Slow |
-Free | Fast | VeryFast, default Free), cycle time (default 4 s, the
-sinusoid's period, a slowed rehab pace; free walking is ≈ 1 s), start time
-(default 5 s), phase (gait-cycle % at the start, default 0 = heel strike),
-blend time (default 0) and an optional initial posture.  Before the start
-the initial posture is held with zero velocity (default: the gait posture at
-the start phase); during the blend time after the start the reference moves
-from it onto the gait with q = q0 + s(τ)(q_gait − q0),
-s = 10τ³ − 15τ⁴ + 6τ⁵ (τ = elapsed/blend time), so position, velocity and
-acceleration stay continuous.  Without a blend the velocity steps at the
-start (and the position too if an initial posture is given).
-
-``CsvTrajectory`` — ``"csv"``: playback of a file (format below), linear or
-cubic (scipy ``CubicSpline``, not-a-knot) interpolation.  File time 0 is
-played at the start time (default 0).  Before the first and after the last
-row the first/last position is held with zero velocity.  Linear
-interpolation gives the segment slope as velocity and zero acceleration.
-
-CSV format (:func:`read_trajectory_csv`, :func:`write_trajectory_csv`)
----------------------------------------------------------------------
-UTF-8 text, comma separated, no quoting.  Blank lines and lines whose first
-non-blank character is ``#`` are ignored.  The first other line is the header.
-Required columns: ``time_s``; exactly one of ``hip_rad`` / ``hip_deg``;
-exactly one of ``knee_rad`` / ``knee_deg``.  Other columns are ignored.
-Every row has as many fields as the header; all values finite; at least two
-rows; ``time_s`` strictly increasing.  A violation raises ``ValueError``
-naming the file, the line number and the column.  Example::
-
-    # hip and knee flexion, anatomical convention
-    time_s,hip_deg,knee_deg
-    0.0,-5.0,5.0
-    0.5,10.0,25.0
-
-From the configuration: :func:`make_reference`, :func:`make_trajectory`
----------------------------------------------------------------------
-The one schema of the reference is ``exo_rig.config.ReferenceConfig`` (the ``reference``
-section of config/*.yaml, validated and with paths resolved by the loader): ``type``
-selects the block of the same name. ``make_trajectory(config.reference, joint_limits_rad)``
-builds its trajectory; ``make_reference(config)`` does so with the joint limits of
-``model.joint_limits``. The parameters the classes have beyond the schema (gait phase,
-blend and initial posture, CSV interpolation and start time) are for code.
+The one schema of the reference is ``exo_rig.config.ReferenceConfig`` (validated, with its
+defaults in config/default.yaml); :func:`make_trajectory` and :func:`make_reference` build
+from it. The classes take explicit values in rad and s, as the loader has checked them or as
+code gives them; the parameters beyond the schema (gait phase, blend and initial posture, CSV
+interpolation and start time) are for code. The types, the gait data and the CSV format:
+docs/API_exo_control_tools.md.
 """
 
 from __future__ import annotations
@@ -188,34 +121,26 @@ def clamp_to_limits(x, limits):
 # --------------------------------------------------------------------------
 class Trajectory:
     """Base class: subclasses implement ``_eval(t) -> 6 floats``
-    (q_hip, q_knee, dq_hip, dq_knee, ddq_hip, ddq_knee), unclamped.
+    (q_hip, q_knee, dq_hip, dq_knee, ddq_hip, ddq_knee), unclamped, or give the analytic
+    law ``_law(t, args)`` (a plain function of floats, compiled as is by the offline loop)
+    with the instance's ``_law_args`` tuple.
 
     Args:
-        joint_limits_rad: ((hip_lo, hip_hi), (knee_lo, knee_hi)) in rad;
-            default ±π/2 for both.
+        joint_limits_rad: ((hip_lo, hip_hi), (knee_lo, knee_hi)) in rad; None = ±π/2.
     """
 
     type_name = "base"
+    _law = None
+    _law_args: tuple = ()
 
-    def __init__(self, joint_limits_rad: Sequence[Sequence[float]] | None = None
-                 ) -> None:
-        lim = _check_limits(joint_limits_rad)
-        self._limits = lim
-        (self._lo_h, self._hi_h), (self._lo_k, self._hi_k) = lim
-
-    @property
-    def joint_limits_rad(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        return self._limits
+    def __init__(self, joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
+        (lo_h, hi_h), (lo_k, hi_k) = joint_limits_rad or DEFAULT_JOINT_LIMITS_RAD
+        self._limits_flat = (float(lo_h), float(hi_h), float(lo_k), float(hi_k))
 
     def __repr__(self) -> str:
         params = ", ".join(f"{k}={v!r}" for k, v in vars(self).items()
                            if not k.startswith("_"))
         return f"{type(self).__name__}({params})"
-
-    #: The analytic trajectories' law: a plain function ``law(t, args)`` of floats (below,
-    #: compiled as is by the offline loop) with the instance's ``_law_args`` tuple.
-    _law = None
-    _law_args: tuple = ()
 
     def _eval(self, t: float) -> tuple[float, float, float, float, float, float]:
         if self._law is None:
@@ -235,113 +160,80 @@ class Trajectory:
         qh, qk, dh, dk, ah, ak = clamp_to_limits(self._eval(t), self._limits_flat)
         return TrajectorySample((qh, qk), (dh, dk), (ah, ak))
 
-    @property
-    def _limits_flat(self) -> tuple:
-        return (self._lo_h, self._hi_h, self._lo_k, self._hi_k)
+
+def _pair(v: Sequence[float]) -> tuple[float, float]:
+    return (float(v[0]), float(v[1]))
 
 
 # --------------------------------------------------------------------------
-# analytic trajectories
+# analytic trajectories: angles (hip, knee) in rad, times in s
 # --------------------------------------------------------------------------
 class SinusoidTrajectory(Trajectory):
     """q_j = c_j − A_j cos(2π (t − start)/period) for t ≥ start; held at
-    c_j − A_j with zero velocity before (MODEL.md §4).
-
-    Args:
-        center_rad: (c_hip, c_knee), rad.  Default (20°, 37.5°).
-        amplitude_rad: (A_hip, A_knee), rad.  Default (25°, 32.5°).
-        period_s: > 0, default 4 s.
-        start_time_s: default 5 s.
-        joint_limits_rad: see :class:`Trajectory`.
-    """
+    c_j − A_j with zero velocity before (MODEL.md §4); period_s > 0."""
 
     type_name = "sinusoid"
+    _law = staticmethod(sinusoid_point)
 
-    def __init__(self, center_rad: Sequence[float] = (20.0 * _DEG, 37.5 * _DEG),
-                 amplitude_rad: Sequence[float] = (25.0 * _DEG, 32.5 * _DEG),
-                 period_s: float = 4.0, start_time_s: float = 5.0,
+    def __init__(self, center_rad: Sequence[float], amplitude_rad: Sequence[float],
+                 period_s: float, start_time_s: float,
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
-        self.center_rad = _pair("center_rad", center_rad)
-        self.amplitude_rad = _pair("amplitude_rad", amplitude_rad)
-        self.period_s = _positive("period_s", period_s)
-        self.start_time_s = _finite("start_time_s", start_time_s)
-        self._w = _TWO_PI / self.period_s
-        self._law_args = (self.start_time_s, self._w, *self.center_rad, *self.amplitude_rad)
-
-    _law = staticmethod(sinusoid_point)
+        self.center_rad = _pair(center_rad)
+        self.amplitude_rad = _pair(amplitude_rad)
+        self.period_s = float(period_s)
+        self.start_time_s = float(start_time_s)
+        self._law_args = (self.start_time_s, _TWO_PI / self.period_s,
+                          *self.center_rad, *self.amplitude_rad)
 
 
 class StepTrajectory(Trajectory):
     """``from_rad`` for t < step_time_s, ``to_rad`` for t ≥ step_time_s;
-    velocity and acceleration 0 (no smoothing).
-
-    Args:
-        from_rad, to_rad: (hip, knee), rad.  Default (10°, 20°) → (40°, 65°).
-        step_time_s: default 5 s.
-    """
+    velocity and acceleration 0 (no smoothing)."""
 
     type_name = "step"
+    _law = staticmethod(step_point)
 
-    def __init__(self, from_rad: Sequence[float] = (10.0 * _DEG, 20.0 * _DEG),
-                 to_rad: Sequence[float] = (40.0 * _DEG, 65.0 * _DEG),
-                 step_time_s: float = 5.0,
+    def __init__(self, from_rad: Sequence[float], to_rad: Sequence[float], step_time_s: float,
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
-        self.from_rad = _pair("from_rad", from_rad)
-        self.to_rad = _pair("to_rad", to_rad)
-        self.step_time_s = _finite("step_time_s", step_time_s)
+        self.from_rad = _pair(from_rad)
+        self.to_rad = _pair(to_rad)
+        self.step_time_s = float(step_time_s)
         self._law_args = (self.step_time_s, *self.from_rad, *self.to_rad)
-
-    _law = staticmethod(step_point)
 
 
 class RampTrajectory(Trajectory):
-    """Linear ramp from ``from_rad`` at start_time_s to ``to_rad`` at
-    end_time_s, held before and after.
-
-    Args:
-        from_rad, to_rad: (hip, knee), rad.  Default (−5°, 5°) → (45°, 70°).
-        start_time_s, end_time_s: end > start.  Default 5 s, 10 s.
-    """
+    """Linear from ``from_rad`` at start_time_s to ``to_rad`` at end_time_s (> start),
+    held before and after."""
 
     type_name = "ramp"
+    _law = staticmethod(ramp_point)
 
-    def __init__(self, from_rad: Sequence[float] = (-5.0 * _DEG, 5.0 * _DEG),
-                 to_rad: Sequence[float] = (45.0 * _DEG, 70.0 * _DEG),
-                 start_time_s: float = 5.0, end_time_s: float = 10.0,
+    def __init__(self, from_rad: Sequence[float], to_rad: Sequence[float],
+                 start_time_s: float, end_time_s: float,
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
-        self.from_rad = _pair("from_rad", from_rad)
-        self.to_rad = _pair("to_rad", to_rad)
-        self.start_time_s = _finite("start_time_s", start_time_s)
-        self.end_time_s = _finite("end_time_s", end_time_s)
-        if not self.end_time_s > self.start_time_s:
-            raise ValueError(
-                f"end_time_s ({self.end_time_s}) must be > start_time_s "
-                f"({self.start_time_s})")
+        self.from_rad = _pair(from_rad)
+        self.to_rad = _pair(to_rad)
+        self.start_time_s = float(start_time_s)
+        self.end_time_s = float(end_time_s)
         d = self.end_time_s - self.start_time_s
-        self._v = ((self.to_rad[0] - self.from_rad[0]) / d,
-                   (self.to_rad[1] - self.from_rad[1]) / d)
-        self._law_args = (self.start_time_s, self.end_time_s, *self.from_rad, *self.to_rad, *self._v)
-
-    _law = staticmethod(ramp_point)
+        v = ((self.to_rad[0] - self.from_rad[0]) / d, (self.to_rad[1] - self.from_rad[1]) / d)
+        self._law_args = (self.start_time_s, self.end_time_s, *self.from_rad, *self.to_rad, *v)
 
 
 class ConstantTrajectory(Trajectory):
-    """Hold the posture ``q_rad`` (hip, knee), rad; default (0, 0)."""
+    """Hold the posture ``q_rad`` (hip, knee), rad."""
 
     type_name = "constant"
-
-    def __init__(self, q_rad: Sequence[float] = (0.0, 0.0),
-                 joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
-        super().__init__(joint_limits_rad)
-        self.q_rad = _pair("q_rad", q_rad)
-        self._law_args = self.q_rad
-
     _law = staticmethod(constant_point)
 
-
+    def __init__(self, q_rad: Sequence[float],
+                 joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
+        super().__init__(joint_limits_rad)
+        self.q_rad = _pair(q_rad)
+        self._law_args = self.q_rad
 # --------------------------------------------------------------------------
 # piecewise cubic evaluation for both joints at once (per-tick, plain floats)
 # --------------------------------------------------------------------------
@@ -394,6 +286,41 @@ def _spline_coefs(x: np.ndarray, y: np.ndarray, kind: str) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------
+# the two CSV readers' common part
+# --------------------------------------------------------------------------
+def _csv_table(text: str, name: str):
+    """(header line number, header fields, rows): blank and ``#`` lines skipped, fields
+    comma separated and stripped; rows yields (line number, fields), each row checked to have
+    as many fields as the header."""
+    lines = [(n, [f.strip() for f in raw.split(",")])
+             for n, raw in enumerate(text.splitlines(), 1)
+             if raw.strip() and not raw.strip().startswith("#")]
+    if not lines:
+        raise ValueError(f"{name}: no header line")
+    (header_line, header), body = lines[0], lines[1:]
+
+    def rows():
+        for lineno, fields in body:
+            if len(fields) != len(header):
+                raise ValueError(f"{name}: line {lineno}: {len(fields)} fields, "
+                                 f"header has {len(header)}")
+            yield lineno, fields
+    return header_line, header, rows()
+
+
+def _parse(field: str, name: str, lineno: int, column: str) -> float:
+    try:
+        x = float(field)
+    except ValueError:
+        raise ValueError(f"{name}: line {lineno}: column '{column}': cannot "
+                         f"read {field!r} as a number") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{name}: line {lineno}: column '{column}': value "
+                         f"{field!r} is not finite")
+    return x
+
+
+# --------------------------------------------------------------------------
 # gait data
 # --------------------------------------------------------------------------
 class GaitData(NamedTuple):
@@ -428,33 +355,19 @@ def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
         ValueError: malformed file (file, line and column named).
     """
     name, text = _gait_text(path)
-    rows: dict[str, list[tuple[float, float, float]]] = {}
-    header = None
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        fields = [f.strip() for f in line.split(",")]
-        if header is None:
-            header = fields
-            missing = [c for c in _GAIT_COLUMNS if c not in header]
-            if missing:
-                raise ValueError(f"{name}: line {lineno}: missing column(s) "
-                                 f"{', '.join(missing)}")
-            idx = [header.index(c) for c in _GAIT_COLUMNS]
-            continue
-        if len(fields) != len(header):
-            raise ValueError(f"{name}: line {lineno}: {len(fields)} fields, "
-                             f"header has {len(header)}")
-        vals = [_parse(fields[i], name, lineno, c)
-                for i, c in zip(idx[1:], _GAIT_COLUMNS[1:])]
-        pct, h_lo, h_hi, k_lo, k_hi = vals
-        rows.setdefault(fields[idx[0]], []).append(
+    header_line, header, rows = _csv_table(text, name)
+    missing = [c for c in _GAIT_COLUMNS if c not in header]
+    if missing:
+        raise ValueError(f"{name}: line {header_line}: missing column(s) {', '.join(missing)}")
+    idx = [header.index(c) for c in _GAIT_COLUMNS]
+    by_speed: dict[str, list[tuple[float, float, float]]] = {}
+    for lineno, fields in rows:
+        pct, h_lo, h_hi, k_lo, k_hi = (_parse(fields[i], name, lineno, c)
+                                       for i, c in zip(idx[1:], _GAIT_COLUMNS[1:]))
+        by_speed.setdefault(fields[idx[0]], []).append(
             (pct, 0.5 * (h_lo + h_hi), 0.5 * (k_lo + k_hi)))
-    if header is None:
-        raise ValueError(f"{name}: no header line")
     out = {}
-    for speed, r in rows.items():
+    for speed, r in by_speed.items():
         a = np.array(sorted(r))
         out[speed] = GaitData(a[:, 0], a[:, 1], a[:, 2])
     return out
@@ -462,15 +375,15 @@ def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
 
 class GaitTrajectory(Trajectory):
     """Periodic normal gait (mean of Schwartz et al. 2008), periodic cubic
-    spline; see the module docstring for the details.
+    spline (docs/API_exo_control_tools.md).
 
     Args:
-        speed: one of :data:`GAIT_SPEEDS`; default "Free".
-        cycle_time_s: duration of one gait cycle (s, > 0); default 4.0.
-        start_time_s: time the gait starts (s); default 5.0.
-        phase_percent: gait-cycle percent at the start; default 0.
-        blend_time_s: duration (s, ≥ 0) of the blend from the initial
-            posture onto the gait; default 0.
+        speed: one of :data:`GAIT_SPEEDS` present in the data file.
+        cycle_time_s: duration of one gait cycle (s, > 0).
+        start_time_s: time the gait starts (s).
+        phase_percent: gait-cycle percent at the start; default 0 (heel strike).
+        blend_time_s: duration (s) of the quintic blend from the initial
+            posture onto the gait; default 0 (none).
         initial_rad: (hip, knee) posture held before the start (rad);
             default the gait posture at ``phase_percent``.
         data_file: gait file; default the package's copy.
@@ -479,23 +392,17 @@ class GaitTrajectory(Trajectory):
 
     type_name = "gait"
 
-    def __init__(self, speed: str = "Free", cycle_time_s: float = 4.0,
-                 start_time_s: float = 5.0, phase_percent: float = 0.0,
-                 blend_time_s: float = 0.0,
+    def __init__(self, speed: str, cycle_time_s: float, start_time_s: float,
+                 phase_percent: float = 0.0, blend_time_s: float = 0.0,
                  initial_rad: Sequence[float] | None = None,
                  data_file: str | Path | None = None,
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
-        if speed not in GAIT_SPEEDS:
-            raise ValueError(f"speed must be one of {', '.join(GAIT_SPEEDS)} "
-                             f"(got {speed!r})")
         self.speed = speed
-        self.cycle_time_s = _positive("cycle_time_s", cycle_time_s)
-        self.start_time_s = _finite("start_time_s", start_time_s)
-        self.phase_percent = _finite("phase_percent", phase_percent)
-        self.blend_time_s = _finite("blend_time_s", blend_time_s)
-        if self.blend_time_s < 0.0:
-            raise ValueError(f"blend_time_s must be >= 0 (got {blend_time_s!r})")
+        self.cycle_time_s = float(cycle_time_s)
+        self.start_time_s = float(start_time_s)
+        self.phase_percent = float(phase_percent)
+        self.blend_time_s = float(blend_time_s)
         data = load_gait_data(data_file)
         if speed not in data:
             raise ValueError(f"gait data has no speed {speed!r}")
@@ -507,8 +414,6 @@ class GaitTrajectory(Trajectory):
         # Close the cycle: the 0 % and 100 % rows are different strides.
         h = d.hip_deg * _DEG
         k = d.knee_deg * _DEG
-        h = h.copy()
-        k = k.copy()
         h[0] = h[-1] = 0.5 * (h[0] + h[-1])
         k[0] = k[-1] = 0.5 * (k[0] + k[-1])
         self._spline = _Cubic2(pct, _spline_coefs(pct, h, "periodic"),
@@ -518,7 +423,7 @@ class GaitTrajectory(Trajectory):
             g = self._gait(self.start_time_s)
             self.initial_rad = (g[0], g[1])
         else:
-            self.initial_rad = _pair("initial_rad", initial_rad)
+            self.initial_rad = _pair(initial_rad)
 
     def _gait(self, t: float):
         # Cycle percent in [0, 100); velocity/acceleration scaled by d%/dt.
@@ -556,7 +461,7 @@ class GaitTrajectory(Trajectory):
 # CSV playback
 # --------------------------------------------------------------------------
 def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a trajectory CSV (format in the module docstring).
+    """Read a trajectory CSV (format in docs/API_exo_control_tools.md).
 
     Returns:
         (time_s, hip_rad, knee_rad) as float arrays (degrees converted).
@@ -568,57 +473,42 @@ def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.nd
     name = str(path)
     with open(path, encoding="utf-8") as f:
         text = f.read()
-    header = None
-    cols: dict[str, tuple[int, float]] = {}
+    header_line, header, rows = _csv_table(text, name)
+    cols = _csv_columns(header, name, header_line)
     t: list[float] = []
     h: list[float] = []
     k: list[float] = []
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        fields = [f.strip() for f in line.split(",")]
-        if header is None:
-            header = fields
-            cols = _csv_columns(header, name, lineno)
-            continue
-        if len(fields) != len(header):
-            raise ValueError(f"{name}: line {lineno}: {len(fields)} fields, "
-                             f"header has {len(header)}")
-        row = {}
-        for key, (i, scale) in cols.items():
-            row[key] = _parse(fields[i], name, lineno, header[i]) * scale
-        if t and not row["time_s"] > t[-1]:
+    for lineno, fields in rows:
+        time_s, hip, knee = (_parse(fields[i], name, lineno, header[i]) * scale
+                             for i, scale in cols)
+        if t and not time_s > t[-1]:
             raise ValueError(f"{name}: line {lineno}: column 'time_s': "
-                             f"{fields[cols['time_s'][0]]} is not greater than "
+                             f"{fields[cols[0][0]]} is not greater than "
                              f"the previous time {t[-1]!r} (must increase)")
-        t.append(row["time_s"])
-        h.append(row["hip"])
-        k.append(row["knee"])
-    if header is None:
-        raise ValueError(f"{name}: no header line")
+        t.append(time_s)
+        h.append(hip)
+        k.append(knee)
     if len(t) < 2:
         raise ValueError(f"{name}: needs at least 2 data rows (has {len(t)})")
     return np.array(t), np.array(h), np.array(k)
 
 
-def _csv_columns(header: list[str], name: str, lineno: int
-                 ) -> dict[str, tuple[int, float]]:
+def _csv_columns(header: list[str], name: str, lineno: int) -> list[tuple[int, float]]:
+    """(column index, factor to rad or s) of time_s, hip, knee."""
     if len(set(header)) != len(header):
         dup = sorted({c for c in header if header.count(c) > 1})
         raise ValueError(f"{name}: line {lineno}: duplicate column(s) "
                          f"{', '.join(dup)}")
     if "time_s" not in header:
         raise ValueError(f"{name}: line {lineno}: missing column 'time_s'")
-    cols = {"time_s": (header.index("time_s"), 1.0)}
+    cols = [(header.index("time_s"), 1.0)]
     for joint in JOINTS:
         have = [c for c in (f"{joint}_rad", f"{joint}_deg") if c in header]
         if len(have) != 1:
             what = "both" if have else "neither of"
             raise ValueError(f"{name}: line {lineno}: need exactly one of the "
                              f"columns '{joint}_rad', '{joint}_deg' ({what} given)")
-        cols[joint] = (header.index(have[0]),
-                       1.0 if have[0].endswith("_rad") else _DEG)
+        cols.append((header.index(have[0]), 1.0 if have[0].endswith("_rad") else _DEG))
     return cols
 
 
@@ -650,60 +540,34 @@ def write_trajectory_csv(path: str | Path, time_s: Sequence[float],
 
 
 class CsvTrajectory(Trajectory):
-    """Playback of sampled positions (file or arrays).
+    """Playback of a trajectory CSV file.
 
     Args:
-        path: CSV file (format in the module docstring).
+        path: CSV file (format in docs/API_exo_control_tools.md).
         interpolation: "linear" (default) or "cubic" (not-a-knot spline).
         start_time_s: the time at which file time 0 is played; default 0.
         joint_limits_rad: see :class:`Trajectory`.
-
-    Use :meth:`from_arrays` to play arrays without a file.
     """
 
     type_name = "csv"
 
     def __init__(self, path: str | Path, interpolation: str = "linear",
                  start_time_s: float = 0.0,
-                 joint_limits_rad: Sequence[Sequence[float]] | None = None,
-                 _data: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-                 ) -> None:
+                 joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
         if interpolation not in ("linear", "cubic"):
             raise ValueError("interpolation must be 'linear' or 'cubic' "
                              f"(got {interpolation!r})")
-        self.path = None if path is None else str(path)
+        self.path = str(path)
         self.interpolation = interpolation
-        self.start_time_s = _finite("start_time_s", start_time_s)
-        t, h, k = read_trajectory_csv(path) if _data is None else _data
+        self.start_time_s = float(start_time_s)
+        t, h, k = read_trajectory_csv(path)
         self._t_first = float(t[0])
         self._t_last = float(t[-1])
         self._first = (float(h[0]), float(k[0]))
         self._last = (float(h[-1]), float(k[-1]))
         self._pp = _Cubic2(t, _spline_coefs(t, h, interpolation),
                            _spline_coefs(t, k, interpolation))
-
-    @classmethod
-    def from_arrays(cls, time_s: Sequence[float], hip_rad: Sequence[float],
-                    knee_rad: Sequence[float], interpolation: str = "linear",
-                    start_time_s: float = 0.0,
-                    joint_limits_rad: Sequence[Sequence[float]] | None = None
-                    ) -> CsvTrajectory:
-        """Same as the file version, from arrays (rad); same validation."""
-        t = np.asarray(time_s, dtype=float)
-        h = np.asarray(hip_rad, dtype=float)
-        k = np.asarray(knee_rad, dtype=float)
-        if not (t.ndim == h.ndim == k.ndim == 1 and len(t) == len(h) == len(k)):
-            raise ValueError("time_s, hip_rad, knee_rad must be 1-D, same length")
-        if len(t) < 2:
-            raise ValueError("needs at least 2 samples")
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(h))
-                and np.all(np.isfinite(k))):
-            raise ValueError("all samples must be finite")
-        if not np.all(np.diff(t) > 0.0):
-            raise ValueError("time_s must be strictly increasing")
-        return cls(None, interpolation, start_time_s, joint_limits_rad,  # type: ignore[arg-type]
-                   _data=(t, h, k))
 
     @property
     def duration_s(self) -> float:
@@ -726,6 +590,19 @@ def _rad(block, name: str) -> tuple[float, float]:
     return (getattr(block.hip, name) * _DEG, getattr(block.knee, name) * _DEG)
 
 
+#: reference.type -> the trajectory of its block ``p`` with joint limits ``lim``
+_FROM_CONFIG = {
+    "sinusoid": lambda p, lim: SinusoidTrajectory(
+        _rad(p, "center_deg"), _rad(p, "amplitude_deg"), p.period_s, p.start_s, lim),
+    "step": lambda p, lim: StepTrajectory(_rad(p, "from_deg"), _rad(p, "to_deg"), p.time_s, lim),
+    "ramp": lambda p, lim: RampTrajectory(
+        _rad(p, "from_deg"), _rad(p, "to_deg"), p.start_s, p.end_s, lim),
+    "gait": lambda p, lim: GaitTrajectory(
+        p.speed, p.cycle_time_s, p.start_s, data_file=p.data_path, joint_limits_rad=lim),
+    "csv": lambda p, lim: CsvTrajectory(p.path, joint_limits_rad=lim),
+}
+
+
 def make_trajectory(reference: ReferenceConfig,
                     joint_limits_rad: Sequence[Sequence[float]] | None = None) -> Trajectory:
     """The trajectory of a ``reference`` config (``exo_rig.config.ReferenceConfig``, already
@@ -736,33 +613,15 @@ def make_trajectory(reference: ReferenceConfig,
         joint_limits_rad: ((hip_lo, hip_hi), (knee_lo, knee_hi)) rad, default ±π/2.
 
     Raises:
-        ValueError: a file that cannot be read or parsed (named with the block).
+        ValueError: a data file that cannot be read or parsed (named with the block).
     """
-    kind = reference.type
-    p = reference.params
-    where = f"reference.{kind}"
-    lim = joint_limits_rad
+    where = f"reference.{reference.type}"
     try:
-        if kind == "sinusoid":
-            return SinusoidTrajectory(_rad(p, "center_deg"), _rad(p, "amplitude_deg"),
-                                      p.period_s, p.start_s, lim)
-        if kind == "step":
-            return StepTrajectory(_rad(p, "from_deg"), _rad(p, "to_deg"), p.time_s, lim)
-        if kind == "ramp":
-            return RampTrajectory(_rad(p, "from_deg"), _rad(p, "to_deg"), p.start_s, p.end_s,
-                                  lim)
-        if kind == "gait":
-            return GaitTrajectory(speed=p.speed, cycle_time_s=p.cycle_time_s,
-                                  start_time_s=p.start_s, data_file=p.data_path,
-                                  joint_limits_rad=lim)
-        if kind == "csv":
-            return CsvTrajectory(p.path, joint_limits_rad=lim)
+        return _FROM_CONFIG[reference.type](reference.params, joint_limits_rad)
     except ValueError as exc:
-        msg = str(exc)
-        raise ValueError(msg if msg.startswith("reference") else f"{where}: {msg}") from None
+        raise ValueError(f"{where}: {exc}") from None
     except OSError as exc:
         raise ValueError(f"{where}: cannot read {exc.filename}: {exc.strerror}") from None
-    raise ValueError(f"reference.type must be one of {', '.join(REFERENCE_TYPES)} (got {kind!r})")
 
 
 def make_reference(config: Config, reference: Trajectory | None = None,
@@ -777,59 +636,3 @@ def make_reference(config: Config, reference: Trajectory | None = None,
     jl = (model_config or config.model).joint_limits
     return make_trajectory(config.reference, ((jl.hip.lower_rad, jl.hip.upper_rad),
                                               (jl.knee.lower_rad, jl.knee.upper_rad)))
-
-
-# --------------------------------------------------------------------------
-# helpers
-# --------------------------------------------------------------------------
-def _finite(name: str, v: object) -> float:
-    if isinstance(v, bool):
-        raise ValueError(f"{name} must be a number (got {v!r})")
-    try:
-        x = float(v)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number (got {v!r})") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite (got {v!r})")
-    return x
-
-
-def _positive(name: str, v: object) -> float:
-    x = _finite(name, v)
-    if x <= 0.0:
-        raise ValueError(f"{name} must be > 0 (got {v!r})")
-    return x
-
-
-def _pair(name: str, v: Sequence[float]) -> tuple[float, float]:
-    if isinstance(v, (str, bytes)) or len(v) != 2:
-        raise ValueError(f"{name} must be a (hip, knee) pair (got {v!r})")
-    return (_finite(f"{name}[hip]", v[0]), _finite(f"{name}[knee]", v[1]))
-
-
-def _check_limits(lim) -> tuple[tuple[float, float], tuple[float, float]]:
-    if lim is None:
-        return DEFAULT_JOINT_LIMITS_RAD
-    if len(lim) != 2:
-        raise ValueError("joint_limits_rad must be ((hip_lo, hip_hi), "
-                         f"(knee_lo, knee_hi)) (got {lim!r})")
-    out = []
-    for joint, pair in zip(JOINTS, lim):
-        lo, hi = _pair(f"joint_limits_rad[{joint}]", pair)
-        if not lo < hi:
-            raise ValueError(f"joint limits of {joint}: lower ({lo}) must be "
-                             f"< upper ({hi})")
-        out.append((lo, hi))
-    return out[0], out[1]
-
-
-def _parse(field: str, name: str, lineno: int, column: str) -> float:
-    try:
-        x = float(field)
-    except ValueError:
-        raise ValueError(f"{name}: line {lineno}: column '{column}': cannot "
-                         f"read {field!r} as a number") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{name}: line {lineno}: column '{column}': value "
-                         f"{field!r} is not finite")
-    return x
