@@ -26,9 +26,11 @@ re-validated), :func:`parse_override` (``"key=value"`` CLI strings), :func:`effe
 """
 
 import collections.abc
+import copy
 import dataclasses
 import math
 import numbers
+import operator
 import os
 import re
 import sys
@@ -456,27 +458,12 @@ def _merge_into(dst: dict, src: dict, prefix: str, origins: dict, src_file: str)
     for key, value in src.items():
         dotted = f"{prefix}{key}"
         origins[dotted] = src_file
-        if isinstance(value, dict) and isinstance(dst.get(key), dict):
+        if isinstance(value, dict):
+            if not isinstance(dst.get(key), dict):
+                dst[key] = {}
             _merge_into(dst[key], value, dotted + ".", origins, src_file)
         else:
-            dst[key] = _deep_copy(value)
-            if isinstance(value, dict):
-                _record_origins(value, dotted + ".", origins, src_file)
-
-
-def _record_origins(d: dict, prefix: str, origins: dict, src_file: str):
-    for key, value in d.items():
-        origins[f"{prefix}{key}"] = src_file
-        if isinstance(value, dict):
-            _record_origins(value, f"{prefix}{key}.", origins, src_file)
-
-
-def _deep_copy(value):
-    if isinstance(value, dict):
-        return {k: _deep_copy(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_deep_copy(v) for v in value]
-    return value
+            dst[key] = copy.deepcopy(value)
 
 
 # --------------------------------------------------------------------------------------------
@@ -636,15 +623,12 @@ def _convert(f: _Field, value, key, ctx):
 
 def _check_model(m: ModelConfig, prefix: str, ctx: _Ctx):
     """Cross-field physical checks of a model section (prefix = its dotted location)."""
-    lk = m.links
-    if lk.l1_m > lk.a1_m:
-        raise ctx.error(f"{prefix}.links.l1_m",
-                        f"centre of mass must lie on the thigh (<= a1_m = {lk.a1_m}), got {lk.l1_m}",
-                        [f"{prefix}.links.a1_m"])
-    if lk.l2_m > lk.a2_m:
-        raise ctx.error(f"{prefix}.links.l2_m",
-                        f"centre of mass must lie on the shank (<= a2_m = {lk.a2_m}), got {lk.l2_m}",
-                        [f"{prefix}.links.a2_m"])
+    for i, link in ((1, "thigh"), (2, "shank")):
+        com, length = getattr(m.links, f"l{i}_m"), getattr(m.links, f"a{i}_m")
+        if com > length:
+            raise ctx.error(f"{prefix}.links.l{i}_m",
+                            f"centre of mass must lie on the {link} (<= a{i}_m = {length}), got {com}",
+                            [f"{prefix}.links.a{i}_m"])
     al = m.alpha
     if al.mode == "const":
         if not al.alpha0 > 0.0:
@@ -661,11 +645,18 @@ def _check_model(m: ModelConfig, prefix: str, ctx: _Ctx):
     if clip is not None and not 0.0 <= clip[0] < clip[1]:
         raise ctx.error(f"{prefix}.pressure_clip_bar", f"must be [min, max] with 0 <= min < max, got {list(clip)}")
     for j in JOINT_NAMES:
-        lim = getattr(m.joint_limits, j)
-        if not lim.lower_deg < lim.upper_deg:
-            raise ctx.error(f"{prefix}.joint_limits.{j}.upper_deg",
-                            f"must be > lower_deg = {lim.lower_deg}, got {lim.upper_deg}",
-                            [f"{prefix}.joint_limits.{j}.lower_deg"])
+        _require(getattr(m.joint_limits, j), f"{prefix}.joint_limits.{j}", "upper_deg", ">", "lower_deg", ctx)
+
+
+_ORDER = {">": operator.gt, "<": operator.lt, "<=": operator.le}
+
+
+def _require(section, prefix: str, key: str, op: str, other: str, ctx: _Ctx):
+    """Two keys of one section (at dotted ``prefix``) in order, ``key op other``; else an
+    error at ``prefix.key`` naming the other key and its value."""
+    value, bound = getattr(section, key), getattr(section, other)
+    if not _ORDER[op](value, bound):
+        raise ctx.error(f"{prefix}.{key}", f"must be {op} {other} = {bound}, got {value}", [f"{prefix}.{other}"])
 
 
 def _apply_dotted(d: dict, dotted: str, value, ctx: _Ctx, label: str):
@@ -691,13 +682,8 @@ def _check(cfg: Config, ctx: _Ctx):
 
     # rig mismatch: the overridden model must be valid too
     if cfg.rig.model_overrides:
-        eff = _effective_model(m, cfg.rig.model_overrides, ctx)
-        _check_model(eff, "rig.model_overrides", ctx)
-    v = cfg.rig.valve
-    if not v.supply_min_bar < v.supply_max_bar:
-        raise ctx.error("rig.valve.supply_max_bar",
-                        f"must be > supply_min_bar = {v.supply_min_bar}, got {v.supply_max_bar}",
-                        ["rig.valve.supply_min_bar"])
+        _model_overridden(m, cfg.rig.model_overrides, "rig.model_overrides", ctx)
+    _require(cfg.rig.valve, "rig.valve", "supply_max_bar", ">", "supply_min_bar", ctx)
 
     # controller vs plant
     step = cfg.integrator.step_s
@@ -720,9 +706,8 @@ def _check(cfg: Config, ctx: _Ctx):
     if ref.params is None:
         raise ctx.error(f"reference.{ref.type}", f"missing key (required by reference.type = {ref.type})",
                         ["reference.type"])
-    if ref.ramp is not None and not ref.ramp.end_s > ref.ramp.start_s:
-        raise ctx.error("reference.ramp.end_s", f"must be > start_s = {ref.ramp.start_s}, got {ref.ramp.end_s}",
-                        ["reference.ramp.start_s"])
+    if ref.ramp is not None:
+        _require(ref.ramp, "reference.ramp", "end_s", ">", "start_s", ctx)
     if ref.type in ("gait", "csv"):
         key = "data_path" if ref.type == "gait" else "path"
         p = getattr(ref.params, key)
@@ -731,13 +716,8 @@ def _check(cfg: Config, ctx: _Ctx):
 
     # experiment
     ex = cfg.experiment
-    if ex.control_start_s > ex.duration_s:
-        raise ctx.error("experiment.control_start_s",
-                        f"must be <= duration_s = {ex.duration_s}, got {ex.control_start_s}",
-                        ["experiment.duration_s"])
-    if not ex.metric_start_s < ex.duration_s:
-        raise ctx.error("experiment.metric_start_s", f"must be < duration_s = {ex.duration_s}, got {ex.metric_start_s}",
-                        ["experiment.duration_s"])
+    _require(ex, "experiment", "control_start_s", "<=", "duration_s", ctx)
+    _require(ex, "experiment", "metric_start_s", "<", "duration_s", ctx)
     for j in JOINT_NAMES:
         lim = getattr(m.joint_limits, j)
         a = getattr(ex.initial_position_deg, j)
@@ -747,14 +727,18 @@ def _check(cfg: Config, ctx: _Ctx):
                             [f"model.joint_limits.{j}.lower_deg", f"model.joint_limits.{j}.upper_deg"])
 
 
-def _effective_model(m: ModelConfig, overrides: Mapping[str, Any], ctx: _Ctx) -> ModelConfig:
-    d = _to_dict(m)
+def _model_overridden(m: ModelConfig, overrides: Mapping[str, Any], prefix: str, ctx: _Ctx) -> ModelConfig:
+    """``m`` with values replaced by dotted keys below model, validated as the model section at
+    ``prefix`` (``model``, or ``rig.model_overrides`` for the rig's mismatch)."""
+    d = config_to_dict(m)
     for key, value in overrides.items():
-        label = f"rig.model_overrides.{key}"
+        label = f"{prefix}.{key}"
         if not isinstance(key, str) or not _has_path(d, key):
             raise ctx.error(label, "unknown model parameter (keys are dotted paths below model, e.g. pma.f1_n_per_bar)")
         _apply_dotted(d, key, value, ctx, label)
-    return _build(ModelConfig, d, "rig.model_overrides", _Ctx(ctx.file_of("rig.model_overrides")))
+    out = _build(ModelConfig, d, prefix, ctx)
+    _check_model(out, prefix, ctx)
+    return out
 
 
 def _has_path(d: dict, dotted: str) -> bool:
@@ -789,28 +773,25 @@ def load_config(path) -> Config:
 
 def config_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Config:
     """Validate a dict of the file layout (no ``base``); relative paths resolve against cwd."""
-    return _finish(_deep_copy(dict(data)), _Ctx(source))
+    return _finish(copy.deepcopy(dict(data)), _Ctx(source))
 
 
-def _to_dict(obj):
+def config_to_dict(obj):
+    """A Config (or a section) as a plain nested dict in the file layout (no ``base``; paths
+    absolute); loads back equal."""
     if dataclasses.is_dataclass(obj):
         out = {}
         for f in _schema(type(obj)):
             v = getattr(obj, f.name)
             if v is None and not f.required:
                 continue  # absent optional block
-            out[f.name] = _to_dict(v) if f.kind in ("dataclass", "mapping", "tuple") else v
+            out[f.name] = config_to_dict(v) if f.kind in ("dataclass", "mapping", "tuple") else v
         return out
     if isinstance(obj, (Mapping, types.MappingProxyType)):
-        return {k: _to_dict(v) for k, v in obj.items()}
+        return {k: config_to_dict(v) for k, v in obj.items()}
     if isinstance(obj, tuple):
-        return [_to_dict(v) for v in obj]
+        return [config_to_dict(v) for v in obj]
     return obj
-
-
-def config_to_dict(cfg) -> dict:
-    """Plain nested dict in the file layout (no ``base``; paths absolute); loads back equal."""
-    return _to_dict(cfg)
 
 
 def with_overrides(cfg: Config, overrides: Mapping[str, Any]) -> Config:
@@ -821,7 +802,7 @@ def with_overrides(cfg: Config, overrides: Mapping[str, Any]) -> Config:
     for key, value in overrides.items():
         if not isinstance(key, str) or not key:
             raise ctx.error(str(key), "override keys must be dotted strings")
-        _apply_dotted(d, key, _deep_copy(value) if isinstance(value, (dict, list)) else value, ctx, key)
+        _apply_dotted(d, key, copy.deepcopy(value) if isinstance(value, (dict, list)) else value, ctx, key)
     out = _finish(d, ctx)
     return dataclasses.replace(out, source=cfg.source)
 
@@ -845,15 +826,7 @@ def model_with_overrides(model: ModelConfig, overrides: Mapping[str, Any],
     """New ModelConfig with values replaced by dotted keys *below* ``model`` (e.g.
     ``{"pma.f1_n_per_bar": 540.0}``), validated like the model section of a file.  Cheaper
     than :func:`with_overrides` for many parameter sets (identification, batch replay)."""
-    d = _to_dict(model)
-    ctx = _Ctx(source)
-    for key, value in overrides.items():
-        if not isinstance(key, str) or not _has_path(d, key):
-            raise ctx.error(f"model.{key}", "unknown model parameter")
-        _apply_dotted(d, key, value, ctx, f"model.{key}")
-    out = _build(ModelConfig, d, "model", ctx)
-    _check_model(out, "model", ctx)
-    return out
+    return _model_overridden(model, overrides, "model", _Ctx(source))
 
 
 def effective_model(cfg: Config, rig: bool | None = None) -> ModelConfig:
@@ -862,7 +835,7 @@ def effective_model(cfg: Config, rig: bool | None = None) -> ModelConfig:
     active = cfg.rig.enabled if rig is None else bool(rig)
     if not active or not cfg.rig.model_overrides:
         return cfg.model
-    return _effective_model(cfg.model, cfg.rig.model_overrides, _Ctx(cfg.source))
+    return _model_overridden(cfg.model, cfg.rig.model_overrides, "rig.model_overrides", _Ctx(cfg.source))
 
 
 def yaml_scalar(v) -> str:
