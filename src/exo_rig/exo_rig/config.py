@@ -1,28 +1,13 @@
-"""The one loader of the project's YAML configuration files.
+"""The one loader of the project's YAML configuration files (docs/API_exo_sim.md: API, key
+layout, what is refused).
 
-``load_config(path)`` reads a YAML file (following ``base:`` chains), deep-merges it,
-validates it once and returns a frozen :class:`Config` of plain Python values.  Every
-problem raises :class:`ConfigError` whose message names the file that set the offending
-value and its dotted key, e.g. ``config/x.yaml: model.links.m2_kg: must be > 0, got -1``.
-
-Units are part of every key name (``_kg``, ``_m``, ``_s``, ``_bar``, ``_deg`` ...).  Angles
-keep the unit written in the file (degrees where the key says ``_deg``); the dataclasses
-offer ``*_rad`` properties for code, which works in radians.
-
-Layout (sections and their dataclasses)::
-
-    base: other.yaml            optional, path relative to this file; this file overrides it
-    model:       ModelConfig        plant physics (MODEL.md section 1)
-    integrator:  IntegratorConfig   fixed-step integration of the plant
-    rig:         RigConfig          real-rig imperfections (MODEL.md section 6), off by default
-    controller:  ControllerConfig   PSMC / PID gains (MODEL.md section 1.7)
-    reference:   ReferenceConfig    reference trajectory (type + one block per type)
-    experiment:  ExperimentConfig   run length, start of control, initial state, metrics window
-
-Other helpers: :func:`config_to_dict` / :func:`dump_config` (write a Config back to YAML,
-with a comment beside every value), :func:`with_overrides` (replace parameters by dotted key,
-re-validated), :func:`parse_override` (``"key=value"`` CLI strings), :func:`effective_model`
-(the model with the rig's parameter mismatch applied).
+``load_config(path)`` reads a YAML file (following ``base:`` chains), deep-merges it, validates
+it once and returns a frozen :class:`Config` of plain Python values.  Every problem raises
+:class:`ConfigError` whose message names the file that set the offending value and its dotted
+key, e.g. ``config/x.yaml: model.links.m2_kg: must be > 0, got -1``.  Units are part of every
+key name; angles keep the unit written in the file (``_deg``), with ``*_rad`` properties for
+code.  The dataclasses below are the schema: each field carries its rules and the comment
+that :func:`dump_config` writes beside it.
 """
 
 import collections.abc

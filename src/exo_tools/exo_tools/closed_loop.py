@@ -24,7 +24,7 @@ from exo_control.psmc import psmc_reset, psmc_update
 from exo_sim import physics as ph
 from exo_sim.jit import compile_plain, njit
 
-from .trajectories import Trajectory, clamp_to_limits, constant_point, ramp_point, sinusoid_point, step_point
+from .trajectories import Trajectory, clamp_to_limits, ramp_point, sinusoid_point, step_point
 
 __all__ = ["LAWS", "RECORD", "run_loop", "sample_reference"]
 
@@ -47,11 +47,10 @@ _pid_reset = compile_plain(pid_reset)
 
 # ---------------------------------------------------------------------- the reference
 
-_TRAJECTORY_LAWS = {sinusoid_point: 0, step_point: 1, ramp_point: 2, constant_point: 3}
+_TRAJECTORY_LAWS = {sinusoid_point: 0, step_point: 1, ramp_point: 2}
 _sinusoid_point = compile_plain(sinusoid_point)
 _step_point = compile_plain(step_point)
 _ramp_point = compile_plain(ramp_point)
-_constant_point = compile_plain(constant_point)
 _clamp_to_limits = compile_plain(clamp_to_limits)
 
 
@@ -61,9 +60,7 @@ def _trajectory_point(law, t, p):
         return _sinusoid_point(t, p)
     if law == 1:
         return _step_point(t, p)
-    if law == 2:
-        return _ramp_point(t, p)
-    return _constant_point(t, p)
+    return _ramp_point(t, p)
 
 
 @njit

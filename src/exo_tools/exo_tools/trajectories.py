@@ -30,16 +30,15 @@ from typing import NamedTuple
 
 import numpy as np
 
-from exo_rig.config import GAIT_SPEEDS, REFERENCE_TYPES, Config, ReferenceConfig
+from exo_rig.config import Config, ReferenceConfig
 from exo_rig.contract import JOINT_NAMES as JOINTS
 
 __all__ = [
-    "JOINTS", "DEFAULT_JOINT_LIMITS_RAD", "GAIT_SPEEDS", "GAIT_DATA_FILE",
+    "JOINTS", "DEFAULT_JOINT_LIMITS_RAD", "GAIT_DATA_FILE",
     "TrajectorySample", "Trajectory",
-    "SinusoidTrajectory", "StepTrajectory", "RampTrajectory",
-    "ConstantTrajectory", "GaitTrajectory", "CsvTrajectory",
+    "SinusoidTrajectory", "StepTrajectory", "RampTrajectory", "GaitTrajectory", "CsvTrajectory",
     "GaitData", "load_gait_data", "read_trajectory_csv",
-    "write_trajectory_csv", "make_trajectory", "make_reference", "REFERENCE_TYPES",
+    "write_trajectory_csv", "make_trajectory", "make_reference",
 ]
 
 DEFAULT_JOINT_LIMITS_RAD = ((-math.pi / 2, math.pi / 2),
@@ -96,11 +95,6 @@ def ramp_point(t, p):
     return p[2] + p[6] * s, p[3] + p[7] * s, p[6], p[7], 0.0, 0.0
 
 
-def constant_point(t, p):
-    """The posture p = (q_hip, q_knee) [rad] at rest."""
-    return p[0], p[1], 0.0, 0.0, 0.0, 0.0
-
-
 def clamp_to_limits(x, limits):
     """A sample x = (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) clamped to limits = (lo_h, hi_h,
     lo_k, hi_k) [rad]: a clamped joint rests on its limit (no velocity, no acceleration)."""
@@ -136,11 +130,6 @@ class Trajectory:
     def __init__(self, joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         (lo_h, hi_h), (lo_k, hi_k) = joint_limits_rad or DEFAULT_JOINT_LIMITS_RAD
         self._limits_flat = (float(lo_h), float(hi_h), float(lo_k), float(hi_k))
-
-    def __repr__(self) -> str:
-        params = ", ".join(f"{k}={v!r}" for k, v in vars(self).items()
-                           if not k.startswith("_"))
-        return f"{type(self).__name__}({params})"
 
     def _eval(self, t: float) -> tuple[float, float, float, float, float, float]:
         if self._law is None:
@@ -179,12 +168,7 @@ class SinusoidTrajectory(Trajectory):
                  period_s: float, start_time_s: float,
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
-        self.center_rad = _pair(center_rad)
-        self.amplitude_rad = _pair(amplitude_rad)
-        self.period_s = float(period_s)
-        self.start_time_s = float(start_time_s)
-        self._law_args = (self.start_time_s, _TWO_PI / self.period_s,
-                          *self.center_rad, *self.amplitude_rad)
+        self._law_args = (float(start_time_s), _TWO_PI / period_s, *_pair(center_rad), *_pair(amplitude_rad))
 
 
 class StepTrajectory(Trajectory):
@@ -197,10 +181,7 @@ class StepTrajectory(Trajectory):
     def __init__(self, from_rad: Sequence[float], to_rad: Sequence[float], step_time_s: float,
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
-        self.from_rad = _pair(from_rad)
-        self.to_rad = _pair(to_rad)
-        self.step_time_s = float(step_time_s)
-        self._law_args = (self.step_time_s, *self.from_rad, *self.to_rad)
+        self._law_args = (float(step_time_s), *_pair(from_rad), *_pair(to_rad))
 
 
 class RampTrajectory(Trajectory):
@@ -214,26 +195,11 @@ class RampTrajectory(Trajectory):
                  start_time_s: float, end_time_s: float,
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
-        self.from_rad = _pair(from_rad)
-        self.to_rad = _pair(to_rad)
-        self.start_time_s = float(start_time_s)
-        self.end_time_s = float(end_time_s)
-        d = self.end_time_s - self.start_time_s
-        v = ((self.to_rad[0] - self.from_rad[0]) / d, (self.to_rad[1] - self.from_rad[1]) / d)
-        self._law_args = (self.start_time_s, self.end_time_s, *self.from_rad, *self.to_rad, *v)
+        (h0, k0), (h1, k1) = _pair(from_rad), _pair(to_rad)
+        d = end_time_s - start_time_s
+        self._law_args = (float(start_time_s), float(end_time_s), h0, k0, h1, k1, (h1 - h0) / d, (k1 - k0) / d)
 
 
-class ConstantTrajectory(Trajectory):
-    """Hold the posture ``q_rad`` (hip, knee), rad."""
-
-    type_name = "constant"
-    _law = staticmethod(constant_point)
-
-    def __init__(self, q_rad: Sequence[float],
-                 joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
-        super().__init__(joint_limits_rad)
-        self.q_rad = _pair(q_rad)
-        self._law_args = self.q_rad
 # --------------------------------------------------------------------------
 # piecewise cubic evaluation for both joints at once (per-tick, plain floats)
 # --------------------------------------------------------------------------
@@ -378,7 +344,7 @@ class GaitTrajectory(Trajectory):
     spline (docs/API_exo_control_tools.md).
 
     Args:
-        speed: one of :data:`GAIT_SPEEDS` present in the data file.
+        speed: one of ``exo_rig.config.GAIT_SPEEDS`` present in the data file.
         cycle_time_s: duration of one gait cycle (s, > 0).
         start_time_s: time the gait starts (s).
         phase_percent: gait-cycle percent at the start; default 0 (heel strike).
@@ -568,11 +534,6 @@ class CsvTrajectory(Trajectory):
         self._last = (float(h[-1]), float(k[-1]))
         self._pp = _Cubic2(t, _spline_coefs(t, h, interpolation),
                            _spline_coefs(t, k, interpolation))
-
-    @property
-    def duration_s(self) -> float:
-        """Time span of the data (s)."""
-        return self._t_last - self._t_first
 
     def _eval(self, t):
         x = t - self.start_time_s
