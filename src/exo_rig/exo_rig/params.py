@@ -6,9 +6,9 @@ gives every row a descriptor (shown by ``ros2 param describe``), checks choices,
 accepts integers for float parameters both at start-up (``-p duration_s:=30``) and at run
 time (``ros2 param set /controller hip.K_bar_per_rad 80``), with rclpy's public API only:
 
-- at start-up a float row is first declared dynamically typed, so that an integer
-  override is taken as it is, then declared again, typed, with the value as a float
-  (rclpy's pre-set callbacks do not run for declarations);
+- at start-up a row is first declared dynamically typed, so that an integer override of
+  a float is taken as it is, then declared again, typed, with the checked value (rclpy's
+  pre-set callbacks do not run for declarations);
 - at run time a pre-set parameters callback turns an integer into a float for the float
   rows, before rclpy checks the type.
 
@@ -158,27 +158,16 @@ def declare_parameters(node, table: Iterable[Param]) -> dict:
         default = _as_kind(row, default)
         if row.kind.endswith("[]") and not default:
             raise ValueError(f"parameter {row.name}: an empty list default has no type")
-        if row.kind in ("float", "float[]"):
-            # An integer given at start-up must not fail the typed declaration: read the
-            # given value through a dynamically typed declaration first.
-            given = node.declare_parameter(
-                row.name, default, ParameterDescriptor(dynamic_typing=True)).value
-            node.undeclare_parameter(row.name)
-            value = _as_kind(row, given)
-            problem = check_value(row, value)
-            if problem:
-                raise ParameterError(problem)
-            value = node.declare_parameter(row.name, value, row.descriptor(),
-                                           ignore_override=True).value
-        else:
-            try:
-                value = node.declare_parameter(row.name, default, row.descriptor()).value
-            except Exception as exc:  # noqa: BLE001 - rclpy's type or range refusal
-                raise ParameterError(f"parameter {row.name}: {exc}") from None
-            problem = check_value(row, value)
-            if problem:
-                raise ParameterError(problem)
-        values[row.name] = value
+        # The value given at start-up is read through a dynamically typed declaration first,
+        # so that an integer for a float is taken and a wrong type or range gets our message.
+        given = node.declare_parameter(row.name, default, ParameterDescriptor(dynamic_typing=True)).value
+        node.undeclare_parameter(row.name)
+        value = _as_kind(row, given)
+        problem = check_value(row, value)
+        if problem:
+            raise ParameterError(problem)
+        values[row.name] = node.declare_parameter(row.name, value, row.descriptor(),
+                                                  ignore_override=True).value
     known = _ROWS.get(node)
     if known is None:
         # One pre-set callback per node: rclpy concatenates the lists that several return.

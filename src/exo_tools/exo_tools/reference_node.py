@@ -1,27 +1,13 @@
 """The reference trajectory: ``ros2 run exo_tools reference`` (or
 ``python -m exo_tools.reference_node``).
 
-Publishes the experiment's reference (the config's ``reference`` section, or the type
-named by parameter ``reference_type``: sinusoid as in the paper, step, ramp, gait, csv) on
-``reference`` as trajectory_msgs/JointTrajectory *windows*, ahead of time, so
-that the controller holds the exact sample of every JointState stamp (docs/TOPICS.md):
-
-- ``header.stamp`` = the experiment epoch (experiment time 0) in ROS time;
-- ``points[i].time_from_start`` = the experiment time of sample k = k0 + i, k·T on the
-  control grid (T = ``controller.sample_time_s``), with positions [rad], velocities
-  [rad/s] and accelerations [rad/s²] of ``joint_names = [hip, knee]``;
-- window m holds samples m·W … (m+1)·W − 1 (W = ``window_s``/T) and is published once the
-  experiment time reaches its start minus ``lead_s`` (windows already over when the node
-  starts are skipped); transient local, keep last 10, so a controller that (re)starts late
-  gets the windows too.
-
-Time (parameter ``time_origin``): ``first_joint_state`` (default) takes the stamp of the
-first JointState as the epoch, so the windows fall exactly on the plant's sample grid;
-``zero`` uses ROS time 0 (sim time in lockstep, where the plant's clock starts at 0);
-``now`` uses the node's start time. With ``use_sim_time`` the node runs on /clock.
-
-Sample values are ``trajectory.sample(k·n·Ts)`` (n·Ts = T), the same floats as the
-offline loop evaluates, so lockstep runs equal ``exo simulate``.
+Publishes the experiment's reference (the config's ``reference`` section, or the type named
+by parameter ``reference_type``) on ``reference`` as trajectory_msgs/JointTrajectory windows,
+ahead of time, so that the controller holds the exact sample of every JointState stamp: the
+stamps, the window layout, the look-ahead and the epoch (parameter ``time_origin``) are those
+of docs/TOPICS.md, "Reference windows". Windows already over when the node starts are skipped.
+Sample values are ``trajectory.sample(k·n·Ts)`` (n·Ts = T, the control period), the same floats
+as the offline loop evaluates, so lockstep runs equal ``exo simulate``.
 """
 from __future__ import annotations
 
