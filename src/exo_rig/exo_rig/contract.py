@@ -26,12 +26,6 @@ PLANT_DIAGNOSTICS = "plant_diagnostics"
 DIAGNOSTICS = "/diagnostics"
 CLOCK = "/clock"
 
-#: History depth of the 2 kHz streams: a reader may lag 50 ms without losing a sample.
-STREAM_DEPTH = 100
-REFERENCE_DEPTH = 10
-DIAGNOSTICS_DEPTH = 10
-
-
 @dataclass(frozen=True)
 class TopicQos:
     """The QoS a topic is offered with (rclpy names, lower case)."""
@@ -39,7 +33,7 @@ class TopicQos:
     reliability: str = "reliable"
     durability: str = "volatile"
     history: str = "keep_last"
-    depth: int = STREAM_DEPTH
+    depth: int = 100    # the 2 kHz streams: a reader may lag 50 ms without losing a sample
 
 
 @dataclass(frozen=True)
@@ -47,36 +41,27 @@ class Topic:
     name: str          # relative name (global for /diagnostics, /clock)
     type_name: str     # pkg/msg/Type
     qos: TopicQos
-    meaning: str
 
 
 STREAM_QOS = TopicQos()
 #: What a real-time loop subscribes its 2 kHz input with (the controller /joint_states, the
-#: plant or a bridge /valve_command): it takes what arrives and never waits for a lost
-#: sample to be repeated. A reliable reader hands on no later sample until a lost one has
-#: been repeated, so one loss puts the loop behind by a repair cycle, and a reader behind
-#: stays behind by its whole history. The offering writers stay reliable for the recorder.
+#: plant or a bridge /valve_command): it never waits for a lost sample to be repeated (why:
+#: docs/TOPICS.md). The offering writers stay reliable for the recorder.
 LOOP_INPUT_QOS = TopicQos(reliability="best_effort")
-REFERENCE_QOS = TopicQos(durability="transient_local", depth=REFERENCE_DEPTH)
-DIAGNOSTICS_QOS = TopicQos(depth=DIAGNOSTICS_DEPTH)
+REFERENCE_QOS = TopicQos(durability="transient_local", depth=10)
+DIAGNOSTICS_QOS = TopicQos(depth=10)
 
-#: Every topic of the graph, with the QoS it is offered with: every stream reliable, so
-#: that the recorder keeps every message. The reference is transient local, so a late
-#: controller gets the windows.
+#: Every topic of the graph, with the QoS it is offered with (senders, rates and meaning:
+#: docs/TOPICS.md): every stream reliable, so that the recorder keeps every message. The
+#: reference is transient local, so a late controller gets the windows.
 TOPICS = {t.name: t for t in (
-    Topic(JOINT_STATES, "sensor_msgs/msg/JointState", STREAM_QOS,
-          "encoder samples, one per control period; position rad, velocity rad/s, effort N·m"),
-    Topic(VALVE_COMMAND, "exo_msgs/msg/ValveCommand", STREAM_QOS,
-          "delta_p [bar] per joint, header.stamp = the JointState it answers"),
-    Topic(CONTROLLER_STATE, "exo_msgs/msg/ControllerState", STREAM_QOS,
-          "the controller's view of each answered sample"),
-    Topic(REFERENCE, "trajectory_msgs/msg/JointTrajectory", REFERENCE_QOS,
-          "reference windows; header.stamp = the experiment epoch"),
-    Topic(PLANT_DIAGNOSTICS, "exo_msgs/msg/PlantDiagnostics", STREAM_QOS,
-          "the ΔP applied over each step, pressures, forces, safe state"),
-    Topic(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS,
-          "node health, 1 Hz"),
-    Topic(CLOCK, "rosgraph_msgs/msg/Clock", STREAM_QOS, "sim time, lockstep only"),
+    Topic(JOINT_STATES, "sensor_msgs/msg/JointState", STREAM_QOS),
+    Topic(VALVE_COMMAND, "exo_msgs/msg/ValveCommand", STREAM_QOS),
+    Topic(CONTROLLER_STATE, "exo_msgs/msg/ControllerState", STREAM_QOS),
+    Topic(REFERENCE, "trajectory_msgs/msg/JointTrajectory", REFERENCE_QOS),
+    Topic(PLANT_DIAGNOSTICS, "exo_msgs/msg/PlantDiagnostics", STREAM_QOS),
+    Topic(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS),
+    Topic(CLOCK, "rosgraph_msgs/msg/Clock", STREAM_QOS),
 )}
 
 #: What a run of the rig records, as absolute names (the recorder's default topics; the
