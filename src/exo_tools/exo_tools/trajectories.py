@@ -347,11 +347,10 @@ class GaitTrajectory(Trajectory):
         speed: one of ``exo_rig.config.GAIT_SPEEDS`` present in the data file.
         cycle_time_s: duration of one gait cycle (s, > 0).
         start_time_s: time the gait starts (s).
-        phase_percent: gait-cycle percent at the start; default 0 (heel strike).
         blend_time_s: duration (s) of the quintic blend from the initial
             posture onto the gait; default 0 (none).
         initial_rad: (hip, knee) posture held before the start (rad);
-            default the gait posture at ``phase_percent``.
+            default the gait posture at the start (heel strike, 0 % of the cycle).
         data_file: gait file; default the package's copy.
         joint_limits_rad: see :class:`Trajectory`.
     """
@@ -359,7 +358,7 @@ class GaitTrajectory(Trajectory):
     type_name = "gait"
 
     def __init__(self, speed: str, cycle_time_s: float, start_time_s: float,
-                 phase_percent: float = 0.0, blend_time_s: float = 0.0,
+                 blend_time_s: float = 0.0,
                  initial_rad: Sequence[float] | None = None,
                  data_file: str | Path | None = None,
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
@@ -367,7 +366,6 @@ class GaitTrajectory(Trajectory):
         self.speed = speed
         self.cycle_time_s = float(cycle_time_s)
         self.start_time_s = float(start_time_s)
-        self.phase_percent = float(phase_percent)
         self.blend_time_s = float(blend_time_s)
         data = load_gait_data(data_file)
         if speed not in data:
@@ -393,7 +391,7 @@ class GaitTrajectory(Trajectory):
 
     def _gait(self, t: float):
         # Cycle percent in [0, 100); velocity/acceleration scaled by d%/dt.
-        p = (self.phase_percent + (t - self.start_time_s) * self._pct_per_s) % 100.0
+        p = ((t - self.start_time_s) * self._pct_per_s) % 100.0
         qh, qk, dh, dk, ah, ak = self._spline.eval(p)
         r = self._pct_per_s
         r2 = r * r
@@ -480,18 +478,15 @@ def _csv_columns(header: list[str], name: str, lineno: int) -> list[tuple[int, f
 
 def write_trajectory_csv(path: str | Path, time_s: Sequence[float],
                          hip: Sequence[float], knee: Sequence[float],
-                         unit: str = "rad", comment: str | None = None) -> None:
+                         comment: str | None = None) -> None:
     """Write a trajectory CSV readable by :func:`read_trajectory_csv`.
 
     Args:
-        time_s, hip, knee: equal-length sequences; hip/knee in ``unit``.
-        unit: "rad" or "deg" (column names ``hip_rad`` or ``hip_deg``, …).
+        time_s, hip, knee: equal-length sequences (s, rad, rad).
         comment: optional text written as leading ``#`` lines.
 
     Values are written with ``repr`` so that a round trip is exact.
     """
-    if unit not in ("rad", "deg"):
-        raise ValueError(f"unit must be 'rad' or 'deg' (got {unit!r})")
     t = [float(v) for v in time_s]
     a = [float(v) for v in hip]
     b = [float(v) for v in knee]
@@ -500,7 +495,7 @@ def write_trajectory_csv(path: str | Path, time_s: Sequence[float],
     lines = []
     if comment:
         lines += [f"# {c}" for c in comment.splitlines()]
-    lines.append(f"time_s,hip_{unit},knee_{unit}")
+    lines.append("time_s,hip_rad,knee_rad")
     lines += [f"{ti!r},{ai!r},{bi!r}" for ti, ai, bi in zip(t, a, b)]
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
