@@ -26,7 +26,6 @@ import argparse
 import json
 import math
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -35,6 +34,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _procs import children_take_sigint, stop_group  # noqa: E402
 
 
 def cpu_seconds(pid: int) -> float:
@@ -47,29 +48,31 @@ def cpu_seconds(pid: int) -> float:
 def rig_run(out: Path, duration: float, env: dict, with_monitor: bool) -> dict:
     """One run of scripts/run_rig.sh (and the monitor beside it); its figures."""
     rig = subprocess.Popen(["bash", str(ROOT / "scripts" / "run_rig.sh"), "--duration", str(duration),
-                            "--output", str(out)], cwd=ROOT, env=env,
+                            "--output", str(out)], cwd=ROOT, env=env, start_new_session=True,
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     monitor = None
     lines = []
     cpu = None
+    monitor_out = Path(f"{out}_monitor.jsonl")
     try:
         if with_monitor:
-            monitor = subprocess.Popen([sys.executable, "-m", "exo_tools.cli", "monitor", "--json",
-                                        "--wait", "60"], env=env, stdout=subprocess.PIPE,
-                                       stderr=subprocess.DEVNULL, text=True)
+            # to a file, not a pipe: a pipe nobody reads until the end would fill and stall it
+            with monitor_out.open("w") as sink:
+                monitor = subprocess.Popen([sys.executable, "-m", "exo_tools.cli", "monitor", "--json",
+                                            "--wait", "60"], env=env, stdout=sink,
+                                           stderr=subprocess.DEVNULL, start_new_session=True)
             started = time.monotonic()
         _, err = rig.communicate(timeout=duration + 300)
         if monitor is not None:
             elapsed = time.monotonic() - started
             cpu = 100.0 * cpu_seconds(monitor.pid) / elapsed
-            monitor.send_signal(signal.SIGINT)
-            out_text, _ = monitor.communicate(timeout=30)
-            lines = [json.loads(line) for line in out_text.splitlines() if line.startswith("{")]
+            stop_group(monitor)
+            lines = [json.loads(line) for line in monitor_out.read_text().splitlines()
+                     if line.startswith("{")]
     finally:
         for proc in (monitor, rig):
-            if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                proc.wait(timeout=30)
+            if proc is not None:
+                stop_group(proc)
     summary_path = Path(f"{out}_logs") / "summary.json"
     if not summary_path.is_file():
         raise SystemExit(f"bench_monitor: the rig run left no summary ({rig.returncode}): {err[-800:]}")
@@ -148,6 +151,7 @@ def main() -> int:
     parser.add_argument("--domain", type=int, default=37)
     parser.add_argument("--json", metavar="FILE")
     args = parser.parse_args()
+    children_take_sigint()
     if not 1 <= args.domain <= 101:
         parser.error("--domain must be 1-101 (never 0)")
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain))
