@@ -63,19 +63,16 @@ class ReferenceNode(Node):
         p = declare_parameters(self, PARAMETERS)
         apply_realtime_priority(self, 0, p["reception_priority"])   # its threads: chrt's
         cfg = load_experiment_config(self, p["config_file"])
-        kind, csv_file = p["reference_type"], p["csv_file"]
         self.time_origin = p["time_origin"]
         self.window_s = p["window_s"]
         self.lead_s = p["lead_s"]
-        check_period_s = p["check_period_s"]
-        qos_depth = p["qos_depth"]
         self.duration_s = p["duration_s"]
 
         overrides = {}
-        if kind:
-            overrides["reference.type"] = kind
-        if csv_file:
-            overrides["reference.csv.path"] = os.path.abspath(os.path.expanduser(csv_file))
+        if p["reference_type"]:
+            overrides["reference.type"] = p["reference_type"]
+        if p["csv_file"]:
+            overrides["reference.csv.path"] = os.path.abspath(os.path.expanduser(p["csv_file"]))
         if overrides:
             cfg = with_overrides(cfg, overrides)
         self.trajectory = make_reference(cfg)
@@ -87,7 +84,7 @@ class ReferenceNode(Node):
         self._lead_ns = seconds_to_ns(self.lead_s)
         self._end_ns = seconds_to_ns(self.duration_s) if self.duration_s > 0 else None
 
-        self._pub = self.create_publisher(JointTrajectory, REFERENCE, reference_qos(qos_depth))
+        self._pub = self.create_publisher(JointTrajectory, REFERENCE, reference_qos(p["qos_depth"]))
         self.epoch_ns: int | None = None
         self.next_window = 0
         self._js_sub = None
@@ -105,7 +102,7 @@ class ReferenceNode(Node):
             self.epoch_ns = 0
         else:
             self.epoch_ns = self.get_clock().now().nanoseconds
-        self._timer = self.create_timer(check_period_s, self._publish_due,
+        self._timer = self.create_timer(p["check_period_s"], self._publish_due,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"reference {getattr(self.trajectory, 'type_name', 'custom')}: windows of "
