@@ -56,8 +56,7 @@ class ConfigError(ValueError):
 
 def _spec(doc, *, gt=None, ge=None, le=None, choices=None, path=False, default=dataclasses.MISSING):
     """Field with its validation rules and the one-line comment written beside it in YAML."""
-    bounds = tuple((op, b) for op, b in ((">", gt), (">=", ge), ("<=", le)) if b is not None)
-    meta = {"doc": doc, "bounds": bounds, "choices": choices, "path": path}
+    meta = {"doc": doc, "gt": gt, "ge": ge, "le": le, "choices": choices, "path": path}
     if default is dataclasses.MISSING:
         return field(metadata=meta)
     return field(default=default, metadata=meta)
@@ -492,10 +491,6 @@ def _fmt(v) -> str:
     return str(v)
 
 
-#: the order rules of the schema's bounds and of the checks between two keys
-_ORDER = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le}
-
-
 class _Field(typing.NamedTuple):
     name: str
     kind: str        # dataclass | tuple | mapping | bool | int | float | str
@@ -601,9 +596,13 @@ def _convert(f: _Field, value, key, ctx):
         if meta.get("path") and not os.path.isabs(value):
             value = os.path.abspath(os.path.join(os.path.dirname(ctx.file_of(key)), value))
         return value
-    for op, bound in meta["bounds"]:
-        if not _ORDER[op](value, bound):
-            raise ctx.error(key, f"must be {op} {_fmt(bound)}, got {_fmt(value)}")
+    gt, ge, le = meta["gt"], meta["ge"], meta["le"]
+    if gt is not None and not value > gt:
+        raise ctx.error(key, f"must be > {_fmt(gt)}, got {_fmt(value)}")
+    if ge is not None and not value >= ge:
+        raise ctx.error(key, f"must be >= {_fmt(ge)}, got {_fmt(value)}")
+    if le is not None and not value <= le:
+        raise ctx.error(key, f"must be <= {_fmt(le)}, got {_fmt(value)}")
     return value
 
 
@@ -632,6 +631,9 @@ def _check_model(m: ModelConfig, prefix: str, ctx: _Ctx):
         raise ctx.error(f"{prefix}.pressure_clip_bar", f"must be [min, max] with 0 <= min < max, got {list(clip)}")
     for j in JOINT_NAMES:
         _require(getattr(m.joint_limits, j), f"{prefix}.joint_limits.{j}", "upper_deg", ">", "lower_deg", ctx)
+
+
+_ORDER = {">": operator.gt, "<": operator.lt, "<=": operator.le}
 
 
 def _require(section, prefix: str, key: str, op: str, other: str, ctx: _Ctx):
