@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import sys
 from collections.abc import Callable
@@ -79,6 +80,22 @@ def load_cli_config(args: argparse.Namespace, preset: dict | None = None,
         except ConfigError as err:
             raise CliError(f"bad override: {err}{hint(err) if hint else ''}") from None
     return os.path.abspath(path), cfg, sets
+
+
+def add_config_options(parser: argparse.ArgumentParser, rig_help: str) -> None:
+    """--config, --set (into ``args.overrides``) and --rig, as `load_cli_config` reads them."""
+    parser.add_argument("--config", metavar="FILE",
+                        help="YAML configuration (default: the installed default.yaml)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="dotted config override, value read as YAML, e.g. "
+                             "--set model.pma.f1_n_per_bar=540 (repeatable)")
+    parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None, help=rig_help)
+
+
+def require_positive(flag: str, value: float | None, unit: str = "s") -> None:
+    """CliError unless ``value`` is None (not given) or a finite number > 0."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise CliError(f"{flag} must be > 0 {unit}, got {value:g}")
 
 
 def add_output_option(parser: argparse.ArgumentParser, flag: str, *, directory: bool = False,

@@ -34,7 +34,7 @@ import os
 
 from exo_rig.config import ConfigError, dump_config, effective_model, load_config
 
-from .cli import CliError, add_output_option
+from .cli import CliError, add_output_option, require_positive
 from .replay_cmd import add_bag_arguments, add_config_arguments, bag_options, load_cli_config
 
 HELP = "fit model parameters to bags by least squares on the replay error; estimates, uncertainty, fitted config"
@@ -128,8 +128,7 @@ def run(args: argparse.Namespace, progress) -> dict:
     config_path, cfg, sets = load_cli_config(args)
     opts = bag_options(args)
     names = [n.strip() for n in args.params.split(",") if n.strip()]
-    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
-        raise CliError(f"--max-time must be > 0 s, got {args.max_time}")
+    require_positive("--max-time", args.max_time)
     if args.max_iterations < 1:
         raise CliError(f"--max-iterations must be >= 1, got {args.max_iterations}")
     rig_active = cfg.rig.enabled if args.rig is None else bool(args.rig)

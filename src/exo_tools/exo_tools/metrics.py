@@ -28,12 +28,10 @@ import numpy as np
 from exo_rig.contract import JOINT_NAMES as JOINTS
 
 __all__ = ["JOINTS", "window_mask", "tracking_metrics", "result_metrics", "compare_trajectories",
-           "phase_lag", "rms", "TRACKING_KEYS", "COMPARISON_KEYS"]
+           "phase_lag", "RUN_SUMMARY_KEYS"]
 
-TRACKING_KEYS = ("rms_error_deg", "max_error_deg", "mean_error_deg", "max_abs_delta_p_bar",
-                 "saturated_fraction", "samples")
-COMPARISON_KEYS = ("rms_error_deg", "max_error_deg", "mean_error_deg",
-                   "correlation", "amplitude_ratio", "phase_lag_s", "samples")
+#: the tracking figures per joint that `exo simulate` prints and `exo sweep` tabulates
+RUN_SUMMARY_KEYS = ("rms_error_deg", "max_error_deg", "max_abs_delta_p_bar", "saturated_fraction")
 
 
 def _columns(x, name: str, n: int) -> np.ndarray:
@@ -55,11 +53,6 @@ def window_mask(t_s, t_start_s: float | None = None, t_end_s: float | None = Non
     if t_end_s is not None:
         mask &= t < t_end_s - 1e-9
     return mask
-
-
-def rms(x, axis=0) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
-    return np.sqrt(np.mean(x * x, axis=axis))
 
 
 def _in_window(t_s, a, b, names, t_start_s, t_end_s, joints):
@@ -111,17 +104,14 @@ def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
     return out
 
 
-def result_metrics(result, t_start_s: float | None = None, t_end_s: float | None = None,
-                   *, measured: bool = False) -> dict:
-    """:func:`tracking_metrics` of a SimulationResult: error of the true angle (or, with
-    ``measured``, of the encoder view), ΔP as applied to the plant, the controller's
-    saturation flags.  Window default: ``experiment.metric_start_s`` to the end."""
+def result_metrics(result, t_start_s: float | None = None, t_end_s: float | None = None) -> dict:
+    """:func:`tracking_metrics` of a SimulationResult: error of the true angle, ΔP as applied
+    to the plant, the controller's saturation flags.  Window default:
+    ``experiment.metric_start_s`` to the end."""
     if t_start_s is None:
         t_start_s = result.config.experiment.metric_start_s
-    return tracking_metrics(result.t_s, result.q_ref_rad,
-                            result.q_meas_rad if measured else result.q_rad,
-                            result.delta_p_applied_bar, result.saturated,
-                            t_start_s=t_start_s, t_end_s=t_end_s)
+    return tracking_metrics(result.t_s, result.q_ref_rad, result.q_rad, result.delta_p_applied_bar,
+                            result.saturated, t_start_s=t_start_s, t_end_s=t_end_s)
 
 
 def phase_lag(t_s, a, b, max_lag_s: float | None = None) -> float:

@@ -24,7 +24,7 @@ import os
 import sys
 import time
 
-from .cli import CliError, quiet_broken_pipe
+from .cli import CliError, quiet_broken_pipe, require_positive
 from .monitor import STREAM_TOPICS, Monitor, format_view
 
 HELP = "live view of the running rig (rates, loop, safe state, mode, tracking, rejections)"
@@ -118,8 +118,7 @@ def _check(args) -> None:
     for opt, value, low in (("--period", args.period, 0.05), ("--wait", args.wait, 0.0)):
         if not (math.isfinite(value) and value >= low):
             raise CliError(f"{opt} must be >= {low:g} s, got {value:g}")
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise CliError(f"--duration must be > 0 s, got {args.duration:g}")
+    require_positive("--duration", args.duration)
 
 
 def run(args: argparse.Namespace, progress) -> None:

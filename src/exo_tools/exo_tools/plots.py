@@ -94,17 +94,27 @@ def _decimate(t, y, max_buckets: int = 3000):
     return tt, yy
 
 
-def _headroom(ax, *arrays_deg, top: float = 0.30, bottom: float = 0.06):
-    """Y limits leaving room above the curves for the legend."""
-    lo = min(float(np.nanmin(a)) for a in arrays_deg)
-    hi = max(float(np.nanmax(a)) for a in arrays_deg)
+def _angle_panel(ax, title: str, control_start_s, *curves_deg, top: float = 0.30, bottom: float = 0.06):
+    """The common dress of an angle panel: y limits leaving room above the curves for the
+    legend, the control start, title, label, grid and legend."""
+    lo = min(float(np.nanmin(a)) for a in curves_deg)
+    hi = max(float(np.nanmax(a)) for a in curves_deg)
     span = (hi - lo) or 1.0
     ax.set_ylim(lo - bottom * span, hi + top * span)
+    _mark_start(ax, control_start_s, label=False)
+    _titled(ax, title, "angle [deg]")
+    ax.legend(loc="upper left", fontsize=7.5, framealpha=0.9)
+
+
+def _titled(ax, title: str, ylabel: str):
+    ax.set_title(title, fontsize=9.5)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, lw=0.3, alpha=0.5)
 
 
 def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOINTS,
                          limits_bar: dict | None = None, bounds_bar: dict | None = None,
-                         control_start_s: float | None = None, title_prefix: str = "") -> list:
+                         control_start_s: float | None = None) -> list:
     """Row 1: ΔP per joint.  ``limits_bar`` = y axis half-range per joint (default Fig. 8:
     ±3 hip, ±4 knee); ``bounds_bar`` = the controller bound F per joint, drawn dashed."""
     axes = _pair(axes, len(joints))
@@ -122,16 +132,13 @@ def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOIN
                 ax.axhline(s * bounds_bar[name], color="0.5", lw=0.7, ls="--", zorder=0)
         ax.axhline(0.0, color="0.85", lw=0.6, zorder=0)
         _mark_start(ax, control_start_s, label=(j == 0))
-        ax.set_title(f"{title_prefix}{JOINT_TITLES.get(name, name)}: control signal ΔP", fontsize=9.5)
-        ax.set_ylabel("ΔP [bar]")
-        ax.grid(True, lw=0.3, alpha=0.5)
+        _titled(ax, f"{JOINT_TITLES.get(name, name)}: control signal ΔP", "ΔP [bar]")
     return axes
 
 
 def plot_tracking(axes, t_s, q_ref_rad, q_rad, *, joints: Sequence[str] = JOINTS,
                   labels: Sequence[str] = ("reference", "measured"),
-                  metric_start_s: float | None = None, control_start_s: float | None = None,
-                  title_prefix: str = "") -> list:
+                  metric_start_s: float | None = None, control_start_s: float | None = None) -> list:
     """Row 2: reference (dashed) and measured angle per joint [deg]; with
     ``metric_start_s`` the RMS error from then on is written in the panel."""
     axes = _pair(axes, len(joints))
@@ -145,35 +152,27 @@ def plot_tracking(axes, t_s, q_ref_rad, q_rad, *, joints: Sequence[str] = JOINTS
         rd, qd = np.degrees(ref[:, j]), np.degrees(q[:, j])
         ax.plot(*_decimate(t, rd), color=_C_REF, lw=1.1, ls="--", label=labels[0])
         ax.plot(*_decimate(t, qd), color=_C_MEAS, lw=0.9, label=labels[1])
-        _headroom(ax, rd, qd)
-        _mark_start(ax, control_start_s, label=False)
-        text = f"{title_prefix}{JOINT_TITLES.get(name, name)}: tracking"
+        text = f"{JOINT_TITLES.get(name, name)}: tracking"
         if m is not None:
             text += (f" — RMS error {m[name]['rms_error_deg']:.2f}°, max {m[name]['max_error_deg']:.2f}°"
                      f" (t ≥ {metric_start_s:g} s)")
-        ax.set_title(text, fontsize=9.5)
-        ax.set_ylabel("angle [deg]")
-        ax.grid(True, lw=0.3, alpha=0.5)
-        ax.legend(loc="upper left", fontsize=7.5, framealpha=0.9)
+        _angle_panel(ax, text, control_start_s, rd, qd)
     return axes
 
 
-def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, t_model_s=None,
-                joints: Sequence[str] = JOINTS,
+def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, joints: Sequence[str] = JOINTS,
                 labels: Sequence[str] = ("measured", "model (replayed ΔP)"),
                 metric_start_s: float | None = None, control_start_s: float | None = None,
-                title: str | None = None, title_prefix: str = "", path=None):
+                title: str | None = None):
     """Row 3 (the paper's model check): measured angle against the model's response to the
     recorded ΔP, per joint [deg].
 
     Args:
-        t_s, q_measured_rad: measured samples, (N,) and (N, J) [rad].
-        q_model_rad: model response, (M, J) [rad] at ``t_model_s`` (default: the same
-            times as the measurements, then M = N).
+        t_s, q_measured_rad, q_model_rad: the sample times (N,) and both angles (N, J) [rad].
         axes: J axes to draw into; None makes a figure of its own (J panels side by side).
         metric_start_s: if given, the RMS difference and phase lag (model behind measured)
-            from then on are written in each panel (needs the same times for both).
-        title: figure title (own figure only); ``path``: also save the figure there (PNG).
+            from then on are written in each panel.
+        title: figure title (own figure only).
 
     Returns the Figure (own figure) or the list of axes.
     """
@@ -186,19 +185,15 @@ def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, t_model_s=None,
     axes = _pair(axes, len(joints))
     t = np.asarray(t_s, dtype=float)
     qm = _cols(q_measured_rad, len(t))
-    tm = t if t_model_s is None else np.asarray(t_model_s, dtype=float)
-    qs = _cols(q_model_rad, len(tm))
+    qs = _cols(q_model_rad, len(t))
     cmp = None
-    if metric_start_s is not None and tm.shape == t.shape and np.array_equal(tm, t) \
-            and np.any(t >= metric_start_s):
+    if metric_start_s is not None and np.any(t >= metric_start_s):
         cmp = compare_trajectories(t, qm, qs, t_start_s=metric_start_s, joints=joints)
     for j, (ax, name) in enumerate(zip(axes, joints)):
         md, sd = np.degrees(qm[:, j]), np.degrees(qs[:, j])
         ax.plot(*_decimate(t, md), color=_C_MEAS, lw=1.4, label=labels[0])
-        ax.plot(*_decimate(tm, sd), color=_C_MODEL, lw=0.9, ls="--", label=labels[1])
-        _headroom(ax, md, sd)
-        _mark_start(ax, control_start_s, label=False)
-        text = f"{title_prefix}{JOINT_TITLES.get(name, name)}: model vs measured"
+        ax.plot(*_decimate(t, sd), color=_C_MODEL, lw=0.9, ls="--", label=labels[1])
+        text = f"{JOINT_TITLES.get(name, name)}: model vs measured"
         if cmp is not None:
             c = cmp[name]
             lag = c["phase_lag_s"]
@@ -207,20 +202,12 @@ def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, t_model_s=None,
                 lag_ms = 0.0 if abs(lag) < 5e-5 else lag * 1e3    # no "-0.0 ms"
                 text += f", model lag {lag_ms:+.1f} ms"
             text += f" (t ≥ {metric_start_s:g} s)"
-        ax.set_title(text, fontsize=9.5)
-        ax.set_ylabel("angle [deg]")
+        _angle_panel(ax, text, control_start_s, md, sd)
         ax.set_xlabel("time [s]")
-        ax.grid(True, lw=0.3, alpha=0.5)
-        ax.legend(loc="upper left", fontsize=7.5, framealpha=0.9)
-    if own:
-        if path is not None:
-            save_figure(fig, path)
-        return fig
-    return axes
+    return fig if own else axes
 
 
-def fig8_figure(result, replay_q_rad=None, *, replay_t_s=None, title: str | None = None,
-                metric_start_s: float | None = None) -> Figure:
+def fig8_figure(result, replay_q_rad=None, *, metric_start_s: float | None = None) -> Figure:
     """The Fig. 8 layout for a SimulationResult: ΔP applied | tracking (reference vs
     measured) | model replay of the applied ΔP vs measured.  ``replay_q_rad`` (N, 2) is the
     model response (see :func:`exo_tools.simulate.model_replay`); None leaves row 3 out."""
@@ -239,18 +226,16 @@ def fig8_figure(result, replay_q_rad=None, *, replay_t_s=None, title: str | None
     plot_tracking(axes[1], result.t_s, result.q_ref_rad, result.q_meas_rad,
                   metric_start_s=mstart, control_start_s=start)
     if rows == 3:
-        plot_replay(result.t_s, result.q_meas_rad, replay_q_rad, t_model_s=replay_t_s, axes=axes[2],
+        plot_replay(result.t_s, result.q_meas_rad, replay_q_rad, axes=axes[2],
                     metric_start_s=mstart, control_start_s=start)
     for i, ax in enumerate(np.ravel(axes)):
         ax.set_title(f"({letters[i]}) {ax.get_title()}", fontsize=9.5)
         ax.set_xlim(float(result.t_s[0]), float(result.t_s[-1] + result.step_s))
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
-    if title is None:
-        rig = ", simulated rig" if result.rig_active else ""
-        title = (f"Offline Fig. 8 experiment: {result.controller_type.upper()}, "
-                 f"{result.reference_type} reference{rig} ({os.path.basename(cfg.source)})")
-    fig.suptitle(title, fontsize=11)
+    rig = ", simulated rig" if result.rig_active else ""
+    fig.suptitle(f"Offline Fig. 8 experiment: {result.controller_type.upper()}, "
+                 f"{result.reference_type} reference{rig} ({os.path.basename(cfg.source)})", fontsize=11)
     return fig
 
 

@@ -26,7 +26,7 @@ import os
 
 from exo_rig.contract import JOINT_NAMES
 
-from .cli import CliError, add_output_option, load_cli_config
+from .cli import CliError, add_config_options, add_output_option, load_cli_config, require_positive
 
 HELP = "replay a bag's ΔP through the model; RMS/max error, correlation, phase lag per joint (Fig. 8 row 3)"
 
@@ -35,14 +35,8 @@ HELP = "replay a bag's ΔP through the model; RMS/max error, correlation, phase 
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE",
-                        help="YAML configuration whose model replays the bag (default: the installed default.yaml)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="dotted config override, value read as YAML, e.g. --set model.pma.f1_n_per_bar=540 "
-                             "(repeatable)")
-    parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None,
-                        help="replay with the config's rig extensions (valve dynamics, rig.model_overrides) "
-                             "on or off (default: rig.enabled of the config)")
+    add_config_options(parser, "replay with the config's rig extensions (valve dynamics, rig.model_overrides) "
+                               "on or off (default: rig.enabled of the config)")
 
 
 def add_bag_arguments(parser: argparse.ArgumentParser) -> None:
@@ -150,8 +144,7 @@ def run(args: argparse.Namespace, progress) -> dict:
 
     config_path, cfg, sets = load_cli_config(args)
     opts = bag_options(args)
-    if not (math.isfinite(args.max_lag) and args.max_lag > 0):
-        raise CliError(f"--max-lag must be > 0 s, got {args.max_lag}")
+    require_positive("--max-lag", args.max_lag)
     if not os.path.exists(args.bag):
         raise CliError(f"no such bag: {args.bag}")
     try:

@@ -102,6 +102,8 @@ def node_counters(reader) -> dict:
     """The last key/values of each /diagnostics status in the bag, by status name, with
     numbers as numbers; without the per-window figures (WINDOW_KEYS) and without values
     that were not available (NaN, empty)."""
+    from exo_tools.monitor import parse_value
+
     if "/diagnostics" not in reader.topics:
         return {}
     last = {}
@@ -111,30 +113,12 @@ def node_counters(reader) -> dict:
             for kv in status.values:
                 if kv.key in WINDOW_KEYS:
                     continue
-                value = _number(kv.value)
-                if isinstance(value, str) and (not value.strip() or _not_a_number(value)):
+                value = parse_value(kv.value)   # None: NaN or inf
+                if value is None or (isinstance(value, str) and not value.strip()):
                     continue
                 values[kv.key] = value
             last[status.name] = values
     return last
-
-
-def _not_a_number(text: str) -> bool:
-    try:
-        return not math.isfinite(float(text))
-    except ValueError:
-        return False
-
-
-def _number(text: str):
-    try:
-        value = int(text)
-    except ValueError:
-        try:
-            value = float(text)
-        except ValueError:
-            return text
-    return value if not isinstance(value, float) or math.isfinite(value) else text
 
 
 def tracking(reader, cfg) -> dict:

@@ -71,11 +71,7 @@ _flatten = itertools.chain.from_iterable
 
 __all__ = ["SimulationResult", "PlantDiagnosticsRecord", "run_closed_loop",
            "model_replay", "recompute_diagnostics", "write_bag", "write_csv", "csv_columns", "BAG_TOPICS",
-           "resolve_config"]
-
-_DIAG_KEYS = ("delta_p_bar", "pressure_a_bar", "pressure_b_bar", "force_a_n", "force_b_n",
-              "pair_torque_n_m", "effort_n_m", "stop_torque_n_m")
-
+           "resolve_config", "run_window"]
 
 @dataclasses.dataclass(frozen=True)
 class PlantDiagnosticsRecord:
@@ -92,7 +88,6 @@ class PlantDiagnosticsRecord:
     pressure_b_bar: np.ndarray
     force_a_n: np.ndarray
     force_b_n: np.ndarray
-    pair_torque_n_m: np.ndarray  # τa − τb of the pair, knee before α
     alpha: np.ndarray
     effort_n_m: np.ndarray       # actuator torque at the joint (τhip, α·τknee)
     stop_torque_n_m: np.ndarray
@@ -171,22 +166,17 @@ class SimulationResult:
     def has_diagnostics(self) -> bool:
         return self._diagnostics is not None
 
-    @property
-    def effort_n_m(self) -> np.ndarray:
-        """(N, 2) actuator torque at the joint per tick (the JointState effort)."""
+    def diagnostics_every_tick(self) -> PlantDiagnosticsRecord:
+        """:attr:`diagnostics` of every row (re-run once if they were recorded decimated)."""
         d = self.diagnostics
         if d.index.size != self.n_ticks:
             d = self._diagnostics = recompute_diagnostics(self, decimation=1)
-        return d.effort_n_m
+        return d
 
-    def window(self, t_start_s: float | None = None, t_end_s: float | None = None) -> np.ndarray:
-        """Boolean mask of the rows with t_start ≤ t < t_end (default: metric window)."""
-        if t_start_s is None:
-            t_start_s = self.config.experiment.metric_start_s
-        mask = self.t_s >= t_start_s - 1e-9 * self.step_s
-        if t_end_s is not None:
-            mask &= self.t_s < t_end_s - 1e-9 * self.step_s
-        return mask
+    @property
+    def effort_n_m(self) -> np.ndarray:
+        """(N, 2) actuator torque at the joint per tick (the JointState effort)."""
+        return self.diagnostics_every_tick().effort_n_m
 
 
 # ---------------------------------------------------------------------- set-up helpers
@@ -207,6 +197,17 @@ def _apply_overrides(config: Config, controller: str | None, reference: Any) -> 
     if isinstance(reference, str):
         over["reference.type"] = reference
     return with_overrides(config, over) if over else config
+
+
+def run_window(cfg: Config, duration_s: float | None = None, metric_start_s: float | None = None) -> tuple:
+    """(duration, metric start) [s] of a run as `exo simulate` and `exo sweep` measure it: the
+    config's experiment.duration_s / metric_start_s where not given; a configured metric
+    start at or past the end of a short run measures the whole run (0)."""
+    duration = cfg.experiment.duration_s if duration_s is None else duration_s
+    if metric_start_s is None:
+        start = cfg.experiment.metric_start_s
+        return duration, (start if start < duration else 0.0)
+    return duration, metric_start_s
 
 
 # ---------------------------------------------------------------------- the loop
@@ -231,8 +232,8 @@ def run_closed_loop(config: Config | str | os.PathLike, controller: str | None =
         rig: None follows ``rig.enabled``; True/False forces the rig extensions.
         t0_s: time of tick 0.
         initial_position_rad: start posture (default ``experiment.initial_position_deg``), at rest.
-        diagnostics_decimation: 0 = plant diagnostics on demand (exact re-run after the loop);
-            n ≥ 1 = :meth:`Plant.diagnostics` inside the loop every n ticks.
+        diagnostics_decimation: 0 = plant diagnostics on demand; n ≥ 1 = recorded with the
+            run every n ticks (both by the exact re-run, :func:`recompute_diagnostics`).
         progress: called with the fraction done (0…1) a few times during the run.
         fast: use the compiled loop where it applies (see :func:`_compiled_loop`); False runs the
             Plant and ControlLoop objects tick by tick.  Both give the same result bit for bit
@@ -298,53 +299,33 @@ def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Simulat
     states = []          # true state at t_k
     measured = []        # encoder view at t_k
     ctrl = []            # (dp_h, dp_k, proxy_h, proxy_k, sigma_h, sigma_k, sat_h, sat_k, mode) of tick k
-    s_append, m_append, c_append = states.append, measured.append, ctrl.append
-    if nc == 1 and delay == 0 and dec == 0 and progress is None:
-        # the common case, kept lean: control every tick, command applied at once
-        for k in range(n):
-            s_append(plant.state)
-            qm = meas()
-            m_append(qm)
+    applied = []         # command held over [t_k, t_k+1)
+    s_append, m_append, c_append, a_append = states.append, measured.append, ctrl.append, applied.append
+    pending = [(0.0, 0.0)] * delay     # ring of the commands not yet applied
+    n_report = max(1, n // 20) if progress else n + 1
+    rec = None
+    for k in range(n):
+        s_append(plant.state)
+        qm = meas()
+        m_append(qm)
+        if k % nc == 0:
             dp = compute(times[k], qm, qref[k])
-            dp_h = dp[0]
-            dp_k = dp[1]
-            c_append((dp_h, dp_k, c_h.proxy_position_rad, c_k.proxy_position_rad,
-                      c_h.sliding_variable_rad, c_k.sliding_variable_rad,
-                      c_h.saturated, c_k.saturated, loop.mode))
-            step(dp_h, dp_k)
-        applied = None
-    else:
-        applied = []     # command held over [t_k, t_k+1)
-        diags = []
-        a_append = applied.append
-        diag = plant.diagnostics
-        pending = [(0.0, 0.0)] * delay     # ring of the commands not yet applied
-        n_report = max(1, n // 20) if progress else n + 1
-        rec = None
-        for k in range(n):
-            s_append(plant.state)
-            qm = meas()
-            m_append(qm)
-            if k % nc == 0:
-                dp = compute(times[k], qm, qref[k])
-                rec = (dp[0], dp[1], c_h.proxy_position_rad, c_k.proxy_position_rad,
-                       c_h.sliding_variable_rad, c_k.sliding_variable_rad,
-                       c_h.saturated, c_k.saturated, loop.mode)
-            c_append(rec)  # between control ticks: the held output and its internals
-            if dec and k % dec == 0:
-                diags.append((k, diag()))
-            if delay:
-                i = k % delay
-                ah, ak = pending[i]
-                pending[i] = (rec[0], rec[1])
-            else:
-                ah, ak = rec[0], rec[1]
-            a_append((ah, ak))
-            step(ah, ak)
-            if k % n_report == 0 and k:
-                progress(k / n)
-        if progress:
-            progress(1.0)
+            rec = (dp[0], dp[1], c_h.proxy_position_rad, c_k.proxy_position_rad,
+                   c_h.sliding_variable_rad, c_k.sliding_variable_rad,
+                   c_h.saturated, c_k.saturated, loop.mode)
+        c_append(rec)  # between control ticks: the held output and its internals
+        if delay:
+            i = k % delay
+            ah, ak = pending[i]
+            pending[i] = (rec[0], rec[1])
+        else:
+            ah, ak = rec[0], rec[1]
+        a_append((ah, ak))
+        step(ah, ak)
+        if k % n_report == 0 and k:
+            progress(k / n)
+    if progress:
+        progress(1.0)
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
 
@@ -359,14 +340,14 @@ def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Simulat
         t_s=np.array(times, dtype=float), q_rad=x[:, :2], dq_rad_s=x[:, 2:],
         q_meas_rad=_table(measured, 2),
         q_ref_rad=ref_arr[:, 0:2], dq_ref_rad_s=ref_arr[:, 2:4], ddq_ref_rad_s2=ref_arr[:, 4:6],
-        delta_p_applied_bar=computed.copy() if applied is None else _table(applied, 2),
+        delta_p_applied_bar=_table(applied, 2),
         delta_p_computed_bar=computed,
         control_tick=(np.arange(n) % nc) == 0, proxy_position_rad=c[:, 2:4],
         sliding_variable_rad=c[:, 4:6], saturated=c[:, 6:8].astype(bool),
         mode=c[:, 8].astype(np.uint8),
         final_state=plant.state, wall_time_s=wall, cpu_time_s=cpu)
     if dec:
-        result._diagnostics = _diag_record(result, diags)
+        result._diagnostics = recompute_diagnostics(result, decimation=dec)
     return result
 
 
@@ -440,13 +421,6 @@ def _table(rows, width: int) -> np.ndarray:
     return flat.reshape(-1, width)
 
 
-def _diag_record(result: SimulationResult, diags: list) -> PlantDiagnosticsRecord:
-    idx = np.array([k for k, _ in diags], dtype=np.int64)
-    cols = {key: np.array([d[key] for _, d in diags], dtype=float).reshape(-1, 2) for key in _DIAG_KEYS}
-    return PlantDiagnosticsRecord(index=idx, t_s=result.t_s[idx],
-                                  alpha=np.array([d["alpha"] for _, d in diags], dtype=float), **cols)
-
-
 def recompute_diagnostics(result: SimulationResult, decimation: int = 1) -> PlantDiagnosticsRecord:
     """Plant diagnostics of a finished run, every ``decimation`` ticks: a fresh Plant of the
     run's config is driven with the recorded applied ΔP from the recorded initial state (the
@@ -476,7 +450,7 @@ def recompute_diagnostics(result: SimulationResult, decimation: int = 1) -> Plan
     return PlantDiagnosticsRecord(
         index=idx, t_s=result.t_s[idx], delta_p_bar=held, pressure_a_bar=pair("pressure_a"),
         pressure_b_bar=pair("pressure_b"), force_a_n=pair("force_a"), force_b_n=pair("force_b"),
-        pair_torque_n_m=pair("pair_torque"), alpha=out[:, col["alpha"]].copy(),
+        alpha=out[:, col["alpha"]].copy(),
         effort_n_m=pair("effort"), stop_torque_n_m=pair("stop_torque"))
 
 
@@ -551,28 +525,17 @@ def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
     p0b = (p0.hip.b, p0.knee.b)
     rows = np.flatnonzero(result.control_tick)
     dec = max(1, int(diagnostics_decimation))
-    if result.has_diagnostics and result.diagnostics.index.size == result.n_ticks:
-        diag = result.diagnostics
-    else:
-        diag = recompute_diagnostics(result, decimation=1)
-        result._diagnostics = diag
+    diag = result.diagnostics_every_tick()
     t_ns = [_ns(t) for t in result.t_s.tolist()]
     delay_ns = [_ns(t + result.loop_delay_ticks * result.step_s) for t in result.t_s.tolist()]
-    qm = result.q_meas_rad.tolist()
-    dq = result.dq_rad_s.tolist()
-    eff = diag.effort_n_m.tolist()
-    ref = result.q_ref_rad.tolist()
-    dref = result.dq_ref_rad_s.tolist()
-    ddref = result.ddq_ref_rad_s2.tolist()
-    dp = result.delta_p_computed_bar.tolist()
-    prox = result.proxy_position_rad.tolist()
-    sig = result.sliding_variable_rad.tolist()
-    sat = result.saturated.tolist()
-    mode = result.mode.tolist()
-    d_dp = diag.delta_p_bar.tolist()
-    d_pa, d_pb = diag.pressure_a_bar.tolist(), diag.pressure_b_bar.tolist()
-    d_fa, d_fb = diag.force_a_n.tolist(), diag.force_b_n.tolist()
-    d_st = diag.stop_torque_n_m.tolist()
+    # plain lists: the loop below indexes them per message
+    qm, dq, ref, dref, ddref, dp, prox, sig, sat, mode = (a.tolist() for a in (
+        result.q_meas_rad, result.dq_rad_s, result.q_ref_rad, result.dq_ref_rad_s, result.ddq_ref_rad_s2,
+        result.delta_p_computed_bar, result.proxy_position_rad, result.sliding_variable_rad,
+        result.saturated, result.mode))
+    eff, d_dp, d_pa, d_pb, d_fa, d_fb, d_st = (a.tolist() for a in (
+        diag.effort_n_m, diag.delta_p_bar, diag.pressure_a_bar, diag.pressure_b_bar, diag.force_a_n,
+        diag.force_b_n, diag.stop_torque_n_m))
     ctype = result.controller_type
     # reference windows, in rows of the samples
     per = max(1, int(round(reference_period_s / result.sample_time_s)))
@@ -644,9 +607,7 @@ def csv_columns(result: SimulationResult, with_diagnostics: bool = True) -> list
     cols.append(("mode_enum", result.mode.astype(float)))
     cols.append(("control_tick_bool", result.control_tick.astype(float)))
     if with_diagnostics:
-        d = result.diagnostics
-        if d.index.size != result.n_ticks:
-            d = result._diagnostics = recompute_diagnostics(result, decimation=1)
+        d = result.diagnostics_every_tick()
         pair("effort", "n_m", d.effort_n_m)
         pair("pressure_a", "bar", d.pressure_a_bar)
         pair("pressure_b", "bar", d.pressure_b_bar)

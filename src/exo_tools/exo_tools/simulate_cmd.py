@@ -23,18 +23,16 @@ import time
 from exo_rig.config import CONTROLLER_TYPES as CONTROLLERS
 from exo_rig.config import REFERENCE_TYPES
 
-from .cli import CliError, add_output_option, load_cli_config
-from .metrics import result_metrics
-from .simulate import model_replay, run_closed_loop, write_bag, write_csv
+from .cli import CliError, add_config_options, add_output_option, load_cli_config, require_positive
+from .metrics import RUN_SUMMARY_KEYS, result_metrics
+from .simulate import model_replay, run_closed_loop, run_window, write_bag, write_csv
 
 HELP = "run the Fig. 8 experiment offline (closed loop, no ROS); metrics, bag, CSV, plot"
 
-METRIC_KEYS = ("rms_error_deg", "max_error_deg", "max_abs_delta_p_bar", "saturated_fraction")
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE",
-                        help="YAML configuration (default: the installed default.yaml)")
+    add_config_options(parser, "force the simulated rig imperfections (valves, encoders, parameter "
+                               "mismatch) on or off (default: rig.enabled of the config)")
     parser.add_argument("--controller", metavar="{" + ",".join(CONTROLLERS) + "}",
                         help="override controller.type")
     parser.add_argument("--duration", type=float, metavar="S",
@@ -42,16 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference", metavar="{" + ",".join(REFERENCE_TYPES) + "}",
                         help="override reference.type (its block comes from the config; csv needs "
                              "--set reference.csv.path=FILE)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="dotted config override, value read as YAML, e.g. "
-                             "--set model.pma.f1_n_per_bar=540 (repeatable)")
     parser.add_argument("--metric-start", type=float, metavar="S",
                         help="start of the metric window [s] (default experiment.metric_start_s)")
     parser.add_argument("--loop-delay-ticks", type=int, default=0, metavar="N",
                         help="apply each command N ticks late (computation/communication delay)")
-    parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None,
-                        help="force the simulated rig imperfections (valves, encoders, parameter "
-                             "mismatch) on or off (default: rig.enabled of the config)")
     add_output_option(parser, "--out", directory=True, metavar="BAG_DIR",
                       help="write a rosbag2 (MCAP) bag with the live graph's topics")
     add_output_option(parser, "--csv", metavar="FILE",
@@ -81,21 +73,15 @@ def _load(args):
 
 def run(args: argparse.Namespace, progress) -> dict:
     config_path, cfg, sets = _load(args)
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise CliError(f"--duration must be > 0 s, got {args.duration}")
+    require_positive("--duration", args.duration)
     if args.loop_delay_ticks < 0:
         raise CliError(f"--loop-delay-ticks must be >= 0, got {args.loop_delay_ticks}")
-    duration = cfg.experiment.duration_s if args.duration is None else args.duration
-    if args.metric_start is None:
-        metric_start = cfg.experiment.metric_start_s
-        if metric_start >= duration:   # a short run: measure all of it rather than refuse
-            progress(f"note: experiment.metric_start_s = {metric_start:g} s is past the end of a "
-                     f"{duration:g} s run; metrics over the whole run")
-            metric_start = 0.0
-    else:
-        metric_start = args.metric_start
-        if not math.isfinite(metric_start) or metric_start >= duration:
-            raise CliError(f"--metric-start {metric_start:g} s must lie inside the run (duration {duration:g} s)")
+    duration, metric_start = run_window(cfg, args.duration, args.metric_start)
+    if args.metric_start is None and metric_start != cfg.experiment.metric_start_s:
+        progress(f"note: experiment.metric_start_s = {cfg.experiment.metric_start_s:g} s is past the end "
+                 f"of a {duration:g} s run; metrics over the whole run")
+    elif args.metric_start is not None and not (math.isfinite(metric_start) and metric_start < duration):
+        raise CliError(f"--metric-start {metric_start:g} s must lie inside the run (duration {duration:g} s)")
 
     progress(f"simulating {duration:g} s: {cfg.controller.type}, {cfg.reference.type} reference, "
              f"{os.path.basename(config_path)}")
@@ -105,7 +91,7 @@ def run(args: argparse.Namespace, progress) -> dict:
     except ValueError as err:  # ConfigError is one; e.g. a trajectory file that does not parse
         raise CliError(str(err)) from None
     metrics = result_metrics(result, t_start_s=metric_start)
-    joints = {j: {k: m[k] for k in METRIC_KEYS} for j, m in metrics.items()}
+    joints = {j: {k: m[k] for k in RUN_SUMMARY_KEYS} for j, m in metrics.items()}
     settings = {
         "config": config_path,
         "controller": result.controller_type,

@@ -36,22 +36,20 @@ import argparse
 import csv
 import itertools
 import json
-import math
 import multiprocessing
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from exo_rig.contract import JOINT_NAMES
+from exo_rig.contract import JOINT_NAMES as JOINTS
 
-from .cli import CliError, add_output_option, load_cli_config
+from .cli import CliError, add_config_options, add_output_option, load_cli_config, require_positive
+from .metrics import RUN_SUMMARY_KEYS as METRICS
 
 HELP = "closed-loop runs over a grid or random sample of config values, in parallel; metrics table, plot"
 
 FORMAT = "exo-sweep-1"
-METRICS = ("rms_error_deg", "max_error_deg", "max_abs_delta_p_bar", "saturated_fraction")
-JOINTS = JOINT_NAMES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -65,14 +63,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of --random (default 0)")
     parser.add_argument("--jobs", type=int, default=None, metavar="N",
                         help="worker processes (default: the number of cores)")
-    parser.add_argument("--config", metavar="FILE", help="base config (default: config/default.yaml)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="override of the base config for every point (repeatable)")
+    add_config_options(parser, "force the rig extensions on/off (default: rig.enabled)")
     parser.add_argument("--duration", type=float, metavar="S", help="run length (default: experiment.duration_s)")
     parser.add_argument("--metric-start", type=float, metavar="S",
                         help="metric window start (default: experiment.metric_start_s)")
-    parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None,
-                        help="force the rig extensions on/off (default: rig.enabled)")
     add_output_option(parser, "--csv", metavar="FILE", help="also write the table to FILE")
     add_output_option(parser, "--plot", suffixes=(".png",), metavar="FILE.png",
                       help="also draw the plot to FILE.png")
@@ -199,16 +193,11 @@ def run_point(cfg, sets: dict, values: dict, settings: dict) -> dict:
     from exo_sim.plant import PlantDiverged
 
     from .metrics import result_metrics
-    from .simulate import run_closed_loop
+    from .simulate import run_closed_loop, run_window
 
     try:
         point_cfg = with_overrides(cfg, {**sets, **values})
-        duration = point_cfg.experiment.duration_s if settings["duration_s"] is None else settings["duration_s"]
-        start = settings["metric_start_s"]
-        if start is None:
-            start = point_cfg.experiment.metric_start_s
-            if start >= duration:   # as exo simulate: a short run is measured whole
-                start = 0.0
+        duration, start = run_window(point_cfg, settings["duration_s"], settings["metric_start_s"])
         result = run_closed_loop(point_cfg, duration_s=duration, rig=settings["rig"])
         m = result_metrics(result, t_start_s=start)
     except (ConfigError, PlantDiverged, ValueError) as err:
@@ -292,15 +281,14 @@ def _write_csv(path: Path, header, rows) -> None:
 
 def draw_plot(path: Path, axes, records, grid: bool) -> str:
     """The sweep's figure (module docstring); returns what it shows."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.figure import Figure  # no pyplot: no global backend, nothing to close
 
     ok = [r for r in records if r["status"] == "ok"]
     numeric = [a for a in axes if all(isinstance(r["values"][a.key], (int, float))
                                       and not isinstance(r["values"][a.key], bool) for r in ok)]
-    fig, panels = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig = Figure(figsize=(11, 4.5))
+    panels = fig.subplots(1, 2)
     rms = {j: np.array([r["joints"][j]["rms_error_deg"] for r in ok]) for j in JOINTS}
     if grid and len(axes) == 2 and len(numeric) == 2 and ok:
         kind = "heat map"
@@ -344,7 +332,6 @@ def draw_plot(path: Path, axes, records, grid: bool) -> str:
             ax.grid(True, axis="x", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return kind
 
 
@@ -358,8 +345,7 @@ def run(args: argparse.Namespace, progress) -> dict:
         raise CliError(f"--random must be >= 1, got {args.random}")
     if args.jobs is not None and args.jobs < 1:
         raise CliError(f"--jobs must be >= 1, got {args.jobs}")
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise CliError(f"--duration must be > 0 s, got {args.duration}")
+    require_positive("--duration", args.duration)
     axes = [parse_axis(text, cfg, args.random is not None) for text in args.vary]
     keys = [a.key for a in axes]
     if len(set(keys)) != len(keys):

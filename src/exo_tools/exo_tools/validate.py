@@ -61,14 +61,6 @@ class ValidationError(ValueError):
     """The bag cannot be validated; the message says what is missing or wrong."""
 
 
-def _require_bag():
-    try:
-        from . import bag
-    except ImportError as err:  # pragma: no cover - the bag library is part of the package
-        raise ValidationError(f"the bag library exo_tools.bag is not available: {err}") from None
-    return bag
-
-
 # ------------------------------------------------------------------------------------ gaps
 
 
@@ -286,7 +278,8 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
     plant rejected are skipped and reported, |ΔP| is clipped to min(P0a, P0b) of ``cfg``'s
     model (default: the installed default config), and where the held command was older
     than ``command_timeout_s`` the replay holds ΔP = 0, as the plant did."""
-    bag = _require_bag()
+    from . import bag
+
     if command_time not in ("stamp", "log"):
         raise ValidationError(f"command_time must be 'stamp' or 'log', got {command_time!r}")
     path = os.fspath(path)
@@ -473,8 +466,6 @@ def to_run_data(run: BagRun):
 
 @dataclass(frozen=True)
 class ReplayOutput:
-    t_grid_s: np.ndarray     # (K,) integration grid from 0
-    q_grid_rad: np.ndarray   # (K, 2)
     q_rad: np.ndarray        # (N, 2) simulated angles at the run's JointState times
     rig_active: bool
     wall_time_s: float
@@ -504,7 +495,7 @@ def replay_run(cfg: Config, run: BagRun, rig: bool | None = None) -> ReplayOutpu
         q_at = q_grid[np.minimum(k.astype(np.int64), q_grid.shape[0] - 1)]
     else:
         q_at = np.column_stack([np.interp(run.t_s, r.t_s, q_grid[:, j]) for j in range(2)])
-    return ReplayOutput(r.t_s, q_grid, q_at, active, time.perf_counter() - t0)
+    return ReplayOutput(q_at, active, time.perf_counter() - t0)
 
 
 # ------------------------------------------------------------------------------------ all together
