@@ -1,29 +1,12 @@
 """Least-squares identification of model parameters from recorded runs (pure, no rclpy).
 
-The residual is the paper's Fig. 8 (third row) comparison turned into a cost: the recorded
-ΔP commands of each run are replayed open loop through the model with candidate
-parameters, from the run's first recorded state, and the simulated joint angles are
-subtracted from the measured ones at every JointState time (hip and knee, all runs
-stacked, in rad).  :func:`identify` minimises the sum of squares with
-``scipy.optimize.least_squares`` (trust-region reflective, bounds), with a forward-difference
-Jacobian computed here: all perturbed parameter sets of one Jacobian are replayed as one
-batch (:func:`replay_members`).
-
-Each replay runs the compiled plant step of :mod:`exo_sim.physics` (the one the plant node
-and :func:`exo_sim.replay.replay` run) in a compiled loop, valve dynamics included, so a
-member equals ``replay(...)`` (``rig=True`` with valve dynamics) bit for bit.
-
-Identifiability (docs/MODEL.md, docs/VALIDATION.md):
-
-* the joint damping depends only on b0_inflation + b0_deflation (I-11), so both together
-  are fitted as their sum ``b0_sum`` with the ratio of the starting config fixed;
-* f0 cancels between the two muscles of a pair (it has no effect at all);
-* k1, b1 are negligible with Table I (I-4): requested, they give a warning (and usually a
-  singular JᵀJ);
-* α (alpha0, alpha1) is weakly identifiable (I-9): the hip moves only over cos θ1 ∈ [0.7, 1];
-* the valve time constant ``valve_tau`` (rig.valve.time_constant_s) is identifiable from the
-  phase; the transport delay is a whole number of integration steps (not differentiable): it
-  is held at the config value (set it with ``--set rig.valve.transport_delay_s=...``).
+The residual is the Fig. 8 (third row) comparison turned into a cost: simulated − measured
+joint angle [rad] at every JointState of every run, the recorded ΔP replayed open loop with
+candidate parameters.  :func:`identify` minimises it with ``scipy.optimize.least_squares``
+(dogbox, bounds) and a forward-difference Jacobian whose perturbed parameter sets are
+replayed as one batch (:func:`replay_members`: the compiled plant step of
+:mod:`exo_sim.physics`, bit for bit ``exo_sim.replay.replay``).  The method, the uncertainty
+and what the angles can identify (and why) are in docs/VALIDATION.md, sections 4 and 5.
 """
 from __future__ import annotations
 
@@ -37,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from exo_rig.config import Config, ConfigError, effective_model, model_with_overrides, with_overrides
+from exo_rig.contract import JOINT_NAMES
 from exo_sim import physics as ph
 from exo_sim.plant import plant_parameters, settled_state
-from exo_sim.replay import numeric_model_keys
+from exo_sim.replay import numeric_model_keys, zoh_indices
 
 __all__ = [
     "IdentifyError", "ParamSpec", "RunData", "ALIASES", "resolve_params", "replay_members",
@@ -111,7 +95,6 @@ _DISCRETE = {"rig.valve.transport_delay_s": "the transport delay is a whole numb
              "steps (not differentiable); hold it with --set rig.valve.transport_delay_s=VALUE"}
 #: additive scale of parameters whose start value is 0 (normalised unknown = value / scale)
 _TAU_GUESS = 0.01
-_METHOD = ["dogbox"]
 _ZERO_SCALE = {"model.alpha.alpha0": 0.1, "rig.valve.time_constant_s": 0.02}
 
 
@@ -153,7 +136,6 @@ class ParamSpec:
     upper: float = math.inf
     note: str = ""
     strict: bool = False   # the value must stay > lower (config "gt"), else >= lower
-
 
     def assign(self, value: float) -> dict:
         return {k: value * w for k, w in zip(self.keys, self.weights)}
@@ -271,9 +253,7 @@ class _Prepared:
 def _prepare(run: RunData, h: float) -> _Prepared:
     t = np.asarray(run.t_s, dtype=float)
     n = int(math.floor(t[-1] / h + 1e-9))
-    grid = np.arange(n) * h
-    ct = np.asarray(run.cmd_t_s, dtype=float)
-    idx = np.maximum(np.searchsorted(ct, grid + 1e-6 * h, side="right") - 1, 0)
+    idx = zoh_indices(np.asarray(run.cmd_t_s, dtype=float), np.arange(n) * h, h)
     dp = np.asarray(run.dp_bar, dtype=float)[idx]
     pos = t / h
     k = np.rint(pos)
@@ -307,7 +287,7 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
     h = float(cfg.integrator.step_s)
     method = cfg.integrator.method
     if prepared is None:
-        prepared = [r if isinstance(r, _Prepared) else _prepare(r, h) for r in runs]
+        prepared = [_prepare(r, h) for r in runs]
     out = []
     for mem in members:
         model_over = {k[len("model."):]: v for k, v in mem.items() if k.startswith("model.")}
@@ -390,12 +370,7 @@ class IdentifyResult:
             "correlation": {a: {b: f(self.correlation[i, j]) for j, b in enumerate(names)}
                             for i, a in enumerate(names)},
             "cond_jtj": f(self.cond_jtj),
-            "rms_error_deg": {
-                "before": {"hip": f(np.degrees(self.rms_before_all_rad[0])),
-                           "knee": f(np.degrees(self.rms_before_all_rad[1]))},
-                "after": {"hip": f(np.degrees(self.rms_after_all_rad[0])),
-                          "knee": f(np.degrees(self.rms_after_all_rad[1]))},
-            },
+            "rms_error_deg": rms_deg(self.rms_before_all_rad, self.rms_after_all_rad),
             "cost_before": f(self.cost_before),
             "cost_after": f(self.cost_after),
             "n_residuals": int(self.n_residuals),
@@ -408,6 +383,14 @@ class IdentifyResult:
             "valve_dynamics": bool(self.valve),
             "warnings": list(self.warnings),
         }
+
+
+def rms_deg(before_rad, after_rad) -> dict:
+    """{"before": {"hip": deg, "knee": deg}, "after": {...}} of (2,) RMS errors [rad]; None
+    where not finite."""
+    def deg(v) -> dict:
+        return {j: (float(np.degrees(x)) if math.isfinite(x) else None) for j, x in zip(JOINT_NAMES, v)}
+    return {"before": deg(before_rad), "after": deg(after_rad)}
 
 
 def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
@@ -531,15 +514,12 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     else:
         r_before = r_start
     cost_before = 0.5 * float(r_before @ r_before)
-    status = "converged"
     time_limit_s = max_time_s
     try:
-        sol = least_squares(fun, x_start, jac=jac, bounds=(lower, upper), method=_METHOD[0],
+        sol = least_squares(fun, x_start, jac=jac, bounds=(lower, upper), method="dogbox",
                             x_scale=1.0, max_nfev=max_iterations, xtol=1e-8, ftol=1e-8, gtol=1e-8)
         x_hat = sol.x
-        status = {0: "iteration limit", 1: "gtol", 2: "ftol", 3: "xtol",
-                  4: "ftol+xtol"}.get(sol.status, str(sol.status))
-        status = "converged" if sol.status > 0 else status
+        status = "converged" if sol.status > 0 else "iteration limit" if sol.status == 0 else str(sol.status)
     except _Timeout:
         x_hat = best["x"]
         status = f"time limit ({max_time_s} s): best estimate so far"

@@ -29,7 +29,6 @@ Examples:
 from __future__ import annotations
 
 import argparse
-import math
 import os
 
 from exo_rig.config import ConfigError, dump_config, effective_model, load_config
@@ -157,10 +156,7 @@ def run(args: argparse.Namespace, progress) -> dict:
         raise CliError(str(err)) from None
     out = res.as_dict()
     for i, row in enumerate(bag_rows):
-        row["rms_error_deg"] = {
-            "before": {"hip": math.degrees(res.rms_before_rad[i, 0]), "knee": math.degrees(res.rms_before_rad[i, 1])},
-            "after": {"hip": math.degrees(res.rms_after_rad[i, 0]), "knee": math.degrees(res.rms_after_rad[i, 1])},
-        }
+        row["rms_error_deg"] = ident.rms_deg(res.rms_before_rad[i], res.rms_after_rad[i])
     out["bags"] = bag_rows
     out["config"] = config_path
     out["overrides"] = sets

@@ -35,12 +35,10 @@ Outputs: :func:`write_bag` (the live graph's topics through :mod:`exo_tools.bag`
 ΔP through the model, Fig. 8 third row); metrics in :mod:`exo_tools.metrics`, figures in
 :mod:`exo_tools.plots`, the command line in :mod:`exo_tools.simulate_cmd` (``exo simulate``).
 
-Speed: by default the loop runs compiled (the fast path, :mod:`exo_tools.closed_loop`): the
-plant step, encoder and control laws of the nodes -- the same functions, compiled from their
-one source -- in one loop over the reference and encoder noise sampled up front.  It gives
-the same record bit for bit as stepping the Plant and ControlLoop objects (``fast=False``,
-what the ROS nodes do).  Non-finite inputs (start or reference) run on the objects, whose
-rules handle them.  The garbage collector is paused during the loop.
+Speed: by default the loop runs compiled (:mod:`exo_tools.closed_loop`), bit for bit the
+record of stepping the Plant and ControlLoop objects (``fast=False``, what the ROS nodes do;
+docs/ARCHITECTURE.md).  Non-finite inputs (start or reference) run on the objects, whose
+rules handle them.
 
 Pure Python + numpy (no rclpy).  Units: rad, rad/s, bar, N, N·m, s.  Joint order (hip, knee).
 """

@@ -1,26 +1,13 @@
 """Model validation against a bag: the paper's Fig. 8 third row (pure, no rclpy).
 
-A bag (recorded live by the recorder node, written by ``exo simulate --out``, or from a
-real rig honouring docs/TOPICS.md) holds the controller's ΔP commands (``/valve_command``,
-exo_msgs/ValveCommand, ``header.stamp`` = the stamp of the JointState it answers) and the
-measured joint angles (``/joint_states``, sensor_msgs/JointState, joints ``hip``/``knee``).
-
-* :func:`load_run` reads both with the fast loaders of :mod:`exo_tools.bag`, checks them
-  (missing topic, foreign type, joints, gaps, duplicates) and cuts an optional window;
-* :func:`replay_run` replays the commands open loop (:func:`exo_sim.replay.replay`, ZOH at
-  the bag's own command times, whatever their rate) through a config's model from the
-  first recorded state (position of the first JointState, velocity from its velocity
-  field or, if empty, a local quadratic fit of the first positions);
-* :func:`exo_tools.metrics.compare_trajectories` gives per joint the RMS and maximum of
-  simulated − measured [deg], the signed mean, the correlation, the amplitude ratio and the
-  phase lag (:func:`exo_tools.metrics.phase_lag`; **positive = the simulation lags the
-  measurement**);
-* :func:`validate_bag` does all three and returns a JSON-ready summary plus the arrays.
-
-Times: ``t_s`` of a run is relative to its first JointState (the replay start);
-``t_offset_s`` is that JointState's time from the bag's first JointState, so
-``t_s + t_offset_s`` is "time in the bag".  Every problem with the bag raises
-:class:`ValidationError` with a message that names what is missing.
+:func:`load_run` reads and checks a bag's /joint_states and /valve_command (what a bag must
+contain, the set-up of the replay and the answer to each bag problem: docs/VALIDATION.md
+section 1), :func:`replay_run` replays the commands open loop through a config's model,
+:func:`exo_tools.metrics.compare_trajectories` compares (error = simulated − measured;
+phase_lag_s > 0: the simulation lags the measurement) and :func:`validate_bag` does all
+three.  Times: ``t_s`` of a run is relative to its first JointState (the replay start);
+``t_s + t_offset_s`` is the time from the bag's first JointState.  Every problem with the
+bag raises :class:`ValidationError` with a message that names what is missing.
 """
 from __future__ import annotations
 
