@@ -19,7 +19,8 @@ from exo_rig.config import Config, ConfigError, ModelConfig, model_with_override
 from . import physics as ph
 from .plant import Plant, diverged_error, plant_parameters, settled_state
 
-__all__ = ["ReplayResult", "BatchReplayResult", "replay", "batch_replay", "zoh_indices"]
+__all__ = ["ReplayResult", "BatchReplayResult", "replay", "batch_replay", "zoh_indices", "grid_positions",
+           "at_positions"]
 
 
 class ReplayResult(NamedTuple):
@@ -49,6 +50,26 @@ def zoh_indices(t_samples: np.ndarray, t_grid: np.ndarray, step_s: float) -> np.
     (a tolerance of 1e-6 step absorbs round-off in recorded time stamps)."""
     idx = np.searchsorted(t_samples, t_grid + 1e-6 * step_s, side="right") - 1
     return np.maximum(idx, 0)
+
+
+def grid_positions(t_s, step_s: float, n_steps: int) -> tuple:
+    """Where the times ``t_s`` [s from the grid's start] fall on an integration grid of
+    ``n_steps`` steps: (grid index, None) when every time is on the grid (to 1e-6 step), else
+    (index of the grid time before, weight 0…1 of the next) for a linear interpolation."""
+    pos = np.asarray(t_s, dtype=float) / step_s
+    k = np.rint(pos)
+    if np.all(np.abs(pos - k) < 1e-6):
+        return np.minimum(k.astype(np.int64), n_steps), None
+    k0 = np.minimum(np.floor(pos).astype(np.int64), max(n_steps - 1, 0))
+    return k0, np.clip(pos - k0, 0.0, 1.0)
+
+
+def at_positions(x: np.ndarray, index: np.ndarray, weight: np.ndarray | None) -> np.ndarray:
+    """The rows of ``x`` (one per grid time) at the positions of :func:`grid_positions`."""
+    if weight is None:
+        return x[index]
+    w = weight[:, None]
+    return x[index] * (1.0 - w) + x[np.minimum(index + 1, x.shape[0] - 1)] * w
 
 
 def _grid(t, t_end_s, step_s):

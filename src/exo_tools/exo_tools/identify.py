@@ -23,7 +23,7 @@ from exo_rig.config import Config, ConfigError, effective_model, model_with_over
 from exo_rig.contract import JOINT_NAMES
 from exo_sim import physics as ph
 from exo_sim.plant import plant_parameters, settled_state
-from exo_sim.replay import numeric_model_keys, zoh_indices
+from exo_sim.replay import at_positions, grid_positions, numeric_model_keys, zoh_indices
 
 __all__ = [
     "IdentifyError", "ParamSpec", "RunData", "ALIASES", "resolve_params", "replay_members",
@@ -255,24 +255,8 @@ def _prepare(run: RunData, h: float) -> _Prepared:
     n = int(math.floor(t[-1] / h + 1e-9))
     idx = zoh_indices(np.asarray(run.cmd_t_s, dtype=float), np.arange(n) * h, h)
     dp = np.asarray(run.dp_bar, dtype=float)[idx]
-    pos = t / h
-    k = np.rint(pos)
-    if np.all(np.abs(pos - k) < 1e-6):
-        meas_idx, w = np.minimum(k.astype(np.int64), n), None
-    else:
-        k0 = np.minimum(np.floor(pos).astype(np.int64), max(n - 1, 0))
-        meas_idx, w = k0, np.clip(pos - k0, 0.0, 1.0)
-    return _Prepared(n, np.ascontiguousarray(dp[:, 0]), np.ascontiguousarray(dp[:, 1]), meas_idx, w, run)
-
-
-def _at_meas(states: np.ndarray, prep: _Prepared) -> np.ndarray:
-    q = states[:, :2]
-    if prep.meas_w is None:
-        return q[prep.meas_idx]
-    i = prep.meas_idx
-    j = np.minimum(i + 1, q.shape[0] - 1)
-    w = prep.meas_w[:, None]
-    return q[i] * (1.0 - w) + q[j] * w
+    return _Prepared(n, np.ascontiguousarray(dp[:, 0]), np.ascontiguousarray(dp[:, 1]),
+                     *grid_positions(t, h, n), run)
 
 
 def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Sequence,
@@ -309,7 +293,7 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
             if ph.replay_steps(st, line, prm, opt, prep.dp_hip, prep.dp_knee, states) < prep.n:
                 res = None   # diverged
                 break
-            res.append(_at_meas(states, prep))
+            res.append(at_positions(states[:, :2], prep.meas_idx, prep.meas_w))
         out.append(res)
     return out
 

@@ -69,7 +69,7 @@ _flatten = itertools.chain.from_iterable
 
 __all__ = ["SimulationResult", "PlantDiagnosticsRecord", "run_closed_loop",
            "model_replay", "recompute_diagnostics", "write_bag", "write_csv", "csv_columns", "BAG_TOPICS",
-           "resolve_config", "run_window"]
+           "run_window"]
 
 @dataclasses.dataclass(frozen=True)
 class PlantDiagnosticsRecord:
@@ -179,13 +179,6 @@ class SimulationResult:
 
 # ---------------------------------------------------------------------- set-up helpers
 
-def resolve_config(config: Config | str | os.PathLike) -> Config:
-    """A :class:`Config`, or the path of a YAML file to load."""
-    if isinstance(config, Config):
-        return config
-    return load_config(config)
-
-
 def _apply_overrides(config: Config, controller: str | None, reference: Any) -> Config:
     over = {}
     if controller is not None:
@@ -240,7 +233,7 @@ def run_closed_loop(config: Config | str | os.PathLike, controller: str | None =
     Raises:
         ValueError (ConfigError) for a bad override, duration or delay.
     """
-    cfg = _apply_overrides(resolve_config(config), controller, reference)
+    cfg = _apply_overrides(config if isinstance(config, Config) else load_config(config), controller, reference)
     ref_arg = None if isinstance(reference, str) else reference
     duration = cfg.experiment.duration_s if duration_s is None else float(duration_s)
     if not (math.isfinite(duration) and duration > 0.0):
@@ -329,21 +322,22 @@ def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Simulat
 
     x = _table(states, 4)
     c = _table(ctrl, 9)
-    ref_arr = _table(map(_flatten, refs), 6)              # q_h, q_k, dq_h, dq_k, ddq_h, ddq_k
-    computed = c[:, 0:2]
+    return _result(cfg, plant, traj, delay, nc, h, dec, _table(map(_flatten, refs), 6),
+                   t_s=np.array(times, dtype=float), q_rad=x[:, :2], dq_rad_s=x[:, 2:],
+                   q_meas_rad=_table(measured, 2), delta_p_applied_bar=_table(applied, 2),
+                   delta_p_computed_bar=c[:, 0:2], proxy_position_rad=c[:, 2:4],
+                   sliding_variable_rad=c[:, 4:6], saturated=c[:, 6:8].astype(bool),
+                   mode=c[:, 8].astype(np.uint8), final_state=plant.state, wall_time_s=wall, cpu_time_s=cpu)
+
+
+def _result(cfg, plant, traj, delay, nc, h, dec, ref, **record) -> SimulationResult:
+    """The SimulationResult of either loop: ``ref`` (N, 6) the reference of every tick
+    (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k), ``record`` the loop's own fields."""
     result = SimulationResult(
-        config=cfg, controller_type=cfg.controller.type,
-        reference_type=getattr(traj, "type_name", "custom"),
+        config=cfg, controller_type=cfg.controller.type, reference_type=getattr(traj, "type_name", "custom"),
         rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
-        t_s=np.array(times, dtype=float), q_rad=x[:, :2], dq_rad_s=x[:, 2:],
-        q_meas_rad=_table(measured, 2),
-        q_ref_rad=ref_arr[:, 0:2], dq_ref_rad_s=ref_arr[:, 2:4], ddq_ref_rad_s2=ref_arr[:, 4:6],
-        delta_p_applied_bar=_table(applied, 2),
-        delta_p_computed_bar=computed,
-        control_tick=(np.arange(n) % nc) == 0, proxy_position_rad=c[:, 2:4],
-        sliding_variable_rad=c[:, 4:6], saturated=c[:, 6:8].astype(bool),
-        mode=c[:, 8].astype(np.uint8),
-        final_state=plant.state, wall_time_s=wall, cpu_time_s=cpu)
+        q_ref_rad=ref[:, 0:2], dq_ref_rad_s=ref[:, 2:4], ddq_ref_rad_s2=ref[:, 4:6],
+        control_tick=(np.arange(ref.shape[0]) % nc) == 0, **record)
     if dec:
         result._diagnostics = recompute_diagnostics(result, decimation=dec)
     return result
@@ -393,24 +387,15 @@ def _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -
     def pick(*names):   # (N, len(names)) copy of the named record columns
         return rec[:, [col[c] for c in names]]
 
-    result = SimulationResult(
-        config=cfg, controller_type=cfg.controller.type,
-        reference_type=getattr(traj, "type_name", "custom"),
-        rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
-        t_s=t0 + h * np.arange(n, dtype=float),   # = t0 + k·h, bit for bit
-        q_rad=pick("q_hip", "q_knee"), dq_rad_s=pick("w_hip", "w_knee"),
-        q_meas_rad=pick("qm_hip", "qm_knee"),
-        q_ref_rad=ref[:, 0:2], dq_ref_rad_s=ref[:, 2:4], ddq_ref_rad_s2=ref[:, 4:6],
-        delta_p_applied_bar=pick("applied_hip", "applied_knee"),
-        delta_p_computed_bar=pick("out_hip", "out_knee"),
-        control_tick=(np.arange(n) % nc) == 0, proxy_position_rad=pick("proxy_hip", "proxy_knee"),
-        sliding_variable_rad=pick("sigma_hip", "sigma_knee"),
-        saturated=pick("saturated_hip", "saturated_knee").astype(bool),
-        mode=np.where(np.arange(n) >= k_on, Mode.TRACKING, Mode.WAITING).astype(np.uint8),
-        final_state=tuple(st[:4].tolist()), wall_time_s=wall, cpu_time_s=cpu, fast_path=True)
-    if dec:
-        result._diagnostics = recompute_diagnostics(result, decimation=dec)
-    return result
+    return _result(cfg, plant, traj, delay, nc, h, dec, ref,
+                   t_s=t0 + h * np.arange(n, dtype=float),   # = t0 + k·h, bit for bit
+                   q_rad=pick("q_hip", "q_knee"), dq_rad_s=pick("w_hip", "w_knee"),
+                   q_meas_rad=pick("qm_hip", "qm_knee"), delta_p_applied_bar=pick("applied_hip", "applied_knee"),
+                   delta_p_computed_bar=pick("out_hip", "out_knee"), proxy_position_rad=pick("proxy_hip", "proxy_knee"),
+                   sliding_variable_rad=pick("sigma_hip", "sigma_knee"),
+                   saturated=pick("saturated_hip", "saturated_knee").astype(bool),
+                   mode=np.where(np.arange(n) >= k_on, Mode.TRACKING, Mode.WAITING).astype(np.uint8),
+                   final_state=tuple(st[:4].tolist()), wall_time_s=wall, cpu_time_s=cpu, fast_path=True)
 
 
 def _table(rows, width: int) -> np.ndarray:

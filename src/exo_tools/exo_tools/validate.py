@@ -465,7 +465,7 @@ def replay_run(cfg: Config, run: BagRun, rig: bool | None = None) -> ReplayOutpu
     sample the simulation at the run's JointState times (linear interpolation between
     integration steps when a time is not on the grid)."""
     from exo_sim.plant import PlantDiverged
-    from exo_sim.replay import replay
+    from exo_sim.replay import at_positions, grid_positions, replay
 
     active = cfg.rig.enabled if rig is None else bool(rig)
     t0 = time.perf_counter()
@@ -475,13 +475,7 @@ def replay_run(cfg: Config, run: BagRun, rig: bool | None = None) -> ReplayOutpu
                    t_end_s=float(run.t_s[-1]) + 0.5 * h, rig=active)
     except PlantDiverged as err:
         raise ValidationError(f"the model diverged during the replay: {err}") from None
-    q_grid = r.q_rad
-    pos = run.t_s / h
-    k = np.rint(pos)
-    if np.all(np.abs(pos - k) < 1e-6):
-        q_at = q_grid[np.minimum(k.astype(np.int64), q_grid.shape[0] - 1)]
-    else:
-        q_at = np.column_stack([np.interp(run.t_s, r.t_s, q_grid[:, j]) for j in range(2)])
+    q_at = at_positions(r.q_rad, *grid_positions(run.t_s, h, r.q_rad.shape[0] - 1))
     return ReplayOutput(q_at, active, time.perf_counter() - t0)
 
 
