@@ -139,10 +139,6 @@ def check_outputs(args: argparse.Namespace) -> None:
                            f"(choose another path or pass --overwrite)")
 
 
-def _load(name: str):
-    return importlib.import_module(SUBCOMMANDS[name])
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="exo",
@@ -150,8 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
         "replay bags through the model, identify parameters, inspect and recover bags.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in SUBCOMMANDS:
-        module = _load(name)
+    for name, module_name in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
         cmd = sub.add_parser(name, help=module.HELP, description=module.__doc__,
                              formatter_class=argparse.RawDescriptionHelpFormatter)
         cmd.add_argument("--json", action="store_true",

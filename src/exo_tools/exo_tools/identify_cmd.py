@@ -104,18 +104,16 @@ def write_fitted_config(path: str, base_path: str, base_cfg, fitted_cfg, overrid
         if rel.startswith(".."):  # not below the output's directory: an absolute path is clearer
             rel = os.path.abspath(base_path)
         lines = [f"# {line}" for line in header.splitlines()] + [f"base: {rel}"] + _yaml_lines(nested)
-        if fmt == "base":
-            text = "\n".join(lines) + "\n"
-            with open(path, "w", encoding="utf-8") as fh:
-                fh.write(text)
-            try:
-                back = load_config(path)
-                same = (effective_model(back, back.rig.enabled) == effective_model(fitted_cfg, fitted_cfg.rig.enabled)
-                        and back.rig.enabled == fitted_cfg.rig.enabled and back.rig.valve == fitted_cfg.rig.valve)
-            except ConfigError:
-                same = False
-            if same:
-                return "base"
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(lines) + "\n")
+        try:
+            back = load_config(path)
+            same = (effective_model(back, back.rig.enabled) == effective_model(fitted_cfg, fitted_cfg.rig.enabled)
+                    and back.rig.enabled == fitted_cfg.rig.enabled and back.rig.valve == fitted_cfg.rig.valve)
+        except ConfigError:
+            same = False
+        if same:
+            return "base"
     dump_config(fitted_cfg, path, header=header)
     return "full"
 

@@ -34,7 +34,8 @@ __all__ = ["JOINTS", "window_mask", "tracking_metrics", "result_metrics", "compa
 RUN_SUMMARY_KEYS = ("rms_error_deg", "max_error_deg", "max_abs_delta_p_bar", "saturated_fraction")
 
 
-def _columns(x, name: str, n: int) -> np.ndarray:
+def columns(x, name: str, n: int) -> np.ndarray:
+    """``x`` as an (n, J) float array (a 1-D series as one column); ValueError naming it."""
     a = np.asarray(x, dtype=float)
     if a.ndim == 1:
         a = a[:, None]
@@ -60,8 +61,8 @@ def _in_window(t_s, a, b, names, t_start_s, t_end_s, joints):
     ValueError for mismatched shapes or an empty window."""
     t = np.asarray(t_s, dtype=float).reshape(-1)
     n = t.shape[0]
-    a = _columns(a, names[0], n)
-    b = _columns(b, names[1], n)
+    a = columns(a, names[0], n)
+    b = columns(b, names[1], n)
     if a.shape != b.shape or a.shape[1] != len(joints):
         raise ValueError(f"{names[0]} {a.shape} and {names[1]} {b.shape} must have one column per "
                          f"joint {tuple(joints)}")
@@ -91,7 +92,7 @@ def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
                                  joints)
     n, m = mask.shape[0], t.shape[0]
     e = np.degrees(ref - q)
-    dp = None if delta_p_bar is None else _columns(delta_p_bar, "delta_p_bar", n)[mask]
+    dp = None if delta_p_bar is None else columns(delta_p_bar, "delta_p_bar", n)[mask]
     sat = None if saturated is None else np.asarray(saturated, dtype=bool).reshape(n, -1)[mask]
     out = {}
     for j, name in enumerate(joints):

@@ -73,7 +73,7 @@ class TopicWindow:
 def nearest_rank(values: Sequence[float], q: float) -> float:
     """Nearest-rank percentile ``q`` (0-100) of ``values`` (numpy's inverted CDF); NaN
     when empty."""
-    if not values:
+    if len(values) == 0:
         return math.nan
     import numpy as np
     return float(np.percentile(values, q, method="inverted_cdf"))

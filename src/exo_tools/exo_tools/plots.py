@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 
 from exo_rig.contract import JOINT_NAMES as JOINTS
 
-from .metrics import compare_trajectories, tracking_metrics
+from .metrics import columns, compare_trajectories, tracking_metrics
 
 __all__ = ["plot_control_signals", "plot_tracking", "plot_replay", "fig8_figure", "save_fig8",
            "save_figure", "FIG8_DELTA_P_LIMITS_BAR", "JOINT_TITLES"]
@@ -39,15 +39,6 @@ _C_REF = "#444444"
 _C_MEAS = "#1f77b4"
 _C_MODEL = "#d62728"
 _C_DP = "#2ca02c"
-
-
-def _cols(x, n: int | None = None) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.ndim == 1:
-        a = a[:, None]
-    if n is not None and a.shape[0] != n:
-        raise ValueError(f"expected {n} rows, got {a.shape[0]}")
-    return a
 
 
 def _pair(axes, n: int = 2):
@@ -119,7 +110,7 @@ def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOIN
     ±3 hip, ±4 knee); ``bounds_bar`` = the controller bound F per joint, drawn dashed."""
     axes = _pair(axes, len(joints))
     t = np.asarray(t_s, dtype=float)
-    dp = _cols(delta_p_bar, len(t))
+    dp = columns(delta_p_bar, "delta_p_bar", len(t))
     lim = dict(FIG8_DELTA_P_LIMITS_BAR, **(limits_bar or {}))
     for j, (ax, name) in enumerate(zip(axes, joints)):
         tt, yy = _decimate(t, dp[:, j])
@@ -143,8 +134,8 @@ def plot_tracking(axes, t_s, q_ref_rad, q_rad, *, joints: Sequence[str] = JOINTS
     ``metric_start_s`` the RMS error from then on is written in the panel."""
     axes = _pair(axes, len(joints))
     t = np.asarray(t_s, dtype=float)
-    ref = _cols(q_ref_rad, len(t))
-    q = _cols(q_rad, len(t))
+    ref = columns(q_ref_rad, "q_ref_rad", len(t))
+    q = columns(q_rad, "q_rad", len(t))
     m = None
     if metric_start_s is not None and np.any(t >= metric_start_s):
         m = tracking_metrics(t, ref, q, t_start_s=metric_start_s, joints=joints)
@@ -184,8 +175,8 @@ def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, joints: Sequence
             fig.suptitle(title, fontsize=11)
     axes = _pair(axes, len(joints))
     t = np.asarray(t_s, dtype=float)
-    qm = _cols(q_measured_rad, len(t))
-    qs = _cols(q_model_rad, len(t))
+    qm = columns(q_measured_rad, "q_measured_rad", len(t))
+    qs = columns(q_model_rad, "q_model_rad", len(t))
     cmp = None
     if metric_start_s is not None and np.any(t >= metric_start_s):
         cmp = compare_trajectories(t, qm, qs, t_start_s=metric_start_s, joints=joints)

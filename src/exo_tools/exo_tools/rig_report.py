@@ -160,10 +160,9 @@ def tracking(reader, cfg) -> dict:
 
 
 def _percentiles_ms(values_ns) -> dict:
-    import numpy as np
+    from exo_tools.monitor import nearest_rank
 
-    p50, p99, pmax = np.percentile(values_ns, (50, 99, 100), method="inverted_cdf") / 1e6
-    return {"p50_ms": float(p50), "p99_ms": float(p99), "max_ms": float(pmax)}
+    return {f"{name}_ms": nearest_rank(values_ns, q) / 1e6 for name, q in (("p50", 50), ("p99", 99), ("max", 100))}
 
 
 def loop_figures(reader) -> dict:

@@ -58,6 +58,7 @@ import numpy as np
 from exo_control.control_loop import Mode, control_loop_from_config
 from exo_rig.config import CONTROLLER_TYPES as CONTROLLERS
 from exo_rig.config import Config, load_config, with_overrides
+from exo_rig.contract import CONTROLLER_STATE, JOINT_STATES, PLANT_DIAGNOSTICS, REFERENCE, VALVE_COMMAND
 from exo_rig.contract import JOINT_NAMES as JOINTS
 from exo_sim import physics
 from exo_sim.plant import Plant, diverged_error
@@ -462,7 +463,7 @@ def model_replay(result: SimulationResult, config: Config | None = None, *, rig:
 # ---------------------------------------------------------------------- outputs
 
 #: Topics of a simulation bag, as the live node graph records them (docs/TOPICS.md).
-BAG_TOPICS = ("/joint_states", "/valve_command", "/controller_state", "/plant_diagnostics", "/reference")
+BAG_TOPICS = tuple("/" + t for t in (JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, PLANT_DIAGNOSTICS, REFERENCE))
 
 
 def _ns(t_s: float) -> int:

@@ -93,21 +93,12 @@ def run(args: argparse.Namespace, progress) -> dict:
     metrics = result_metrics(result, t_start_s=metric_start)
     joints = {j: {k: m[k] for k in RUN_SUMMARY_KEYS} for j, m in metrics.items()}
     settings = {
-        "config": config_path,
-        "controller": result.controller_type,
-        "reference": result.reference_type,
-        "duration_s": result.duration_s,
-        "ticks": result.n_ticks,
-        "step_s": result.step_s,
-        "sample_time_s": result.sample_time_s,
-        "metric_start_s": metric_start,
-        "loop_delay_ticks": result.loop_delay_ticks,
-        "rig": result.rig_active,
-        "overrides": sets,
-        "wall_time_s": round(result.wall_time_s, 4),
-        "real_time_factor": round(result.real_time_factor, 2),
-        "cpu_time_s": round(result.cpu_time_s, 4),
-        "cpu_real_time_factor": round(result.cpu_real_time_factor, 2),
+        "config": config_path, "controller": result.controller_type, "reference": result.reference_type,
+        "duration_s": result.duration_s, "ticks": result.n_ticks, "step_s": result.step_s,
+        "sample_time_s": result.sample_time_s, "metric_start_s": metric_start,
+        "loop_delay_ticks": result.loop_delay_ticks, "rig": result.rig_active, "overrides": sets,
+        **{key: round(getattr(result, key), digits) for key, digits in (
+            ("wall_time_s", 4), ("real_time_factor", 2), ("cpu_time_s", 4), ("cpu_real_time_factor", 2))},
     }
     outputs = {"bag": None, "csv": None, "plot": None}
     if args.out is not None:

@@ -20,7 +20,7 @@ import numpy as np
 
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
 from exo_rig.config import Config
-from exo_rig.contract import JOINT_NAMES
+from exo_rig.contract import JOINT_NAMES, JOINT_STATES, TOPICS, VALVE_COMMAND
 
 from . import metrics
 
@@ -30,10 +30,8 @@ __all__ = [
     "validate_bag", "to_run_data",
 ]
 
-JOINT_TOPIC = "/joint_states"
-COMMAND_TOPIC = "/valve_command"
-JOINT_TYPE = "sensor_msgs/msg/JointState"
-COMMAND_TYPE = "exo_msgs/msg/ValveCommand"
+JOINT_TOPIC, COMMAND_TOPIC = "/" + JOINT_STATES, "/" + VALVE_COMMAND
+JOINT_TYPE, COMMAND_TYPE = TOPICS[JOINT_STATES].type_name, TOPICS[VALVE_COMMAND].type_name
 #: longest interval without a JointState or a command that is accepted without --allow-gaps
 DEFAULT_MAX_GAP_S = 0.05
 #: window of the quadratic fit for the initial velocity when the bag has none [s]
@@ -153,13 +151,8 @@ def initial_velocity(t_s: np.ndarray, q_rad: np.ndarray, window_s: float = VELOC
     n = min(max(n, 3), t.size)
     if n < 2:
         return (0.0, 0.0)
-    tt = t[:n] - t[0]
-    deg = 2 if n >= 3 else 1
-    out = []
-    for j in range(2):
-        c = np.polyfit(tt, q_rad[:n, j], deg)
-        out.append(float(c[-2]))
-    return tuple(out)
+    c = np.polyfit(t[:n] - t[0], q_rad[:n, :2], 2 if n >= 3 else 1)   # both joints at once
+    return (float(c[-2, 0]), float(c[-2, 1]))
 
 
 @dataclass(frozen=True)
