@@ -29,9 +29,8 @@ from exo_rig.contract import JOINT_NAMES as JOINTS
 from .metrics import columns, compare_trajectories, tracking_metrics
 
 __all__ = ["plot_control_signals", "plot_tracking", "plot_replay", "fig8_figure", "save_fig8",
-           "save_figure", "FIG8_DELTA_P_LIMITS_BAR", "JOINT_TITLES"]
+           "save_figure", "FIG8_DELTA_P_LIMITS_BAR"]
 
-JOINT_TITLES = {"hip": "Hip", "knee": "Knee"}
 #: ΔP axis range of Fig. 8 per joint [bar]
 FIG8_DELTA_P_LIMITS_BAR = {"hip": 3.0, "knee": 4.0}
 
@@ -85,11 +84,13 @@ def _decimate(t, y, max_buckets: int = 3000):
     return tt, yy
 
 
-def _angle_panel(ax, title: str, control_start_s, *curves_deg, top: float = 0.30, bottom: float = 0.06):
-    """The common dress of an angle panel: y limits leaving room above the curves for the
-    legend, the control start, title, label, grid and legend."""
-    lo = min(float(np.nanmin(a)) for a in curves_deg)
-    hi = max(float(np.nanmax(a)) for a in curves_deg)
+def _angle_panel(ax, title: str, control_start_s, t, *curves, top: float = 0.30, bottom: float = 0.06):
+    """An angle panel: each curve (angle [deg], label, line style) drawn over ``t``, y limits
+    leaving room above the curves for the legend, the control start, title, grid, legend."""
+    for y, label, style in curves:
+        ax.plot(*_decimate(t, y), label=label, **style)
+    lo = min(float(np.nanmin(c[0])) for c in curves)
+    hi = max(float(np.nanmax(c[0])) for c in curves)
     span = (hi - lo) or 1.0
     ax.set_ylim(lo - bottom * span, hi + top * span)
     _mark_start(ax, control_start_s, label=False)
@@ -123,7 +124,7 @@ def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOIN
                 ax.axhline(s * bounds_bar[name], color="0.5", lw=0.7, ls="--", zorder=0)
         ax.axhline(0.0, color="0.85", lw=0.6, zorder=0)
         _mark_start(ax, control_start_s, label=(j == 0))
-        _titled(ax, f"{JOINT_TITLES.get(name, name)}: control signal ΔP", "ΔP [bar]")
+        _titled(ax, f"{name.capitalize()}: control signal ΔP", "ΔP [bar]")
     return axes
 
 
@@ -140,14 +141,13 @@ def plot_tracking(axes, t_s, q_ref_rad, q_rad, *, joints: Sequence[str] = JOINTS
     if metric_start_s is not None and np.any(t >= metric_start_s):
         m = tracking_metrics(t, ref, q, t_start_s=metric_start_s, joints=joints)
     for j, (ax, name) in enumerate(zip(axes, joints)):
-        rd, qd = np.degrees(ref[:, j]), np.degrees(q[:, j])
-        ax.plot(*_decimate(t, rd), color=_C_REF, lw=1.1, ls="--", label=labels[0])
-        ax.plot(*_decimate(t, qd), color=_C_MEAS, lw=0.9, label=labels[1])
-        text = f"{JOINT_TITLES.get(name, name)}: tracking"
+        text = f"{name.capitalize()}: tracking"
         if m is not None:
             text += (f" — RMS error {m[name]['rms_error_deg']:.2f}°, max {m[name]['max_error_deg']:.2f}°"
                      f" (t ≥ {metric_start_s:g} s)")
-        _angle_panel(ax, text, control_start_s, rd, qd)
+        _angle_panel(ax, text, control_start_s, t,
+                     (np.degrees(ref[:, j]), labels[0], {"color": _C_REF, "lw": 1.1, "ls": "--"}),
+                     (np.degrees(q[:, j]), labels[1], {"color": _C_MEAS, "lw": 0.9}))
     return axes
 
 
@@ -181,10 +181,7 @@ def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, joints: Sequence
     if metric_start_s is not None and np.any(t >= metric_start_s):
         cmp = compare_trajectories(t, qm, qs, t_start_s=metric_start_s, joints=joints)
     for j, (ax, name) in enumerate(zip(axes, joints)):
-        md, sd = np.degrees(qm[:, j]), np.degrees(qs[:, j])
-        ax.plot(*_decimate(t, md), color=_C_MEAS, lw=1.4, label=labels[0])
-        ax.plot(*_decimate(t, sd), color=_C_MODEL, lw=0.9, ls="--", label=labels[1])
-        text = f"{JOINT_TITLES.get(name, name)}: model vs measured"
+        text = f"{name.capitalize()}: model vs measured"
         if cmp is not None:
             c = cmp[name]
             lag = c["phase_lag_s"]
@@ -193,7 +190,9 @@ def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, joints: Sequence
                 lag_ms = 0.0 if abs(lag) < 5e-5 else lag * 1e3    # no "-0.0 ms"
                 text += f", model lag {lag_ms:+.1f} ms"
             text += f" (t ≥ {metric_start_s:g} s)"
-        _angle_panel(ax, text, control_start_s, md, sd)
+        _angle_panel(ax, text, control_start_s, t,
+                     (np.degrees(qm[:, j]), labels[0], {"color": _C_MEAS, "lw": 1.4}),
+                     (np.degrees(qs[:, j]), labels[1], {"color": _C_MODEL, "lw": 0.9, "ls": "--"}))
         ax.set_xlabel("time [s]")
     return fig if own else axes
 
