@@ -388,9 +388,8 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     ``cfg`` is the starting point; with its rig active (``rig`` None: ``cfg.rig.enabled``)
     the replay uses its valve dynamics and parameter overrides.  ``valve``: force the valve
     dynamics on (implied by fitting ``valve_tau``).  ``max_time_s``: stop with the best
-    estimate so far when exceeded.  Uncertainty: cov = s² (JᵀJ)⁻¹ at the solution with
-    s² = SSR / (n − p); the residuals are strongly autocorrelated (they are model error, not
-    white noise), so these standard errors are lower bounds (docs/VALIDATION.md)."""
+    estimate so far when exceeded.  The uncertainty (lower bounds: the residuals are model
+    error, not white noise): docs/VALIDATION.md section 4."""
     from scipy.optimize import least_squares
 
     say = progress or (lambda s: None)

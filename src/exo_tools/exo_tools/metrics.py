@@ -1,17 +1,7 @@
-"""Tracking and comparison metrics (numpy; no rclpy).
-
-Two families, both per joint over a time window ``t_start_s ≤ t < t_end_s``:
-
-* :func:`tracking_metrics` — how well a run tracked its reference: RMS and maximum of the
-  error q_ref − q in degrees, the largest |ΔP| in bar and the fraction of samples at the
-  bound F (``saturated_fraction``).  :func:`result_metrics` applies it to an
-  :class:`exo_tools.simulate.SimulationResult` (default window: ``experiment.metric_start_s``
-  to the end).
-* :func:`compare_trajectories` — how two trajectories of the same joints differ (e.g. the
-  measured angles against a model replay of the recorded ΔP, Fig. 8 third row): RMS,
-  maximum and mean of b − a, correlation, amplitude ratio and the phase lag of b behind a
-  from the peak of their cross-correlation with sub-sample (parabolic) interpolation
-  (:func:`phase_lag`).
+"""Tracking and comparison metrics (numpy; no rclpy), per joint over a time window
+``t_start_s ≤ t < t_end_s``: :func:`tracking_metrics` (how a run tracked its reference,
+e = q_ref − q) and :func:`compare_trajectories` (how two trajectories differ, e = b − a,
+with :func:`phase_lag`; the keys are explained in docs/VALIDATION.md section 2).
 
 Arrays: times (N,), signals (N,) or (N, J) with one column per joint (joint order
 ``("hip", "knee")`` unless ``joints`` says otherwise).  Angles in rad in, degrees out

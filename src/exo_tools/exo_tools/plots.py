@@ -1,16 +1,11 @@
 """Figures in the layout of the paper's Fig. 8 (Cao et al., Humanoids 2018), matplotlib.
 
-Fig. 8 has three rows of two panels (hip | knee):
-
-1. the control signals ΔP (axes ±3 bar hip, ±4 bar knee),
-2. tracking: reference against measured joint angle,
-3. the model check: the recorded ΔP replayed open loop through the model, against the
-   measured angle.
-
-Each row has its own function, drawing into a pair of axes (:func:`plot_control_signals`,
-:func:`plot_tracking`, :func:`plot_replay`); :func:`fig8_figure` puts the three together
-for a :class:`exo_tools.simulate.SimulationResult` and :func:`save_fig8` writes it to a
-PNG.  :func:`plot_replay` also makes a figure of its own (for ``exo replay --plot``).
+Fig. 8 has three rows of two panels (hip | knee), one function each, drawing into a pair of
+axes: the control signals ΔP (:func:`plot_control_signals`), tracking
+(:func:`plot_tracking`) and the model check, the recorded ΔP replayed open loop against the
+measured angle (:func:`plot_replay`, also a figure of its own for ``exo replay --plot``).
+:func:`fig8_figure` puts the three together for a SimulationResult, :func:`save_fig8`
+writes it to a PNG.
 
 No pyplot: figures are :class:`matplotlib.figure.Figure` objects rendered by the Agg
 canvas, so nothing here touches the global backend or opens a window.  Angles are given

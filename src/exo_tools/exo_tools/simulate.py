@@ -20,11 +20,9 @@ row k of the :class:`SimulationResult` arrays; there are N = round(duration/Ts) 
 state after the last step (t_N) is ``result.final_state``.
 
 Plant diagnostics (muscle pressures and forces, actuator torque = JointState effort) cost
-as much as a plant step, so by default they are *not* evaluated inside the loop: the first
-access to :attr:`SimulationResult.diagnostics` (or :attr:`SimulationResult.effort_n_m`)
-re-runs the plant with the recorded applied ΔP (bit-for-bit the same trajectory, checked)
-and evaluates the plant's diagnostics function at every tick.  ``diagnostics_decimation=n``
-records them with the run, every n ticks (1 = every tick, what a bag needs).
+as much as a plant step, so they are not evaluated inside the loop: they come from an exact
+re-run with the recorded applied ΔP (:func:`recompute_diagnostics`), on first access or,
+with ``diagnostics_decimation=n``, with the run.
 
 Diagnostics of row k are what the live plant publishes with the sample at t_k: the state at
 t_k with the command applied over the previous step (``delta_p_bar`` of row k =

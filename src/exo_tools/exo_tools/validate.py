@@ -246,13 +246,9 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
              command_time: str = "stamp", joint_topic: str = JOINT_TOPIC,
              command_topic: str = COMMAND_TOPIC, cfg: Config | None = None,
              command_timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> BagRun:
-    """Read the commands and measured angles of a bag and check them.
-
-    ``start_s``/``end_s``: window in s from the bag's first JointState.  ``command_time``:
-    ``"stamp"`` (header.stamp: the JointState the command answers, the topic contract) or
-    ``"log"`` (the bag's log time: when the recorder received it).  A gap (interval without
-    JointStates or commands) longer than ``max_gap_s`` raises :class:`ValidationError`
-    unless ``allow_gaps`` (then it is a warning); shorter gaps are reported in ``info``.
+    """Read the commands and measured angles of a bag and check them (the options as
+    `exo replay`'s: docs/VALIDATION.md section 1; ``start_s``/``end_s`` in s from the bag's
+    first JointState, ``command_time`` "stamp" or "log").
 
     The commands go through the plant's command gate (:func:`gate_commands`): the ones the
     plant rejected are skipped and reported, |ΔP| is clipped to min(P0a, P0b) of ``cfg``'s
