@@ -562,17 +562,13 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     ac = float(np.max(acs))
     rho = min(max(ac, 0.0), 0.999)
     ar1_factor = math.sqrt((1.0 + rho) / (1.0 - rho))
-    # per-run RMS before / after
-    def split(r):
-        out, i = [], 0
-        for q in q_meas:
-            out.append(r[i:i + q.size].reshape(q.shape))
-            i += q.size
-        return out
-    rb = np.array([np.sqrt(np.mean(e * e, axis=0)) for e in split(r_before)])
-    ra = np.array([np.sqrt(np.mean(e * e, axis=0)) for e in split(r_hat)])
-    all_b = np.sqrt(np.mean(r_before.reshape(-1, 2) ** 2, axis=0))
-    all_a = np.sqrt(np.mean(r_hat.reshape(-1, 2) ** 2, axis=0))
+    # RMS per joint before / after: per run (rows (N, 2) of each run in turn), and over all
+    bounds = np.cumsum([q.shape[0] for q in q_meas])[:-1]
+
+    def rms(r):
+        return np.array([np.sqrt(np.mean(e * e, axis=0)) for e in np.split(r.reshape(-1, 2), bounds)])
+    rb, ra = rms(r_before), rms(r_hat)
+    all_b, all_a = (np.sqrt(np.mean(r.reshape(-1, 2) ** 2, axis=0)) for r in (r_before, r_hat))
     estimate = start + scale * x_hat
     overrides = {}
     for s, v in zip(specs, estimate):
