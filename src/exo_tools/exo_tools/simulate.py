@@ -70,6 +70,7 @@ __all__ = ["SimulationResult", "PlantDiagnosticsRecord", "run_closed_loop",
            "model_replay", "recompute_diagnostics", "write_bag", "write_csv", "csv_columns", "BAG_TOPICS",
            "run_window"]
 
+
 @dataclasses.dataclass(frozen=True)
 class PlantDiagnosticsRecord:
     """:meth:`exo_sim.plant.Plant.diagnostics` at the ticks ``index`` (rows of the result).
