@@ -91,13 +91,13 @@ def write_fitted_config(path: str, base_path: str, base_cfg, fitted_cfg, overrid
     checked by loading it back (same replay model and valve as the fitted config) and falls
     back to ``full`` when the base's own rig overrides would shadow the fitted values."""
     if fmt == "base":
-        over = dict(overrides)
-        mo = dict(base_cfg.rig.model_overrides)
-        for key in list(over):
-            if key.startswith("model.") and key[len("model."):] in mo and rig_active:
-                over[f"rig.model_overrides.{key[len('model.'):]}"] = over[key]
-        nested = _nested({k: v for k, v in over.items() if not k.startswith("rig.model_overrides.")})
-        extra = {k[len("rig.model_overrides."):]: v for k, v in over.items() if k.startswith("rig.model_overrides.")}
+        rig_key = "rig.model_overrides."
+        nested = _nested({k: v for k, v in overrides.items() if not k.startswith(rig_key)})
+        extra = {k.removeprefix(rig_key): v for k, v in overrides.items() if k.startswith(rig_key)}
+        # a fitted model key that the base's active rig overrides would shadow goes there too
+        shadowed = base_cfg.rig.model_overrides if rig_active else {}
+        extra.update({k.removeprefix("model."): v for k, v in overrides.items()
+                      if k.startswith("model.") and k.removeprefix("model.") in shadowed})
         if extra:  # dotted keys of a mapping: one YAML key each
             nested.setdefault("rig", {})["model_overrides"] = extra
         rel = os.path.relpath(os.path.abspath(base_path), os.path.dirname(os.path.abspath(path)))
