@@ -186,6 +186,22 @@ def test_time_limit_returns_the_best_so_far(rig_bag, capsys, tmp_path):
     assert fitted.model.pma.f1_n_per_bar == pytest.approx(s["parameters"]["f1"]["estimate"])
 
 
+def test_base_format_writes_the_fit_into_the_rig_overrides_that_would_shadow_it(rig_bag, capsys, tmp_path):
+    from exo_rig.config import default_config_path
+
+    out = tmp_path / "f.yaml"
+    rc, text, err = run_cli(capsys, "identify", str(rig_bag), "--config", default_config_path("rig.yaml"),
+                            "--params", "f1", "--end", "3", "--max-iterations", "2", "--json",
+                            "--out-config", str(out), "--out-format", "base")
+    assert rc == 0, err
+    s = json.loads(text)
+    f1 = s["parameters"]["f1"]["estimate"]
+    assert s["out_config"]["format"] == "base"
+    fitted = load_config(out)
+    assert fitted.rig.model_overrides["pma.f1_n_per_bar"] == pytest.approx(f1)
+    assert effective_model(fitted, True).pma.f1_n_per_bar == pytest.approx(f1)
+
+
 def test_several_bags_are_stacked(rig_bag, default_bag, default_config):
     runs = [to_run_data(load_run(rig_bag, end_s=3.0)), to_run_data(load_run(default_bag, end_s=3.0))]
     res = identify(default_config, runs, ["f1"], max_iterations=3)
