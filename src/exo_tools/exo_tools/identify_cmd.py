@@ -29,12 +29,11 @@ Examples:
 from __future__ import annotations
 
 import argparse
-import math
 import os
 
 from exo_rig.config import ConfigError, dump_config, effective_model, load_config
 
-from .cli import CliError, add_output_option
+from .cli import CliError, add_output_option, require_positive
 from .replay_cmd import add_bag_arguments, add_config_arguments, bag_options, load_cli_config
 
 HELP = "fit model parameters to bags by least squares on the replay error; estimates, uncertainty, fitted config"
@@ -92,31 +91,29 @@ def write_fitted_config(path: str, base_path: str, base_cfg, fitted_cfg, overrid
     checked by loading it back (same replay model and valve as the fitted config) and falls
     back to ``full`` when the base's own rig overrides would shadow the fitted values."""
     if fmt == "base":
-        over = dict(overrides)
-        mo = dict(base_cfg.rig.model_overrides)
-        for key in list(over):
-            if key.startswith("model.") and key[len("model."):] in mo and rig_active:
-                over[f"rig.model_overrides.{key[len('model.'):]}"] = over[key]
-        nested = _nested({k: v for k, v in over.items() if not k.startswith("rig.model_overrides.")})
-        extra = {k[len("rig.model_overrides."):]: v for k, v in over.items() if k.startswith("rig.model_overrides.")}
+        rig_key = "rig.model_overrides."
+        nested = _nested({k: v for k, v in overrides.items() if not k.startswith(rig_key)})
+        extra = {k.removeprefix(rig_key): v for k, v in overrides.items() if k.startswith(rig_key)}
+        # a fitted model key that the base's active rig overrides would shadow goes there too
+        shadowed = base_cfg.rig.model_overrides if rig_active else {}
+        extra.update({k.removeprefix("model."): v for k, v in overrides.items()
+                      if k.startswith("model.") and k.removeprefix("model.") in shadowed})
         if extra:  # dotted keys of a mapping: one YAML key each
             nested.setdefault("rig", {})["model_overrides"] = extra
         rel = os.path.relpath(os.path.abspath(base_path), os.path.dirname(os.path.abspath(path)))
         if rel.startswith(".."):  # not below the output's directory: an absolute path is clearer
             rel = os.path.abspath(base_path)
         lines = [f"# {line}" for line in header.splitlines()] + [f"base: {rel}"] + _yaml_lines(nested)
-        if fmt == "base":
-            text = "\n".join(lines) + "\n"
-            with open(path, "w", encoding="utf-8") as fh:
-                fh.write(text)
-            try:
-                back = load_config(path)
-                same = (effective_model(back, back.rig.enabled) == effective_model(fitted_cfg, fitted_cfg.rig.enabled)
-                        and back.rig.enabled == fitted_cfg.rig.enabled and back.rig.valve == fitted_cfg.rig.valve)
-            except ConfigError:
-                same = False
-            if same:
-                return "base"
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(lines) + "\n")
+        try:
+            back = load_config(path)
+            same = (effective_model(back, back.rig.enabled) == effective_model(fitted_cfg, fitted_cfg.rig.enabled)
+                    and back.rig.enabled == fitted_cfg.rig.enabled and back.rig.valve == fitted_cfg.rig.valve)
+        except ConfigError:
+            same = False
+        if same:
+            return "base"
     dump_config(fitted_cfg, path, header=header)
     return "full"
 
@@ -128,8 +125,7 @@ def run(args: argparse.Namespace, progress) -> dict:
     config_path, cfg, sets = load_cli_config(args)
     opts = bag_options(args)
     names = [n.strip() for n in args.params.split(",") if n.strip()]
-    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
-        raise CliError(f"--max-time must be > 0 s, got {args.max_time}")
+    require_positive("--max-time", args.max_time)
     if args.max_iterations < 1:
         raise CliError(f"--max-iterations must be >= 1, got {args.max_iterations}")
     rig_active = cfg.rig.enabled if args.rig is None else bool(args.rig)
@@ -158,10 +154,7 @@ def run(args: argparse.Namespace, progress) -> dict:
         raise CliError(str(err)) from None
     out = res.as_dict()
     for i, row in enumerate(bag_rows):
-        row["rms_error_deg"] = {
-            "before": {"hip": math.degrees(res.rms_before_rad[i, 0]), "knee": math.degrees(res.rms_before_rad[i, 1])},
-            "after": {"hip": math.degrees(res.rms_after_rad[i, 0]), "knee": math.degrees(res.rms_after_rad[i, 1])},
-        }
+        row["rms_error_deg"] = ident.rms_deg(res.rms_before_rad[i], res.rms_after_rad[i])
     out["bags"] = bag_rows
     out["config"] = config_path
     out["overrides"] = sets

@@ -1,26 +1,13 @@
 """Model validation against a bag: the paper's Fig. 8 third row (pure, no rclpy).
 
-A bag (recorded live by the recorder node, written by ``exo simulate --out``, or from a
-real rig honouring docs/TOPICS.md) holds the controller's ΔP commands (``/valve_command``,
-exo_msgs/ValveCommand, ``header.stamp`` = the stamp of the JointState it answers) and the
-measured joint angles (``/joint_states``, sensor_msgs/JointState, joints ``hip``/``knee``).
-
-* :func:`load_run` reads both with the fast loaders of :mod:`exo_tools.bag`, checks them
-  (missing topic, foreign type, joints, gaps, duplicates) and cuts an optional window;
-* :func:`replay_run` replays the commands open loop (:func:`exo_sim.replay.replay`, ZOH at
-  the bag's own command times, whatever their rate) through a config's model from the
-  first recorded state (position of the first JointState, velocity from its velocity
-  field or, if empty, a local quadratic fit of the first positions);
-* :func:`exo_tools.metrics.compare_trajectories` gives per joint the RMS and maximum of
-  simulated − measured [deg], the signed mean, the correlation, the amplitude ratio and the
-  phase lag (:func:`exo_tools.metrics.phase_lag`; **positive = the simulation lags the
-  measurement**);
-* :func:`validate_bag` does all three and returns a JSON-ready summary plus the arrays.
-
-Times: ``t_s`` of a run is relative to its first JointState (the replay start);
-``t_offset_s`` is that JointState's time from the bag's first JointState, so
-``t_s + t_offset_s`` is "time in the bag".  Every problem with the bag raises
-:class:`ValidationError` with a message that names what is missing.
+:func:`load_run` reads and checks a bag's /joint_states and /valve_command (what a bag must
+contain, the set-up of the replay and the answer to each bag problem: docs/VALIDATION.md
+section 1), :func:`replay_run` replays the commands open loop through a config's model,
+:func:`exo_tools.metrics.compare_trajectories` compares (error = simulated − measured;
+phase_lag_s > 0: the simulation lags the measurement) and :func:`validate_bag` does all
+three.  Times: ``t_s`` of a run is relative to its first JointState (the replay start);
+``t_s + t_offset_s`` is the time from the bag's first JointState.  Every problem with the
+bag raises :class:`ValidationError` with a message that names what is missing.
 """
 from __future__ import annotations
 
@@ -33,7 +20,7 @@ import numpy as np
 
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
 from exo_rig.config import Config
-from exo_rig.contract import JOINT_NAMES
+from exo_rig.contract import JOINT_NAMES, JOINT_STATES, TOPICS, VALVE_COMMAND
 
 from . import metrics
 
@@ -43,10 +30,8 @@ __all__ = [
     "validate_bag", "to_run_data",
 ]
 
-JOINT_TOPIC = "/joint_states"
-COMMAND_TOPIC = "/valve_command"
-JOINT_TYPE = "sensor_msgs/msg/JointState"
-COMMAND_TYPE = "exo_msgs/msg/ValveCommand"
+JOINT_TOPIC, COMMAND_TOPIC = "/" + JOINT_STATES, "/" + VALVE_COMMAND
+JOINT_TYPE, COMMAND_TYPE = TOPICS[JOINT_STATES].type_name, TOPICS[VALVE_COMMAND].type_name
 #: longest interval without a JointState or a command that is accepted without --allow-gaps
 DEFAULT_MAX_GAP_S = 0.05
 #: window of the quadratic fit for the initial velocity when the bag has none [s]
@@ -59,14 +44,6 @@ SEND_CLOCK_TOLERANCE_NS = 1_000_000
 
 class ValidationError(ValueError):
     """The bag cannot be validated; the message says what is missing or wrong."""
-
-
-def _require_bag():
-    try:
-        from . import bag
-    except ImportError as err:  # pragma: no cover - the bag library is part of the package
-        raise ValidationError(f"the bag library exo_tools.bag is not available: {err}") from None
-    return bag
 
 
 # ------------------------------------------------------------------------------------ gaps
@@ -174,13 +151,8 @@ def initial_velocity(t_s: np.ndarray, q_rad: np.ndarray, window_s: float = VELOC
     n = min(max(n, 3), t.size)
     if n < 2:
         return (0.0, 0.0)
-    tt = t[:n] - t[0]
-    deg = 2 if n >= 3 else 1
-    out = []
-    for j in range(2):
-        c = np.polyfit(tt, q_rad[:n, j], deg)
-        out.append(float(c[-2]))
-    return tuple(out)
+    c = np.polyfit(t[:n] - t[0], q_rad[:n, :2], 2 if n >= 3 else 1)   # both joints at once
+    return (float(c[-2, 0]), float(c[-2, 1]))
 
 
 @dataclass(frozen=True)
@@ -274,19 +246,16 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
              command_time: str = "stamp", joint_topic: str = JOINT_TOPIC,
              command_topic: str = COMMAND_TOPIC, cfg: Config | None = None,
              command_timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> BagRun:
-    """Read the commands and measured angles of a bag and check them.
-
-    ``start_s``/``end_s``: window in s from the bag's first JointState.  ``command_time``:
-    ``"stamp"`` (header.stamp: the JointState the command answers, the topic contract) or
-    ``"log"`` (the bag's log time: when the recorder received it).  A gap (interval without
-    JointStates or commands) longer than ``max_gap_s`` raises :class:`ValidationError`
-    unless ``allow_gaps`` (then it is a warning); shorter gaps are reported in ``info``.
+    """Read the commands and measured angles of a bag and check them (the options as
+    `exo replay`'s: docs/VALIDATION.md section 1; ``start_s``/``end_s`` in s from the bag's
+    first JointState, ``command_time`` "stamp" or "log").
 
     The commands go through the plant's command gate (:func:`gate_commands`): the ones the
     plant rejected are skipped and reported, |ΔP| is clipped to min(P0a, P0b) of ``cfg``'s
     model (default: the installed default config), and where the held command was older
     than ``command_timeout_s`` the replay holds ΔP = 0, as the plant did."""
-    bag = _require_bag()
+    from . import bag
+
     if command_time not in ("stamp", "log"):
         raise ValidationError(f"command_time must be 'stamp' or 'log', got {command_time!r}")
     path = os.fspath(path)
@@ -473,8 +442,6 @@ def to_run_data(run: BagRun):
 
 @dataclass(frozen=True)
 class ReplayOutput:
-    t_grid_s: np.ndarray     # (K,) integration grid from 0
-    q_grid_rad: np.ndarray   # (K, 2)
     q_rad: np.ndarray        # (N, 2) simulated angles at the run's JointState times
     rig_active: bool
     wall_time_s: float
@@ -487,7 +454,7 @@ def replay_run(cfg: Config, run: BagRun, rig: bool | None = None) -> ReplayOutpu
     sample the simulation at the run's JointState times (linear interpolation between
     integration steps when a time is not on the grid)."""
     from exo_sim.plant import PlantDiverged
-    from exo_sim.replay import replay
+    from exo_sim.replay import at_positions, grid_positions, replay
 
     active = cfg.rig.enabled if rig is None else bool(rig)
     t0 = time.perf_counter()
@@ -497,14 +464,8 @@ def replay_run(cfg: Config, run: BagRun, rig: bool | None = None) -> ReplayOutpu
                    t_end_s=float(run.t_s[-1]) + 0.5 * h, rig=active)
     except PlantDiverged as err:
         raise ValidationError(f"the model diverged during the replay: {err}") from None
-    q_grid = r.q_rad
-    pos = run.t_s / h
-    k = np.rint(pos)
-    if np.all(np.abs(pos - k) < 1e-6):
-        q_at = q_grid[np.minimum(k.astype(np.int64), q_grid.shape[0] - 1)]
-    else:
-        q_at = np.column_stack([np.interp(run.t_s, r.t_s, q_grid[:, j]) for j in range(2)])
-    return ReplayOutput(r.t_s, q_grid, q_at, active, time.perf_counter() - t0)
+    q_at = at_positions(r.q_rad, *grid_positions(run.t_s, h, r.q_rad.shape[0] - 1))
+    return ReplayOutput(q_at, active, time.perf_counter() - t0)
 
 
 # ------------------------------------------------------------------------------------ all together
