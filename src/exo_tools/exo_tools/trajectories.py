@@ -128,7 +128,7 @@ class Trajectory:
     _law_args: tuple = ()
 
     def __init__(self, joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
-        (lo_h, hi_h), (lo_k, hi_k) = joint_limits_rad or DEFAULT_JOINT_LIMITS_RAD
+        (lo_h, hi_h), (lo_k, hi_k) = DEFAULT_JOINT_LIMITS_RAD if joint_limits_rad is None else joint_limits_rad
         self._limits_flat = (float(lo_h), float(hi_h), float(lo_k), float(hi_k))
 
     def _eval(self, t: float) -> tuple[float, float, float, float, float, float]:
