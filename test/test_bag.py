@@ -552,7 +552,7 @@ def test_scan_keeps_whole_messages_of_a_cut_chunk(tmp_path):
     assert full.complete and len(full.message_offsets) == 100 and full.chunks_complete == 1
     # cut inside the single chunk: the whole message records before the cut are kept
     cut = scan(data[:400])
-    assert not cut.complete and cut.chunks_partial == 1
+    assert not cut.complete and cut.messages_from_partial == len(cut.message_offsets)
     assert 0 < len(cut.message_offsets) < 100
     assert cut.message_log_times.tolist() == list(range(len(cut.message_offsets)))
 

@@ -20,13 +20,14 @@ from __future__ import annotations
 import os
 import shutil
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, make_dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import yaml
 
+from exo_rig import codec
 from exo_rig.codec import NS_PER_S, CdrError, FlatType, encode_joint_trajectory, flat_type
 
 from .bag_cdr import columns as flat_columns
@@ -893,6 +894,10 @@ class BagReader:
 # ---------------------------------------------------------------------------- fast loaders
 @dataclass(frozen=True)
 class _Stamped:
+    """A topic's messages as arrays, in log-time order: the header stamps ``t_ns``, receive
+    and send times [ns] (int64), the joint ``names`` (the column order of the N x J arrays),
+    then one array per field of the message (docs/API_exo_tools_bag.md lists them)."""
+
     t_ns: np.ndarray
     log_time_ns: np.ndarray
     publish_time_ns: np.ndarray
@@ -909,50 +914,22 @@ class _Stamped:
         return len(self.t_ns)
 
 
-@dataclass(frozen=True)
-class JointStates(_Stamped):
-    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    effort: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+def _arrays_class(class_name: str, type_name: str) -> type:
+    """The loader's result type of a flat message type: one field per message field after
+    the header and the names (float64[] and bool[] -> (N, J), uint8 and bool -> (N,),
+    string -> the tuple of its distinct values)."""
+    fields = [(name, tuple if kind == codec.STRING else np.ndarray)
+              for name, kind in codec.FLAT_TYPES[type_name] if kind not in (codec.HEADER, codec.STRINGS)]
+    cls = make_dataclass(class_name, fields, bases=(_Stamped,), frozen=True)
+    cls.__module__ = __name__
+    cls.type_name = type_name
+    return cls
 
 
-@dataclass(frozen=True)
-class ValveCommands(_Stamped):
-    delta_p: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    pressure_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    pressure_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-
-
-@dataclass(frozen=True)
-class ControllerStates(_Stamped):
-    controller_type: tuple[str, ...] = ()
-    mode: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
-    reference: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    error: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    proxy_position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    sliding_variable: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    saturated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
-    delta_p: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-
-
-@dataclass(frozen=True)
-class PlantDiagnosticsArrays(_Stamped):
-    delta_p_applied: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    pressure_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    pressure_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    force_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    force_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    actuator_torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    stop_torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    safe_state: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-
-
-def _with_reader(bag: BagReader | str | os.PathLike, fn):
-    if isinstance(bag, BagReader):
-        return fn(bag)
-    with BagReader(bag) as reader:
-        return fn(reader)
+JointStates = _arrays_class("JointStates", "sensor_msgs/msg/JointState")
+ValveCommands = _arrays_class("ValveCommands", "exo_msgs/msg/ValveCommand")
+ControllerStates = _arrays_class("ControllerStates", "exo_msgs/msg/ControllerState")
+PlantDiagnosticsArrays = _arrays_class("PlantDiagnosticsArrays", "exo_msgs/msg/PlantDiagnostics")
 
 
 def _names_and_order(topic: str, name_col: list) -> tuple[tuple[str, ...], list[int | None] | None]:
@@ -994,67 +971,56 @@ def _joint_matrix(topic: str, field_name: str, col: Any, n: int, width: int, per
     return out
 
 
-def _stamped(topic: str, cols: dict[str, Any]) -> dict[str, Any]:
-    return {"t_ns": cols["stamp_ns"], "log_time_ns": cols["log_time_ns"],
-            "publish_time_ns": cols["publish_time_ns"]}
+def _read_arrays(bag: BagReader | str | os.PathLike, topic: str, cls: type):
+    """All messages of ``topic`` (of type ``cls.type_name``) as a ``cls``: per-joint arrays
+    in the order of the first message's names (NaN / False where a message had an empty
+    array)."""
+    def load(reader: BagReader):
+        reader.topic(topic, cls.type_name)
+        cols = reader.columns(topic)
+        n = len(cols["log_time_ns"])
+        names, perms = _names_and_order(topic, cols["name"])
+        out: dict[str, Any] = {"t_ns": cols["stamp_ns"], "log_time_ns": cols["log_time_ns"],
+                               "publish_time_ns": cols["publish_time_ns"], "names": names}
+        for name, kind in codec.FLAT_TYPES[cls.type_name]:
+            if kind == codec.DOUBLES:
+                out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms)
+            elif kind == codec.BOOLS:
+                out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms, dtype=bool, fill=False)
+            elif kind == codec.U8:
+                out[name] = np.asarray(cols[name], dtype=np.uint8)
+            elif kind == codec.BOOL:
+                out[name] = np.asarray(cols[name], dtype=bool)
+            elif kind == codec.STRING:
+                out[name] = tuple(dict.fromkeys(cols[name]))
+        return cls(**out)
 
-
-def _load_joint_fields(reader: BagReader, topic: str, type_name: str, fields: Sequence[str],
-                       bool_fields: Sequence[str] = ()) -> tuple[dict[str, Any], dict[str, Any]]:
-    reader.topic(topic, type_name)
-    cols = reader.columns(topic)
-    n = len(cols["log_time_ns"])
-    names, perms = _names_and_order(topic, cols["name"])
-    out = _stamped(topic, cols)
-    out["names"] = names
-    for f in fields:
-        out[f] = _joint_matrix(topic, f, cols[f], n, len(names), perms)
-    for f in bool_fields:
-        out[f] = _joint_matrix(topic, f, cols[f], n, len(names), perms, dtype=bool, fill=False)
-    return out, cols
+    if isinstance(bag, BagReader):
+        return load(bag)
+    with BagReader(bag) as reader:
+        return load(reader)
 
 
 def read_joint_states(bag: BagReader | str | os.PathLike, topic: str = "/joint_states") -> JointStates:
     """All sensor_msgs/JointState of a topic as numpy arrays (see JointStates)."""
-    def load(r: BagReader) -> JointStates:
-        out, _ = _load_joint_fields(r, topic, "sensor_msgs/msg/JointState", ("position", "velocity", "effort"))
-        return JointStates(**out)
-    return _with_reader(bag, load)
+    return _read_arrays(bag, topic, JointStates)
 
 
 def read_valve_commands(bag: BagReader | str | os.PathLike, topic: str = "/valve_command") -> ValveCommands:
     """All exo_msgs/ValveCommand of a topic as numpy arrays (see ValveCommands)."""
-    def load(r: BagReader) -> ValveCommands:
-        out, _ = _load_joint_fields(r, topic, "exo_msgs/msg/ValveCommand", ("delta_p", "pressure_a", "pressure_b"))
-        return ValveCommands(**out)
-    return _with_reader(bag, load)
+    return _read_arrays(bag, topic, ValveCommands)
 
 
 def read_controller_state(bag: BagReader | str | os.PathLike,
                           topic: str = "/controller_state") -> ControllerStates:
     """All exo_msgs/ControllerState of a topic as numpy arrays (see ControllerStates)."""
-    def load(r: BagReader) -> ControllerStates:
-        out, cols = _load_joint_fields(
-            r, topic, "exo_msgs/msg/ControllerState",
-            ("reference", "position", "error", "proxy_position", "sliding_variable", "delta_p"),
-            ("saturated",))
-        out["mode"] = cols["mode"].astype(np.uint8)
-        out["controller_type"] = tuple(dict.fromkeys(cols["controller_type"]))
-        return ControllerStates(**out)
-    return _with_reader(bag, load)
+    return _read_arrays(bag, topic, ControllerStates)
 
 
 def read_plant_diagnostics(bag: BagReader | str | os.PathLike,
                            topic: str = "/plant_diagnostics") -> PlantDiagnosticsArrays:
     """All exo_msgs/PlantDiagnostics of a topic as numpy arrays (see PlantDiagnosticsArrays)."""
-    def load(r: BagReader) -> PlantDiagnosticsArrays:
-        out, cols = _load_joint_fields(
-            r, topic, "exo_msgs/msg/PlantDiagnostics",
-            ("delta_p_applied", "pressure_a", "pressure_b", "force_a", "force_b", "actuator_torque",
-             "stop_torque"))
-        out["safe_state"] = np.asarray(cols["safe_state"], dtype=bool)
-        return PlantDiagnosticsArrays(**out)
-    return _with_reader(bag, load)
+    return _read_arrays(bag, topic, PlantDiagnosticsArrays)
 
 
 # ---------------------------------------------------------------------------- recovery

@@ -50,7 +50,6 @@ def _info(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str
     except BagError as err:
         raise CliError(str(err)) from None
     with reader:
-        duration_s = reader.duration_ns / 1e9
         topics: dict[str, Any] = {}
         for name, t in sorted(reader.topics.items()):
             span = reader.topic_span_ns(name) if t.count > 1 else None
@@ -66,19 +65,10 @@ def _info(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str
                 entry["offered_qos_profiles"] = [q.to_rosbag2() for q in t.qos]
                 entry["type_hash"] = t.type_hash
             topics[name] = entry
-        meta = reader.metadata or {}
-        return {
-            "path": str(reader.path),
-            "files": [str(f.path) for f in reader._files],
-            "storage": "mcap",
-            "metadata_version": meta.get("version"),
-            "ros_distro": meta.get("ros_distro"),
-            "start_ns": reader.start_ns,
-            "start": _iso(reader.start_ns),
-            "duration_s": duration_s,
-            "message_count": reader.message_count,
-            "topics": topics,
-        }
+        out = reader.summary()   # path, files, storage, metadata version, ros distro, counts, times
+        del out["topics"]        # (a list there) after the start time, as a mapping
+        out.update(start=_iso(reader.start_ns), topics=topics)
+        return out
 
 
 def _recover(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:

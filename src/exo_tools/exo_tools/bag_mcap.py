@@ -22,6 +22,7 @@ from array import array
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -43,6 +44,8 @@ _U64 = struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<BQHIQQ")      # opcode, length, channel, sequence, log, publish
 _CHUNK_HEAD = struct.Struct("<QQQI")      # start, end, uncompressed size, crc
+_CHUNK_INDEX_HEAD = struct.Struct("<QQQQ")  # start, end, chunk offset, chunk length
+_STATISTICS_HEAD = struct.Struct("<QHIIIIQQ")  # the counts and the time span of Statistics
 MSG_HEAD_SIZE = _MSG_HEAD.size            # 31: message data starts 31 bytes after the opcode
 
 
@@ -92,10 +95,7 @@ class ChunkIndexRecord:
     chunk_start_offset: int
     chunk_length: int
     message_index_offsets: dict[int, int]
-    message_index_length: int
     compression: str
-    compressed_size: int
-    uncompressed_size: int
 
 
 @dataclass
@@ -115,11 +115,9 @@ class McapWriter:
     """Append-only MCAP writer (see the module doc). Not thread-safe."""
 
     def __init__(self, path: str | os.PathLike, *, profile: str = "ros2", library: str = "",
-                 chunk_size: int = 256 * 1024, chunk_interval_s: float = 0.25,
-                 exclusive: bool = True):
+                 chunk_size: int = 256 * 1024, chunk_interval_s: float = 0.25):
         self.path = Path(path)
-        flags = os.O_WRONLY | os.O_CREAT | (os.O_EXCL if exclusive else os.O_TRUNC)
-        self._fd = os.open(self.path, flags, 0o644)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._pos = 0
         self._chunk_size = int(chunk_size)
         self._chunk_interval = float(chunk_interval_s)
@@ -238,8 +236,7 @@ class McapWriter:
         offsets_map = b"".join(_U16.pack(c) + _U64.pack(o) for c, o in index_offsets.items())
         self._chunk_indexes.append(_record(
             OP_CHUNK_INDEX,
-            _U64.pack(self._chunk_start_time) + _U64.pack(self._chunk_end_time)
-            + _U64.pack(chunk_start) + _U64.pack(chunk_length)
+            _CHUNK_INDEX_HEAD.pack(self._chunk_start_time, self._chunk_end_time, chunk_start, chunk_length)
             + _U32.pack(len(offsets_map)) + offsets_map + _U64.pack(index_length)
             + _str(compression) + _U64.pack(len(records)) + _U64.pack(len(records))))
         self._stats.chunk_count += 1
@@ -274,11 +271,9 @@ class McapWriter:
         st.schema_count = len(self._schemas)
         st.channel_count = len(self._channels)
         counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in st.channel_message_counts.items())
-        stats_rec = _record(OP_STATISTICS, _U64.pack(st.message_count) + _U16.pack(st.schema_count)
-                            + _U32.pack(st.channel_count) + _U32.pack(st.attachment_count)
-                            + _U32.pack(st.metadata_count) + _U32.pack(st.chunk_count)
-                            + _U64.pack(st.message_start_time) + _U64.pack(st.message_end_time)
-                            + _U32.pack(len(counts)) + counts)
+        stats_rec = _record(OP_STATISTICS, _STATISTICS_HEAD.pack(
+            st.message_count, st.schema_count, st.channel_count, st.attachment_count, st.metadata_count,
+            st.chunk_count, st.message_start_time, st.message_end_time) + _U32.pack(len(counts)) + counts)
         groups.append((OP_SCHEMA, b"".join(self._schema_bytes(s) for s in self._schemas)))
         groups.append((OP_CHANNEL, b"".join(self._channel_bytes(c) for c in self._channels)))
         groups.append((OP_STATISTICS, stats_rec))
@@ -343,33 +338,23 @@ def _parse_channel(buf, pos: int) -> ChannelRecord:
     return ChannelRecord(cid, sid, topic, enc, meta)
 
 
-def _parse_statistics(buf, pos: int) -> Statistics:
-    mc, sc, cc, ac, mdc, chc, t0, t1 = struct.unpack_from("<QHIIIIQQ", buf, pos)
-    pos += struct.calcsize("<QHIIIIQQ")
+def _read_map_u16_u64(buf, pos: int) -> tuple[dict[int, int], int]:
+    """A map<uint16, uint64> (channel id -> count or offset) at pos; (map, end)."""
     (n,) = _U32.unpack_from(buf, pos)
-    counts = {}
-    p = pos + 4
-    while p < pos + 4 + n:
-        c, k = struct.unpack_from("<HQ", buf, p)
-        counts[c] = k
-        p += 10
-    return Statistics(mc, sc, cc, ac, mdc, chc, t0, t1, counts)
+    end = pos + 4 + n
+    return dict(struct.iter_unpack("<HQ", buf[pos + 4:end])), end
+
+
+def _parse_statistics(buf, pos: int) -> Statistics:
+    counts, _ = _read_map_u16_u64(buf, pos + _STATISTICS_HEAD.size)
+    return Statistics(*_STATISTICS_HEAD.unpack_from(buf, pos), counts)
 
 
 def _parse_chunk_index(buf, pos: int) -> ChunkIndexRecord:
-    t0, t1, start, length = struct.unpack_from("<QQQQ", buf, pos)
-    pos += 32
-    (n,) = _U32.unpack_from(buf, pos)
-    offsets = {}
-    p = pos + 4
-    while p < pos + 4 + n:
-        c, o = struct.unpack_from("<HQ", buf, p)
-        offsets[c] = o
-        p += 10
-    (mil,) = _U64.unpack_from(buf, p)
-    comp, p = _read_str(buf, p + 8)
-    csize, usize = struct.unpack_from("<QQ", buf, p)
-    return ChunkIndexRecord(t0, t1, start, length, offsets, mil, comp, csize, usize)
+    t0, t1, start, length = _CHUNK_INDEX_HEAD.unpack_from(buf, pos)
+    offsets, p = _read_map_u16_u64(buf, pos + _CHUNK_INDEX_HEAD.size)
+    comp, _ = _read_str(buf, p + 8)   # after the message index length; the sizes are not needed
+    return ChunkIndexRecord(t0, t1, start, length, offsets, comp)
 
 
 def _parse_metadata(buf, pos: int) -> tuple[str, dict[str, str]]:
@@ -396,20 +381,17 @@ def decompress(compression: str, data: bytes, size: int) -> bytes:
     raise McapFormatError(f"unknown chunk compression {compression!r}")
 
 
-@dataclass
-class ChunkView:
+class ChunkView(NamedTuple):
     """The records of one chunk: buf[start:end] (buf = the file map or decompressed bytes)."""
 
     buf: object
     start: int
     end: int
-    message_start_time: int
-    message_end_time: int
 
 
 def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> ChunkView:
     """pos/length = the chunk record's content."""
-    t0, t1, usize, crc = _CHUNK_HEAD.unpack_from(fbuf, pos)
+    _t0, _t1, usize, crc = _CHUNK_HEAD.unpack_from(fbuf, pos)
     comp, p = _read_str(fbuf, pos + _CHUNK_HEAD.size)
     (rlen,) = _U64.unpack_from(fbuf, p)
     rstart = p + 8
@@ -418,11 +400,11 @@ def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> ChunkV
     if comp == "":
         if verify_crc and crc and zlib.crc32(fbuf[rstart:rstart + rlen]) != crc:
             raise McapFormatError("chunk CRC mismatch")
-        return ChunkView(fbuf, rstart, rstart + rlen, t0, t1)
+        return ChunkView(fbuf, rstart, rstart + rlen)
     data = decompress(comp, bytes(fbuf[rstart:rstart + rlen]), usize)
     if verify_crc and crc and zlib.crc32(data) != crc:
         raise McapFormatError("chunk CRC mismatch")
-    return ChunkView(data, 0, len(data), t0, t1)
+    return ChunkView(data, 0, len(data))
 
 
 def iter_records(buf, start: int, end: int) -> Iterator[tuple[int, int, int]]:
@@ -467,8 +449,7 @@ class McapFile:
         (op, hlen) = _REC.unpack_from(buf, 8)
         if op != OP_HEADER:
             raise McapFormatError(f"{self.path}: the first record is not an MCAP header")
-        self.profile, p = _read_str(buf, 17)
-        self.library, _ = _read_str(buf, p)
+        self.profile, _ = _read_str(buf, 17)
         self.schemas: dict[int, SchemaRecord] = {}
         self.channels: dict[int, ChannelRecord] = {}
         self.chunk_indexes: list[ChunkIndexRecord] = []
@@ -515,13 +496,6 @@ class McapFile:
         self.statistics = Statistics(sum(counts.values()), len(self.schemas), len(self.channels), 0,
                                      len(self.metadata), 0, t0 or 0, t1 or 0, counts)
         self._scanned = result
-
-    def chunks(self, verify_crc: bool = False) -> Iterator[tuple[ChunkIndexRecord | None, ChunkView]]:
-        for ci in self.chunk_indexes:
-            op, length = _REC.unpack_from(self.buf, ci.chunk_start_offset)
-            if op != OP_CHUNK:
-                raise McapFormatError(f"{self.path}: chunk index points at opcode 0x{op:02x}")
-            yield ci, _chunk_view(self.buf, ci.chunk_start_offset + 9, length, verify_crc)
 
     def message_locations(self, channel_ids: set[int]):
         """(buffer, record offsets (int64), channel ids (uint16)) of the messages on `channel_ids`.
@@ -616,7 +590,6 @@ class ScanResult:
     """What a lenient walk over an MCAP file found."""
 
     buf: object
-    header: tuple[str, str] | None
     schemas: dict[int, SchemaRecord]
     channels: dict[int, ChannelRecord]
     metadata: dict[str, dict[str, str]]
@@ -627,8 +600,7 @@ class ScanResult:
     bytes_total: int
     bytes_read: int                      # up to the end of the last complete record
     chunks_complete: int
-    chunks_partial: int                  # an incomplete last chunk whose whole messages were kept
-    messages_from_partial: int
+    messages_from_partial: int           # the whole messages of an incomplete last chunk
     bad_chunks: int                      # CRC mismatch or unreadable: skipped
     problem: str = ""
 
@@ -650,9 +622,8 @@ def scan(data) -> ScanResult:
     schemas: dict[int, SchemaRecord] = {}
     channels: dict[int, ChannelRecord] = {}
     metadata: dict[str, dict[str, str]] = {}
-    header = None
     complete = False
-    chunks_complete = chunks_partial = from_partial = bad = 0
+    chunks_complete = from_partial = bad = 0
     problem = ""
     pos = 8
     read_to = 8
@@ -699,19 +670,12 @@ def scan(data) -> ScanResult:
                 except (McapFormatError, struct.error):
                     comp, p = "?", 0
                 if comp == "" and p + 8 <= total:
-                    got = take_messages(data, p + 8, total, lenient=True)
-                    if got:
-                        chunks_partial += 1
-                        from_partial += got
+                    from_partial += take_messages(data, p + 8, total, lenient=True)
             problem = (f"the last record (opcode 0x{op:02x}, {length} bytes at byte {pos}) is "
                        f"cut short: {total - pos} bytes unreadable")
             break
         try:
-            if op == OP_HEADER:
-                profile, p = _read_str(data, cstart)
-                library, _ = _read_str(data, p)
-                header = (profile, library)
-            elif op == OP_SCHEMA:
+            if op == OP_SCHEMA:
                 s = _parse_schema(data, cstart)
                 schemas[s.id] = s
             elif op == OP_CHANNEL:
@@ -729,8 +693,6 @@ def scan(data) -> ScanResult:
             elif op == OP_METADATA:
                 name, meta = _parse_metadata(data, cstart)
                 metadata[name] = meta
-            elif op == OP_DATA_END:
-                pass
             elif op == OP_FOOTER:
                 complete = bytes(data[cstart + length:cstart + length + 8]) == MAGIC
                 read_to = cstart + length + (8 if complete else 0)
@@ -741,10 +703,10 @@ def scan(data) -> ScanResult:
         pos = cstart + length
         read_to = pos
     return ScanResult(
-        buf=bytes(joined), header=header, schemas=schemas, channels=channels, metadata=metadata,
+        buf=bytes(joined), schemas=schemas, channels=channels, metadata=metadata,
         message_offsets=np.array(offsets, dtype=np.int64),
         message_channels=np.array(chans, dtype=np.uint16),
         message_log_times=np.array(times, dtype=np.int64),
         complete=complete, bytes_total=total, bytes_read=read_to, chunks_complete=chunks_complete,
-        chunks_partial=chunks_partial, messages_from_partial=from_partial, bad_chunks=bad,
+        messages_from_partial=from_partial, bad_chunks=bad,
         problem=problem)
