@@ -22,13 +22,14 @@ import shutil
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, make_dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Self
 
 import numpy as np
 import yaml
 
 from exo_rig import codec
 from exo_rig.codec import NS_PER_S, CdrError, FlatType, encode_joint_trajectory, flat_type
+from exo_rig.contract import TOPICS
 
 from .bag_cdr import columns as flat_columns
 from .bag_mcap import McapFile, McapFormatError, McapTruncatedError, McapWriter, message_fields, scan
@@ -173,16 +174,10 @@ class TopicSpec:
     qos: Qos
 
 
-_RIG_QOS = Qos(depth=100)
-_STANDARD = {
-    "/joint_states": TopicSpec("sensor_msgs/msg/JointState", _RIG_QOS),
-    "/valve_command": TopicSpec("exo_msgs/msg/ValveCommand", _RIG_QOS),
-    "/controller_state": TopicSpec("exo_msgs/msg/ControllerState", _RIG_QOS),
-    "/reference": TopicSpec("trajectory_msgs/msg/JointTrajectory", Qos(depth=10, durability="transient_local")),
-    "/plant_diagnostics": TopicSpec("exo_msgs/msg/PlantDiagnostics", _RIG_QOS),
-    "/diagnostics": TopicSpec("diagnostic_msgs/msg/DiagnosticArray", Qos(depth=10)),
-    "/clock": TopicSpec("rosgraph_msgs/msg/Clock", _RIG_QOS),
-}
+# The topic contract (exo_rig.contract.TOPICS) with absolute names, as the bag stores it.
+_STANDARD = {("" if t.name.startswith("/") else "/") + t.name: TopicSpec(t.type_name, Qos(
+    reliability=t.qos.reliability, durability=t.qos.durability, history=t.qos.history, depth=t.qos.depth))
+    for t in TOPICS.values()}
 
 
 def standard_topics() -> dict[str, TopicSpec]:
@@ -321,6 +316,23 @@ def _trajectory_encoder(general):
     return encode
 
 
+class _Closing:
+    """``with`` support: ``close()`` on leaving the block (also on an exception)."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def _flat_layout(type_name: str, definition: str) -> FlatType | None:
+    """The codec's FlatType of a type if ``definition`` (schema text) is the one the codec
+    knows, else None; SchemaError for a definition that does not parse."""
+    ft = flat_type(type_name)
+    return ft if ft is not None and flat_kinds(type_name, definition) == ft.fields else None
+
+
 # ---------------------------------------------------------------------------- writer
 def _dump_yaml(data: Any) -> str:
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, allow_unicode=True)
@@ -342,7 +354,7 @@ class _TopicState:
     encode: Any
 
 
-class BagWriter:
+class BagWriter(_Closing):
     """Write a rosbag2-compatible bag (see the module doc and docs/API_exo_tools_bag.md).
 
     The file is written as it goes (closed chunks are on disk); `close()` adds the summary,
@@ -440,8 +452,8 @@ class BagWriter:
         if type_name in self._layouts:
             return self._layouts[type_name]
         try:
-            ft = flat_type(type_name)
-            if ft is not None and flat_kinds(type_name, definition) == ft.fields:
+            ft = _flat_layout(type_name, definition)
+            if ft is not None:
                 enc = ft.encode
             else:
                 enc = encoder(type_name, definition)
@@ -565,12 +577,6 @@ class BagWriter:
             }
             return dict(self._summary)
 
-    def __enter__(self) -> BagWriter:
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
 
 # ---------------------------------------------------------------------------- reader
 @dataclass(frozen=True)
@@ -601,7 +607,7 @@ def _recover_hint(path: Path) -> str:
     return f"run `exo bag recover {path} <new bag>` to rebuild a readable bag from it"
 
 
-class BagReader:
+class BagReader(_Closing):
     """Read a bag directory (metadata.yaml + .mcap) or a bare .mcap file."""
 
     def __init__(self, path: str | os.PathLike):
@@ -824,24 +830,14 @@ class BagReader:
     def _layout(self, topic: str) -> FlatType:
         info = self.topic(topic)
         if info.type_name not in self._layouts:
-            text = None
-            for mf, by_topic in self._channels:
-                for cid in by_topic.get(topic, []):
-                    s = mf.schemas.get(mf.channels[cid].schema_id)
-                    if s is not None:
-                        text = s.data.decode("utf-8")
-                        break
-                if text is not None:
-                    break
-            if text is None:
+            schemas = [s for mf, by_topic in self._channels for cid in by_topic.get(topic, [])
+                       if (s := mf.schemas.get(mf.channels[cid].schema_id)) is not None]
+            if not schemas:
                 raise BagError(f"bag {self.path}: topic {topic} has no schema")
-            ft = flat_type(info.type_name)
             try:
-                if ft is not None and flat_kinds(info.type_name, text) != ft.fields:
-                    ft = None   # the bag's definition is not the one the codec knows
+                self._layouts[info.type_name] = _flat_layout(info.type_name, schemas[0].data.decode("utf-8"))
             except SchemaError as err:
                 raise BagError(f"bag {self.path}: cannot parse the schema of {info.type_name}: {err}") from None
-            self._layouts[info.type_name] = ft
         layout = self._layouts[info.type_name]
         if layout is None:
             raise BagError(f"{info.type_name} (topic {topic}) is not one of the rig's flat types "
@@ -883,12 +879,6 @@ class BagReader:
     def close(self) -> None:
         for mf in getattr(self, "_files", []):
             mf.close()
-
-    def __enter__(self) -> BagReader:
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
 
 
 # ---------------------------------------------------------------------------- fast loaders
