@@ -247,6 +247,31 @@ def test_codec_rejects_bad_bytes_and_messages():
         ft.encode(dict(bag.valve_command_msg(5, JOINTS, (1.0, 1.0)), delta_p=["x", 1.0]))
 
 
+def test_compiled_decoder_reads_what_walk_reads():
+    # values() reads a message through the compiled template of the last layout seen at its
+    # length; messages of that length with other strings or counts must fall back to walk().
+    cs = codec.flat_type("exo_msgs/msg/ControllerState")
+    msgs = [bag.controller_state_msg(k, names, kind, k % 256, *[(0.5 * k,) * len(names)] * 5,
+                                     [k % 2 == 0] * len(names), (-1.0 * k,) * len(names))
+            for k, (names, kind) in enumerate([(JOINTS, "psmc"), (JOINTS, "psmc"), (("hop", "knee"), "psmc"),
+                                               (JOINTS, "pidc"), (("a",), ""), (JOINTS, "psmc")])]
+    for msg in msgs:
+        data = cs.encode(msg)
+        for padded in (data, data + b"\x00" * (-len(data) % 4)):   # Fast DDS pads to 4 bytes
+            assert cs.values(padded) == cs.walk(padded)[0]
+            assert codec.flat_type("exo_msgs/msg/ControllerState").decode(padded)["mode"] == msg["mode"]
+    js = codec.flat_type("sensor_msgs/msg/JointState")
+    vc = bag.valve_command_msg(7, JOINTS, (0.1, -0.1), (2.6, 2.4), (2.4, 2.6))
+    assert codec.decode_stamped_arrays(js.encode(bag.joint_state_msg(7, JOINTS, (0.1, 0.2)))) == (
+        7, ["hip", "knee"], [(0.1, 0.2), (), ()])
+    assert codec.decode_stamped_arrays(codec.flat_type("exo_msgs/msg/ValveCommand").encode(vc)) == (
+        7, ["hip", "knee"], [(0.1, -0.1), (2.6, 2.4), (2.4, 2.6)])
+    good = js.encode(bag.joint_state_msg(7, JOINTS, (0.1, 0.2), (0.3, 0.4), (0.5, 0.6)))
+    for bad in (good[:-4], b"\x00\x00" + good[2:], good + b"\x00" * 4):   # after a good one of its length
+        with pytest.raises(codec.CdrError):
+            codec.decode_stamped_arrays(bad)
+
+
 def test_encoder_accepts_numpy_arrays_and_objects():
     ft = codec.flat_type("sensor_msgs/msg/JointState")
     msg = bag.joint_state_msg(5, JOINTS, (0.25, 0.5), (1.0, 2.0), (3.0, 4.0))

@@ -12,8 +12,8 @@ serialiser leaves padding uninitialised).
   use it; ``joint_state_layout`` and friends build one), :class:`FlatType` encodes a
   message given as a dict or an object (the bag writer), and :meth:`FlatType.walk` parses
   one message and says where each value sits (the bag's columnar loaders build on it).
-  :func:`decode_stamped_arrays` is the subscribers' fast reader of the
-  header / names / float64[] types.
+  The subscribers read through the same templates (:meth:`FlatType.values`,
+  :func:`decode_stamped_arrays`).
 - **Reference windows**: :func:`encode_joint_trajectory` and
   :func:`decode_joint_trajectory` (trajectory_msgs/JointTrajectory, positions and times).
 
@@ -91,7 +91,7 @@ class FlatMessage:
     between them. :meth:`encode` takes one value per HEADER (the stamp, int ns),
     DOUBLES/BOOLS (a sequence of that length), U8 and BOOL field, in order. Publishing these
     bytes costs about half of publishing a message object (rclpy converts the object field
-    by field).
+    by field). :meth:`decode` reads the same format back in one unpack.
     """
 
     def __init__(self, fields: Sequence[tuple[str, Any]]) -> None:
@@ -99,6 +99,12 @@ class FlatMessage:
         blobs: list[bytes] = []
         args: list[str] = []     # the arguments of the one pack() call
         params: list[str] = []   # encode's parameters
+        # decode's format: the same, but of the encapsulation header only the kind is checked
+        # (the options may count trailing padding); the constant parts are compared, not copied
+        dfmt = ["<2s2x"]
+        checks = [f"v[0] != {CDR_LE[:2]!r}"]
+        outs: list[str] = []     # decode's value of each field, as walk() gives it
+        n_values = 1             # of decode's unpack
         pending = bytearray(CDR_LE)
         size = 0                 # bytes after the encapsulation header (the alignment origin)
 
@@ -110,59 +116,83 @@ class FlatMessage:
         def align(n: int) -> None:
             const(b"\0" * (-size % n))
 
-        def number(code: str, nbytes: int, arg: str) -> None:
-            nonlocal size
+        def end_constant() -> None:
+            nonlocal n_values
             if pending:
                 fmt.append(f"{len(pending)}s")
                 args.append(f"C{len(blobs)}")
+                blob = bytes(pending[4:] if not blobs else pending)
                 blobs.append(bytes(pending))
                 pending.clear()
+                if blob:
+                    dfmt.append(f"{len(blob)}s")
+                    checks.append(f"v[{n_values}] != {blob!r}")
+                    n_values += 1
+
+        def number(code: str, nbytes: int, arg: str, count: int = 1) -> int:
+            nonlocal size, n_values
+            end_constant()
             fmt.append(code)
+            dfmt.append(code)
             args.append(arg)
             size += nbytes
+            n_values += count
+            return n_values - count
 
         for i, (kind, c) in enumerate(fields):
             v = f"v{i}"
             if kind == HEADER:
                 align(4)
                 params.append(v)
-                number("iI", 8, f"*divmod({v}, {NS_PER_S})")
+                k = number("iI", 8, f"*divmod({v}, {NS_PER_S})", 2)
+                outs.append(f"(v[{k}] * {NS_PER_S} + v[{k + 1}], {c!r})")
                 const(_string_bytes(c))
             elif kind == STRING:
                 align(4)
                 const(_string_bytes(c))
+                outs.append(repr(c))
             elif kind == STRINGS:
                 align(4)
                 const(_U32.pack(len(c)))
                 for text in c:
                     align(4)
                     const(_string_bytes(text))
+                outs.append(repr(tuple(c)))
             elif kind in (DOUBLES, BOOLS):
                 align(4)
                 const(_U32.pack(c))
                 params.append(v)
+                outs.append("()")
                 if c:
                     if kind == DOUBLES:
                         align(8)
-                    number(f"{c}{'d' if kind == DOUBLES else '?'}", c * (8 if kind == DOUBLES else 1),
-                           f"*{v}")
+                    k = number(f"{c}{'d' if kind == DOUBLES else '?'}", c * (8 if kind == DOUBLES else 1),
+                               f"*{v}", c)
+                    outs[-1] = f"v[{k}:{k + c}]"
             elif kind in (U8, BOOL):
                 params.append(v)
-                number("B" if kind == U8 else "?", 1, v)
+                outs.append(f"v[{number('B' if kind == U8 else '?', 1, v)}]")
             else:
                 raise ValueError(f"unknown field kind {kind!r}")
-        if pending:
-            fmt.append(f"{len(pending)}s")
-            args.append(f"C{len(blobs)}")
-            blobs.append(bytes(pending))
-        env: dict[str, Any] = {"P": struct.Struct("".join(fmt)).pack}
+        end_constant()
+        self.size = 4 + size
+        env: dict[str, Any] = {"P": struct.Struct("".join(fmt)).pack, "U": struct.Struct("".join(dfmt)).unpack_from}
         env.update({f"C{j}": blob for j, blob in enumerate(blobs)})
-        # One generated function per layout: the pack call with its constants in place.
-        exec(f"def encode({', '.join(params)}):\n    return P({', '.join(args)})\n", env)  # noqa: S102
+        # One generated function each way per layout: the pack call with its constants in
+        # place, and the unpack that checks them.
+        exec(f"def encode({', '.join(params)}):\n    return P({', '.join(args)})\n"  # noqa: S102
+             f"def decode(data):\n    v = U(data)\n    if {' or '.join(checks)}:\n        return None\n"
+             f"    return [{', '.join(outs)}]\n", env)
         self.encode = env["encode"]
+        self.decode = env["decode"]
 
     def encode(self, *values) -> bytes:   # replaced per instance by the generated function
         """The message's bytes with ``values`` (see the class doc)."""
+        raise NotImplementedError
+
+    def decode(self, data) -> list | None:   # replaced per instance by the generated function
+        """The field values of a message of this layout (as :meth:`FlatType.walk` gives them),
+        None if ``data`` (at least ``size`` bytes) does not have this layout's constant parts."""
         raise NotImplementedError
 
 
@@ -216,12 +246,15 @@ class FlatType:
 
     :meth:`encode` takes a message as nested dicts or as an object with the fields as
     attributes (``header.stamp.sec`` ...) and writes it through a cached
-    :class:`FlatMessage` for its strings and lengths. :meth:`walk` parses one message.
+    :class:`FlatMessage` for its strings and lengths. :meth:`walk` parses one message;
+    :meth:`values` reads one through the FlatMessage of its layout (the subscribers' path).
+    ``fields`` (default ``FLAT_TYPES[type_name]``) serves types of one layout under one name.
     """
 
-    def __init__(self, type_name: str) -> None:
+    def __init__(self, type_name: str, fields: tuple[tuple[str, str], ...] | None = None) -> None:
         self.type_name = type_name
-        self.fields = FLAT_TYPES[type_name]
+        self.fields = FLAT_TYPES[type_name] if fields is None else fields
+        self._by_length: dict[int, FlatMessage] = {}   # the last layout seen at each length
         self._messages: dict[tuple, FlatMessage] = {}
         self._packers: dict[tuple, Any] = {}
         self._from_dict, self._from_attrs, self._from_any = (
@@ -237,6 +270,7 @@ class FlatType:
             if len(self._messages) > 256:   # messages whose names or lengths keep changing
                 self._messages.clear()
                 self._packers.clear()
+                self._by_length.clear()
             it = iter(key)
             fm = FlatMessage([(kind, next(it) if kind in _CONSTANT_KINDS else None)
                               for _, kind in self.fields])
@@ -335,10 +369,25 @@ class FlatType:
             raise CdrError(f"{self.type_name}: {end - pos} unexpected bytes after the message")
         return values, places
 
+    def values(self, data) -> list:
+        """The values of one message, as :meth:`walk` gives them. Raises CdrError.
+
+        A message with the constant parts (strings, counts) of the last one of its length is
+        read by that layout's compiled decoder; any other is walked and its layout compiled."""
+        fm = self._by_length.get(len(data))
+        if fm is not None:
+            values = fm.decode(data)
+            if values is not None:
+                return values
+        values, _ = self.walk(data)
+        self._by_length[len(data)] = self.message(
+            [v[1] if kind == HEADER else len(v) if kind in (DOUBLES, BOOLS) else v
+             for v, (_, kind) in zip(values, self.fields) if kind in _CONSTANT_KINDS])
+        return values
+
     def decode(self, data) -> dict[str, Any]:
         """One message as {field name: value} (values as :meth:`walk` gives them)."""
-        values, _ = self.walk(data)
-        return {name: v for (name, _), v in zip(self.fields, values)}
+        return {name: v for (name, _), v in zip(self.fields, self.values(data))}
 
 
 _FLAT: dict[str, FlatType] = {}
@@ -402,32 +451,6 @@ def controller_state_layout(controller_type: str, names: Sequence[str]) -> FlatM
 # ----------------------------------------------------------------------------- fast readers
 
 
-def _header_and_names(buf, u32, i32u32):
-    """The start both fast readers share: std_msgs/Header (stamp, frame_id) and a string[]
-    (joint names), from the CDR body ``buf`` (after the 4-byte encapsulation header) with
-    the unpackers of its byte order. Returns (stamp_ns, names, offset of what follows)."""
-    size = len(buf)
-    sec, nanosec = i32u32(buf, 0)
-    (n,) = u32(buf, 8)
-    o = (12 + n + 3) & ~3
-    (count,) = u32(buf, o)
-    o += 4
-    if count > size:
-        raise CdrError("bad name sequence")
-    names = []
-    for _ in range(count):
-        (n,) = u32(buf, o)
-        o += 4
-        if n < 1 or o + n > size:
-            raise CdrError("bad string")
-        names.append(str(buf[o:o + n - 1], "utf-8"))
-        o = (o + n + 3) & ~3
-    return sec * NS_PER_S + nanosec, names, o
-
-
-_DOUBLES = {n: struct.Struct(f"<{n}d").unpack_from for n in range(1, 9)}
-
-
 def cdr_stamp_ns(data: bytes) -> int:
     """``header.stamp`` [ns] of a message that begins with a std_msgs/Header, read from its
     little-endian CDR bytes without decoding the rest (a monitor counting 2 kHz streams)."""
@@ -435,37 +458,20 @@ def cdr_stamp_ns(data: bytes) -> int:
     return sec * NS_PER_S + nanosec
 
 
-def decode_stamped_arrays(data: bytes, n_arrays: int = 3):
-    """Read the messages of the form header, string[] name, then ``n_arrays`` float64[]
-    from their CDR bytes: sensor_msgs/JointState (position, velocity, effort) and
-    exo_msgs/ValveCommand (delta_p, pressure_a, pressure_b). About 10 times cheaper than
-    rclpy's conversion to a message object, which matters at 2 kHz.
+# sensor_msgs/JointState (position, velocity, effort) and exo_msgs/ValveCommand (delta_p,
+# pressure_a, pressure_b) have one layout: a header, string[] name, three float64[].
+_STAMPED_ARRAYS = FlatType("JointState/ValveCommand", FLAT_TYPES["sensor_msgs/msg/JointState"])
 
-    Returns ``(stamp_ns, names, arrays)``, ``arrays`` a list of tuples. Raises CdrError
-    for bytes that do not parse (little-endian CDR only)."""
-    if len(data) < 16 or data[0] != 0 or data[1] != 1:
-        raise CdrError("not a little-endian CDR message")
-    buf = memoryview(data)[4:]
-    size = len(buf)
-    try:
-        t_ns, names, o = _header_and_names(buf, _U32.unpack_from, _STAMP.unpack_from)
-        arrays = []
-        for _ in range(n_arrays):
-            o = (o + 3) & ~3
-            (c,) = _U32.unpack_from(buf, o)
-            o += 4
-            if c:
-                o = (o + 7) & ~7
-                if o + 8 * c > size:
-                    raise CdrError("truncated array")
-                fmt = _DOUBLES.get(c) or struct.Struct(f"<{c}d").unpack_from
-                arrays.append(fmt(buf, o))
-                o += 8 * c
-            else:
-                arrays.append(())
-    except (struct.error, UnicodeDecodeError) as exc:
-        raise CdrError(f"malformed message: {exc}") from None
-    return t_ns, names, arrays
+
+def decode_stamped_arrays(data: bytes):
+    """Read a JointState or a ValveCommand from its CDR bytes (a raw subscription's), by
+    :meth:`FlatType.values`: about 10 times cheaper than rclpy's conversion to a message
+    object, which matters at 2 kHz.
+
+    Returns ``(stamp_ns, names, arrays)``: ``names`` a list, ``arrays`` a list of three
+    tuples. Raises CdrError for bytes that do not parse (little-endian CDR only)."""
+    header, names, *arrays = _STAMPED_ARRAYS.values(data)
+    return header[0], list(names), arrays
 
 
 # ----------------------------------------------------------------------------- reference windows
@@ -550,7 +556,21 @@ def decode_joint_trajectory(data: bytes):
     buf = memoryview(data)[4:]
     size = len(buf)
     try:
-        t_ns, names, o = _header_and_names(buf, u32, i32u32)
+        sec, nanosec = i32u32(buf, 0)
+        (n,) = u32(buf, 8)
+        o = (12 + n + 3) & ~3
+        (count,) = u32(buf, o)
+        o += 4
+        if count > size:
+            raise CdrError("bad name sequence")
+        names = []
+        for _ in range(count):
+            (n,) = u32(buf, o)
+            o += 4
+            if n < 1 or o + n > size:
+                raise CdrError("bad string")
+            names.append(str(buf[o:o + n - 1], "utf-8"))
+            o = (o + n + 3) & ~3
         (npts,) = u32(buf, o)
         o += 4
         if npts * 24 > size:
@@ -580,4 +600,4 @@ def decode_joint_trajectory(data: bytes):
             times[i] = s * NS_PER_S + ns
     except (struct.error, UnicodeDecodeError) as exc:
         raise CdrError(f"truncated JointTrajectory: {exc}") from None
-    return t_ns, names, times, positions
+    return sec * NS_PER_S + nanosec, names, times, positions

@@ -1,19 +1,11 @@
-"""The project's one bag library: rosbag2-compatible (ROS 2 Jazzy, MCAP storage) bags.
+"""The project's one bag library: rosbag2-compatible bags (ROS 2 Jazzy, MCAP storage), as
+`ros2 bag record -s mcap` writes them, so `ros2 bag`, rosbags and the mcap tools read them.
+Layout, tools and recovery: docs/BAGS.md; API: docs/API_exo_tools_bag.md.
 
-A bag is a directory `<name>/` with `metadata.yaml` (rosbag2 metadata version 9) and
-`<name>_0.mcap`: profile `ros2`, one schema per type (`pkg/msg/Type`, encoding `ros2msg`,
-the .msg text with its dependencies), one channel per topic (message encoding `cdr`,
-metadata `offered_qos_profiles` and `topic_type_hash`), uncompressed chunks with message
-indexes, a summary, and at close an MCAP metadata record `rosbag2` holding the metadata
-YAML -- what `ros2 bag record -s mcap` writes, so `ros2 bag info/play`, rosbags and the
-mcap tools read these bags. Layout, tools and recovery: docs/BAGS.md; API: docs/API_exo_tools_bag.md.
-
-No rclpy here: definitions come from the ament index (AMENT_PREFIX_PATH, then sys.prefix).
-Messages are encoded exactly and deterministically by the codec the nodes publish with
-(exo_rig.codec: the rig's flat types and reference windows), other types by rosbags'
-typestore (which also gives the type hashes); they are decoded from the schema embedded
-in the bag (mcap_ros2), with numpy fast paths (`read_joint_states`, ...) for the rig's
-flat types (bag_cdr, on the codec's layouts).
+No rclpy here. Messages are encoded exactly and deterministically by the codec the nodes
+publish with (exo_rig.codec: the rig's flat types and reference windows), other types by
+rosbags' typestore (bag_schema); they are decoded from the schema embedded in the bag
+(mcap_ros2), with numpy loaders (`read_joint_states`, ...) for the flat types (bag_cdr).
 """
 from __future__ import annotations
 
