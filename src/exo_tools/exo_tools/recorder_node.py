@@ -1,30 +1,11 @@
 """Live recorder of the rig graph: `ros2 run exo_tools recorder` (rosbag2-compatible MCAP bag).
 
-Parameters:
-  output              bag directory to create (default: runs/recording_<YYYYmmdd_HHMMSS>);
-                      an existing one is never overwritten (the node exits with an error)
-  topics              topics to record (default: /joint_states /valve_command
-                      /controller_state /reference /plant_diagnostics /diagnostics)
-  discovery_period_s  how often the graph is searched for publishers of topics not yet
-                      recorded (default 0.5 s)
-  chunk_size          MCAP chunk size in bytes (default 262144)
-  chunk_interval_s    a chunk is written at least this often (default 0.25 s): a SIGKILL
-                      loses at most about this much
-  relay_domain_id     -1 (default), or the ROS domain on which the rig is shown while it
-                      runs on a loop domain of its own: a gateway process republishes every
-                      recorded message there and answers the services of the rig's nodes
-                      there (exo_tools.gateway; docs/REALTIME.md)
-
-Each topic is subscribed when its first publisher appears, with the type the graph
-reports and a QoS that matches the publishers' offered QoS (reliable only if all offer
-reliable, transient local only if all offer it, keep last 1000). Subscriptions are raw:
-messages are never deserialised; the CDR bytes go to the bag with log_time = the
-middleware's receive time and publish_time = the publisher's source timestamp. The
-node runs on rclpy's EventsExecutor and writes in the callback thread (about 2 µs per
-message; chunks go to disk as they fill).
-
-SIGINT and SIGTERM finalise the bag (summary, metadata.yaml) exactly once and print
-the number of messages per topic. After a SIGKILL, `exo bag recover` rebuilds a bag.
+Parameters: PARAMETERS below (`output`, `topics`, `discovery_period_s`, `chunk_size`,
+`chunk_interval_s`, `relay_domain_id`, the reception priority). What it does, docs/BAGS.md
+"Recording": each topic is subscribed raw when its first publisher appears, with the type
+the graph reports and a QoS matching the publishers' (keep last 1000); log_time = the
+middleware's receive time, publish_time = the publisher's source timestamp. SIGINT and
+SIGTERM finalise the bag exactly once; after a SIGKILL, `exo bag recover` rebuilds it.
 """
 from __future__ import annotations
 
@@ -74,7 +55,6 @@ PARAMETERS = table(
 _MESSAGE_AND_INFO = inspect.Signature([
     inspect.Parameter("message", inspect.Parameter.POSITIONAL_ONLY),
     inspect.Parameter("info", inspect.Parameter.POSITIONAL_ONLY)])
-_INFINITE_NS = 2**63 - 1
 
 
 def default_output() -> str:
@@ -86,7 +66,7 @@ def _duration_ns(d: Any) -> int | None:
         ns = int(d.nanoseconds)
     except AttributeError:
         return None
-    if ns <= 0 or ns >= _INFINITE_NS or ns >= 9223372036 * 10**9:
+    if ns <= 0 or ns >= 9223372036 * 10**9:   # rmw's infinite (2**63 - 1 ns) and rosbag2's
         return None
     return ns
 
@@ -152,7 +132,6 @@ class Recorder(Node):
         self.topics = topics
         self._pending = list(topics)
         self._subs: dict[str, Subscription] = {}
-        self._types: dict[str, str] = {}
         self._warned: set[str] = set()
         self._close_lock = threading.Lock()
         self._closed = False
@@ -207,7 +186,6 @@ class Recorder(Node):
             sub = self.create_subscription(msg_type, topic, self._callback_for(topic, relay), qos,
                                            raw=True)
             self._subs[topic] = sub
-            self._types[topic] = type_name
             self._pending.remove(topic)
             self.get_logger().info(
                 f"recording {topic} ({type_name}) from {len(profiles)} publisher(s), subscribed "
