@@ -781,7 +781,6 @@ class BagReader(_Closing):
         key = (id(mf), cid)
         dec = self._decoders.get(key)
         if dec is None:
-            from mcap.records import Schema
             from mcap_ros2.decoder import DecoderFactory
 
             ch = mf.channels[cid]
@@ -789,8 +788,7 @@ class BagReader(_Closing):
             if s is None:
                 raise BagError(f"bag {self.path}: topic {ch.topic} has no schema; cannot decode")
             try:
-                dec = DecoderFactory().decoder_for("cdr", Schema(id=s.id, name=s.name, encoding=s.encoding,
-                                                                 data=s.data))
+                dec = DecoderFactory().decoder_for("cdr", s)
             except Exception as err:
                 raise BagError(f"bag {self.path}: cannot parse the schema of {s.name}: {err}") from None
             if dec is None:

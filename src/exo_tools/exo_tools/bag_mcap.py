@@ -8,7 +8,8 @@ descriptor) as soon as it is closed, so a process killed with SIGKILL leaves eve
 chunk readable by `scan()`. A chunk is closed when it holds `chunk_size` bytes or when it
 has been open for `chunk_interval_s` (checked at each message and by `flush_if_due()`).
 
-Reader: `McapFile` maps the file and reads the summary; `scan()` walks the records of
+Reader: `McapFile` maps the file and reads the summary with mcap's reader (whose record
+classes serve here too), then the message indexes itself; `scan()` walks the records of
 any file, complete or cut short, and keeps what is complete.
 """
 from __future__ import annotations
@@ -20,16 +21,16 @@ import time
 import zlib
 from array import array
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
+from mcap.records import Channel, ChunkIndex, Schema, Statistics
 
-__all__ = [
-    "MAGIC", "McapFormatError", "McapTruncatedError", "McapWriter", "SchemaRecord",
-    "ChannelRecord", "ChunkIndexRecord", "Statistics", "McapFile", "ScanResult", "scan",
-]
+__all__ = ["MAGIC", "McapFormatError", "McapTruncatedError", "McapWriter", "McapFile", "ScanResult", "scan"]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -71,46 +72,6 @@ def _record(op: int, body: bytes) -> bytes:
     return _REC.pack(op, len(body)) + body
 
 
-@dataclass
-class SchemaRecord:
-    id: int
-    name: str
-    encoding: str
-    data: bytes
-
-
-@dataclass
-class ChannelRecord:
-    id: int
-    schema_id: int
-    topic: str
-    message_encoding: str
-    metadata: dict[str, str]
-
-
-@dataclass
-class ChunkIndexRecord:
-    message_start_time: int
-    message_end_time: int
-    chunk_start_offset: int
-    chunk_length: int
-    message_index_offsets: dict[int, int]
-    compression: str
-
-
-@dataclass
-class Statistics:
-    message_count: int = 0
-    schema_count: int = 0
-    channel_count: int = 0
-    attachment_count: int = 0
-    metadata_count: int = 0
-    chunk_count: int = 0
-    message_start_time: int = 0
-    message_end_time: int = 0
-    channel_message_counts: dict[int, int] = field(default_factory=dict)
-
-
 class McapWriter:
     """Append-only MCAP writer (see the module doc). Not thread-safe."""
 
@@ -121,9 +82,11 @@ class McapWriter:
         self._pos = 0
         self._chunk_size = int(chunk_size)
         self._chunk_interval = float(chunk_interval_s)
-        self._schemas: list[SchemaRecord] = []
-        self._channels: list[ChannelRecord] = []
-        self._stats = Statistics()
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._stats = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
+                                 metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
+                                 channel_message_counts={})
         self._chunk_indexes: list[bytes] = []
         self._metadata_indexes: list[bytes] = []
         self._finished = False
@@ -149,7 +112,7 @@ class McapWriter:
     # -- records
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         sid = len(self._schemas) + 1
-        rec = SchemaRecord(sid, name, encoding, bytes(data))
+        rec = Schema(id=sid, name=name, encoding=encoding, data=bytes(data))
         self._schemas.append(rec)
         self._write(self._schema_bytes(rec))
         return sid
@@ -157,19 +120,20 @@ class McapWriter:
     def add_channel(self, topic: str, message_encoding: str, schema_id: int,
                     metadata: dict[str, str] | None = None) -> int:
         cid = len(self._channels) + 1
-        rec = ChannelRecord(cid, schema_id, topic, message_encoding, dict(metadata or {}))
+        rec = Channel(id=cid, schema_id=schema_id, topic=topic, message_encoding=message_encoding,
+                      metadata=dict(metadata or {}))
         self._channels.append(rec)
         self._stats.channel_message_counts[cid] = 0
         self._write(self._channel_bytes(rec))
         return cid
 
     @staticmethod
-    def _schema_bytes(rec: SchemaRecord) -> bytes:
+    def _schema_bytes(rec: Schema) -> bytes:
         return _record(OP_SCHEMA, _U16.pack(rec.id) + _str(rec.name) + _str(rec.encoding)
                        + _U32.pack(len(rec.data)) + rec.data)
 
     @staticmethod
-    def _channel_bytes(rec: ChannelRecord) -> bytes:
+    def _channel_bytes(rec: Channel) -> bytes:
         return _record(OP_CHANNEL, _U16.pack(rec.id) + _U16.pack(rec.schema_id) + _str(rec.topic)
                        + _str(rec.message_encoding) + _map_ss(rec.metadata))
 
@@ -322,39 +286,20 @@ def _read_map_ss(buf, pos: int) -> tuple[dict[str, str], int]:
     return out, end
 
 
-def _parse_schema(buf, pos: int) -> SchemaRecord:
+def _parse_schema(buf, pos: int) -> Schema:
     (sid,) = _U16.unpack_from(buf, pos)
     name, pos = _read_str(buf, pos + 2)
     enc, pos = _read_str(buf, pos)
     (n,) = _U32.unpack_from(buf, pos)
-    return SchemaRecord(sid, name, enc, bytes(buf[pos + 4:pos + 4 + n]))
+    return Schema(id=sid, name=name, encoding=enc, data=bytes(buf[pos + 4:pos + 4 + n]))
 
 
-def _parse_channel(buf, pos: int) -> ChannelRecord:
+def _parse_channel(buf, pos: int) -> Channel:
     cid, sid = struct.unpack_from("<HH", buf, pos)
     topic, pos = _read_str(buf, pos + 4)
     enc, pos = _read_str(buf, pos)
     meta, pos = _read_map_ss(buf, pos)
-    return ChannelRecord(cid, sid, topic, enc, meta)
-
-
-def _read_map_u16_u64(buf, pos: int) -> tuple[dict[int, int], int]:
-    """A map<uint16, uint64> (channel id -> count or offset) at pos; (map, end)."""
-    (n,) = _U32.unpack_from(buf, pos)
-    end = pos + 4 + n
-    return dict(struct.iter_unpack("<HQ", buf[pos + 4:end])), end
-
-
-def _parse_statistics(buf, pos: int) -> Statistics:
-    counts, _ = _read_map_u16_u64(buf, pos + _STATISTICS_HEAD.size)
-    return Statistics(*_STATISTICS_HEAD.unpack_from(buf, pos), counts)
-
-
-def _parse_chunk_index(buf, pos: int) -> ChunkIndexRecord:
-    t0, t1, start, length = _CHUNK_INDEX_HEAD.unpack_from(buf, pos)
-    offsets, p = _read_map_u16_u64(buf, pos + _CHUNK_INDEX_HEAD.size)
-    comp, _ = _read_str(buf, p + 8)   # after the message index length; the sizes are not needed
-    return ChunkIndexRecord(t0, t1, start, length, offsets, comp)
+    return Channel(id=cid, schema_id=sid, topic=topic, message_encoding=enc, metadata=meta)
 
 
 def _parse_metadata(buf, pos: int) -> tuple[str, dict[str, str]]:
@@ -445,40 +390,20 @@ class McapFile:
         op, length = _REC.unpack_from(buf, fpos)
         if op != OP_FOOTER or length != 20:
             raise McapTruncatedError(f"{self.path}: no valid MCAP footer")
-        self.summary_start, self.summary_offset_start, _crc = struct.unpack_from("<QQI", buf, fpos + 9)
-        (op, hlen) = _REC.unpack_from(buf, 8)
-        if op != OP_HEADER:
-            raise McapFormatError(f"{self.path}: the first record is not an MCAP header")
-        self.profile, _ = _read_str(buf, 17)
-        self.schemas: dict[int, SchemaRecord] = {}
-        self.channels: dict[int, ChannelRecord] = {}
-        self.chunk_indexes: list[ChunkIndexRecord] = []
-        self.statistics: Statistics | None = None
-        self.metadata: dict[str, dict[str, str]] = {}
-        if self.summary_start == 0:
+        (summary_start,) = _U64.unpack_from(buf, fpos + 9)
+        if summary_start == 0:
             raise McapTruncatedError(f"{self.path} has no summary section")
-        end = self.summary_offset_start or fpos
-        metadata_offsets = []
-        for op, pos, _length in iter_records(buf, self.summary_start, end):
-            if op == OP_SCHEMA:
-                s = _parse_schema(buf, pos)
-                self.schemas[s.id] = s
-            elif op == OP_CHANNEL:
-                c = _parse_channel(buf, pos)
-                self.channels[c.id] = c
-            elif op == OP_STATISTICS:
-                self.statistics = _parse_statistics(buf, pos)
-            elif op == OP_CHUNK_INDEX:
-                self.chunk_indexes.append(_parse_chunk_index(buf, pos))
-            elif op == OP_METADATA_INDEX:
-                (off,) = _U64.unpack_from(buf, pos)
-                metadata_offsets.append(off)
-        for off in metadata_offsets:
-            op, length = _REC.unpack_from(buf, off)
-            if op == OP_METADATA:
-                name, meta = _parse_metadata(buf, off + 9)
-                self.metadata[name] = meta
-        self.chunk_indexes.sort(key=lambda c: c.chunk_start_offset)
+        try:   # the summary (schemas, channels, statistics, indexes) through mcap's reader
+            reader = SeekingReader(buf)
+            self.profile = reader.get_header().profile
+            summary = reader.get_summary()
+            self.metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        except (McapError, struct.error, ValueError) as err:
+            raise McapFormatError(f"{self.path}: unreadable MCAP summary ({err})") from None
+        self.schemas: dict[int, Schema] = dict(summary.schemas)
+        self.channels: dict[int, Channel] = dict(summary.channels)
+        self.chunk_indexes: list[ChunkIndex] = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        self.statistics: Statistics | None = summary.statistics
         if self.statistics is None or not self.chunk_indexes and self.statistics.message_count:
             # no statistics/chunk indexes: count by scanning (foreign writers)
             self._fill_from_scan()
@@ -493,8 +418,10 @@ class McapFile:
             counts[cid] = counts.get(cid, 0) + 1
             t0 = lt if t0 is None or lt < t0 else t0
             t1 = lt if t1 is None or lt > t1 else t1
-        self.statistics = Statistics(sum(counts.values()), len(self.schemas), len(self.channels), 0,
-                                     len(self.metadata), 0, t0 or 0, t1 or 0, counts)
+        self.statistics = Statistics(
+            message_count=sum(counts.values()), schema_count=len(self.schemas), channel_count=len(self.channels),
+            attachment_count=0, metadata_count=len(self.metadata), chunk_count=0, message_start_time=t0 or 0,
+            message_end_time=t1 or 0, channel_message_counts=counts)
         self._scanned = result
 
     def message_locations(self, channel_ids: set[int]):
@@ -590,8 +517,8 @@ class ScanResult:
     """What a lenient walk over an MCAP file found."""
 
     buf: object
-    schemas: dict[int, SchemaRecord]
-    channels: dict[int, ChannelRecord]
+    schemas: dict[int, Schema]
+    channels: dict[int, Channel]
     metadata: dict[str, dict[str, str]]
     message_offsets: np.ndarray          # into buf (record opcode)
     message_channels: np.ndarray
@@ -619,8 +546,8 @@ def scan(data) -> ScanResult:
     offsets: list[int] = []
     chans: list[int] = []
     times: list[int] = []
-    schemas: dict[int, SchemaRecord] = {}
-    channels: dict[int, ChannelRecord] = {}
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
     metadata: dict[str, dict[str, str]] = {}
     complete = False
     chunks_complete = from_partial = bad = 0
