@@ -457,11 +457,6 @@ class BagWriter(_Closing):
         return enc
 
     @property
-    def topics(self) -> dict[str, str]:
-        """{topic: type_name} of the topics added so far."""
-        return {n: t.type_name for n, t in self._topics.items()}
-
-    @property
     def counts(self) -> dict[str, int]:
         """Messages written so far per topic."""
         c = self._mcap.statistics.channel_message_counts
@@ -595,10 +590,6 @@ class BagMessage(NamedTuple):
     message: Any
 
 
-def _recover_hint(path: Path) -> str:
-    return f"run `exo bag recover {path} <new bag>` to rebuild a readable bag from it"
-
-
 class BagReader(_Closing):
     """Read a bag directory (metadata.yaml + .mcap) or a bare .mcap file."""
 
@@ -667,7 +658,8 @@ class BagReader(_Closing):
             why = ("it has no metadata.yaml and its MCAP file has no summary" if no_meta
                    else f"{f.name} has no MCAP summary/footer")
             raise BagError(f"bag {self.path} is truncated: {why} (the recorder was probably killed "
-                           f"before it could close the bag); {_recover_hint(self.path)}") from None
+                           f"before it could close the bag); run `exo bag recover {self.path} <new bag>` "
+                           "to rebuild a readable bag from it") from None
         except McapFormatError as err:
             raise BagError(f"{f} is not a bag: {err}") from None
         if mf.profile not in ("ros2", ""):

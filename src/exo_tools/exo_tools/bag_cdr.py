@@ -24,10 +24,6 @@ _NUMERIC = {DOUBLES: np.dtype("<f8"), BOOLS: np.dtype("u1"), U8: np.dtype("u1"),
             BOOL: np.dtype("u1")}
 
 
-def _key(name: str, kind: str) -> str:
-    return "stamp_ns" if kind == HEADER else name
-
-
 def columns(ft: FlatType, buf, offsets: np.ndarray, lengths: np.ndarray) -> dict[str, Any]:
     """Decode the messages ``buf[offsets[i]:offsets[i] + lengths[i]]`` of type ``ft``.
 
@@ -44,7 +40,7 @@ def columns(ft: FlatType, buf, offsets: np.ndarray, lengths: np.ndarray) -> dict
     for length in np.unique(lengths) if n_msgs else ():
         rows = np.nonzero(lengths == length)[0]
         _group(ft, buf, offsets, rows, int(length), pieces, frame_ids)
-    out = {_key(name, kind): _assemble(kind, pieces[i], n_msgs)
+    out = {"stamp_ns" if kind == HEADER else name: _assemble(kind, pieces[i], n_msgs)
            for i, (name, kind) in enumerate(ft.fields)}
     if any(kind == HEADER for _, kind in ft.fields):
         out["frame_id"] = _assemble(STRING, frame_ids, n_msgs)

@@ -84,7 +84,7 @@ class McapWriter:
         self._chunk_interval = float(chunk_interval_s)
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
-        self._stats = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
+        self.statistics = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
                                  metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
                                  channel_message_counts={})
         self._chunk_indexes: list[bytes] = []
@@ -123,7 +123,7 @@ class McapWriter:
         rec = Channel(id=cid, schema_id=schema_id, topic=topic, message_encoding=message_encoding,
                       metadata=dict(metadata or {}))
         self._channels.append(rec)
-        self._stats.channel_message_counts[cid] = 0
+        self.statistics.channel_message_counts[cid] = 0
         self._write(self._channel_bytes(rec))
         return cid
 
@@ -156,7 +156,7 @@ class McapWriter:
             self._chunk_start_time = log_time
         elif log_time > self._chunk_end_time:
             self._chunk_end_time = log_time
-        st = self._stats
+        st = self.statistics
         if st.message_count == 0:
             st.message_start_time = st.message_end_time = log_time
         elif log_time < st.message_start_time:
@@ -166,16 +166,17 @@ class McapWriter:
         st.message_count += 1
         st.channel_message_counts[channel_id] += 1
         if len(chunk) >= self._chunk_size:
-            self._close_chunk()
+            self.flush()
 
     def flush_if_due(self) -> bool:
         """Close the open chunk if it has been open for chunk_interval_s; True if it did."""
         if self._chunk_start_time is not None and time.monotonic() - self._chunk_opened >= self._chunk_interval:
-            self._close_chunk()
+            self.flush()
             return True
         return False
 
-    def _close_chunk(self) -> None:
+    def flush(self) -> None:
+        """Close the open chunk (if it has messages); everything so far is then in the file."""
         if self._chunk_start_time is None:
             return
         records = bytes(self._chunk)
@@ -203,35 +204,27 @@ class McapWriter:
             _CHUNK_INDEX_HEAD.pack(self._chunk_start_time, self._chunk_end_time, chunk_start, chunk_length)
             + _U32.pack(len(offsets_map)) + offsets_map + _U64.pack(index_length)
             + _str(compression) + _U64.pack(len(records)) + _U64.pack(len(records))))
-        self._stats.chunk_count += 1
+        self.statistics.chunk_count += 1
         self._reset_chunk()
 
-    def flush(self) -> None:
-        """Close the open chunk (if it has messages); everything so far is then in the file."""
-        self._close_chunk()
-
     def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
-        self._close_chunk()
+        self.flush()
         rec = _record(OP_METADATA, _str(name) + _map_ss(metadata))
         offset = self._pos
         self._write(rec)
-        self._stats.metadata_count += 1
+        self.statistics.metadata_count += 1
         self._metadata_indexes.append(_record(
             OP_METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec)) + _str(name)))
-
-    @property
-    def statistics(self) -> Statistics:
-        return self._stats
 
     def finish(self) -> None:
         """Write the last chunk, the summary and the footer, and close the file."""
         if self._finished:
             return
-        self._close_chunk()
+        self.flush()
         self._write(_record(OP_DATA_END, _U32.pack(0)))
         summary_start = self._pos
         groups: list[tuple[int, bytes]] = []
-        st = self._stats
+        st = self.statistics
         st.schema_count = len(self._schemas)
         st.channel_count = len(self._channels)
         counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in st.channel_message_counts.items())
