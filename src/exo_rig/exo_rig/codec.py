@@ -52,7 +52,7 @@ BOOL = "bool"        # bool; no constant
 BOOLS = "bools"      # bool[]; constant: the length
 
 #: The rig's flat message types: their fields (name, kind) in message order, as in the
-#: .msg files (test_codec checks them against the installed definitions).
+#: .msg files (test_bag checks them against the installed definitions).
 FLAT_TYPES: dict[str, tuple[tuple[str, str], ...]] = {
     "sensor_msgs/msg/JointState": (
         ("header", HEADER), ("name", STRINGS), ("position", DOUBLES), ("velocity", DOUBLES),
