@@ -403,49 +403,42 @@ def flat_type(type_name: str) -> FlatType | None:
     return ft
 
 
-def _layout(type_name: str, **constants) -> FlatMessage:
-    """The FlatMessage of a flat type for the given strings/lengths by field name; the
-    header's frame_id is empty."""
+def _layout(type_name: str, names: Sequence[str], **constants) -> FlatMessage:
+    """The FlatMessage of a flat type for the joint ``names``: empty frame_id, every array
+    one value per joint unless its length is in ``constants`` (by field name), which also
+    gives the strings."""
     const = []
     for name, kind in FLAT_TYPES[type_name]:
         if kind == HEADER:
             const.append("")
+        elif kind == STRINGS:
+            const.append(tuple(names))
         elif kind in _CONSTANT_KINDS:
-            const.append(constants[name])
+            const.append(constants[name] if kind == STRING else constants.get(name, len(names)))
     return flat_type(type_name).message(const)
 
 
 def joint_state_layout(names: Sequence[str], effort: bool = True) -> FlatMessage:
     """sensor_msgs/JointState: stamp, names, position, velocity, effort (one per joint; with
     ``effort`` false an empty effort array, to be given as ``()``)."""
-    n = len(names)
-    return _layout("sensor_msgs/msg/JointState", name=tuple(names), position=n, velocity=n,
-                   effort=n if effort else 0)
+    return _layout("sensor_msgs/msg/JointState", names, effort=len(names) if effort else 0)
 
 
 def valve_command_layout(names: Sequence[str]) -> FlatMessage:
     """exo_msgs/ValveCommand: stamp, names, delta_p, pressure_a, pressure_b [bar]."""
-    n = len(names)
-    return _layout("exo_msgs/msg/ValveCommand", name=tuple(names), delta_p=n, pressure_a=n,
-                   pressure_b=n)
+    return _layout("exo_msgs/msg/ValveCommand", names)
 
 
 def plant_diagnostics_layout(names: Sequence[str]) -> FlatMessage:
     """exo_msgs/PlantDiagnostics: stamp, names, delta_p_applied, pressure_a, pressure_b,
     force_a, force_b, actuator_torque, stop_torque, safe_state."""
-    n = len(names)
-    return _layout("exo_msgs/msg/PlantDiagnostics", name=tuple(names), delta_p_applied=n,
-                   pressure_a=n, pressure_b=n, force_a=n, force_b=n, actuator_torque=n,
-                   stop_torque=n)
+    return _layout("exo_msgs/msg/PlantDiagnostics", names)
 
 
 def controller_state_layout(controller_type: str, names: Sequence[str]) -> FlatMessage:
     """exo_msgs/ControllerState: stamp, controller_type, mode, names, reference, position,
     error, proxy_position, sliding_variable, saturated, delta_p."""
-    n = len(names)
-    return _layout("exo_msgs/msg/ControllerState", controller_type=controller_type,
-                   name=tuple(names), reference=n, position=n, error=n, proxy_position=n,
-                   sliding_variable=n, saturated=n, delta_p=n)
+    return _layout("exo_msgs/msg/ControllerState", names, controller_type=controller_type)
 
 
 # ----------------------------------------------------------------------------- fast readers
