@@ -139,10 +139,13 @@ def _load_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_YAML_LOADER)  # noqa: S506 - a safe loader
 
 
+def _dump_yaml(data: Any) -> str:
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, allow_unicode=True)
+
+
 def qos_list_to_yaml(profiles: Sequence[Qos]) -> str:
     """The YAML text of a QoS list (the `offered_qos_profiles` channel metadata)."""
-    return yaml.safe_dump([q.to_rosbag2() for q in profiles], sort_keys=False,
-                          default_flow_style=False).strip()
+    return _dump_yaml([q.to_rosbag2() for q in profiles]).strip()
 
 
 def qos_list_from_yaml(text: Any) -> list[Qos]:
@@ -326,10 +329,6 @@ def _flat_layout(type_name: str, definition: str) -> FlatType | None:
 
 
 # ---------------------------------------------------------------------------- writer
-def _dump_yaml(data: Any) -> str:
-    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, allow_unicode=True)
-
-
 def _looks_like_bag(path: Path) -> bool:
     entries = list(path.iterdir())
     return all(e.is_file() and (e.name == "metadata.yaml" or e.suffix == ".mcap"

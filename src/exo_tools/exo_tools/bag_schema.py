@@ -91,17 +91,11 @@ def find_interface_file(type_name: str, ext: str = ".msg") -> Path:
 _FIELD_LINE = re.compile(r"^\s*([A-Za-z0-9_/]+)(<=\d+)?(\[[^\]]*\])?\s+([A-Za-z][A-Za-z0-9_]*)\s*(=)?")
 
 
-def _strip_comment(line: str) -> str:
-    # a '#' inside a quoted string default is rare in msg files; constants are skipped anyway
-    idx = line.find("#")
-    return line if idx < 0 else line[:idx]
-
-
 def _dependencies(text: str, package: str) -> list[str]:
     """Complex field types of one .msg text, as `pkg/Type`, sorted (rosbag2 keeps a std::set)."""
     deps = set()
     for raw in text.splitlines():
-        m = _FIELD_LINE.match(_strip_comment(raw))
+        m = _FIELD_LINE.match(raw.split("#", 1)[0])   # (a '#' in a string constant: skipped anyway)
         if not m:
             continue
         base = m.group(1)

@@ -29,13 +29,12 @@ from exo_rig.params import RECEPTION_PRIORITY, Param, declare_parameters, table
 from .bag import BagError, BagWriter, Qos, standard_topics
 from .gateway import GatewayLink, full_node_name, import_interface
 
-DEFAULT_TOPICS = list(RIG_TOPICS)
 SUBSCRIPTION_DEPTH = 1000
 
 PARAMETERS = table(
     Param("output", "str", "", "bag directory to create ('' = runs/recording_<YYYYmmdd_HHMMSS>); "
           "an existing one is never overwritten"),
-    Param("topics", "str[]", list(DEFAULT_TOPICS), "topics to record"),
+    Param("topics", "str[]", list(RIG_TOPICS), "topics to record"),
     Param("discovery_period_s", "float", 0.5,
           "[s] how often the graph is searched for publishers of topics not yet recorded",
           range=(0.05, 60.0)),
@@ -55,10 +54,6 @@ PARAMETERS = table(
 _MESSAGE_AND_INFO = inspect.Signature([
     inspect.Parameter("message", inspect.Parameter.POSITIONAL_ONLY),
     inspect.Parameter("info", inspect.Parameter.POSITIONAL_ONLY)])
-
-
-def default_output() -> str:
-    return str(Path("runs") / time.strftime("recording_%Y%m%d_%H%M%S"))
 
 
 def _duration_ns(d: Any) -> int | None:
@@ -115,7 +110,7 @@ class Recorder(Node):
         super().__init__("recorder", **node_kwargs)
         p = declare_parameters(self, PARAMETERS)
         apply_realtime_priority(self, 0, p["reception_priority"])   # its threads: chrt's
-        output = p["output"] or default_output()
+        output = p["output"] or str(Path("runs") / time.strftime("recording_%Y%m%d_%H%M%S"))
         topics = list(p["topics"])
         period = p["discovery_period_s"]
         interval = p["chunk_interval_s"]
