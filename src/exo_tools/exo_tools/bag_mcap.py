@@ -595,13 +595,7 @@ def scan(data) -> ScanResult:
                        f"cut short: {total - pos} bytes unreadable")
             break
         try:
-            if op == OP_SCHEMA:
-                s = _parse_schema(data, cstart)
-                schemas[s.id] = s
-            elif op == OP_CHANNEL:
-                c = _parse_channel(data, cstart)
-                channels[c.id] = c
-            elif op == OP_MESSAGE:
+            if op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):   # outside chunks: the same as inside
                 take_messages(data, pos, cstart + length, lenient=False)
             elif op == OP_CHUNK:
                 try:

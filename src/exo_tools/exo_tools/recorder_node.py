@@ -259,7 +259,6 @@ def main(args: list[str] | None = None) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
-    code = 0
     try:
         try:
             node = Recorder()
@@ -287,7 +286,7 @@ def main(args: list[str] | None = None) -> int:
         for s, h in previous.items():
             signal.signal(s, h)
         rclpy.try_shutdown()
-    return code
+    return 0
 
 
 if __name__ == "__main__":
