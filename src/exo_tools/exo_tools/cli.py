@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import sys
 from collections.abc import Callable
@@ -81,6 +82,22 @@ def load_cli_config(args: argparse.Namespace, preset: dict | None = None,
     return os.path.abspath(path), cfg, sets
 
 
+def add_config_options(parser: argparse.ArgumentParser, rig_help: str) -> None:
+    """--config, --set (into ``args.overrides``) and --rig, as `load_cli_config` reads them."""
+    parser.add_argument("--config", metavar="FILE",
+                        help="YAML configuration (default: the installed default.yaml)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="dotted config override, value read as YAML, e.g. "
+                             "--set model.pma.f1_n_per_bar=540 (repeatable)")
+    parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None, help=rig_help)
+
+
+def require_positive(flag: str, value: float | None, unit: str = "s") -> None:
+    """CliError unless ``value`` is None (not given) or a finite number > 0."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise CliError(f"{flag} must be > 0 {unit}, got {value:g}")
+
+
 def add_output_option(parser: argparse.ArgumentParser, flag: str, *, directory: bool = False,
                       suffixes: tuple = (), **kwargs) -> None:
     """Declare ``flag`` as an output path of the subcommand (``kwargs`` as for
@@ -122,10 +139,6 @@ def check_outputs(args: argparse.Namespace) -> None:
                            f"(choose another path or pass --overwrite)")
 
 
-def _load(name: str):
-    return importlib.import_module(SUBCOMMANDS[name])
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="exo",
@@ -133,8 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
         "replay bags through the model, identify parameters, inspect and recover bags.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in SUBCOMMANDS:
-        module = _load(name)
+    for name, module_name in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
         cmd = sub.add_parser(name, help=module.HELP, description=module.__doc__,
                              formatter_class=argparse.RawDescriptionHelpFormatter)
         cmd.add_argument("--json", action="store_true",
