@@ -8,7 +8,8 @@ descriptor) as soon as it is closed, so a process killed with SIGKILL leaves eve
 chunk readable by `scan()`. A chunk is closed when it holds `chunk_size` bytes or when it
 has been open for `chunk_interval_s` (checked at each message and by `flush_if_due()`).
 
-Reader: `McapFile` maps the file and reads the summary; `scan()` walks the records of
+Reader: `McapFile` maps the file and reads the summary with mcap's reader (whose record
+classes serve here too), then the message indexes itself; `scan()` walks the records of
 any file, complete or cut short, and keeps what is complete.
 """
 from __future__ import annotations
@@ -20,15 +21,16 @@ import time
 import zlib
 from array import array
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
+from mcap.records import Channel, ChunkIndex, Schema, Statistics
 
-__all__ = [
-    "MAGIC", "McapFormatError", "McapTruncatedError", "McapWriter", "SchemaRecord",
-    "ChannelRecord", "ChunkIndexRecord", "Statistics", "McapFile", "ScanResult", "scan",
-]
+__all__ = ["MAGIC", "McapFormatError", "McapTruncatedError", "McapWriter", "McapFile", "ScanResult", "scan"]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -43,6 +45,8 @@ _U64 = struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<BQHIQQ")      # opcode, length, channel, sequence, log, publish
 _CHUNK_HEAD = struct.Struct("<QQQI")      # start, end, uncompressed size, crc
+_CHUNK_INDEX_HEAD = struct.Struct("<QQQQ")  # start, end, chunk offset, chunk length
+_STATISTICS_HEAD = struct.Struct("<QHIIIIQQ")  # the counts and the time span of Statistics
 MSG_HEAD_SIZE = _MSG_HEAD.size            # 31: message data starts 31 bytes after the opcode
 
 
@@ -68,64 +72,21 @@ def _record(op: int, body: bytes) -> bytes:
     return _REC.pack(op, len(body)) + body
 
 
-@dataclass
-class SchemaRecord:
-    id: int
-    name: str
-    encoding: str
-    data: bytes
-
-
-@dataclass
-class ChannelRecord:
-    id: int
-    schema_id: int
-    topic: str
-    message_encoding: str
-    metadata: dict[str, str]
-
-
-@dataclass
-class ChunkIndexRecord:
-    message_start_time: int
-    message_end_time: int
-    chunk_start_offset: int
-    chunk_length: int
-    message_index_offsets: dict[int, int]
-    message_index_length: int
-    compression: str
-    compressed_size: int
-    uncompressed_size: int
-
-
-@dataclass
-class Statistics:
-    message_count: int = 0
-    schema_count: int = 0
-    channel_count: int = 0
-    attachment_count: int = 0
-    metadata_count: int = 0
-    chunk_count: int = 0
-    message_start_time: int = 0
-    message_end_time: int = 0
-    channel_message_counts: dict[int, int] = field(default_factory=dict)
-
-
 class McapWriter:
     """Append-only MCAP writer (see the module doc). Not thread-safe."""
 
     def __init__(self, path: str | os.PathLike, *, profile: str = "ros2", library: str = "",
-                 chunk_size: int = 256 * 1024, chunk_interval_s: float = 0.25,
-                 exclusive: bool = True):
+                 chunk_size: int = 256 * 1024, chunk_interval_s: float = 0.25):
         self.path = Path(path)
-        flags = os.O_WRONLY | os.O_CREAT | (os.O_EXCL if exclusive else os.O_TRUNC)
-        self._fd = os.open(self.path, flags, 0o644)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._pos = 0
         self._chunk_size = int(chunk_size)
         self._chunk_interval = float(chunk_interval_s)
-        self._schemas: list[SchemaRecord] = []
-        self._channels: list[ChannelRecord] = []
-        self._stats = Statistics()
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self.statistics = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
+                                 metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
+                                 channel_message_counts={})
         self._chunk_indexes: list[bytes] = []
         self._metadata_indexes: list[bytes] = []
         self._finished = False
@@ -151,7 +112,7 @@ class McapWriter:
     # -- records
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         sid = len(self._schemas) + 1
-        rec = SchemaRecord(sid, name, encoding, bytes(data))
+        rec = Schema(id=sid, name=name, encoding=encoding, data=bytes(data))
         self._schemas.append(rec)
         self._write(self._schema_bytes(rec))
         return sid
@@ -159,19 +120,20 @@ class McapWriter:
     def add_channel(self, topic: str, message_encoding: str, schema_id: int,
                     metadata: dict[str, str] | None = None) -> int:
         cid = len(self._channels) + 1
-        rec = ChannelRecord(cid, schema_id, topic, message_encoding, dict(metadata or {}))
+        rec = Channel(id=cid, schema_id=schema_id, topic=topic, message_encoding=message_encoding,
+                      metadata=dict(metadata or {}))
         self._channels.append(rec)
-        self._stats.channel_message_counts[cid] = 0
+        self.statistics.channel_message_counts[cid] = 0
         self._write(self._channel_bytes(rec))
         return cid
 
     @staticmethod
-    def _schema_bytes(rec: SchemaRecord) -> bytes:
+    def _schema_bytes(rec: Schema) -> bytes:
         return _record(OP_SCHEMA, _U16.pack(rec.id) + _str(rec.name) + _str(rec.encoding)
                        + _U32.pack(len(rec.data)) + rec.data)
 
     @staticmethod
-    def _channel_bytes(rec: ChannelRecord) -> bytes:
+    def _channel_bytes(rec: Channel) -> bytes:
         return _record(OP_CHANNEL, _U16.pack(rec.id) + _U16.pack(rec.schema_id) + _str(rec.topic)
                        + _str(rec.message_encoding) + _map_ss(rec.metadata))
 
@@ -194,7 +156,7 @@ class McapWriter:
             self._chunk_start_time = log_time
         elif log_time > self._chunk_end_time:
             self._chunk_end_time = log_time
-        st = self._stats
+        st = self.statistics
         if st.message_count == 0:
             st.message_start_time = st.message_end_time = log_time
         elif log_time < st.message_start_time:
@@ -204,16 +166,17 @@ class McapWriter:
         st.message_count += 1
         st.channel_message_counts[channel_id] += 1
         if len(chunk) >= self._chunk_size:
-            self._close_chunk()
+            self.flush()
 
     def flush_if_due(self) -> bool:
         """Close the open chunk if it has been open for chunk_interval_s; True if it did."""
         if self._chunk_start_time is not None and time.monotonic() - self._chunk_opened >= self._chunk_interval:
-            self._close_chunk()
+            self.flush()
             return True
         return False
 
-    def _close_chunk(self) -> None:
+    def flush(self) -> None:
+        """Close the open chunk (if it has messages); everything so far is then in the file."""
         if self._chunk_start_time is None:
             return
         records = bytes(self._chunk)
@@ -238,47 +201,36 @@ class McapWriter:
         offsets_map = b"".join(_U16.pack(c) + _U64.pack(o) for c, o in index_offsets.items())
         self._chunk_indexes.append(_record(
             OP_CHUNK_INDEX,
-            _U64.pack(self._chunk_start_time) + _U64.pack(self._chunk_end_time)
-            + _U64.pack(chunk_start) + _U64.pack(chunk_length)
+            _CHUNK_INDEX_HEAD.pack(self._chunk_start_time, self._chunk_end_time, chunk_start, chunk_length)
             + _U32.pack(len(offsets_map)) + offsets_map + _U64.pack(index_length)
             + _str(compression) + _U64.pack(len(records)) + _U64.pack(len(records))))
-        self._stats.chunk_count += 1
+        self.statistics.chunk_count += 1
         self._reset_chunk()
 
-    def flush(self) -> None:
-        """Close the open chunk (if it has messages); everything so far is then in the file."""
-        self._close_chunk()
-
     def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
-        self._close_chunk()
+        self.flush()
         rec = _record(OP_METADATA, _str(name) + _map_ss(metadata))
         offset = self._pos
         self._write(rec)
-        self._stats.metadata_count += 1
+        self.statistics.metadata_count += 1
         self._metadata_indexes.append(_record(
             OP_METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec)) + _str(name)))
-
-    @property
-    def statistics(self) -> Statistics:
-        return self._stats
 
     def finish(self) -> None:
         """Write the last chunk, the summary and the footer, and close the file."""
         if self._finished:
             return
-        self._close_chunk()
+        self.flush()
         self._write(_record(OP_DATA_END, _U32.pack(0)))
         summary_start = self._pos
         groups: list[tuple[int, bytes]] = []
-        st = self._stats
+        st = self.statistics
         st.schema_count = len(self._schemas)
         st.channel_count = len(self._channels)
         counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in st.channel_message_counts.items())
-        stats_rec = _record(OP_STATISTICS, _U64.pack(st.message_count) + _U16.pack(st.schema_count)
-                            + _U32.pack(st.channel_count) + _U32.pack(st.attachment_count)
-                            + _U32.pack(st.metadata_count) + _U32.pack(st.chunk_count)
-                            + _U64.pack(st.message_start_time) + _U64.pack(st.message_end_time)
-                            + _U32.pack(len(counts)) + counts)
+        stats_rec = _record(OP_STATISTICS, _STATISTICS_HEAD.pack(
+            st.message_count, st.schema_count, st.channel_count, st.attachment_count, st.metadata_count,
+            st.chunk_count, st.message_start_time, st.message_end_time) + _U32.pack(len(counts)) + counts)
         groups.append((OP_SCHEMA, b"".join(self._schema_bytes(s) for s in self._schemas)))
         groups.append((OP_CHANNEL, b"".join(self._channel_bytes(c) for c in self._channels)))
         groups.append((OP_STATISTICS, stats_rec))
@@ -327,49 +279,20 @@ def _read_map_ss(buf, pos: int) -> tuple[dict[str, str], int]:
     return out, end
 
 
-def _parse_schema(buf, pos: int) -> SchemaRecord:
+def _parse_schema(buf, pos: int) -> Schema:
     (sid,) = _U16.unpack_from(buf, pos)
     name, pos = _read_str(buf, pos + 2)
     enc, pos = _read_str(buf, pos)
     (n,) = _U32.unpack_from(buf, pos)
-    return SchemaRecord(sid, name, enc, bytes(buf[pos + 4:pos + 4 + n]))
+    return Schema(id=sid, name=name, encoding=enc, data=bytes(buf[pos + 4:pos + 4 + n]))
 
 
-def _parse_channel(buf, pos: int) -> ChannelRecord:
+def _parse_channel(buf, pos: int) -> Channel:
     cid, sid = struct.unpack_from("<HH", buf, pos)
     topic, pos = _read_str(buf, pos + 4)
     enc, pos = _read_str(buf, pos)
     meta, pos = _read_map_ss(buf, pos)
-    return ChannelRecord(cid, sid, topic, enc, meta)
-
-
-def _parse_statistics(buf, pos: int) -> Statistics:
-    mc, sc, cc, ac, mdc, chc, t0, t1 = struct.unpack_from("<QHIIIIQQ", buf, pos)
-    pos += struct.calcsize("<QHIIIIQQ")
-    (n,) = _U32.unpack_from(buf, pos)
-    counts = {}
-    p = pos + 4
-    while p < pos + 4 + n:
-        c, k = struct.unpack_from("<HQ", buf, p)
-        counts[c] = k
-        p += 10
-    return Statistics(mc, sc, cc, ac, mdc, chc, t0, t1, counts)
-
-
-def _parse_chunk_index(buf, pos: int) -> ChunkIndexRecord:
-    t0, t1, start, length = struct.unpack_from("<QQQQ", buf, pos)
-    pos += 32
-    (n,) = _U32.unpack_from(buf, pos)
-    offsets = {}
-    p = pos + 4
-    while p < pos + 4 + n:
-        c, o = struct.unpack_from("<HQ", buf, p)
-        offsets[c] = o
-        p += 10
-    (mil,) = _U64.unpack_from(buf, p)
-    comp, p = _read_str(buf, p + 8)
-    csize, usize = struct.unpack_from("<QQ", buf, p)
-    return ChunkIndexRecord(t0, t1, start, length, offsets, mil, comp, csize, usize)
+    return Channel(id=cid, schema_id=sid, topic=topic, message_encoding=enc, metadata=meta)
 
 
 def _parse_metadata(buf, pos: int) -> tuple[str, dict[str, str]]:
@@ -396,20 +319,17 @@ def decompress(compression: str, data: bytes, size: int) -> bytes:
     raise McapFormatError(f"unknown chunk compression {compression!r}")
 
 
-@dataclass
-class ChunkView:
+class ChunkView(NamedTuple):
     """The records of one chunk: buf[start:end] (buf = the file map or decompressed bytes)."""
 
     buf: object
     start: int
     end: int
-    message_start_time: int
-    message_end_time: int
 
 
 def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> ChunkView:
     """pos/length = the chunk record's content."""
-    t0, t1, usize, crc = _CHUNK_HEAD.unpack_from(fbuf, pos)
+    _t0, _t1, usize, crc = _CHUNK_HEAD.unpack_from(fbuf, pos)
     comp, p = _read_str(fbuf, pos + _CHUNK_HEAD.size)
     (rlen,) = _U64.unpack_from(fbuf, p)
     rstart = p + 8
@@ -418,11 +338,11 @@ def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> ChunkV
     if comp == "":
         if verify_crc and crc and zlib.crc32(fbuf[rstart:rstart + rlen]) != crc:
             raise McapFormatError("chunk CRC mismatch")
-        return ChunkView(fbuf, rstart, rstart + rlen, t0, t1)
+        return ChunkView(fbuf, rstart, rstart + rlen)
     data = decompress(comp, bytes(fbuf[rstart:rstart + rlen]), usize)
     if verify_crc and crc and zlib.crc32(data) != crc:
         raise McapFormatError("chunk CRC mismatch")
-    return ChunkView(data, 0, len(data), t0, t1)
+    return ChunkView(data, 0, len(data))
 
 
 def iter_records(buf, start: int, end: int) -> Iterator[tuple[int, int, int]]:
@@ -463,41 +383,20 @@ class McapFile:
         op, length = _REC.unpack_from(buf, fpos)
         if op != OP_FOOTER or length != 20:
             raise McapTruncatedError(f"{self.path}: no valid MCAP footer")
-        self.summary_start, self.summary_offset_start, _crc = struct.unpack_from("<QQI", buf, fpos + 9)
-        (op, hlen) = _REC.unpack_from(buf, 8)
-        if op != OP_HEADER:
-            raise McapFormatError(f"{self.path}: the first record is not an MCAP header")
-        self.profile, p = _read_str(buf, 17)
-        self.library, _ = _read_str(buf, p)
-        self.schemas: dict[int, SchemaRecord] = {}
-        self.channels: dict[int, ChannelRecord] = {}
-        self.chunk_indexes: list[ChunkIndexRecord] = []
-        self.statistics: Statistics | None = None
-        self.metadata: dict[str, dict[str, str]] = {}
-        if self.summary_start == 0:
+        (summary_start,) = _U64.unpack_from(buf, fpos + 9)
+        if summary_start == 0:
             raise McapTruncatedError(f"{self.path} has no summary section")
-        end = self.summary_offset_start or fpos
-        metadata_offsets = []
-        for op, pos, _length in iter_records(buf, self.summary_start, end):
-            if op == OP_SCHEMA:
-                s = _parse_schema(buf, pos)
-                self.schemas[s.id] = s
-            elif op == OP_CHANNEL:
-                c = _parse_channel(buf, pos)
-                self.channels[c.id] = c
-            elif op == OP_STATISTICS:
-                self.statistics = _parse_statistics(buf, pos)
-            elif op == OP_CHUNK_INDEX:
-                self.chunk_indexes.append(_parse_chunk_index(buf, pos))
-            elif op == OP_METADATA_INDEX:
-                (off,) = _U64.unpack_from(buf, pos)
-                metadata_offsets.append(off)
-        for off in metadata_offsets:
-            op, length = _REC.unpack_from(buf, off)
-            if op == OP_METADATA:
-                name, meta = _parse_metadata(buf, off + 9)
-                self.metadata[name] = meta
-        self.chunk_indexes.sort(key=lambda c: c.chunk_start_offset)
+        try:   # the summary (schemas, channels, statistics, indexes) through mcap's reader
+            reader = SeekingReader(buf)
+            self.profile = reader.get_header().profile
+            summary = reader.get_summary()
+            self.metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        except (McapError, struct.error, ValueError) as err:
+            raise McapFormatError(f"{self.path}: unreadable MCAP summary ({err})") from None
+        self.schemas: dict[int, Schema] = dict(summary.schemas)
+        self.channels: dict[int, Channel] = dict(summary.channels)
+        self.chunk_indexes: list[ChunkIndex] = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        self.statistics: Statistics | None = summary.statistics
         if self.statistics is None or not self.chunk_indexes and self.statistics.message_count:
             # no statistics/chunk indexes: count by scanning (foreign writers)
             self._fill_from_scan()
@@ -512,16 +411,11 @@ class McapFile:
             counts[cid] = counts.get(cid, 0) + 1
             t0 = lt if t0 is None or lt < t0 else t0
             t1 = lt if t1 is None or lt > t1 else t1
-        self.statistics = Statistics(sum(counts.values()), len(self.schemas), len(self.channels), 0,
-                                     len(self.metadata), 0, t0 or 0, t1 or 0, counts)
+        self.statistics = Statistics(
+            message_count=sum(counts.values()), schema_count=len(self.schemas), channel_count=len(self.channels),
+            attachment_count=0, metadata_count=len(self.metadata), chunk_count=0, message_start_time=t0 or 0,
+            message_end_time=t1 or 0, channel_message_counts=counts)
         self._scanned = result
-
-    def chunks(self, verify_crc: bool = False) -> Iterator[tuple[ChunkIndexRecord | None, ChunkView]]:
-        for ci in self.chunk_indexes:
-            op, length = _REC.unpack_from(self.buf, ci.chunk_start_offset)
-            if op != OP_CHUNK:
-                raise McapFormatError(f"{self.path}: chunk index points at opcode 0x{op:02x}")
-            yield ci, _chunk_view(self.buf, ci.chunk_start_offset + 9, length, verify_crc)
 
     def message_locations(self, channel_ids: set[int]):
         """(buffer, record offsets (int64), channel ids (uint16)) of the messages on `channel_ids`.
@@ -616,9 +510,8 @@ class ScanResult:
     """What a lenient walk over an MCAP file found."""
 
     buf: object
-    header: tuple[str, str] | None
-    schemas: dict[int, SchemaRecord]
-    channels: dict[int, ChannelRecord]
+    schemas: dict[int, Schema]
+    channels: dict[int, Channel]
     metadata: dict[str, dict[str, str]]
     message_offsets: np.ndarray          # into buf (record opcode)
     message_channels: np.ndarray
@@ -627,8 +520,7 @@ class ScanResult:
     bytes_total: int
     bytes_read: int                      # up to the end of the last complete record
     chunks_complete: int
-    chunks_partial: int                  # an incomplete last chunk whose whole messages were kept
-    messages_from_partial: int
+    messages_from_partial: int           # the whole messages of an incomplete last chunk
     bad_chunks: int                      # CRC mismatch or unreadable: skipped
     problem: str = ""
 
@@ -647,12 +539,11 @@ def scan(data) -> ScanResult:
     offsets: list[int] = []
     chans: list[int] = []
     times: list[int] = []
-    schemas: dict[int, SchemaRecord] = {}
-    channels: dict[int, ChannelRecord] = {}
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
     metadata: dict[str, dict[str, str]] = {}
-    header = None
     complete = False
-    chunks_complete = chunks_partial = from_partial = bad = 0
+    chunks_complete = from_partial = bad = 0
     problem = ""
     pos = 8
     read_to = 8
@@ -699,25 +590,12 @@ def scan(data) -> ScanResult:
                 except (McapFormatError, struct.error):
                     comp, p = "?", 0
                 if comp == "" and p + 8 <= total:
-                    got = take_messages(data, p + 8, total, lenient=True)
-                    if got:
-                        chunks_partial += 1
-                        from_partial += got
+                    from_partial += take_messages(data, p + 8, total, lenient=True)
             problem = (f"the last record (opcode 0x{op:02x}, {length} bytes at byte {pos}) is "
                        f"cut short: {total - pos} bytes unreadable")
             break
         try:
-            if op == OP_HEADER:
-                profile, p = _read_str(data, cstart)
-                library, _ = _read_str(data, p)
-                header = (profile, library)
-            elif op == OP_SCHEMA:
-                s = _parse_schema(data, cstart)
-                schemas[s.id] = s
-            elif op == OP_CHANNEL:
-                c = _parse_channel(data, cstart)
-                channels[c.id] = c
-            elif op == OP_MESSAGE:
+            if op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):   # outside chunks: the same as inside
                 take_messages(data, pos, cstart + length, lenient=False)
             elif op == OP_CHUNK:
                 try:
@@ -729,8 +607,6 @@ def scan(data) -> ScanResult:
             elif op == OP_METADATA:
                 name, meta = _parse_metadata(data, cstart)
                 metadata[name] = meta
-            elif op == OP_DATA_END:
-                pass
             elif op == OP_FOOTER:
                 complete = bytes(data[cstart + length:cstart + length + 8]) == MAGIC
                 read_to = cstart + length + (8 if complete else 0)
@@ -741,10 +617,10 @@ def scan(data) -> ScanResult:
         pos = cstart + length
         read_to = pos
     return ScanResult(
-        buf=bytes(joined), header=header, schemas=schemas, channels=channels, metadata=metadata,
+        buf=bytes(joined), schemas=schemas, channels=channels, metadata=metadata,
         message_offsets=np.array(offsets, dtype=np.int64),
         message_channels=np.array(chans, dtype=np.uint16),
         message_log_times=np.array(times, dtype=np.int64),
         complete=complete, bytes_total=total, bytes_read=read_to, chunks_complete=chunks_complete,
-        chunks_partial=chunks_partial, messages_from_partial=from_partial, bad_chunks=bad,
+        messages_from_partial=from_partial, bad_chunks=bad,
         problem=problem)
