@@ -1,31 +1,13 @@
-"""Shared pieces of the joint controllers (pure Python, no rclpy).
+"""Shared pieces of the joint controllers (pure Python, no rclpy): what lets the controller
+node and the offline loop swap the PSMC (:mod:`exo_control.psmc`) and the PID
+(:mod:`exo_control.pid`) without knowing which one they drive.
 
-Everything here is used by :mod:`exo_control.psmc` and :mod:`exo_control.pid`
-so that the controller node can swap the controllers without knowing which
-one it drives.
-
-Units and signs (same for every controller in this package)
------------------------------------------------------------
-* angles in rad, time in s, the output ΔP in bar;
-* error ``e = q_ref − q_meas`` (rad);
-* a positive ΔP inflates the flexor muscle (a) and deflates the extensor (b),
-  i.e. it produces a flexing (positive) joint torque, so a positive error
-  gives a positive output.
-
-Gain names follow MODEL.md §1.7 and the config keys
-``controller.joints.<joint>.{K_bar_per_rad, B_bar_s_per_rad, L_bar_per_rad_s,
-H_s, F_bar}``:
-
-===== ================ ============================================
-name  unit             meaning
-===== ================ ============================================
-K     bar/rad          proportional gain (paper kp)
-B     bar·s/rad        derivative gain (paper kd)
-L     bar/(rad·s)      integral gain (paper ki)
-H     s                sliding-surface time constant (paper λ)
-F     bar              output bound, |ΔP| ≤ F
-T     s                sample time
-===== ================ ============================================
+Units and signs (every controller of this package; the public API is
+docs/API_exo_control_tools.md): angles rad, time s, the output ΔP bar; the error is
+``e = q_ref − q_meas`` (rad); a positive ΔP inflates the flexor (muscle a) and deflates the
+extensor (b), a flexing torque, so a positive error gives a positive output. The gains
+(:class:`Gains`) are the config's ``controller.joints.<joint>.{K_bar_per_rad,
+B_bar_s_per_rad, L_bar_per_rad_s, H_s, F_bar}`` (docs/MODEL.md §1.7).
 """
 
 from __future__ import annotations
@@ -34,7 +16,8 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 from numbers import Real
-from typing import NamedTuple, Protocol
+from operator import attrgetter
+from typing import NamedTuple
 
 
 class Fault(str, Enum):
@@ -112,23 +95,6 @@ def integral_for_output(u0: float, L: float) -> float:
     return u0 / L if L > 0.0 else 0.0
 
 
-class JointController(Protocol):
-    """The interface shared by every controller of this package."""
-
-    kind: str
-
-    def update(self, q_ref_rad: float, q_meas_rad: float) -> float: ...
-
-    def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
-              output_bar: float = 0.0) -> float: ...
-
-    def set_gains(self, K: float | None = None, B: float | None = None,
-                  L: float | None = None, H: float | None = None,
-                  F: float | None = None) -> None: ...
-
-    def state(self) -> ControllerState: ...
-
-
 def _number(name: str, value: object) -> float:
     """Return ``value`` as a finite float or raise ValueError naming it."""
     if isinstance(value, bool) or not isinstance(value, Real):
@@ -137,6 +103,9 @@ def _number(name: str, value: object) -> float:
     if not math.isfinite(x):
         raise ValueError(f"{name} must be finite (got {x!r})")
     return x
+
+
+_GAIN_NAMES = ("K (bar/rad)", "B (bar*s/rad)", "L (bar/(rad*s))", "H (s)", "F (bar)")
 
 
 def validate_gains(K: object, B: object, L: object, H: object,
@@ -149,22 +118,16 @@ def validate_gains(K: object, B: object, L: object, H: object,
     Raises:
         ValueError: with the offending gain and the reason.
     """
-    k = _number("K (bar/rad)", K)
-    b = _number("B (bar*s/rad)", B)
-    l_ = _number("L (bar/(rad*s))", L)
-    h = _number("H (s)", H)
-    f = _number("F (bar)", F)
-    for name, v in (("K (bar/rad)", k), ("B (bar*s/rad)", b),
-                    ("L (bar/(rad*s))", l_)):
+    g = Gains(*(_number(name, v) for name, v in zip(_GAIN_NAMES, (K, B, L, H, F))))
+    for name, v in zip(_GAIN_NAMES[:3], g[:3]):   # K, B, L
         if v < 0.0:
             raise ValueError(f"{name} must be >= 0 (got {v!r})")
-    if h <= 0.0:
-        raise ValueError(f"H (s) must be > 0 (got {h!r})")
-    if f <= 0.0:
-        raise ValueError(f"F (bar) must be > 0 (got {f!r})")
-    if k == 0.0 and b == 0.0 and l_ == 0.0:
+    for name, v in zip(_GAIN_NAMES[3:], g[3:]):   # H, F
+        if v <= 0.0:
+            raise ValueError(f"{name} must be > 0 (got {v!r})")
+    if g.K == 0.0 and g.B == 0.0 and g.L == 0.0:
         raise ValueError("K, B and L must not all be zero")
-    return Gains(k, b, l_, h, f)
+    return g
 
 
 def validate_sample_time(T: object) -> float:
@@ -205,7 +168,7 @@ class ControllerBase:
     """
 
     __slots__ = (
-        "_T", "_gains", "_L", "_F", "_coef", "_mem", "_initialised", "_missed",
+        "_T", "_gains", "_F", "_coef", "_mem", "_initialised", "_missed",
         # outputs of the last update
         "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
     )
@@ -224,7 +187,6 @@ class ControllerBase:
 
     def _apply_gains(self, g: Gains) -> None:
         self._gains = g
-        self._L = g.L
         self._F = g.F
         self._coef = self._coefficients(g, self._T)
 
@@ -251,11 +213,6 @@ class ControllerBase:
         g = self._gains
         return (f"{type(self).__name__}(K={g.K}, B={g.B}, L={g.L}, H={g.H}, F={g.F}, "
                 f"T={self._T}{self._repr_extra()})")
-
-    @property
-    def coefficients(self) -> tuple:
-        """The law's coefficient tuple for the current gains (what its update function takes)."""
-        return self._coef
 
     # ------------------------------------------------------------------ reset
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
@@ -348,16 +305,6 @@ class ControllerBase:
             self._scale_integral(old.L / new.L if new.L > 0.0 else 0.0)
         self._apply_gains(new)
 
-    @property
-    def gains(self) -> Gains:
-        """Current gains (K, B, L, H, F)."""
-        return self._gains
-
-    @property
-    def sample_time_s(self) -> float:
-        """Sample time T (s)."""
-        return self._T
-
     def _reset_args(self, q_meas_rad: float, q_ref_rad: float | None,
                     output_bar: float) -> tuple:
         """Checked arguments of ``reset``: (q_meas, q_ref (default q_meas), the output to
@@ -378,35 +325,18 @@ class ControllerBase:
         return SAFE_OUTPUT_BAR
 
     # ------------------------------------------------------------ read state
-    @property
-    def output_bar(self) -> float:
-        """Last commanded ΔP (bar); 0.0 after a rejected update."""
-        return self._out
-
-    @property
-    def error_rad(self) -> float:
-        """Last valid error q_ref − q_meas (rad)."""
-        return self._err
-
-    @property
-    def proxy_position_rad(self) -> float:
-        """Proxy position after the last valid update (rad); q_meas for the PID."""
-        return self._proxy
-
-    @property
-    def sliding_variable_rad(self) -> float:
-        """σ(k) = e + H·∇e of the last valid update (rad)."""
-        return self._sigma
-
-    @property
-    def saturated(self) -> bool:
-        """True if the output reached the bound (|τ*| ≥ F) in the last update."""
-        return self._sat
-
-    @property
-    def fault(self) -> Fault:
-        """Fault of the last update (Fault.OK if it was valid)."""
-        return self._fault
+    output_bar = property(attrgetter("_out"), doc="Last commanded ΔP (bar); 0.0 after a rejected update.")
+    error_rad = property(attrgetter("_err"), doc="Last valid error q_ref − q_meas (rad).")
+    proxy_position_rad = property(attrgetter("_proxy"),
+                                  doc="Proxy position after the last valid update (rad); q_meas for the PID.")
+    sliding_variable_rad = property(attrgetter("_sigma"), doc="σ(k) = e + H·∇e of the last valid update (rad).")
+    saturated = property(attrgetter("_sat"),
+                         doc="True if the output reached the bound (|τ*| ≥ F) in the last update.")
+    fault = property(attrgetter("_fault"), doc="Fault of the last update (Fault.OK if it was valid).")
+    gains = property(attrgetter("_gains"), doc="Current gains (K, B, L, H, F).")
+    sample_time_s = property(attrgetter("_T"), doc="Sample time T (s).")
+    coefficients = property(attrgetter("_coef"),
+                            doc="The law's coefficient tuple for the current gains (what its update function takes).")
 
     def state(self) -> ControllerState:
         """All readable state of the last update as one snapshot."""

@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from enum import IntEnum
 
 from .common import SAFE_OUTPUT_BAR, Fault, is_finite_number
-from .factory import GAIN_KEYS, KINDS, make_controller
+from .factory import GAIN_KEYS, make_controller
 
 
 class Mode(IntEnum):
@@ -49,15 +49,11 @@ class ControlLoop:
 
     def __init__(self, kind: str, gains: Mapping[str, Mapping[str, float]],
                  sample_time_s: float, control_start_s: float = 0.0):
-        if kind not in KINDS:
-            raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(KINDS)}")
-        self.kind = kind
         self.joint_names: tuple[str, ...] = tuple(gains)
         self.sample_time_s = float(sample_time_s)
         self.control_start_s = float(control_start_s)
         self._gains = {j: {key: float(g[key]) for key in GAIN_KEYS} for j, g in gains.items()}
-        self._set_controllers([self._build(kind, j) for j in self.joint_names])
-        self._armed = False  # False: reset the controllers on the next valid tick
+        self.set_kind(kind)
         self.mode = Mode.WAITING
         self.delta_p_bar = [SAFE_OUTPUT_BAR] * len(self.joint_names)
 
@@ -99,10 +95,8 @@ class ControlLoop:
             all_finite = total - total == 0.0
         except TypeError:
             all_finite = False
-        if all_finite:
-            self.mode = Mode.TRACKING
-        else:
-            self.mode = Mode.TRACKING
+        self.mode = Mode.TRACKING
+        if not all_finite:
             for ctrl in self.controllers:
                 if ctrl.fault is not Fault.OK:
                     self.mode = Mode.SAFE_BAD_INPUT
@@ -136,16 +130,13 @@ class ControlLoop:
         self._gains[joint].update({key: float(v) for key, v in values.items()})
 
     def set_kind(self, kind: str) -> None:
-        """Switch the control law; the new controllers start from the measured leg."""
-        if kind not in KINDS:
-            raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(KINDS)}")
+        """Switch the control law (ValueError for a kind not in KINDS); the new controllers
+        start from the measured leg."""
+        controllers = [self._build(kind, j) for j in self.joint_names]
         self.kind = kind
-        self._set_controllers([self._build(kind, j) for j in self.joint_names])
-        self._armed = False
-
-    def _set_controllers(self, controllers: list) -> None:
         self.controllers = controllers
         self._updates = [ctrl.update for ctrl in controllers]  # bound once: per-tick path
+        self._armed = False  # False: reset the controllers on the next valid tick
 
 
 def control_loop_from_config(controller_section, control_start_s: float) -> ControlLoop:

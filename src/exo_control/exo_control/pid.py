@@ -1,42 +1,20 @@
-"""Discrete PID baselines for one joint, with and without anti-windup.
+"""Discrete PID baselines for one joint, with and without anti-windup (plain floats, no rclpy).
 
-Pure Python floats on the per-tick path, no rclpy.  Same interface as
-:class:`exo_control.psmc.ProxySlidingModeController` (``update``, ``reset``,
-``set_gains``, state attributes, fault handling), so the controller node can
-swap them; see :func:`exo_control.factory.make_controller`.
+The same interface as :class:`exo_control.psmc.ProxySlidingModeController`, so the node can
+swap them (:func:`exo_control.factory.make_controller`; docs/API_exo_control_tools.md). The
+law (docs/MODEL.md §1.7, Kikuuwe's comparison baseline), units and signs as in
+:mod:`exo_control.common`::
 
-The law (MODEL.md §1.7, Kikuuwe's comparison baseline)::
+    e(k) = q_ref(k) − q_meas(k) [rad],  I(k) = I(k−1) + T e(k) [rad·s]
+    u(k) = F sat((K e(k) + B (e(k) − e(k−1))/T + L I(k)) / F) [bar]
 
-    e(k)   = q_ref(k) − q_meas(k)                         (rad)
-    I(k)   = I(k−1) + T e(k)                              (rad·s)
-    u*(k)  = K e(k) + B (e(k) − e(k−1))/T + L I(k)        (bar)
-    u(k)   = F sat(u*(k)/F)                               (bar, the output)
-
-Units and signs as in :mod:`exo_control.common`: positive ΔP = flexing
-torque, positive error = reference ahead of the joint in flexion.  H is not
-part of the PID law; it is validated like the PSMC's and used only for the
-informational sliding variable σ = e + H ∇e reported in :meth:`state`.
-
-* ``anti_windup=False`` (kind ``"pid"``): the plain clipped PID of the
-  paper's comparison.  The integral keeps accumulating while the output is
-  clipped (windup), which produces the overshoot that the PSMC avoids.
-* ``anti_windup=True`` (kind ``"pid_antiwindup"``): *conditional
-  integration* (clamping).  The increment T e(k) is not added when the
-  output would be saturated with the increment and the increment has the
-  sign of the saturation (it would drive the output further into the
-  bound); integration that pulls the output out of saturation is always
-  allowed.  No extra tuning parameter.  It limits, but does not remove, the
-  overshoot after a large step (the integral still accumulates during the
-  unsaturated part of the approach).
-
-The PID has no proxy; as the ControllerState message defines, it reports
-``proxy_position_rad = q_meas`` (proxy offset 0).
-
-Reset, start and bad inputs behave as for the PSMC: ``reset`` sets
-I = u0/L (bumpless start from ``output_bar``) and e(k−1) = q_ref − q_meas
-(no derivative kick); a NaN/±inf input gives 0.0 bar, leaves the state
-untouched and sets :attr:`fault`; the first valid update after n rejected
-samples takes its difference over the n + 1 sample gap.
+H is not part of the law: it is validated like the PSMC's and gives the reported σ = e + H ∇e.
+``pid`` is the paper's plain clipped PID: the integral winds up while the output is clipped,
+the overshoot the PSMC avoids. ``pid_antiwindup`` integrates conditionally (clamping, no
+extra parameter): the increment T e(k) is skipped when the output would be saturated with it
+and it has the sign of the saturation. It limits the overshoot after a large step but does not
+remove it (the integral still grows over the unsaturated part of the approach). The PID has
+no proxy: it reports ``proxy_position_rad = q_meas`` (as ControllerState.msg defines).
 """
 
 from __future__ import annotations

@@ -1,66 +1,16 @@
-"""Proxy-based sliding mode control (PSMC), exact discrete-time form.
+"""Proxy-based sliding mode control (PSMC) of one joint, in exact discrete-time form.
 
-Kikuuwe, Yasukouchi, Fujimoto, Yamamoto, "Proxy-based sliding mode control:
-a safer extension of PID position control", IEEE T-RO 26(4), 2010; the
-continuous law is eq. 14–17 of Cao et al. 2018.  This module implements the
-backward-Euler closed form of MODEL.md §1.7 for ONE joint, in plain Python
-floats (no numpy on the per-tick path, no rclpy).
+Plain Python floats (no numpy on the per-tick path, no rclpy). The law is the backward-Euler
+closed form (Kikuuwe et al., IEEE T-RO 26(4), 2010) of the continuous law of eq. 14–17 of
+Cao et al. 2018, written out per sample in docs/MODEL.md §1.7; what the class does around it
+(reset, bad inputs, gain changes) is docs/API_exo_control_tools.md. Units and signs as in
+:mod:`exo_control.common`.
 
-Units and signs
----------------
-* q_ref, q_meas in rad; output ΔP in bar; sample time T in s.
-* error ``e = q_ref − q_meas``.  A positive ΔP inflates the flexor muscle and
-  deflates the extensor, i.e. it is a flexing (positive) torque, so a
-  positive error gives a positive output.
-* gains: K bar/rad, B bar·s/rad, L bar/(rad·s), H s, F bar (see
-  :mod:`exo_control.common`).
-
-The law
--------
-A virtual "proxy" is coupled to the joint ("object") by a PID coupling and is
-driven towards the sliding surface by an ideal relay of amplitude F.  With
-``a = ∫(x_proxy − x) dt`` and ∇ the backward difference divided by T, the
-pair ``τ = K∇a + B∇²a + L a``,  ``τ ∈ F·Sgn(σ − ∇a − H∇²a)`` has the exact
-per-sample solution (k = current sample)::
-
-    σ(k)  = e(k) + H [(q_ref(k) − q_ref(k−1)) − (q(k) − q(k−1))] / T
-    τ*(k) = (B + KT + LT²)/(H + T) · σ(k)
-            + (KH − B + LHT)/(H + T) · ∇a(k−1) + L a(k−1)
-    τ(k)  = F sat(τ*(k)/F)                      ← the output ΔP, held (ZOH)
-    ∇a(k) = [T τ(k) + B ∇a(k−1) − L T a(k−1)] / (B + KT + LT²)
-    a(k)  = a(k−1) + T ∇a(k)
-
-Sign convention of the proxy: ``∇a = x_proxy − x_object``, so the proxy
-position is ``proxy_position_rad = q_meas + ∇a(k)`` (rad) and ``a`` (rad·s) is
-the integral of that offset.  While the output is not saturated the proxy
-sits on the sliding surface; with zero initial error it then sits exactly on
-q_ref and the PSMC equals the PID of :mod:`exo_control.pid`.
-
-No windup: it is the saturated τ(k), not τ*(k), that updates ∇a and a, so
-``L·a`` can never be driven beyond what the bounded output needs.  After a
-large error the joint returns along σ = e + H ė = 0, i.e. exponentially with
-time constant H and without overshoot.
-
-Start and reset
----------------
-:meth:`ProxySlidingModeController.reset` puts the proxy on the object
-(∇a = 0) and sets ``a = u0/L`` so that the integral term already delivers the
-output ``u0``; the previous samples used by the backward differences are set
-to the reset values (no derivative kick on the first update).  An update
-before any reset performs an implicit ``reset(q_meas, q_ref, 0.0)`` first.
-
-Bad inputs
-----------
-A NaN/±inf/non-numeric measurement or reference never reaches the output:
-:meth:`update` returns 0.0 bar (:data:`exo_control.common.SAFE_OUTPUT_BAR`),
-leaves the controller state untouched and sets :attr:`fault` to
-``Fault.BAD_MEASUREMENT`` (checked first) or ``Fault.BAD_REFERENCE``.  The
-next valid update clears the fault.  Because the skipped samples carry no
-information, the first valid update after n bad ones takes its backward
-differences over the n + 1 sample gap (the previous sample is replaced by the
-linear interpolation between the last valid sample and the current one), so
-a joint that moved during the gap gives no derivative kick.  After a long
-fault, call :meth:`reset` instead.
+Sign convention of the proxy: ``∇a = x_proxy − x_object`` (rad), ``a = ∫∇a dt`` (rad·s), so
+``proxy_position_rad = q_meas + ∇a``. No windup: the saturated τ(k), not τ*(k), updates ∇a
+and a, so ``L·a`` never exceeds what the bounded output needs; after a large error the joint
+returns along σ = e + H ė = 0, exponentially with time constant H and without overshoot.
+With zero initial error and no saturation the PSMC equals the PID of :mod:`exo_control.pid`.
 """
 
 from __future__ import annotations
@@ -95,7 +45,7 @@ def psmc_reset(c, q: float, qr: float, u0: float) -> tuple:
 
 
 def psmc_update(c, q: float, qr: float, mem, gap: int) -> tuple:
-    """One sample of the closed form (module docstring) from memory mem = (q(k−1),
+    """One sample of the closed form (docs/MODEL.md §1.7) from memory mem = (q(k−1),
     q_ref(k−1), a(k−1), ∇a(k−1)); ``gap`` = samples since the last valid one (1 normally: a
     longer gap takes the differences from the interpolated previous sample, no kick).
 
