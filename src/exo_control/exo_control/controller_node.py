@@ -30,7 +30,6 @@ import math
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
@@ -45,7 +44,6 @@ from exo_msgs.msg import ControllerState, ValveCommand
 from exo_rig.codec import CdrError, controller_state_layout, decode_stamped_arrays, valve_command_layout
 from exo_rig.contract import (
     CONTROLLER_STATE,
-    DIAGNOSTICS,
     JOINT_NAMES,
     JOINT_STATES,
     NS_PER_S,
@@ -59,6 +57,7 @@ from exo_rig.nodes import (
     Throttled,
     apply_realtime_priority,
     diagnostic_status,
+    diagnostics_timer,
     load_experiment_config,
     percentiles,
     run_node,
@@ -76,7 +75,7 @@ from exo_rig.params import (
     declare_parameters,
     table,
 )
-from exo_rig.qos import diagnostics_qos, loop_input_qos, reference_qos, stream_qos
+from exo_rig.qos import loop_input_qos, reference_qos, stream_qos
 
 NAN = math.nan
 
@@ -151,21 +150,12 @@ class ControllerNode(LifecycleNode):
         self.config = cfg
         self.joint_names = JOINT_NAMES
         p = declare_parameters(self, [r for r in parameter_table(cfg) if r is not CONFIG_FILE])
-        self.mode = p["mode"]
+        # every parameter but the per-joint ones, an attribute of its name
+        vars(self).update({name: value for name, value in p.items() if "." not in name})
         self.realtime_priority = apply_realtime_priority(
             self, p["realtime_priority"], p["reception_priority"], self.mode == "realtime")
-        self.autostart = p["autostart"]
-        self.feedback_timeout_s = p["feedback_timeout_s"]
-        self.lockstep_reference_wait_s = p["lockstep_reference_wait_s"]
-        self.qos_depth = p["qos_depth"]
-        self.input_reliability = p["input_reliability"]
-        self.writer_depth = p["writer_depth"]
         # Lockstep publishes every controller_state (its bag must equal exo simulate's).
         self.state_decimation = p["state_decimation"] if self.mode == "realtime" else 1
-        self.diagnostics_period_s = p["diagnostics_period_s"]
-        self.sample_time_s = p["sample_time_s"]
-        self.controller_type = p["controller_type"]
-        self.control_start_s = p["control_start_s"]
         self.gains = {j: {key: p[f"{j}.{key}"] for key in GAIN_PARAMS} for j in self.joint_names}
         self.p0 = {j: [p[f"{j}.{key}"] for key in P0_PARAMS] for j in self.joint_names}
         self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
@@ -182,10 +172,8 @@ class ControllerNode(LifecycleNode):
         self.active = False
         self._pending: collections.deque = collections.deque()  # lockstep: (msg, wall time)
         self._reset_counters()
-        self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS,
-                                                 diagnostics_qos())
-        self._status_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
-                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._status_pub, self._publish_status = diagnostics_timer(
+            self, self.diagnostics_period_s, self._statuses)
         self._cmd_pub = self._state_pub = None
         self._js_sub = self._ref_sub = self._pending_timer = None
         if self.autostart:
@@ -503,7 +491,7 @@ class ControllerNode(LifecycleNode):
 
     # ------------------------------------------------------------------ /diagnostics
 
-    def _publish_status(self) -> None:
+    def _statuses(self) -> list:
         c = self.counts
         times, self._compute_us = self._compute_us, []
         p50, p99, pmax = percentiles(times, (50, 99, 100))
@@ -542,11 +530,8 @@ class ControllerNode(LifecycleNode):
             level, text = OK, mode.lower()
         else:
             level, text = WARN, f"safe output: {mode.lower()}"
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [diagnostic_status(f"{self.get_fully_qualified_name()}: control",
-                                          "exo_control", level, text, values)]
-        self._status_pub.publish(array)
+        return [diagnostic_status(f"{self.get_fully_qualified_name()}: control", "exo_control",
+                                  level, text, values)]
 
 
 def main(args=None) -> None:

@@ -25,14 +25,11 @@ driver in exo_rig.bridge_driver), so a rig's own driver needs no change here:
 """
 from __future__ import annotations
 
-import gc
 import importlib
 import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -41,16 +38,18 @@ from exo_msgs.msg import PlantDiagnostics, ValveCommand
 from exo_rig.bridge_driver import Driver, DriverFault
 from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, MAX_COMMAND_TIMEOUT_S, CommandGate
-from exo_rig.contract import DIAGNOSTICS, JOINT_STATES, NS_PER_S, PLANT_DIAGNOSTICS, VALVE_COMMAND, seconds_to_ns
+from exo_rig.contract import JOINT_STATES, NS_PER_S, PLANT_DIAGNOSTICS, VALVE_COMMAND, seconds_to_ns
 from exo_rig.nodes import (
-    OK,
     WARN,
     Throttled,
     apply_realtime_priority,
+    command_diagnostics,
     diagnostic_status,
+    diagnostics_timer,
     percentiles,
     run_node,
     sleep_until_ns,
+    start_loop_thread,
 )
 from exo_rig.params import (
     DIAGNOSTICS_PERIOD_S,
@@ -63,7 +62,7 @@ from exo_rig.params import (
     declare_parameters,
     table,
 )
-from exo_rig.qos import diagnostics_qos, loop_input_qos, stream_qos
+from exo_rig.qos import loop_input_qos, stream_qos
 
 SIMULATED_DRIVER = "exo_rig.bridge_driver:SimulatedDriver"
 
@@ -133,13 +132,12 @@ class BridgeNode(Node):
         qos = stream_qos(p["qos_depth"])
         self._js_pub = self.create_publisher(JointState, JOINT_STATES, qos)
         self._pd_pub = self.create_publisher(PlantDiagnostics, PLANT_DIAGNOSTICS, qos)
-        self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, diagnostics_qos())
         self._cmd_sub = self.create_subscription(
             ValveCommand, VALVE_COMMAND, self._on_command,
             loop_input_qos(p["input_reliability"], p["qos_depth"]), raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
-        self._status_timer = self.create_timer(p["diagnostics_period_s"], self._publish_status,
-                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._status_pub, self._publish_status = diagnostics_timer(
+            self, p["diagnostics_period_s"], self._statuses)
         self._js_layout = joint_state_layout(self.joint_names)
         self._pd_layout = plant_diagnostics_layout(self.joint_names)
         self._zeros = (0.0,) * n
@@ -158,12 +156,8 @@ class BridgeNode(Node):
 
     def _on_command(self, data: bytes) -> None:
         verdict = self.gate.offer_cdr(data, self.newest_ns)
-        if verdict.reason:
-            self._warn("rejected", f"rejected valve_command ({verdict.reason}: {verdict.detail}); "
-                                   f"{self.gate.counts['rejected']} rejected so far")
-        elif verdict.clipped:
-            self._warn("clipped", f"clipped valve_command {verdict.detail}; "
-                                  f"{self.gate.counts['clipped']} clipped so far")
+        if verdict.reason or verdict.clipped:
+            self.gate.warn_verdict(verdict, self._warn)
 
     def _on_reset(self, request, response):
         message = self.driver.reset()
@@ -197,11 +191,7 @@ class BridgeNode(Node):
         """Sample, publish, apply the selected ΔP; until shut down."""
         driver, gate, dt = self.driver, self.gate, self.dt_ns
         driver.open()
-        gc.collect()
-        gc.freeze()   # start-up objects out of the collector's way: shorter pauses per tick
-        # The loop wakes every period and must get the GIL at once; by default a thread
-        # that holds it (a callback in the executor thread) keeps it up to 5 ms.
-        sys.setswitchinterval(min(sys.getswitchinterval(), dt / NS_PER_S / 5))
+        start_loop_thread(dt)
         self._apply(self._zeros)
         deadline = time.monotonic_ns() + dt
         offset = self.get_clock().now().nanoseconds - time.monotonic_ns()
@@ -250,16 +240,8 @@ class BridgeNode(Node):
                 dp = gate.select(stamp)
                 applied = self._zeros if self.faulted else dp
                 safe = self.faulted or gate.safe_state
-                # Throttled, as in the plant: after a stall the state may flip every few
-                # ticks, and a log line costs the loop more than a tick's budget.
-                if safe and not was_safe:
-                    self._warn("safe_state",
-                               f"safe state (newest command {gate.age_text(stamp)}, timeout "
-                               f"{gate.command_timeout_s * 1e3:g} ms): valves at P0; "
-                               f"{gate.counts['safe_state_entries']} entries so far")
-                elif was_safe and not safe:
-                    self._warn("leave_safe", "valve commands present: leaving the safe state",
-                               level="info")
+                if safe != was_safe:
+                    gate.warn_transition(self._warn, stamp, entered=safe)
                 was_safe = safe
                 self._apply(applied)
                 deadline += dt
@@ -272,7 +254,7 @@ class BridgeNode(Node):
 
     # ------------------------------------------------------------------ /diagnostics
 
-    def _publish_status(self) -> None:
+    def _statuses(self) -> list:
         now = time.monotonic_ns()
         last_time, last_samples = self._status_last
         samples = self.counts["samples"]
@@ -280,36 +262,18 @@ class BridgeNode(Node):
         rate = (samples - last_samples) / ((now - last_time) / NS_PER_S) if now > last_time else 0.0
         periods, self._periods = self._periods, []
         p50, p99, pmax = percentiles(periods, (50, 99, 100))
-        g, c = self.gate, self.gate.counts
-        safe = g.safe_state or self.faulted
-        values = {
-            "safe_state": safe, "safe_state_entries": c["safe_state_entries"],
-            "command_timeout_s": g.command_timeout_s, "delta_p_limit_bar": list(g.limits),
-            "commands_received": c["received"], "commands_accepted": c["accepted"],
-            "commands_rejected": c["rejected"],
-            **{f"rejected_{k}": v for k, v in g.rejected.items()},
-            "commands_clipped": c["clipped"], "commands_late": c["late"],
-            "commands_repeated": c["repeated"],
-            "rate_hz": rate, "period_p50_ms": p50 / 1e6, "period_p99_ms": p99 / 1e6,
-            "period_max_ms": pmax / 1e6, **self.counts,
-        }
+        level, text, values = command_diagnostics(self.gate, self.gate.safe_state or self.faulted,
+                                                  f"commands applied, {rate:.0f} Hz")
+        values.update({"rate_hz": rate, "period_p50_ms": p50 / 1e6, "period_p99_ms": p99 / 1e6,
+                       "period_max_ms": pmax / 1e6, **self.counts})
         if self.faulted:
             level, text = WARN, "driver fault: safe state"
-        elif safe:
-            level, text = WARN, "safe state: no recent valve command (delta_p = 0)"
-        elif c["rejected"]:
-            level, text = WARN, f"{c['rejected']} commands rejected"
-        else:
-            level, text = OK, f"commands applied, {rate:.0f} Hz"
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [diagnostic_status(f"{self.get_fully_qualified_name()}: bridge",
-                                          type(self.driver).__name__, level, text, values)]
-        self._status_pub.publish(array)
+        return [diagnostic_status(f"{self.get_fully_qualified_name()}: bridge",
+                                  type(self.driver).__name__, level, text, values)]
 
 
 def main(args=None) -> None:
-    sys.exit(run_node(BridgeNode, args, body=lambda node, _executor: node.run()))
+    sys.exit(run_node(BridgeNode, args, own_loop=True))
 
 
 if __name__ == "__main__":

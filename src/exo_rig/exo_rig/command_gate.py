@@ -196,3 +196,27 @@ class CommandGate:
     def reset(self) -> None:
         """Forget the held command (the safe state until the next one)."""
         self.held = None
+
+    # ------------------------------------------------------------------ a node's log lines
+
+    def warn_verdict(self, verdict: Verdict, warn) -> None:
+        """Warn of a rejected or clipped command through ``warn(key, text)`` (a throttled
+        logger, exo_rig.nodes.Throttled); call it only for such a verdict."""
+        if verdict.reason:
+            warn("rejected", f"rejected valve_command ({verdict.reason}: {verdict.detail}); "
+                             f"{self.counts['rejected']} rejected so far")
+        elif verdict.clipped:
+            warn("clipped", f"clipped valve_command {verdict.detail}; "
+                            f"{self.counts['clipped']} clipped so far")
+
+    def warn_transition(self, warn, sample_ns: int, entered: bool) -> None:
+        """Log, through the throttled ``warn``, that the rig ``entered`` the safe state at the
+        sample ``sample_ns`` (else: left it). Throttled: after a stall the state may flip
+        every few ticks, and a log line costs the loop more than a tick's budget."""
+        if entered:
+            warn("safe_state", lambda: (
+                f"safe state (newest valve command: {self.age_text(sample_ns)}, timeout "
+                f"{self.command_timeout_s * 1e3:g} ms): delta_p = 0, valves at the nominal "
+                f"pressures; {self.counts['safe_state_entries']} entries so far"))
+        else:
+            warn("leave_safe", "valve commands present: leaving the safe state", level="info")

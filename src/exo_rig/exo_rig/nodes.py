@@ -8,7 +8,9 @@ The pure cores never import rclpy; this module and the node modules do. What liv
 - throttled logging cheap enough for a 2 kHz path,
 - the garbage collector's pauses, counted (:class:`GcPauses`),
 - real-time scheduling of the node's threads,
-- DiagnosticStatus construction and percentiles,
+- a loop thread's start (:func:`start_loop_thread`),
+- /diagnostics: the timer and array (:func:`diagnostics_timer`), DiagnosticStatus
+  construction, percentiles, the command gate's keys (:func:`command_diagnostics`),
 - ``main()`` plumbing around the EventsExecutor (:func:`run_node`).
 
 The topic contract is ``exo_rig.contract`` (with ``exo_rig.qos``), the parameter tables
@@ -29,10 +31,12 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 
-from exo_rig.contract import NS_PER_S
+from exo_rig.contract import DIAGNOSTICS, NS_PER_S
+from exo_rig.qos import diagnostics_qos
 
 # ----------------------------------------------------------------------------- config
 
@@ -157,6 +161,16 @@ class GcPauses:
             self.max_ns = max(self.max_ns, time.monotonic_ns() - self._start)
 
 
+def start_loop_thread(period_ns: int) -> None:
+    """Call in a node's own loop thread just before its first period: start-up objects go out
+    of the collector's way (shorter pauses per tick), and the loop, which wakes every period
+    and must get the GIL at once, gets it within a fifth of a period (by default a thread
+    that holds it, a callback in the executor thread, keeps it up to 5 ms)."""
+    gc.collect()
+    gc.freeze()
+    sys.setswitchinterval(min(sys.getswitchinterval(), period_ns / NS_PER_S / 5))
+
+
 # ----------------------------------------------------------------------------- scheduling
 
 
@@ -233,6 +247,43 @@ def diagnostic_status(name: str, hardware_id: str, level, message: str,
                             values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
 
 
+def diagnostics_timer(node, period_s: float, statuses: Callable[[], list]) -> tuple:
+    """/diagnostics of a rig node: every ``period_s`` of the steady clock (so on sim time
+    too) a DiagnosticArray of the statuses ``statuses()`` returns. Returns (the publisher,
+    the function that publishes one array, e.g. a run's final status)."""
+    publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS, diagnostics_qos())
+
+    def publish() -> None:
+        array = DiagnosticArray()
+        array.header.stamp = node.get_clock().now().to_msg()
+        array.status = statuses()
+        publisher.publish(array)
+
+    node.create_timer(period_s, publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    return publisher, publish
+
+
+def command_diagnostics(gate, safe_state: bool, ok_text: str = "commands applied") -> tuple:
+    """(level, message, key/values) of the valve commands a rig took through its
+    exo_rig.command_gate.CommandGate ``gate``, with the keys docs/BRIDGE_CONTRACT.md asks of
+    a bridge's /diagnostics; ``safe_state`` as the rig reports it."""
+    c = gate.counts
+    values = {
+        "safe_state": safe_state, "safe_state_entries": c["safe_state_entries"],
+        "command_timeout_s": gate.command_timeout_s, "delta_p_limit_bar": list(gate.limits),
+        "commands_received": c["received"], "commands_accepted": c["accepted"],
+        "commands_rejected": c["rejected"],
+        **{f"rejected_{k}": v for k, v in gate.rejected.items()},
+        "commands_clipped": c["clipped"], "commands_late": c["late"],
+        "commands_repeated": c["repeated"],
+    }
+    if safe_state:
+        return WARN, "safe state: no recent valve command (delta_p = 0)", values
+    if c["rejected"]:
+        return WARN, f"{c['rejected']} commands rejected", values
+    return OK, ok_text, values
+
+
 def percentiles(values: Sequence[float], qs: Iterable[float]) -> list:
     """Nearest-rank percentiles of ``values`` (NaN for an empty sequence)."""
     data = sorted(values)
@@ -297,12 +348,11 @@ def close_executor(executor, thread: threading.Thread | None, node=None) -> None
     executor.shutdown(timeout_sec=1.0)
 
 
-def run_node(make_node: Callable[[], Any], args=None,
-             body: Callable[[Any, Any], None] | None = None) -> int:
+def run_node(make_node: Callable[[], Any], args=None, own_loop: bool = False) -> int:
     """``main()`` of a rig node: init, build the node, spin it with the EventsExecutor,
-    clean shut-down on SIGINT/SIGTERM. With ``body(node, executor)`` the executor spins in a
-    second thread and ``body`` runs in the main thread (the plant's own loop); otherwise
-    the main thread spins. Returns the process exit code (1 if the node failed)."""
+    clean shut-down on SIGINT/SIGTERM. With ``own_loop`` the executor spins in a second
+    thread and the main thread runs ``node.run()`` (the plant's and the bridge's loop);
+    otherwise the main thread spins. Returns the process exit code (1 if the node failed)."""
     rclpy.init(args=args)
     node = None
     code = 0
@@ -316,11 +366,11 @@ def run_node(make_node: Callable[[], Any], args=None,
         # full collection then walks only what the run itself allocates.
         gc.collect()
         gc.freeze()
-        if body is None:
-            spin(executor)
-        else:
+        if own_loop:
             thread = spin_in_thread(executor, stop=stop)
-            body(node, executor)
+            node.run()
+        else:
+            spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - report why the node died, then exit non-zero

@@ -1,49 +1,33 @@
 """The simulated rig: ``ros2 run exo_sim plant`` (or ``python -m exo_sim.plant_node``).
 
-It integrates the leg model (``exo_sim.plant.Plant``, plain floats) and honours the
-hardware bridge contract of docs/BRIDGE_CONTRACT.md, so the controller cannot tell it
-from a valve/encoder bridge:
+It integrates the leg model (``exo_sim.plant.Plant``, plain floats) and honours the hardware
+bridge contract, docs/BRIDGE_CONTRACT.md (the plant is its reference implementation), so the
+controller cannot tell it from a valve/encoder bridge: ``joint_states`` one sample per
+control period (realtime: effort on every ``effort_decimation``-th one), ``valve_command``
+through the command gate (``exo_rig.command_gate``: rejection, clipping, newest wins, ZOH,
+the command timeout and the safe state ΔP = 0), ``plant_diagnostics``, ``/diagnostics``
+(1 Hz) and ``~/reset`` (std_srvs/Trigger: the leg back to its initial state at the next
+sample).
 
-- ``joint_states`` (sensor_msgs/JointState): one sample per control period (0.5 ms), names
-  ``hip``, ``knee``, position [rad] (the encoder view: exact floats unless the rig config
-  adds quantisation/noise), velocity [rad/s], effort = actuator torque at the joint [N·m]
-  (realtime: on every ``effort_decimation``-th sample, empty on the others),
-  ``header.stamp`` = the time of the sample.
-- ``valve_command`` (exo_msgs/ValveCommand): the newest valid command is held (ZOH) until
-  the next one. A command is *newest* by stamp; its stamp names the JointState it answers.
-  Rejected (counted, warned about at most once a second, never integrated): NaN/Inf,
-  unknown, missing or duplicated joint names, arrays of the wrong length, a stamp later
-  than the newest published sample. |ΔP| above ``delta_p_limit_bar`` is clipped and counted.
-- Safe state: when the held command is older than ``command_timeout_s`` (measured between
-  its stamp and the sample the step starts from), or there is none yet, the valves get
-  ΔP = 0 (both muscles at their nominal pressure) until a recent command arrives.
-- ``plant_diagnostics`` (exo_msgs/PlantDiagnostics): pressures, forces, torques, applied
-  ΔP, safe state; ``/diagnostics`` (1 Hz): loop rate, period percentiles, overruns,
-  commands received / rejected / clipped / late, safe-state entries.
-- ``~/reset`` (std_srvs/Trigger): the leg goes back to its initial state at the next sample.
+Two loops (parameter ``mode``; docs/TOPICS.md, "The two loops"):
 
-Two loops (parameter ``mode``):
-
-- ``realtime``: the main thread runs on absolute CLOCK_MONOTONIC deadlines (clock_nanosleep
-  TIMER_ABSTIME); the EventsExecutor spins in a second thread for the subscription, the
-  service and the diagnostics timer. Sample k+1 goes out at its deadline t_{k+1}; in
-  between, the loop steps the model over [t_k, t_{k+1}) as soon as the command answering
-  sample k is in (waiting for it at most ``command_wait_s`` past the deadline, since the
-  simulated rig, like the offline loop, has no computational delay), else with the held one.
+- ``realtime``: the main thread runs on absolute CLOCK_MONOTONIC deadlines while the
+  EventsExecutor spins in a second thread (subscription, service, diagnostics timer).
+  Sample k+1 goes out at its deadline; in between, the model is stepped over [t_k, t_{k+1})
+  as soon as the command answering sample k is in (waiting for it at most
+  ``command_wait_s`` past the deadline: the simulated rig has no computational delay),
+  else with the held one.
 - ``lockstep``: the plant is the clock. It publishes ``/clock`` = the sample's time, then
-  the sample, and steps only when the command stamped with that sample has arrived. Every
-  node runs on sim time; the run is deterministic and equals the offline closed loop.
+  the sample, and steps only once the command stamped with that sample has arrived; the
+  run is deterministic and equals the offline closed loop.
 """
 from __future__ import annotations
 
-import gc
 import struct
 import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -55,7 +39,6 @@ from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
 from exo_rig.contract import (
     CLOCK,
-    DIAGNOSTICS,
     JOINT_STATES,
     NS_PER_S,
     PLANT_DIAGNOSTICS,
@@ -69,11 +52,14 @@ from exo_rig.nodes import (
     GcPauses,
     Throttled,
     apply_realtime_priority,
+    command_diagnostics,
     diagnostic_status,
+    diagnostics_timer,
     load_experiment_config,
     percentiles,
     run_node,
     sleep_until_ns,
+    start_loop_thread,
 )
 from exo_rig.params import (
     CONFIG_FILE,
@@ -88,7 +74,7 @@ from exo_rig.params import (
     declare_parameters,
     table,
 )
-from exo_rig.qos import diagnostics_qos, loop_input_qos, stream_qos
+from exo_rig.qos import loop_input_qos, stream_qos
 from exo_sim.plant import Plant
 
 _CDR_HEADER = b"\x00\x01\x00\x00"
@@ -180,30 +166,15 @@ class PlantNode(Node):
         p = declare_parameters(self, [row.with_default(limits)
                                       if row.name == "delta_p_limit_bar" else row
                                       for row in PARAMETERS if row is not CONFIG_FILE])
-        self.mode = p["mode"]
+        vars(self).update(p)   # every parameter, an attribute of its name
         self.realtime_priority = apply_realtime_priority(
             self, p["realtime_priority"], p["reception_priority"], self.mode == "realtime")
-        self.command_timeout_s = p["command_timeout_s"]
         self.delta_p_limit_bar = list(p["delta_p_limit_bar"])
         self.gate = CommandGate(self.joint_names, self.delta_p_limit_bar,
                                 self.command_timeout_s)
-        self.diagnostics_decimation = p["diagnostics_decimation"]
         # Lockstep always carries effort (its bag must equal exo simulate's).
         self.effort_decimation = p["effort_decimation"] if self.mode == "realtime" else 1
-        self.diagnostics_period_s = p["diagnostics_period_s"]
         qos_depth = p["qos_depth"]
-        self.writer_depth = p["writer_depth"]
-        self.duration_s = p["duration_s"]
-        self.wait_for_subscribers = p["wait_for_subscribers"]
-        self.wait_for_recorder = p["wait_for_recorder"]
-        self.wait_for_first_command = p["wait_for_first_command"]
-        self.start_delay_s = p["start_delay_s"]
-        self.wait_timeout_s = p["wait_timeout_s"]
-        self.final_ack_timeout_s = p["final_ack_timeout_s"]
-        self.lockstep_wait_s = p["lockstep_wait_s"]
-        self.lockstep_republish_s = p["lockstep_republish_s"]
-        self.command_wait_s = p["command_wait_s"]
-        self.max_catchup_ticks = p["max_catchup_ticks"]
 
         # Timing: one published sample per control period, integrated in whole model steps.
         sample_s = self.config.controller.sample_time_s
@@ -216,8 +187,6 @@ class PlantNode(Node):
         kept = stream_qos(max(qos_depth, self.writer_depth))
         self._js_pub = self.create_publisher(JointState, JOINT_STATES, kept)
         self._diag_pub = self.create_publisher(PlantDiagnostics, PLANT_DIAGNOSTICS, kept)
-        self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS,
-                                                 diagnostics_qos())
         self._clock_pub = (self.create_publisher(ClockMsg, CLOCK, qos)
                            if self.mode == "lockstep" else None)
         self._cmd_sub = self.create_subscription(
@@ -225,8 +194,8 @@ class PlantNode(Node):
             loop_input_qos(p["input_reliability"], qos_depth, self.mode == "lockstep"),
             raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
-        self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._status_pub, self._publish_status = diagnostics_timer(
+            self, self.diagnostics_period_s, self._statuses)
 
         # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
         self._js_layout = joint_state_layout(self.joint_names)
@@ -281,15 +250,10 @@ class PlantNode(Node):
         (rclpy's conversion to a message object costs more than the model step)."""
         gate = self.gate
         verdict = gate.offer_cdr(data, self.stamp_ns)
+        if verdict.reason or verdict.clipped:
+            gate.warn_verdict(verdict, self._warn)
         if not verdict.accepted:
-            if verdict.reason:
-                self._warn("rejected", f"rejected valve_command ({verdict.reason}: "
-                                       f"{verdict.detail}); {gate.counts['rejected']} "
-                                       "rejected so far")
             return
-        if verdict.clipped:
-            self._warn("clipped", f"clipped valve_command {verdict.detail}; "
-                                  f"{gate.counts['clipped']} clipped so far")
         t_ns = gate.held[0]
         if not verdict.late:
             self._round_trips.append(time.monotonic_ns() - self._published_at)
@@ -321,12 +285,8 @@ class PlantNode(Node):
             return
         if self.start_delay_s > 0.0:
             self._stop.wait(self.start_delay_s)
-        gc.collect()
-        gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses per tick
+        start_loop_thread(self.dt_ns)
         self._gc = GcPauses()
-        # The loop wakes every 0.5 ms and must get the GIL at once; by default a thread
-        # that holds it (a callback in the executor thread) keeps it up to 5 ms.
-        sys.setswitchinterval(min(sys.getswitchinterval(), self.dt_ns / NS_PER_S / 5))
         if self.mode == "lockstep":
             self._run_lockstep()
         else:
@@ -432,10 +392,7 @@ class PlantNode(Node):
         dp = gate.select(self.stamp_ns)   # the timeout rule
         if not gate.safe_state:
             if was_safe:
-                # Throttled: after a stall the state may flip every few ticks, and a log line
-                # costs the loop more than a tick's budget.
-                self._warn("leave_safe", "valve commands present: leaving the safe state",
-                           level="info")
+                gate.warn_transition(self._warn, self.stamp_ns, entered=False)
             if gate.held[0] == self.stamp_ns:
                 counts["ticks_fresh_command"] += 1
             else:
@@ -443,10 +400,7 @@ class PlantNode(Node):
             return dp
         counts["ticks_safe"] += 1
         if not was_safe:
-            self._warn("safe_state", lambda: (
-                f"valve command timeout (newest: {gate.age_text(self.stamp_ns)}, limit "
-                f"{self.command_timeout_s * 1e3:g} ms): valves in the safe state (delta_p = 0, "
-                f"nominal pressures); {gate.counts['safe_state_entries']} entries so far"))
+            gate.warn_transition(self._warn, self.stamp_ns, entered=True)
         return dp
 
     def _step(self) -> None:
@@ -642,7 +596,7 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ /diagnostics
 
-    def _publish_status(self) -> None:
+    def _statuses(self) -> list:
         now = time.monotonic_ns()
         last_time, last_ticks = self._status_last
         ticks = self.tick
@@ -672,22 +626,14 @@ class PlantNode(Node):
             "resets": c["resets"], "lockstep_timeouts": c["lockstep_timeouts"],
             "sim_time_s": max(0, self.stamp_ns) / 1e9 if self.mode == "lockstep" else "",
         }
-        g, gc_ = self.gate, self.gate.counts
-        cmd_values = {
-            "safe_state": g.safe_state, "safe_state_entries": gc_["safe_state_entries"],
-            "command_timeout_s": self.command_timeout_s,
+        cmd_level, cmd_msg, cmd_values = command_diagnostics(self.gate, self.safe_state)
+        cmd_values.update({
             "delta_p_applied_bar": list(self.applied),
-            "delta_p_limit_bar": list(self.delta_p_limit_bar),
-            "commands_received": gc_["received"], "commands_accepted": gc_["accepted"],
-            "commands_rejected": gc_["rejected"],
-            **{f"rejected_{k}": v for k, v in g.rejected.items()},
-            "commands_clipped": gc_["clipped"], "commands_late": gc_["late"],
-            "commands_repeated": gc_["repeated"],
             "round_trip_p50_ms": rt50 / 1e6, "round_trip_p99_ms": rt99 / 1e6,
             "ticks_fresh_command_pct": 100.0 * c["ticks_fresh_command"] / stepped,
             "ticks_held_command": c["ticks_held_command"], "ticks_safe": c["ticks_safe"],
             "ticks_waited_for_command": c["ticks_waited_for_command"],
-        }
+        })
         name = self.get_fully_qualified_name()
         running = ticks >= 0
         if not running:
@@ -696,24 +642,13 @@ class PlantNode(Node):
             loop_level, loop_msg = WARN, f"loop slow: {rate:.0f} Hz"
         else:
             loop_level, loop_msg = OK, f"{rate:.0f} Hz"
-        if self.safe_state:
-            cmd_level, cmd_msg = WARN, "safe state: no recent valve command (delta_p = 0)"
-        elif gc_["rejected"]:
-            cmd_level, cmd_msg = WARN, f"{gc_['rejected']} commands rejected"
-        else:
-            cmd_level, cmd_msg = OK, "commands applied"
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [
-            diagnostic_status(f"{name}: loop", "exo_sim", loop_level, loop_msg, loop_values),
-            diagnostic_status(f"{name}: valve commands", "exo_sim", cmd_level, cmd_msg,
-                              cmd_values),
-        ]
-        self._status_pub.publish(array)
+        return [diagnostic_status(f"{name}: loop", "exo_sim", loop_level, loop_msg, loop_values),
+                diagnostic_status(f"{name}: valve commands", "exo_sim", cmd_level, cmd_msg,
+                                  cmd_values)]
 
 
 def main(args=None) -> None:
-    sys.exit(run_node(PlantNode, args, body=lambda node, _executor: node.run()))
+    sys.exit(run_node(PlantNode, args, own_loop=True))
 
 
 if __name__ == "__main__":
