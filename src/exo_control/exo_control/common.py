@@ -51,19 +51,9 @@ class Gains(NamedTuple):
 
 @dataclass(frozen=True)
 class ControllerState:
-    """Snapshot of a controller after its last :meth:`update` (for a
-    ControllerState message / logging).
-
-    Attributes:
-        output_bar: last commanded ΔP (bar); 0.0 after a faulted update.
-        error_rad: last valid error q_ref − q_meas (rad).
-        proxy_position_rad: PSMC proxy position q_meas + ∇a (rad); the PID
-            has no proxy and reports q_meas (as ControllerState.msg says).
-        sliding_variable_rad: σ = e + H·∇e (rad) of the last valid update.
-        saturated: True if the output reached the bound (|τ*| ≥ F).
-        fault: :class:`Fault` value of the last update, as a string.
-        integral_rad_s: integral state (PSMC ``a``, PID ``Σ T e``) in rad·s.
-    """
+    """Snapshot of a controller after its last :meth:`update` (for a ControllerState message
+    / logging): the read-only properties of :class:`ControllerBase` of the same names (units
+    there), ``fault`` as its string value."""
 
     output_bar: float
     error_rad: float

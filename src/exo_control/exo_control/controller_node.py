@@ -3,25 +3,18 @@
 
 A managed (lifecycle) node around :class:`exo_control.control_loop.ControlLoop`, the same
 per-tick rules and PSMC/PID that the offline loop (``exo simulate``) steps. It knows nothing
-of the plant, only the topic contract (docs/TOPICS.md, docs/BRIDGE_CONTRACT.md):
+of the plant, only the topic contract (docs/TOPICS.md: the messages, the reference windows,
+the two loops): it answers each ``joint_states`` sample at once with a ``valve_command`` of
+the sample's stamp and a ``controller_state``, at the reference sample of that stamp.
 
-- ``joint_states`` (sensor_msgs/JointState) in; on each sample it computes ΔP at once and
-  publishes ``valve_command`` (exo_msgs/ValveCommand, ``header.stamp`` = the sample's
-  stamp, ``pressure_a/b`` = P0a + ΔP, P0b − ΔP) and ``controller_state``
-  (exo_msgs/ControllerState).
-- ``reference`` (trajectory_msgs/JointTrajectory windows, transient local): the sample
-  whose time (``header.stamp + time_from_start``) equals the JointState stamp to within
-  half a period. ``header.stamp`` is the experiment's epoch, so ``time_from_start`` is the
-  experiment time; control is on from ``control_start_s`` (mode WAITING and ΔP = 0 before).
-- Safe output (ΔP = 0, and a reset so that the leg is picked up slowly and without
-  overshoot from wherever it is when data returns): feedback older than
-  ``feedback_timeout_s`` (realtime), a gap in the feedback longer than that, a sample the
-  reference windows do not cover (realtime; in lockstep the sample is held until the
-  window arrives), NaN/Inf or malformed feedback.
-- Parameters: gains, F, H, P0 per joint, ``controller_type`` (psmc|pid|pid_antiwindup),
-  ``control_start_s`` can be changed at run time (``ros2 param set``); invalid values
-  (negative gain, F above P0, NaN, ...) are refused with the reason.
-- ``autostart`` (default true): configure and activate at start-up, for the shell script.
+Safe output (ΔP = 0, and a reset so that the leg is picked up slowly and without overshoot
+from wherever it is when data returns): feedback older than ``feedback_timeout_s``
+(realtime), a gap in the feedback longer than that, a sample the reference windows do not
+cover (realtime; in lockstep the sample is held until the window arrives), NaN/Inf or
+malformed feedback. Gains, F, H, P0 per joint, ``controller_type`` and ``control_start_s``
+can be changed at run time (``ros2 param set``); invalid values (negative gain, F above P0,
+NaN, ...) are refused with the reason. ``autostart`` (default true) configures and
+activates at start-up, for the shell scripts.
 """
 from __future__ import annotations
 

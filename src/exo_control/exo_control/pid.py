@@ -66,21 +66,10 @@ def pid_update(c, q: float, qr: float, mem, gap: int) -> tuple:
 
 
 class PIDController(ControllerBase):
-    """Clipped discrete PID, optionally with conditional-integration
-    anti-windup.
-
-    Args:
-        K: proportional gain, bar/rad (≥ 0).
-        B: derivative gain, bar·s/rad (≥ 0).
-        L: integral gain, bar/(rad·s) (≥ 0).
-        H: s (> 0); not used by the law, only for the reported σ.
-        F: output bound, bar (> 0).
-        T: sample time, s (> 0).
-        anti_windup: False = no anti-windup (Kikuuwe's baseline),
-            True = conditional integration.
-
-    Raises:
-        ValueError: for an invalid gain or sample time.
+    """Clipped discrete PID, optionally with conditional-integration anti-windup (module
+    docstring): gains and T as for :class:`~exo_control.psmc.ProxySlidingModeController` (H
+    only for the reported σ); ``anti_windup`` False = Kikuuwe's baseline, True = conditional
+    integration. ValueError for an invalid gain or sample time.
     """
 
     __slots__ = ("_anti_windup",)

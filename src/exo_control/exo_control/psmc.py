@@ -67,22 +67,11 @@ def psmc_update(c, q: float, qr: float, mem, gap: int) -> tuple:
 class ProxySlidingModeController(ControllerBase):
     """Exact discrete-time PSMC for one joint (module docstring).
 
-    Args:
-        K: proportional gain, bar/rad (≥ 0).
-        B: derivative gain, bar·s/rad (≥ 0).
-        L: integral gain, bar/(rad·s) (≥ 0).
-        H: sliding time constant λ, s (> 0).
-        F: output bound, bar (> 0); |output| ≤ F.
-        T: sample time, s (> 0); fixed for the controller's life.
-
-    Raises:
-        ValueError: for an invalid gain or sample time (reason in message).
-
-    Readable state (after the last update): :attr:`output_bar`,
-    :attr:`error_rad`, :attr:`proxy_position_rad`,
-    :attr:`sliding_variable_rad`, :attr:`saturated`, :attr:`fault`,
-    :attr:`integral_rad_s` (a), :attr:`proxy_offset_rad` (∇a); all of them
-    at once with :meth:`state`.
+    Gains K [bar/rad], B [bar·s/rad], L [bar/(rad·s)] ≥ 0, H [s] > 0 (the sliding time
+    constant λ), F [bar] > 0 (|output| ≤ F); sample time T [s] > 0, fixed for the controller's
+    life. ValueError (with the reason) for an invalid one. Readable state: the properties of
+    :class:`~exo_control.common.ControllerBase` (:attr:`integral_rad_s` = a,
+    :attr:`proxy_offset_rad` = ∇a), all at once with :meth:`state`.
     """
 
     kind = "psmc"

@@ -1,26 +1,12 @@
 """The hardware bridge template: ``ros2 run exo_rig bridge_template``.
 
 A node that honours docs/BRIDGE_CONTRACT.md over a small driver interface
-(``exo_rig.bridge_driver.Driver``: read the encoders, write the two valve pressures of
-each joint). Everything else the contract asks is here, so a rig engineer writes only
-the driver:
-
-- the sample loop on absolute CLOCK_MONOTONIC deadlines (``sample_time_s``, 0.5 ms): at
-  each deadline the encoders are read and published on ``joint_states`` (stamp = the
-  sample time on an even grid of ROS time; after a stall the stamps jump by whole
-  periods), then the valves get the ΔP the command gate selects for that sample (the
-  newest valid command until it is older than ``command_timeout_s``, else the safe state:
-  P0a, P0b on every joint), and ``plant_diagnostics`` reports the ΔP applied over the
-  step that ended at the sample;
-- ``valve_command`` through the command gate (``exo_rig.command_gate``): rejected,
-  counted and warned (throttled) by reason, clipped to ``delta_p_limit_bar``, by name;
-- a driver fault (DriverFault from read or write) is the safe state until the driver
-  works again: the valves at P0 if they can still be written, nothing published for a
-  sample that could not be read;
-- ``/diagnostics`` at 1 Hz with the contract's keys; ``~/reset`` when the driver can.
-
-The driver is chosen by parameter ``driver`` (``module:Class``, default the simulated
-driver in exo_rig.bridge_driver), so a rig's own driver needs no change here:
+(``exo_rig.bridge_driver.Driver``: read the encoders, write the two valve pressures of each
+joint), so a rig engineer writes only the driver. What it does around the driver (the sample
+loop on absolute CLOCK_MONOTONIC deadlines and its stamps, the command gate, the command
+timeout and the safe state, driver faults, /diagnostics, ``~/reset``) is the contract's
+section "From the template to your own driver". The driver is chosen by parameter
+``driver`` (``module:Class``, default the simulated driver of exo_rig.bridge_driver):
 ``ros2 run exo_rig bridge_template --ros-args -p driver:=my_rig.valves:ValveDriver``.
 """
 from __future__ import annotations

@@ -1,20 +1,13 @@
 """The command gate: what a rig does with the ValveCommands it receives (pure, no rclpy).
 
-One implementation of the acceptance rules of docs/BRIDGE_CONTRACT.md, used by the
-simulated plant, the hardware bridge template and ``exo replay`` (which must reproduce
-what the plant did with the commands of a bag):
-
-- rejected, counted by reason and never applied: bytes that do not decode, a ``name``
-  that lacks a joint, names an unknown one or repeats one (``bad_names``), ``delta_p``
-  not one value per name or ``pressure_a``/``pressure_b`` neither empty nor one per name
-  (``bad_length``), NaN or ±Inf anywhere (``non_finite``), a stamp later than the newest
-  sample (``future_stamp``: it answers nothing real), a stamp older than the held
-  command or older than the command timeout before the newest sample, a zero stamp
-  included (``stale_stamp``: it would never be applied);
-- a repeat of the held command's stamp is ignored (lockstep answers a re-published
-  sample again) and counted, not rejected;
-- |ΔP| above the per-joint limit is clipped to it (and counted); values are reordered
-  into the gate's joint order by name; the newest accepted command (by stamp) is held.
+The one implementation of the acceptance rules, the clipping, newest-wins and the command
+timeout of docs/BRIDGE_CONTRACT.md ("Valve commands", "Safe state"), used by the simulated
+plant, the hardware bridge template and ``exo replay`` (which must reproduce what the plant
+did with the commands of a bag). A rejected command is counted by reason (``REJECT_*``, the
+keys ``rejected_<reason>`` of /diagnostics) and never applied; a repeat of the held command's
+stamp is ignored and counted, not rejected (lockstep answers a re-published sample again);
+|ΔP| above the per-joint limit is clipped to it and counted; values are held in the gate's
+joint order; the newest accepted command (by stamp) is held.
 
 The timeout rule (:meth:`CommandGate.select`): the held command applies to a sample
 stamped at most ``command_timeout`` after it (:meth:`CommandGate.expiry_ns`); otherwise,

@@ -180,18 +180,13 @@ _WATCHDOG_THREAD = "dds.shm.wdog"
 
 def apply_realtime_priority(node, priority: int, reception_priority: int = 0,
                             applies: bool = True) -> int:
-    """Real-time scheduling of a rig node (exo_rig.params REALTIME_PRIORITY and
-    RECEPTION_PRIORITY), once the node exists (its middleware threads start with it).
-
-    ``priority`` > 0: every thread of the process on SCHED_FIFO ``priority``, as a rig
-    computer runs its control loop; threads started later inherit it. 0 leaves the
-    process's threads as they are (normal scheduling, or what ``chrt`` gave them).
-    ``reception_priority`` > 0: then the middleware's shared-memory reception threads on
-    SCHED_FIFO ``reception_priority``, above every loop thread: a reception thread that
-    cannot run for about a second gets its port declared broken, and the node never hears on
-    that port again (docs/REALTIME.md, cause 1). Both need the right to (root or
-    CAP_SYS_NICE); without it the node warns and runs on what it has. With ``applies``
-    false (lockstep: timing does not matter there) nothing changes. Returns the
+    """Real-time scheduling of a rig node (parameters REALTIME_PRIORITY and RECEPTION_PRIORITY
+    of exo_rig.params, docs/REALTIME.md), once the node exists (its middleware threads start
+    with it): ``priority`` > 0 puts every thread of the process on SCHED_FIFO ``priority``
+    (threads started later inherit it; 0 leaves them as they are), ``reception_priority`` > 0
+    the middleware's shared-memory reception threads on SCHED_FIFO ``reception_priority``,
+    above every loop thread. Without the right to (root or CAP_SYS_NICE) the node warns and
+    runs on what it has; with ``applies`` false (lockstep) nothing changes. Returns the
     ``priority`` granted to the node's threads (0 = none given)."""
     if not applies:
         return 0

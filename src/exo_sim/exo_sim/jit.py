@@ -1,20 +1,15 @@
 """How the project compiles its physics and control laws: numba, with an on-disk cache.
 
-:func:`njit` is ``numba.njit`` with the project's settings:
+:func:`njit` is ``numba.njit`` with the project's settings: ``cache=True`` (only the first
+process after a change compiles); ``error_model="numpy"`` (a division by zero gives inf/NaN
+instead of raising, as plain floats do on a diverging state; the callers test the state for
+finiteness); no ``fastmath`` (IEEE arithmetic in the written order, so a law compiled here
+gives the same floats as the same law run as plain Python, as the controller node runs it).
 
-* ``cache=True``: the machine code is kept on disk, so only the first process after a change
-  compiles (a few seconds per entry point); later processes load it (milliseconds).
-* ``error_model="numpy"``: a division by zero gives inf/NaN instead of raising, as in plain
-  float arithmetic on a diverging state; the callers test the state for finiteness.
-* no ``fastmath``: IEEE arithmetic in the written order, so a law compiled here gives the
-  same floats as the same law run as plain Python (the controller node runs the control laws
-  that way; the offline loop compiles them) and as any other compiled caller.
-
-numba caches each function against its own source file only: a compiled caller in one module
-would not notice a change of a function it calls in another.  So the cache directory is keyed
-by a hash of every module whose functions are compiled (:data:`COMPILED_MODULES`): changing
-any of them starts a fresh cache (one cold compile), and no stale machine code is ever loaded.
-The directory is ``$EXO_NUMBA_CACHE_DIR`` (default ``~/.cache/exo/numba``) / ``<hash>``.
+The cache directory, ``$EXO_NUMBA_CACHE_DIR`` (default ``~/.cache/exo/numba``) / ``<hash>``, is
+keyed by a hash of every module in :data:`COMPILED_MODULES`: numba checks a function against
+its own file only, so without the key a compiled caller could keep stale code for a changed
+callee (docs/ARCHITECTURE.md).
 
 :func:`compile_plain` compiles a plain Python function written elsewhere (the control laws of
 :mod:`exo_control`, which itself does not need numba) together with the plain functions it

@@ -4,23 +4,16 @@
 one ``ModelConfig``: its methods name the joints and take tuples, and call the compiled
 functions that the plant, replay, identification and the offline loop run too.
 
-Units and signs: angles rad, velocities rad/s, pressures bar, forces N, torques N·m.
-Joint coordinates θ = (θ1, θ2): θ1 hip flexion, θ2 knee flexion (anatomical convention) or
-the paper's angles (``convention: paper``).  Positive ΔP inflates muscle a (the flexor,
-Pa = P0a + ΔP) and deflates muscle b (Pb = P0b − ΔP), giving positive torque.
-
-The dynamics are the paper's eq. 13 in its coordinates ψ (ψ1 thigh angle from the horizontal,
-ψ2 knee angle relative to the thigh, both counter-clockwise):
-
-    anatomical: ψ1 = θ1 − π/2, ψ2 = −θ2, s = −1;      paper: ψ = θ, s = +1
-    M(ψ) ψ̈ + N(ψ, ψ̇) = τψ,  τψ = (τ_hip, s·τ_knee),  θ̈ = (ψ̈1, s·ψ̈2)
-
-so that in joint coordinates M_θ = T M_ψ T and N_θ = T N_ψ with T = diag(1, s).
+Units and signs: angles rad, velocities rad/s, pressures bar, forces N, torques N·m; joint
+angles θ = (θ1 hip flexion, θ2 knee flexion), anatomical or the paper's (``convention``);
+positive ΔP inflates muscle a (the flexor, Pa = P0a + ΔP) and deflates muscle b (Pb = P0b −
+ΔP), giving positive torque. The dynamics are eq. 13 in the paper's coordinates ψ, mapped
+from θ as docs/MODEL.md §1.6 says (M_θ = T M_ψ T, N_θ = T N_ψ, T = diag(1, s)).
 """
 
 import math
 
-from exo_rig.config import Config, ModelConfig, effective_model
+from exo_rig.config import ModelConfig
 from exo_rig.contract import JOINT_NAMES
 
 from . import physics as ph
@@ -47,12 +40,6 @@ class Model:
         self.b_inflation = (pma.b0_inflation_n_s_per_m, pma.b1_inflation_n_s_per_m_bar)
         self.b_deflation = (pma.b0_deflation_n_s_per_m, pma.b1_deflation_n_s_per_m_bar)
         self.s = self.prm[ph.SIGN]
-
-    @classmethod
-    def from_config(cls, cfg: Config, rig: bool | None = False) -> "Model":
-        """Model of ``cfg``; ``rig=True`` (or None with ``cfg.rig.enabled``) applies the rig's
-        parameter mismatch ``rig.model_overrides``."""
-        return cls(effective_model(cfg, rig))
 
     # ---------------------------------------------------------------- PMA pair (eq. 1-7)
 

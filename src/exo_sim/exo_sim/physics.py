@@ -1,22 +1,11 @@
 """The exoskeleton's physics, each rule once: plain functions of floats, compiled by numba.
 
-Every user runs these functions: :class:`exo_sim.plant.Plant` (one call per tick of the plant
-node, and its published diagnostics), :class:`exo_sim.model.Model` (the model's equations
-one by one, for tests and statics), :mod:`exo_sim.replay` (replay, batch replay),
-identification and the offline closed loop (compiled loops calling the same functions).
-A change of a law here changes it everywhere.
-
-The equations are those of docs/MODEL.md (the paper's eq. 1-13 with the corrections the
-project settled on):
-
-* eq. 1   muscle pressures        Pa = P0a + ΔP, Pb = P0b − ΔP   (optionally clipped)
-* eq. 2-3 muscle force (massless) F = f0 + f1 P − (k0 + k1 P) x − (b0 + b1 P) ẋ
-* eq. 4   contraction             xa = r(π/2 + θ), xb = r(π/2 − θ), ẋa = rθ̇ = −ẋb
-* eq. 5-6 pair torque             τJ = (Fa − Fb)·arm(θ),  arm = r|sin θ| | r | r|cos θ|
-* eq. 7   affine form             τJ = τ0 + τ1 ΔP
-* eq. 8-12 knee transmission      τknee = α τk,  α = α0 + α1 cos θ_j
-* eq. 13  two-link leg            M(ψ) ψ̈ + C(ψ, ψ̇) + G(ψ) = τψ
-* joint stops, valve lag + transport delay + supply clip, switched damping, encoder.
+Every user runs these functions (docs/ARCHITECTURE.md): :class:`exo_sim.plant.Plant` (the
+plant node's per-tick call and its published diagnostics), :class:`exo_sim.model.Model` (the
+equations by name), :mod:`exo_sim.replay`, identification and the offline closed loop. A
+change of a law here changes it everywhere. The equations are docs/MODEL.md §1 (the paper's
+eq. 1-13 with the corrections the project settled on), each function naming its own; the
+joint stops, switched damping and the rig's valves and encoder are in §0, §2 and §6.
 
 Units: rad, rad/s, bar, N, m, N·m, s.  Joint order (hip, knee).  Positive ΔP inflates the
 flexor (muscle a) and deflates the extensor (b): a flexing torque.

@@ -241,21 +241,16 @@ class Plant:
         tuple): ``delta_p_bar`` (last command), ``pressure_a_bar``, ``pressure_b_bar``,
         ``force_a_n``, ``force_b_n``, ``pair_torque_n_m`` (τa − τb, knee before α), ``alpha``,
         ``effort_n_m`` (actuator torque at the joint, knee = α·pair), ``stop_torque_n_m``."""
-        return diagnostics_dict(self.t_s, (self._st[ph.LAST_DP_HIP], self._st[ph.LAST_DP_KNEE]),
-                                ph.diagnostics(self._st, self.prm, self.opt))
-
-
-def diagnostics_dict(t_s: float, delta_p_bar: tuple, d: tuple) -> dict:
-    """:meth:`Plant.diagnostics` from the fields of :func:`exo_sim.physics.diagnostics`."""
-    return {
-        "t_s": t_s,
-        "delta_p_bar": (float(delta_p_bar[0]), float(delta_p_bar[1])),
-        "pressure_a_bar": (d[0], d[2]),
-        "pressure_b_bar": (d[1], d[3]),
-        "force_a_n": (d[4], d[6]),
-        "force_b_n": (d[5], d[7]),
-        "pair_torque_n_m": (d[8], d[9]),
-        "alpha": d[10],
-        "effort_n_m": (d[11], d[12]),
-        "stop_torque_n_m": (d[13], d[14]),
-    }
+        d = ph.diagnostics(self._st, self.prm, self.opt)   # the fields of physics.DIAGNOSTICS
+        return {
+            "t_s": self.t_s,
+            "delta_p_bar": (float(self._st[ph.LAST_DP_HIP]), float(self._st[ph.LAST_DP_KNEE])),
+            "pressure_a_bar": (d[0], d[2]),
+            "pressure_b_bar": (d[1], d[3]),
+            "force_a_n": (d[4], d[6]),
+            "force_b_n": (d[5], d[7]),
+            "pair_torque_n_m": (d[8], d[9]),
+            "alpha": d[10],
+            "effort_n_m": (d[11], d[12]),
+            "stop_torque_n_m": (d[13], d[14]),
+        }

@@ -1,28 +1,15 @@
 """The rig seen from the user's ROS domain: topics relayed out, service calls forwarded in.
 
-Why the rig runs on a domain of its own (docs/REALTIME.md, cause 1): with Fast DDS's
-shared-memory transport, the first message a participant sends to a newly discovered
-participant opens that participant's shared-memory port and checks its health, and that
-check can sleep 333 ms (1 s when the newcomer is starved of CPU) holding the lock every
-send of the participant takes; rclpy's ``publish`` keeps the GIL meanwhile. So every
-``ros2`` command, monitor or probe that joins the domain of a 2 kHz node can freeze that
-node for a third of a second. The rig's nodes therefore run on a loop domain that only
-they join, and nothing on the loop domain may freeze either: a process there that stops
-reading holds up the writers that feed it.
-
-So the user's domain gets a process of its own, the gateway (``python -m
-exo_tools.gateway``), started and fed by the recorder (``relay_domain_id``) over a pipe:
-
-- the recorder hands each message it records to the gateway (a queue and a writer thread,
-  so the recorder never waits for it); the gateway republishes it (raw CDR, the QoS the
-  publishers offered) from a node of the publisher's name, so ``ros2 topic echo/hz`` and
-  ``exo monitor`` work there as on a single domain;
-- the gateway answers every service of the rig's nodes (parameters, lifecycle,
-  ``~/reset``) on the user's domain: it passes the request to the recorder, which calls
-  the node on the loop domain (whose ports it has open anyway: it reads their streams) and
-  passes the response back.
-
-A wait inside the middleware then stalls the gateway, never a loop node. The relay is one
+The rig's nodes run on a loop domain that only they join, and nothing there may freeze
+(docs/REALTIME.md, cause 1: a participant that joins the domain of a 2 kHz node can stall its
+writers for a third of a second). The user's domain gets a process of its own, the gateway
+(``python -m exo_tools.gateway``), started and fed over a pipe by the recorder
+(``relay_domain_id``): it republishes every message the recorder records (raw CDR, the QoS the
+publishers offered, from a node of the publisher's name, so ``ros2 topic echo/hz`` and ``exo
+monitor`` work there) and answers every service of the rig's nodes (parameters, lifecycle,
+``~/reset``) by passing the request to the recorder, which calls the node on the loop domain
+and passes the response back. The recorder never waits for the gateway (a queue and a writer
+thread): a wait inside the middleware stalls the gateway, never a loop node. The relay is one
 way: nothing published on the user's domain reaches the loop.
 
 Frames on the pipes: ``kind`` (1 byte), ``ident`` (u32), payload length (u32), payload.
