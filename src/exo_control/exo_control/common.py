@@ -207,25 +207,14 @@ class ControllerBase:
     # ------------------------------------------------------------------ reset
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
               output_bar: float = 0.0) -> float:
-        """Restart the controller at the measured position.
-
-        Sets the integral state so that the integral term produces ``output_bar``
-        (clipped to ±F; with L = 0 the start is from 0 bar) and the previous samples of
-        the backward differences to (q_meas, q_ref), so the first update has no
-        derivative kick (PSMC: the proxy is put on the object).  Clears the fault.
-
-        Args:
-            q_meas_rad: measured joint angle (rad).
-            q_ref_rad: reference at the reset (rad); default q_meas.
-            output_bar: output to continue from (bar), e.g. the command that is
-                currently applied.
-
-        Returns:
-            The integral part of the output after the reset (bar).
-
-        Raises:
-            ValueError: if an argument is not a finite number.
-        """
+        """Restart the controller at the measured position ``q_meas_rad`` [rad], the
+        reference ``q_ref_rad`` [rad] (default q_meas), continuing from ``output_bar`` [bar]
+        (e.g. the command applied now, clipped to ±F; with L = 0 the start is from 0 bar):
+        the integral state is set so that the integral term produces that output, and the
+        previous samples of the backward differences to (q_meas, q_ref), so the first update
+        has no derivative kick (PSMC: the proxy is put on the object). Clears the fault.
+        Returns the integral part of the output after the reset [bar]; ValueError if an
+        argument is not a finite number."""
         q, qr, u0 = self._reset_args(q_meas_rad, q_ref_rad, output_bar)
         self._mem, integral_part = self._law_reset(self._coef, q, qr, u0)
         self._initialised = True
@@ -240,15 +229,9 @@ class ControllerBase:
 
     # ----------------------------------------------------------------- update
     def update(self, q_ref_rad: float, q_meas_rad: float) -> float:
-        """One control sample: return ΔP (bar) to hold for the next T.
-
-        Args:
-            q_ref_rad: reference angle q_ref(k) (rad).
-            q_meas_rad: measured angle q(k) (rad).
-
-        Returns:
-            The output in [−F, F] bar; 0.0 if an input is bad (see :attr:`fault`).
-        """
+        """One control sample at the reference ``q_ref_rad`` and the measured angle
+        ``q_meas_rad`` [rad]: ΔP in [−F, F] bar to hold for the next T; 0.0 if an input is bad
+        (see :attr:`fault`)."""
         if not is_finite_number(q_meas_rad):
             return self._reject(Fault.BAD_MEASUREMENT)
         if not is_finite_number(q_ref_rad):
@@ -273,18 +256,11 @@ class ControllerBase:
     def set_gains(self, K: float | None = None, B: float | None = None,
                   L: float | None = None, H: float | None = None,
                   F: float | None = None, *, bumpless: bool = True) -> None:
-        """Change gains at run time; ``None`` keeps a gain.
-
-        The whole new set is validated before anything changes (K, B, L ≥ 0,
-        H > 0, F > 0, all finite, K, B, L not all zero). With ``bumpless``
-        (default) the integral state is rescaled so that the integral term
-        (L times the integral), the part of the output that holds the load, is
-        unchanged by a change of L (if the new L is 0 that term is dropped).
-        Changes of K, B, H, F act from the next update.
-
-        Raises:
-            ValueError: naming the invalid gain; the old gains stay active.
-        """
+        """Change gains at run time; ``None`` keeps a gain. The whole new set is validated
+        first (:func:`validate_gains`; ValueError naming the gain, the old gains stay). With
+        ``bumpless`` the integral state is rescaled so that the integral term (L times the
+        integral, the part of the output that holds the load) is unchanged by a change of L
+        (dropped if the new L is 0). Changes of K, B, H, F act from the next update."""
         old = self._gains
         new = validate_gains(old.K if K is None else K,
                              old.B if B is None else B,

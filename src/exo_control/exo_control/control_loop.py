@@ -140,16 +140,8 @@ class ControlLoop:
 
 
 def control_loop_from_config(controller_section, control_start_s: float) -> ControlLoop:
-    """Build a ControlLoop from the `controller` section of a loaded config.
-
-    Accepts a plain mapping ({type, sample_time_s, joints: {joint: {gains}}}) or an object
-    with the same attributes (the dataclasses of exo_rig.config).
-    """
-    def get(obj, key):
-        return obj[key] if isinstance(obj, Mapping) else getattr(obj, key)
-
-    joints = get(controller_section, "joints")
-    names = list(joints) if isinstance(joints, Mapping) else list(vars(joints))
-    gains = {j: {key: get(get(joints, j), key) for key in GAIN_KEYS} for j in names}
-    return ControlLoop(get(controller_section, "type"), gains,
-                       get(controller_section, "sample_time_s"), control_start_s)
+    """Build a ControlLoop from the ``controller`` section of a loaded config (exo_rig.config)."""
+    joints = controller_section.joints
+    gains = {j: {key: getattr(getattr(joints, j), key) for key in GAIN_KEYS} for j in vars(joints)}
+    return ControlLoop(controller_section.type, gains, controller_section.sample_time_s,
+                       control_start_s)

@@ -1,14 +1,7 @@
-"""Build joint controllers by name, from plain numbers.
-
-``make_controller(kind, K, B, L, H, F, T)`` with kind in :data:`KINDS`:
-
-* ``"psmc"``           → :class:`exo_control.psmc.ProxySlidingModeController`
-* ``"pid"``            → :class:`exo_control.pid.PIDController` (no anti-windup)
-* ``"pid_antiwindup"`` → :class:`exo_control.pid.PIDController` with
-  conditional integration
-
-The kinds are the config's ``controller.type`` choices (``exo_rig.config.CONTROLLER_TYPES``);
-``exo_control.control_loop.control_loop_from_config`` builds the controllers of a config.
+"""Build joint controllers by name, from plain numbers: ``make_controller(kind, K, B, L, H, F,
+T)`` with kind in :data:`KINDS`, the config's ``controller.type`` choices (psmc, pid, and
+pid_antiwindup: the PID with conditional integration). The controllers of a loaded config:
+``exo_control.control_loop.control_loop_from_config``.
 """
 
 from __future__ import annotations

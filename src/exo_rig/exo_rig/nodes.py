@@ -330,16 +330,17 @@ def spin_in_thread(executor, context=None, stop: threading.Event | None = None,
     return thread
 
 
-def close_executor(executor, thread: threading.Thread | None, node=None) -> None:
+def close_executor(executor, thread: threading.Thread | None = None, *nodes) -> None:
     """Tear down what :func:`spin_in_thread` started: wake the executor and join its thread
     (after the caller has set the thread's stop event or shut its context down), destroy
-    ``node`` if there is one, then shut the executor down."""
+    ``nodes`` (None: no node), then shut the executor down."""
     if thread is not None:
         executor.wake()
         thread.join(timeout=2.0)
-    if node is not None:
-        executor.remove_node(node)
-        node.destroy_node()
+    for node in nodes:
+        if node is not None:
+            executor.remove_node(node)
+            node.destroy_node()
     executor.shutdown(timeout_sec=1.0)
 
 

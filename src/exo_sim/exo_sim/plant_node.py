@@ -203,7 +203,8 @@ class PlantNode(Node):
         self._pd_layout = plant_diagnostics_layout(self.joint_names)
         self._js_bytes = self._clock_bytes = b""
 
-        # The held command is the gate's (written by the executor thread, see _cmd).
+        # The held command is gate.held: (stamp_ns, ΔP per joint in plant order) or None,
+        # replaced whole by the executor thread.
         self._awaited_ns = -1          # stamp whose command the loop waits for
         self._cmd_event = threading.Event()
         self._reset_requested = False
@@ -235,11 +236,6 @@ class PlantNode(Node):
             f"{self.command_timeout_s * 1e3:g} ms, delta_p limit {self.delta_p_limit_bar} bar")
 
     # ------------------------------------------------------------------ commands (executor)
-
-    @property
-    def _cmd(self) -> tuple | None:
-        """The held command (stamp_ns, ΔP per joint in plant order), or None."""
-        return self.gate.held
 
     @property
     def safe_state(self) -> bool:
@@ -360,7 +356,7 @@ class PlantNode(Node):
         limit = (time.monotonic_ns() + seconds_to_ns(self.wait_timeout_s)
                  if self.wait_timeout_s > 0 else None)
         while self._running():
-            cmd = self._cmd
+            cmd = self.gate.held
             if cmd is not None and cmd[0] >= t0:
                 break
             if limit is not None and time.monotonic_ns() > limit:
@@ -509,7 +505,7 @@ class PlantNode(Node):
             deadline = self._await_first_command(deadline)
         max_late = self.max_catchup_ticks * dt
         wait_ns = seconds_to_ns(self.command_wait_s)
-        event = self._cmd_event
+        event, gate = self._cmd_event, self.gate
         while self._running() and not self._done():
             deadline += dt
             # Wait past the deadline only while a controller is answering (in the safe state
@@ -517,14 +513,14 @@ class PlantNode(Node):
             # catches up first).
             give_up = deadline + (wait_ns if not self.safe_state
                                   and time.monotonic_ns() < deadline else 0)
-            cmd = self._cmd
+            cmd = gate.held
             while cmd is None or cmd[0] < self.stamp_ns:
                 remaining = give_up - time.monotonic_ns()
                 if remaining <= 0:
                     break
                 event.wait(remaining / NS_PER_S)
                 event.clear()
-                cmd = self._cmd
+                cmd = gate.held
             if cmd is not None and cmd[0] >= self.stamp_ns and \
                     time.monotonic_ns() > deadline:
                 self.counts["ticks_waited_for_command"] += 1
@@ -570,7 +566,7 @@ class PlantNode(Node):
             # Wait for the command that answers the last sample.
             give_up = time.monotonic_ns() + wait_ns
             while self._running():
-                cmd = self._cmd
+                cmd = self.gate.held
                 if cmd is not None and cmd[0] >= self.stamp_ns:
                     break
                 if self._cmd_event.wait(republish_s):

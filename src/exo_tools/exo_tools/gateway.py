@@ -337,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from exo_rig.nodes import spin_in_thread
+    from exo_rig.nodes import close_executor, spin_in_thread
     parser = argparse.ArgumentParser(description="the rig's gateway to the user's ROS domain "
                                      "(started by the recorder with relay_domain_id)")
     parser.add_argument("--timeout", type=float, default=FORWARD_TIMEOUT_S)
@@ -359,11 +359,7 @@ def main(argv: list[str] | None = None) -> int:
         gateway.read()
     finally:
         stop.set()
-        gateway.executor.wake()
-        thread.join(timeout=2.0)
-        for node in list(gateway.mirrors.values()):
-            node.destroy_node()
-        gateway.executor.shutdown(timeout_sec=1.0)
+        close_executor(gateway.executor, thread, *gateway.mirrors.values())
         rclpy.try_shutdown()
     return 0
 
