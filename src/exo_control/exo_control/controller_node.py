@@ -152,7 +152,7 @@ class ControllerNode(LifecycleNode):
         self.gains = {j: {key: p[f"{j}.{key}"] for key in GAIN_PARAMS} for j in self.joint_names}
         self.p0 = {j: [p[f"{j}.{key}"] for key in P0_PARAMS] for j in self.joint_names}
         self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
-        problem = self._check(self.controller_type, self.gains, self.p0)
+        problem = self._check(self.gains, self.p0)
         if problem:
             raise ValueError(f"invalid controller parameters: {problem}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -176,10 +176,9 @@ class ControllerNode(LifecycleNode):
     # ------------------------------------------------------------------ parameters
 
     @staticmethod
-    def _check(kind, gains, p0) -> str:
-        """'' if the whole parameter set is valid, else the reason."""
-        if kind not in KINDS:
-            return f"controller_type must be one of {', '.join(KINDS)}, got {kind!r}"
+    def _check(gains, p0) -> str:
+        """'' if the gains and P0 of every joint are valid together, else the reason (each
+        value's type, finiteness, range and choices: the parameter table, exo_rig.params)."""
         for joint, g in gains.items():
             try:
                 validate_gains(*(g[key] for key in GAIN_KEYS))
@@ -214,11 +213,8 @@ class ControllerNode(LifecycleNode):
         return kind, start, gains, p0
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        # (finite values, ranges and types: exo_rig.params; here the rules between them)
-        kind, start, gains, p0 = self._proposed(params)
-        problem = self._check(kind, gains, p0)
-        if not problem and not (math.isfinite(start) and start >= 0.0):
-            problem = f"control_start_s must be a finite time >= 0 s, got {start!r}"
+        _, _, gains, p0 = self._proposed(params)
+        problem = self._check(gains, p0)
         if problem:
             self.get_logger().warning(f"refused parameter change: {problem}")
             return SetParametersResult(successful=False, reason=problem)
