@@ -139,13 +139,6 @@ def is_finite_number(x: object) -> bool:
         return False
 
 
-def finite_arg(name: str, x: object) -> float:
-    """``x`` as a float, or ValueError naming the argument (not for the per-tick path)."""
-    if not is_finite_number(x):
-        raise ValueError(f"{name} must be a finite number (got {x!r})")
-    return float(x)  # type: ignore[arg-type]
-
-
 class ControllerBase:
     """State, read-out, reset and update shared by the PSMC and the PID.
 
@@ -275,9 +268,9 @@ class ControllerBase:
                     output_bar: float) -> tuple:
         """Checked arguments of ``reset``: (q_meas, q_ref (default q_meas), the output to
         continue from clipped to ±F); ValueError naming a non-finite one."""
-        q = finite_arg("q_meas_rad", q_meas_rad)
-        qr = q if q_ref_rad is None else finite_arg("q_ref_rad", q_ref_rad)
-        u0 = finite_arg("output_bar", output_bar)
+        q = _number("q_meas_rad", q_meas_rad)
+        qr = q if q_ref_rad is None else _number("q_ref_rad", q_ref_rad)
+        u0 = _number("output_bar", output_bar)
         F = self._F
         return q, qr, (F if u0 > F else (-F if u0 < -F else u0))
 

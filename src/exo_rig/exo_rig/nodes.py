@@ -1,18 +1,7 @@
-"""Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges).
-
-The pure cores never import rclpy; this module and the node modules do. What lives here:
-
-- the experiment config of a node (its installed default, loading it with a log line),
-- a sleep until an absolute CLOCK_MONOTONIC deadline (``clock_nanosleep`` with
-  ``TIMER_ABSTIME``; Python 3.11 has no ``time.clock_nanosleep``, so it is called from libc),
-- throttled logging cheap enough for a 2 kHz path,
-- the garbage collector's pauses, counted (:class:`GcPauses`),
-- real-time scheduling of the node's threads,
-- a loop thread's start (:func:`start_loop_thread`),
-- /diagnostics: the timer and array (:func:`diagnostics_timer`), DiagnosticStatus
-  construction, percentiles, the command gate's keys (:func:`command_diagnostics`),
-- ``main()`` plumbing around the EventsExecutor (:func:`run_node`).
-
+"""Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges), one
+section each below: the experiment config, sleeping until a CLOCK_MONOTONIC deadline,
+throttled logging and GC pauses, real-time scheduling, /diagnostics, and ``main()`` around
+the EventsExecutor. The pure cores never import rclpy; this module and the node modules do.
 The topic contract is ``exo_rig.contract`` (with ``exo_rig.qos``), the parameter tables
 ``exo_rig.params``, the message codec ``exo_rig.codec``.
 """
@@ -69,6 +58,7 @@ def load_experiment_config(node, path: str):
 # ----------------------------------------------------------------------------- time
 
 
+# clock_nanosleep(TIMER_ABSTIME) from libc: Python 3.11 has no time.clock_nanosleep.
 class _Timespec(ctypes.Structure):
     _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
 
