@@ -71,6 +71,10 @@ from exo_rig.params import (
 from exo_rig.qos import loop_input_qos, reference_qos, stream_qos
 
 NAN = math.nan
+#: the counters /diagnostics reports under their own names
+_COUNTED = ("commands", "stale_feedback", "feedback_gaps", "bad_feedback", "stale_reference",
+            "out_of_order_samples", "repeated_samples", "held_for_reference", "reference_rejected",
+            "undecodable_feedback")
 
 # parameter suffix -> (unit, description, range)
 GAIN_PARAMS = {
@@ -494,22 +498,16 @@ class ControllerNode(LifecycleNode):
         values = {
             "lifecycle_state": state, "mode": mode, "loop": self.mode,
             "controller_type": self.controller_type,
-            "commands": c["commands"], "compute_p50_us": p50, "compute_p99_us": p99,
-            "compute_max_us": pmax,
+            "compute_p50_us": p50, "compute_p99_us": p99, "compute_max_us": pmax,
             "feedback_age_s": age if age is not None else "",
-            "stale_feedback": c["stale_feedback"], "feedback_gaps": c["feedback_gaps"],
-            "bad_feedback": c["bad_feedback"], "stale_reference": c["stale_reference"],
-            "out_of_order_samples": c["out_of_order_samples"],
-            "repeated_samples": c["repeated_samples"],
-            "held_for_reference": c["held_for_reference"], "held_now": len(self._pending),
-            "reference_windows": self.references.received,
-            "reference_rejected": c["reference_rejected"],
+            **{key: c[key] for key in _COUNTED},
+            "held_now": len(self._pending), "reference_windows": self.references.received,
             # experiment time up to which the reference is held, and how far ahead of now
             "reference_covered_until_s": (covered - epoch) / 1e9 if covered is not None else "",
             "reference_ahead_s": (covered - now_ns) / 1e9 if covered is not None else "",
             "ticks_tracking": c[Mode.TRACKING], "ticks_waiting": c[Mode.WAITING],
             "ticks_safe": c[Mode.SAFE_STALE_FEEDBACK] + c[Mode.SAFE_STALE_REFERENCE]
-            + c[Mode.SAFE_BAD_INPUT], "undecodable_feedback": c["undecodable_feedback"],
+            + c[Mode.SAFE_BAD_INPUT],
         }
         if not self.active:
             level, text = WARN, f"not active ({state}): no commands"

@@ -54,10 +54,6 @@ class Model:
         b0a, b1a, b0b, b1b = ph.damping_coefficients(self.prm, self.opt, bool(rising))
         return (b0a, b1a), (b0b, b1b)
 
-    def contraction(self, theta: float, dtheta: float) -> tuple[float, float, float, float]:
-        """Eq. 4: (xa, xb, ẋa, ẋb) [m, m/s]; xa = r(π/2 + θ), xb = r(π/2 − θ)."""
-        return ph.contraction(self.r, float(theta), float(dtheta))
-
     def muscle_forces(self, joint: str, theta: float, dtheta: float, dp: float = 0.0,
                       rising: bool = True, pressures: Pair | None = None) -> Pair:
         """Massless eq. 3 per muscle: F = f(P) − k(P) x − b(P) ẋ [N] (positive = tension).
@@ -101,11 +97,6 @@ class Model:
 
     # ---------------------------------------------------------------- rigid body (eq. 13)
 
-    def to_psi(self, q: Pair, dq: Pair = (0.0, 0.0)) -> tuple[Pair, Pair]:
-        """Joint angles θ -> paper coordinates ψ (and velocities)."""
-        p1, p2, d1, d2 = ph.to_psi(self.prm, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]))
-        return (p1, p2), (d1, d2)
-
     def mass_matrix_psi(self, psi: Pair):
         """M(ψ) of eq. 13 [kg·m²] as ((M11, M12), (M21, M22))."""
         m11, m12, m22 = ph.mass_matrix_psi(self.prm, self.opt, float(psi[1]))
@@ -115,10 +106,6 @@ class Model:
         """Velocity part of N: (−h ψ̇2² − 2h ψ̇1ψ̇2, h ψ̇1²), h = m2a1l2 sin ψ2 [N·m]."""
         return ph.coriolis_psi(self.prm, float(psi[1]), float(dpsi[0]), float(dpsi[1]))
 
-    def gravity_psi(self, psi: Pair) -> Pair:
-        """Gravity part of N: g[(m2a1 + m1l1) cos ψ1 + m2l2 cos(ψ1+ψ2)], g m2l2 cos(ψ1+ψ2)."""
-        return ph.gravity_psi(self.prm, float(psi[0]), float(psi[1]))
-
     def mass_matrix(self, q: Pair):
         """Mass matrix in joint coordinates, M_θ = T M_ψ T (M12 multiplied by s)."""
         m11, m12, m22 = ph.mass_matrix(self.prm, self.opt, float(q[1]))
@@ -127,10 +114,6 @@ class Model:
     def gravity_torques(self, q: Pair) -> Pair:
         """Torque [N·m] needed at the joints to hold q at rest, G_θ = T G_ψ."""
         return ph.bias_torques(self.prm, float(q[0]), float(q[1]), 0.0, 0.0)
-
-    def bias_torques(self, q: Pair, dq: Pair) -> Pair:
-        """N_θ = T (C(ψ, ψ̇) + G(ψ)) in joint coordinates [N·m]."""
-        return ph.bias_torques(self.prm, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]))
 
     def accelerations(self, q: Pair, dq: Pair, dp: Pair, rising=(True, True)) -> Pair:
         """θ̈ [rad/s²] from M_θ θ̈ = τ_actuators + τ_stops − N_θ."""

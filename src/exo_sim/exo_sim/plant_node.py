@@ -612,14 +612,13 @@ class PlantNode(Node):
             "rate_hz": rate, "period_p50_ms": p50, "period_p99_ms": p99, "period_max_ms": pmax,
             "publish_delay_p50_ms": d50 / 1e6, "publish_delay_p99_ms": d99 / 1e6,
             "publish_delay_max_ms": dmax / 1e6,
-            "samples": ticks + 1, "overruns": c["overruns"], "resyncs": c["resyncs"],
-            "periods_unpublished": c["periods_unpublished"],
-            "samples_published": c["samples_published"],
+            "samples": ticks + 1,
+            **{key: c[key] for key in ("overruns", "resyncs", "periods_unpublished",
+                                       "samples_published", "resets", "lockstep_timeouts")},
             "loop_lateness_max_ms": self._late_max_ns / 1e6,
             "publish_max_ms": self._publish_max_ns / 1e6,
             "gc_collections": self._gc.collections if self._gc else 0,
             "gc_pause_max_ms": self._gc.max_ns / 1e6 if self._gc else 0.0,
-            "resets": c["resets"], "lockstep_timeouts": c["lockstep_timeouts"],
             "sim_time_s": max(0, self.stamp_ns) / 1e9 if self.mode == "lockstep" else "",
         }
         cmd_level, cmd_msg, cmd_values = command_diagnostics(self.gate, self.safe_state)
@@ -627,8 +626,8 @@ class PlantNode(Node):
             "delta_p_applied_bar": list(self.applied),
             "round_trip_p50_ms": rt50 / 1e6, "round_trip_p99_ms": rt99 / 1e6,
             "ticks_fresh_command_pct": 100.0 * c["ticks_fresh_command"] / stepped,
-            "ticks_held_command": c["ticks_held_command"], "ticks_safe": c["ticks_safe"],
-            "ticks_waited_for_command": c["ticks_waited_for_command"],
+            **{key: c[key] for key in ("ticks_held_command", "ticks_safe",
+                                       "ticks_waited_for_command")},
         })
         name = self.get_fully_qualified_name()
         running = ticks >= 0
