@@ -1,20 +1,16 @@
-"""The joint controller: ``ros2 run exo_control controller`` (or
-``python -m exo_control.controller_node``).
+"""The joint controller: ``ros2 run exo_control controller`` (or ``python -m
+exo_control.controller_node``).
 
-A managed (lifecycle) node around :class:`exo_control.control_loop.ControlLoop`, the same
-per-tick rules and PSMC/PID that the offline loop (``exo simulate``) steps. It knows nothing
-of the plant, only the topic contract (docs/TOPICS.md: the messages, the reference windows,
-the two loops): it answers each ``joint_states`` sample at once with a ``valve_command`` of
-the sample's stamp and a ``controller_state``, at the reference sample of that stamp.
-
+A managed (lifecycle) node around :class:`exo_control.control_loop.ControlLoop`, the per-tick
+rules and PSMC/PID that the offline loop (``exo simulate``) steps too. It knows only the topic
+contract (docs/TOPICS.md: messages, reference windows, the two loops): each ``joint_states``
+sample is answered at once with a ``valve_command`` of its stamp and a ``controller_state``.
 Safe output (ΔP = 0, and a reset so that the leg is picked up slowly and without overshoot
 from wherever it is when data returns): feedback older than ``feedback_timeout_s``
 (realtime), a gap in the feedback longer than that, a sample the reference windows do not
-cover (realtime; in lockstep the sample is held until the window arrives), NaN/Inf or
+cover (realtime; in lockstep the sample is held until its window arrives), NaN/Inf or
 malformed feedback. Gains, F, H, P0 per joint, ``controller_type`` and ``control_start_s``
-can be changed at run time (``ros2 param set``); invalid values (negative gain, F above P0,
-NaN, ...) are refused with the reason. ``autostart`` (default true) configures and
-activates at start-up, for the shell scripts.
+change at run time (``ros2 param set``); invalid values are refused with the reason.
 """
 from __future__ import annotations
 

@@ -1,16 +1,12 @@
 """Proxy-based sliding mode control (PSMC) of one joint, in exact discrete-time form.
 
-Plain Python floats (no numpy on the per-tick path, no rclpy). The law is the backward-Euler
-closed form (Kikuuwe et al., IEEE T-RO 26(4), 2010) of the continuous law of eq. 14–17 of
-Cao et al. 2018, written out per sample in docs/MODEL.md §1.7; what the class does around it
-(reset, bad inputs, gain changes) is docs/API_exo_control_tools.md. Units and signs as in
-:mod:`exo_control.common`.
-
-Sign convention of the proxy: ``∇a = x_proxy − x_object`` (rad), ``a = ∫∇a dt`` (rad·s), so
-``proxy_position_rad = q_meas + ∇a``. No windup: the saturated τ(k), not τ*(k), updates ∇a
-and a, so ``L·a`` never exceeds what the bounded output needs; after a large error the joint
-returns along σ = e + H ė = 0, exponentially with time constant H and without overshoot.
-With zero initial error and no saturation the PSMC equals the PID of :mod:`exo_control.pid`.
+Plain Python floats (no numpy on the per-tick path, no rclpy): the backward-Euler closed form
+(Kikuuwe et al., IEEE T-RO 26(4), 2010) of eq. 14–17 of Cao et al. 2018, written out per
+sample in docs/MODEL.md §1.7; the class around it: docs/API_exo_control_tools.md. Units and
+signs as in :mod:`exo_control.common`; ``∇a = x_proxy − x_object`` (rad), ``a = ∫∇a dt``
+(rad·s), so ``proxy_position_rad = q_meas + ∇a``. No windup: the saturated τ(k), not τ*(k),
+updates ∇a and a; after a large error the joint returns along σ = e + H ė = 0 (time constant
+H, no overshoot).
 """
 
 from __future__ import annotations

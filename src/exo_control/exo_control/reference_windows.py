@@ -31,14 +31,10 @@ class ReferenceWindows:
         self.received = 0
 
     def add(self, data: bytes) -> None:
-        """Store a window from its CDR bytes; ValueError (CdrError for bytes that do not
-        parse) with the reason if it is unusable."""
-        self.add_window(*decode_joint_trajectory(data))
-
-    def add_window(self, epoch_ns: int, names: Sequence[str], times_ns: Sequence[int],
-                   positions: Sequence[Sequence[float]]) -> None:
-        """Store a decoded window: epoch, joint names, time_from_start of each point [ns],
-        positions of each point (in ``names`` order); ValueError if it is unusable."""
+        """Store a window from its CDR bytes (epoch, joint names, time_from_start of each
+        point [ns], positions of each point in ``names`` order); ValueError (CdrError for
+        bytes that do not parse) with the reason if it is unusable."""
+        epoch_ns, names, times_ns, positions = decode_joint_trajectory(data)
         names = list(names)
         if not times_ns:
             raise ValueError("window without points")

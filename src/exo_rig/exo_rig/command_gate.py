@@ -1,20 +1,14 @@
 """The command gate: what a rig does with the ValveCommands it receives (pure, no rclpy).
 
-The one implementation of the acceptance rules, the clipping, newest-wins and the command
-timeout of docs/BRIDGE_CONTRACT.md ("Valve commands", "Safe state"), used by the simulated
-plant, the hardware bridge template and ``exo replay`` (which must reproduce what the plant
-did with the commands of a bag). A rejected command is counted by reason (``REJECT_*``, the
-keys ``rejected_<reason>`` of /diagnostics) and never applied; a repeat of the held command's
-stamp is ignored and counted, not rejected (lockstep answers a re-published sample again);
-|ΔP| above the per-joint limit is clipped to it and counted; values are held in the gate's
-joint order; the newest accepted command (by stamp) is held.
-
-The timeout rule (:meth:`CommandGate.select`): the held command applies to a sample
-stamped at most ``command_timeout`` after it (:meth:`CommandGate.expiry_ns`); otherwise,
-and before the first command, the valves are in the safe state (ΔP = 0 on every joint).
-
-Thread use in a node: :meth:`offer` from the executor thread, :meth:`select` from the
-loop; the held command is one tuple, replaced whole.
+The one implementation of the acceptance rules, clipping, newest-wins and command timeout of
+docs/BRIDGE_CONTRACT.md ("Valve commands", "Safe state"), used by the simulated plant, the
+bridge template and ``exo replay`` (which must reproduce what the plant did with the commands
+of a bag). A rejected command is counted by reason (``REJECT_*``: the keys
+``rejected_<reason>`` of /diagnostics) and never applied; a repeat of the held command's
+stamp is ignored and counted, not rejected (lockstep answers a re-published sample again).
+The held command (one tuple, replaced whole: :meth:`CommandGate.offer` from the executor
+thread, :meth:`CommandGate.select` from the loop) applies to a sample stamped at most the
+command timeout after it; otherwise, and before the first command, ΔP = 0 (the safe state).
 """
 from __future__ import annotations
 

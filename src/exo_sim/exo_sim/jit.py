@@ -1,19 +1,13 @@
 """How the project compiles its physics and control laws: numba, with an on-disk cache.
 
-:func:`njit` is ``numba.njit`` with the project's settings: ``cache=True`` (only the first
-process after a change compiles); ``error_model="numpy"`` (a division by zero gives inf/NaN
-instead of raising, as plain floats do on a diverging state; the callers test the state for
-finiteness); no ``fastmath`` (IEEE arithmetic in the written order, so a law compiled here
-gives the same floats as the same law run as plain Python, as the controller node runs it).
-
-The cache directory, ``$EXO_NUMBA_CACHE_DIR`` (default ``~/.cache/exo/numba``) / ``<hash>``, is
-keyed by a hash of every module in :data:`COMPILED_MODULES`: numba checks a function against
-its own file only, so without the key a compiled caller could keep stale code for a changed
-callee (docs/ARCHITECTURE.md).
-
-:func:`compile_plain` compiles a plain Python function written elsewhere (the control laws of
-:mod:`exo_control`, which itself does not need numba) together with the plain functions it
-calls, so that one source serves both the plain-Python node and the compiled offline loop.
+:func:`njit` is ``numba.njit`` with ``cache=True``; ``error_model="numpy"`` (a division by
+zero gives inf/NaN, as plain floats do on a diverging state; callers test for finiteness);
+no ``fastmath`` (IEEE arithmetic in the written order: compiled and plain Python give the same
+floats). The cache, ``$EXO_NUMBA_CACHE_DIR`` (default ``~/.cache/exo/numba``) / ``<hash>``, is
+keyed by a hash of every module in :data:`COMPILED_MODULES`, because numba checks a function
+against its own file only (docs/ARCHITECTURE.md). :func:`compile_plain` compiles a plain
+function written elsewhere (the control laws of :mod:`exo_control`, which needs no numba) with
+the plain functions it calls: one source for the plain-Python node and the compiled loop.
 """
 from __future__ import annotations
 

@@ -1,14 +1,9 @@
 """Per-tick plant: the leg of :mod:`exo_sim.physics` stepped at a fixed step, ΔP held (ZOH).
 
 A :class:`Plant` holds one configuration's parameters and state in the flat arrays of
-:mod:`exo_sim.physics` and calls its compiled functions: :func:`~exo_sim.physics.plant_step`
-once per tick (the plant node, at 2 kHz), :func:`~exo_sim.physics.encoder_reading` for the
-encoder view and :func:`~exo_sim.physics.diagnostics` for the published pressures, forces
-and torques.  The offline loop, replay and identification call the same functions, so they
-compute the same numbers.
-
-Joint coordinates and signs as in :mod:`exo_sim.physics`: q = (θ_hip, θ_knee) [rad], ΔP
-[bar] positive inflates the flexor (muscle a).
+:mod:`exo_sim.physics` and calls its compiled functions (``plant_step`` once per tick of the
+plant node, ``encoder_reading``, ``diagnostics``), the same that the offline loop, replay and
+identification call. Joint coordinates and signs as in :mod:`exo_sim.physics`.
 """
 
 import math

@@ -2,24 +2,13 @@
 
 It integrates the leg model (``exo_sim.plant.Plant``, plain floats) and honours the hardware
 bridge contract, docs/BRIDGE_CONTRACT.md (the plant is its reference implementation), so the
-controller cannot tell it from a valve/encoder bridge: ``joint_states`` one sample per
-control period (realtime: effort on every ``effort_decimation``-th one), ``valve_command``
-through the command gate (``exo_rig.command_gate``: rejection, clipping, newest wins, ZOH,
-the command timeout and the safe state ΔP = 0), ``plant_diagnostics``, ``/diagnostics``
-(1 Hz) and ``~/reset`` (std_srvs/Trigger: the leg back to its initial state at the next
-sample).
-
-Two loops (parameter ``mode``; docs/TOPICS.md, "The two loops"):
-
-- ``realtime``: the main thread runs on absolute CLOCK_MONOTONIC deadlines while the
-  EventsExecutor spins in a second thread (subscription, service, diagnostics timer).
-  Sample k+1 goes out at its deadline; in between, the model is stepped over [t_k, t_{k+1})
-  as soon as the command answering sample k is in (waiting for it at most
-  ``command_wait_s`` past the deadline: the simulated rig has no computational delay),
-  else with the held one.
-- ``lockstep``: the plant is the clock. It publishes ``/clock`` = the sample's time, then
-  the sample, and steps only once the command stamped with that sample has arrived; the
-  run is deterministic and equals the offline closed loop.
+controller cannot tell it from a valve/encoder bridge: ``joint_states``, ``valve_command``
+through the command gate (``exo_rig.command_gate``), ``plant_diagnostics``, ``/diagnostics``
+and ``~/reset`` (std_srvs/Trigger: the leg back to its initial state at the next sample).
+Its two loops (parameter ``mode``) are docs/TOPICS.md's "The two loops": ``realtime``, the
+main thread on absolute CLOCK_MONOTONIC deadlines while the EventsExecutor spins in a second
+thread; ``lockstep``, the plant as the clock (``/clock``, then the sample, and a step only
+once the command stamped with it has arrived), deterministic and equal to the offline loop.
 """
 from __future__ import annotations
 
@@ -482,11 +471,6 @@ class PlantNode(Node):
         self._prepare_sample(t_ns)
         self._send_sample()
 
-    def _advance(self) -> None:
-        """Step the model over one sample period and publish the next sample."""
-        self._step()
-        self._publish_sample(self.stamp_ns + self.dt_ns)
-
     def _done(self) -> bool:
         return 0 <= self._end_tick <= self.tick
 
@@ -581,7 +565,8 @@ class PlantNode(Node):
                 self._republish()
             if not self._running() or self._done():
                 break
-            self._advance()
+            self._step()   # over one sample period, then the next sample
+            self._publish_sample(self.stamp_ns + self.dt_ns)
         if self._done():
             self.get_logger().info(f"duration {self.duration_s:g} s reached: stopping")
 
