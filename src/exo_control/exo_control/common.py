@@ -64,10 +64,9 @@ class ControllerState:
     integral_rad_s: float
 
 
-# ---------------------------------------------------------------------------
-# Rules shared by the control laws.  Plain functions of floats: the controller node runs
-# them as Python, the offline loop compiles the very same functions (exo_sim.jit).
-# ---------------------------------------------------------------------------
+# Rules shared by the control laws, and the laws of psmc and pid: plain functions of floats
+# that the controller node runs as Python and the offline loop compiles, the very same
+# functions (exo_sim.jit.compile_plain).
 
 def saturate(u: float, F: float) -> tuple:
     """The output clip of every controller: (F·sat(u/F), saturated), |output| ≤ F bar and
@@ -161,10 +160,7 @@ class ControllerBase:
         self._initialised = False
         self._missed = 0
         self._mem = (0.0, 0.0, 0.0, 0.0)
-        self._out = 0.0
-        self._err = 0.0
-        self._sigma = 0.0
-        self._proxy = 0.0
+        self._out = self._err = self._sigma = self._proxy = 0.0
         self._sat = False
         self._fault = Fault.OK
 
@@ -299,8 +295,5 @@ class ControllerBase:
 
     def state(self) -> ControllerState:
         """All readable state of the last update as one snapshot."""
-        return ControllerState(
-            output_bar=self._out, error_rad=self._err,
-            proxy_position_rad=self._proxy,
-            sliding_variable_rad=self._sigma, saturated=self._sat,
-            fault=self._fault.value, integral_rad_s=self.integral_rad_s)
+        return ControllerState(self._out, self._err, self._proxy, self._sigma, self._sat,
+                               self._fault.value, self.integral_rad_s)

@@ -37,15 +37,9 @@ class Mode(IntEnum):
 
 
 class ControlLoop:
-    """Per-joint controllers plus the start, reset and safe-output rules.
-
-    Args:
-        kind: "psmc", "pid" or "pid_antiwindup".
-        gains: per joint, a mapping with the config keys K_bar_per_rad,
-            B_bar_s_per_rad, L_bar_per_rad_s, H_s, F_bar. Its order is the joint order.
-        sample_time_s: controller sample time T (s).
-        control_start_s: time from which control is on (s); earlier ticks output 0 bar.
-    """
+    """Per-joint controllers (``kind``: a factory.KINDS) plus the start, reset and safe-output
+    rules. ``gains``: per joint (its order is the joint order), the config keys of
+    factory.GAIN_KEYS; ``sample_time_s`` T [s]; ``control_start_s`` [s]: earlier ticks 0 bar."""
 
     def __init__(self, kind: str, gains: Mapping[str, Mapping[str, float]],
                  sample_time_s: float, control_start_s: float = 0.0):

@@ -164,7 +164,11 @@ class ControllerNode(LifecycleNode):
         self.references = ReferenceWindows(self.joint_names, self.dt_ns // 2)
         self.active = False
         self._pending: collections.deque = collections.deque()  # lockstep: (msg, wall time)
-        self._reset_counters()
+        self.counts = collections.Counter()
+        self._compute_us: list = []
+        self._last_stamp = -1
+        self._last_receive = None
+        self._last_command = None   # CDR bytes of the last ValveCommand (for repeats)
         self._status_pub, self._publish_status = diagnostics_timer(
             self, self.diagnostics_period_s, self._statuses)
         self._cmd_pub = self._state_pub = None
@@ -301,25 +305,15 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _destroy_io(self) -> None:
-        for sub in (self._js_sub, self._ref_sub):
-            if sub is not None:
-                self.destroy_subscription(sub)
-        if self._pending_timer is not None:
-            self.destroy_timer(self._pending_timer)
-        for pub in (self._cmd_pub, self._state_pub):
-            if pub is not None:
-                self.destroy_lifecycle_publisher(pub)
-        self._js_sub = self._ref_sub = self._pending_timer = None
-        self._cmd_pub = self._state_pub = None
+        for name, destroy in (("_js_sub", self.destroy_subscription), ("_ref_sub", self.destroy_subscription),
+                              ("_pending_timer", self.destroy_timer),
+                              ("_cmd_pub", self.destroy_lifecycle_publisher),
+                              ("_state_pub", self.destroy_lifecycle_publisher)):
+            if getattr(self, name) is not None:
+                destroy(getattr(self, name))
+                setattr(self, name, None)
 
     # ------------------------------------------------------------------ inputs
-
-    def _reset_counters(self) -> None:
-        self.counts = collections.Counter()
-        self._compute_us: list = []
-        self._last_stamp = -1
-        self._last_receive = None
-        self._last_command = None   # CDR bytes of the last ValveCommand (for repeats)
 
     def _on_reference(self, data: bytes) -> None:
         try:

@@ -21,10 +21,7 @@ from .common import ControllerBase, Gains, integral_for_output, saturate, valida
 __all__ = ["PIDController", "pid_coefficients", "pid_update", "pid_reset"]
 
 
-# ---------------------------------------------------------------------------
-# The law: plain functions of floats (the controller node runs them as Python; the
-# offline loop compiles these same functions, see exo_sim.jit.compile_plain).
-# ---------------------------------------------------------------------------
+# The law: plain functions of floats, as those of exo_control.common.
 
 def pid_coefficients(g: Gains, T: float, anti_windup: bool = False) -> tuple:
     """(K, B/T, L, F, H/T, T, anti-windup 1.0/0.0) for gains g = (K, B, L, H, F), sample time T."""

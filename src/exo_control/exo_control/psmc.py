@@ -16,10 +16,7 @@ from .common import ControllerBase, Gains, integral_for_output, saturate, valida
 __all__ = ["ProxySlidingModeController", "psmc_coefficients", "psmc_update", "psmc_reset"]
 
 
-# ---------------------------------------------------------------------------
-# The law: plain functions of floats (the controller node runs them as Python; the
-# offline loop compiles these same functions, see exo_sim.jit.compile_plain).
-# ---------------------------------------------------------------------------
+# The law: plain functions of floats, as those of exo_control.common.
 
 def psmc_coefficients(g: Gains, T: float) -> tuple:
     """Coefficients of the closed form for gains g = (K, B, L, H, F) and sample time T:

@@ -1,14 +1,12 @@
 """The driver interface of the hardware bridge template, and its simulated driver (pure).
 
-A rig engineer writes one class: read the encoders, write the two valve pressures of each
-joint. The bridge node (``exo_rig.bridge_template``) does everything the contract asks
-around it (docs/BRIDGE_CONTRACT.md): the sample loop and its stamps, the command gate,
-the clipping, the command timeout and the safe state, the topics and /diagnostics.
-
-Sign convention: muscle a is the flexor, b the extensor; ΔP > 0 inflates a and deflates b
-(pressure_a = P0a + ΔP, pressure_b = P0b − ΔP), so it drives the joint towards flexion.
-Angles in rad (anatomical: hip flexion from the downward vertical, knee flexion; flexion
-positive), velocities rad/s, torques N·m, pressures bar.
+A rig engineer writes one class (read the encoders, write the two valve pressures of each
+joint); the bridge node, ``exo_rig.bridge_template``, does everything else the contract asks
+(docs/BRIDGE_CONTRACT.md, "From the template to your own driver"). Sign convention: muscle a
+is the flexor, b the extensor; ΔP > 0 inflates a and deflates b (pressure_a = P0a + ΔP,
+pressure_b = P0b − ΔP), driving the joint towards flexion. Angles in rad (anatomical: hip
+flexion from the downward vertical, knee flexion; flexion positive), velocities rad/s,
+torques N·m, pressures bar.
 """
 from __future__ import annotations
 

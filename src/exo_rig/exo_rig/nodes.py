@@ -127,8 +127,6 @@ class Throttled:
         # One call site per severity: rclpy refuses a call site whose severity changes.
         if level == "info":
             self.logger.info(message)
-        elif level == "error":
-            self.logger.error(message)
         else:
             self.logger.warning(message)
 

@@ -1,14 +1,11 @@
 """The exoskeleton's physics, each rule once: plain functions of floats, compiled by numba.
 
-Every user runs these functions (docs/ARCHITECTURE.md): :class:`exo_sim.plant.Plant` (the
-plant node's per-tick call and its published diagnostics), :class:`exo_sim.model.Model` (the
-equations by name), :mod:`exo_sim.replay`, identification and the offline closed loop. A
-change of a law here changes it everywhere. The equations are docs/MODEL.md §1 (the paper's
-eq. 1-13 with the corrections the project settled on), each function naming its own; the
-joint stops, switched damping and the rig's valves and encoder are in §0, §2 and §6.
-
-Units: rad, rad/s, bar, N, m, N·m, s.  Joint order (hip, knee).  Positive ΔP inflates the
-flexor (muscle a) and deflates the extensor (b): a flexing torque.
+Every user runs these functions (the plant node's per-tick Plant, Model, replay,
+identification, the offline loop: docs/ARCHITECTURE.md), so a change of a law here changes it
+everywhere. The equations are docs/MODEL.md (§1: the paper's eq. 1-13 with the project's
+corrections; joint stops, switched damping, valves and encoder: §0, §2, §6), each function
+naming its own. Units: rad, rad/s, bar, N, m, N·m, s. Joint order (hip, knee). Positive ΔP
+inflates the flexor (muscle a) and deflates the extensor (b): a flexing torque.
 
 Numbers travel in two flat arrays built once per configuration by :func:`exo_sim.plant.
 plant_parameters`: ``prm`` (float64, indices below: model constants, step, valve, encoder)

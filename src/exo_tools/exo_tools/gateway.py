@@ -1,16 +1,13 @@
 """The rig seen from the user's ROS domain: topics relayed out, service calls forwarded in.
 
 The rig's nodes run on a loop domain that only they join, and nothing there may freeze
-(docs/REALTIME.md, cause 1: a participant that joins the domain of a 2 kHz node can stall its
-writers for a third of a second). The user's domain gets a process of its own, the gateway
-(``python -m exo_tools.gateway``), started and fed over a pipe by the recorder
-(``relay_domain_id``): it republishes every message the recorder records (raw CDR, the QoS the
-publishers offered, from a node of the publisher's name, so ``ros2 topic echo/hz`` and ``exo
-monitor`` work there) and answers every service of the rig's nodes (parameters, lifecycle,
-``~/reset``) by passing the request to the recorder, which calls the node on the loop domain
-and passes the response back. The recorder never waits for the gateway (a queue and a writer
-thread): a wait inside the middleware stalls the gateway, never a loop node. The relay is one
-way: nothing published on the user's domain reaches the loop.
+(docs/REALTIME.md, cause 1, where the gateway is described). The gateway (``python -m
+exo_tools.gateway``) is a process of its own on the user's domain, started and fed over a pipe
+by the recorder (``relay_domain_id``): it republishes every message the recorder records (raw
+CDR, the publishers' QoS, from a node of the publisher's name) and answers every service of
+the rig's nodes by passing the request to the recorder, which calls the node on the loop
+domain. The recorder never waits for it (a queue and a writer thread). One way only: nothing
+published on the user's domain reaches the loop.
 
 Frames on the pipes: ``kind`` (1 byte), ``ident`` (u32), payload length (u32), payload.
 recorder → gateway: ``T`` declare topic ``ident`` (JSON), ``D`` a message of topic
