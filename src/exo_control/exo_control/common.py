@@ -119,19 +119,9 @@ def validate_gains(K: object, B: object, L: object, H: object,
     return g
 
 
-def validate_sample_time(T: object) -> float:
-    """Return the sample time T (s) as a float; it must be finite and > 0."""
-    t = _number("T (s)", T)
-    if t <= 0.0:
-        raise ValueError(f"T (s) must be > 0 (got {t!r})")
-    return t
-
-
 def is_finite_number(x: object) -> bool:
-    """True for a finite real number; False for NaN, ±inf and non-numbers.
-
-    Used on the per-tick path: bad inputs must not raise there.
-    """
+    """True for a finite real number; False for NaN, ±inf and non-numbers (the per-tick
+    check: bad inputs must not raise there)."""
     try:
         return math.isfinite(x)  # type: ignore[arg-type]
     except TypeError:
@@ -156,7 +146,9 @@ class ControllerBase:
     )
 
     def _init_common(self, T: float) -> None:
-        self._T = validate_sample_time(T)
+        self._T = _number("T (s)", T)
+        if self._T <= 0.0:
+            raise ValueError(f"T (s) must be > 0 (got {self._T!r})")
         self._initialised = False
         self._missed = 0
         self._mem = (0.0, 0.0, 0.0, 0.0)

@@ -33,14 +33,11 @@ def default_config_file() -> str:
     """share/exo_rig/config/default.yaml of the installed exo_rig (ament index), else the
     source tree's config/default.yaml."""
     try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
-            if os.path.isfile(path):
-                return path
-        except (PackageNotFoundError, ValueError, KeyError, LookupError):
-            pass
-    except ImportError:
+        from ament_index_python.packages import get_package_share_directory
+        path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
+        if os.path.isfile(path):
+            return path
+    except (ImportError, LookupError, ValueError):   # PackageNotFoundError is a KeyError
         pass
     from exo_rig.config import default_config_path
     return default_config_path("default.yaml")
@@ -271,13 +268,7 @@ def percentiles(values: Sequence[float], qs: Iterable[float]) -> list:
     """Nearest-rank percentiles of ``values`` (NaN for an empty sequence)."""
     data = sorted(values)
     n = len(data)
-    out = []
-    for q in qs:
-        if n == 0:
-            out.append(math.nan)
-        else:
-            out.append(data[min(n - 1, max(0, int(math.ceil(q / 100.0 * n)) - 1))])
-    return out
+    return [data[min(n - 1, max(0, math.ceil(q / 100.0 * n) - 1))] if n else math.nan for q in qs]
 
 
 # ----------------------------------------------------------------------------- main()

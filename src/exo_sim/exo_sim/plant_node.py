@@ -292,14 +292,24 @@ class PlantNode(Node):
                     f"{pub.topic_name}: not every subscriber acknowledged the last samples "
                     f"within {self.final_ack_timeout_s:g} s")
 
+    def _missing_peers(self, need_subs: int, need_cmd: bool) -> list:
+        """What the run still waits for before its first sample (empty: nothing)."""
+        missing = []
+        subs = self._js_pub.get_subscription_count()
+        if subs < need_subs:
+            missing.append(f"{subs}/{need_subs} joint_states subscribers")
+        if need_cmd and self._cmd_sub.get_publisher_count() < 1:
+            missing.append("no valve_command publisher (controller not active?)")
+        unrecorded = self._unrecorded_topics()
+        if unrecorded:
+            missing.append(f"{self.wait_for_recorder} not subscribed to {', '.join(unrecorded)}")
+        return missing
+
     def _unrecorded_topics(self) -> list:
         """The run's topics that the node ``wait_for_recorder`` does not subscribe to yet."""
         name = self.wait_for_recorder
-        if not name:
-            return []
-        return [topic for topic in RIG_TOPICS
-                if not any(info.node_name == name
-                           for info in self.get_subscriptions_info_by_topic(topic))]
+        return [topic for topic in RIG_TOPICS if name and not any(
+            info.node_name == name for info in self.get_subscriptions_info_by_topic(topic))]
 
     def _wait_for_peers(self) -> bool:
         need_subs = self.wait_for_subscribers
@@ -309,20 +319,10 @@ class PlantNode(Node):
         deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s > 0 else None
         logged = False
         while self._running():
-            subs = self._js_pub.get_subscription_count()
-            pubs = self._cmd_sub.get_publisher_count()
-            unrecorded = self._unrecorded_topics()
-            if subs >= need_subs and (pubs >= 1 or not need_cmd) and not unrecorded:
+            missing = self._missing_peers(need_subs, need_cmd)
+            if not missing:
                 return True
             if deadline is not None and time.monotonic() > deadline:
-                missing = []
-                if subs < need_subs:
-                    missing.append(f"{subs}/{need_subs} joint_states subscribers")
-                if need_cmd and pubs < 1:
-                    missing.append("no valve_command publisher (controller not active?)")
-                if unrecorded:
-                    missing.append(f"{self.wait_for_recorder} not subscribed to "
-                                   f"{', '.join(unrecorded)}")
                 self.get_logger().warning(
                     f"starting after {self.wait_timeout_s:g} s without: {'; '.join(missing)}")
                 return True
