@@ -49,7 +49,8 @@ class ControlLoop:
         self._gains = {j: {key: float(g[key]) for key in GAIN_KEYS} for j, g in gains.items()}
         self.set_kind(kind)
         self.mode = Mode.WAITING
-        self.delta_p_bar = [SAFE_OUTPUT_BAR] * len(self.joint_names)
+        self._safe = (SAFE_OUTPUT_BAR,) * len(self.joint_names)
+        self.delta_p_bar = list(self._safe)
 
     def _build(self, kind: str, joint: str):
         g = self._gains[joint]
@@ -70,8 +71,7 @@ class ControlLoop:
         if self.before_start(t_s):
             self.mode = Mode.WAITING
             self._armed = False
-            for i in range(len(out)):
-                out[i] = SAFE_OUTPUT_BAR
+            out[:] = self._safe   # in place: the caller may hold the list
             return out
         if not self._armed:
             if all(map(is_finite_number, q_meas_rad)) and all(map(is_finite_number, q_ref_rad)):
@@ -101,8 +101,7 @@ class ControlLoop:
         self.mode = Mode(mode)
         self._armed = False
         out = self.delta_p_bar
-        for i in range(len(out)):
-            out[i] = SAFE_OUTPUT_BAR
+        out[:] = self._safe
         return out
 
     # ---------------------------------------------------------- run-time changes

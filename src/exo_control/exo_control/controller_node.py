@@ -374,11 +374,10 @@ class ControllerNode(LifecycleNode):
         _, names, pos = sample
         cached_names, index = self._names_cache
         if names != cached_names:
-            try:
-                index = [names.index(j) for j in self.joint_names]
+            try:   # every joint, each name once
+                index = ([names.index(j) for j in self.joint_names]
+                         if len(set(names)) == len(names) else None)
             except ValueError:
-                index = None
-            if index is not None and (len(set(names)) != len(names)):
                 index = None
             self._names_cache = (names, index)
         if index is None or len(pos) != len(names):

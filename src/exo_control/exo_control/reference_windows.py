@@ -1,11 +1,8 @@
 """The reference windows a controller has received, looked up by sample stamp (pure).
 
-The reference node publishes the reference as trajectory_msgs/JointTrajectory windows
-ahead of time (docs/TOPICS.md): ``header.stamp`` = the experiment epoch, point i at
-``time_from_start`` = the experiment time of its sample. The controller evaluates the
-reference at a JointState stamp by the point whose absolute time (epoch +
-time_from_start) equals it to within a tolerance (half a sample period); the newest
-window that has such a point wins. A stamp no window covers is a stale reference.
+The windows (trajectory_msgs/JointTrajectory, ``header.stamp`` = the experiment epoch) and
+how a JointState stamp finds its sample in them (the point at epoch + time_from_start within
+half a period, the newest window first; none: a stale reference) are docs/TOPICS.md's.
 """
 from __future__ import annotations
 
