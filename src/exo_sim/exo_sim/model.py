@@ -18,9 +18,7 @@ from exo_rig.contract import JOINT_NAMES
 
 from . import physics as ph
 
-__all__ = ["Model", "JOINTS"]
-
-JOINTS = JOINT_NAMES
+__all__ = ["Model"]
 
 Pair = tuple[float, float]
 
@@ -34,12 +32,11 @@ class Model:
         self.config = model_config
         self.prm, self.opt = plant_parameters(model_config, 1.0)
         p0 = model_config.nominal_pressure_bar
-        self.p0 = {j: (getattr(p0, j).a, getattr(p0, j).b) for j in JOINTS}
+        self.p0 = {j: (getattr(p0, j).a, getattr(p0, j).b) for j in JOINT_NAMES}
         pma = model_config.pma
         self.r = pma.pulley_radius_m
         self.b_inflation = (pma.b0_inflation_n_s_per_m, pma.b1_inflation_n_s_per_m_bar)
         self.b_deflation = (pma.b0_deflation_n_s_per_m, pma.b1_deflation_n_s_per_m_bar)
-        self.s = self.prm[ph.SIGN]
 
     # ---------------------------------------------------------------- PMA pair (eq. 1-7)
 
@@ -145,7 +142,7 @@ class Model:
         stop = self.stop_torques(q, (0.0, 0.0))
         alpha = self.alpha(q)
         out = []
-        for i, joint in enumerate(JOINTS):
+        for i, joint in enumerate(JOINT_NAMES):
             scale = 1.0 if i == 0 else alpha
             target = need[i] - stop[i]
 
