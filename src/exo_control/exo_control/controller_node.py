@@ -140,7 +140,6 @@ class ControllerNode(LifecycleNode):
         self._warn = Throttled(self.get_logger())
         config_file = declare_parameters(self, (CONFIG_FILE,))["config_file"]
         cfg = load_experiment_config(self, config_file)
-        self.config = cfg
         self.joint_names = JOINT_NAMES
         p = declare_parameters(self, [r for r in parameter_table(cfg) if r is not CONFIG_FILE])
         # every parameter but the per-joint ones, an attribute of its name

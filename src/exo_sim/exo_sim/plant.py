@@ -106,12 +106,9 @@ def settled_state(prm: np.ndarray, opt: np.ndarray, q_rad, dq_rad_s) -> tuple[np
 class Plant:
     """The exoskeleton leg stepped at a fixed step with the ΔP input held (ZOH).
 
-    ``Plant(config, rig=None)``: ``rig`` None follows ``config.rig.enabled``; True/False
-    forces the rig extensions (valve lag + transport delay + supply clip per muscle, encoder
-    quantisation/noise, ``rig.model_overrides`` parameter mismatch) on or off.  Off, the
-    plant is the nominal ideal model of ``config.model``.
-
-    ``step_s`` / ``method`` override ``config.integrator`` (e.g. for replay at another step).
+    ``rig`` None follows ``config.rig.enabled``; True/False forces the rig extensions (valves,
+    encoder, ``rig.model_overrides``: docs/MODEL.md §6) on or off; off, the plant is the
+    nominal model of ``config.model``. ``step_s`` / ``method`` override ``config.integrator``.
     State: ``t_s`` [s], ``q`` (θ_hip, θ_knee) [rad], ``dq`` [rad/s], plain floats.
     """
 
