@@ -1,17 +1,7 @@
-"""Tracking and comparison metrics (numpy; no rclpy).
-
-Two families, both per joint over a time window ``t_start_s ≤ t < t_end_s``:
-
-* :func:`tracking_metrics` — how well a run tracked its reference: RMS and maximum of the
-  error q_ref − q in degrees, the largest |ΔP| in bar and the fraction of samples at the
-  bound F (``saturated_fraction``).  :func:`result_metrics` applies it to an
-  :class:`exo_tools.simulate.SimulationResult` (default window: ``experiment.metric_start_s``
-  to the end).
-* :func:`compare_trajectories` — how two trajectories of the same joints differ (e.g. the
-  measured angles against a model replay of the recorded ΔP, Fig. 8 third row): RMS,
-  maximum and mean of b − a, correlation, amplitude ratio and the phase lag of b behind a
-  from the peak of their cross-correlation with sub-sample (parabolic) interpolation
-  (:func:`phase_lag`).
+"""Tracking and comparison metrics (numpy; no rclpy), per joint over a time window
+``t_start_s ≤ t < t_end_s``: :func:`tracking_metrics` (how a run tracked its reference,
+e = q_ref − q) and :func:`compare_trajectories` (how two trajectories differ, e = b − a,
+with :func:`phase_lag`; the keys are explained in docs/VALIDATION.md section 2).
 
 Arrays: times (N,), signals (N,) or (N, J) with one column per joint (joint order
 ``("hip", "knee")`` unless ``joints`` says otherwise).  Angles in rad in, degrees out
@@ -28,15 +18,14 @@ import numpy as np
 from exo_rig.contract import JOINT_NAMES as JOINTS
 
 __all__ = ["JOINTS", "window_mask", "tracking_metrics", "result_metrics", "compare_trajectories",
-           "phase_lag", "rms", "TRACKING_KEYS", "COMPARISON_KEYS"]
+           "phase_lag", "RUN_SUMMARY_KEYS"]
 
-TRACKING_KEYS = ("rms_error_deg", "max_error_deg", "mean_error_deg", "max_abs_delta_p_bar",
-                 "saturated_fraction", "samples")
-COMPARISON_KEYS = ("rms_error_deg", "max_error_deg", "mean_error_deg",
-                   "correlation", "amplitude_ratio", "phase_lag_s", "samples")
+#: the tracking figures per joint that `exo simulate` prints and `exo sweep` tabulates
+RUN_SUMMARY_KEYS = ("rms_error_deg", "max_error_deg", "max_abs_delta_p_bar", "saturated_fraction")
 
 
-def _columns(x, name: str, n: int) -> np.ndarray:
+def columns(x, name: str, n: int) -> np.ndarray:
+    """``x`` as an (n, J) float array (a 1-D series as one column); ValueError naming it."""
     a = np.asarray(x, dtype=float)
     if a.ndim == 1:
         a = a[:, None]
@@ -57,18 +46,13 @@ def window_mask(t_s, t_start_s: float | None = None, t_end_s: float | None = Non
     return mask
 
 
-def rms(x, axis=0) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
-    return np.sqrt(np.mean(x * x, axis=axis))
-
-
 def _in_window(t_s, a, b, names, t_start_s, t_end_s, joints):
     """(t, a, b, mask) of two per-joint series over the window [t_start_s, t_end_s);
     ValueError for mismatched shapes or an empty window."""
     t = np.asarray(t_s, dtype=float).reshape(-1)
     n = t.shape[0]
-    a = _columns(a, names[0], n)
-    b = _columns(b, names[1], n)
+    a = columns(a, names[0], n)
+    b = columns(b, names[1], n)
     if a.shape != b.shape or a.shape[1] != len(joints):
         raise ValueError(f"{names[0]} {a.shape} and {names[1]} {b.shape} must have one column per "
                          f"joint {tuple(joints)}")
@@ -98,7 +82,7 @@ def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
                                  joints)
     n, m = mask.shape[0], t.shape[0]
     e = np.degrees(ref - q)
-    dp = None if delta_p_bar is None else _columns(delta_p_bar, "delta_p_bar", n)[mask]
+    dp = None if delta_p_bar is None else columns(delta_p_bar, "delta_p_bar", n)[mask]
     sat = None if saturated is None else np.asarray(saturated, dtype=bool).reshape(n, -1)[mask]
     out = {}
     for j, name in enumerate(joints):
@@ -111,17 +95,14 @@ def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
     return out
 
 
-def result_metrics(result, t_start_s: float | None = None, t_end_s: float | None = None,
-                   *, measured: bool = False) -> dict:
-    """:func:`tracking_metrics` of a SimulationResult: error of the true angle (or, with
-    ``measured``, of the encoder view), ΔP as applied to the plant, the controller's
-    saturation flags.  Window default: ``experiment.metric_start_s`` to the end."""
+def result_metrics(result, t_start_s: float | None = None, t_end_s: float | None = None) -> dict:
+    """:func:`tracking_metrics` of a SimulationResult: error of the true angle, ΔP as applied
+    to the plant, the controller's saturation flags.  Window default:
+    ``experiment.metric_start_s`` to the end."""
     if t_start_s is None:
         t_start_s = result.config.experiment.metric_start_s
-    return tracking_metrics(result.t_s, result.q_ref_rad,
-                            result.q_meas_rad if measured else result.q_rad,
-                            result.delta_p_applied_bar, result.saturated,
-                            t_start_s=t_start_s, t_end_s=t_end_s)
+    return tracking_metrics(result.t_s, result.q_ref_rad, result.q_rad, result.delta_p_applied_bar,
+                            result.saturated, t_start_s=t_start_s, t_end_s=t_end_s)
 
 
 def phase_lag(t_s, a, b, max_lag_s: float | None = None) -> float:
