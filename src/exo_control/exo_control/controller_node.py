@@ -148,8 +148,8 @@ class ControllerNode(LifecycleNode):
             self, p["realtime_priority"], p["reception_priority"], self.mode == "realtime")
         # Lockstep publishes every controller_state (its bag must equal exo simulate's).
         self.state_decimation = p["state_decimation"] if self.mode == "realtime" else 1
-        self.gains = {j: {key: p[f"{j}.{key}"] for key in GAIN_PARAMS} for j in self.joint_names}
-        self.p0 = {j: [p[f"{j}.{key}"] for key in P0_PARAMS] for j in self.joint_names}
+        self._values = p
+        _, _, _, self.gains, self.p0 = self._proposed(())
         self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
         problem = self._check(self.gains, self.p0)
         if problem:
@@ -197,26 +197,16 @@ class ControllerNode(LifecycleNode):
         return ""
 
     def _proposed(self, params):
-        kind = self.controller_type
-        start = self.control_start_s
-        gains = {j: dict(g) for j, g in self.gains.items()}
-        p0 = {j: list(v) for j, v in self.p0.items()}
-        for p in params:
-            name, value = p.name, p.value
-            if name == "controller_type":
-                kind = value
-            elif name == "control_start_s":
-                start = value
-            elif "." in name:
-                joint, key = name.split(".", 1)
-                if joint in gains and key in GAIN_PARAMS:
-                    gains[joint][key] = value
-                elif joint in p0 and key in P0_PARAMS:
-                    p0[joint][list(P0_PARAMS).index(key)] = value
-        return kind, start, gains, p0
+        """(every parameter's value, controller type, control start, gains per joint, P0 per
+        joint) once ``params`` are applied."""
+        values = dict(self._values)
+        values.update((p.name, p.value) for p in params)
+        gains = {j: {key: values[f"{j}.{key}"] for key in GAIN_PARAMS} for j in self.joint_names}
+        p0 = {j: [values[f"{j}.{key}"] for key in P0_PARAMS] for j in self.joint_names}
+        return values, values["controller_type"], values["control_start_s"], gains, p0
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        _, _, gains, p0 = self._proposed(params)
+        *_, gains, p0 = self._proposed(params)
         problem = self._check(gains, p0)
         if problem:
             self.get_logger().warning(f"refused parameter change: {problem}")
@@ -224,7 +214,7 @@ class ControllerNode(LifecycleNode):
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params) -> None:
-        kind, start, gains, p0 = self._proposed(params)
+        self._values, kind, start, gains, p0 = self._proposed(params)
         changed = [j for j in self.joint_names if gains[j] != self.gains[j]]
         self.gains, self.p0, self.control_start_s = gains, p0, float(start)
         self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
