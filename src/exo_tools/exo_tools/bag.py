@@ -1,33 +1,27 @@
-"""The project's one bag library: rosbag2-compatible (ROS 2 Jazzy, MCAP storage) bags.
+"""The project's one bag library: rosbag2-compatible bags (ROS 2 Jazzy, MCAP storage), as
+`ros2 bag record -s mcap` writes them, so `ros2 bag`, rosbags and the mcap tools read them.
+Layout, tools and recovery: docs/BAGS.md; API: docs/API_exo_tools_bag.md.
 
-A bag is a directory `<name>/` with `metadata.yaml` (rosbag2 metadata version 9) and
-`<name>_0.mcap`: profile `ros2`, one schema per type (`pkg/msg/Type`, encoding `ros2msg`,
-the .msg text with its dependencies), one channel per topic (message encoding `cdr`,
-metadata `offered_qos_profiles` and `topic_type_hash`), uncompressed chunks with message
-indexes, a summary, and at close an MCAP metadata record `rosbag2` holding the metadata
-YAML -- what `ros2 bag record -s mcap` writes, so `ros2 bag info/play`, rosbags and the
-mcap tools read these bags. Layout, tools and recovery: docs/BAGS.md; API: docs/API_exo_tools_bag.md.
-
-No rclpy here: definitions come from the ament index (AMENT_PREFIX_PATH, then sys.prefix).
-Messages are encoded exactly and deterministically by the codec the nodes publish with
-(exo_rig.codec: the rig's flat types and reference windows), other types by rosbags'
-typestore (which also gives the type hashes); they are decoded from the schema embedded
-in the bag (mcap_ros2), with numpy fast paths (`read_joint_states`, ...) for the rig's
-flat types (bag_cdr, on the codec's layouts).
+No rclpy here. Messages are encoded exactly and deterministically by the codec the nodes
+publish with (exo_rig.codec: the rig's flat types and reference windows), other types by
+rosbags' typestore (bag_schema); they are decoded from the schema embedded in the bag
+(mcap_ros2), with numpy loaders (`read_joint_states`, ...) for the flat types (bag_cdr).
 """
 from __future__ import annotations
 
 import os
 import shutil
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, make_dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Self
 
 import numpy as np
 import yaml
 
+from exo_rig import codec
 from exo_rig.codec import NS_PER_S, CdrError, FlatType, encode_joint_trajectory, flat_type
+from exo_rig.contract import TOPICS
 
 from .bag_cdr import columns as flat_columns
 from .bag_mcap import McapFile, McapFormatError, McapTruncatedError, McapWriter, message_fields, scan
@@ -145,10 +139,13 @@ def _load_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_YAML_LOADER)  # noqa: S506 - a safe loader
 
 
+def _dump_yaml(data: Any) -> str:
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, allow_unicode=True)
+
+
 def qos_list_to_yaml(profiles: Sequence[Qos]) -> str:
     """The YAML text of a QoS list (the `offered_qos_profiles` channel metadata)."""
-    return yaml.safe_dump([q.to_rosbag2() for q in profiles], sort_keys=False,
-                          default_flow_style=False).strip()
+    return _dump_yaml([q.to_rosbag2() for q in profiles]).strip()
 
 
 def qos_list_from_yaml(text: Any) -> list[Qos]:
@@ -172,16 +169,10 @@ class TopicSpec:
     qos: Qos
 
 
-_RIG_QOS = Qos(depth=100)
-_STANDARD = {
-    "/joint_states": TopicSpec("sensor_msgs/msg/JointState", _RIG_QOS),
-    "/valve_command": TopicSpec("exo_msgs/msg/ValveCommand", _RIG_QOS),
-    "/controller_state": TopicSpec("exo_msgs/msg/ControllerState", _RIG_QOS),
-    "/reference": TopicSpec("trajectory_msgs/msg/JointTrajectory", Qos(depth=10, durability="transient_local")),
-    "/plant_diagnostics": TopicSpec("exo_msgs/msg/PlantDiagnostics", _RIG_QOS),
-    "/diagnostics": TopicSpec("diagnostic_msgs/msg/DiagnosticArray", Qos(depth=10)),
-    "/clock": TopicSpec("rosgraph_msgs/msg/Clock", _RIG_QOS),
-}
+# The topic contract (exo_rig.contract.TOPICS) with absolute names, as the bag stores it.
+_STANDARD = {("" if t.name.startswith("/") else "/") + t.name: TopicSpec(t.type_name, Qos(
+    reliability=t.qos.reliability, durability=t.qos.durability, history=t.qos.history, depth=t.qos.depth))
+    for t in TOPICS.values()}
 
 
 def standard_topics() -> dict[str, TopicSpec]:
@@ -320,11 +311,24 @@ def _trajectory_encoder(general):
     return encode
 
 
+class _Closing:
+    """``with`` support: ``close()`` on leaving the block (also on an exception)."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def _flat_layout(type_name: str, definition: str) -> FlatType | None:
+    """The codec's FlatType of a type if ``definition`` (schema text) is the one the codec
+    knows, else None; SchemaError for a definition that does not parse."""
+    ft = flat_type(type_name)
+    return ft if ft is not None and flat_kinds(type_name, definition) == ft.fields else None
+
+
 # ---------------------------------------------------------------------------- writer
-def _dump_yaml(data: Any) -> str:
-    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, allow_unicode=True)
-
-
 def _looks_like_bag(path: Path) -> bool:
     entries = list(path.iterdir())
     return all(e.is_file() and (e.name == "metadata.yaml" or e.suffix == ".mcap"
@@ -341,7 +345,7 @@ class _TopicState:
     encode: Any
 
 
-class BagWriter:
+class BagWriter(_Closing):
     """Write a rosbag2-compatible bag (see the module doc and docs/API_exo_tools_bag.md).
 
     The file is written as it goes (closed chunks are on disk); `close()` adds the summary,
@@ -439,8 +443,8 @@ class BagWriter:
         if type_name in self._layouts:
             return self._layouts[type_name]
         try:
-            ft = flat_type(type_name)
-            if ft is not None and flat_kinds(type_name, definition) == ft.fields:
+            ft = _flat_layout(type_name, definition)
+            if ft is not None:
                 enc = ft.encode
             else:
                 enc = encoder(type_name, definition)
@@ -450,11 +454,6 @@ class BagWriter:
             raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
         self._layouts[type_name] = enc
         return enc
-
-    @property
-    def topics(self) -> dict[str, str]:
-        """{topic: type_name} of the topics added so far."""
-        return {n: t.type_name for n, t in self._topics.items()}
 
     @property
     def counts(self) -> dict[str, int]:
@@ -564,12 +563,6 @@ class BagWriter:
             }
             return dict(self._summary)
 
-    def __enter__(self) -> BagWriter:
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
 
 # ---------------------------------------------------------------------------- reader
 @dataclass(frozen=True)
@@ -596,11 +589,7 @@ class BagMessage(NamedTuple):
     message: Any
 
 
-def _recover_hint(path: Path) -> str:
-    return f"run `exo bag recover {path} <new bag>` to rebuild a readable bag from it"
-
-
-class BagReader:
+class BagReader(_Closing):
     """Read a bag directory (metadata.yaml + .mcap) or a bare .mcap file."""
 
     def __init__(self, path: str | os.PathLike):
@@ -668,7 +657,8 @@ class BagReader:
             why = ("it has no metadata.yaml and its MCAP file has no summary" if no_meta
                    else f"{f.name} has no MCAP summary/footer")
             raise BagError(f"bag {self.path} is truncated: {why} (the recorder was probably killed "
-                           f"before it could close the bag); {_recover_hint(self.path)}") from None
+                           f"before it could close the bag); run `exo bag recover {self.path} <new bag>` "
+                           "to rebuild a readable bag from it") from None
         except McapFormatError as err:
             raise BagError(f"{f} is not a bag: {err}") from None
         if mf.profile not in ("ros2", ""):
@@ -782,7 +772,6 @@ class BagReader:
         key = (id(mf), cid)
         dec = self._decoders.get(key)
         if dec is None:
-            from mcap.records import Schema
             from mcap_ros2.decoder import DecoderFactory
 
             ch = mf.channels[cid]
@@ -790,8 +779,7 @@ class BagReader:
             if s is None:
                 raise BagError(f"bag {self.path}: topic {ch.topic} has no schema; cannot decode")
             try:
-                dec = DecoderFactory().decoder_for("cdr", Schema(id=s.id, name=s.name, encoding=s.encoding,
-                                                                 data=s.data))
+                dec = DecoderFactory().decoder_for("cdr", s)
             except Exception as err:
                 raise BagError(f"bag {self.path}: cannot parse the schema of {s.name}: {err}") from None
             if dec is None:
@@ -823,24 +811,14 @@ class BagReader:
     def _layout(self, topic: str) -> FlatType:
         info = self.topic(topic)
         if info.type_name not in self._layouts:
-            text = None
-            for mf, by_topic in self._channels:
-                for cid in by_topic.get(topic, []):
-                    s = mf.schemas.get(mf.channels[cid].schema_id)
-                    if s is not None:
-                        text = s.data.decode("utf-8")
-                        break
-                if text is not None:
-                    break
-            if text is None:
+            schemas = [s for mf, by_topic in self._channels for cid in by_topic.get(topic, [])
+                       if (s := mf.schemas.get(mf.channels[cid].schema_id)) is not None]
+            if not schemas:
                 raise BagError(f"bag {self.path}: topic {topic} has no schema")
-            ft = flat_type(info.type_name)
             try:
-                if ft is not None and flat_kinds(info.type_name, text) != ft.fields:
-                    ft = None   # the bag's definition is not the one the codec knows
+                self._layouts[info.type_name] = _flat_layout(info.type_name, schemas[0].data.decode("utf-8"))
             except SchemaError as err:
                 raise BagError(f"bag {self.path}: cannot parse the schema of {info.type_name}: {err}") from None
-            self._layouts[info.type_name] = ft
         layout = self._layouts[info.type_name]
         if layout is None:
             raise BagError(f"{info.type_name} (topic {topic}) is not one of the rig's flat types "
@@ -883,16 +861,14 @@ class BagReader:
         for mf in getattr(self, "_files", []):
             mf.close()
 
-    def __enter__(self) -> BagReader:
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
 
 # ---------------------------------------------------------------------------- fast loaders
 @dataclass(frozen=True)
 class _Stamped:
+    """A topic's messages as arrays, in log-time order: the header stamps ``t_ns``, receive
+    and send times [ns] (int64), the joint ``names`` (the column order of the N x J arrays),
+    then one array per field of the message (docs/API_exo_tools_bag.md lists them)."""
+
     t_ns: np.ndarray
     log_time_ns: np.ndarray
     publish_time_ns: np.ndarray
@@ -909,50 +885,22 @@ class _Stamped:
         return len(self.t_ns)
 
 
-@dataclass(frozen=True)
-class JointStates(_Stamped):
-    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    effort: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+def _arrays_class(class_name: str, type_name: str) -> type:
+    """The loader's result type of a flat message type: one field per message field after
+    the header and the names (float64[] and bool[] -> (N, J), uint8 and bool -> (N,),
+    string -> the tuple of its distinct values)."""
+    fields = [(name, tuple if kind == codec.STRING else np.ndarray)
+              for name, kind in codec.FLAT_TYPES[type_name] if kind not in (codec.HEADER, codec.STRINGS)]
+    cls = make_dataclass(class_name, fields, bases=(_Stamped,), frozen=True)
+    cls.__module__ = __name__
+    cls.type_name = type_name
+    return cls
 
 
-@dataclass(frozen=True)
-class ValveCommands(_Stamped):
-    delta_p: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    pressure_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    pressure_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-
-
-@dataclass(frozen=True)
-class ControllerStates(_Stamped):
-    controller_type: tuple[str, ...] = ()
-    mode: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))
-    reference: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    error: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    proxy_position: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    sliding_variable: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    saturated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
-    delta_p: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-
-
-@dataclass(frozen=True)
-class PlantDiagnosticsArrays(_Stamped):
-    delta_p_applied: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    pressure_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    pressure_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    force_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    force_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    actuator_torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    stop_torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    safe_state: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-
-
-def _with_reader(bag: BagReader | str | os.PathLike, fn):
-    if isinstance(bag, BagReader):
-        return fn(bag)
-    with BagReader(bag) as reader:
-        return fn(reader)
+JointStates = _arrays_class("JointStates", "sensor_msgs/msg/JointState")
+ValveCommands = _arrays_class("ValveCommands", "exo_msgs/msg/ValveCommand")
+ControllerStates = _arrays_class("ControllerStates", "exo_msgs/msg/ControllerState")
+PlantDiagnosticsArrays = _arrays_class("PlantDiagnosticsArrays", "exo_msgs/msg/PlantDiagnostics")
 
 
 def _names_and_order(topic: str, name_col: list) -> tuple[tuple[str, ...], list[int | None] | None]:
@@ -994,67 +942,56 @@ def _joint_matrix(topic: str, field_name: str, col: Any, n: int, width: int, per
     return out
 
 
-def _stamped(topic: str, cols: dict[str, Any]) -> dict[str, Any]:
-    return {"t_ns": cols["stamp_ns"], "log_time_ns": cols["log_time_ns"],
-            "publish_time_ns": cols["publish_time_ns"]}
+def _read_arrays(bag: BagReader | str | os.PathLike, topic: str, cls: type):
+    """All messages of ``topic`` (of type ``cls.type_name``) as a ``cls``: per-joint arrays
+    in the order of the first message's names (NaN / False where a message had an empty
+    array)."""
+    def load(reader: BagReader):
+        reader.topic(topic, cls.type_name)
+        cols = reader.columns(topic)
+        n = len(cols["log_time_ns"])
+        names, perms = _names_and_order(topic, cols["name"])
+        out: dict[str, Any] = {"t_ns": cols["stamp_ns"], "log_time_ns": cols["log_time_ns"],
+                               "publish_time_ns": cols["publish_time_ns"], "names": names}
+        for name, kind in codec.FLAT_TYPES[cls.type_name]:
+            if kind == codec.DOUBLES:
+                out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms)
+            elif kind == codec.BOOLS:
+                out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms, dtype=bool, fill=False)
+            elif kind == codec.U8:
+                out[name] = np.asarray(cols[name], dtype=np.uint8)
+            elif kind == codec.BOOL:
+                out[name] = np.asarray(cols[name], dtype=bool)
+            elif kind == codec.STRING:
+                out[name] = tuple(dict.fromkeys(cols[name]))
+        return cls(**out)
 
-
-def _load_joint_fields(reader: BagReader, topic: str, type_name: str, fields: Sequence[str],
-                       bool_fields: Sequence[str] = ()) -> tuple[dict[str, Any], dict[str, Any]]:
-    reader.topic(topic, type_name)
-    cols = reader.columns(topic)
-    n = len(cols["log_time_ns"])
-    names, perms = _names_and_order(topic, cols["name"])
-    out = _stamped(topic, cols)
-    out["names"] = names
-    for f in fields:
-        out[f] = _joint_matrix(topic, f, cols[f], n, len(names), perms)
-    for f in bool_fields:
-        out[f] = _joint_matrix(topic, f, cols[f], n, len(names), perms, dtype=bool, fill=False)
-    return out, cols
+    if isinstance(bag, BagReader):
+        return load(bag)
+    with BagReader(bag) as reader:
+        return load(reader)
 
 
 def read_joint_states(bag: BagReader | str | os.PathLike, topic: str = "/joint_states") -> JointStates:
     """All sensor_msgs/JointState of a topic as numpy arrays (see JointStates)."""
-    def load(r: BagReader) -> JointStates:
-        out, _ = _load_joint_fields(r, topic, "sensor_msgs/msg/JointState", ("position", "velocity", "effort"))
-        return JointStates(**out)
-    return _with_reader(bag, load)
+    return _read_arrays(bag, topic, JointStates)
 
 
 def read_valve_commands(bag: BagReader | str | os.PathLike, topic: str = "/valve_command") -> ValveCommands:
     """All exo_msgs/ValveCommand of a topic as numpy arrays (see ValveCommands)."""
-    def load(r: BagReader) -> ValveCommands:
-        out, _ = _load_joint_fields(r, topic, "exo_msgs/msg/ValveCommand", ("delta_p", "pressure_a", "pressure_b"))
-        return ValveCommands(**out)
-    return _with_reader(bag, load)
+    return _read_arrays(bag, topic, ValveCommands)
 
 
 def read_controller_state(bag: BagReader | str | os.PathLike,
                           topic: str = "/controller_state") -> ControllerStates:
     """All exo_msgs/ControllerState of a topic as numpy arrays (see ControllerStates)."""
-    def load(r: BagReader) -> ControllerStates:
-        out, cols = _load_joint_fields(
-            r, topic, "exo_msgs/msg/ControllerState",
-            ("reference", "position", "error", "proxy_position", "sliding_variable", "delta_p"),
-            ("saturated",))
-        out["mode"] = cols["mode"].astype(np.uint8)
-        out["controller_type"] = tuple(dict.fromkeys(cols["controller_type"]))
-        return ControllerStates(**out)
-    return _with_reader(bag, load)
+    return _read_arrays(bag, topic, ControllerStates)
 
 
 def read_plant_diagnostics(bag: BagReader | str | os.PathLike,
                            topic: str = "/plant_diagnostics") -> PlantDiagnosticsArrays:
     """All exo_msgs/PlantDiagnostics of a topic as numpy arrays (see PlantDiagnosticsArrays)."""
-    def load(r: BagReader) -> PlantDiagnosticsArrays:
-        out, cols = _load_joint_fields(
-            r, topic, "exo_msgs/msg/PlantDiagnostics",
-            ("delta_p_applied", "pressure_a", "pressure_b", "force_a", "force_b", "actuator_torque",
-             "stop_torque"))
-        out["safe_state"] = np.asarray(cols["safe_state"], dtype=bool)
-        return PlantDiagnosticsArrays(**out)
-    return _with_reader(bag, load)
+    return _read_arrays(bag, topic, PlantDiagnosticsArrays)
 
 
 # ---------------------------------------------------------------------------- recovery
