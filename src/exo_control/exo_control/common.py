@@ -1,31 +1,13 @@
-"""Shared pieces of the joint controllers (pure Python, no rclpy).
+"""Shared pieces of the joint controllers (pure Python, no rclpy): what lets the controller
+node and the offline loop swap the PSMC (:mod:`exo_control.psmc`) and the PID
+(:mod:`exo_control.pid`) without knowing which one they drive.
 
-Everything here is used by :mod:`exo_control.psmc` and :mod:`exo_control.pid`
-so that the controller node can swap the controllers without knowing which
-one it drives.
-
-Units and signs (same for every controller in this package)
------------------------------------------------------------
-* angles in rad, time in s, the output ΔP in bar;
-* error ``e = q_ref − q_meas`` (rad);
-* a positive ΔP inflates the flexor muscle (a) and deflates the extensor (b),
-  i.e. it produces a flexing (positive) joint torque, so a positive error
-  gives a positive output.
-
-Gain names follow MODEL.md §1.7 and the config keys
-``controller.joints.<joint>.{K_bar_per_rad, B_bar_s_per_rad, L_bar_per_rad_s,
-H_s, F_bar}``:
-
-===== ================ ============================================
-name  unit             meaning
-===== ================ ============================================
-K     bar/rad          proportional gain (paper kp)
-B     bar·s/rad        derivative gain (paper kd)
-L     bar/(rad·s)      integral gain (paper ki)
-H     s                sliding-surface time constant (paper λ)
-F     bar              output bound, |ΔP| ≤ F
-T     s                sample time
-===== ================ ============================================
+Units and signs (every controller of this package; the public API is
+docs/API_exo_control_tools.md): angles rad, time s, the output ΔP bar; the error is
+``e = q_ref − q_meas`` (rad); a positive ΔP inflates the flexor (muscle a) and deflates the
+extensor (b), a flexing torque, so a positive error gives a positive output. The gains
+(:class:`Gains`) are the config's ``controller.joints.<joint>.{K_bar_per_rad,
+B_bar_s_per_rad, L_bar_per_rad_s, H_s, F_bar}`` (docs/MODEL.md §1.7).
 """
 
 from __future__ import annotations
@@ -34,7 +16,8 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 from numbers import Real
-from typing import NamedTuple, Protocol
+from operator import attrgetter
+from typing import NamedTuple
 
 
 class Fault(str, Enum):
@@ -68,19 +51,9 @@ class Gains(NamedTuple):
 
 @dataclass(frozen=True)
 class ControllerState:
-    """Snapshot of a controller after its last :meth:`update` (for a
-    ControllerState message / logging).
-
-    Attributes:
-        output_bar: last commanded ΔP (bar); 0.0 after a faulted update.
-        error_rad: last valid error q_ref − q_meas (rad).
-        proxy_position_rad: PSMC proxy position q_meas + ∇a (rad); the PID
-            has no proxy and reports q_meas (as ControllerState.msg says).
-        sliding_variable_rad: σ = e + H·∇e (rad) of the last valid update.
-        saturated: True if the output reached the bound (|τ*| ≥ F).
-        fault: :class:`Fault` value of the last update, as a string.
-        integral_rad_s: integral state (PSMC ``a``, PID ``Σ T e``) in rad·s.
-    """
+    """Snapshot of a controller after its last :meth:`update` (for a ControllerState message
+    / logging): the read-only properties of :class:`ControllerBase` of the same names (units
+    there), ``fault`` as its string value."""
 
     output_bar: float
     error_rad: float
@@ -91,10 +64,9 @@ class ControllerState:
     integral_rad_s: float
 
 
-# ---------------------------------------------------------------------------
-# Rules shared by the control laws.  Plain functions of floats: the controller node runs
-# them as Python, the offline loop compiles the very same functions (exo_sim.jit).
-# ---------------------------------------------------------------------------
+# Rules shared by the control laws, and the laws of psmc and pid: plain functions of floats
+# that the controller node runs as Python and the offline loop compiles, the very same
+# functions (exo_sim.jit.compile_plain).
 
 def saturate(u: float, F: float) -> tuple:
     """The output clip of every controller: (F·sat(u/F), saturated), |output| ≤ F bar and
@@ -112,23 +84,6 @@ def integral_for_output(u0: float, L: float) -> float:
     return u0 / L if L > 0.0 else 0.0
 
 
-class JointController(Protocol):
-    """The interface shared by every controller of this package."""
-
-    kind: str
-
-    def update(self, q_ref_rad: float, q_meas_rad: float) -> float: ...
-
-    def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
-              output_bar: float = 0.0) -> float: ...
-
-    def set_gains(self, K: float | None = None, B: float | None = None,
-                  L: float | None = None, H: float | None = None,
-                  F: float | None = None) -> None: ...
-
-    def state(self) -> ControllerState: ...
-
-
 def _number(name: str, value: object) -> float:
     """Return ``value`` as a finite float or raise ValueError naming it."""
     if isinstance(value, bool) or not isinstance(value, Real):
@@ -137,6 +92,9 @@ def _number(name: str, value: object) -> float:
     if not math.isfinite(x):
         raise ValueError(f"{name} must be finite (got {x!r})")
     return x
+
+
+_GAIN_NAMES = ("K (bar/rad)", "B (bar*s/rad)", "L (bar/(rad*s))", "H (s)", "F (bar)")
 
 
 def validate_gains(K: object, B: object, L: object, H: object,
@@ -149,48 +107,25 @@ def validate_gains(K: object, B: object, L: object, H: object,
     Raises:
         ValueError: with the offending gain and the reason.
     """
-    k = _number("K (bar/rad)", K)
-    b = _number("B (bar*s/rad)", B)
-    l_ = _number("L (bar/(rad*s))", L)
-    h = _number("H (s)", H)
-    f = _number("F (bar)", F)
-    for name, v in (("K (bar/rad)", k), ("B (bar*s/rad)", b),
-                    ("L (bar/(rad*s))", l_)):
+    g = Gains(*(_number(name, v) for name, v in zip(_GAIN_NAMES, (K, B, L, H, F))))
+    for name, v in zip(_GAIN_NAMES[:3], g[:3]):   # K, B, L
         if v < 0.0:
             raise ValueError(f"{name} must be >= 0 (got {v!r})")
-    if h <= 0.0:
-        raise ValueError(f"H (s) must be > 0 (got {h!r})")
-    if f <= 0.0:
-        raise ValueError(f"F (bar) must be > 0 (got {f!r})")
-    if k == 0.0 and b == 0.0 and l_ == 0.0:
+    for name, v in zip(_GAIN_NAMES[3:], g[3:]):   # H, F
+        if v <= 0.0:
+            raise ValueError(f"{name} must be > 0 (got {v!r})")
+    if g.K == 0.0 and g.B == 0.0 and g.L == 0.0:
         raise ValueError("K, B and L must not all be zero")
-    return Gains(k, b, l_, h, f)
-
-
-def validate_sample_time(T: object) -> float:
-    """Return the sample time T (s) as a float; it must be finite and > 0."""
-    t = _number("T (s)", T)
-    if t <= 0.0:
-        raise ValueError(f"T (s) must be > 0 (got {t!r})")
-    return t
+    return g
 
 
 def is_finite_number(x: object) -> bool:
-    """True for a finite real number; False for NaN, ±inf and non-numbers.
-
-    Used on the per-tick path: bad inputs must not raise there.
-    """
+    """True for a finite real number; False for NaN, ±inf and non-numbers (the per-tick
+    check: bad inputs must not raise there)."""
     try:
         return math.isfinite(x)  # type: ignore[arg-type]
     except TypeError:
         return False
-
-
-def finite_arg(name: str, x: object) -> float:
-    """``x`` as a float, or ValueError naming the argument (not for the per-tick path)."""
-    if not is_finite_number(x):
-        raise ValueError(f"{name} must be a finite number (got {x!r})")
-    return float(x)  # type: ignore[arg-type]
 
 
 class ControllerBase:
@@ -205,26 +140,24 @@ class ControllerBase:
     """
 
     __slots__ = (
-        "_T", "_gains", "_L", "_F", "_coef", "_mem", "_initialised", "_missed",
+        "_T", "_gains", "_F", "_coef", "_mem", "_initialised", "_missed",
         # outputs of the last update
         "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
     )
 
     def _init_common(self, T: float) -> None:
-        self._T = validate_sample_time(T)
+        self._T = _number("T (s)", T)
+        if self._T <= 0.0:
+            raise ValueError(f"T (s) must be > 0 (got {self._T!r})")
         self._initialised = False
         self._missed = 0
         self._mem = (0.0, 0.0, 0.0, 0.0)
-        self._out = 0.0
-        self._err = 0.0
-        self._sigma = 0.0
-        self._proxy = 0.0
+        self._out = self._err = self._sigma = self._proxy = 0.0
         self._sat = False
         self._fault = Fault.OK
 
     def _apply_gains(self, g: Gains) -> None:
         self._gains = g
-        self._L = g.L
         self._F = g.F
         self._coef = self._coefficients(g, self._T)
 
@@ -252,33 +185,17 @@ class ControllerBase:
         return (f"{type(self).__name__}(K={g.K}, B={g.B}, L={g.L}, H={g.H}, F={g.F}, "
                 f"T={self._T}{self._repr_extra()})")
 
-    @property
-    def coefficients(self) -> tuple:
-        """The law's coefficient tuple for the current gains (what its update function takes)."""
-        return self._coef
-
     # ------------------------------------------------------------------ reset
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
               output_bar: float = 0.0) -> float:
-        """Restart the controller at the measured position.
-
-        Sets the integral state so that the integral term produces ``output_bar``
-        (clipped to ±F; with L = 0 the start is from 0 bar) and the previous samples of
-        the backward differences to (q_meas, q_ref), so the first update has no
-        derivative kick (PSMC: the proxy is put on the object).  Clears the fault.
-
-        Args:
-            q_meas_rad: measured joint angle (rad).
-            q_ref_rad: reference at the reset (rad); default q_meas.
-            output_bar: output to continue from (bar), e.g. the command that is
-                currently applied.
-
-        Returns:
-            The integral part of the output after the reset (bar).
-
-        Raises:
-            ValueError: if an argument is not a finite number.
-        """
+        """Restart the controller at the measured position ``q_meas_rad`` [rad], the
+        reference ``q_ref_rad`` [rad] (default q_meas), continuing from ``output_bar`` [bar]
+        (e.g. the command applied now, clipped to ±F; with L = 0 the start is from 0 bar):
+        the integral state is set so that the integral term produces that output, and the
+        previous samples of the backward differences to (q_meas, q_ref), so the first update
+        has no derivative kick (PSMC: the proxy is put on the object). Clears the fault.
+        Returns the integral part of the output after the reset [bar]; ValueError if an
+        argument is not a finite number."""
         q, qr, u0 = self._reset_args(q_meas_rad, q_ref_rad, output_bar)
         self._mem, integral_part = self._law_reset(self._coef, q, qr, u0)
         self._initialised = True
@@ -293,15 +210,9 @@ class ControllerBase:
 
     # ----------------------------------------------------------------- update
     def update(self, q_ref_rad: float, q_meas_rad: float) -> float:
-        """One control sample: return ΔP (bar) to hold for the next T.
-
-        Args:
-            q_ref_rad: reference angle q_ref(k) (rad).
-            q_meas_rad: measured angle q(k) (rad).
-
-        Returns:
-            The output in [−F, F] bar; 0.0 if an input is bad (see :attr:`fault`).
-        """
+        """One control sample at the reference ``q_ref_rad`` and the measured angle
+        ``q_meas_rad`` [rad]: ΔP in [−F, F] bar to hold for the next T; 0.0 if an input is bad
+        (see :attr:`fault`)."""
         if not is_finite_number(q_meas_rad):
             return self._reject(Fault.BAD_MEASUREMENT)
         if not is_finite_number(q_ref_rad):
@@ -326,18 +237,11 @@ class ControllerBase:
     def set_gains(self, K: float | None = None, B: float | None = None,
                   L: float | None = None, H: float | None = None,
                   F: float | None = None, *, bumpless: bool = True) -> None:
-        """Change gains at run time; ``None`` keeps a gain.
-
-        The whole new set is validated before anything changes (K, B, L ≥ 0,
-        H > 0, F > 0, all finite, K, B, L not all zero). With ``bumpless``
-        (default) the integral state is rescaled so that the integral term
-        (L times the integral), the part of the output that holds the load, is
-        unchanged by a change of L (if the new L is 0 that term is dropped).
-        Changes of K, B, H, F act from the next update.
-
-        Raises:
-            ValueError: naming the invalid gain; the old gains stay active.
-        """
+        """Change gains at run time; ``None`` keeps a gain. The whole new set is validated
+        first (:func:`validate_gains`; ValueError naming the gain, the old gains stay). With
+        ``bumpless`` the integral state is rescaled so that the integral term (L times the
+        integral, the part of the output that holds the load) is unchanged by a change of L
+        (dropped if the new L is 0). Changes of K, B, H, F act from the next update."""
         old = self._gains
         new = validate_gains(old.K if K is None else K,
                              old.B if B is None else B,
@@ -348,23 +252,13 @@ class ControllerBase:
             self._scale_integral(old.L / new.L if new.L > 0.0 else 0.0)
         self._apply_gains(new)
 
-    @property
-    def gains(self) -> Gains:
-        """Current gains (K, B, L, H, F)."""
-        return self._gains
-
-    @property
-    def sample_time_s(self) -> float:
-        """Sample time T (s)."""
-        return self._T
-
     def _reset_args(self, q_meas_rad: float, q_ref_rad: float | None,
                     output_bar: float) -> tuple:
         """Checked arguments of ``reset``: (q_meas, q_ref (default q_meas), the output to
         continue from clipped to ±F); ValueError naming a non-finite one."""
-        q = finite_arg("q_meas_rad", q_meas_rad)
-        qr = q if q_ref_rad is None else finite_arg("q_ref_rad", q_ref_rad)
-        u0 = finite_arg("output_bar", output_bar)
+        q = _number("q_meas_rad", q_meas_rad)
+        qr = q if q_ref_rad is None else _number("q_ref_rad", q_ref_rad)
+        u0 = _number("output_bar", output_bar)
         F = self._F
         return q, qr, (F if u0 > F else (-F if u0 < -F else u0))
 
@@ -378,40 +272,20 @@ class ControllerBase:
         return SAFE_OUTPUT_BAR
 
     # ------------------------------------------------------------ read state
-    @property
-    def output_bar(self) -> float:
-        """Last commanded ΔP (bar); 0.0 after a rejected update."""
-        return self._out
-
-    @property
-    def error_rad(self) -> float:
-        """Last valid error q_ref − q_meas (rad)."""
-        return self._err
-
-    @property
-    def proxy_position_rad(self) -> float:
-        """Proxy position after the last valid update (rad); q_meas for the PID."""
-        return self._proxy
-
-    @property
-    def sliding_variable_rad(self) -> float:
-        """σ(k) = e + H·∇e of the last valid update (rad)."""
-        return self._sigma
-
-    @property
-    def saturated(self) -> bool:
-        """True if the output reached the bound (|τ*| ≥ F) in the last update."""
-        return self._sat
-
-    @property
-    def fault(self) -> Fault:
-        """Fault of the last update (Fault.OK if it was valid)."""
-        return self._fault
+    output_bar = property(attrgetter("_out"), doc="Last commanded ΔP (bar); 0.0 after a rejected update.")
+    error_rad = property(attrgetter("_err"), doc="Last valid error q_ref − q_meas (rad).")
+    proxy_position_rad = property(attrgetter("_proxy"),
+                                  doc="Proxy position after the last valid update (rad); q_meas for the PID.")
+    sliding_variable_rad = property(attrgetter("_sigma"), doc="σ(k) = e + H·∇e of the last valid update (rad).")
+    saturated = property(attrgetter("_sat"),
+                         doc="True if the output reached the bound (|τ*| ≥ F) in the last update.")
+    fault = property(attrgetter("_fault"), doc="Fault of the last update (Fault.OK if it was valid).")
+    gains = property(attrgetter("_gains"), doc="Current gains (K, B, L, H, F).")
+    sample_time_s = property(attrgetter("_T"), doc="Sample time T (s).")
+    coefficients = property(attrgetter("_coef"),
+                            doc="The law's coefficient tuple for the current gains (what its update function takes).")
 
     def state(self) -> ControllerState:
         """All readable state of the last update as one snapshot."""
-        return ControllerState(
-            output_bar=self._out, error_rad=self._err,
-            proxy_position_rad=self._proxy,
-            sliding_variable_rad=self._sigma, saturated=self._sat,
-            fault=self._fault.value, integral_rad_s=self.integral_rad_s)
+        return ControllerState(self._out, self._err, self._proxy, self._sigma, self._sat,
+                               self._fault.value, self.integral_rad_s)

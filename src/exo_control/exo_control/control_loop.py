@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from enum import IntEnum
 
 from .common import SAFE_OUTPUT_BAR, Fault, is_finite_number
-from .factory import GAIN_KEYS, KINDS, make_controller
+from .factory import GAIN_KEYS, make_controller
 
 
 class Mode(IntEnum):
@@ -37,29 +37,20 @@ class Mode(IntEnum):
 
 
 class ControlLoop:
-    """Per-joint controllers plus the start, reset and safe-output rules.
-
-    Args:
-        kind: "psmc", "pid" or "pid_antiwindup".
-        gains: per joint, a mapping with the config keys K_bar_per_rad,
-            B_bar_s_per_rad, L_bar_per_rad_s, H_s, F_bar. Its order is the joint order.
-        sample_time_s: controller sample time T (s).
-        control_start_s: time from which control is on (s); earlier ticks output 0 bar.
-    """
+    """Per-joint controllers (``kind``: a factory.KINDS) plus the start, reset and safe-output
+    rules. ``gains``: per joint (its order is the joint order), the config keys of
+    factory.GAIN_KEYS; ``sample_time_s`` T [s]; ``control_start_s`` [s]: earlier ticks 0 bar."""
 
     def __init__(self, kind: str, gains: Mapping[str, Mapping[str, float]],
                  sample_time_s: float, control_start_s: float = 0.0):
-        if kind not in KINDS:
-            raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(KINDS)}")
-        self.kind = kind
         self.joint_names: tuple[str, ...] = tuple(gains)
         self.sample_time_s = float(sample_time_s)
         self.control_start_s = float(control_start_s)
         self._gains = {j: {key: float(g[key]) for key in GAIN_KEYS} for j, g in gains.items()}
-        self._set_controllers([self._build(kind, j) for j in self.joint_names])
-        self._armed = False  # False: reset the controllers on the next valid tick
+        self.set_kind(kind)
         self.mode = Mode.WAITING
-        self.delta_p_bar = [SAFE_OUTPUT_BAR] * len(self.joint_names)
+        self._safe = (SAFE_OUTPUT_BAR,) * len(self.joint_names)
+        self.delta_p_bar = list(self._safe)
 
     def _build(self, kind: str, joint: str):
         g = self._gains[joint]
@@ -80,8 +71,7 @@ class ControlLoop:
         if self.before_start(t_s):
             self.mode = Mode.WAITING
             self._armed = False
-            for i in range(len(out)):
-                out[i] = SAFE_OUTPUT_BAR
+            out[:] = self._safe   # in place: the caller may hold the list
             return out
         if not self._armed:
             if all(map(is_finite_number, q_meas_rad)) and all(map(is_finite_number, q_ref_rad)):
@@ -99,10 +89,8 @@ class ControlLoop:
             all_finite = total - total == 0.0
         except TypeError:
             all_finite = False
-        if all_finite:
-            self.mode = Mode.TRACKING
-        else:
-            self.mode = Mode.TRACKING
+        self.mode = Mode.TRACKING
+        if not all_finite:
             for ctrl in self.controllers:
                 if ctrl.fault is not Fault.OK:
                     self.mode = Mode.SAFE_BAD_INPUT
@@ -113,8 +101,7 @@ class ControlLoop:
         self.mode = Mode(mode)
         self._armed = False
         out = self.delta_p_bar
-        for i in range(len(out)):
-            out[i] = SAFE_OUTPUT_BAR
+        out[:] = self._safe
         return out
 
     # ---------------------------------------------------------- run-time changes
@@ -136,29 +123,18 @@ class ControlLoop:
         self._gains[joint].update({key: float(v) for key, v in values.items()})
 
     def set_kind(self, kind: str) -> None:
-        """Switch the control law; the new controllers start from the measured leg."""
-        if kind not in KINDS:
-            raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(KINDS)}")
+        """Switch the control law (ValueError for a kind not in KINDS); the new controllers
+        start from the measured leg."""
+        controllers = [self._build(kind, j) for j in self.joint_names]
         self.kind = kind
-        self._set_controllers([self._build(kind, j) for j in self.joint_names])
-        self._armed = False
-
-    def _set_controllers(self, controllers: list) -> None:
         self.controllers = controllers
         self._updates = [ctrl.update for ctrl in controllers]  # bound once: per-tick path
+        self._armed = False  # False: reset the controllers on the next valid tick
 
 
 def control_loop_from_config(controller_section, control_start_s: float) -> ControlLoop:
-    """Build a ControlLoop from the `controller` section of a loaded config.
-
-    Accepts a plain mapping ({type, sample_time_s, joints: {joint: {gains}}}) or an object
-    with the same attributes (the dataclasses of exo_rig.config).
-    """
-    def get(obj, key):
-        return obj[key] if isinstance(obj, Mapping) else getattr(obj, key)
-
-    joints = get(controller_section, "joints")
-    names = list(joints) if isinstance(joints, Mapping) else list(vars(joints))
-    gains = {j: {key: get(get(joints, j), key) for key in GAIN_KEYS} for j in names}
-    return ControlLoop(get(controller_section, "type"), gains,
-                       get(controller_section, "sample_time_s"), control_start_s)
+    """Build a ControlLoop from the ``controller`` section of a loaded config (exo_rig.config)."""
+    joints = controller_section.joints
+    gains = {j: {key: getattr(getattr(joints, j), key) for key in GAIN_KEYS} for j in vars(joints)}
+    return ControlLoop(controller_section.type, gains, controller_section.sample_time_s,
+                       control_start_s)

@@ -1,27 +1,16 @@
-"""The joint controller: ``ros2 run exo_control controller`` (or
-``python -m exo_control.controller_node``).
+"""The joint controller: ``ros2 run exo_control controller`` (or ``python -m
+exo_control.controller_node``).
 
-A managed (lifecycle) node around :class:`exo_control.control_loop.ControlLoop`, the same
-per-tick rules and PSMC/PID that the offline loop (``exo simulate``) steps. It knows nothing
-of the plant, only the topic contract (docs/TOPICS.md, docs/BRIDGE_CONTRACT.md):
-
-- ``joint_states`` (sensor_msgs/JointState) in; on each sample it computes ΔP at once and
-  publishes ``valve_command`` (exo_msgs/ValveCommand, ``header.stamp`` = the sample's
-  stamp, ``pressure_a/b`` = P0a + ΔP, P0b − ΔP) and ``controller_state``
-  (exo_msgs/ControllerState).
-- ``reference`` (trajectory_msgs/JointTrajectory windows, transient local): the sample
-  whose time (``header.stamp + time_from_start``) equals the JointState stamp to within
-  half a period. ``header.stamp`` is the experiment's epoch, so ``time_from_start`` is the
-  experiment time; control is on from ``control_start_s`` (mode WAITING and ΔP = 0 before).
-- Safe output (ΔP = 0, and a reset so that the leg is picked up slowly and without
-  overshoot from wherever it is when data returns): feedback older than
-  ``feedback_timeout_s`` (realtime), a gap in the feedback longer than that, a sample the
-  reference windows do not cover (realtime; in lockstep the sample is held until the
-  window arrives), NaN/Inf or malformed feedback.
-- Parameters: gains, F, H, P0 per joint, ``controller_type`` (psmc|pid|pid_antiwindup),
-  ``control_start_s`` can be changed at run time (``ros2 param set``); invalid values
-  (negative gain, F above P0, NaN, ...) are refused with the reason.
-- ``autostart`` (default true): configure and activate at start-up, for the shell script.
+A managed (lifecycle) node around :class:`exo_control.control_loop.ControlLoop`, the per-tick
+rules and PSMC/PID that the offline loop (``exo simulate``) steps too. It knows only the topic
+contract (docs/TOPICS.md: messages, reference windows, the two loops): each ``joint_states``
+sample is answered at once with a ``valve_command`` of its stamp and a ``controller_state``.
+Safe output (ΔP = 0, and a reset so that the leg is picked up slowly and without overshoot
+from wherever it is when data returns): feedback older than ``feedback_timeout_s``
+(realtime), a gap in the feedback longer than that, a sample the reference windows do not
+cover (realtime; in lockstep the sample is held until its window arrives), NaN/Inf or
+malformed feedback. Gains, F, H, P0 per joint, ``controller_type`` and ``control_start_s``
+change at run time (``ros2 param set``); invalid values are refused with the reason.
 """
 from __future__ import annotations
 
@@ -30,7 +19,6 @@ import math
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
@@ -45,7 +33,6 @@ from exo_msgs.msg import ControllerState, ValveCommand
 from exo_rig.codec import CdrError, controller_state_layout, decode_stamped_arrays, valve_command_layout
 from exo_rig.contract import (
     CONTROLLER_STATE,
-    DIAGNOSTICS,
     JOINT_NAMES,
     JOINT_STATES,
     NS_PER_S,
@@ -59,6 +46,7 @@ from exo_rig.nodes import (
     Throttled,
     apply_realtime_priority,
     diagnostic_status,
+    diagnostics_timer,
     load_experiment_config,
     percentiles,
     run_node,
@@ -76,9 +64,13 @@ from exo_rig.params import (
     declare_parameters,
     table,
 )
-from exo_rig.qos import diagnostics_qos, loop_input_qos, reference_qos, stream_qos
+from exo_rig.qos import loop_input_qos, reference_qos, stream_qos
 
 NAN = math.nan
+#: the counters /diagnostics reports under their own names
+_COUNTED = ("commands", "stale_feedback", "feedback_gaps", "bad_feedback", "stale_reference",
+            "out_of_order_samples", "repeated_samples", "held_for_reference", "reference_rejected",
+            "undecodable_feedback")
 
 # parameter suffix -> (unit, description, range)
 GAIN_PARAMS = {
@@ -148,28 +140,18 @@ class ControllerNode(LifecycleNode):
         self._warn = Throttled(self.get_logger())
         config_file = declare_parameters(self, (CONFIG_FILE,))["config_file"]
         cfg = load_experiment_config(self, config_file)
-        self.config = cfg
         self.joint_names = JOINT_NAMES
         p = declare_parameters(self, [r for r in parameter_table(cfg) if r is not CONFIG_FILE])
-        self.mode = p["mode"]
+        # every parameter but the per-joint ones, an attribute of its name
+        vars(self).update({name: value for name, value in p.items() if "." not in name})
         self.realtime_priority = apply_realtime_priority(
             self, p["realtime_priority"], p["reception_priority"], self.mode == "realtime")
-        self.autostart = p["autostart"]
-        self.feedback_timeout_s = p["feedback_timeout_s"]
-        self.lockstep_reference_wait_s = p["lockstep_reference_wait_s"]
-        self.qos_depth = p["qos_depth"]
-        self.input_reliability = p["input_reliability"]
-        self.writer_depth = p["writer_depth"]
         # Lockstep publishes every controller_state (its bag must equal exo simulate's).
         self.state_decimation = p["state_decimation"] if self.mode == "realtime" else 1
-        self.diagnostics_period_s = p["diagnostics_period_s"]
-        self.sample_time_s = p["sample_time_s"]
-        self.controller_type = p["controller_type"]
-        self.control_start_s = p["control_start_s"]
-        self.gains = {j: {key: p[f"{j}.{key}"] for key in GAIN_PARAMS} for j in self.joint_names}
-        self.p0 = {j: [p[f"{j}.{key}"] for key in P0_PARAMS] for j in self.joint_names}
+        self._values = p
+        _, _, _, self.gains, self.p0 = self._proposed(())
         self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
-        problem = self._check(self.controller_type, self.gains, self.p0)
+        problem = self._check(self.gains, self.p0)
         if problem:
             raise ValueError(f"invalid controller parameters: {problem}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -181,11 +163,13 @@ class ControllerNode(LifecycleNode):
         self.references = ReferenceWindows(self.joint_names, self.dt_ns // 2)
         self.active = False
         self._pending: collections.deque = collections.deque()  # lockstep: (msg, wall time)
-        self._reset_counters()
-        self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS,
-                                                 diagnostics_qos())
-        self._status_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
-                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.counts = collections.Counter()
+        self._compute_us: list = []
+        self._last_stamp = -1
+        self._last_receive = None
+        self._last_command = None   # CDR bytes of the last ValveCommand (for repeats)
+        self._status_pub, self._publish_status = diagnostics_timer(
+            self, self.diagnostics_period_s, self._statuses)
         self._cmd_pub = self._state_pub = None
         self._js_sub = self._ref_sub = self._pending_timer = None
         if self.autostart:
@@ -195,10 +179,9 @@ class ControllerNode(LifecycleNode):
     # ------------------------------------------------------------------ parameters
 
     @staticmethod
-    def _check(kind, gains, p0) -> str:
-        """'' if the whole parameter set is valid, else the reason."""
-        if kind not in KINDS:
-            return f"controller_type must be one of {', '.join(KINDS)}, got {kind!r}"
+    def _check(gains, p0) -> str:
+        """'' if the gains and P0 of every joint are valid together, else the reason (each
+        value's type, finiteness, range and choices: the parameter table, exo_rig.params)."""
         for joint, g in gains.items():
             try:
                 validate_gains(*(g[key] for key in GAIN_KEYS))
@@ -214,37 +197,24 @@ class ControllerNode(LifecycleNode):
         return ""
 
     def _proposed(self, params):
-        kind = self.controller_type
-        start = self.control_start_s
-        gains = {j: dict(g) for j, g in self.gains.items()}
-        p0 = {j: list(v) for j, v in self.p0.items()}
-        for p in params:
-            name, value = p.name, p.value
-            if name == "controller_type":
-                kind = value
-            elif name == "control_start_s":
-                start = value
-            elif "." in name:
-                joint, key = name.split(".", 1)
-                if joint in gains and key in GAIN_PARAMS:
-                    gains[joint][key] = value
-                elif joint in p0 and key in P0_PARAMS:
-                    p0[joint][list(P0_PARAMS).index(key)] = value
-        return kind, start, gains, p0
+        """(every parameter's value, controller type, control start, gains per joint, P0 per
+        joint) once ``params`` are applied."""
+        values = dict(self._values)
+        values.update((p.name, p.value) for p in params)
+        gains = {j: {key: values[f"{j}.{key}"] for key in GAIN_PARAMS} for j in self.joint_names}
+        p0 = {j: [values[f"{j}.{key}"] for key in P0_PARAMS] for j in self.joint_names}
+        return values, values["controller_type"], values["control_start_s"], gains, p0
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        # (finite values, ranges and types: exo_rig.params; here the rules between them)
-        kind, start, gains, p0 = self._proposed(params)
-        problem = self._check(kind, gains, p0)
-        if not problem and not (math.isfinite(start) and start >= 0.0):
-            problem = f"control_start_s must be a finite time >= 0 s, got {start!r}"
+        *_, gains, p0 = self._proposed(params)
+        problem = self._check(gains, p0)
         if problem:
             self.get_logger().warning(f"refused parameter change: {problem}")
             return SetParametersResult(successful=False, reason=problem)
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params) -> None:
-        kind, start, gains, p0 = self._proposed(params)
+        self._values, kind, start, gains, p0 = self._proposed(params)
         changed = [j for j in self.joint_names if gains[j] != self.gains[j]]
         self.gains, self.p0, self.control_start_s = gains, p0, float(start)
         self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
@@ -324,25 +294,15 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _destroy_io(self) -> None:
-        for sub in (self._js_sub, self._ref_sub):
-            if sub is not None:
-                self.destroy_subscription(sub)
-        if self._pending_timer is not None:
-            self.destroy_timer(self._pending_timer)
-        for pub in (self._cmd_pub, self._state_pub):
-            if pub is not None:
-                self.destroy_lifecycle_publisher(pub)
-        self._js_sub = self._ref_sub = self._pending_timer = None
-        self._cmd_pub = self._state_pub = None
+        for name, destroy in (("_js_sub", self.destroy_subscription), ("_ref_sub", self.destroy_subscription),
+                              ("_pending_timer", self.destroy_timer),
+                              ("_cmd_pub", self.destroy_lifecycle_publisher),
+                              ("_state_pub", self.destroy_lifecycle_publisher)):
+            if getattr(self, name) is not None:
+                destroy(getattr(self, name))
+                setattr(self, name, None)
 
     # ------------------------------------------------------------------ inputs
-
-    def _reset_counters(self) -> None:
-        self.counts = collections.Counter()
-        self._compute_us: list = []
-        self._last_stamp = -1
-        self._last_receive = None
-        self._last_command = None   # CDR bytes of the last ValveCommand (for repeats)
 
     def _on_reference(self, data: bytes) -> None:
         try:
@@ -403,11 +363,10 @@ class ControllerNode(LifecycleNode):
         _, names, pos = sample
         cached_names, index = self._names_cache
         if names != cached_names:
-            try:
-                index = [names.index(j) for j in self.joint_names]
+            try:   # every joint, each name once
+                index = ([names.index(j) for j in self.joint_names]
+                         if len(set(names)) == len(names) else None)
             except ValueError:
-                index = None
-            if index is not None and (len(set(names)) != len(names)):
                 index = None
             self._names_cache = (names, index)
         if index is None or len(pos) != len(names):
@@ -503,7 +462,7 @@ class ControllerNode(LifecycleNode):
 
     # ------------------------------------------------------------------ /diagnostics
 
-    def _publish_status(self) -> None:
+    def _statuses(self) -> list:
         c = self.counts
         times, self._compute_us = self._compute_us, []
         p50, p99, pmax = percentiles(times, (50, 99, 100))
@@ -517,22 +476,16 @@ class ControllerNode(LifecycleNode):
         values = {
             "lifecycle_state": state, "mode": mode, "loop": self.mode,
             "controller_type": self.controller_type,
-            "commands": c["commands"], "compute_p50_us": p50, "compute_p99_us": p99,
-            "compute_max_us": pmax,
+            "compute_p50_us": p50, "compute_p99_us": p99, "compute_max_us": pmax,
             "feedback_age_s": age if age is not None else "",
-            "stale_feedback": c["stale_feedback"], "feedback_gaps": c["feedback_gaps"],
-            "bad_feedback": c["bad_feedback"], "stale_reference": c["stale_reference"],
-            "out_of_order_samples": c["out_of_order_samples"],
-            "repeated_samples": c["repeated_samples"],
-            "held_for_reference": c["held_for_reference"], "held_now": len(self._pending),
-            "reference_windows": self.references.received,
-            "reference_rejected": c["reference_rejected"],
+            **{key: c[key] for key in _COUNTED},
+            "held_now": len(self._pending), "reference_windows": self.references.received,
             # experiment time up to which the reference is held, and how far ahead of now
             "reference_covered_until_s": (covered - epoch) / 1e9 if covered is not None else "",
             "reference_ahead_s": (covered - now_ns) / 1e9 if covered is not None else "",
             "ticks_tracking": c[Mode.TRACKING], "ticks_waiting": c[Mode.WAITING],
             "ticks_safe": c[Mode.SAFE_STALE_FEEDBACK] + c[Mode.SAFE_STALE_REFERENCE]
-            + c[Mode.SAFE_BAD_INPUT], "undecodable_feedback": c["undecodable_feedback"],
+            + c[Mode.SAFE_BAD_INPUT],
         }
         if not self.active:
             level, text = WARN, f"not active ({state}): no commands"
@@ -542,11 +495,8 @@ class ControllerNode(LifecycleNode):
             level, text = OK, mode.lower()
         else:
             level, text = WARN, f"safe output: {mode.lower()}"
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [diagnostic_status(f"{self.get_fully_qualified_name()}: control",
-                                          "exo_control", level, text, values)]
-        self._status_pub.publish(array)
+        return [diagnostic_status(f"{self.get_fully_qualified_name()}: control", "exo_control",
+                                  level, text, values)]
 
 
 def main(args=None) -> None:

@@ -1,27 +1,14 @@
 """The command gate: what a rig does with the ValveCommands it receives (pure, no rclpy).
 
-One implementation of the acceptance rules of docs/BRIDGE_CONTRACT.md, used by the
-simulated plant, the hardware bridge template and ``exo replay`` (which must reproduce
-what the plant did with the commands of a bag):
-
-- rejected, counted by reason and never applied: bytes that do not decode, a ``name``
-  that lacks a joint, names an unknown one or repeats one (``bad_names``), ``delta_p``
-  not one value per name or ``pressure_a``/``pressure_b`` neither empty nor one per name
-  (``bad_length``), NaN or ±Inf anywhere (``non_finite``), a stamp later than the newest
-  sample (``future_stamp``: it answers nothing real), a stamp older than the held
-  command or older than the command timeout before the newest sample, a zero stamp
-  included (``stale_stamp``: it would never be applied);
-- a repeat of the held command's stamp is ignored (lockstep answers a re-published
-  sample again) and counted, not rejected;
-- |ΔP| above the per-joint limit is clipped to it (and counted); values are reordered
-  into the gate's joint order by name; the newest accepted command (by stamp) is held.
-
-The timeout rule (:meth:`CommandGate.select`): the held command applies to a sample
-stamped at most ``command_timeout`` after it (:meth:`CommandGate.expiry_ns`); otherwise,
-and before the first command, the valves are in the safe state (ΔP = 0 on every joint).
-
-Thread use in a node: :meth:`offer` from the executor thread, :meth:`select` from the
-loop; the held command is one tuple, replaced whole.
+The one implementation of the acceptance rules, clipping, newest-wins and command timeout of
+docs/BRIDGE_CONTRACT.md ("Valve commands", "Safe state"), used by the simulated plant, the
+bridge template and ``exo replay`` (which must reproduce what the plant did with the commands
+of a bag). A rejected command is counted by reason (``REJECT_*``: the keys
+``rejected_<reason>`` of /diagnostics) and never applied; a repeat of the held command's
+stamp is ignored and counted, not rejected (lockstep answers a re-published sample again).
+The held command (one tuple, replaced whole: :meth:`CommandGate.offer` from the executor
+thread, :meth:`CommandGate.select` from the loop) applies to a sample stamped at most the
+command timeout after it; otherwise, and before the first command, ΔP = 0 (the safe state).
 """
 from __future__ import annotations
 
@@ -196,3 +183,27 @@ class CommandGate:
     def reset(self) -> None:
         """Forget the held command (the safe state until the next one)."""
         self.held = None
+
+    # ------------------------------------------------------------------ a node's log lines
+
+    def warn_verdict(self, verdict: Verdict, warn) -> None:
+        """Warn of a rejected or clipped command through ``warn(key, text)`` (a throttled
+        logger, exo_rig.nodes.Throttled); call it only for such a verdict."""
+        if verdict.reason:
+            warn("rejected", f"rejected valve_command ({verdict.reason}: {verdict.detail}); "
+                             f"{self.counts['rejected']} rejected so far")
+        elif verdict.clipped:
+            warn("clipped", f"clipped valve_command {verdict.detail}; "
+                            f"{self.counts['clipped']} clipped so far")
+
+    def warn_transition(self, warn, sample_ns: int, entered: bool) -> None:
+        """Log, through the throttled ``warn``, that the rig ``entered`` the safe state at the
+        sample ``sample_ns`` (else: left it). Throttled: after a stall the state may flip
+        every few ticks, and a log line costs the loop more than a tick's budget."""
+        if entered:
+            warn("safe_state", lambda: (
+                f"safe state (newest valve command: {self.age_text(sample_ns)}, timeout "
+                f"{self.command_timeout_s * 1e3:g} ms): delta_p = 0, valves at the nominal "
+                f"pressures; {self.counts['safe_state_entries']} entries so far"))
+        else:
+            warn("leave_safe", "valve commands present: leaving the safe state", level="info")

@@ -1,16 +1,7 @@
-"""Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges).
-
-The pure cores never import rclpy; this module and the node modules do. What lives here:
-
-- the experiment config of a node (its installed default, loading it with a log line),
-- a sleep until an absolute CLOCK_MONOTONIC deadline (``clock_nanosleep`` with
-  ``TIMER_ABSTIME``; Python 3.11 has no ``time.clock_nanosleep``, so it is called from libc),
-- throttled logging cheap enough for a 2 kHz path,
-- the garbage collector's pauses, counted (:class:`GcPauses`),
-- real-time scheduling of the node's threads,
-- DiagnosticStatus construction and percentiles,
-- ``main()`` plumbing around the EventsExecutor (:func:`run_node`).
-
+"""Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges), one
+section each below: the experiment config, sleeping until a CLOCK_MONOTONIC deadline,
+throttled logging and GC pauses, real-time scheduling, /diagnostics, and ``main()`` around
+the EventsExecutor. The pure cores never import rclpy; this module and the node modules do.
 The topic contract is ``exo_rig.contract`` (with ``exo_rig.qos``), the parameter tables
 ``exo_rig.params``, the message codec ``exo_rig.codec``.
 """
@@ -29,10 +20,12 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 
-from exo_rig.contract import NS_PER_S
+from exo_rig.contract import DIAGNOSTICS, NS_PER_S
+from exo_rig.qos import diagnostics_qos
 
 # ----------------------------------------------------------------------------- config
 
@@ -40,14 +33,11 @@ def default_config_file() -> str:
     """share/exo_rig/config/default.yaml of the installed exo_rig (ament index), else the
     source tree's config/default.yaml."""
     try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
-            if os.path.isfile(path):
-                return path
-        except (PackageNotFoundError, ValueError, KeyError, LookupError):
-            pass
-    except ImportError:
+        from ament_index_python.packages import get_package_share_directory
+        path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
+        if os.path.isfile(path):
+            return path
+    except (ImportError, LookupError, ValueError):   # PackageNotFoundError is a KeyError
         pass
     from exo_rig.config import default_config_path
     return default_config_path("default.yaml")
@@ -65,6 +55,7 @@ def load_experiment_config(node, path: str):
 # ----------------------------------------------------------------------------- time
 
 
+# clock_nanosleep(TIMER_ABSTIME) from libc: Python 3.11 has no time.clock_nanosleep.
 class _Timespec(ctypes.Structure):
     _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
 
@@ -133,8 +124,6 @@ class Throttled:
         # One call site per severity: rclpy refuses a call site whose severity changes.
         if level == "info":
             self.logger.info(message)
-        elif level == "error":
-            self.logger.error(message)
         else:
             self.logger.warning(message)
 
@@ -157,6 +146,16 @@ class GcPauses:
             self.max_ns = max(self.max_ns, time.monotonic_ns() - self._start)
 
 
+def start_loop_thread(period_ns: int) -> None:
+    """Call in a node's own loop thread just before its first period: start-up objects go out
+    of the collector's way (shorter pauses per tick), and the loop, which wakes every period
+    and must get the GIL at once, gets it within a fifth of a period (by default a thread
+    that holds it, a callback in the executor thread, keeps it up to 5 ms)."""
+    gc.collect()
+    gc.freeze()
+    sys.setswitchinterval(min(sys.getswitchinterval(), period_ns / NS_PER_S / 5))
+
+
 # ----------------------------------------------------------------------------- scheduling
 
 
@@ -166,18 +165,13 @@ _WATCHDOG_THREAD = "dds.shm.wdog"
 
 def apply_realtime_priority(node, priority: int, reception_priority: int = 0,
                             applies: bool = True) -> int:
-    """Real-time scheduling of a rig node (exo_rig.params REALTIME_PRIORITY and
-    RECEPTION_PRIORITY), once the node exists (its middleware threads start with it).
-
-    ``priority`` > 0: every thread of the process on SCHED_FIFO ``priority``, as a rig
-    computer runs its control loop; threads started later inherit it. 0 leaves the
-    process's threads as they are (normal scheduling, or what ``chrt`` gave them).
-    ``reception_priority`` > 0: then the middleware's shared-memory reception threads on
-    SCHED_FIFO ``reception_priority``, above every loop thread: a reception thread that
-    cannot run for about a second gets its port declared broken, and the node never hears on
-    that port again (docs/REALTIME.md, cause 1). Both need the right to (root or
-    CAP_SYS_NICE); without it the node warns and runs on what it has. With ``applies``
-    false (lockstep: timing does not matter there) nothing changes. Returns the
+    """Real-time scheduling of a rig node (parameters REALTIME_PRIORITY and RECEPTION_PRIORITY
+    of exo_rig.params, docs/REALTIME.md), once the node exists (its middleware threads start
+    with it): ``priority`` > 0 puts every thread of the process on SCHED_FIFO ``priority``
+    (threads started later inherit it; 0 leaves them as they are), ``reception_priority`` > 0
+    the middleware's shared-memory reception threads on SCHED_FIFO ``reception_priority``,
+    above every loop thread. Without the right to (root or CAP_SYS_NICE) the node warns and
+    runs on what it has; with ``applies`` false (lockstep) nothing changes. Returns the
     ``priority`` granted to the node's threads (0 = none given)."""
     if not applies:
         return 0
@@ -233,17 +227,48 @@ def diagnostic_status(name: str, hardware_id: str, level, message: str,
                             values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
 
 
+def diagnostics_timer(node, period_s: float, statuses: Callable[[], list]) -> tuple:
+    """/diagnostics of a rig node: every ``period_s`` of the steady clock (so on sim time
+    too) a DiagnosticArray of the statuses ``statuses()`` returns. Returns (the publisher,
+    the function that publishes one array, e.g. a run's final status)."""
+    publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS, diagnostics_qos())
+
+    def publish() -> None:
+        array = DiagnosticArray()
+        array.header.stamp = node.get_clock().now().to_msg()
+        array.status = statuses()
+        publisher.publish(array)
+
+    node.create_timer(period_s, publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    return publisher, publish
+
+
+def command_diagnostics(gate, safe_state: bool, ok_text: str = "commands applied") -> tuple:
+    """(level, message, key/values) of the valve commands a rig took through its
+    exo_rig.command_gate.CommandGate ``gate``, with the keys docs/BRIDGE_CONTRACT.md asks of
+    a bridge's /diagnostics; ``safe_state`` as the rig reports it."""
+    c = gate.counts
+    values = {
+        "safe_state": safe_state, "safe_state_entries": c["safe_state_entries"],
+        "command_timeout_s": gate.command_timeout_s, "delta_p_limit_bar": list(gate.limits),
+        "commands_received": c["received"], "commands_accepted": c["accepted"],
+        "commands_rejected": c["rejected"],
+        **{f"rejected_{k}": v for k, v in gate.rejected.items()},
+        "commands_clipped": c["clipped"], "commands_late": c["late"],
+        "commands_repeated": c["repeated"],
+    }
+    if safe_state:
+        return WARN, "safe state: no recent valve command (delta_p = 0)", values
+    if c["rejected"]:
+        return WARN, f"{c['rejected']} commands rejected", values
+    return OK, ok_text, values
+
+
 def percentiles(values: Sequence[float], qs: Iterable[float]) -> list:
     """Nearest-rank percentiles of ``values`` (NaN for an empty sequence)."""
     data = sorted(values)
     n = len(data)
-    out = []
-    for q in qs:
-        if n == 0:
-            out.append(math.nan)
-        else:
-            out.append(data[min(n - 1, max(0, int(math.ceil(q / 100.0 * n)) - 1))])
-    return out
+    return [data[min(n - 1, max(0, math.ceil(q / 100.0 * n) - 1))] if n else math.nan for q in qs]
 
 
 # ----------------------------------------------------------------------------- main()
@@ -284,25 +309,25 @@ def spin_in_thread(executor, context=None, stop: threading.Event | None = None,
     return thread
 
 
-def close_executor(executor, thread: threading.Thread | None, node=None) -> None:
+def close_executor(executor, thread: threading.Thread | None = None, *nodes) -> None:
     """Tear down what :func:`spin_in_thread` started: wake the executor and join its thread
     (after the caller has set the thread's stop event or shut its context down), destroy
-    ``node`` if there is one, then shut the executor down."""
+    ``nodes`` (None: no node), then shut the executor down."""
     if thread is not None:
         executor.wake()
         thread.join(timeout=2.0)
-    if node is not None:
-        executor.remove_node(node)
-        node.destroy_node()
+    for node in nodes:
+        if node is not None:
+            executor.remove_node(node)
+            node.destroy_node()
     executor.shutdown(timeout_sec=1.0)
 
 
-def run_node(make_node: Callable[[], Any], args=None,
-             body: Callable[[Any, Any], None] | None = None) -> int:
+def run_node(make_node: Callable[[], Any], args=None, own_loop: bool = False) -> int:
     """``main()`` of a rig node: init, build the node, spin it with the EventsExecutor,
-    clean shut-down on SIGINT/SIGTERM. With ``body(node, executor)`` the executor spins in a
-    second thread and ``body`` runs in the main thread (the plant's own loop); otherwise
-    the main thread spins. Returns the process exit code (1 if the node failed)."""
+    clean shut-down on SIGINT/SIGTERM. With ``own_loop`` the executor spins in a second
+    thread and the main thread runs ``node.run()`` (the plant's and the bridge's loop);
+    otherwise the main thread spins. Returns the process exit code (1 if the node failed)."""
     rclpy.init(args=args)
     node = None
     code = 0
@@ -316,11 +341,11 @@ def run_node(make_node: Callable[[], Any], args=None,
         # full collection then walks only what the run itself allocates.
         gc.collect()
         gc.freeze()
-        if body is None:
-            spin(executor)
-        else:
+        if own_loop:
             thread = spin_in_thread(executor, stop=stop)
-            body(node, executor)
+            node.run()
+        else:
+            spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - report why the node died, then exit non-zero

@@ -1,24 +1,13 @@
 """How the project compiles its physics and control laws: numba, with an on-disk cache.
 
-:func:`njit` is ``numba.njit`` with the project's settings:
-
-* ``cache=True``: the machine code is kept on disk, so only the first process after a change
-  compiles (a few seconds per entry point); later processes load it (milliseconds).
-* ``error_model="numpy"``: a division by zero gives inf/NaN instead of raising, as in plain
-  float arithmetic on a diverging state; the callers test the state for finiteness.
-* no ``fastmath``: IEEE arithmetic in the written order, so a law compiled here gives the
-  same floats as the same law run as plain Python (the controller node runs the control laws
-  that way; the offline loop compiles them) and as any other compiled caller.
-
-numba caches each function against its own source file only: a compiled caller in one module
-would not notice a change of a function it calls in another.  So the cache directory is keyed
-by a hash of every module whose functions are compiled (:data:`COMPILED_MODULES`): changing
-any of them starts a fresh cache (one cold compile), and no stale machine code is ever loaded.
-The directory is ``$EXO_NUMBA_CACHE_DIR`` (default ``~/.cache/exo/numba``) / ``<hash>``.
-
-:func:`compile_plain` compiles a plain Python function written elsewhere (the control laws of
-:mod:`exo_control`, which itself does not need numba) together with the plain functions it
-calls, so that one source serves both the plain-Python node and the compiled offline loop.
+:func:`njit` is ``numba.njit`` with ``cache=True``; ``error_model="numpy"`` (a division by
+zero gives inf/NaN, as plain floats do on a diverging state; callers test for finiteness);
+no ``fastmath`` (IEEE arithmetic in the written order: compiled and plain Python give the same
+floats). The cache, ``$EXO_NUMBA_CACHE_DIR`` (default ``~/.cache/exo/numba``) / ``<hash>``, is
+keyed by a hash of every module in :data:`COMPILED_MODULES`, because numba checks a function
+against its own file only (docs/ARCHITECTURE.md). :func:`compile_plain` compiles a plain
+function written elsewhere (the control laws of :mod:`exo_control`, which needs no numba) with
+the plain functions it calls: one source for the plain-Python node and the compiled loop.
 """
 from __future__ import annotations
 

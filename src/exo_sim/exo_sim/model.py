@@ -4,30 +4,21 @@
 one ``ModelConfig``: its methods name the joints and take tuples, and call the compiled
 functions that the plant, replay, identification and the offline loop run too.
 
-Units and signs: angles rad, velocities rad/s, pressures bar, forces N, torques N·m.
-Joint coordinates θ = (θ1, θ2): θ1 hip flexion, θ2 knee flexion (anatomical convention) or
-the paper's angles (``convention: paper``).  Positive ΔP inflates muscle a (the flexor,
-Pa = P0a + ΔP) and deflates muscle b (Pb = P0b − ΔP), giving positive torque.
-
-The dynamics are the paper's eq. 13 in its coordinates ψ (ψ1 thigh angle from the horizontal,
-ψ2 knee angle relative to the thigh, both counter-clockwise):
-
-    anatomical: ψ1 = θ1 − π/2, ψ2 = −θ2, s = −1;      paper: ψ = θ, s = +1
-    M(ψ) ψ̈ + N(ψ, ψ̇) = τψ,  τψ = (τ_hip, s·τ_knee),  θ̈ = (ψ̈1, s·ψ̈2)
-
-so that in joint coordinates M_θ = T M_ψ T and N_θ = T N_ψ with T = diag(1, s).
+Units and signs: angles rad, velocities rad/s, pressures bar, forces N, torques N·m; joint
+angles θ = (θ1 hip flexion, θ2 knee flexion), anatomical or the paper's (``convention``);
+positive ΔP inflates muscle a (the flexor, Pa = P0a + ΔP) and deflates muscle b (Pb = P0b −
+ΔP), giving positive torque. The dynamics are eq. 13 in the paper's coordinates ψ, mapped
+from θ as docs/MODEL.md §1.6 says (M_θ = T M_ψ T, N_θ = T N_ψ, T = diag(1, s)).
 """
 
 import math
 
-from exo_rig.config import Config, ModelConfig, effective_model
+from exo_rig.config import ModelConfig
 from exo_rig.contract import JOINT_NAMES
 
 from . import physics as ph
 
-__all__ = ["Model", "JOINTS"]
-
-JOINTS = JOINT_NAMES
+__all__ = ["Model"]
 
 Pair = tuple[float, float]
 
@@ -41,18 +32,11 @@ class Model:
         self.config = model_config
         self.prm, self.opt = plant_parameters(model_config, 1.0)
         p0 = model_config.nominal_pressure_bar
-        self.p0 = {j: (getattr(p0, j).a, getattr(p0, j).b) for j in JOINTS}
+        self.p0 = {j: (getattr(p0, j).a, getattr(p0, j).b) for j in JOINT_NAMES}
         pma = model_config.pma
         self.r = pma.pulley_radius_m
         self.b_inflation = (pma.b0_inflation_n_s_per_m, pma.b1_inflation_n_s_per_m_bar)
         self.b_deflation = (pma.b0_deflation_n_s_per_m, pma.b1_deflation_n_s_per_m_bar)
-        self.s = self.prm[ph.SIGN]
-
-    @classmethod
-    def from_config(cls, cfg: Config, rig: bool | None = False) -> "Model":
-        """Model of ``cfg``; ``rig=True`` (or None with ``cfg.rig.enabled``) applies the rig's
-        parameter mismatch ``rig.model_overrides``."""
-        return cls(effective_model(cfg, rig))
 
     # ---------------------------------------------------------------- PMA pair (eq. 1-7)
 
@@ -66,10 +50,6 @@ class Model:
         sign of dΔP/dt, ``rising`` = ΔP increasing (a inflates, b deflates) else the reverse."""
         b0a, b1a, b0b, b1b = ph.damping_coefficients(self.prm, self.opt, bool(rising))
         return (b0a, b1a), (b0b, b1b)
-
-    def contraction(self, theta: float, dtheta: float) -> tuple[float, float, float, float]:
-        """Eq. 4: (xa, xb, ẋa, ẋb) [m, m/s]; xa = r(π/2 + θ), xb = r(π/2 − θ)."""
-        return ph.contraction(self.r, float(theta), float(dtheta))
 
     def muscle_forces(self, joint: str, theta: float, dtheta: float, dp: float = 0.0,
                       rising: bool = True, pressures: Pair | None = None) -> Pair:
@@ -114,11 +94,6 @@ class Model:
 
     # ---------------------------------------------------------------- rigid body (eq. 13)
 
-    def to_psi(self, q: Pair, dq: Pair = (0.0, 0.0)) -> tuple[Pair, Pair]:
-        """Joint angles θ -> paper coordinates ψ (and velocities)."""
-        p1, p2, d1, d2 = ph.to_psi(self.prm, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]))
-        return (p1, p2), (d1, d2)
-
     def mass_matrix_psi(self, psi: Pair):
         """M(ψ) of eq. 13 [kg·m²] as ((M11, M12), (M21, M22))."""
         m11, m12, m22 = ph.mass_matrix_psi(self.prm, self.opt, float(psi[1]))
@@ -128,10 +103,6 @@ class Model:
         """Velocity part of N: (−h ψ̇2² − 2h ψ̇1ψ̇2, h ψ̇1²), h = m2a1l2 sin ψ2 [N·m]."""
         return ph.coriolis_psi(self.prm, float(psi[1]), float(dpsi[0]), float(dpsi[1]))
 
-    def gravity_psi(self, psi: Pair) -> Pair:
-        """Gravity part of N: g[(m2a1 + m1l1) cos ψ1 + m2l2 cos(ψ1+ψ2)], g m2l2 cos(ψ1+ψ2)."""
-        return ph.gravity_psi(self.prm, float(psi[0]), float(psi[1]))
-
     def mass_matrix(self, q: Pair):
         """Mass matrix in joint coordinates, M_θ = T M_ψ T (M12 multiplied by s)."""
         m11, m12, m22 = ph.mass_matrix(self.prm, self.opt, float(q[1]))
@@ -140,10 +111,6 @@ class Model:
     def gravity_torques(self, q: Pair) -> Pair:
         """Torque [N·m] needed at the joints to hold q at rest, G_θ = T G_ψ."""
         return ph.bias_torques(self.prm, float(q[0]), float(q[1]), 0.0, 0.0)
-
-    def bias_torques(self, q: Pair, dq: Pair) -> Pair:
-        """N_θ = T (C(ψ, ψ̇) + G(ψ)) in joint coordinates [N·m]."""
-        return ph.bias_torques(self.prm, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]))
 
     def accelerations(self, q: Pair, dq: Pair, dp: Pair, rising=(True, True)) -> Pair:
         """θ̈ [rad/s²] from M_θ θ̈ = τ_actuators + τ_stops − N_θ."""
@@ -175,7 +142,7 @@ class Model:
         stop = self.stop_torques(q, (0.0, 0.0))
         alpha = self.alpha(q)
         out = []
-        for i, joint in enumerate(JOINTS):
+        for i, joint in enumerate(JOINT_NAMES):
             scale = 1.0 if i == 0 else alpha
             target = need[i] - stop[i]
 

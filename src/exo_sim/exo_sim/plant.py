@@ -1,14 +1,9 @@
 """Per-tick plant: the leg of :mod:`exo_sim.physics` stepped at a fixed step, ΔP held (ZOH).
 
 A :class:`Plant` holds one configuration's parameters and state in the flat arrays of
-:mod:`exo_sim.physics` and calls its compiled functions: :func:`~exo_sim.physics.plant_step`
-once per tick (the plant node, at 2 kHz), :func:`~exo_sim.physics.encoder_reading` for the
-encoder view and :func:`~exo_sim.physics.diagnostics` for the published pressures, forces
-and torques.  The offline loop, replay and identification call the same functions, so they
-compute the same numbers.
-
-Joint coordinates and signs as in :mod:`exo_sim.physics`: q = (θ_hip, θ_knee) [rad], ΔP
-[bar] positive inflates the flexor (muscle a).
+:mod:`exo_sim.physics` and calls its compiled functions (``plant_step`` once per tick of the
+plant node, ``encoder_reading``, ``diagnostics``), the same that the offline loop, replay and
+identification call. Joint coordinates and signs as in :mod:`exo_sim.physics`.
 """
 
 import math
@@ -111,12 +106,9 @@ def settled_state(prm: np.ndarray, opt: np.ndarray, q_rad, dq_rad_s) -> tuple[np
 class Plant:
     """The exoskeleton leg stepped at a fixed step with the ΔP input held (ZOH).
 
-    ``Plant(config, rig=None)``: ``rig`` None follows ``config.rig.enabled``; True/False
-    forces the rig extensions (valve lag + transport delay + supply clip per muscle, encoder
-    quantisation/noise, ``rig.model_overrides`` parameter mismatch) on or off.  Off, the
-    plant is the nominal ideal model of ``config.model``.
-
-    ``step_s`` / ``method`` override ``config.integrator`` (e.g. for replay at another step).
+    ``rig`` None follows ``config.rig.enabled``; True/False forces the rig extensions (valves,
+    encoder, ``rig.model_overrides``: docs/MODEL.md §6) on or off; off, the plant is the
+    nominal model of ``config.model``. ``step_s`` / ``method`` override ``config.integrator``.
     State: ``t_s`` [s], ``q`` (θ_hip, θ_knee) [rad], ``dq`` [rad/s], plain floats.
     """
 
@@ -241,21 +233,16 @@ class Plant:
         tuple): ``delta_p_bar`` (last command), ``pressure_a_bar``, ``pressure_b_bar``,
         ``force_a_n``, ``force_b_n``, ``pair_torque_n_m`` (τa − τb, knee before α), ``alpha``,
         ``effort_n_m`` (actuator torque at the joint, knee = α·pair), ``stop_torque_n_m``."""
-        return diagnostics_dict(self.t_s, (self._st[ph.LAST_DP_HIP], self._st[ph.LAST_DP_KNEE]),
-                                ph.diagnostics(self._st, self.prm, self.opt))
-
-
-def diagnostics_dict(t_s: float, delta_p_bar: tuple, d: tuple) -> dict:
-    """:meth:`Plant.diagnostics` from the fields of :func:`exo_sim.physics.diagnostics`."""
-    return {
-        "t_s": t_s,
-        "delta_p_bar": (float(delta_p_bar[0]), float(delta_p_bar[1])),
-        "pressure_a_bar": (d[0], d[2]),
-        "pressure_b_bar": (d[1], d[3]),
-        "force_a_n": (d[4], d[6]),
-        "force_b_n": (d[5], d[7]),
-        "pair_torque_n_m": (d[8], d[9]),
-        "alpha": d[10],
-        "effort_n_m": (d[11], d[12]),
-        "stop_torque_n_m": (d[13], d[14]),
-    }
+        d = ph.diagnostics(self._st, self.prm, self.opt)   # the fields of physics.DIAGNOSTICS
+        return {
+            "t_s": self.t_s,
+            "delta_p_bar": (float(self._st[ph.LAST_DP_HIP]), float(self._st[ph.LAST_DP_KNEE])),
+            "pressure_a_bar": (d[0], d[2]),
+            "pressure_b_bar": (d[1], d[3]),
+            "force_a_n": (d[4], d[6]),
+            "force_b_n": (d[5], d[7]),
+            "pair_torque_n_m": (d[8], d[9]),
+            "alpha": d[10],
+            "effort_n_m": (d[11], d[12]),
+            "stop_torque_n_m": (d[13], d[14]),
+        }

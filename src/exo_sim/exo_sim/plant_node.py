@@ -1,49 +1,22 @@
 """The simulated rig: ``ros2 run exo_sim plant`` (or ``python -m exo_sim.plant_node``).
 
-It integrates the leg model (``exo_sim.plant.Plant``, plain floats) and honours the
-hardware bridge contract of docs/BRIDGE_CONTRACT.md, so the controller cannot tell it
-from a valve/encoder bridge:
-
-- ``joint_states`` (sensor_msgs/JointState): one sample per control period (0.5 ms), names
-  ``hip``, ``knee``, position [rad] (the encoder view: exact floats unless the rig config
-  adds quantisation/noise), velocity [rad/s], effort = actuator torque at the joint [N·m]
-  (realtime: on every ``effort_decimation``-th sample, empty on the others),
-  ``header.stamp`` = the time of the sample.
-- ``valve_command`` (exo_msgs/ValveCommand): the newest valid command is held (ZOH) until
-  the next one. A command is *newest* by stamp; its stamp names the JointState it answers.
-  Rejected (counted, warned about at most once a second, never integrated): NaN/Inf,
-  unknown, missing or duplicated joint names, arrays of the wrong length, a stamp later
-  than the newest published sample. |ΔP| above ``delta_p_limit_bar`` is clipped and counted.
-- Safe state: when the held command is older than ``command_timeout_s`` (measured between
-  its stamp and the sample the step starts from), or there is none yet, the valves get
-  ΔP = 0 (both muscles at their nominal pressure) until a recent command arrives.
-- ``plant_diagnostics`` (exo_msgs/PlantDiagnostics): pressures, forces, torques, applied
-  ΔP, safe state; ``/diagnostics`` (1 Hz): loop rate, period percentiles, overruns,
-  commands received / rejected / clipped / late, safe-state entries.
-- ``~/reset`` (std_srvs/Trigger): the leg goes back to its initial state at the next sample.
-
-Two loops (parameter ``mode``):
-
-- ``realtime``: the main thread runs on absolute CLOCK_MONOTONIC deadlines (clock_nanosleep
-  TIMER_ABSTIME); the EventsExecutor spins in a second thread for the subscription, the
-  service and the diagnostics timer. Sample k+1 goes out at its deadline t_{k+1}; in
-  between, the loop steps the model over [t_k, t_{k+1}) as soon as the command answering
-  sample k is in (waiting for it at most ``command_wait_s`` past the deadline, since the
-  simulated rig, like the offline loop, has no computational delay), else with the held one.
-- ``lockstep``: the plant is the clock. It publishes ``/clock`` = the sample's time, then
-  the sample, and steps only when the command stamped with that sample has arrived. Every
-  node runs on sim time; the run is deterministic and equals the offline closed loop.
+It integrates the leg model (``exo_sim.plant.Plant``, plain floats) and honours the hardware
+bridge contract, docs/BRIDGE_CONTRACT.md (the plant is its reference implementation), so the
+controller cannot tell it from a valve/encoder bridge: ``joint_states``, ``valve_command``
+through the command gate (``exo_rig.command_gate``), ``plant_diagnostics``, ``/diagnostics``
+and ``~/reset`` (std_srvs/Trigger: the leg back to its initial state at the next sample).
+Its two loops (parameter ``mode``) are docs/TOPICS.md's "The two loops": ``realtime``, the
+main thread on absolute CLOCK_MONOTONIC deadlines while the EventsExecutor spins in a second
+thread; ``lockstep``, the plant as the clock (``/clock``, then the sample, and a step only
+once the command stamped with it has arrived), deterministic and equal to the offline loop.
 """
 from __future__ import annotations
 
-import gc
 import struct
 import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -55,7 +28,6 @@ from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
 from exo_rig.contract import (
     CLOCK,
-    DIAGNOSTICS,
     JOINT_STATES,
     NS_PER_S,
     PLANT_DIAGNOSTICS,
@@ -69,11 +41,14 @@ from exo_rig.nodes import (
     GcPauses,
     Throttled,
     apply_realtime_priority,
+    command_diagnostics,
     diagnostic_status,
+    diagnostics_timer,
     load_experiment_config,
     percentiles,
     run_node,
     sleep_until_ns,
+    start_loop_thread,
 )
 from exo_rig.params import (
     CONFIG_FILE,
@@ -88,7 +63,7 @@ from exo_rig.params import (
     declare_parameters,
     table,
 )
-from exo_rig.qos import diagnostics_qos, loop_input_qos, stream_qos
+from exo_rig.qos import loop_input_qos, stream_qos
 from exo_sim.plant import Plant
 
 _CDR_HEADER = b"\x00\x01\x00\x00"
@@ -180,30 +155,15 @@ class PlantNode(Node):
         p = declare_parameters(self, [row.with_default(limits)
                                       if row.name == "delta_p_limit_bar" else row
                                       for row in PARAMETERS if row is not CONFIG_FILE])
-        self.mode = p["mode"]
+        vars(self).update(p)   # every parameter, an attribute of its name
         self.realtime_priority = apply_realtime_priority(
             self, p["realtime_priority"], p["reception_priority"], self.mode == "realtime")
-        self.command_timeout_s = p["command_timeout_s"]
         self.delta_p_limit_bar = list(p["delta_p_limit_bar"])
         self.gate = CommandGate(self.joint_names, self.delta_p_limit_bar,
                                 self.command_timeout_s)
-        self.diagnostics_decimation = p["diagnostics_decimation"]
         # Lockstep always carries effort (its bag must equal exo simulate's).
         self.effort_decimation = p["effort_decimation"] if self.mode == "realtime" else 1
-        self.diagnostics_period_s = p["diagnostics_period_s"]
         qos_depth = p["qos_depth"]
-        self.writer_depth = p["writer_depth"]
-        self.duration_s = p["duration_s"]
-        self.wait_for_subscribers = p["wait_for_subscribers"]
-        self.wait_for_recorder = p["wait_for_recorder"]
-        self.wait_for_first_command = p["wait_for_first_command"]
-        self.start_delay_s = p["start_delay_s"]
-        self.wait_timeout_s = p["wait_timeout_s"]
-        self.final_ack_timeout_s = p["final_ack_timeout_s"]
-        self.lockstep_wait_s = p["lockstep_wait_s"]
-        self.lockstep_republish_s = p["lockstep_republish_s"]
-        self.command_wait_s = p["command_wait_s"]
-        self.max_catchup_ticks = p["max_catchup_ticks"]
 
         # Timing: one published sample per control period, integrated in whole model steps.
         sample_s = self.config.controller.sample_time_s
@@ -216,8 +176,6 @@ class PlantNode(Node):
         kept = stream_qos(max(qos_depth, self.writer_depth))
         self._js_pub = self.create_publisher(JointState, JOINT_STATES, kept)
         self._diag_pub = self.create_publisher(PlantDiagnostics, PLANT_DIAGNOSTICS, kept)
-        self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS,
-                                                 diagnostics_qos())
         self._clock_pub = (self.create_publisher(ClockMsg, CLOCK, qos)
                            if self.mode == "lockstep" else None)
         self._cmd_sub = self.create_subscription(
@@ -225,8 +183,8 @@ class PlantNode(Node):
             loop_input_qos(p["input_reliability"], qos_depth, self.mode == "lockstep"),
             raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
-        self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_status,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._status_pub, self._publish_status = diagnostics_timer(
+            self, self.diagnostics_period_s, self._statuses)
 
         # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
         self._js_layout = joint_state_layout(self.joint_names)
@@ -234,7 +192,8 @@ class PlantNode(Node):
         self._pd_layout = plant_diagnostics_layout(self.joint_names)
         self._js_bytes = self._clock_bytes = b""
 
-        # The held command is the gate's (written by the executor thread, see _cmd).
+        # The held command is gate.held: (stamp_ns, ΔP per joint in plant order) or None,
+        # replaced whole by the executor thread.
         self._awaited_ns = -1          # stamp whose command the loop waits for
         self._cmd_event = threading.Event()
         self._reset_requested = False
@@ -268,11 +227,6 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ commands (executor)
 
     @property
-    def _cmd(self) -> tuple | None:
-        """The held command (stamp_ns, ΔP per joint in plant order), or None."""
-        return self.gate.held
-
-    @property
     def safe_state(self) -> bool:
         return self.gate.safe_state
 
@@ -281,15 +235,10 @@ class PlantNode(Node):
         (rclpy's conversion to a message object costs more than the model step)."""
         gate = self.gate
         verdict = gate.offer_cdr(data, self.stamp_ns)
+        if verdict.reason or verdict.clipped:
+            gate.warn_verdict(verdict, self._warn)
         if not verdict.accepted:
-            if verdict.reason:
-                self._warn("rejected", f"rejected valve_command ({verdict.reason}: "
-                                       f"{verdict.detail}); {gate.counts['rejected']} "
-                                       "rejected so far")
             return
-        if verdict.clipped:
-            self._warn("clipped", f"clipped valve_command {verdict.detail}; "
-                                  f"{gate.counts['clipped']} clipped so far")
         t_ns = gate.held[0]
         if not verdict.late:
             self._round_trips.append(time.monotonic_ns() - self._published_at)
@@ -321,12 +270,8 @@ class PlantNode(Node):
             return
         if self.start_delay_s > 0.0:
             self._stop.wait(self.start_delay_s)
-        gc.collect()
-        gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses per tick
+        start_loop_thread(self.dt_ns)
         self._gc = GcPauses()
-        # The loop wakes every 0.5 ms and must get the GIL at once; by default a thread
-        # that holds it (a callback in the executor thread) keeps it up to 5 ms.
-        sys.setswitchinterval(min(sys.getswitchinterval(), self.dt_ns / NS_PER_S / 5))
         if self.mode == "lockstep":
             self._run_lockstep()
         else:
@@ -347,14 +292,24 @@ class PlantNode(Node):
                     f"{pub.topic_name}: not every subscriber acknowledged the last samples "
                     f"within {self.final_ack_timeout_s:g} s")
 
+    def _missing_peers(self, need_subs: int, need_cmd: bool) -> list:
+        """What the run still waits for before its first sample (empty: nothing)."""
+        missing = []
+        subs = self._js_pub.get_subscription_count()
+        if subs < need_subs:
+            missing.append(f"{subs}/{need_subs} joint_states subscribers")
+        if need_cmd and self._cmd_sub.get_publisher_count() < 1:
+            missing.append("no valve_command publisher (controller not active?)")
+        unrecorded = self._unrecorded_topics()
+        if unrecorded:
+            missing.append(f"{self.wait_for_recorder} not subscribed to {', '.join(unrecorded)}")
+        return missing
+
     def _unrecorded_topics(self) -> list:
         """The run's topics that the node ``wait_for_recorder`` does not subscribe to yet."""
         name = self.wait_for_recorder
-        if not name:
-            return []
-        return [topic for topic in RIG_TOPICS
-                if not any(info.node_name == name
-                           for info in self.get_subscriptions_info_by_topic(topic))]
+        return [topic for topic in RIG_TOPICS if name and not any(
+            info.node_name == name for info in self.get_subscriptions_info_by_topic(topic))]
 
     def _wait_for_peers(self) -> bool:
         need_subs = self.wait_for_subscribers
@@ -364,20 +319,10 @@ class PlantNode(Node):
         deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s > 0 else None
         logged = False
         while self._running():
-            subs = self._js_pub.get_subscription_count()
-            pubs = self._cmd_sub.get_publisher_count()
-            unrecorded = self._unrecorded_topics()
-            if subs >= need_subs and (pubs >= 1 or not need_cmd) and not unrecorded:
+            missing = self._missing_peers(need_subs, need_cmd)
+            if not missing:
                 return True
             if deadline is not None and time.monotonic() > deadline:
-                missing = []
-                if subs < need_subs:
-                    missing.append(f"{subs}/{need_subs} joint_states subscribers")
-                if need_cmd and pubs < 1:
-                    missing.append("no valve_command publisher (controller not active?)")
-                if unrecorded:
-                    missing.append(f"{self.wait_for_recorder} not subscribed to "
-                                   f"{', '.join(unrecorded)}")
                 self.get_logger().warning(
                     f"starting after {self.wait_timeout_s:g} s without: {'; '.join(missing)}")
                 return True
@@ -400,7 +345,7 @@ class PlantNode(Node):
         limit = (time.monotonic_ns() + seconds_to_ns(self.wait_timeout_s)
                  if self.wait_timeout_s > 0 else None)
         while self._running():
-            cmd = self._cmd
+            cmd = self.gate.held
             if cmd is not None and cmd[0] >= t0:
                 break
             if limit is not None and time.monotonic_ns() > limit:
@@ -432,10 +377,7 @@ class PlantNode(Node):
         dp = gate.select(self.stamp_ns)   # the timeout rule
         if not gate.safe_state:
             if was_safe:
-                # Throttled: after a stall the state may flip every few ticks, and a log line
-                # costs the loop more than a tick's budget.
-                self._warn("leave_safe", "valve commands present: leaving the safe state",
-                           level="info")
+                gate.warn_transition(self._warn, self.stamp_ns, entered=False)
             if gate.held[0] == self.stamp_ns:
                 counts["ticks_fresh_command"] += 1
             else:
@@ -443,10 +385,7 @@ class PlantNode(Node):
             return dp
         counts["ticks_safe"] += 1
         if not was_safe:
-            self._warn("safe_state", lambda: (
-                f"valve command timeout (newest: {gate.age_text(self.stamp_ns)}, limit "
-                f"{self.command_timeout_s * 1e3:g} ms): valves in the safe state (delta_p = 0, "
-                f"nominal pressures); {gate.counts['safe_state_entries']} entries so far"))
+            gate.warn_transition(self._warn, self.stamp_ns, entered=True)
         return dp
 
     def _step(self) -> None:
@@ -532,11 +471,6 @@ class PlantNode(Node):
         self._prepare_sample(t_ns)
         self._send_sample()
 
-    def _advance(self) -> None:
-        """Step the model over one sample period and publish the next sample."""
-        self._step()
-        self._publish_sample(self.stamp_ns + self.dt_ns)
-
     def _done(self) -> bool:
         return 0 <= self._end_tick <= self.tick
 
@@ -555,7 +489,7 @@ class PlantNode(Node):
             deadline = self._await_first_command(deadline)
         max_late = self.max_catchup_ticks * dt
         wait_ns = seconds_to_ns(self.command_wait_s)
-        event = self._cmd_event
+        event, gate = self._cmd_event, self.gate
         while self._running() and not self._done():
             deadline += dt
             # Wait past the deadline only while a controller is answering (in the safe state
@@ -563,14 +497,14 @@ class PlantNode(Node):
             # catches up first).
             give_up = deadline + (wait_ns if not self.safe_state
                                   and time.monotonic_ns() < deadline else 0)
-            cmd = self._cmd
+            cmd = gate.held
             while cmd is None or cmd[0] < self.stamp_ns:
                 remaining = give_up - time.monotonic_ns()
                 if remaining <= 0:
                     break
                 event.wait(remaining / NS_PER_S)
                 event.clear()
-                cmd = self._cmd
+                cmd = gate.held
             if cmd is not None and cmd[0] >= self.stamp_ns and \
                     time.monotonic_ns() > deadline:
                 self.counts["ticks_waited_for_command"] += 1
@@ -616,7 +550,7 @@ class PlantNode(Node):
             # Wait for the command that answers the last sample.
             give_up = time.monotonic_ns() + wait_ns
             while self._running():
-                cmd = self._cmd
+                cmd = self.gate.held
                 if cmd is not None and cmd[0] >= self.stamp_ns:
                     break
                 if self._cmd_event.wait(republish_s):
@@ -631,7 +565,8 @@ class PlantNode(Node):
                 self._republish()
             if not self._running() or self._done():
                 break
-            self._advance()
+            self._step()   # over one sample period, then the next sample
+            self._publish_sample(self.stamp_ns + self.dt_ns)
         if self._done():
             self.get_logger().info(f"duration {self.duration_s:g} s reached: stopping")
 
@@ -642,7 +577,7 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ /diagnostics
 
-    def _publish_status(self) -> None:
+    def _statuses(self) -> list:
         now = time.monotonic_ns()
         last_time, last_ticks = self._status_last
         ticks = self.tick
@@ -662,32 +597,23 @@ class PlantNode(Node):
             "rate_hz": rate, "period_p50_ms": p50, "period_p99_ms": p99, "period_max_ms": pmax,
             "publish_delay_p50_ms": d50 / 1e6, "publish_delay_p99_ms": d99 / 1e6,
             "publish_delay_max_ms": dmax / 1e6,
-            "samples": ticks + 1, "overruns": c["overruns"], "resyncs": c["resyncs"],
-            "periods_unpublished": c["periods_unpublished"],
-            "samples_published": c["samples_published"],
+            "samples": ticks + 1,
+            **{key: c[key] for key in ("overruns", "resyncs", "periods_unpublished",
+                                       "samples_published", "resets", "lockstep_timeouts")},
             "loop_lateness_max_ms": self._late_max_ns / 1e6,
             "publish_max_ms": self._publish_max_ns / 1e6,
             "gc_collections": self._gc.collections if self._gc else 0,
             "gc_pause_max_ms": self._gc.max_ns / 1e6 if self._gc else 0.0,
-            "resets": c["resets"], "lockstep_timeouts": c["lockstep_timeouts"],
             "sim_time_s": max(0, self.stamp_ns) / 1e9 if self.mode == "lockstep" else "",
         }
-        g, gc_ = self.gate, self.gate.counts
-        cmd_values = {
-            "safe_state": g.safe_state, "safe_state_entries": gc_["safe_state_entries"],
-            "command_timeout_s": self.command_timeout_s,
+        cmd_level, cmd_msg, cmd_values = command_diagnostics(self.gate, self.safe_state)
+        cmd_values.update({
             "delta_p_applied_bar": list(self.applied),
-            "delta_p_limit_bar": list(self.delta_p_limit_bar),
-            "commands_received": gc_["received"], "commands_accepted": gc_["accepted"],
-            "commands_rejected": gc_["rejected"],
-            **{f"rejected_{k}": v for k, v in g.rejected.items()},
-            "commands_clipped": gc_["clipped"], "commands_late": gc_["late"],
-            "commands_repeated": gc_["repeated"],
             "round_trip_p50_ms": rt50 / 1e6, "round_trip_p99_ms": rt99 / 1e6,
             "ticks_fresh_command_pct": 100.0 * c["ticks_fresh_command"] / stepped,
-            "ticks_held_command": c["ticks_held_command"], "ticks_safe": c["ticks_safe"],
-            "ticks_waited_for_command": c["ticks_waited_for_command"],
-        }
+            **{key: c[key] for key in ("ticks_held_command", "ticks_safe",
+                                       "ticks_waited_for_command")},
+        })
         name = self.get_fully_qualified_name()
         running = ticks >= 0
         if not running:
@@ -696,24 +622,13 @@ class PlantNode(Node):
             loop_level, loop_msg = WARN, f"loop slow: {rate:.0f} Hz"
         else:
             loop_level, loop_msg = OK, f"{rate:.0f} Hz"
-        if self.safe_state:
-            cmd_level, cmd_msg = WARN, "safe state: no recent valve command (delta_p = 0)"
-        elif gc_["rejected"]:
-            cmd_level, cmd_msg = WARN, f"{gc_['rejected']} commands rejected"
-        else:
-            cmd_level, cmd_msg = OK, "commands applied"
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [
-            diagnostic_status(f"{name}: loop", "exo_sim", loop_level, loop_msg, loop_values),
-            diagnostic_status(f"{name}: valve commands", "exo_sim", cmd_level, cmd_msg,
-                              cmd_values),
-        ]
-        self._status_pub.publish(array)
+        return [diagnostic_status(f"{name}: loop", "exo_sim", loop_level, loop_msg, loop_values),
+                diagnostic_status(f"{name}: valve commands", "exo_sim", cmd_level, cmd_msg,
+                                  cmd_values)]
 
 
 def main(args=None) -> None:
-    sys.exit(run_node(PlantNode, args, body=lambda node, _executor: node.run()))
+    sys.exit(run_node(PlantNode, args, own_loop=True))
 
 
 if __name__ == "__main__":
