@@ -3,6 +3,7 @@ refused unless --overwrite (one rule, declared with cli.add_output_option), a re
 closes stdout early ends the command quietly, `exo bag info` rates over each topic's own
 span, and broken YAML (file or --set) is told in one line with its line and column."""
 import json
+import signal
 import subprocess
 import sys
 
@@ -98,6 +99,23 @@ def test_human_output_into_a_closed_pipe_ends_quietly():
     err = err.decode()
     assert proc.returncode == 0, err
     assert "Traceback" not in err and "Exception ignored" not in err and "BrokenPipe" not in err
+
+
+def test_ctrl_c_ends_a_command_with_one_line_and_status_130():
+    """SIGINT while a command runs (here a long `exo simulate`, once it has said what it
+    simulates) is the user's choice: one line, exit status 130, no traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "exo_tools.cli", "simulate", "--duration", "3600"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        while not proc.stderr.readline().startswith("simulating"):
+            assert proc.poll() is None, "exo simulate ended before it began"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert err.strip() == "exo simulate: interrupted", err
 
 
 def test_bag_info_rate_is_over_each_topics_own_span(tmp_path, capsys):

@@ -193,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as err:
         print(f"exo {args.command}: error: {err}", file=sys.stderr)
         return err.exit_code
+    except KeyboardInterrupt:   # Ctrl-C: the user's choice, not a crash (the shell's 128 + SIGINT)
+        print(f"exo {args.command}: interrupted", file=sys.stderr)
+        return 130
     if summary is None:   # the subcommand printed as it went
         return 0
     try:
