@@ -77,12 +77,11 @@ def sample_reference(traj: Trajectory, t0_s: float, n: int, step_s: float) -> np
     trajectory sampled tick by tick."""
     cls = type(traj)
     law = cls._law
+    out = np.empty((int(n), 6))
     if cls.sample is Trajectory.sample and cls._eval is Trajectory._eval and law in _TRAJECTORY_LAWS:
-        out = np.empty((int(n), 6))
         _reference_grid(_TRAJECTORY_LAWS[law], np.asarray(traj._law_args, dtype=float),
                         np.asarray(traj._limits_flat, dtype=float), float(t0_s), float(step_s), out)
         return out
-    out = np.empty((int(n), 6))
     for k in range(int(n)):
         q, dq, ddq = traj.sample(t0_s + k * step_s)
         out[k] = (*q, *dq, *ddq)

@@ -267,10 +267,9 @@ class _Gateway:
         return node
 
     def declare_topic(self, ident: int, spec: dict) -> None:
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=spec["depth"],
-                         reliability=ReliabilityPolicy[spec["reliability"].upper()],
-                         durability=DurabilityPolicy[spec["durability"].upper()])
+        from exo_rig.contract import TopicQos
+        from exo_rig.qos import profile
+        qos = profile(TopicQos(spec["reliability"], spec["durability"], "keep_last", spec["depth"]))
         node = self.mirror(spec["node"])
         self.publishers[ident] = node.create_publisher(import_interface(spec["type"]), spec["topic"], qos)
 

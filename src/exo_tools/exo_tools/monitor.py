@@ -139,7 +139,6 @@ class Monitor:
         self._errors: list = []
         self._unanswered: dict = {}
         self._last_ns = start_ns
-        self.refreshes = 0
 
     def on_diagnostics(self, status_name: str, values: Mapping[str, str], level: int = 0) -> None:
         node = status_name.split(":", 1)[0].strip() or status_name
@@ -155,7 +154,6 @@ class Monitor:
     def snapshot(self, now_ns: int) -> dict:
         window_s = (now_ns - self._last_ns) / NS_PER_S
         self._last_ns = now_ns
-        self.refreshes += 1
         swapped = {t: w.swap() for t, w in self.windows.items()}
         topics = {t: stream_figures(recv, stamps, window_s) for t, (recv, stamps) in swapped.items()}
         loop: dict[str, Any] = {"answered_pct": None, "answer_delay_p50_ms": None,

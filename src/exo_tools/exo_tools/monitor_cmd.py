@@ -54,20 +54,19 @@ class MonitorNode:
     def __init__(self, context, monitor: Monitor, topics) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         from exo_rig.codec import cdr_stamp_ns
-        from exo_rig.qos import diagnostics_qos
+        from exo_rig.contract import LOOP_INPUT_QOS
+        from exo_rig.qos import diagnostics_qos, profile
 
         from .bag import standard_topics
         from .gateway import import_interface
 
         self.node = rclpy.create_node("exo_monitor", context=context)
         self.monitor = monitor
-        # best effort: matches every publisher and adds no acknowledgements to their work
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                         reliability=ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.VOLATILE)
+        # best effort (keep last 100, volatile): matches every publisher and adds no
+        # acknowledgements to their work
+        qos = profile(LOOP_INPUT_QOS, 100)
         specs = standard_topics()
         self.subscriptions = []
         now = time.monotonic_ns
