@@ -20,7 +20,7 @@ from . import physics as ph
 from .plant import Plant, diverged_error, plant_parameters, settled_state
 
 __all__ = ["ReplayResult", "BatchReplayResult", "replay", "batch_replay", "zoh_indices", "grid_positions",
-           "at_positions"]
+           "at_positions", "run_steps"]
 
 
 class ReplayResult(NamedTuple):
@@ -98,17 +98,18 @@ def replay(config: Config, t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0),
     idx = zoh_indices(t, grid[:-1], h)
     plant.reset(q0_rad, dq0_rad_s, t_s=t0)
     st, line = plant.state_arrays()
-    x = _run(st, line, plant.prm, plant.opt, dp[idx], t0, h)
+    x = run_steps(st, line, plant.prm, plant.opt, dp[idx, 0], dp[idx, 1], t0, h)
     return ReplayResult(grid, x[:, :2], x[:, 2:])
 
 
-def _run(st, line, prm, opt, dp_steps: np.ndarray, t0: float, h: float) -> np.ndarray:
-    """States (n + 1, 4) of the compiled open-loop run with ``dp_steps`` (n, 2) held over the
-    steps; PlantDiverged (as from :meth:`Plant.step`) if the state becomes non-finite."""
-    out = np.empty((dp_steps.shape[0] + 1, 4))
-    done = ph.replay_steps(st, line, prm, opt, np.ascontiguousarray(dp_steps[:, 0]),
-                           np.ascontiguousarray(dp_steps[:, 1]), out)
-    if done < dp_steps.shape[0]:
+def run_steps(st, line, prm, opt, dp_hip: np.ndarray, dp_knee: np.ndarray, t0: float = 0.0,
+              h: float = 0.0) -> np.ndarray:
+    """States (n + 1, 4) of the compiled open-loop run from (st, line) with ``dp_hip`` and
+    ``dp_knee`` (n,) [bar] held over the steps (of ``h`` s from ``t0``, for the message);
+    PlantDiverged (as from :meth:`Plant.step`) if the state becomes non-finite."""
+    out = np.empty((dp_hip.shape[0] + 1, 4))
+    done = ph.replay_steps(st, line, prm, opt, dp_hip, dp_knee, out)
+    if done < dp_hip.shape[0]:
         raise diverged_error(t0 + done * h, tuple(out[done].tolist()), "non-finite state")
     return out
 
@@ -176,7 +177,8 @@ def batch_replay(config: Config, param_sets: Sequence[Mapping[str, Any]] | Mappi
     h = float(config.integrator.step_s if step_s is None else step_s)
     method = config.integrator.method
     t0, n, grid = _grid(t, t_end_s, h)
-    dp_steps = dp[zoh_indices(t, grid[:-1], h)]
+    idx = zoh_indices(t, grid[:-1], h)
+    dp_hip, dp_knee = dp[idx, 0], dp[idx, 1]   # (n,) each, contiguous
     q0 = np.broadcast_to(np.asarray(q0_rad, dtype=float), (b, 2))
     dq0 = np.broadcast_to(np.asarray(dq0_rad_s, dtype=float), (b, 2))
     stride = max(1, int(output_stride))
@@ -185,5 +187,5 @@ def batch_replay(config: Config, param_sets: Sequence[Mapping[str, Any]] | Mappi
     for i, mc in enumerate(models):
         prm, opt = plant_parameters(mc, h, method)
         st, line = settled_state(prm, opt, q0[i], dq0[i])
-        res[i] = _run(st, line, prm, opt, dp_steps, t0, h)[out_k]
+        res[i] = run_steps(st, line, prm, opt, dp_hip, dp_knee, t0, h)[out_k]
     return BatchReplayResult(grid[out_k], res[:, :, :2], res[:, :, 2:])

@@ -87,8 +87,4 @@ def _recover(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[
 
 
 def run(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:
-    if args.bag_action == "info":
-        return _info(args, progress)
-    if args.bag_action == "recover":
-        return _recover(args, progress)
-    raise CliError(f"unknown action {args.bag_action!r}")  # pragma: no cover - argparse checks
+    return {"info": _info, "recover": _recover}[args.bag_action](args, progress)   # argparse checks the action

@@ -21,9 +21,8 @@ import numpy as np
 
 from exo_rig.config import Config, ConfigError, effective_model, model_with_overrides, with_overrides
 from exo_rig.contract import JOINT_NAMES
-from exo_sim import physics as ph
-from exo_sim.plant import plant_parameters, settled_state
-from exo_sim.replay import at_positions, grid_positions, numeric_model_keys, zoh_indices
+from exo_sim.plant import PlantDiverged, plant_parameters, settled_state
+from exo_sim.replay import at_positions, grid_positions, numeric_model_keys, run_steps, zoh_indices
 
 __all__ = [
     "IdentifyError", "ParamSpec", "RunData", "ALIASES", "resolve_params", "replay_members",
@@ -254,9 +253,8 @@ def _prepare(run: RunData, h: float) -> _Prepared:
     t = np.asarray(run.t_s, dtype=float)
     n = int(math.floor(t[-1] / h + 1e-9))
     idx = zoh_indices(np.asarray(run.cmd_t_s, dtype=float), np.arange(n) * h, h)
-    dp = np.asarray(run.dp_bar, dtype=float)[idx]
-    return _Prepared(n, np.ascontiguousarray(dp[:, 0]), np.ascontiguousarray(dp[:, 1]),
-                     *grid_positions(t, h, n), run)
+    dp = np.asarray(run.dp_bar, dtype=float)
+    return _Prepared(n, dp[idx, 0], dp[idx, 1], *grid_positions(t, h, n), run)
 
 
 def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Sequence,
@@ -286,15 +284,12 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
             continue
         prm, opt = plant_parameters(mc, h, method, valve=dataclasses.replace(
             cfg.rig.valve, time_constant_s=tau) if valve else None)
-        res = []
-        for prep in prepared:
-            st, line = settled_state(prm, opt, prep.run.q0_rad, prep.run.dq0_rad_s)
-            states = np.empty((prep.n + 1, 4))
-            if ph.replay_steps(st, line, prm, opt, prep.dp_hip, prep.dp_knee, states) < prep.n:
-                res = None   # diverged
-                break
-            res.append(at_positions(states[:, :2], prep.meas_idx, prep.meas_w))
-        out.append(res)
+        try:
+            out.append([at_positions(run_steps(*settled_state(prm, opt, p.run.q0_rad, p.run.dq0_rad_s), prm, opt,
+                                               p.dp_hip, p.dp_knee)[:, :2], p.meas_idx, p.meas_w)
+                        for p in prepared])
+        except PlantDiverged:
+            out.append(None)
     return out
 
 

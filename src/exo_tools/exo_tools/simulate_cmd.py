@@ -55,14 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _load(args):
     """(path, Config, --set overrides): the config with --controller/--reference applied."""
     preset = {}
-    if args.controller is not None:
-        if args.controller not in CONTROLLERS:
-            raise CliError(f"unknown controller {args.controller!r}; expected one of {', '.join(CONTROLLERS)}")
-        preset["controller.type"] = args.controller
-    if args.reference is not None:
-        if args.reference not in REFERENCE_TYPES:
-            raise CliError(f"unknown reference {args.reference!r}; expected one of {', '.join(REFERENCE_TYPES)}")
-        preset["reference.type"] = args.reference
+    for what, value, allowed in (("controller", args.controller, CONTROLLERS),
+                                 ("reference", args.reference, REFERENCE_TYPES)):
+        if value is not None:
+            if value not in allowed:
+                raise CliError(f"unknown {what} {value!r}; expected one of {', '.join(allowed)}")
+            preset[f"{what}.type"] = value
 
     def hint(err) -> str:
         if args.reference == "csv" and "reference.csv" in str(err):
