@@ -5,7 +5,7 @@
 No ROS graph. Printed (medians over --repeats, all measured in the same process):
 
 - encoding one sensor_msgs/JointState (2 joints): exo_rig.codec from the node's template
-  (``joint_state_layout(...).encode``) and from a dict (what ``BagWriter.write`` does),
+  (``flat_layout("sensor_msgs/msg/JointState", ...).encode``) and from a dict (what ``BagWriter.write`` does),
   rosbags' typestore (``serialize_cdr`` of a prebuilt message object), mcap_ros2's
   serializer;
 - writing 360 000 messages of CDR bytes (three 2 kHz topics for 60 s: JointState,
@@ -58,7 +58,7 @@ def bench_encode(repeats: int) -> dict:
     t_ns = T0
     q, dq, tau = (0.1, 0.2), (0.3, 0.4), (0.5, 0.6)
     msg = bag.joint_state_msg(t_ns, JOINT_NAMES, q, dq, tau)
-    layout = codec.joint_state_layout(JOINT_NAMES)
+    layout = codec.flat_layout("sensor_msgs/msg/JointState", JOINT_NAMES)
     flat = codec.flat_type(JS)
     store = typestore(JS)
     obj = store.types[JS](
@@ -90,9 +90,12 @@ def sample_bytes(k: int) -> dict:
     t = T0 + k * DT
     a = 1e-4 * k
     return {
-        "/joint_states": codec.joint_state_layout(JOINT_NAMES).encode(t, (a, -a), (0.1, 0.2), (1.5, -0.5)),
-        "/valve_command": codec.valve_command_layout(JOINT_NAMES).encode(t, (0.1, -0.1), (2.6, 2.4), (2.4, 2.6)),
-        "/controller_state": codec.controller_state_layout("psmc", JOINT_NAMES).encode(
+        "/joint_states": codec.flat_layout("sensor_msgs/msg/JointState", JOINT_NAMES).encode(
+            t, (a, -a), (0.1, 0.2), (1.5, -0.5)),
+        "/valve_command": codec.flat_layout("exo_msgs/msg/ValveCommand", JOINT_NAMES).encode(
+            t, (0.1, -0.1), (2.6, 2.4), (2.4, 2.6)),
+        "/controller_state": codec.flat_layout("exo_msgs/msg/ControllerState", JOINT_NAMES,
+                                               controller_type="psmc").encode(
             t, 1, (a, 0.2), (a, 0.1), (0.0, 0.1), (a, 0.15), (1e-3, -1e-3), (False, False), (0.1, -0.1)),
     }
 

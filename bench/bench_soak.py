@@ -154,7 +154,7 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     from sensor_msgs.msg import JointState
 
     from exo_msgs.msg import ValveCommand
-    from exo_rig.codec import joint_state_layout
+    from exo_rig.codec import flat_layout
     from exo_rig.contract import JOINT_NAMES
     from exo_rig.nodes import make_executor, sleep_until_ns, spin_in_thread
     from exo_rig.qos import loop_input_qos, stream_qos
@@ -180,7 +180,7 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     executor.add_node(node)
     stop = threading.Event()
     spin_in_thread(executor, stop=stop)
-    layout = joint_state_layout(JOINT_NAMES)
+    layout = flat_layout("sensor_msgs/msg/JointState", JOINT_NAMES)
     give_up = time.monotonic() + 30.0
     while (pub.get_subscription_count() < 1 or node.count_publishers("valve_command") < 1) \
             and time.monotonic() < give_up:

@@ -215,17 +215,17 @@ def test_node_layouts_write_what_the_bag_writes():
     """The 2 kHz publishers' templates and the bag writer give the same bytes."""
     t = 1_234_567_890_123
     js = bag.joint_state_msg(t, JOINTS, (0.1, 0.2), (0.3, 0.4), (0.5, 0.6))
-    assert codec.joint_state_layout(JOINTS).encode(t, (0.1, 0.2), (0.3, 0.4), (0.5, 0.6)) == \
+    assert codec.flat_layout("sensor_msgs/msg/JointState", JOINTS).encode(t, (0.1, 0.2), (0.3, 0.4), (0.5, 0.6)) == \
         codec.flat_type("sensor_msgs/msg/JointState").encode(js) == encoder(
             "sensor_msgs/msg/JointState")(js)
     cs = bag.controller_state_msg(t, JOINTS, "psmc", 1, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0),
                                   (7.0, 8.0), (9.0, 10.0), (True, False), (0.5, -0.5))
-    layout = codec.controller_state_layout("psmc", JOINTS)
+    layout = codec.flat_layout("exo_msgs/msg/ControllerState", JOINTS, controller_type="psmc")
     assert layout.encode(t, 1, (1.0, 2.0), (3.0, 4.0), (5.0, 6.0), (7.0, 8.0), (9.0, 10.0),
                          (True, False), (0.5, -0.5)) == encoder("exo_msgs/msg/ControllerState")(cs)
     pd = bag.plant_diagnostics_msg(t, JOINTS, (0.1, 0.2), (3.0, 3.1), (2.0, 2.1), (1.0, 2.0),
                                    (3.0, 4.0), (5.0, 6.0), (0.0, -1.0), True)
-    assert codec.plant_diagnostics_layout(JOINTS).encode(
+    assert codec.flat_layout("exo_msgs/msg/PlantDiagnostics", JOINTS).encode(
         t, (0.1, 0.2), (3.0, 3.1), (2.0, 2.1), (1.0, 2.0), (3.0, 4.0), (5.0, 6.0), (0.0, -1.0),
         True) == encoder("exo_msgs/msg/PlantDiagnostics")(pd)
     ref = bag.joint_trajectory_msg(t, JOINTS, [[0.1, 0.2], [0.3, 0.4]], [[1.0, 2.0]] * 2,

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from exo_rig.codec import valve_command_layout
+from exo_rig.codec import flat_layout
 from exo_rig.command_gate import REJECT_REASONS, CommandGate, default_delta_p_limits
 from exo_rig.config import default_config_path, load_config
 
@@ -42,7 +42,7 @@ def test_each_malformed_command_is_rejected_with_its_reason(reason, names, dp, p
 def test_undecodable_bytes_are_a_rejection():
     g = gate()
     assert g.offer_cdr(b"\x00\x01\x00\x00garbage", T0).reason == "undecodable"
-    good = valve_command_layout(["knee", "hip"]).encode(T0, (0.5, -0.25), (4.5, 3.75), (3.5, 4.25))
+    good = flat_layout("exo_msgs/msg/ValveCommand", ["knee", "hip"]).encode(T0, (0.5, -0.25), (4.5, 3.75), (3.5, 4.25))
     assert g.offer_cdr(good, T0).accepted and g.held == (T0, (-0.25, 0.5))
 
 

@@ -114,7 +114,7 @@ def test_the_monitor_counts_real_topics_and_reads_diagnostics(ros_context, execu
     from sensor_msgs.msg import JointState
 
     from exo_msgs.msg import ValveCommand
-    from exo_rig.codec import valve_command_layout
+    from exo_rig.codec import flat_layout
     from exo_rig.qos import diagnostics_qos, stream_qos
 
     node = rclpy.create_node("fake_rig", context=ros_context)
@@ -122,7 +122,7 @@ def test_the_monitor_counts_real_topics_and_reads_diagnostics(ros_context, execu
     js = node.create_publisher(JointState, "/joint_states", stream_qos())
     vc = node.create_publisher(ValveCommand, "/valve_command", stream_qos())
     diag = node.create_publisher(DiagnosticArray, "/diagnostics", diagnostics_qos())
-    layout = valve_command_layout(["hip", "knee"])
+    layout = flat_layout("exo_msgs/msg/ValveCommand", ["hip", "knee"])
     proc = _monitor("--json", "--period", "0.5", "--duration", "6", "--topics", "/joint_states",
                     "/valve_command")
     try:

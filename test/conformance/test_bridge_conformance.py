@@ -49,7 +49,7 @@ from conformance.harness import (  # noqa: F401 (fixtures)
 )
 from exo_control.factory import make_controller
 from exo_msgs.msg import ValveCommand
-from exo_rig.codec import decode_stamped_arrays, valve_command_layout
+from exo_rig.codec import decode_stamped_arrays, flat_layout
 from exo_rig.contract import NS_PER_S, stamp_ns
 from exo_rig.qos import stream_qos
 
@@ -62,7 +62,7 @@ RESET_SERVICE = os.environ.get("EXO_BRIDGE_RESET_SERVICE",
 DT_NS = int(round(NS_PER_S / RATE_HZ))
 MAX_TIMEOUT_S = 0.05
 SETPOINT = (math.radians(20.0), math.radians(30.0))
-VC = valve_command_layout(JOINTS)
+VC = flat_layout("exo_msgs/msg/ValveCommand", JOINTS)
 
 
 START_TIMEOUT_S = 20.0   # discovery plus a bridge's own start-up
@@ -335,7 +335,7 @@ def test_out_of_range_delta_p_is_clipped_to_the_declared_limit(rig, executor):
 
 def test_joint_order_is_by_name(rig, executor):
     probe, pub = rig
-    swapped = valve_command_layout(["knee", "hip"])
+    swapped = flat_layout("exo_msgs/msg/ValveCommand", ["knee", "hip"])
     sent = []
 
     def answer(item):

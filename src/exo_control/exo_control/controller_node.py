@@ -30,7 +30,7 @@ from exo_control.control_loop import ControlLoop, Mode
 from exo_control.factory import GAIN_KEYS, KINDS
 from exo_control.reference_windows import ReferenceWindows
 from exo_msgs.msg import ControllerState, ValveCommand
-from exo_rig.codec import CdrError, controller_state_layout, decode_stamped_arrays, valve_command_layout
+from exo_rig.codec import CdrError, decode_stamped_arrays, flat_layout
 from exo_rig.contract import (
     CONTROLLER_STATE,
     JOINT_NAMES,
@@ -258,7 +258,7 @@ class ControllerNode(LifecycleNode):
             0.01 if self.mode == "realtime" else 0.05, self._check_pending,
             clock=Clock(clock_type=ClockType.STEADY_TIME))
         # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
-        self._vc_layout = valve_command_layout(self.joint_names)
+        self._vc_layout = flat_layout("exo_msgs/msg/ValveCommand", self.joint_names)
         self._cs_layouts = {}
         self._zeros = (0.0,) * len(self.joint_names)
         self._falses = (False,) * len(self.joint_names)
@@ -446,8 +446,8 @@ class ControllerNode(LifecycleNode):
     def _publish_state(self, t_ns: int, loop: ControlLoop, q, q_ref, dp) -> None:
         layout = self._cs_layouts.get(loop.kind)
         if layout is None:
-            layout = self._cs_layouts[loop.kind] = controller_state_layout(loop.kind,
-                                                                           self.joint_names)
+            layout = self._cs_layouts[loop.kind] = flat_layout(
+                "exo_msgs/msg/ControllerState", self.joint_names, controller_type=loop.kind)
         mode = loop.mode
         if mode == Mode.TRACKING or mode == Mode.SAFE_BAD_INPUT:
             ctrls = loop.controllers

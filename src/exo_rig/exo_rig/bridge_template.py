@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from exo_msgs.msg import PlantDiagnostics, ValveCommand
 from exo_rig.bridge_driver import Driver, DriverFault
-from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
+from exo_rig.codec import flat_layout
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, MAX_COMMAND_TIMEOUT_S, CommandGate
 from exo_rig.contract import JOINT_STATES, NS_PER_S, PLANT_DIAGNOSTICS, VALVE_COMMAND, seconds_to_ns
 from exo_rig.nodes import (
@@ -124,8 +124,8 @@ class BridgeNode(Node):
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._status_pub, self._publish_status = diagnostics_timer(
             self, p["diagnostics_period_s"], self._statuses)
-        self._js_layout = joint_state_layout(self.joint_names)
-        self._pd_layout = plant_diagnostics_layout(self.joint_names)
+        self._js_layout = flat_layout("sensor_msgs/msg/JointState", self.joint_names)
+        self._pd_layout = flat_layout("exo_msgs/msg/PlantDiagnostics", self.joint_names)
         self._zeros = (0.0,) * n
         self._stop = threading.Event()
         self.newest_ns = -1            # stamp of the newest published sample

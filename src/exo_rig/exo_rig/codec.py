@@ -9,7 +9,7 @@ serialiser leaves padding uninitialised).
   ControllerState hold only a header, strings, a u8/bool and sequences of float64/bool.
   For a given set of strings and sequence lengths every number sits at a fixed offset, so
   :class:`FlatMessage` packs the numbers into a constant template (the 2 kHz publishers
-  use it; ``joint_state_layout`` and friends build one), :class:`FlatType` encodes a
+  use it; :func:`flat_layout` builds one), :class:`FlatType` encodes a
   message given as a dict or an object (the bag writer), and :meth:`FlatType.walk` parses
   one message and says where each value sits (the bag's columnar loaders build on it).
   The subscribers read through the same templates (:meth:`FlatType.values`,
@@ -31,8 +31,7 @@ CDR_LE = b"\x00\x01\x00\x00"
 
 __all__ = [
     "CdrError", "CDR_LE", "FLAT_TYPES", "FlatMessage", "FlatType", "flat_type",
-    "joint_state_layout", "valve_command_layout", "plant_diagnostics_layout",
-    "controller_state_layout", "decode_stamped_arrays", "encode_joint_trajectory",
+    "flat_layout", "decode_stamped_arrays", "encode_joint_trajectory",
     "decode_joint_trajectory", "cdr_stamp_ns", "HEADER", "STRING", "STRINGS", "DOUBLES", "U8", "BOOL", "BOOLS",
 ]
 
@@ -403,10 +402,12 @@ def flat_type(type_name: str) -> FlatType | None:
     return ft
 
 
-def _layout(type_name: str, names: Sequence[str], **constants) -> FlatMessage:
-    """The FlatMessage of a flat type for the joint ``names``: empty frame_id, every array
-    one value per joint unless its length is in ``constants`` (by field name), which also
-    gives the strings."""
+def flat_layout(type_name: str, names: Sequence[str], **constants) -> FlatMessage:
+    """The FlatMessage of the flat type ``type_name`` (:data:`FLAT_TYPES`, whose field order
+    :meth:`FlatMessage.encode` takes) for the joint ``names``: empty frame_id, every array one
+    value per joint unless its length is in ``constants`` by field name (``effort=0``: an
+    empty JointState effort, given as ``()``), which also gives the strings
+    (``controller_type="psmc"``). Built once at start-up; encoding with it is the per-tick cost."""
     const = []
     for name, kind in FLAT_TYPES[type_name]:
         if kind == HEADER:
@@ -416,29 +417,6 @@ def _layout(type_name: str, names: Sequence[str], **constants) -> FlatMessage:
         elif kind in _CONSTANT_KINDS:
             const.append(constants[name] if kind == STRING else constants.get(name, len(names)))
     return flat_type(type_name).message(const)
-
-
-def joint_state_layout(names: Sequence[str], effort: bool = True) -> FlatMessage:
-    """sensor_msgs/JointState: stamp, names, position, velocity, effort (one per joint; with
-    ``effort`` false an empty effort array, to be given as ``()``)."""
-    return _layout("sensor_msgs/msg/JointState", names, effort=len(names) if effort else 0)
-
-
-def valve_command_layout(names: Sequence[str]) -> FlatMessage:
-    """exo_msgs/ValveCommand: stamp, names, delta_p, pressure_a, pressure_b [bar]."""
-    return _layout("exo_msgs/msg/ValveCommand", names)
-
-
-def plant_diagnostics_layout(names: Sequence[str]) -> FlatMessage:
-    """exo_msgs/PlantDiagnostics: stamp, names, delta_p_applied, pressure_a, pressure_b,
-    force_a, force_b, actuator_torque, stop_torque, safe_state."""
-    return _layout("exo_msgs/msg/PlantDiagnostics", names)
-
-
-def controller_state_layout(controller_type: str, names: Sequence[str]) -> FlatMessage:
-    """exo_msgs/ControllerState: stamp, controller_type, mode, names, reference, position,
-    error, proxy_position, sliding_variable, saturated, delta_p."""
-    return _layout("exo_msgs/msg/ControllerState", names, controller_type=controller_type)
 
 
 # ----------------------------------------------------------------------------- fast readers

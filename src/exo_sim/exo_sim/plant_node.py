@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from exo_msgs.msg import PlantDiagnostics, ValveCommand
-from exo_rig.codec import joint_state_layout, plant_diagnostics_layout
+from exo_rig.codec import flat_layout
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
 from exo_rig.contract import (
     CLOCK,
@@ -187,9 +187,9 @@ class PlantNode(Node):
             self, self.diagnostics_period_s, self._statuses)
 
         # The streams are published as CDR bytes written into fixed layouts (exo_rig.codec).
-        self._js_layout = joint_state_layout(self.joint_names)
-        self._js_layout_no_effort = joint_state_layout(self.joint_names, effort=False)
-        self._pd_layout = plant_diagnostics_layout(self.joint_names)
+        self._js_layout = flat_layout("sensor_msgs/msg/JointState", self.joint_names)
+        self._js_layout_no_effort = flat_layout("sensor_msgs/msg/JointState", self.joint_names, effort=0)
+        self._pd_layout = flat_layout("exo_msgs/msg/PlantDiagnostics", self.joint_names)
         self._js_bytes = self._clock_bytes = b""
 
         # The held command is gate.held: (stamp_ns, ΔP per joint in plant order) or None,
