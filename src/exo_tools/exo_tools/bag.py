@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import shutil
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, make_dataclass
+from dataclasses import asdict, dataclass, make_dataclass
 from pathlib import Path
 from typing import Any, NamedTuple, Self
 
@@ -21,7 +21,7 @@ import yaml
 
 from exo_rig import codec
 from exo_rig.codec import NS_PER_S, CdrError, FlatType, encode_joint_trajectory, flat_type
-from exo_rig.contract import TOPICS
+from exo_rig.contract import TOPICS, TopicQos
 
 from .bag_cdr import columns as flat_columns
 from .bag_mcap import McapFile, McapFormatError, McapTruncatedError, McapWriter, message_fields, scan
@@ -84,12 +84,10 @@ def _policy(value: Any, table: dict[int, str], default: str) -> str:
 
 
 @dataclass(frozen=True)
-class Qos:
-    """A QoS profile as rosbag2 stores it (durations in ns, None = infinite)."""
+class Qos(TopicQos):
+    """A QoS profile as rosbag2 stores it: the contract's policies (TopicQos) and the rest
+    (durations in ns, None = infinite). A topic outside the contract defaults to depth 10."""
 
-    reliability: str = "reliable"
-    durability: str = "volatile"
-    history: str = "keep_last"
     depth: int = 10
     liveliness: str = "automatic"
     deadline_ns: int | None = None
@@ -170,9 +168,8 @@ class TopicSpec:
 
 
 # The topic contract (exo_rig.contract.TOPICS) with absolute names, as the bag stores it.
-_STANDARD = {("" if t.name.startswith("/") else "/") + t.name: TopicSpec(t.type_name, Qos(
-    reliability=t.qos.reliability, durability=t.qos.durability, history=t.qos.history, depth=t.qos.depth))
-    for t in TOPICS.values()}
+_STANDARD = {("" if t.name.startswith("/") else "/") + t.name: TopicSpec(t.type_name, Qos(**asdict(t.qos)))
+             for t in TOPICS.values()}
 
 
 def standard_topics() -> dict[str, TopicSpec]:
