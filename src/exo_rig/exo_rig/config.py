@@ -37,7 +37,7 @@ __all__ = [
     "SinusoidJoint", "SinusoidReference", "FromTo", "StepReference", "RampReference",
     "GaitReference", "CsvReference", "ReferenceConfig", "JointAnglesDeg", "ExperimentConfig",
     "JOINT_NAMES", "CONTROLLER_TYPES", "REFERENCE_TYPES", "GAIT_SPEEDS", "load_config",
-    "config_from_dict", "config_to_dict", "dump_config",
+    "config_from_dict", "config_to_dict", "dump_config", "dump_overrides",
     "with_overrides", "model_with_overrides", "parse_override", "effective_model",
     "default_config_path", "yaml_scalar",
 ]
@@ -645,18 +645,19 @@ def _require(section, prefix: str, key: str, op: str, other: str, ctx: _Ctx):
 
 
 def _apply_dotted(d: dict, dotted: str, value, ctx: _Ctx, label: str):
+    """Set the dotted key in the nested dict ``d``, making the missing sections (e.g. an
+    optional reference block); below ``model_overrides`` the rest is one dotted key."""
     parts = dotted.split(".")
     node = d
     for i, part in enumerate(parts[:-1]):
         nxt = node.get(part) if isinstance(node, dict) else None
-        if isinstance(nxt, dict) and part == "model_overrides":
-            nxt[".".join(parts[i + 1:])] = value  # a mapping of dotted keys: rest is one key
-            return
+        if nxt is None and isinstance(node, dict) and part not in node:
+            nxt = node[part] = {}
         if not isinstance(nxt, dict):
-            if isinstance(node, dict) and part not in node:
-                nxt = node[part] = {}  # e.g. an optional reference block not present yet
-            else:
-                raise ctx.error(label, "unknown key")
+            raise ctx.error(label, "unknown key")
+        if part == "model_overrides":
+            nxt[".".join(parts[i + 1:])] = value  # a mapping of dotted keys
+            return
         node = nxt
     node[parts[-1]] = value
 
@@ -837,6 +838,18 @@ def yaml_scalar(v) -> str:
     return yaml.safe_dump(v, default_flow_style=True, width=10**6).strip().removesuffix("...").strip()
 
 
+def _yaml_lines(d: Mapping, indent: int) -> list[str]:
+    """A plain nested mapping as block YAML lines, scalars as :func:`yaml_scalar` writes them."""
+    lines = []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines.append("  " * indent + f"{k}:")
+            lines.extend(_yaml_lines(v, indent + 1))
+        else:
+            lines.append("  " * indent + f"{k}: {yaml_scalar(v)}")
+    return lines
+
+
 def _dump_lines(obj, cls, indent: int, lines: list):
     pad = "  " * indent
     for f in _schema(cls):
@@ -848,28 +861,39 @@ def _dump_lines(obj, cls, indent: int, lines: list):
             lines.append(f"{pad}{f.name}:  # {doc}")
             _dump_lines(v, f.tp, indent + 1, lines)
         elif isinstance(v, (Mapping, types.MappingProxyType)):
-            if not v:
-                lines.append(f"{pad}{f.name}: {{}}  # {doc}")
-            else:
-                lines.append(f"{pad}{f.name}:  # {doc}")
-                for k, val in v.items():
-                    lines.append(f"{pad}  {k}: {yaml_scalar(val)}")
+            lines.append(f"{pad}{f.name}:{' {}' if not v else ''}  # {doc}")
+            lines.extend(_yaml_lines(v, indent + 1))
         elif isinstance(v, tuple):
             lines.append(f"{pad}{f.name}: [{', '.join(yaml_scalar(x) for x in v)}]  # {doc}")
         else:
             lines.append(f"{pad}{f.name}: {yaml_scalar(v)}  # {doc}")
 
 
-def dump_config(cfg: Config, path=None, header: str = "") -> str:
-    """YAML text of ``cfg`` (full, no ``base``) with a comment beside every value; written to
-    ``path`` if given.  ``load_config`` of the result gives a Config equal to ``cfg``."""
-    lines = [f"# {line}" for line in header.splitlines()] if header else []
-    _dump_lines(cfg, Config, 0, lines)
-    text = "\n".join(lines) + "\n"
+def _write_yaml(lines: list[str], path, header: str) -> str:
+    text = "\n".join([f"# {line}" for line in header.splitlines()] + lines) + "\n"
     if path is not None:
         with open(path, "w", encoding="utf-8") as fh:
             fh.write(text)
     return text
+
+
+def dump_config(cfg: Config, path=None, header: str = "") -> str:
+    """YAML text of ``cfg`` (full, no ``base``) with a comment beside every value; written to
+    ``path`` if given.  ``load_config`` of the result gives a Config equal to ``cfg``."""
+    lines: list[str] = []
+    _dump_lines(cfg, Config, 0, lines)
+    return _write_yaml(lines, path, header)
+
+
+def dump_overrides(base: str, overrides: Mapping[str, Any], path=None, header: str = "") -> str:
+    """YAML text of a config that is ``base: <base>`` and the dotted ``overrides`` as nested
+    keys (in their order; below ``rig.model_overrides`` one dotted key each); written to
+    ``path`` if given. Not validated: ``load_config`` the file to check it."""
+    nested: dict = {}
+    ctx = _Ctx(f"{base} (overrides)")
+    for key, value in overrides.items():
+        _apply_dotted(nested, key, value, ctx, key)
+    return _write_yaml([f"base: {base}"] + _yaml_lines(nested, 0), path, header)
 
 
 def default_config_path(name: str = "default.yaml") -> str:

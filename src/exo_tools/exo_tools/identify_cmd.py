@@ -31,7 +31,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from exo_rig.config import ConfigError, dump_config, effective_model, load_config
+from exo_rig.config import ConfigError, dump_config, dump_overrides, effective_model, load_config
 
 from .cli import CliError, add_output_option, require_positive
 from .replay_cmd import add_bag_arguments, add_config_arguments, bag_options, load_cli_config
@@ -59,30 +59,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bag_arguments(parser)
 
 
-def _nested(overrides: dict) -> dict:
-    out: dict = {}
-    for key, value in overrides.items():
-        node = out
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        node[parts[-1]] = value
-    return out
-
-
-def _yaml_lines(d: dict, indent: int = 0) -> list:
-    from exo_rig.config import yaml_scalar  # the loader's own scalar format (exact floats)
-
-    lines = []
-    for k, v in d.items():
-        if isinstance(v, dict):
-            lines.append("  " * indent + f"{k}:")
-            lines.extend(_yaml_lines(v, indent + 1))
-        else:
-            lines.append("  " * indent + f"{k}: {yaml_scalar(v)}")
-    return lines
-
-
 def write_fitted_config(path: str, base_path: str, base_cfg, fitted_cfg, overrides: dict, fmt: str,
                         header: str, rig_active: bool) -> str:
     """Write the fitted config; returns the format actually written ("full" or "base").
@@ -91,21 +67,18 @@ def write_fitted_config(path: str, base_path: str, base_cfg, fitted_cfg, overrid
     checked by loading it back (same replay model and valve as the fitted config) and falls
     back to ``full`` when the base's own rig overrides would shadow the fitted values."""
     if fmt == "base":
+        # the keys of rig.model_overrides after the others, with any fitted model key that the
+        # base's active rig overrides would shadow
         rig_key = "rig.model_overrides."
-        nested = _nested({k: v for k, v in overrides.items() if not k.startswith(rig_key)})
-        extra = {k.removeprefix(rig_key): v for k, v in overrides.items() if k.startswith(rig_key)}
-        # a fitted model key that the base's active rig overrides would shadow goes there too
         shadowed = base_cfg.rig.model_overrides if rig_active else {}
-        extra.update({k.removeprefix("model."): v for k, v in overrides.items()
-                      if k.startswith("model.") and k.removeprefix("model.") in shadowed})
-        if extra:  # dotted keys of a mapping: one YAML key each
-            nested.setdefault("rig", {})["model_overrides"] = extra
+        ordered = {k: v for k, v in overrides.items() if not k.startswith(rig_key)}
+        ordered.update({k: v for k, v in overrides.items() if k.startswith(rig_key)})
+        ordered.update({rig_key + k.removeprefix("model."): v for k, v in overrides.items()
+                        if k.startswith("model.") and k.removeprefix("model.") in shadowed})
         rel = os.path.relpath(os.path.abspath(base_path), os.path.dirname(os.path.abspath(path)))
         if rel.startswith(".."):  # not below the output's directory: an absolute path is clearer
             rel = os.path.abspath(base_path)
-        lines = [f"# {line}" for line in header.splitlines()] + [f"base: {rel}"] + _yaml_lines(nested)
-        with open(path, "w", encoding="utf-8") as fh:
-            fh.write("\n".join(lines) + "\n")
+        dump_overrides(rel, ordered, path, header)
         try:
             back = load_config(path)
             same = (effective_model(back, back.rig.enabled) == effective_model(fitted_cfg, fitted_cfg.rig.enabled)
