@@ -94,26 +94,16 @@ def _assemble(kind: str, parts, n_msgs: int):
     if len(parts) == 1 and len(parts[0][0]) == n_msgs:
         col = parts[0][1]   # one group holds every message, in order
         return list(col) if isinstance(col, list) else col
-    if kind in (HEADER, U8, BOOL):
-        dtype = {HEADER: np.int64, U8: np.uint8, BOOL: bool}[kind]
-        out = np.empty(n_msgs, dtype=dtype)
-        for rows, col in parts:
-            out[rows] = col
-        return out
-    if kind in (DOUBLES, BOOLS):
-        dtype = bool if kind == BOOLS else np.float64
-        widths = {block.shape[1] for _, block in parts}
+    if kind in (HEADER, U8, BOOL, DOUBLES, BOOLS):
+        widths = {col.shape[1:] for _, col in parts}   # () for a column of scalars
         if len(widths) <= 1:
-            width = widths.pop() if widths else 0
-            out = np.empty((n_msgs, width), dtype=dtype)
-            for rows, block in parts:
-                out[rows] = block
+            shape = widths.pop() if widths else ((0,) if kind in (DOUBLES, BOOLS) else ())
+            dtype = {HEADER: np.int64, U8: np.uint8, DOUBLES: np.float64}.get(kind, bool)
+            out = np.empty((n_msgs, *shape), dtype=dtype)
+            for rows, col in parts:
+                out[rows] = col
             return out
-        ragged: list[Any] = [None] * n_msgs
-        for rows, block in parts:
-            for r, row in zip(rows, block):
-                ragged[int(r)] = row
-        return ragged
+    # strings, and arrays whose length changes between messages: a list, one row per message
     out_list: list[Any] = [None] * n_msgs
     for rows, vals in parts:
         for r, v in zip(rows, vals):
