@@ -69,7 +69,7 @@ def _publish_at(rate_hz: float, n: int, publish) -> None:
 
 def test_recorder_in_process_records_every_message_byte_for_byte(ros_context, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.experimental import EventsExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
@@ -104,7 +104,7 @@ def test_recorder_in_process_records_every_message_byte_for_byte(ros_context, tm
         Parameter("output", value=str(out)), Parameter("discovery_period_s", value=0.1),
         Parameter("topics", value=["/joint_states", "/valve_command", "/reference", "/diagnostics",
                                    "/controller_state"])])
-    executor = EventsExecutor(context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)   # honours the streams' group
     for node in (recorder, tap):
         executor.add_node(node)
     stop = threading.Event()

@@ -1,15 +1,21 @@
 """Live recorder of the rig graph: `ros2 run exo_tools recorder` (rosbag2-compatible MCAP bag).
 
-Parameters: PARAMETERS below (`output`, `topics`, `discovery_period_s`, `chunk_size`,
-`chunk_interval_s`, `relay_domain_id`, the reception priority). What it does, docs/BAGS.md
-"Recording": each topic is subscribed raw when its first publisher appears, with the type
-the graph reports and a QoS matching the publishers' (keep last 1000); log_time = the
-middleware's receive time, publish_time = the publisher's source timestamp. SIGINT and
+Parameters: PARAMETERS below (`output`, `topics`, `discovery_period_s`, `drain_period_s`,
+`chunk_size`, `chunk_interval_s`, `relay_domain_id`, the reception priority). What it does,
+docs/BAGS.md "Recording": each topic is subscribed raw when its first publisher appears, with
+the type the graph reports and a QoS matching the publishers' (keep last 1000); log_time =
+the middleware's receive time, publish_time = the publisher's source timestamp. SIGINT and
 SIGTERM finalise the bag exactly once; after a SIGKILL, `exo bag recover` rebuilds it.
+
+The recorded topics are not handed to an executor message by message: a thread of the
+recorder's own takes what has arrived every `drain_period_s`, in one batch, and writes it.
+At 4000 messages a second a callback per message woke the recorder 4000 times a second;
+the batches halve its CPU (docs/REALTIME.md). Spin the node with an executor that honours
+callback groups (rclpy's SingleThreadedExecutor, as `main` does): the streams' group never
+runs, so such an executor leaves their messages to the thread.
 """
 from __future__ import annotations
 
-import inspect
 import signal
 import sys
 import threading
@@ -18,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
@@ -38,6 +45,9 @@ PARAMETERS = table(
     Param("discovery_period_s", "float", 0.5,
           "[s] how often the graph is searched for publishers of topics not yet recorded",
           range=(0.05, 60.0)),
+    Param("drain_period_s", "float", 0.01,
+          "[s] how often the recorded topics are taken from the middleware, in one batch (each "
+          f"keeps {SUBSCRIPTION_DEPTH} messages meanwhile: 0.5 s at 2 kHz)", range=(0.001, 0.2)),
     Param("chunk_size", "int", 256 * 1024, "[bytes] MCAP chunk size", range=(1024, 1 << 30)),
     Param("chunk_interval_s", "float", 0.25,
           "[s] a chunk is written at least this often (a SIGKILL loses at most about this much)",
@@ -48,12 +58,23 @@ PARAMETERS = table(
     RECEPTION_PRIORITY,
 )
 
-# The callback takes (message, info): rclpy picks the callback kind from the callable's
-# signature, and rclpy 7.1's EventsExecutor then passes both as ONE tuple while the other
-# executors pass two arguments. The callback accepts either form and declares the two.
-_MESSAGE_AND_INFO = inspect.Signature([
-    inspect.Parameter("message", inspect.Parameter.POSITIONAL_ONLY),
-    inspect.Parameter("info", inspect.Parameter.POSITIONAL_ONLY)])
+class _DrainedGroup(CallbackGroup):
+    """The recorded topics' callback group: never ready, so an executor that honours
+    callback groups leaves these subscriptions out of its wait set; the drain thread takes
+    their messages."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def _never_called(_message) -> None:
+    raise AssertionError("a recorded topic's message reached an executor")
 
 
 def _duration_ns(d: Any) -> int | None:
@@ -127,8 +148,11 @@ class Recorder(Node):
         self.topics = topics
         self._pending = list(topics)
         self._subs: dict[str, Subscription] = {}
+        self._streams: list[tuple] = []   # (topic, subscription handle, type, relay or None)
+        self._streams_group = _DrainedGroup()
         self._warned: set[str] = set()
         self._close_lock = threading.Lock()
+        self._write_lock = threading.Lock()   # the writer: drain thread, discovery, close
         self._closed = False
         self.summary: dict[str, Any] | None = None
         self.gateway: GatewayLink | None = None
@@ -140,10 +164,11 @@ class Recorder(Node):
                                    f"to domain {relay_domain}")
         self.get_logger().info(f"recording {', '.join(topics)} to {self.output.resolve()}")
         self._discovery_timer = self.create_timer(max(period, 0.05), self._discover)
-        # regular wake-ups: close a chunk that has been open for chunk_interval_s (so a kill
-        # loses little even when traffic stops) and let Python run pending signal handlers
-        self._flush_timer = self.create_timer(min(0.1, max(interval / 2, 0.01)), self._flush)
         self._discover()
+        self._drain_stop = threading.Event()
+        self._drainer = threading.Thread(target=self._drain_loop, args=(p["drain_period_s"],),
+                                         name="recorder-drain", daemon=True)
+        self._drainer.start()
 
     # -- graph
     def _discover(self) -> None:
@@ -167,7 +192,8 @@ class Recorder(Node):
                 continue
             profiles = [i.qos_profile for i in infos if i.topic_type == type_name]
             try:
-                self.writer.add_topic(topic, type_name, [offered_qos(p, topic) for p in profiles])
+                with self._write_lock:
+                    self.writer.add_topic(topic, type_name, [offered_qos(p, topic) for p in profiles])
             except BagError as err:
                 self.get_logger().error(f"{topic}: {err}; not recorded")
                 self._pending.remove(topic)
@@ -178,9 +204,10 @@ class Recorder(Node):
                 first = next(i for i in infos if i.topic_type == type_name)
                 relay = self.gateway.relay_topic(topic, type_name, qos,
                                                  full_node_name(first.node_name, first.node_namespace))
-            sub = self.create_subscription(msg_type, topic, self._callback_for(topic, relay), qos,
-                                           raw=True)
+            sub = self.create_subscription(msg_type, topic, _never_called, qos, raw=True,
+                                           callback_group=self._streams_group)
             self._subs[topic] = sub
+            self._streams.append((topic, sub.handle, msg_type, relay))
             self._pending.remove(topic)
             self.get_logger().info(
                 f"recording {topic} ({type_name}) from {len(profiles)} publisher(s), subscribed "
@@ -194,26 +221,34 @@ class Recorder(Node):
                 self.get_logger().warning(f"{topic}: a best-effort publisher joined after the reliable "
                                           f"subscription was made; its messages are not recorded")
 
-    def _callback_for(self, topic: str, relay=None):
-        write = self.writer.write_raw
-        now = time.time_ns
-
-        def on_message(*args: Any) -> None:
-            if len(args) == 1:
-                data, info = args[0]
-            else:
-                data, info = args[0], args[1]
-            recv = info.get("received_timestamp") or now()
-            write(topic, data, recv, info.get("source_timestamp") or recv)
-            if relay is not None:
-                relay(data)
-
-        on_message.__signature__ = _MESSAGE_AND_INFO
-        return on_message
-
-    def _flush(self) -> None:
-        if not self._closed:
+    def drain(self) -> int:
+        """Take every message that has arrived on the recorded topics, write it (and relay
+        it), and close a chunk that is due; returns how many were taken."""
+        write, now, taken = self.writer.write_raw, time.time_ns, 0
+        with self._write_lock:
+            if self._closed:
+                return 0
+            for topic, handle, msg_type, relay in tuple(self._streams):
+                while (item := handle.take_message(msg_type, True)) is not None:
+                    data, info = item
+                    recv = info.get("received_timestamp") or now()
+                    write(topic, data, recv, info.get("source_timestamp") or recv)
+                    if relay is not None:
+                        relay(data)
+                    taken += 1
+            # a chunk open for chunk_interval_s is closed even when traffic stops, so a kill
+            # loses little
             self.writer.flush_if_due()
+        return taken
+
+    def _drain_loop(self, period_s: float) -> None:
+        while not self._drain_stop.wait(period_s):
+            try:
+                self.drain()
+            except Exception as err:  # noqa: BLE001 - the context is going down
+                if not self._closed:
+                    self.get_logger().error(f"recording stopped: {err!r}")
+                return
 
     @property
     def counts(self) -> dict[str, int]:
@@ -225,6 +260,12 @@ class Recorder(Node):
         with self._close_lock:
             if self._closed:
                 return dict(self.summary or {})
+            self._drain_stop.set()
+            self._drainer.join(5.0)
+            try:
+                self.drain()   # what arrived since the last batch
+            except Exception:  # noqa: BLE001 - context already shut down
+                pass
             self._closed = True
             for sub in list(self._subs.values()):
                 try:
@@ -245,8 +286,7 @@ class Recorder(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
@@ -267,11 +307,11 @@ def main(args: list[str] | None = None) -> int:
 
             get_logger("recorder").error(str(err))
             return 1
-        executor = EventsExecutor()
+        # SingleThreadedExecutor honours callback groups (the recorded topics stay with the
+        # drain thread); it wakes only for the timers and the services
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
-            # rclpy 7.1's EventsExecutor busy-waits without running callbacks when
-            # spin_until_future_complete has no timeout: spin in bounded slices
             while not stop.done():
                 executor.spin_until_future_complete(stop, timeout_sec=1.0)
         except (KeyboardInterrupt, ExternalShutdownException):
