@@ -3,7 +3,7 @@
 Parameters: PARAMETERS below (`output`, `topics`, `discovery_period_s`, `drain_period_s`,
 `chunk_size`, `chunk_interval_s`, `relay_domain_id`, the reception priority). What it does,
 docs/BAGS.md "Recording": each topic is subscribed raw when its first publisher appears, with
-the type the graph reports and a QoS matching the publishers' (keep last 1000); log_time =
+the type the graph reports and a QoS matching the publishers' (keep last SUBSCRIPTION_DEPTH); log_time =
 the middleware's receive time, publish_time = the publisher's source timestamp. SIGINT and
 SIGTERM finalise the bag exactly once; after a SIGKILL, `exo bag recover` rebuilds it.
 
@@ -31,12 +31,14 @@ from rclpy.subscription import Subscription
 
 from exo_rig.contract import RIG_TOPICS
 from exo_rig.nodes import apply_realtime_priority
-from exo_rig.params import RECEPTION_PRIORITY, Param, declare_parameters, table
+from exo_rig.params import RECEPTION_PRIORITY, WRITER_DEPTH, Param, declare_parameters, table
 
 from .bag import BagError, BagWriter, Qos, standard_topics
 from .gateway import GatewayLink, full_node_name, import_interface
 
-SUBSCRIPTION_DEPTH = 1000
+# As deep as the rig's writers keep (2.5 s at 2 kHz): what a writer can still repeat to a
+# recorder that fell behind, the recorder has room for until its next batch.
+SUBSCRIPTION_DEPTH = WRITER_DEPTH.default
 
 PARAMETERS = table(
     Param("output", "str", "", "bag directory to create ('' = runs/recording_<YYYYmmdd_HHMMSS>); "
@@ -47,7 +49,7 @@ PARAMETERS = table(
           range=(0.05, 60.0)),
     Param("drain_period_s", "float", 0.01,
           "[s] how often the recorded topics are taken from the middleware, in one batch (each "
-          f"keeps {SUBSCRIPTION_DEPTH} messages meanwhile: 0.5 s at 2 kHz)", range=(0.001, 0.2)),
+          f"keeps {SUBSCRIPTION_DEPTH} messages meanwhile: {SUBSCRIPTION_DEPTH / 2000:g} s at 2 kHz)", range=(0.001, 0.2)),
     Param("chunk_size", "int", 256 * 1024, "[bytes] MCAP chunk size", range=(1024, 1 << 30)),
     Param("chunk_interval_s", "float", 0.25,
           "[s] a chunk is written at least this often (a SIGKILL loses at most about this much)",
