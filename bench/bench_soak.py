@@ -324,9 +324,15 @@ def me(*args: str) -> list:
     return [sys.executable, str(Path(__file__).resolve()), *args]
 
 
+PROBE_LIMIT_S = 30.0
+
+
 class Prober(threading.Thread):
     """Starts a probe every ``period_s`` (each one on its own, however long the previous one
-    takes) until stopped; keeps their results with their start times."""
+    takes) until stopped; keeps their results with their start times. A probe still running
+    ``PROBE_LIMIT_S`` after its start is ended and counted as failed: starved probes at normal
+    priority beside the real-time graph otherwise pile up (91 alive at once, load 110, in one
+    10-minute soak), and a newcomer then meets dozens of participants on the user's domain."""
 
     def __init__(self, env: dict, period_s: float, logs: Path) -> None:
         super().__init__(daemon=True)
@@ -342,13 +348,20 @@ class Prober(threading.Thread):
         give_up = time.monotonic() + grace_s
         for item in list(self._running):
             started, proc = item
-            if proc.poll() is None and not wait:
+            overdue = time.time() - started > PROBE_LIMIT_S
+            if proc.poll() is None and not wait and not overdue:
                 continue
+            ended = proc.poll() is None and overdue and not wait
+            if ended:
+                proc.send_signal(signal.SIGINT)   # SIGINT first: a killed participant leaves
+                give_up = time.monotonic() + 2.0  # its shared-memory files behind
             try:
                 out, err = proc.communicate(timeout=max(0.1, give_up - time.monotonic()))
             except subprocess.TimeoutExpired:
                 proc.kill()
                 out, err = proc.communicate()
+            if ended:
+                err += f"\nended: still running {PROBE_LIMIT_S:.0f} s after its start"
             try:
                 result = json.loads(out.strip().splitlines()[-1])
             except (ValueError, IndexError):

@@ -49,7 +49,8 @@ PARAMETERS = table(
           range=(0.05, 60.0)),
     Param("drain_period_s", "float", 0.01,
           "[s] how often the recorded topics are taken from the middleware, in one batch (each "
-          f"keeps {SUBSCRIPTION_DEPTH} messages meanwhile: {SUBSCRIPTION_DEPTH / 2000:g} s at 2 kHz)", range=(0.001, 0.2)),
+          f"keeps {SUBSCRIPTION_DEPTH} messages meanwhile: {SUBSCRIPTION_DEPTH / 2000:g} s at 2 kHz)",
+          range=(0.001, 0.2)),
     Param("chunk_size", "int", 256 * 1024, "[bytes] MCAP chunk size", range=(1024, 1 << 30)),
     Param("chunk_interval_s", "float", 0.25,
           "[s] a chunk is written at least this often (a SIGKILL loses at most about this much)",
