@@ -156,7 +156,7 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     from exo_msgs.msg import ValveCommand
     from exo_rig.codec import flat_layout
     from exo_rig.contract import JOINT_NAMES
-    from exo_rig.nodes import make_executor, sleep_until_ns, spin_in_thread
+    from exo_rig.nodes import close_executor, make_executor, sleep_until_ns, spin_in_thread
     from exo_rig.qos import loop_input_qos, stream_qos
     ros_setup()
     rclpy.init()
@@ -179,7 +179,7 @@ def role_floor_loop(seconds: float, priority: int) -> None:
     executor = make_executor()
     executor.add_node(node)
     stop = threading.Event()
-    spin_in_thread(executor, stop=stop)
+    thread = spin_in_thread(executor, stop=stop)
     layout = flat_layout("sensor_msgs/msg/JointState", JOINT_NAMES)
     give_up = time.monotonic() + 30.0
     while (pub.get_subscription_count() < 1 or node.count_publishers("valve_command") < 1) \
@@ -217,7 +217,6 @@ def role_floor_loop(seconds: float, priority: int) -> None:
             trips.append(echo[1] - sent)
         deadline = nxt
     stop.set()
-    executor.wake()
     lateness.sort()
     trips.sort()
 
@@ -229,7 +228,9 @@ def role_floor_loop(seconds: float, priority: int) -> None:
                       "lateness_p50_ms": q(lateness, 50), "lateness_p99_ms": q(lateness, 99),
                       "round_trip_p50_ms": q(trips, 50), "round_trip_p99_ms": q(trips, 99),
                       "stalls_over_20ms": sum(1 for x in lateness if x > 20e6)}), flush=True)
-    node.destroy_node()
+    # the executor's thread joined before the interpreter ends (else: "terminate called
+    # without an active exception", an abort after the result)
+    close_executor(executor, thread, node)
     rclpy.try_shutdown()
 
 
