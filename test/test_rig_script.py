@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from process_tree import cleanup, descendants
 
 from exo_tools import bag, rig_report
 
@@ -111,14 +112,19 @@ def test_a_node_that_dies_at_start_up_ends_the_run_at_once(tmp_path):
 
 
 def _stop(proc):
-    """A script still running after a failed check: SIGINT, so that it stops its nodes."""
+    """A script still running after a failed check: SIGINT, so that it stops its nodes; if it
+    does not stop, it and every process it started are ended (its nodes, each in a process
+    group of its own, would outlive a killed script)."""
     if proc.poll() is None:
+        tree = descendants(proc.pid)
         proc.send_signal(signal.SIGINT)
         try:
             proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
+            tree = sorted(set(tree) | set(descendants(proc.pid)))
             proc.kill()
             proc.wait()
+            cleanup(tree)
 
 
 def _pid_of(proc, name, deadline_s=60):

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from process_tree import alive, cleanup, descendants
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scripts" / "ros2_run_rig.sh"
@@ -26,37 +27,6 @@ sys.exit(subprocess.Popen([exe, *sys.argv[4:]]).wait())
 """
 
 
-def children(pid: int) -> list:
-    kids = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid and fields[0] != "Z":
-                kids.append(int(entry))
-    return kids
-
-
-def descendants(pid: int) -> list:
-    out, todo = [], [pid]
-    while todo:
-        for kid in children(todo.pop()):
-            out.append(kid)
-            todo.append(kid)
-    return out
-
-
-def alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def _env(fake_bin=None):
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -64,17 +34,6 @@ def _env(fake_bin=None):
     if fake_bin is not None:
         env["PATH"] = f"{fake_bin}{os.pathsep}{env['PATH']}"
     return env
-
-
-def _cleanup(pids):
-    """Stop whatever a failed test left (our own children only), SIGINT first."""
-    for sig in (signal.SIGINT, signal.SIGKILL):
-        left = [p for p in pids if alive(p)]
-        for p in left:
-            os.kill(p, sig)
-        end = time.monotonic() + 10
-        while any(alive(p) for p in left) and time.monotonic() < end:
-            time.sleep(0.1)
 
 
 @pytest.fixture
@@ -110,7 +69,7 @@ def test_a_signal_to_the_script_stops_every_node_through_ros2_run(sig, fake_ros2
     finally:
         if proc.poll() is None:
             proc.kill()
-        _cleanup(tree)
+        cleanup(tree)
     left = [p for p in tree if alive(p)]
     assert not left, f"processes left running: {left}\n{out}"
     assert proc.returncode == 130, out
@@ -132,7 +91,7 @@ def test_a_run_to_its_end_without_ros2(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-        _cleanup(tree)
+        cleanup(tree)
     assert proc.returncode == 0, out
     assert not [p for p in tree if alive(p)]
     assert list((tmp_path / "runs").glob("*/metadata.yaml")), out
