@@ -353,11 +353,12 @@ class Prober(threading.Thread):
             if proc.poll() is None and not wait and not overdue:
                 continue
             ended = proc.poll() is None and overdue and not wait
+            timeout = max(0.1, give_up - time.monotonic())
             if ended:
                 proc.send_signal(signal.SIGINT)   # SIGINT first: a killed participant leaves
-                give_up = time.monotonic() + 2.0  # its shared-memory files behind
+                timeout = 2.0                     # its shared-memory files behind
             try:
-                out, err = proc.communicate(timeout=max(0.1, give_up - time.monotonic()))
+                out, err = proc.communicate(timeout=timeout)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 out, err = proc.communicate()

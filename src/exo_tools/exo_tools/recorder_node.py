@@ -3,14 +3,14 @@
 Parameters: PARAMETERS below (`output`, `topics`, `discovery_period_s`, `drain_period_s`,
 `chunk_size`, `chunk_interval_s`, `relay_domain_id`, the reception priority). What it does,
 docs/BAGS.md "Recording": each topic is subscribed raw when its first publisher appears, with
-the type the graph reports and a QoS matching the publishers' (keep last SUBSCRIPTION_DEPTH); log_time =
-the middleware's receive time, publish_time = the publisher's source timestamp. SIGINT and
-SIGTERM finalise the bag exactly once; after a SIGKILL, `exo bag recover` rebuilds it.
+the type the graph reports and a QoS matching the publishers' (keep last SUBSCRIPTION_DEPTH);
+log_time = the middleware's receive time, publish_time = the publisher's source timestamp.
+SIGINT and SIGTERM finalise the bag exactly once; after a SIGKILL, `exo bag recover` rebuilds it.
 
 The recorded topics are not handed to an executor message by message: a thread of the
 recorder's own takes what has arrived every `drain_period_s`, in one batch, and writes it.
 At 4000 messages a second a callback per message woke the recorder 4000 times a second;
-the batches halve its CPU (docs/REALTIME.md). Spin the node with an executor that honours
+the batches cut its CPU by about 40 % (docs/BAGS.md). Spin the node with an executor that honours
 callback groups (rclpy's SingleThreadedExecutor, as `main` does): the streams' group never
 runs, so such an executor leaves their messages to the thread.
 """
