@@ -239,10 +239,15 @@ def test_command_timeout_puts_the_valves_in_the_safe_state_until_commands_return
              if stamp_ns(m.header.stamp) > last]
     first_safe = next(t for t, m in after if m.safe_state)
     # safe within the timeout (+ the step it decides, + one sample period)
-    assert first_safe - last <= timeout_s * 1e9 + 2 * DT_NS
+    expiry = last + timeout_s * 1e9 + 2 * DT_NS
+    assert first_safe <= expiry
+    # An answer still in flight when the plant went safe is a valid command when it lands
+    # (its stamp is within the timeout): it may lift the safe state again, but never past
+    # the last answer's own expiry.
     for t, m in after:
-        if t >= first_safe:
-            assert m.safe_state and tuple(m.delta_p_applied) == (0.0, 0.0)
+        if m.safe_state:
+            assert tuple(m.delta_p_applied) == (0.0, 0.0)
+        assert m.safe_state or t <= expiry, f"valves driven {(t - last) / 1e6:.1f} ms after the last command"
     values = probe.wait_for_diagnostics(executor, "valve commands",
                                         lambda v: v["safe_state"] == "True", 5)
     assert int(values["safe_state_entries"]) >= 1
