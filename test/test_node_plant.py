@@ -237,13 +237,12 @@ def test_command_timeout_puts_the_valves_in_the_safe_state_until_commands_return
                10, "samples after")
     after = [(stamp_ns(m.header.stamp), m) for _, m in probe.plant_diagnostics
              if stamp_ns(m.header.stamp) > last]
-    first_safe = next(t for t, m in after if m.safe_state)
-    # safe within the timeout (+ the step it decides, + one sample period)
+    # Safe from the timeout on (+ the step it decides, + one sample period); a stalled loop
+    # steps the samples it is late for without publishing them, so the first published one
+    # after the expiry may come later. An answer still in flight when the plant went safe is
+    # a valid command when it lands: it may lift the safe state, but never past its expiry.
     expiry = last + timeout_s * 1e9 + 2 * DT_NS
-    assert first_safe <= expiry
-    # An answer still in flight when the plant went safe is a valid command when it lands
-    # (its stamp is within the timeout): it may lift the safe state again, but never past
-    # the last answer's own expiry.
+    assert any(t > expiry for t, _ in after)
     for t, m in after:
         if m.safe_state:
             assert tuple(m.delta_p_applied) == (0.0, 0.0)
