@@ -75,7 +75,10 @@ def test_lockstep_graph_equals_the_offline_loop(probe_node, executor, tmp_path):
         plant = NodeProcess.module(
             "exo_sim.plant_node", *common, "-p", "mode:=lockstep",
             "-p", f"duration_s:={DURATION_S}", "-p", "wait_for_subscribers:=2",
-            "-p", "start_delay_s:=0.5", "-p", f"qos_depth:={BIG_DEPTH}", log_dir=str(tmp_path))
+            "-p", "start_delay_s:=0.5", "-p", f"qos_depth:={BIG_DEPTH}",
+            # this probe decodes three 2 kHz streams and can be seconds behind on a busy
+            # machine: the plant waits for its acknowledgements before it exits
+            "-p", "final_ack_timeout_s:=120.0", log_dir=str(tmp_path))
         procs.append(plant)
         wait_for_publishers(executor, js_sub, timeout_s=60)
         complete = lambda: len(js) > n and len(vc) > n and len(cs) > n  # noqa: E731

@@ -327,9 +327,10 @@ def lifecycle(node, executor, transition=None):
     else:
         client = node.create_client(ChangeState, "/controller/change_state")
         request = ChangeState.Request(transition=Transition(id=transition))
-    spin_until(executor, client.service_is_ready, 10, "lifecycle service")
+    # generous: a new client is matched by discovery, slow on a loaded machine
+    spin_until(executor, client.service_is_ready, 30, "lifecycle service")
     future = client.call_async(request)
-    spin_until(executor, future.done, 10, "lifecycle answer")
+    spin_until(executor, future.done, 30, "lifecycle answer")
     node.destroy_client(client)
     return future.result()
 
