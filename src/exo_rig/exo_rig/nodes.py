@@ -1,7 +1,8 @@
 """Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges), one
 section each below: the experiment config, sleeping until a CLOCK_MONOTONIC deadline,
-throttled logging and GC pauses, real-time scheduling, /diagnostics, and ``main()`` around
-the EventsExecutor. The pure cores never import rclpy; this module and the node modules do.
+throttled logging and GC pauses, real-time scheduling, /diagnostics, subscriptions taken in
+batches, and ``main()`` around the EventsExecutor. The pure cores never import rclpy; this
+module and the node modules do.
 The topic contract is ``exo_rig.contract`` (with ``exo_rig.qos``), the parameter tables
 ``exo_rig.params``, the message codec ``exo_rig.codec``.
 """
@@ -21,6 +22,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 
@@ -269,6 +271,40 @@ def percentiles(values: Sequence[float], qs: Iterable[float]) -> list:
     data = sorted(values)
     n = len(data)
     return [data[min(n - 1, max(0, math.ceil(q / 100.0 * n) - 1))] if n else math.nan for q in qs]
+
+
+# ----------------------------------------------------------------------------- batches
+
+
+class DrainedGroup(CallbackGroup):
+    """The callback group of :func:`drained_subscription`: never ready, so that an executor
+    that honours callback groups (rclpy's SingleThreadedExecutor) leaves these subscriptions
+    out of its wait set. The EventsExecutor does not honour it: never add a node with such
+    subscriptions to one."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def _never_called(_message) -> None:
+    raise AssertionError("a drained subscription's message reached an executor")
+
+
+def drained_subscription(node, msg_type, topic: str, qos, group: DrainedGroup):
+    """A raw subscription that no executor delivers: its owner takes what has arrived, in
+    batches, with ``sub.handle.take_message(msg_type, True)``, which returns (CDR bytes,
+    info) or None when nothing is left; ``info["received_timestamp"]`` is the middleware's
+    receive time [ns, system clock]. A callback per message wakes a process for every
+    message; batches every 10 ms took the recorder's 4000 messages a second from 47 to 26 %
+    of a core (docs/BAGS.md)."""
+    return node.create_subscription(msg_type, topic, _never_called, qos, raw=True,
+                                    callback_group=group)
 
 
 # ----------------------------------------------------------------------------- main()

@@ -2,8 +2,9 @@
 
 The monitor node feeds this module three kinds of input:
 
-* ``TopicWindow.take(recv_ns, stamp_ns)`` for every message of a stream (receive time on
-  the monitor's monotonic clock and the header stamp read from the CDR bytes, both ns);
+* ``TopicWindow.take(recv_ns, stamp_ns)`` for every message of a stream (the middleware's
+  receive time, of which only differences are used, and the header stamp read from the CDR
+  bytes, both ns);
 * ``Monitor.on_diagnostics(status_name, values)`` for each /diagnostics status (key/values
   as text, as published);
 * ``Monitor.on_tracking_error(errors_rad)`` for the sampled /controller_state messages

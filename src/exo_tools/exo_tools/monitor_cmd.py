@@ -7,8 +7,11 @@ The streams (/joint_states, /valve_command, /controller_state, /plant_diagnostic
 /reference) are taken with raw, best-effort subscriptions: each message is counted and its
 stamp read from the CDR bytes, nothing more (every 20th /controller_state is decoded for
 the tracking error), so that the monitor keeps up with 2 kHz at a small share of a core and
-never holds the rig's publishers back. Rates are what reached the monitor. Node figures come
-from /diagnostics. The ROS domain is ROS_DOMAIN_ID; discovery stays on this machine.
+never holds the rig's publishers back. No executor wakes it per message: every 10 ms it
+takes what has arrived in one batch (half a second of each stream fits in the
+subscriptions, so a monitor starved for a moment loses nothing), and the middleware's
+receive times pair samples with commands. Rates are what reached the monitor. Node figures
+come from /diagnostics. The ROS domain is ROS_DOMAIN_ID; discovery stays on this machine.
 
 Examples:
   exo monitor                      # the view, until Ctrl-C
@@ -29,6 +32,8 @@ from .monitor import STREAM_TOPICS, Monitor, format_view
 
 HELP = "live view of the running rig (rates, loop, safe state, mode, tracking, rejections)"
 TRACKING_DECIMATION = 20   # decode every 20th /controller_state (100 Hz at 2 kHz)
+DRAIN_PERIOD_S = 0.01      # [s] how often the arrived messages are taken
+STREAM_DEPTH = 1000        # messages kept per stream between batches (0.5 s at 2 kHz)
 
 
 class NothingFound(CliError):
@@ -49,14 +54,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 class MonitorNode:
-    """The thin ROS side: raw subscriptions feeding a :class:`Monitor`."""
+    """The thin ROS side: subscriptions taken in batches (:meth:`drain`) into a
+    :class:`Monitor`."""
 
     def __init__(self, context, monitor: Monitor, topics) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
 
+        from exo_msgs.msg import ControllerState
         from exo_rig.codec import cdr_stamp_ns
         from exo_rig.contract import LOOP_INPUT_QOS
+        from exo_rig.nodes import DrainedGroup, drained_subscription
         from exo_rig.qos import diagnostics_qos, profile
 
         from .bag import standard_topics
@@ -64,53 +73,58 @@ class MonitorNode:
 
         self.node = rclpy.create_node("exo_monitor", context=context)
         self.monitor = monitor
-        # best effort (keep last 100, volatile): matches every publisher and adds no
+        self._stamp_of, self._decode = cdr_stamp_ns, deserialize_message
+        self._tracking_type = ControllerState
+        group = DrainedGroup()
+        # best effort (keep last STREAM_DEPTH, volatile): matches every publisher and adds no
         # acknowledgements to their work
-        qos = profile(LOOP_INPUT_QOS, 100)
+        qos = profile(LOOP_INPUT_QOS, STREAM_DEPTH)
         specs = standard_topics()
         self.subscriptions = []
-        now = time.monotonic_ns
+        self._streams = []   # (subscription handle, type, window, decode for tracking)
         for topic in topics:
             spec = specs.get(topic)
             if spec is None:
                 raise CliError(f"--topics: {topic} is not a topic of the rig "
                                f"(known: {', '.join(sorted(specs))})")
-            take = monitor.windows[topic].take
-            if topic == "/controller_state":
-                callback = self._controller_state(take, now, cdr_stamp_ns)
-            else:
-                def callback(data, take=take):
-                    take(now(), cdr_stamp_ns(data))
-            self.subscriptions.append(self.node.create_subscription(
-                import_interface(spec.type_name), topic, callback, qos, raw=True))
-        self.subscriptions.append(self.node.create_subscription(
-            DiagnosticArray, "/diagnostics", self._diagnostics, diagnostics_qos()))
+            msg_type = import_interface(spec.type_name)
+            sub = drained_subscription(self.node, msg_type, topic, qos, group)
+            self.subscriptions.append(sub)
+            self._streams.append((sub.handle, msg_type, monitor.windows[topic],
+                                  topic == "/controller_state"))
+        self._diagnostics_type = DiagnosticArray
+        self._diagnostics = drained_subscription(self.node, DiagnosticArray, "/diagnostics",
+                                                 diagnostics_qos(), group)
+        self.subscriptions.append(self._diagnostics)
+        self._states_seen = 0
 
-    def _controller_state(self, take, now, stamp_of):
-        from rclpy.serialization import deserialize_message
+    def drain(self) -> None:
+        """Take every message that has arrived since the last call."""
+        stamp_of, now = self._stamp_of, time.time_ns
+        for handle, msg_type, window, tracking in self._streams:
+            take = window.take
+            while (item := handle.take_message(msg_type, True)) is not None:
+                data, info = item
+                take(info.get("received_timestamp") or now(), stamp_of(data))
+                if tracking:
+                    self._sample_tracking(data)
+        handle = self._diagnostics.handle
+        while (item := handle.take_message(self._diagnostics_type, True)) is not None:
+            for status in self._decode(item[0], self._diagnostics_type).status:
+                level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
+                self.monitor.on_diagnostics(status.name, {kv.key: kv.value for kv in status.values},
+                                            level)
 
-        from exo_msgs.msg import ControllerState
-
-        counter = [0]
-        on_error = self.monitor.on_tracking_error
-
-        def callback(data):
-            take(now(), stamp_of(data))
-            counter[0] += 1
-            if counter[0] % TRACKING_DECIMATION == 0:
-                msg = deserialize_message(data, ControllerState)
-                if msg.mode == ControllerState.MODE_TRACKING:
-                    on_error(tuple(msg.error))
-        return callback
+    def _sample_tracking(self, data: bytes) -> None:
+        self._states_seen += 1
+        if self._states_seen % TRACKING_DECIMATION == 0:
+            msg = self._decode(data, self._tracking_type)
+            if msg.mode == self._tracking_type.MODE_TRACKING:
+                self.monitor.on_tracking_error(tuple(msg.error))
 
     def publishers_seen(self) -> bool:
         """Whether the graph has a publisher of any watched topic (a rig that is starting)."""
         return any(sub.get_publisher_count() > 0 for sub in self.subscriptions)
-
-    def _diagnostics(self, array) -> None:
-        for status in array.status:
-            level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
-            self.monitor.on_diagnostics(status.name, {kv.key: kv.value for kv in status.values}, level)
 
 
 def _check(args) -> None:
@@ -127,25 +141,24 @@ def run(args: argparse.Namespace, progress) -> None:
     import rclpy
     from rclpy.context import Context
 
-    from exo_rig.nodes import close_executor, make_executor, spin_in_thread
-
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     domain = os.environ.get("ROS_DOMAIN_ID", "0")
     context = Context()
     rclpy.init(context=context)
-    executor = make_executor(context=context)
     monitor = Monitor(args.topics, start_ns=time.monotonic_ns())
     node = None
-    thread = None
     terminal = not args.json and sys.stdout.isatty()
     try:
         node = MonitorNode(context, monitor, args.topics)
-        executor.add_node(node.node)
-        thread = spin_in_thread(executor, context=context, name="monitor")
         started = time.monotonic()
         next_refresh = started + args.period
+        # one thread: a batch every DRAIN_PERIOD_S, a view every period (no executor)
         while context.ok():
-            time.sleep(max(0.0, next_refresh - time.monotonic()))
+            node.drain()
+            left = next_refresh - time.monotonic()
+            if left > 0:
+                time.sleep(min(DRAIN_PERIOD_S, left))
+                continue
             next_refresh += args.period
             if not (monitor.found_anything() or node.publishers_seen()):
                 if time.monotonic() - started >= args.wait:
@@ -171,6 +184,7 @@ def run(args: argparse.Namespace, progress) -> None:
     except KeyboardInterrupt:
         pass
     finally:
+        if node is not None:
+            node.node.destroy_node()
         context.try_shutdown()
-        close_executor(executor, thread, node.node if node is not None else None)
     return

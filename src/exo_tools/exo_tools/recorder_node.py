@@ -24,13 +24,12 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
 from exo_rig.contract import RIG_TOPICS
-from exo_rig.nodes import apply_realtime_priority
+from exo_rig.nodes import DrainedGroup, apply_realtime_priority, drained_subscription
 from exo_rig.params import RECEPTION_PRIORITY, WRITER_DEPTH, Param, declare_parameters, table
 
 from .bag import BagError, BagWriter, Qos, standard_topics
@@ -60,25 +59,6 @@ PARAMETERS = table(
           "services answered (the rig then runs on the recorder's own domain)", range=(-1, 232)),
     RECEPTION_PRIORITY,
 )
-
-class _DrainedGroup(CallbackGroup):
-    """The recorded topics' callback group: never ready, so an executor that honours
-    callback groups leaves these subscriptions out of its wait set; the drain thread takes
-    their messages."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
-
-
-def _never_called(_message) -> None:
-    raise AssertionError("a recorded topic's message reached an executor")
-
 
 def _duration_ns(d: Any) -> int | None:
     try:
@@ -152,7 +132,7 @@ class Recorder(Node):
         self._pending = list(topics)
         self._subs: dict[str, Subscription] = {}
         self._streams: list[tuple] = []   # (topic, subscription handle, type, relay or None)
-        self._streams_group = _DrainedGroup()
+        self._streams_group = DrainedGroup()
         self._warned: set[str] = set()
         self._close_lock = threading.Lock()
         self._write_lock = threading.Lock()   # the writer: drain thread, discovery, close
@@ -207,8 +187,7 @@ class Recorder(Node):
                 first = next(i for i in infos if i.topic_type == type_name)
                 relay = self.gateway.relay_topic(topic, type_name, qos,
                                                  full_node_name(first.node_name, first.node_namespace))
-            sub = self.create_subscription(msg_type, topic, _never_called, qos, raw=True,
-                                           callback_group=self._streams_group)
+            sub = drained_subscription(self, msg_type, topic, qos, self._streams_group)
             self._subs[topic] = sub
             self._streams.append((topic, sub.handle, msg_type, relay))
             self._pending.remove(topic)
