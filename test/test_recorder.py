@@ -3,6 +3,7 @@ SIGINT (complete bag) or SIGKILL (`exo bag recover` rebuilds a bag missing well 
 Every bag is read with both independent readers (see test_bag.check_with_both_readers)."""
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import time
@@ -247,3 +248,58 @@ def test_recorder_process_sigkill_then_exo_bag_recover(ros_context, tmp_path):
     lost_s = killed_at - sent_at[len(ks) - 1]
     print(f"recovered {counts}; the last recovered message was sent {lost_s:.3f} s before the kill")
     assert ks and counts["/valve_command"] >= len(ks) - 300
+
+
+def test_the_shipped_reader_profile_lets_a_recorded_topic_hold_more_than_fast_dds_default(tmp_path):
+    """Fast DDS keeps at most 5000 samples per reader without a profile, whatever depth ROS
+    asks for; with config/fastdds_recorder.xml a reader that is not taken from (a starved
+    recorder) holds its whole backlog. Run in a process of its own: profiles are read when
+    the first participant is made."""
+    import subprocess
+    import sys
+
+    from exo_tools.recorder_node import FAST_DDS_DEFAULT_MAX_SAMPLES, reader_history_limit
+
+    profile = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config",
+                           "fastdds_recorder.xml")
+    limit = reader_history_limit(profile)
+    assert limit > FAST_DDS_DEFAULT_MAX_SAMPLES
+    assert reader_history_limit(None) == FAST_DDS_DEFAULT_MAX_SAMPLES
+    assert reader_history_limit(str(tmp_path / "missing.xml")) == FAST_DDS_DEFAULT_MAX_SAMPLES
+    backlog = FAST_DDS_DEFAULT_MAX_SAMPLES + 1500
+    script = f"""
+import time, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from sensor_msgs.msg import JointState
+from exo_rig.codec import flat_layout
+from exo_rig.nodes import DrainedGroup, drained_subscription
+rclpy.init()
+node = rclpy.create_node("backlog")
+qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth={limit}, reliability=ReliabilityPolicy.RELIABLE)
+sub = drained_subscription(node, JointState, "backlog", qos, DrainedGroup())
+pub = node.create_publisher(JointState, "backlog", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+end = time.monotonic() + 20
+while pub.get_subscription_count() < 1 and time.monotonic() < end:
+    time.sleep(0.05)
+layout = flat_layout("sensor_msgs/msg/JointState", ["hip", "knee"])
+for k in range({backlog}):
+    pub.publish(layout.encode(k * 500000, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
+    if k % 50 == 0:
+        time.sleep(0.002)   # a reliable writer 100 deep: let the reader acknowledge
+pub.wait_for_all_acked(rclpy.duration.Duration(seconds=20))
+held = 0
+while sub.handle.take_message(JointState, True) is not None:
+    held += 1
+print(held)
+"""
+    held = {}
+    for name, value in (("profile", profile), ("none", None)):
+        env = {k: v for k, v in os.environ.items() if k != "FASTRTPS_DEFAULT_PROFILES_FILE"}
+        if value is not None:
+            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = value
+        out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
+                             timeout=120)
+        assert out.returncode == 0, out.stderr
+        held[name] = int(out.stdout.split()[-1])
+    assert held["profile"] == backlog
+    assert held["none"] == FAST_DDS_DEFAULT_MAX_SAMPLES   # what the profile is for

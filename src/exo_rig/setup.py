@@ -13,7 +13,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
         # The rig configurations live at the top of the workspace (config/).
-        ("share/" + PACKAGE + "/config", sorted(glob("../../config/*.yaml"))),
+        ("share/" + PACKAGE + "/config", sorted(glob("../../config/*.yaml") + glob("../../config/*.xml"))),
         ("share/" + PACKAGE + "/config/variants", sorted(glob("../../config/variants/*.yaml"))),
     ],
     install_requires=["setuptools"],

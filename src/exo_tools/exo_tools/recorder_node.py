@@ -3,7 +3,8 @@
 Parameters: PARAMETERS below (`output`, `topics`, `discovery_period_s`, `drain_period_s`,
 `chunk_size`, `chunk_interval_s`, `relay_domain_id`, the reception priority). What it does,
 docs/BAGS.md "Recording": each topic is subscribed raw when its first publisher appears, with
-the type the graph reports and a QoS matching the publishers' (keep last SUBSCRIPTION_DEPTH);
+the type the graph reports and a QoS matching the publishers' (keep last as many as the
+Fast DDS profile config/fastdds_recorder.xml lets a reader hold, which `main` loads);
 log_time = the middleware's receive time, publish_time = the publisher's source timestamp.
 SIGINT and SIGTERM finalise the bag exactly once; after a SIGKILL, `exo bag recover` rebuilds it.
 
@@ -16,6 +17,7 @@ runs, so such an executor leaves their messages to the thread.
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -29,15 +31,58 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProf
 from rclpy.subscription import Subscription
 
 from exo_rig.contract import RIG_TOPICS
-from exo_rig.nodes import DrainedGroup, apply_realtime_priority, drained_subscription
-from exo_rig.params import RECEPTION_PRIORITY, WRITER_DEPTH, Param, declare_parameters, table
+from exo_rig.nodes import DrainedGroup, apply_realtime_priority, default_config_file, drained_subscription
+from exo_rig.params import RECEPTION_PRIORITY, Param, declare_parameters, table
 
 from .bag import BagError, BagWriter, Qos, standard_topics
 from .gateway import GatewayLink, full_node_name, import_interface
 
-# As deep as the rig's writers keep (2.5 s at 2 kHz): what a writer can still repeat to a
-# recorder that fell behind, the recorder has room for until its next batch.
-SUBSCRIPTION_DEPTH = WRITER_DEPTH.default
+#: the Fast DDS profile the recorder loads (config/, installed beside default.yaml)
+READER_PROFILE = "fastdds_recorder.xml"
+PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+#: what a Fast DDS data reader keeps at most without a profile, whatever depth is asked for
+FAST_DDS_DEFAULT_MAX_SAMPLES = 5000
+
+
+def reader_history_limit(profile_file: str | None) -> int:
+    """How many messages each recorded topic can hold between batches: ``max_samples`` of the
+    default data-reader profile in a Fast DDS XML profile file (Fast DDS's 5000 without one).
+
+    The writers' history (writer_depth, 2.5 s at 2 kHz) covers a recorder whose reception
+    threads fell behind (unacknowledged samples are repeated); this one covers a recorder
+    whose batches stop while its reception threads go on: acknowledged samples wait in the
+    reader until taken, the oldest dropped once it is full."""
+    if not profile_file:
+        return FAST_DDS_DEFAULT_MAX_SAMPLES
+    import xml.etree.ElementTree as ET
+    try:
+        root = ET.parse(profile_file).getroot()
+    except (OSError, ET.ParseError):
+        return FAST_DDS_DEFAULT_MAX_SAMPLES
+    for reader in root.iter():
+        if reader.tag.rsplit("}", 1)[-1] == "data_reader" and \
+                reader.get("is_default_profile") == "true":
+            for element in reader.iter():
+                if element.tag.rsplit("}", 1)[-1] == "max_samples":
+                    try:
+                        return max(1, int(element.text))
+                    except (TypeError, ValueError):
+                        break
+    return FAST_DDS_DEFAULT_MAX_SAMPLES
+
+
+def use_reader_profile() -> str | None:
+    """Point Fast DDS at the shipped reader profile, unless the user chose a profile file;
+    call before rclpy.init. Returns the profile file in effect (None: none)."""
+    chosen = os.environ.get(PROFILES_ENV)
+    if chosen:
+        return chosen
+    path = os.path.join(os.path.dirname(default_config_file()), READER_PROFILE)
+    if not os.path.isfile(path):
+        return None
+    os.environ[PROFILES_ENV] = path
+    return path
+
 
 PARAMETERS = table(
     Param("output", "str", "", "bag directory to create ('' = runs/recording_<YYYYmmdd_HHMMSS>); "
@@ -47,8 +92,7 @@ PARAMETERS = table(
           "[s] how often the graph is searched for publishers of topics not yet recorded",
           range=(0.05, 60.0)),
     Param("drain_period_s", "float", 0.01,
-          "[s] how often the recorded topics are taken from the middleware, in one batch (each "
-          f"keeps {SUBSCRIPTION_DEPTH} messages meanwhile: {SUBSCRIPTION_DEPTH / 2000:g} s at 2 kHz)",
+          "[s] how often the recorded topics are taken from the middleware, in one batch",
           range=(0.001, 0.2)),
     Param("chunk_size", "int", 256 * 1024, "[bytes] MCAP chunk size", range=(1024, 1 << 30)),
     Param("chunk_interval_s", "float", 0.25,
@@ -96,12 +140,12 @@ def offered_qos(profile: QoSProfile, topic: str) -> Qos:
                avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
 
 
-def subscription_qos(profiles: list[QoSProfile]) -> QoSProfile:
+def subscription_qos(profiles: list[QoSProfile], depth: int) -> QoSProfile:
     """A QoS that matches every offered profile and loses nothing the publishers keep."""
     reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
     transient = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_DEPTH,
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
         liveliness=LivelinessPolicy.AUTOMATIC)
@@ -117,6 +161,8 @@ class Recorder(Node):
         output = p["output"] or str(Path("runs") / time.strftime("recording_%Y%m%d_%H%M%S"))
         topics = list(p["topics"])
         period = p["discovery_period_s"]
+        # as deep as the middleware lets a reader hold (the profile main() loads)
+        self._subscription_depth = reader_history_limit(os.environ.get(PROFILES_ENV))
         interval = p["chunk_interval_s"]
         if p["relay_domain_id"] == self.context.get_domain_id():
             self.destroy_node()
@@ -145,7 +191,9 @@ class Recorder(Node):
             self._calls_timer = self.create_timer(0.02, self.gateway.start_calls)
             self.get_logger().info(f"relaying the rig from domain {self.context.get_domain_id()} "
                                    f"to domain {relay_domain}")
-        self.get_logger().info(f"recording {', '.join(topics)} to {self.output.resolve()}")
+        self.get_logger().info(f"recording {', '.join(topics)} to {self.output.resolve()}; each "
+                               f"topic holds up to {self._subscription_depth} messages between "
+                               f"batches (Fast DDS profile: {os.environ.get(PROFILES_ENV) or 'none'})")
         self._discovery_timer = self.create_timer(max(period, 0.05), self._discover)
         self._discover()
         self._drain_stop = threading.Event()
@@ -181,7 +229,7 @@ class Recorder(Node):
                 self.get_logger().error(f"{topic}: {err}; not recorded")
                 self._pending.remove(topic)
                 continue
-            qos = subscription_qos(profiles)
+            qos = subscription_qos(profiles, self._subscription_depth)
             relay = None
             if self.gateway is not None:
                 first = next(i for i in infos if i.topic_type == type_name)
@@ -272,6 +320,7 @@ def main(args: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
+    use_reader_profile()   # before the first participant: Fast DDS reads profiles then
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = Future()
 
