@@ -47,7 +47,7 @@ import threading
 import time
 from pathlib import Path
 
-from _procs import stop_group
+from _procs import children, stop_group
 
 ROOT = Path(__file__).resolve().parents[1]
 DT_NS = 500_000
@@ -82,19 +82,6 @@ def cpu_times() -> tuple:
 
 def steal_pct(before: tuple, after: tuple) -> float:
     return 100.0 * (after[0] - before[0]) / max(1, after[1] - before[1])
-
-
-def children(pid: int) -> list:
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
-                        out.append(int(entry))
-            except (OSError, ValueError, IndexError):
-                pass
-    return out
 
 
 def cmdline(pid: int) -> str:

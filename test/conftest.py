@@ -5,8 +5,12 @@ gets a ROS domain of its own (1-101, never 0), chosen from its PID so that two t
 runs on one machine rarely share one. A run can pin it with EXO_TEST_ROS_DOMAIN_ID.
 """
 import os
-import signal
 import sys
+from pathlib import Path
+
+# bench/_procs.py: the process helpers the script tests share with the benchmarks
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+from _procs import children_take_sigint  # noqa: E402
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["ROS_DOMAIN_ID"] = os.environ.get("EXO_TEST_ROS_DOMAIN_ID", str(1 + os.getpid() % 101))
@@ -18,9 +22,8 @@ pytest_plugins = ["ros_fixtures"]
 # A suite started in the background (`make test &`, nohup, a runner without a terminal)
 # inherits SIGINT ignored, and so would every script, node and `exo` command it starts: the
 # tests that stop one with SIGINT would see it ignored (a background job ignores Ctrl-C by
-# design). A handler here is reset to the default in each child at exec, so they take it.
-if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+# design).
+children_take_sigint()
 
 # Tests that run the node graph against the wall clock (plant at 2 kHz, controller, reference
 # in separate processes) need most of this 2-core machine; when it is shared they fail on

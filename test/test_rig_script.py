@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from process_tree import cleanup, descendants
+from _procs import cleanup, descendants
 
 from exo_tools import bag, rig_report
 

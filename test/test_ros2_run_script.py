@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from process_tree import alive, cleanup, descendants
+from _procs import alive, cleanup, descendants
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scripts" / "ros2_run_rig.sh"
