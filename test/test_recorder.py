@@ -252,9 +252,10 @@ def test_recorder_process_sigkill_then_exo_bag_recover(ros_context, tmp_path):
 
 def test_the_shipped_reader_profile_lets_a_recorded_topic_hold_more_than_fast_dds_default(tmp_path):
     """Fast DDS keeps at most 5000 samples per reader without a profile, whatever depth ROS
-    asks for; with config/fastdds_recorder.xml a reader that is not taken from (a starved
-    recorder) holds its whole backlog. Run in a process of its own: profiles are read when
-    the first participant is made."""
+    asks for; with config/fastdds_recorder.xml, loaded the recorder's way (use_reader_profile,
+    from the installed config), a reader that is not taken from (a starved recorder) holds
+    its whole backlog. Run in a process of its own: profiles are read when the first
+    participant is made."""
     import subprocess
     import sys
 
@@ -268,7 +269,11 @@ def test_the_shipped_reader_profile_lets_a_recorded_topic_hold_more_than_fast_dd
     assert reader_history_limit(str(tmp_path / "missing.xml")) == FAST_DDS_DEFAULT_MAX_SAMPLES
     backlog = FAST_DDS_DEFAULT_MAX_SAMPLES + 1500
     script = f"""
-import time, rclpy
+import sys, time
+from exo_tools.recorder_node import use_reader_profile
+if sys.argv[1] == "profile":
+    print(use_reader_profile())
+import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from sensor_msgs.msg import JointState
 from exo_rig.codec import flat_layout
@@ -293,13 +298,16 @@ while sub.handle.take_message(JointState, True) is not None:
 print(held)
 """
     held = {}
-    for name, value in (("profile", profile), ("none", None)):
-        env = {k: v for k, v in os.environ.items() if k != "FASTRTPS_DEFAULT_PROFILES_FILE"}
-        if value is not None:
-            env["FASTRTPS_DEFAULT_PROFILES_FILE"] = value
-        out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
-                             timeout=120)
+    env = {k: v for k, v in os.environ.items() if k != "FASTRTPS_DEFAULT_PROFILES_FILE"}
+    for name in ("profile", "none"):
+        out = subprocess.run([sys.executable, "-c", script, name], env=env, capture_output=True,
+                             text=True, timeout=120)
         assert out.returncode == 0, out.stderr
-        held[name] = int(out.stdout.split()[-1])
+        lines = out.stdout.split()
+        held[name] = int(lines[-1])
+        if name == "profile":
+            loaded = lines[0]
+            assert os.path.basename(loaded) == "fastdds_recorder.xml"
+            assert reader_history_limit(loaded) == limit
     assert held["profile"] == backlog
     assert held["none"] == FAST_DDS_DEFAULT_MAX_SAMPLES   # what the profile is for
