@@ -132,6 +132,8 @@ def test_gateway_relays_topics_and_forwards_parameter_services(ros_context, user
     from exo_tools.bag import read_joint_states
     stamps = read_joint_states(tmp_path / "bag").t_ns.tolist()   # warm-ups (9 s), then the 50
     assert stamps[-50:] == [(10 + k) * 10**9 for k in range(50)] and set(stamps[:-50]) == {9 * 10**9}
+    # every recorded message was handed to the gateway, none dropped
+    assert (recorder.gateway.relayed, recorder.gateway.relay_dropped) == (len(stamps), 0)
 
 
 def test_recorder_refuses_to_relay_onto_its_own_domain(ros_context, tmp_path):

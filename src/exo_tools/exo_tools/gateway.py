@@ -96,6 +96,7 @@ class GatewayLink:
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
         self._queue: collections.deque = collections.deque()
         self._closed = False
+        self.relayed = 0
         self.relay_dropped = 0
         self.forwarded_calls = 0
         self.failed_calls = 0
@@ -114,9 +115,11 @@ class GatewayLink:
         # are atomic, and the writer thread drains the queue every WRITE_PERIOD_S.
         if self._closed:
             return
-        if droppable and len(self._queue) >= MAX_QUEUED_FRAMES:
-            self.relay_dropped += 1
-            return
+        if droppable:
+            if len(self._queue) >= MAX_QUEUED_FRAMES:
+                self.relay_dropped += 1
+                return
+            self.relayed += 1
         self._queue.append(data)
 
     def _write_loop(self) -> None:

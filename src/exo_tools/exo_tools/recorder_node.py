@@ -303,10 +303,13 @@ class Recorder(Node):
                 except Exception:  # noqa: BLE001 - context already shut down
                     pass
             self._subs.clear()
+            log = self.get_logger()
             if self.gateway is not None:
                 self.gateway.close()
+                g = self.gateway
+                log.info(f"gateway: {g.relayed} messages relayed, {g.relay_dropped} dropped (it fell "
+                         f"behind), {g.forwarded_calls} calls forwarded, {g.failed_calls} failed")
             self.summary = self.writer.close()
-            log = self.get_logger()
             log.info(f"bag closed: {self.output.resolve()} ({self.summary['message_count']} messages, "
                      f"{self.summary['duration_ns'] / 1e9:.3f} s)")
             for topic in self.topics:
