@@ -56,19 +56,16 @@ def reader_history_limit(profile_file: str | None) -> int:
         return FAST_DDS_DEFAULT_MAX_SAMPLES
     import xml.etree.ElementTree as ET
     try:
-        root = ET.parse(profile_file).getroot()
+        elements = list(ET.parse(profile_file).getroot().iter())
     except (OSError, ET.ParseError):
         return FAST_DDS_DEFAULT_MAX_SAMPLES
-    for reader in root.iter():
-        if reader.tag.rsplit("}", 1)[-1] == "data_reader" and \
-                reader.get("is_default_profile") == "true":
-            for element in reader.iter():
-                if element.tag.rsplit("}", 1)[-1] == "max_samples":
-                    try:
-                        return max(1, int(element.text))
-                    except (TypeError, ValueError):
-                        break
-    return FAST_DDS_DEFAULT_MAX_SAMPLES
+    readers = [e for e in elements if e.tag.rsplit("}", 1)[-1] == "data_reader"
+               and e.get("is_default_profile") == "true"]
+    limits = [e.text for r in readers[:1] for e in r.iter() if e.tag.rsplit("}", 1)[-1] == "max_samples"]
+    try:
+        return max(1, int(limits[0]))
+    except (IndexError, TypeError, ValueError):
+        return FAST_DDS_DEFAULT_MAX_SAMPLES
 
 
 def use_reader_profile() -> str | None:
@@ -115,8 +112,7 @@ def _duration_ns(d: Any) -> int | None:
 
 
 def _policy_name(value: Any) -> str:
-    name = getattr(value, "name", str(value))
-    return name.lower()
+    return getattr(value, "name", str(value)).lower()
 
 
 def offered_qos(profile: QoSProfile, topic: str) -> Qos:
