@@ -21,11 +21,8 @@ from typing import NamedTuple
 
 
 class Fault(str, Enum):
-    """Why the last :meth:`update` did (not) produce a control output.
-
-    A ``str`` enum, so ``ctrl.fault == "bad_measurement"`` works and the
-    value can be copied into a string field of a ROS message as is.
-    """
+    """Why the last :meth:`update` did (not) produce a control output (a ``str`` enum: it
+    compares equal to, and copies into a message as, its value)."""
 
     OK = "ok"
     #: q_meas was NaN, ±inf or not a number; the output was 0.0 bar.
@@ -34,8 +31,7 @@ class Fault(str, Enum):
     BAD_REFERENCE = "bad_reference"
 
 
-#: Output commanded when an input is bad: ΔP = 0 leaves both muscles at their
-#: nominal pressure P0 (MODEL.md §1.2), the passive state of the rig.
+#: Output when an input is bad: ΔP = 0 leaves both muscles at P0 (MODEL.md §1.2), passive.
 SAFE_OUTPUT_BAR = 0.0
 
 
@@ -97,16 +93,10 @@ def _number(name: str, value: object) -> float:
 _GAIN_NAMES = ("K (bar/rad)", "B (bar*s/rad)", "L (bar/(rad*s))", "H (s)", "F (bar)")
 
 
-def validate_gains(K: object, B: object, L: object, H: object,
-                   F: object) -> Gains:
-    """Check a complete gain set; return it as floats.
-
-    Rules: all finite; K, B, L ≥ 0; H > 0; F > 0; and K, B, L not all zero
-    (B + K·T + L·T² is a divisor of the PSMC closed form).
-
-    Raises:
-        ValueError: with the offending gain and the reason.
-    """
+def validate_gains(K: object, B: object, L: object, H: object, F: object) -> Gains:
+    """The gain set as floats, or ValueError naming the offending gain and the reason. Rules:
+    all finite; K, B, L ≥ 0; H, F > 0; K, B, L not all zero (B + K·T + L·T² divides in the
+    PSMC closed form)."""
     g = Gains(*(_number(name, v) for name, v in zip(_GAIN_NAMES, (K, B, L, H, F))))
     for name, v in zip(_GAIN_NAMES[:3], g[:3]):   # K, B, L
         if v < 0.0:
@@ -129,7 +119,9 @@ def is_finite_number(x: object) -> bool:
 
 
 class ControllerBase:
-    """State, read-out, reset and update shared by the PSMC and the PID.
+    """State, read-out, reset and update shared by the PSMC and the PID; gains K [bar/rad], B
+    [bar·s/rad], L [bar/(rad·s)] ≥ 0, H [s] > 0, F [bar] > 0 and the sample time T [s] > 0
+    (ValueError with the reason for an invalid one).
 
     A subclass names its law: ``_law_update(c, q, qr, mem, gap)`` -> (output, saturated,
     error, σ, proxy, mem) and ``_law_reset(c, q, qr, u0)`` -> (mem, integral part of the
@@ -145,7 +137,7 @@ class ControllerBase:
         "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
     )
 
-    def _init_common(self, T: float) -> None:
+    def __init__(self, K: float, B: float, L: float, H: float, F: float, T: float) -> None:
         self._T = _number("T (s)", T)
         if self._T <= 0.0:
             raise ValueError(f"T (s) must be > 0 (got {self._T!r})")
@@ -155,16 +147,12 @@ class ControllerBase:
         self._out = self._err = self._sigma = self._proxy = 0.0
         self._sat = False
         self._fault = Fault.OK
+        self._apply_gains(validate_gains(K, B, L, H, F))
 
     def _apply_gains(self, g: Gains) -> None:
         self._gains = g
         self._F = g.F
         self._coef = self._coefficients(g, self._T)
-
-    def _scale_integral(self, factor: float) -> None:
-        mem = list(self._mem)
-        mem[self._integral_index] *= factor
-        self._mem = tuple(mem)
 
     @property
     def integral_rad_s(self) -> float:
@@ -196,12 +184,15 @@ class ControllerBase:
         has no derivative kick (PSMC: the proxy is put on the object). Clears the fault.
         Returns the integral part of the output after the reset [bar]; ValueError if an
         argument is not a finite number."""
-        q, qr, u0 = self._reset_args(q_meas_rad, q_ref_rad, output_bar)
+        q = _number("q_meas_rad", q_meas_rad)
+        qr = q if q_ref_rad is None else _number("q_ref_rad", q_ref_rad)
+        u0 = _number("output_bar", output_bar)
+        F = self._F
+        u0 = F if u0 > F else (-F if u0 < -F else u0)
         self._mem, integral_part = self._law_reset(self._coef, q, qr, u0)
         self._initialised = True
         self._missed = 0
-        self._err = qr - q
-        self._sigma = qr - q
+        self._err = self._sigma = qr - q
         self._proxy = q
         self._out = integral_part
         self._sat = False
@@ -243,24 +234,12 @@ class ControllerBase:
         integral, the part of the output that holds the load) is unchanged by a change of L
         (dropped if the new L is 0). Changes of K, B, H, F act from the next update."""
         old = self._gains
-        new = validate_gains(old.K if K is None else K,
-                             old.B if B is None else B,
-                             old.L if L is None else L,
-                             old.H if H is None else H,
-                             old.F if F is None else F)
+        new = validate_gains(*(o if v is None else v for o, v in zip(old, (K, B, L, H, F))))
         if bumpless and new.L != old.L:
-            self._scale_integral(old.L / new.L if new.L > 0.0 else 0.0)
+            mem = list(self._mem)
+            mem[self._integral_index] *= old.L / new.L if new.L > 0.0 else 0.0
+            self._mem = tuple(mem)
         self._apply_gains(new)
-
-    def _reset_args(self, q_meas_rad: float, q_ref_rad: float | None,
-                    output_bar: float) -> tuple:
-        """Checked arguments of ``reset``: (q_meas, q_ref (default q_meas), the output to
-        continue from clipped to ±F); ValueError naming a non-finite one."""
-        q = _number("q_meas_rad", q_meas_rad)
-        qr = q if q_ref_rad is None else _number("q_ref_rad", q_ref_rad)
-        u0 = _number("output_bar", output_bar)
-        F = self._F
-        return q, qr, (F if u0 > F else (-F if u0 < -F else u0))
 
     def _reject(self, why: Fault) -> float:
         # The state (integral, previous samples) is deliberately left untouched;

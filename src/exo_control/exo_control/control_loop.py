@@ -52,10 +52,6 @@ class ControlLoop:
         self._safe = (SAFE_OUTPUT_BAR,) * len(self.joint_names)
         self.delta_p_bar = list(self._safe)
 
-    def _build(self, kind: str, joint: str):
-        g = self._gains[joint]
-        return make_controller(kind, *(g[key] for key in GAIN_KEYS), self.sample_time_s)
-
     # ---------------------------------------------------------------- per tick
     def before_start(self, t_s: float) -> bool:
         """Whether the sample at t_s (s) comes before ``control_start_s`` (output 0 bar).
@@ -110,22 +106,21 @@ class ControlLoop:
         return dict(self._gains[joint])
 
     def set_gains(self, joint: str, **values: float) -> None:
-        """Change gains of one joint (config keys, e.g. K_bar_per_rad=50.0).
-
-        Validates the whole new set first; on error nothing changes (ValueError).
-        """
+        """Change gains of one joint (config keys, e.g. K_bar_per_rad=50.0); the whole new set
+        is validated first, on error nothing changes (ValueError)."""
         unknown = set(values) - set(GAIN_KEYS)
         if unknown:
             raise ValueError(f"unknown gain(s) {sorted(unknown)}; expected {list(GAIN_KEYS)}")
-        index = self.joint_names.index(joint)
-        ctrl = self.controllers[index]
-        ctrl.set_gains(**{GAIN_KEYS[key]: float(v) for key, v in values.items()})
-        self._gains[joint].update({key: float(v) for key, v in values.items()})
+        values = {key: float(v) for key, v in values.items()}
+        self.controllers[self.joint_names.index(joint)].set_gains(
+            **{GAIN_KEYS[key]: v for key, v in values.items()})
+        self._gains[joint].update(values)
 
     def set_kind(self, kind: str) -> None:
         """Switch the control law (ValueError for a kind not in KINDS); the new controllers
         start from the measured leg."""
-        controllers = [self._build(kind, j) for j in self.joint_names]
+        controllers = [make_controller(kind, *self._gains[j].values(), self.sample_time_s)
+                       for j in self.joint_names]
         self.kind = kind
         self.controllers = controllers
         self._updates = [ctrl.update for ctrl in controllers]  # bound once: per-tick path

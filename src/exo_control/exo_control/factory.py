@@ -22,23 +22,14 @@ GAIN_KEYS = {
     "F_bar": "F",
 }
 
-Controller = ProxySlidingModeController | PIDController
-
 
 def make_controller(kind: str, K: float, B: float, L: float, H: float,
-                    F: float, T: float) -> Controller:
-    """Return a new controller of ``kind`` (see :data:`KINDS`).
-
-    Units: K bar/rad, B bar·s/rad, L bar/(rad·s), H s, F bar, T s.
-
-    Raises:
-        ValueError: unknown kind or invalid gains.
-    """
+                    F: float, T: float) -> ProxySlidingModeController | PIDController:
+    """A new controller of ``kind`` (K bar/rad, B bar·s/rad, L bar/(rad·s), H s, F bar, T s);
+    ValueError for an unknown kind or invalid gains."""
     if kind == "psmc":
         return ProxySlidingModeController(K, B, L, H, F, T)
-    if kind == "pid":
-        return PIDController(K, B, L, H, F, T, anti_windup=False)
-    if kind == "pid_antiwindup":
-        return PIDController(K, B, L, H, F, T, anti_windup=True)
+    if kind in ("pid", "pid_antiwindup"):
+        return PIDController(K, B, L, H, F, T, anti_windup=kind == "pid_antiwindup")
     raise ValueError(
         f"unknown controller kind {kind!r}; expected one of {', '.join(KINDS)}")

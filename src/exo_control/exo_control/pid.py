@@ -16,7 +16,9 @@ it reports ``proxy_position_rad = q_meas`` (as ControllerState.msg defines).
 
 from __future__ import annotations
 
-from .common import ControllerBase, Gains, integral_for_output, saturate, validate_gains
+from operator import attrgetter
+
+from .common import ControllerBase, Gains, integral_for_output, saturate
 
 __all__ = ["PIDController", "pid_coefficients", "pid_update", "pid_reset"]
 
@@ -60,11 +62,9 @@ def pid_update(c, q: float, qr: float, mem, gap: int) -> tuple:
 
 
 class PIDController(ControllerBase):
-    """Clipped discrete PID, optionally with conditional-integration anti-windup (module
-    docstring): gains and T as for :class:`~exo_control.psmc.ProxySlidingModeController` (H
-    only for the reported σ); ``anti_windup`` False = Kikuuwe's baseline, True = conditional
-    integration. ValueError for an invalid gain or sample time.
-    """
+    """Clipped discrete PID (module docstring): gains and T as
+    :class:`~exo_control.common.ControllerBase` says (H only for the reported σ);
+    ``anti_windup`` False = Kikuuwe's baseline, True = conditional integration."""
 
     __slots__ = ("_anti_windup",)
     _integral_index = 1   # I in the memory (e(k−1), I, 0, 0)
@@ -74,9 +74,8 @@ class PIDController(ControllerBase):
 
     def __init__(self, K: float, B: float, L: float, H: float, F: float,
                  T: float, anti_windup: bool = False) -> None:
-        self._init_common(T)
         self._anti_windup = bool(anti_windup)
-        self._apply_gains(validate_gains(K, B, L, H, F))
+        super().__init__(K, B, L, H, F, T)
 
     def _coefficients(self, g: Gains, T: float) -> tuple:
         return pid_coefficients(g, T, self._anti_windup)
@@ -86,9 +85,7 @@ class PIDController(ControllerBase):
         """"pid" or "pid_antiwindup"."""
         return "pid_antiwindup" if self._anti_windup else "pid"
 
-    @property
-    def anti_windup(self) -> bool:
-        return self._anti_windup
+    anti_windup = property(attrgetter("_anti_windup"))
 
     def _repr_extra(self) -> str:
         return f", anti_windup={self._anti_windup}"

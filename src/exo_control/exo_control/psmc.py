@@ -11,7 +11,7 @@ H, no overshoot).
 
 from __future__ import annotations
 
-from .common import ControllerBase, Gains, integral_for_output, saturate, validate_gains
+from .common import ControllerBase, Gains, integral_for_output, saturate
 
 __all__ = ["ProxySlidingModeController", "psmc_coefficients", "psmc_update", "psmc_reset"]
 
@@ -58,13 +58,9 @@ def psmc_update(c, q: float, qr: float, mem, gap: int) -> tuple:
 
 
 class ProxySlidingModeController(ControllerBase):
-    """Exact discrete-time PSMC for one joint (module docstring).
-
-    Gains K [bar/rad], B [bar·s/rad], L [bar/(rad·s)] ≥ 0, H [s] > 0 (the sliding time
-    constant λ), F [bar] > 0 (|output| ≤ F); sample time T [s] > 0, fixed for the controller's
-    life. ValueError (with the reason) for an invalid one. Readable state: the properties of
-    :class:`~exo_control.common.ControllerBase` (:attr:`integral_rad_s` = a,
-    :attr:`proxy_offset_rad` = ∇a), all at once with :meth:`state`.
+    """Exact discrete-time PSMC for one joint (module docstring), ``(K, B, L, H, F, T)`` as
+    :class:`~exo_control.common.ControllerBase` says (H: the sliding time constant λ; T fixed
+    for the controller's life); :attr:`integral_rad_s` = a, :attr:`proxy_offset_rad` = ∇a.
     """
 
     kind = "psmc"
@@ -74,8 +70,3 @@ class ProxySlidingModeController(ControllerBase):
     _coefficients = staticmethod(psmc_coefficients)
     _law_reset = staticmethod(psmc_reset)
     _law_update = staticmethod(psmc_update)
-
-    def __init__(self, K: float, B: float, L: float, H: float, F: float,
-                 T: float) -> None:
-        self._init_common(T)
-        self._apply_gains(validate_gains(K, B, L, H, F))
