@@ -1,14 +1,10 @@
 """The model's equations one by one, for a configuration (tests, statics, diagnostics).
 
-:class:`Model` is a thin view of :mod:`exo_sim.physics` (where each law is written once) for
-one ``ModelConfig``: its methods name the joints and take tuples, and call the compiled
-functions that the plant, replay, identification and the offline loop run too.
-
-Units and signs: angles rad, velocities rad/s, pressures bar, forces N, torques N·m; joint
-angles θ = (θ1 hip flexion, θ2 knee flexion), anatomical or the paper's (``convention``);
-positive ΔP inflates muscle a (the flexor, Pa = P0a + ΔP) and deflates muscle b (Pb = P0b −
-ΔP), giving positive torque. The dynamics are eq. 13 in the paper's coordinates ψ, mapped
-from θ as docs/MODEL.md §1.6 says (M_θ = T M_ψ T, N_θ = T N_ψ, T = diag(1, s)).
+:class:`Model` is a thin view of :mod:`exo_sim.physics` (where each law is written once, with
+its units and signs) for one ``ModelConfig``: its methods name the joints and take tuples, and
+call the compiled functions that the plant, replay, identification and the offline loop run
+too. Joint angles θ = (θ1 hip flexion, θ2 knee flexion), anatomical or the paper's
+(``convention``), mapped to the paper's ψ as docs/MODEL.md §1.6 says.
 """
 
 import math
@@ -41,55 +37,50 @@ class Model:
     # ---------------------------------------------------------------- PMA pair (eq. 1-7)
 
     def muscle_pressures(self, joint: str, dp: float) -> Pair:
-        """Eq. 1: (Pa, Pb) = (P0a + ΔP, P0b − ΔP) [bar], clipped if ``pressure_clip_bar``."""
+        """Eq. 1: (Pa, Pb) [bar]."""
         p0a, p0b = self.p0[joint]
         return ph.muscle_pressures(self.prm, self.opt, p0a, p0b, float(dp))
 
     def damping_coefficients(self, rising: bool = True) -> tuple[Pair, Pair]:
-        """((b0a, b1a), (b0b, b1b)).  ``fixed``: a inflation, b deflation.  ``switch``: by the
-        sign of dΔP/dt, ``rising`` = ΔP increasing (a inflates, b deflates) else the reverse."""
+        """((b0a, b1a), (b0b, b1b)); ``rising``: ΔP increasing (matters with ``switch``)."""
         b0a, b1a, b0b, b1b = ph.damping_coefficients(self.prm, self.opt, bool(rising))
         return (b0a, b1a), (b0b, b1b)
 
     def muscle_forces(self, joint: str, theta: float, dtheta: float, dp: float = 0.0,
                       rising: bool = True, pressures: Pair | None = None) -> Pair:
-        """Massless eq. 3 per muscle: F = f(P) − k(P) x − b(P) ẋ [N] (positive = tension).
-
-        ``pressures`` = (Pa, Pb) overrides eq. 1 (e.g. valve outputs)."""
+        """Eq. 3: (Fa, Fb) [N]; ``pressures`` = (Pa, Pb) overrides eq. 1 (e.g. valve outputs)."""
         pa, pb = self.muscle_pressures(joint, dp) if pressures is None else pressures
         return ph.muscle_forces(self.prm, self.opt, self.p0[joint][1], float(theta), float(dtheta),
                                 float(pa), float(pb), bool(rising))
 
     def moment_arm(self, theta: float) -> float:
-        """Moment arm [m]: r|sin θ| (eq. 5-6, default), r (``const``), r|cos θ| (``abs_cos``)."""
         return ph.moment_arm(self.prm, self.opt, float(theta))
 
     def pair_torque(self, joint: str, theta: float, dtheta: float, dp: float,
                     rising: bool = True, pressures: Pair | None = None) -> float:
-        """Full-form eq. 5-6: τJ = τa − τb = (Fa − Fb)·arm [N·m], knee before α."""
+        """Full-form eq. 5-6 [N·m], knee before α."""
         pa, pb = self.muscle_pressures(joint, dp) if pressures is None else pressures
         return ph.pair_torque(self.prm, self.opt, self.p0[joint][1], float(theta), float(dtheta),
                               float(pa), float(pb), bool(rising))
 
     def pair_torque_affine(self, joint: str, theta: float, dtheta: float,
                            rising: bool = True) -> Pair:
-        """Eq. 7: (τ0, τ1) with τJ = τ0 + τ1 ΔP (no clip, no tension_only)."""
+        """Eq. 7: (τ0, τ1) with τJ = τ0 + τ1 ΔP."""
         p0a, p0b = self.p0[joint]
         return ph.pair_torque_affine(self.prm, self.opt, p0a, p0b, float(theta), float(dtheta), bool(rising))
 
     def alpha(self, q: Pair) -> float:
-        """Eq. 11-12 transmission α(q) = alpha0 + alpha1·cos(θ_j) (j per ``alpha.mode``)."""
+        """Eq. 11-12: the knee's transmission α(q)."""
         return ph.alpha(self.prm, self.opt, float(q[0]), float(q[1]))
 
     def actuator_torques(self, q: Pair, dq: Pair, dp: Pair, rising=(True, True)) -> Pair:
         """(τ_hip, τ_knee) = (τh, α·τk) at the joints [N·m] (eq. 8-12)."""
-        p = self.muscle_pressures("hip", dp[0]) + self.muscle_pressures("knee", dp[1])
+        p = ph.ideal_pressures(self.prm, self.opt, float(dp[0]), float(dp[1]))
         return ph.actuator_torques(self.prm, self.opt, float(q[0]), float(q[1]), float(dq[0]),
                                    float(dq[1]), p, bool(rising[0]), bool(rising[1]))
 
     def stop_torques(self, q: Pair, dq: Pair) -> Pair:
-        """Penalty joint stops [N·m]: spring + damper only beyond a limit, and only pushing
-        back into the range (the damper never pulls the joint into the stop)."""
+        """Penalty joint stops [N·m] (physics.stop_torque)."""
         return ph.stop_torques(self.prm, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]))
 
     # ---------------------------------------------------------------- rigid body (eq. 13)
@@ -100,7 +91,7 @@ class Model:
         return (m11, m12), (m12, m22)
 
     def coriolis_psi(self, psi: Pair, dpsi: Pair) -> Pair:
-        """Velocity part of N: (−h ψ̇2² − 2h ψ̇1ψ̇2, h ψ̇1²), h = m2a1l2 sin ψ2 [N·m]."""
+        """Velocity part of N [N·m]."""
         return ph.coriolis_psi(self.prm, float(psi[1]), float(dpsi[0]), float(dpsi[1]))
 
     def mass_matrix(self, q: Pair):
@@ -114,19 +105,18 @@ class Model:
 
     def accelerations(self, q: Pair, dq: Pair, dp: Pair, rising=(True, True)) -> Pair:
         """θ̈ [rad/s²] from M_θ θ̈ = τ_actuators + τ_stops − N_θ."""
-        p = self.muscle_pressures("hip", dp[0]) + self.muscle_pressures("knee", dp[1])
+        p = ph.ideal_pressures(self.prm, self.opt, float(dp[0]), float(dp[1]))
         return ph.leg_accelerations(self.prm, self.opt, float(q[0]), float(q[1]), float(dq[0]),
                                     float(dq[1]), p, bool(rising[0]), bool(rising[1]))
 
     # ---------------------------------------------------------------- energy, statics
 
     def kinetic_energy(self, q: Pair, dq: Pair) -> float:
-        """½ ψ̇ᵀ M(ψ) ψ̇ [J] (with the configured mass matrix)."""
+        """½ ψ̇ᵀ M(ψ) ψ̇ [J]."""
         return ph.kinetic_energy(self.prm, self.opt, float(q[0]), float(q[1]), float(dq[0]), float(dq[1]))
 
     def potential_energy(self, q: Pair) -> float:
-        """g[m1 l1 sin ψ1 + m2(a1 sin ψ1 + l2 sin(ψ1+ψ2))] [J] (zero at horizontal links).
-        The muscles' elastic energy is not included."""
+        """Gravity's potential energy [J], zero at horizontal links (muscles not included)."""
         return ph.potential_energy(self.prm, float(q[0]), float(q[1]))
 
     def total_energy(self, q: Pair, dq: Pair) -> float:

@@ -315,10 +315,19 @@ def rising(last_dp, dp, rose_before):
 
 
 @njit
-def valve_response(p, u, e):
-    """Exact first-order lag: pressure after a time t from p towards the held command u,
-    e = exp(−t/τ)."""
-    return u + (p - u) * e
+def valve_responses(p, u, e):
+    """Exact first-order lag of the four muscles: pressures after a time t from ``p`` towards
+    the held commands ``u``, e = exp(−t/τ)."""
+    return (u[0] + (p[0] - u[0]) * e, u[1] + (p[1] - u[1]) * e,
+            u[2] + (p[2] - u[2]) * e, u[3] + (p[3] - u[3]) * e)
+
+
+@njit
+def ideal_pressures(prm, opt, dp_hip, dp_knee):
+    """Eq. 1 of both pairs: (Pa hip, Pb hip, Pa knee, Pb knee) [bar]."""
+    pa_h, pb_h = muscle_pressures(prm, opt, prm[P0A_HIP], prm[P0B_HIP], dp_hip)
+    pa_k, pb_k = muscle_pressures(prm, opt, prm[P0A_KNEE], prm[P0B_KNEE], dp_knee)
+    return pa_h, pb_h, pa_k, pb_k
 
 
 @njit
@@ -352,20 +361,14 @@ def step_pressures(st, line, prm, opt, dp_hip, dp_knee):
     towards its delayed command (no lag: the delayed command over the whole step).  Ideal
     plant: eq. 1 over the whole step."""
     if not opt[VALVE]:
-        pa_h, pb_h = muscle_pressures(prm, opt, prm[P0A_HIP], prm[P0B_HIP], dp_hip)
-        pa_k, pb_k = muscle_pressures(prm, opt, prm[P0A_KNEE], prm[P0B_KNEE], dp_knee)
-        p = (pa_h, pb_h, pa_k, pb_k)
+        p = ideal_pressures(prm, opt, dp_hip, dp_knee)
         return p, p, p
     u = transport_delay(st, line, opt, supply_commands(prm, dp_hip, dp_knee))
     if not opt[VALVE_LAG]:
         return u, u, u
     start = (st[PV_A_HIP], st[PV_B_HIP], st[PV_A_KNEE], st[PV_B_KNEE])
-    eh, ef = prm[VALVE_E_HALF], prm[VALVE_E_FULL]
-    mid = (valve_response(start[0], u[0], eh), valve_response(start[1], u[1], eh),
-           valve_response(start[2], u[2], eh), valve_response(start[3], u[3], eh))
-    end = (valve_response(start[0], u[0], ef), valve_response(start[1], u[1], ef),
-           valve_response(start[2], u[2], ef), valve_response(start[3], u[3], ef))
-    return start, mid, end
+    return (start, valve_responses(start, u, prm[VALVE_E_HALF]),
+            valve_responses(start, u, prm[VALVE_E_FULL]))
 
 
 @njit
@@ -408,9 +411,7 @@ def pressures_now(st, prm, opt):
     """Muscle pressures now [bar]: the valve outputs, or eq. 1 of the last ΔP."""
     if opt[VALVE]:
         return st[PV_A_HIP], st[PV_B_HIP], st[PV_A_KNEE], st[PV_B_KNEE]
-    pa_h, pb_h = muscle_pressures(prm, opt, prm[P0A_HIP], prm[P0B_HIP], st[LAST_DP_HIP])
-    pa_k, pb_k = muscle_pressures(prm, opt, prm[P0A_KNEE], prm[P0B_KNEE], st[LAST_DP_KNEE])
-    return pa_h, pb_h, pa_k, pb_k
+    return ideal_pressures(prm, opt, st[LAST_DP_HIP], st[LAST_DP_KNEE])
 
 
 @njit

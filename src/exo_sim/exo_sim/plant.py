@@ -140,8 +140,8 @@ class Plant:
     def reset(self, q_rad: tuple[float, float] | None = None,
               dq_rad_s: tuple[float, float] = (0.0, 0.0), t_s: float = 0.0) -> None:
         """Put the leg at ``q_rad`` (default: ``experiment.initial_position_deg``) with
-        velocity ``dq_rad_s`` at time ``t_s``; ΔP = 0, valves settled at P0, delay line full
-        of P0, noise generator reseeded."""
+        velocity ``dq_rad_s`` at time ``t_s``, at rest command (:func:`settled_state`), the
+        noise generator reseeded."""
         if q_rad is None:
             q_rad = self.config.experiment.initial_position_deg.rad
         self._x = (float(q_rad[0]), float(q_rad[1]), float(dq_rad_s[0]), float(dq_rad_s[1]))
@@ -170,8 +170,7 @@ class Plant:
         return self._x
 
     def state_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of the full plant state in the layout of :mod:`exo_sim.physics` (state
-        vector, transport delay line), for compiled loops that continue from here."""
+        """Copies of (st, line) of :mod:`exo_sim.physics`, for compiled loops that go on from here."""
         return self._st.copy(), self._line.copy()
 
     # ------------------------------------------------------------------ stepping
@@ -193,8 +192,7 @@ class Plant:
         return self._enc_noise
 
     def noise_sample(self) -> tuple[float, float]:
-        """The next (hip, knee) encoder noise sample [rad] of the seeded generator (0 without
-        noise); :meth:`measured_position` draws one per tick."""
+        """The next (hip, knee) encoder noise draw [rad] (0 without noise), one per tick."""
         if self._enc_noise > 0.0:
             return self._rng.gauss(0.0, self._enc_noise), self._rng.gauss(0.0, self._enc_noise)
         return 0.0, 0.0
@@ -218,10 +216,9 @@ class Plant:
         return (p[0], p[1]), (p[2], p[3])
 
     def warm_up(self) -> None:
-        """Call every compiled function of the per-tick path once, on a copy of the plant (the
-        state and the noise draws stay untouched). A compiled function's first call in a
-        process loads its machine code (compiles it, the first time): hundreds of ms, which a
-        real-time loop must not spend on its first tick."""
+        """Call every compiled function of the per-tick path once, on a copy of the plant (state
+        and noise draws untouched): a first call loads (or compiles) the machine code, hundreds
+        of ms that a real-time loop must not spend on its first tick."""
         twin = Plant(self.config, self.rig_active, step_s=self.step_s, method=self.method)
         twin.measured_position()
         twin.diagnostics()
@@ -229,10 +226,9 @@ class Plant:
         twin.measured_position()
 
     def diagnostics(self) -> dict:
-        """Muscle pressures, forces and torques at the current state (each a (hip, knee)
-        tuple): ``delta_p_bar`` (last command), ``pressure_a_bar``, ``pressure_b_bar``,
-        ``force_a_n``, ``force_b_n``, ``pair_torque_n_m`` (τa − τb, knee before α), ``alpha``,
-        ``effort_n_m`` (actuator torque at the joint, knee = α·pair), ``stop_torque_n_m``."""
+        """The last command and the muscle pressures, forces and torques now, each a (hip,
+        knee) tuple: pair torque τa − τb (knee before α), effort = actuator torque at the joint
+        (knee α·pair)."""
         d = ph.diagnostics(self._st, self.prm, self.opt)   # the fields of physics.DIAGNOSTICS
         return {
             "t_s": self.t_s,

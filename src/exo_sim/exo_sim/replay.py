@@ -73,12 +73,14 @@ def at_positions(x: np.ndarray, index: np.ndarray, weight: np.ndarray | None) ->
 
 
 def _grid(t, t_end_s, step_s):
+    """(t0, steps n, the n + 1 grid times, index of the sample held over each step)."""
     t0 = float(t[0])
     t_end = float(t[-1]) if t_end_s is None else float(t_end_s)
     n = int(math.floor((t_end - t0) / step_s + 1e-9))
     if n < 0:
         raise ValueError(f"replay: t_end_s {t_end} before the first sample {t0}")
-    return t0, n, t0 + np.arange(n + 1) * step_s
+    grid = t0 + np.arange(n + 1) * step_s
+    return t0, n, grid, zoh_indices(t, grid[:-1], step_s)
 
 
 def replay(config: Config, t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0),
@@ -94,8 +96,7 @@ def replay(config: Config, t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0),
     t, dp = _input(t_s, delta_p_bar)
     plant = Plant(config, rig=rig, step_s=step_s)
     h = plant.step_s
-    t0, n, grid = _grid(t, t_end_s, h)
-    idx = zoh_indices(t, grid[:-1], h)
+    t0, n, grid, idx = _grid(t, t_end_s, h)
     plant.reset(q0_rad, dq0_rad_s, t_s=t0)
     st, line = plant.state_arrays()
     x = run_steps(st, line, plant.prm, plant.opt, dp[idx, 0], dp[idx, 1], t0, h)
@@ -118,15 +119,12 @@ def numeric_model_keys(m: ModelConfig, prefix: str = "") -> list:
     """Dotted keys of the float parameters of a model section (those that may vary over a
     batch or be fitted), each with ``prefix`` in front (e.g. ``"model."``)."""
     out = []
-
-    def walk(obj, at):
-        for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
-            if dataclasses.is_dataclass(v):
-                walk(v, f"{at}{f.name}.")
-            elif isinstance(v, float):
-                out.append(f"{at}{f.name}")
-    walk(m, prefix)
+    for f in dataclasses.fields(m):
+        v = getattr(m, f.name)
+        if dataclasses.is_dataclass(v):
+            out += numeric_model_keys(v, f"{prefix}{f.name}.")
+        elif isinstance(v, float):
+            out.append(f"{prefix}{f.name}")
     return out
 
 
@@ -144,17 +142,11 @@ def _members(config: Config, param_sets) -> list:
     if not members:
         raise ValueError("batch_replay: empty batch")
     allowed = set(numeric_model_keys(config.model))
-    out = []
-    for p in members:
-        d = {}
-        for k, v in p.items():
-            key = k if k.startswith("model.") else f"model.{k}"
-            if key[len("model."):] not in allowed:
-                raise ConfigError(f"batch_replay: {key}: only numeric model parameters can vary "
-                                  f"over a batch (e.g. model.pma.f1_n_per_bar)")
-            d[key[len("model."):]] = v
-        out.append(d)
-    return out
+    for k in (k for p in members for k in p):   # in order: the first bad key is named
+        if k.removeprefix("model.") not in allowed:
+            raise ConfigError(f"batch_replay: model.{k.removeprefix('model.')}: only numeric model "
+                              f"parameters can vary over a batch (e.g. model.pma.f1_n_per_bar)")
+    return [{k.removeprefix("model."): v for k, v in p.items()} for p in members]
 
 
 def batch_replay(config: Config, param_sets: Sequence[Mapping[str, Any]] | Mapping[str, Any],
@@ -171,13 +163,11 @@ def batch_replay(config: Config, param_sets: Sequence[Mapping[str, Any]] | Mappi
     t, dp = _input(t_s, delta_p_bar)
     members = _members(config, param_sets)
     b = len(members)
-    base_model = config.model
-    models = [model_with_overrides(base_model, m, f"{config.source} (batch member {i})")
+    models = [model_with_overrides(config.model, m, f"{config.source} (batch member {i})")
               for i, m in enumerate(members)]
     h = float(config.integrator.step_s if step_s is None else step_s)
     method = config.integrator.method
-    t0, n, grid = _grid(t, t_end_s, h)
-    idx = zoh_indices(t, grid[:-1], h)
+    t0, n, grid, idx = _grid(t, t_end_s, h)
     dp_hip, dp_knee = dp[idx, 0], dp[idx, 1]   # (n,) each, contiguous
     q0 = np.broadcast_to(np.asarray(q0_rad, dtype=float), (b, 2))
     dq0 = np.broadcast_to(np.asarray(dq0_rad_s, dtype=float), (b, 2))
