@@ -47,9 +47,8 @@ class Gains(NamedTuple):
 
 @dataclass(frozen=True)
 class ControllerState:
-    """Snapshot of a controller after its last :meth:`update` (for a ControllerState message
-    / logging): the read-only properties of :class:`ControllerBase` of the same names (units
-    there), ``fault`` as its string value."""
+    """Snapshot of a controller after its last :meth:`update`: its properties of the same
+    names, ``fault`` as its string value."""
 
     output_bar: float
     error_rad: float
@@ -60,13 +59,11 @@ class ControllerState:
     integral_rad_s: float
 
 
-# Rules shared by the control laws, and the laws of psmc and pid: plain functions of floats
-# that the controller node runs as Python and the offline loop compiles, the very same
-# functions (exo_sim.jit.compile_plain).
+# Rules shared by the laws of psmc and pid: plain functions of floats that the controller
+# node runs as Python and the offline loop compiles (exo_sim.jit.compile_plain).
 
 def saturate(u: float, F: float) -> tuple:
-    """The output clip of every controller: (F·sat(u/F), saturated), |output| ≤ F bar and
-    saturated when |u| ≥ F."""
+    """The output clip of every controller: (F·sat(u/F) [bar], saturated when |u| ≥ F)."""
     if u >= F:
         return F, True
     if u <= -F:
@@ -75,8 +72,8 @@ def saturate(u: float, F: float) -> tuple:
 
 
 def integral_for_output(u0: float, L: float) -> float:
-    """The integral state (rad·s) whose integral term L·I delivers ``u0`` bar (bumpless
-    start); 0 when L = 0 (there is no integral term to hold it)."""
+    """The integral state [rad·s] whose term L·I delivers ``u0`` bar (bumpless start); 0 if
+    L = 0."""
     return u0 / L if L > 0.0 else 0.0
 
 
@@ -213,16 +210,11 @@ class ControllerBase:
         if not self._initialised:
             self.reset(q, qr, 0.0)
         # the differences span the samples rejected since the last valid one (no kick)
-        out, sat, err, sigma, proxy, self._mem = self._law_update(
+        self._out, self._sat, self._err, self._sigma, self._proxy, self._mem = self._law_update(
             self._coef, q, qr, self._mem, self._missed + 1)
         self._missed = 0
-        self._out = out
-        self._err = err
-        self._sigma = sigma
-        self._proxy = proxy
-        self._sat = sat
         self._fault = Fault.OK
-        return out
+        return self._out
 
     # ------------------------------------------------------------------ gains
     def set_gains(self, K: float | None = None, B: float | None = None,

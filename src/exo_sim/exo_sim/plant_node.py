@@ -205,12 +205,10 @@ class PlantNode(Node):
         self.applied = (0.0,) * len(self.joint_names)   # ΔP applied over the last step
 
         # Counters (read by the diagnostics timer; ints under the GIL).
-        self.counts = {
-            "ticks": 0, "ticks_fresh_command": 0, "ticks_held_command": 0, "ticks_safe": 0,
-            "overruns": 0, "resyncs": 0, "resets": 0,
-            "lockstep_timeouts": 0, "ticks_waited_for_command": 0, "periods_unpublished": 0,
-            "samples_published": 0,
-        }
+        self.counts = dict.fromkeys((
+            "ticks", "ticks_fresh_command", "ticks_held_command", "ticks_safe", "overruns",
+            "resyncs", "resets", "lockstep_timeouts", "ticks_waited_for_command",
+            "periods_unpublished", "samples_published"), 0)
         self._late_max_ns = 0            # worst lateness of the loop over the run
         self._publish_max_ns = 0         # longest joint_states publish call over the run
         self._gc: GcPauses | None = None   # installed when the loop starts
@@ -375,17 +373,15 @@ class PlantNode(Node):
         counts["ticks"] += 1
         was_safe = gate.safe_state
         dp = gate.select(self.stamp_ns)   # the timeout rule
-        if not gate.safe_state:
-            if was_safe:
-                gate.warn_transition(self._warn, self.stamp_ns, entered=False)
-            if gate.held[0] == self.stamp_ns:
-                counts["ticks_fresh_command"] += 1
-            else:
-                counts["ticks_held_command"] += 1
-            return dp
-        counts["ticks_safe"] += 1
-        if not was_safe:
-            gate.warn_transition(self._warn, self.stamp_ns, entered=True)
+        safe = gate.safe_state
+        if safe != was_safe:
+            gate.warn_transition(self._warn, self.stamp_ns, entered=safe)
+        if safe:
+            counts["ticks_safe"] += 1
+        elif gate.held[0] == self.stamp_ns:
+            counts["ticks_fresh_command"] += 1
+        else:
+            counts["ticks_held_command"] += 1
         return dp
 
     def _step(self) -> None:
@@ -495,7 +491,7 @@ class PlantNode(Node):
             # Wait past the deadline only while a controller is answering (in the safe state
             # there is nothing to wait for) and the loop is on time (when it is behind, it
             # catches up first).
-            give_up = deadline + (wait_ns if not self.safe_state
+            give_up = deadline + (wait_ns if not gate.safe_state
                                   and time.monotonic_ns() < deadline else 0)
             cmd = gate.held
             while cmd is None or cmd[0] < self.stamp_ns:
