@@ -37,9 +37,8 @@ class Mode(IntEnum):
 
 
 class ControlLoop:
-    """Per-joint controllers (``kind``: a factory.KINDS) plus the start, reset and safe-output
-    rules. ``gains``: per joint (its order is the joint order), the config keys of
-    factory.GAIN_KEYS; ``sample_time_s`` T [s]; ``control_start_s`` [s]: earlier ticks 0 bar."""
+    """``kind``: one of factory.KINDS; ``gains``: per joint (in joint order), the config keys
+    of factory.GAIN_KEYS; ``sample_time_s`` T [s]; ``control_start_s`` [s] (module docstring)."""
 
     def __init__(self, kind: str, gains: Mapping[str, Mapping[str, float]],
                  sample_time_s: float, control_start_s: float = 0.0):
@@ -59,10 +58,8 @@ class ControlLoop:
         return t_s + 0.5 * self.sample_time_s < self.control_start_s
 
     def compute(self, t_s: float, q_meas_rad: Sequence[float], q_ref_rad: Sequence[float]) -> list[float]:
-        """ΔP per joint (bar) for the sample at time t_s, to hold until the next sample.
-
-        Returns the loop's own output list (reused every tick): copy it to keep it.
-        """
+        """ΔP per joint (bar) for the sample at time t_s, to hold until the next sample: the
+        loop's own output list (reused every tick; copy it to keep it)."""
         out = self.delta_p_bar
         if self.before_start(t_s):
             self.mode = Mode.WAITING

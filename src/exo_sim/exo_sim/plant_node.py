@@ -373,15 +373,17 @@ class PlantNode(Node):
         counts["ticks"] += 1
         was_safe = gate.safe_state
         dp = gate.select(self.stamp_ns)   # the timeout rule
-        safe = gate.safe_state
-        if safe != was_safe:
-            gate.warn_transition(self._warn, self.stamp_ns, entered=safe)
-        if safe:
-            counts["ticks_safe"] += 1
-        elif gate.held[0] == self.stamp_ns:
-            counts["ticks_fresh_command"] += 1
-        else:
-            counts["ticks_held_command"] += 1
+        if not gate.safe_state:
+            if was_safe:
+                gate.warn_transition(self._warn, self.stamp_ns, entered=False)
+            if gate.held[0] == self.stamp_ns:
+                counts["ticks_fresh_command"] += 1
+            else:
+                counts["ticks_held_command"] += 1
+            return dp
+        counts["ticks_safe"] += 1
+        if not was_safe:
+            gate.warn_transition(self._warn, self.stamp_ns, entered=True)
         return dp
 
     def _step(self) -> None:
