@@ -233,8 +233,7 @@ class ControllerNode(LifecycleNode):
                 self.get_logger().info(f"{joint} gains now {self.gains[joint]}")
 
     def _make_loop(self) -> ControlLoop:
-        return ControlLoop(self.controller_type, {j: self.gains[j] for j in self.joint_names},
-                           self.sample_time_s, self.control_start_s)
+        return ControlLoop(self.controller_type, self.gains, self.sample_time_s, self.control_start_s)
 
     # ------------------------------------------------------------------ lifecycle
 
