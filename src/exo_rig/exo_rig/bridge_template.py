@@ -156,9 +156,6 @@ class BridgeNode(Node):
     def stop(self) -> None:
         self._stop.set()
 
-    def _running(self) -> bool:
-        return not self._stop.is_set() and self.context.ok()
-
     def _apply(self, dp) -> None:
         """Write ΔP to the valves (P0a + ΔP, P0b − ΔP); a fault is the safe state."""
         try:
@@ -187,7 +184,7 @@ class BridgeNode(Node):
         last_sent = 0
         max_late = self.max_catchup_ticks * dt
         try:
-            while self._running():
+            while not self._stop.is_set() and self.context.ok():
                 sleep_until_ns(deadline)
                 late = time.monotonic_ns() - deadline
                 if late > max_late:     # a stall: no burst of stale samples

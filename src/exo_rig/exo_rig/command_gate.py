@@ -78,7 +78,6 @@ class CommandGate:
         self.timeout_ns = int(round(command_timeout_s * NS_PER_S))
         self._names = list(self.joint_names)
         self._known = frozenset(self.joint_names)
-        self._index = {name: i for i, name in enumerate(self.joint_names)}
         self._zeros = (0.0,) * n
         self.held: tuple | None = None   # (stamp_ns, ΔP per joint in gate order)
         self.safe_state = True
@@ -114,10 +113,8 @@ class CommandGate:
         if len(delta_p) != n or len(pressure_a) not in (0, n) or len(pressure_b) not in (0, n):
             return self._reject(REJECT_LENGTH, f"{n} joints but delta_p/pressure_a/pressure_b "
                                 f"have {len(delta_p)}/{len(pressure_a)}/{len(pressure_b)}")
-        for seq in (delta_p, pressure_a, pressure_b):
-            for x in seq:
-                if not math.isfinite(x):
-                    return self._reject(REJECT_NON_FINITE, f"delta_p={list(delta_p)}")
+        if not all(map(math.isfinite, (*delta_p, *pressure_a, *pressure_b))):
+            return self._reject(REJECT_NON_FINITE, f"delta_p={list(delta_p)}")
         if newest_sample_ns is not None and stamp_ns > newest_sample_ns:
             return self._reject(REJECT_FUTURE, f"stamp {stamp_ns} ns after the newest sample "
                                                f"{newest_sample_ns} ns")
@@ -132,26 +129,18 @@ class CommandGate:
             return self._reject(REJECT_STALE, f"stamp {stamp_ns} ns more than the command "
                                 f"timeout ({self.command_timeout_s * 1e3:g} ms) before the "
                                 f"newest sample {newest_sample_ns} ns")
-        if names == self._names:
-            values = list(delta_p)
-        else:
-            values = [0.0] * n
-            index = self._index
-            for name, x in zip(names, delta_p):
-                values[index[name]] = x
-        clipped = False
-        for i, lim in enumerate(self.limits):
-            if values[i] > lim:
-                values[i], clipped = lim, True
-            elif values[i] < -lim:
-                values[i], clipped = -lim, True
+        # names are a permutation of the gate's joints: ΔP in the gate's order, clipped
+        ordered = tuple(delta_p if names == self._names
+                        else (delta_p[names.index(name)] for name in self.joint_names))
+        values = tuple(min(max(x, -lim), lim) for x, lim in zip(ordered, self.limits))
+        clipped = values != ordered
         if clipped:
             self.counts["clipped"] += 1
         late = newest_sample_ns is not None and stamp_ns < newest_sample_ns
         if late:
             self.counts["late"] += 1
         self.counts["accepted"] += 1
-        self.held = (stamp_ns, tuple(values))
+        self.held = (stamp_ns, values)
         return Verdict(True, clipped=clipped, late=late,
                        detail=f"delta_p={list(delta_p)} clipped to +-{list(self.limits)} bar"
                        if clipped else "")
@@ -175,11 +164,6 @@ class CommandGate:
             self.counts["safe_state_entries"] += 1
         return self._zeros
 
-    def age_text(self, sample_ns: int) -> str:
-        """The held command's age at ``sample_ns``, for a log line."""
-        held = self.held
-        return "none" if held is None else f"{(sample_ns - held[0]) / 1e6:.1f} ms old"
-
     def reset(self) -> None:
         """Forget the held command (the safe state until the next one)."""
         self.held = None
@@ -201,8 +185,10 @@ class CommandGate:
         sample ``sample_ns`` (else: left it). Throttled: after a stall the state may flip
         every few ticks, and a log line costs the loop more than a tick's budget."""
         if entered:
+            held = self.held
+            age = "none" if held is None else f"{(sample_ns - held[0]) / 1e6:.1f} ms old"
             warn("safe_state", lambda: (
-                f"safe state (newest valve command: {self.age_text(sample_ns)}, timeout "
+                f"safe state (newest valve command: {age}, timeout "
                 f"{self.command_timeout_s * 1e3:g} ms): delta_p = 0, valves at the nominal "
                 f"pressures; {self.counts['safe_state_entries']} entries so far"))
         else:
