@@ -13,6 +13,7 @@ that :func:`dump_config` writes beside it.
 import collections.abc
 import copy
 import dataclasses
+import functools
 import math
 import numbers
 import operator
@@ -30,16 +31,11 @@ import yaml
 from exo_rig.contract import JOINT_NAMES
 
 __all__ = [
-    "ConfigError", "Config", "ModelConfig", "AlphaConfig", "LinksConfig", "PmaConfig",
-    "MusclePressures", "NominalPressures", "JointLimit", "JointLimitsConfig",
-    "IntegratorConfig", "ValveConfig", "EncoderConfig", "RigConfig",
-    "JointGains", "ControllerJoints", "ControllerConfig",
-    "SinusoidJoint", "SinusoidReference", "FromTo", "StepReference", "RampReference",
-    "GaitReference", "CsvReference", "ReferenceConfig", "JointAnglesDeg", "ExperimentConfig",
-    "JOINT_NAMES", "CONTROLLER_TYPES", "REFERENCE_TYPES", "GAIT_SPEEDS", "load_config",
-    "config_from_dict", "config_to_dict", "dump_config", "dump_overrides",
-    "with_overrides", "model_with_overrides", "parse_override", "effective_model",
-    "default_config_path", "yaml_scalar",
+    "ConfigError", "Config", "ModelConfig", "ValveConfig", "RigConfig", "JointGains",
+    "ControllerConfig", "ReferenceConfig", "JOINT_NAMES", "CONTROLLER_TYPES", "REFERENCE_TYPES",
+    "GAIT_SPEEDS", "load_config", "config_from_dict", "config_to_dict", "dump_config",
+    "dump_overrides", "with_overrides", "model_with_overrides", "parse_override",
+    "effective_model", "default_config_path", "yaml_scalar",
 ]
 
 #: controller.type: the controllers of exo_control
@@ -62,9 +58,7 @@ def _spec(doc, *, gt=None, ge=None, le=None, choices=None, path=False, default=d
     return field(default=default, metadata=meta)
 
 
-# --------------------------------------------------------------------------------------------
-# model
-# --------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------ model
 
 @dataclass(frozen=True)
 class AlphaConfig:
@@ -168,9 +162,7 @@ class ModelConfig:
     joint_limits: JointLimitsConfig = _spec("joint stops")
 
 
-# --------------------------------------------------------------------------------------------
-# integrator, rig
-# --------------------------------------------------------------------------------------------
+# -------------------------------------------------------------- integrator, rig
 
 @dataclass(frozen=True)
 class IntegratorConfig:
@@ -212,9 +204,7 @@ class RigConfig:
         "rig parameters differing from the nominal model: {dotted key below model: value}")
 
 
-# --------------------------------------------------------------------------------------------
-# controller
-# --------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------- controller
 
 @dataclass(frozen=True)
 class JointGains:
@@ -241,9 +231,7 @@ class ControllerConfig:
     joints: ControllerJoints = _spec("per-joint gains")
 
 
-# --------------------------------------------------------------------------------------------
-# reference
-# --------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------- reference
 
 @dataclass(frozen=True)
 class SinusoidJoint:
@@ -320,9 +308,7 @@ class ReferenceConfig:
         return getattr(self, self.type)
 
 
-# --------------------------------------------------------------------------------------------
-# experiment, root
-# --------------------------------------------------------------------------------------------
+# ------------------------------------------------------------- experiment, root
 
 @dataclass(frozen=True)
 class JointAnglesDeg:
@@ -353,9 +339,7 @@ class Config:
     source: str = field(default="<dict>", compare=False, metadata={"internal": True})
 
 
-# --------------------------------------------------------------------------------------------
-# YAML reading
-# --------------------------------------------------------------------------------------------
+# ----------------------------------------------------------------- YAML reading
 
 class _Loader(yaml.SafeLoader):
     """SafeLoader that also reads ``5e-4`` as a float (YAML 1.2) and refuses duplicate keys."""
@@ -410,11 +394,9 @@ def _read_yaml(path: str):
         line, column, what = yaml_error_text(exc)
         where = f"{path}:{line}:{column}" if line is not None else path
         raise ConfigError(f"{where}: invalid YAML: {what}") from None
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
+    if not isinstance(data, (dict, type(None))):
         raise ConfigError(f"{path}: top level must be a mapping, got {type(data).__name__}")
-    return data
+    return data or {}   # an empty file: no keys
 
 
 def _load_chain(path: str, seen: tuple):
@@ -451,9 +433,7 @@ def _merge_into(dst: dict, src: dict, prefix: str, origins: dict, src_file: str)
             dst[key] = copy.deepcopy(value)
 
 
-# --------------------------------------------------------------------------------------------
-# validation
-# --------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------- validation
 
 class _Ctx:
     """Where values came from, so that an error names the file that set the key."""
@@ -500,35 +480,30 @@ class _Field(typing.NamedTuple):
     meta: Mapping
 
 
-_SCHEMA: dict = {}
-
-
-def _schema(cls):
+@functools.cache
+def _schema(cls) -> tuple:
     """Fields of a config dataclass, resolved once (validation runs per batch member)."""
-    out = _SCHEMA.get(cls)
-    if out is None:
-        hints = typing.get_type_hints(cls)
-        out = []
-        for f in dataclasses.fields(cls):
-            if f.metadata.get("internal"):
-                continue  # Config.source
-            tp, optional = hints[f.name], False
-            if typing.get_origin(tp) in (typing.Union, types.UnionType):  # X | None
-                tp, optional = [a for a in typing.get_args(tp) if a is not type(None)][0], True
-            origin = typing.get_origin(tp)
-            if dataclasses.is_dataclass(tp):
-                kind = "dataclass"
-            elif origin is tuple:
-                kind, tp = "tuple", len(typing.get_args(tp))
-            elif origin is collections.abc.Mapping:
-                kind = "mapping"
-            elif tp in (bool, int, float, str):
-                kind = tp.__name__
-            else:  # pragma: no cover - schema error
-                raise TypeError(f"unsupported config type {tp!r} of {cls.__name__}.{f.name}")
-            out.append(_Field(f.name, kind, tp, optional, f.default is dataclasses.MISSING, f.metadata))
-        out = _SCHEMA[cls] = tuple(out)
-    return out
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("internal"):
+            continue  # Config.source
+        tp, optional = hints[f.name], False
+        if typing.get_origin(tp) in (typing.Union, types.UnionType):  # X | None
+            tp, optional = [a for a in typing.get_args(tp) if a is not type(None)][0], True
+        origin = typing.get_origin(tp)
+        if dataclasses.is_dataclass(tp):
+            kind = "dataclass"
+        elif origin is tuple:
+            kind, tp = "tuple", len(typing.get_args(tp))
+        elif origin is collections.abc.Mapping:
+            kind = "mapping"
+        elif tp in (bool, int, float, str):
+            kind = tp.__name__
+        else:  # pragma: no cover - schema error
+            raise TypeError(f"unsupported config type {tp!r} of {cls.__name__}.{f.name}")
+        out.append(_Field(f.name, kind, tp, optional, f.default is dataclasses.MISSING, f.metadata))
+    return tuple(out)
 
 
 def _build(cls, data, dotted: str, ctx: _Ctx):
@@ -596,13 +571,10 @@ def _convert(f: _Field, value, key, ctx):
         if meta.get("path") and not os.path.isabs(value):
             value = os.path.abspath(os.path.join(os.path.dirname(ctx.file_of(key)), value))
         return value
-    gt, ge, le = meta["gt"], meta["ge"], meta["le"]
-    if gt is not None and not value > gt:
-        raise ctx.error(key, f"must be > {_fmt(gt)}, got {_fmt(value)}")
-    if ge is not None and not value >= ge:
-        raise ctx.error(key, f"must be >= {_fmt(ge)}, got {_fmt(value)}")
-    if le is not None and not value <= le:
-        raise ctx.error(key, f"must be <= {_fmt(le)}, got {_fmt(value)}")
+    for rule, op in _BOUNDS:
+        bound = meta[rule]
+        if bound is not None and not _ORDER[op](value, bound):
+            raise ctx.error(key, f"must be {op} {_fmt(bound)}, got {_fmt(value)}")
     return value
 
 
@@ -633,7 +605,8 @@ def _check_model(m: ModelConfig, prefix: str, ctx: _Ctx):
         _require(getattr(m.joint_limits, j), f"{prefix}.joint_limits.{j}", "upper_deg", ">", "lower_deg", ctx)
 
 
-_ORDER = {">": operator.gt, "<": operator.lt, "<=": operator.le}
+_ORDER = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le}
+_BOUNDS = (("gt", ">"), ("ge", ">="), ("le", "<="))   # the bounds of _spec
 
 
 def _require(section, prefix: str, key: str, op: str, other: str, ctx: _Ctx):
@@ -742,9 +715,7 @@ def _finish(data: dict, ctx: _Ctx) -> Config:
     return dataclasses.replace(cfg, source=ctx.source)
 
 
-# --------------------------------------------------------------------------------------------
-# public API
-# --------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------- public API
 
 def load_config(path) -> Config:
     """Load, merge (``base:`` chain) and validate a YAML config file.
@@ -773,7 +744,7 @@ def config_to_dict(obj):
                 continue  # absent optional block
             out[f.name] = config_to_dict(v) if f.kind in ("dataclass", "mapping", "tuple") else v
         return out
-    if isinstance(obj, (Mapping, types.MappingProxyType)):
+    if isinstance(obj, Mapping):
         return {k: config_to_dict(v) for k, v in obj.items()}
     if isinstance(obj, tuple):
         return [config_to_dict(v) for v in obj]
@@ -860,7 +831,7 @@ def _dump_lines(obj, cls, indent: int, lines: list):
         if f.kind == "dataclass" and v is not None:
             lines.append(f"{pad}{f.name}:  # {doc}")
             _dump_lines(v, f.tp, indent + 1, lines)
-        elif isinstance(v, (Mapping, types.MappingProxyType)):
+        elif isinstance(v, Mapping):
             lines.append(f"{pad}{f.name}:{' {}' if not v else ''}  # {doc}")
             lines.extend(_yaml_lines(v, indent + 1))
         elif isinstance(v, tuple):
@@ -899,12 +870,10 @@ def dump_overrides(base: str, overrides: Mapping[str, Any], path=None, header: s
 def default_config_path(name: str = "default.yaml") -> str:
     """Path of a config file shipped with the project: ``$EXO_CONFIG_DIR/name``, else the
     source tree's ``config/name``, else the installed ``share/exo_rig/config/name``."""
-    candidates = []
-    if os.environ.get("EXO_CONFIG_DIR"):
-        candidates.append(os.path.join(os.environ["EXO_CONFIG_DIR"], name))
     here = os.path.dirname(os.path.abspath(__file__))
-    candidates.append(os.path.join(here, "..", "..", "..", "config", name))
-    candidates.append(os.path.join(sys.prefix, "share", "exo_rig", "config", name))
+    dirs = (os.environ.get("EXO_CONFIG_DIR"), os.path.join(here, "..", "..", "..", "config"),
+            os.path.join(sys.prefix, "share", "exo_rig", "config"))
+    candidates = [os.path.join(d, name) for d in dirs if d]
     for c in candidates:
         if os.path.isfile(c):
             return os.path.normpath(c)
