@@ -21,6 +21,7 @@ Every other type goes through a general library (the bag writer uses rosbags' ty
 """
 from __future__ import annotations
 
+import functools
 import struct
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -90,7 +91,9 @@ class FlatMessage:
     between them. :meth:`encode` takes one value per HEADER (the stamp, int ns),
     DOUBLES/BOOLS (a sequence of that length), U8 and BOOL field, in order. Publishing these
     bytes costs about half of publishing a message object (rclpy converts the object field
-    by field). :meth:`decode` reads the same format back in one unpack.
+    by field). ``decode(data)`` reads the same format back in one unpack: the field values
+    (as :meth:`FlatType.walk` gives them), None if ``data`` (at least ``size`` bytes) lacks
+    this layout's constant parts. Both are generated per instance.
     """
 
     def __init__(self, fields: Sequence[tuple[str, Any]]) -> None:
@@ -185,15 +188,6 @@ class FlatMessage:
         self.encode = env["encode"]
         self.decode = env["decode"]
 
-    def encode(self, *values) -> bytes:   # replaced per instance by the generated function
-        """The message's bytes with ``values`` (see the class doc)."""
-        raise NotImplementedError
-
-    def decode(self, data) -> list | None:   # replaced per instance by the generated function
-        """The field values of a message of this layout (as :meth:`FlatType.walk` gives them),
-        None if ``data`` (at least ``size`` bytes) does not have this layout's constant parts."""
-        raise NotImplementedError
-
 
 def _get(msg: Any, name: str) -> Any:
     return msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
@@ -230,11 +224,8 @@ def _encoder(fields, access: str, cache: dict, make):
             values.append(v)
         else:
             values.append(v)
-    lines.append(f"    k = ({', '.join(key)},)")
-    lines.append("    f = CACHE.get(k)")
-    lines.append("    if f is None:")
-    lines.append("        f = make(k)")
-    lines.append(f"    return f({', '.join(values)})")
+    lines += [f"    k = ({', '.join(key)},)", "    f = CACHE.get(k)", "    if f is None:",
+              "        f = make(k)", f"    return f({', '.join(values)})"]
     env: dict[str, Any] = {"_get": _get, "CACHE": cache, "make": make}
     exec("\n".join(lines), env)  # noqa: S102 - generated from FLAT_TYPES only
     return env["encode"]
@@ -389,17 +380,10 @@ class FlatType:
         return {name: v for (name, _), v in zip(self.fields, self.values(data))}
 
 
-_FLAT: dict[str, FlatType] = {}
-
-
+@functools.cache
 def flat_type(type_name: str) -> FlatType | None:
     """The FlatType of a message type (``pkg/msg/Type``), None if it is not a flat type."""
-    if type_name not in FLAT_TYPES:
-        return None
-    ft = _FLAT.get(type_name)
-    if ft is None:
-        ft = _FLAT[type_name] = FlatType(type_name)
-    return ft
+    return FlatType(type_name) if type_name in FLAT_TYPES else None
 
 
 def flat_layout(type_name: str, names: Sequence[str], **constants) -> FlatMessage:
@@ -481,9 +465,8 @@ def encode_joint_trajectory(epoch_ns: int, joint_names: Sequence[str],
         offset += size
 
     def string(text: str) -> None:
-        data = text.encode() + b"\0"
+        data = _string_bytes(text)
         align(4)
-        put("I", 4, len(data))
         put(f"{len(data)}s", len(data), data)
 
     def doubles(vals: Sequence[float]) -> None:

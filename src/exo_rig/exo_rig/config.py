@@ -690,23 +690,18 @@ def _model_overridden(m: ModelConfig, overrides: Mapping[str, Any], prefix: str,
     """``m`` with values replaced by dotted keys below model, validated as the model section at
     ``prefix`` (``model``, or ``rig.model_overrides`` for the rig's mismatch)."""
     d = config_to_dict(m)
-    for key, value in overrides.items():
-        label = f"{prefix}.{key}"
-        if not isinstance(key, str) or not _has_path(d, key):
-            raise ctx.error(label, "unknown model parameter (keys are dotted paths below model, e.g. pma.f1_n_per_bar)")
-        _apply_dotted(d, key, value, ctx, label)
+    for key, value in overrides.items():   # only keys the model has: no section is made
+        section, _, name = key.rpartition(".") if isinstance(key, str) else ("", "", None)
+        node = d
+        for part in section.split(".") if section else ():
+            node = node.get(part) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or name not in node:
+            raise ctx.error(f"{prefix}.{key}", "unknown model parameter (keys are dotted paths "
+                                               "below model, e.g. pma.f1_n_per_bar)")
+        node[name] = value
     out = _build(ModelConfig, d, prefix, ctx)
     _check_model(out, prefix, ctx)
     return out
-
-
-def _has_path(d: dict, dotted: str) -> bool:
-    node = d
-    for part in dotted.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return False
-        node = node[part]
-    return True
 
 
 def _finish(data: dict, ctx: _Ctx) -> Config:
