@@ -1,10 +1,5 @@
 """Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges), one
-section each below: the experiment config, sleeping until a CLOCK_MONOTONIC deadline,
-throttled logging and GC pauses, real-time scheduling, /diagnostics, subscriptions taken in
-batches, and ``main()`` around the EventsExecutor. The pure cores never import rclpy; this
-module and the node modules do.
-The topic contract is ``exo_rig.contract`` (with ``exo_rig.qos``), the parameter tables
-``exo_rig.params``, the message codec ``exo_rig.codec``.
+section each below. The pure cores never import rclpy; this module and the node modules do.
 """
 from __future__ import annotations
 
@@ -78,12 +73,9 @@ _TIMER_ABSTIME = 1
 
 
 def sleep_until_ns(deadline_ns: int) -> None:
-    """Sleep until ``time.monotonic_ns() >= deadline_ns`` (an absolute CLOCK_MONOTONIC time).
-
-    Uses ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` (the GIL is released while it
-    sleeps), so the loop's period does not drift with the work done in each tick. Returns at
-    once if the deadline has passed. Elsewhere than Linux it falls back to ``time.sleep``.
-    """
+    """Sleep until ``time.monotonic_ns() >= deadline_ns`` (an absolute CLOCK_MONOTONIC time),
+    by ``clock_nanosleep(TIMER_ABSTIME)`` (GIL released), so the loop's period does not drift
+    with the work of each tick; ``time.sleep`` elsewhere than Linux."""
     if _clock_nanosleep is not None:
         ts = _Timespec(deadline_ns // NS_PER_S, deadline_ns % NS_PER_S)
         while _clock_nanosleep(time.CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None) \
@@ -99,13 +91,9 @@ def sleep_until_ns(deadline_ns: int) -> None:
 
 
 class Throttled:
-    """Log at most once per ``period_s`` per key, cheaply.
-
-    rclpy's ``throttle_duration_sec`` inspects the caller's frame on every call (tens of
-    microseconds or more), too slow for a condition that can hold on every 2 kHz tick. This
-    checks a monotonic clock first and only then calls the logger; the message says how
-    many were suppressed.
-    """
+    """Log at most once per ``period_s`` per key, saying how many were suppressed; cheaply:
+    rclpy's ``throttle_duration_sec`` inspects the caller's frame on every call (tens of µs),
+    too slow for a condition that can hold on every 2 kHz tick."""
 
     def __init__(self, logger, period_s: float = 1.0) -> None:
         self.logger = logger
@@ -167,14 +155,12 @@ _WATCHDOG_THREAD = "dds.shm.wdog"
 
 def apply_realtime_priority(node, priority: int, reception_priority: int = 0,
                             applies: bool = True) -> int:
-    """Real-time scheduling of a rig node (parameters REALTIME_PRIORITY and RECEPTION_PRIORITY
-    of exo_rig.params, docs/REALTIME.md), once the node exists (its middleware threads start
-    with it): ``priority`` > 0 puts every thread of the process on SCHED_FIFO ``priority``
-    (threads started later inherit it; 0 leaves them as they are), ``reception_priority`` > 0
-    the middleware's shared-memory reception threads on SCHED_FIFO ``reception_priority``,
-    above every loop thread. Without the right to (root or CAP_SYS_NICE) the node warns and
-    runs on what it has; with ``applies`` false (lockstep) nothing changes. Returns the
-    ``priority`` granted to the node's threads (0 = none given)."""
+    """Real-time scheduling of a rig node (parameters REALTIME_PRIORITY, RECEPTION_PRIORITY,
+    docs/REALTIME.md), once the node exists (its middleware threads start with it): every
+    thread of the process on SCHED_FIFO ``priority`` (later threads inherit it), the
+    middleware's shared-memory reception threads on ``reception_priority``; 0 leaves them as
+    they are. Without the right to it (root or CAP_SYS_NICE) the node warns; with ``applies``
+    false (lockstep) nothing changes. Returns the ``priority`` granted (0 = none)."""
     if not applies:
         return 0
     log = node.get_logger()
@@ -318,8 +304,7 @@ def make_executor(context=None):
     return EventsExecutor(context=context)
 
 
-def spin(executor, context=None, stop: threading.Event | None = None,
-         period_s: float = 0.1) -> None:
+def spin(executor, context=None, stop: threading.Event | None = None) -> None:
     """Spin until the context shuts down (or ``stop`` is set).
 
     A loop of ``spin_once(timeout)``: with the rclpy 7.1 wheels, ``EventsExecutor.spin()``
@@ -330,7 +315,7 @@ def spin(executor, context=None, stop: threading.Event | None = None,
     context = context or executor.context
     try:
         while context.ok() and not (stop is not None and stop.is_set()):
-            executor.spin_once(timeout_sec=period_s)
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
 

@@ -1,14 +1,11 @@
-"""Node parameters declared from one table per node, by one function.
-
-Each node lists its parameters as :class:`Param` rows (name, type, default, range,
-description, read-only, choices) and calls :func:`declare_parameters` once. That function
-gives every row a descriptor (shown by ``ros2 param describe``), checks choices, and
-accepts integers for float parameters both at start-up (``-p duration_s:=30``) and at run
-time (``ros2 param set /controller hip.K_bar_per_rad 80``), with rclpy's public API only:
+"""Node parameters declared from one table of :class:`Param` rows per node, by
+:func:`declare_parameters`: a descriptor per row (``ros2 param describe``), checked ranges and
+choices, and integers accepted for float parameters both at start-up (``-p duration_s:=30``)
+and at run time (``ros2 param set /controller hip.K_bar_per_rad 80``), with rclpy's public API:
 
 - at start-up a row is first declared dynamically typed, so that an integer override of
-  a float is taken as it is, then declared again, typed, with the checked value (rclpy's
-  pre-set callbacks do not run for declarations);
+  a float is taken as it is (and a wrong type or range gets our message), then declared
+  again, typed, with the checked value (rclpy's pre-set callbacks do not run for declarations);
 - at run time a pre-set parameters callback turns an integer into a float for the float
   rows, before rclpy checks the type.
 
@@ -24,6 +21,8 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.parameter import Parameter
+
+from exo_rig.nodes import default_config_file
 
 KINDS = ("float", "int", "bool", "str", "float[]", "int[]", "str[]")
 
@@ -137,10 +136,7 @@ def _check_changes(rows: Mapping[str, Param]) -> Callable[[list], SetParametersR
     """An on-set parameters callback: finite values, list ranges and choices of the rows."""
     def check(parameters: list) -> SetParametersResult:
         for p in parameters:
-            row = rows.get(p.name)
-            if row is None:
-                continue
-            problem = check_value(row, p.value)
+            problem = check_value(rows[p.name], p.value) if p.name in rows else ""
             if problem:
                 return SetParametersResult(successful=False, reason=problem)
         return SetParametersResult(successful=True)
@@ -158,8 +154,6 @@ def declare_parameters(node, table: Iterable[Param]) -> dict:
         default = _as_kind(row, default)
         if row.kind.endswith("[]") and not default:
             raise ValueError(f"parameter {row.name}: an empty list default has no type")
-        # The value given at start-up is read through a dynamically typed declaration first,
-        # so that an integer for a float is taken and a wrong type or range gets our message.
         given = node.declare_parameter(row.name, default, ParameterDescriptor(dynamic_typing=True)).value
         node.undeclare_parameter(row.name)
         value = _as_kind(row, given)
@@ -184,13 +178,8 @@ _ROWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()   # node -> its r
 # ----------------------------------------------------------------------------- shared rows
 
 
-def _default_config_file() -> str:
-    from exo_rig.nodes import default_config_file
-    return default_config_file()
-
-
 CONFIG_FILE = Param(
-    "config_file", "str", _default_config_file,
+    "config_file", "str", default_config_file,
     "experiment configuration file (YAML, exo_rig.config layout): model, controller gains, "
     "reference, experiment timing; default: the installed share/exo_rig/config/default.yaml")
 REALTIME_PRIORITY = Param(
