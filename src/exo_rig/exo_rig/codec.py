@@ -5,15 +5,12 @@ Pure Python (``struct``), no rclpy, no numpy. Plain CDR (XCDR1) as Fast DDS send
 that header; zero padding and no trailing bytes, so the bytes are deterministic (rclpy's
 serialiser leaves padding uninitialised).
 
-- **Flat types** (:data:`FLAT_TYPES`): JointState, ValveCommand, PlantDiagnostics and
-  ControllerState hold only a header, strings, a u8/bool and sequences of float64/bool.
-  For a given set of strings and sequence lengths every number sits at a fixed offset, so
-  :class:`FlatMessage` packs the numbers into a constant template (the 2 kHz publishers
-  use it; :func:`flat_layout` builds one), :class:`FlatType` encodes a
-  message given as a dict or an object (the bag writer), and :meth:`FlatType.walk` parses
-  one message and says where each value sits (the bag's columnar loaders build on it).
-  The subscribers read through the same templates (:meth:`FlatType.values`,
-  :func:`decode_stamped_arrays`).
+- **Flat types** (:data:`FLAT_TYPES`: JointState, ValveCommand, PlantDiagnostics,
+  ControllerState) hold only a header, strings, a u8/bool and float64/bool sequences, so for
+  given strings and lengths every number sits at a fixed offset: :class:`FlatMessage` (the
+  2 kHz publishers' and subscribers' template, :func:`flat_layout`), :class:`FlatType` (a
+  message as a dict or an object: the bag writer; :meth:`FlatType.walk`: where each value
+  sits, for the bag's columnar loaders).
 - **Reference windows**: :func:`encode_joint_trajectory` and
   :func:`decode_joint_trajectory` (trajectory_msgs/JointTrajectory, positions and times).
 
@@ -419,12 +416,10 @@ _STAMPED_ARRAYS = FlatType("JointState/ValveCommand", FLAT_TYPES["sensor_msgs/ms
 
 
 def decode_stamped_arrays(data: bytes):
-    """Read a JointState or a ValveCommand from its CDR bytes (a raw subscription's), by
-    :meth:`FlatType.values`: about 10 times cheaper than rclpy's conversion to a message
-    object, which matters at 2 kHz.
-
-    Returns ``(stamp_ns, names, arrays)``: ``names`` a list, ``arrays`` a list of three
-    tuples. Raises CdrError for bytes that do not parse (little-endian CDR only)."""
+    """``(stamp_ns, names, arrays)`` (a list, a list of three tuples) of a JointState or a
+    ValveCommand from its CDR bytes (a raw subscription's), by :meth:`FlatType.values`: about
+    10 times cheaper than rclpy's conversion, which matters at 2 kHz. Raises CdrError for
+    bytes that do not parse (little-endian CDR only)."""
     header, names, *arrays = _STAMPED_ARRAYS.values(data)
     return header[0], list(names), arrays
 
@@ -442,11 +437,9 @@ def encode_joint_trajectory(epoch_ns: int, joint_names: Sequence[str],
                             velocities: Sequence[Sequence[float]] = (),
                             accelerations: Sequence[Sequence[float]] = (),
                             frame_id: str = "") -> bytes:
-    """The CDR bytes of a trajectory_msgs/JointTrajectory.
-
-    ``header.stamp = epoch_ns``, point i at ``time_from_start = times_ns[i]`` with
-    ``positions[i]`` (and, when given, ``velocities[i]``, ``accelerations[i]``), no effort.
-    """
+    """The CDR bytes of a trajectory_msgs/JointTrajectory: ``header.stamp = epoch_ns``, point i
+    at ``time_from_start = times_ns[i]`` with ``positions[i]`` (and, when given,
+    ``velocities[i]``, ``accelerations[i]``), no effort."""
     fmt = ["<"]
     values: list = []
     offset = 0
@@ -495,13 +488,10 @@ def encode_joint_trajectory(epoch_ns: int, joint_names: Sequence[str],
 
 
 def decode_joint_trajectory(data: bytes):
-    """Read a JointTrajectory from its CDR bytes (a raw subscription's message).
-
-    Returns ``(stamp_ns, joint_names, times_ns, positions)``: header stamp, names, the
-    ``time_from_start`` of each point [ns] and its positions (a tuple per point, ``()``
-    where a point has none). Velocities, accelerations and efforts are skipped.
-    Raises CdrError for bytes that do not parse.
-    """
+    """``(stamp_ns, joint_names, times_ns, positions)`` of a JointTrajectory's CDR bytes (a raw
+    subscription's): the header stamp, the ``time_from_start`` of each point [ns] and its
+    positions (a tuple per point, ``()`` where it has none); velocities, accelerations and
+    efforts skipped. Raises CdrError for bytes that do not parse."""
     if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
         raise CdrError("not a plain CDR message")
     e = "<" if data[1] == 1 else ">"
