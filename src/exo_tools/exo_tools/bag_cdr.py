@@ -20,8 +20,7 @@ from .bag_mcap import gather
 
 __all__ = ["columns"]
 
-_NUMERIC = {DOUBLES: np.dtype("<f8"), BOOLS: np.dtype("u1"), U8: np.dtype("u1"),
-            BOOL: np.dtype("u1")}
+_NUMERIC = {DOUBLES: np.dtype("<f8"), BOOLS: np.dtype("u1")}
 
 
 def columns(ft: FlatType, buf, offsets: np.ndarray, lengths: np.ndarray) -> dict[str, Any]:
@@ -56,8 +55,14 @@ def _group(ft: FlatType, buf, offsets, rows, length, pieces, frame_ids) -> None:
     mat = gather(buf, offsets[rows], length)
     cols = np.array(sorted(set(fixed)), dtype=np.int64)
     same = np.all(mat[:, cols] == mat[0, cols][None, :], axis=1)
-    good = rows[same]
-    mat = mat[same]
+    _take(ft, values, places, mat[same], rows[same], pieces, frame_ids)
+    for r, row in zip(rows[~same], mat[~same]):   # other strings or counts: one by one
+        o = int(offsets[r])
+        _take(ft, *ft.walk(buf, o, o + length), row[None, :], np.array([r]), pieces, frame_ids)
+
+
+def _take(ft: FlatType, values, places, mat, good, pieces, frame_ids) -> None:
+    """The fields of the messages ``mat`` (rows ``good``), all laid out as ``places``."""
     for i, ((_, kind), (_, _, at, n)) in enumerate(zip(ft.fields, places)):
         if kind == HEADER:
             sec = np.ascontiguousarray(mat[:, at:at + 4]).view("<i4")[:, 0].astype(np.int64)
@@ -73,21 +78,6 @@ def _group(ft: FlatType, buf, offsets, rows, length, pieces, frame_ids) -> None:
             pieces[i].append((good, col != 0 if kind == BOOL else col))
         else:   # STRING / STRINGS: the same in every message of the group
             pieces[i].append((good, [values[i]] * len(good)))
-    for r in rows[~same]:   # strings or counts other than the first message's: one by one
-        o = int(offsets[r])
-        vals, _ = ft.walk(buf, o, o + length)
-        one = np.array([r])
-        for i, (_, kind) in enumerate(ft.fields):
-            v = vals[i]
-            if kind == HEADER:
-                pieces[i].append((one, np.array([v[0]], dtype=np.int64)))
-                frame_ids.append((one, [v[1]]))
-            elif kind in (DOUBLES, BOOLS):
-                pieces[i].append((one, np.array(v, dtype=bool if kind == BOOLS else "<f8")[None, :]))
-            elif kind in (U8, BOOL):
-                pieces[i].append((one, np.array([v], dtype=bool if kind == BOOL else np.uint8)))
-            else:
-                pieces[i].append((one, [v]))
 
 
 def _assemble(kind: str, parts, n_msgs: int):
