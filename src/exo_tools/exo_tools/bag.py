@@ -543,8 +543,8 @@ class BagWriter(_Closing):
         with self._lock:
             if self.closed:
                 return dict(self._summary or {})
-            meta = self._metadata()
             self._mcap.flush()
+            meta = self._metadata()
             self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
             self._mcap.finish()
             tmp = self.path / "metadata.yaml.tmp"

@@ -14,21 +14,22 @@ any file, complete or cut short, and keeps what is complete.
 """
 from __future__ import annotations
 
+import io
 import mmap
 import os
 import struct
 import time
 import zlib
 from array import array
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Channel, ChunkIndex, Schema, Statistics
+from mcap.records import Channel, ChunkIndex, Metadata, Schema, Statistics
 
 __all__ = ["MAGIC", "McapFormatError", "McapTruncatedError", "McapWriter", "McapFile", "ScanResult", "scan"]
 
@@ -104,9 +105,7 @@ class McapWriter:
 
     def _reset_chunk(self) -> None:
         self._chunk = bytearray()
-        self._chunk_index: dict[int, array] = {}
-        self._chunk_start_time = None
-        self._chunk_end_time = 0
+        self._chunk_index: dict[int, array] = {}   # per channel: log time, offset, log time, ...
         self._chunk_opened = 0.0
 
     # -- records
@@ -145,24 +144,12 @@ class McapWriter:
         chunk += data
         idx = self._chunk_index.get(channel_id)
         if idx is None:
+            if not self._chunk_index:
+                self._chunk_opened = time.monotonic()
             idx = self._chunk_index[channel_id] = array("Q")
         idx.append(log_time)
         idx.append(offset)
-        if self._chunk_start_time is None:
-            self._chunk_start_time = log_time
-            self._chunk_end_time = log_time
-            self._chunk_opened = time.monotonic()
-        elif log_time < self._chunk_start_time:
-            self._chunk_start_time = log_time
-        elif log_time > self._chunk_end_time:
-            self._chunk_end_time = log_time
         st = self.statistics
-        if st.message_count == 0:
-            st.message_start_time = st.message_end_time = log_time
-        elif log_time < st.message_start_time:
-            st.message_start_time = log_time
-        elif log_time > st.message_end_time:
-            st.message_end_time = log_time
         st.message_count += 1
         st.channel_message_counts[channel_id] += 1
         if len(chunk) >= self._chunk_size:
@@ -170,41 +157,39 @@ class McapWriter:
 
     def flush_if_due(self) -> bool:
         """Close the open chunk if it has been open for chunk_interval_s; True if it did."""
-        if self._chunk_start_time is not None and time.monotonic() - self._chunk_opened >= self._chunk_interval:
+        if self._chunk_index and time.monotonic() - self._chunk_opened >= self._chunk_interval:
             self.flush()
             return True
         return False
 
     def flush(self) -> None:
         """Close the open chunk (if it has messages); everything so far is then in the file."""
-        if self._chunk_start_time is None:
+        if not self._chunk_index:
             return
+        times = np.concatenate([np.frombuffer(e, np.uint64)[::2] for e in self._chunk_index.values()])
+        t0, t1 = int(times.min()), int(times.max())
         records = bytes(self._chunk)
-        crc = zlib.crc32(records)
-        compression = ""
-        body_head = (_CHUNK_HEAD.pack(self._chunk_start_time, self._chunk_end_time, len(records), crc)
-                     + _str(compression) + _U64.pack(len(records)))
+        size = _U64.pack(len(records))
+        body_head = _CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records)) + _str("") + size
         head = _REC.pack(OP_CHUNK, len(body_head) + len(records)) + body_head
         chunk_start = self._pos
         chunk_length = len(head) + len(records)
-        index_parts = []
-        index_offsets = {}
+        indexes = {cid: _record(OP_MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(e) * 8) + e.tobytes())
+                   for cid, e in self._chunk_index.items()}
+        self._write(head, records, *indexes.values())
+        offsets_map = b""
         pos = chunk_start + chunk_length
-        for cid, entries in self._chunk_index.items():
-            body = _U16.pack(cid) + _U32.pack(len(entries) * 8) + entries.tobytes()
-            rec = _record(OP_MESSAGE_INDEX, body)
-            index_offsets[cid] = pos
+        for cid, rec in indexes.items():
+            offsets_map += _U16.pack(cid) + _U64.pack(pos)
             pos += len(rec)
-            index_parts.append(rec)
-        index_length = pos - (chunk_start + chunk_length)
-        self._write(head, records, *index_parts)
-        offsets_map = b"".join(_U16.pack(c) + _U64.pack(o) for c, o in index_offsets.items())
         self._chunk_indexes.append(_record(
-            OP_CHUNK_INDEX,
-            _CHUNK_INDEX_HEAD.pack(self._chunk_start_time, self._chunk_end_time, chunk_start, chunk_length)
-            + _U32.pack(len(offsets_map)) + offsets_map + _U64.pack(index_length)
-            + _str(compression) + _U64.pack(len(records)) + _U64.pack(len(records))))
-        self.statistics.chunk_count += 1
+            OP_CHUNK_INDEX, _CHUNK_INDEX_HEAD.pack(t0, t1, chunk_start, chunk_length)
+            + _U32.pack(len(offsets_map)) + offsets_map + _U64.pack(pos - chunk_start - chunk_length)
+            + _str("") + size + size))
+        st = self.statistics
+        st.message_start_time = min(st.message_start_time, t0) if st.chunk_count else t0
+        st.message_end_time = max(st.message_end_time, t1)
+        st.chunk_count += 1
         self._reset_chunk()
 
     def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
@@ -223,7 +208,6 @@ class McapWriter:
         self.flush()
         self._write(_record(OP_DATA_END, _U32.pack(0)))
         summary_start = self._pos
-        groups: list[tuple[int, bytes]] = []
         st = self.statistics
         st.schema_count = len(self._schemas)
         st.channel_count = len(self._channels)
@@ -231,11 +215,11 @@ class McapWriter:
         stats_rec = _record(OP_STATISTICS, _STATISTICS_HEAD.pack(
             st.message_count, st.schema_count, st.channel_count, st.attachment_count, st.metadata_count,
             st.chunk_count, st.message_start_time, st.message_end_time) + _U32.pack(len(counts)) + counts)
-        groups.append((OP_SCHEMA, b"".join(self._schema_bytes(s) for s in self._schemas)))
-        groups.append((OP_CHANNEL, b"".join(self._channel_bytes(c) for c in self._channels)))
-        groups.append((OP_STATISTICS, stats_rec))
-        groups.append((OP_CHUNK_INDEX, b"".join(self._chunk_indexes)))
-        groups.append((OP_METADATA_INDEX, b"".join(self._metadata_indexes)))
+        groups = [(OP_SCHEMA, b"".join(map(self._schema_bytes, self._schemas))),
+                  (OP_CHANNEL, b"".join(map(self._channel_bytes, self._channels))),
+                  (OP_STATISTICS, stats_rec),
+                  (OP_CHUNK_INDEX, b"".join(self._chunk_indexes)),
+                  (OP_METADATA_INDEX, b"".join(self._metadata_indexes))]
         summary = bytearray()
         offsets = bytearray()
         for op, data in groups:
@@ -267,38 +251,12 @@ def _read_str(buf, pos: int) -> tuple[str, int]:
     return bytes(buf[pos + 4:end]).decode("utf-8"), end
 
 
-def _read_map_ss(buf, pos: int) -> tuple[dict[str, str], int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    end = pos + 4 + n
-    pos += 4
-    out = {}
-    while pos < end:
-        k, pos = _read_str(buf, pos)
-        v, pos = _read_str(buf, pos)
-        out[k] = v
-    return out, end
-
-
-def _parse_schema(buf, pos: int) -> Schema:
-    (sid,) = _U16.unpack_from(buf, pos)
-    name, pos = _read_str(buf, pos + 2)
-    enc, pos = _read_str(buf, pos)
-    (n,) = _U32.unpack_from(buf, pos)
-    return Schema(id=sid, name=name, encoding=enc, data=bytes(buf[pos + 4:pos + 4 + n]))
-
-
-def _parse_channel(buf, pos: int) -> Channel:
-    cid, sid = struct.unpack_from("<HH", buf, pos)
-    topic, pos = _read_str(buf, pos + 4)
-    enc, pos = _read_str(buf, pos)
-    meta, pos = _read_map_ss(buf, pos)
-    return Channel(id=cid, schema_id=sid, topic=topic, message_encoding=enc, metadata=meta)
-
-
-def _parse_metadata(buf, pos: int) -> tuple[str, dict[str, str]]:
-    name, pos = _read_str(buf, pos)
-    meta, _ = _read_map_ss(buf, pos)
-    return name, meta
+def _parse(record: type, buf, pos: int, length: int):
+    """A Schema, Channel or Metadata record from its content buf[pos:pos + length], by mcap."""
+    try:
+        return record.read(ReadDataStream(io.BytesIO(buf[pos:pos + length])))
+    except (McapError, UnicodeDecodeError) as err:
+        raise McapFormatError(f"malformed {record.__name__} record ({err or 'a field overruns it'})") from None
 
 
 def decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -345,22 +303,6 @@ def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> ChunkV
     return ChunkView(data, 0, len(data))
 
 
-def iter_records(buf, start: int, end: int) -> Iterator[tuple[int, int, int]]:
-    """(opcode, content start, content length) of the records in buf[start:end].
-
-    Stops with McapTruncatedError at a record that does not fit.
-    """
-    pos = start
-    while pos < end:
-        if pos + 9 > end:
-            raise McapTruncatedError(f"record header cut at byte {pos}")
-        op, length = _REC.unpack_from(buf, pos)
-        if pos + 9 + length > end:
-            raise McapTruncatedError(f"record (opcode 0x{op:02x}) at byte {pos} cut short")
-        yield op, pos + 9, length
-        pos += 9 + length
-
-
 class McapFile:
     """A complete MCAP file, memory-mapped, with its summary read."""
 
@@ -397,24 +339,22 @@ class McapFile:
         self.channels: dict[int, Channel] = dict(summary.channels)
         self.chunk_indexes: list[ChunkIndex] = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
         self.statistics: Statistics | None = summary.statistics
-        if self.statistics is None or not self.chunk_indexes and self.statistics.message_count:
-            # no statistics/chunk indexes: count by scanning (foreign writers)
-            self._fill_from_scan()
+        if (self.statistics is None or not self.chunk_indexes and self.statistics.message_count
+                or not all(ci.message_index_offsets for ci in self.chunk_indexes)):
+            self._fill_from_scan()   # no statistics or no (message) indexes: a foreign writer
 
     def _fill_from_scan(self) -> None:
         result = scan(self.buf)
         self.schemas.update(result.schemas)
         self.channels.update(result.channels)
-        counts: dict[int, int] = {}
-        t0 = t1 = None
-        for cid, lt in zip(result.message_channels, result.message_log_times):
-            counts[cid] = counts.get(cid, 0) + 1
-            t0 = lt if t0 is None or lt < t0 else t0
-            t1 = lt if t1 is None or lt > t1 else t1
+        cids, n = np.unique(result.message_channels, return_counts=True)
+        times = result.message_log_times
         self.statistics = Statistics(
-            message_count=sum(counts.values()), schema_count=len(self.schemas), channel_count=len(self.channels),
-            attachment_count=0, metadata_count=len(self.metadata), chunk_count=0, message_start_time=t0 or 0,
-            message_end_time=t1 or 0, channel_message_counts=counts)
+            message_count=len(times), schema_count=len(self.schemas), channel_count=len(self.channels),
+            attachment_count=0, metadata_count=len(self.metadata), chunk_count=0,
+            message_start_time=int(times.min()) if len(times) else 0,
+            message_end_time=int(times.max()) if len(times) else 0,
+            channel_message_counts=dict(zip(cids.tolist(), n.tolist())))
         self._scanned = result
 
     def message_locations(self, channel_ids: set[int]):
@@ -434,9 +374,9 @@ class McapFile:
         base = 0
         for ci in self.chunk_indexes:
             wanted = [c for c in channel_ids if c in ci.message_index_offsets]
-            if not wanted and ci.message_index_offsets:
+            if not wanted:
                 continue
-            op, length = _REC.unpack_from(self.buf, ci.chunk_start_offset)
+            _op, length = _REC.unpack_from(self.buf, ci.chunk_start_offset)
             view = _chunk_view(self.buf, ci.chunk_start_offset + 9, length)
             if compressed:
                 origin = base - view.start
@@ -444,26 +384,15 @@ class McapFile:
                 base += view.end - view.start
             else:
                 origin = view.start
-            if ci.message_index_offsets:
-                for cid in wanted:
-                    ipos = ci.message_index_offsets[cid]
-                    op, length = _REC.unpack_from(self.buf, ipos)
-                    if op != OP_MESSAGE_INDEX:
-                        raise McapFormatError(f"{self.path}: bad message index offset")
-                    (n,) = _U32.unpack_from(self.buf, ipos + 9 + 2)
-                    entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + 9 + 6)
-                    parts_off.append(entries[1::2].astype(np.int64) + origin)
-                    parts_ch.append(np.full(n // 16, cid, dtype=np.uint16))
-            else:  # no message indexes: walk the chunk
-                offs, chans = [], []
-                for op, pos, _length in iter_records(view.buf, view.start, view.end):
-                    if op == OP_MESSAGE:
-                        (cid,) = _U16.unpack_from(view.buf, pos)
-                        if cid in channel_ids:
-                            offs.append(pos - 9 - view.start + origin)
-                            chans.append(cid)
-                parts_off.append(np.array(offs, dtype=np.int64))
-                parts_ch.append(np.array(chans, dtype=np.uint16))
+            for cid in wanted:
+                ipos = ci.message_index_offsets[cid]
+                op, length = _REC.unpack_from(self.buf, ipos)
+                if op != OP_MESSAGE_INDEX:
+                    raise McapFormatError(f"{self.path}: bad message index offset")
+                (n,) = _U32.unpack_from(self.buf, ipos + 9 + 2)
+                entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + 9 + 6)
+                parts_off.append(entries[1::2].astype(np.int64) + origin)
+                parts_ch.append(np.full(n // 16, cid, dtype=np.uint16))
         buf = b"".join(joined) if compressed else self.buf
         if not parts_off:
             return buf, np.zeros(0, np.int64), np.zeros(0, np.uint16)
@@ -564,10 +493,10 @@ def scan(data) -> ScanResult:
                 times.append(lt)
                 n += 1
             elif op == OP_SCHEMA:
-                s = _parse_schema(buf, p + 9)
+                s = _parse(Schema, buf, p + 9, length)
                 schemas[s.id] = s
             elif op == OP_CHANNEL:
-                c = _parse_channel(buf, p + 9)
+                c = _parse(Channel, buf, p + 9, length)
                 channels[c.id] = c
             p += 9 + length
         joined.extend(bytes(buf[start:p]))
@@ -605,8 +534,8 @@ def scan(data) -> ScanResult:
                 except (McapFormatError, struct.error):
                     bad += 1
             elif op == OP_METADATA:
-                name, meta = _parse_metadata(data, cstart)
-                metadata[name] = meta
+                m = _parse(Metadata, data, cstart, length)
+                metadata[m.name] = m.metadata
             elif op == OP_FOOTER:
                 complete = bytes(data[cstart + length:cstart + length + 8]) == MAGIC
                 read_to = cstart + length + (8 if complete else 0)
