@@ -14,6 +14,7 @@ any file, complete or cut short, and keeps what is complete.
 """
 from __future__ import annotations
 
+import importlib
 import io
 import mmap
 import os
@@ -23,7 +24,6 @@ import zlib
 from array import array
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
@@ -256,51 +256,44 @@ def _parse(record: type, buf, pos: int, length: int):
     try:
         return record.read(ReadDataStream(io.BytesIO(buf[pos:pos + length])))
     except (McapError, UnicodeDecodeError) as err:
-        raise McapFormatError(f"malformed {record.__name__} record ({err or 'a field overruns it'})") from None
+        why = err or "a field overruns it"
+        raise McapFormatError(f"malformed {record.__name__} record ({why})") from None
+
+
+_DECOMPRESSORS = {   # chunk compression -> (module, decompress(module, data, uncompressed size))
+    "zstd": ("zstandard", lambda m, data, n: m.ZstdDecompressor().decompress(data, max_output_size=n)),
+    "lz4": ("lz4.frame", lambda m, data, n: m.decompress(data)),
+}
 
 
 def decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        try:
-            import zstandard
-        except ImportError as err:
-            raise McapFormatError("the bag has zstd-compressed chunks; pip install zstandard") from err
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
-        try:
-            import lz4.frame
-        except ImportError as err:
-            raise McapFormatError("the bag has lz4-compressed chunks; pip install lz4") from err
-        return lz4.frame.decompress(data)
-    raise McapFormatError(f"unknown chunk compression {compression!r}")
+    if compression not in _DECOMPRESSORS:
+        raise McapFormatError(f"unknown chunk compression {compression!r}")
+    module, run = _DECOMPRESSORS[compression]
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as err:
+        raise McapFormatError(f"the bag has {compression}-compressed chunks; pip install "
+                              f"{module.split('.')[0]}") from err
+    return run(mod, data, size)
 
 
-class ChunkView(NamedTuple):
-    """The records of one chunk: buf[start:end] (buf = the file map or decompressed bytes)."""
-
-    buf: object
-    start: int
-    end: int
-
-
-def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> ChunkView:
-    """pos/length = the chunk record's content."""
+def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> tuple[object, int, int]:
+    """The records of the chunk whose content is fbuf[pos:pos + length]: (buf, start, end),
+    buf[start:end] (buf = fbuf when uncompressed, else the decompressed bytes)."""
     _t0, _t1, usize, crc = _CHUNK_HEAD.unpack_from(fbuf, pos)
     comp, p = _read_str(fbuf, pos + _CHUNK_HEAD.size)
     (rlen,) = _U64.unpack_from(fbuf, p)
-    rstart = p + 8
-    if rstart + rlen > pos + length:
+    start, end = p + 8, p + 8 + rlen
+    if end > pos + length:
         raise McapFormatError("chunk records overrun the chunk record")
-    if comp == "":
-        if verify_crc and crc and zlib.crc32(fbuf[rstart:rstart + rlen]) != crc:
-            raise McapFormatError("chunk CRC mismatch")
-        return ChunkView(fbuf, rstart, rstart + rlen)
-    data = decompress(comp, bytes(fbuf[rstart:rstart + rlen]), usize)
-    if verify_crc and crc and zlib.crc32(data) != crc:
+    buf = fbuf
+    if comp:
+        buf = decompress(comp, bytes(fbuf[start:end]), usize)
+        start, end = 0, len(buf)
+    if verify_crc and crc and zlib.crc32(buf[start:end]) != crc:
         raise McapFormatError("chunk CRC mismatch")
-    return ChunkView(data, 0, len(data))
+    return buf, start, end
 
 
 class McapFile:
@@ -377,13 +370,12 @@ class McapFile:
             if not wanted:
                 continue
             _op, length = _REC.unpack_from(self.buf, ci.chunk_start_offset)
-            view = _chunk_view(self.buf, ci.chunk_start_offset + 9, length)
+            vbuf, start, end = _chunk_view(self.buf, ci.chunk_start_offset + 9, length)
+            origin = start
             if compressed:
-                origin = base - view.start
-                joined.append(bytes(view.buf[view.start:view.end]))
-                base += view.end - view.start
-            else:
-                origin = view.start
+                origin = base - start
+                joined.append(bytes(vbuf[start:end]))
+                base += end - start
             for cid in wanted:
                 ipos = ci.message_index_offsets[cid]
                 op, length = _REC.unpack_from(self.buf, ipos)
@@ -528,8 +520,7 @@ def scan(data) -> ScanResult:
                 take_messages(data, pos, cstart + length, lenient=False)
             elif op == OP_CHUNK:
                 try:
-                    view = _chunk_view(data, cstart, length, verify_crc=True)
-                    take_messages(view.buf, view.start, view.end, lenient=False)
+                    take_messages(*_chunk_view(data, cstart, length, verify_crc=True), lenient=False)
                     chunks_complete += 1
                 except (McapFormatError, struct.error):
                     bad += 1
