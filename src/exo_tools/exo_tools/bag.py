@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import os
 import shutil
+import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, make_dataclass
 from pathlib import Path
 from typing import Any, NamedTuple, Self
@@ -141,9 +143,13 @@ def _dump_yaml(data: Any) -> str:
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, allow_unicode=True)
 
 
-def qos_list_to_yaml(profiles: Sequence[Qos]) -> str:
-    """The YAML text of a QoS list (the `offered_qos_profiles` channel metadata)."""
-    return _dump_yaml([q.to_rosbag2() for q in profiles]).strip()
+def _serialized_metadata(records: Mapping[str, Mapping[str, str]]) -> dict | None:
+    """The rosbag2 metadata in an MCAP file's `rosbag2` metadata record (None without one)."""
+    try:
+        loaded = _load_yaml(records.get("rosbag2", {}).get("serialized_metadata") or "")
+    except yaml.YAMLError:
+        return None
+    return loaded if isinstance(loaded, dict) else None
 
 
 def qos_list_from_yaml(text: Any) -> list[Qos]:
@@ -254,13 +260,12 @@ def joint_trajectory_msg(stamp_ns: int, joint_names: Sequence[str], positions: S
     points = []
     for i, row in enumerate(positions):
         t = float(times_s[i]) if times_s is not None else i * float(dt_s)
-        t_ns = int(round(t * 1e9))
         points.append({
             "positions": _floats(row),
             "velocities": _floats(velocities[i]) if velocities is not None else [],
             "accelerations": _floats(accelerations[i]) if accelerations is not None else [],
             "effort": [],
-            "time_from_start": {"sec": t_ns // NS_PER_S, "nanosec": t_ns % NS_PER_S},
+            "time_from_start": ns_to_stamp(round(t * 1e9)),
         })
     return {"header": _header(stamp_ns, frame_id), "joint_names": list(joint_names), "points": points}
 
@@ -271,12 +276,11 @@ def diagnostic_array_msg(stamp_ns: int, statuses: Sequence[Mapping[str, Any]]) -
     Each status: {"name", "level" (0 OK, 1 WARN, 2 ERROR, 3 STALE), "message",
     "hardware_id", "values": {key: value}}.
     """
-    out = []
-    for s in statuses:
-        out.append({"level": int(s.get("level", 0)), "name": str(s.get("name", "")),
-                    "message": str(s.get("message", "")), "hardware_id": str(s.get("hardware_id", "")),
-                    "values": [{"key": str(k), "value": str(v)} for k, v in dict(s.get("values", {})).items()]})
-    return {"header": _header(stamp_ns), "status": out}
+    return {"header": _header(stamp_ns), "status": [
+        {"level": int(s.get("level", 0)), "name": str(s.get("name", "")),
+         "message": str(s.get("message", "")), "hardware_id": str(s.get("hardware_id", "")),
+         "values": [{"key": str(k), "value": str(v)} for k, v in dict(s.get("values", {})).items()]}
+        for s in statuses]}
 
 
 _TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
@@ -352,8 +356,6 @@ class BagWriter(_Closing):
     def __init__(self, path: str | os.PathLike, *, overwrite: bool = False,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, chunk_interval_s: float = DEFAULT_CHUNK_INTERVAL_S,
                  custom_data: Mapping[str, str] | None = None):
-        import threading
-
         self.path = Path(path)
         if self.path.suffix == ".mcap":
             raise BagError(f"{self.path}: give the bag directory to write, not an .mcap file name")
@@ -376,7 +378,7 @@ class BagWriter(_Closing):
         self._mcap = McapWriter(self.mcap_path, profile="ros2", library=LIBRARY,
                                 chunk_size=chunk_size, chunk_interval_s=chunk_interval_s)
         self._schemas: dict[str, int] = {}
-        self._layouts: dict[str, Any] = {}
+        self._encoders: dict[str, Any] = {}
         self._topics: dict[str, _TopicState] = {}
         self._by_channel: dict[int, _TopicState] = {}
         self.closed = False
@@ -420,13 +422,13 @@ class BagWriter(_Closing):
                 except SchemaError as err:
                     raise BagError(f"topic {name!r}: {err}") from None
             thash = type_hash(type_name) if type_hash_ is None else type_hash_
-            sid = self._schemas.get(type_name)
-            if sid is None:
-                sid = self._mcap.add_schema(type_name, "ros2msg", definition.encode("utf-8"))
-                self._schemas[type_name] = sid
+            if type_name not in self._schemas:
+                self._schemas[type_name] = self._mcap.add_schema(type_name, "ros2msg",
+                                                                 definition.encode("utf-8"))
             encode = self._encoder(type_name, definition)
-            meta = {"offered_qos_profiles": qos_list_to_yaml(profiles), "topic_type_hash": thash}
-            cid = self._mcap.add_channel(name, "cdr", sid, meta)
+            meta = {"offered_qos_profiles": _dump_yaml([q.to_rosbag2() for q in profiles]).strip(),
+                    "topic_type_hash": thash}
+            cid = self._mcap.add_channel(name, "cdr", self._schemas[type_name], meta)
             state = _TopicState(name, type_name, profiles, thash, cid, encode)
             self._topics[name] = state
             self._by_channel[cid] = state
@@ -437,20 +439,14 @@ class BagWriter(_Closing):
             self.add_topic(name)
 
     def _encoder(self, type_name: str, definition: str):
-        if type_name in self._layouts:
-            return self._layouts[type_name]
-        try:
-            ft = _flat_layout(type_name, definition)
-            if ft is not None:
-                enc = ft.encode
-            else:
-                enc = encoder(type_name, definition)
-                if type_name == _TRAJECTORY:
-                    enc = _trajectory_encoder(enc)
-        except SchemaError as err:
-            raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
-        self._layouts[type_name] = enc
-        return enc
+        if type_name not in self._encoders:
+            try:
+                ft = _flat_layout(type_name, definition)
+                enc = ft.encode if ft is not None else encoder(type_name, definition)
+            except SchemaError as err:
+                raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
+            self._encoders[type_name] = _trajectory_encoder(enc) if type_name == _TRAJECTORY else enc
+        return self._encoders[type_name]
 
     @property
     def counts(self) -> dict[str, int]:
@@ -467,17 +463,14 @@ class BagWriter(_Closing):
                   sequence: int = 0) -> None:
         """Append CDR bytes (as a raw subscription delivers them) to a topic."""
         with self._lock:
+            self._check_open()
             state = self._topics.get(topic)
             if state is None:
-                self._check_open()
                 raise BagError(f"topic {topic!r} was not added to bag {self.path} (add_topic first)")
-            if self.closed:
-                self._check_open()
-            mc = self._mcap
-            mc.add_message(state.channel_id, int(log_time_ns),
-                           int(log_time_ns if publish_time_ns is None else publish_time_ns), data,
-                           sequence)
-            mc.flush_if_due()
+            self._mcap.add_message(state.channel_id, int(log_time_ns),
+                                   int(log_time_ns if publish_time_ns is None else publish_time_ns),
+                                   data, sequence)
+            self._mcap.flush_if_due()
 
     def encode(self, topic: str, message: Any) -> bytes:
         """The CDR bytes of a message for a topic's type."""
@@ -594,10 +587,7 @@ class BagReader(_Closing):
         self.metadata: dict[str, Any] | None = None
         if not self.path.exists():
             raise BagError(f"no such bag: {self.path}")
-        if self.path.is_dir():
-            files = self._files_of_dir()
-        else:
-            files = [self.path]
+        files = self._files_of_dir() if self.path.is_dir() else [self.path]
         self._files: list[McapFile] = []
         try:
             for f in files:
@@ -607,13 +597,7 @@ class BagReader(_Closing):
             raise
         self.mcap_path = files[0]
         if self.metadata is None:
-            rec = self._files[0].metadata.get("rosbag2", {}).get("serialized_metadata")
-            if rec:
-                try:
-                    loaded = _load_yaml(rec)
-                    self.metadata = loaded if isinstance(loaded, dict) else None
-                except yaml.YAMLError:
-                    self.metadata = None
+            self.metadata = _serialized_metadata(self._files[0].metadata)
         self._build_topics()
         self._decoders: dict[int, Any] = {}
         self._layouts: dict[str, FlatType | None] = {}
@@ -698,17 +682,16 @@ class BagReader(_Closing):
     def message_count(self) -> int:
         return sum(t.count for t in self.topics.values())
 
+    def _stats(self) -> list:
+        return [mf.statistics for mf in self._files if mf.statistics and mf.statistics.message_count]
+
     @property
     def start_ns(self) -> int:
-        starts = [mf.statistics.message_start_time for mf in self._files
-                  if mf.statistics and mf.statistics.message_count]
-        return min(starts) if starts else 0
+        return min((st.message_start_time for st in self._stats()), default=0)
 
     @property
     def end_ns(self) -> int:
-        ends = [mf.statistics.message_end_time for mf in self._files
-                if mf.statistics and mf.statistics.message_count]
-        return max(ends) if ends else 0
+        return max((st.message_end_time for st in self._stats()), default=0)
 
     @property
     def duration_ns(self) -> int:
@@ -787,23 +770,19 @@ class BagReader(_Closing):
     def messages(self, topics: Iterable[str] | None = None, *, raw: bool = False) -> Iterator[BagMessage]:
         """Messages of `topics` (all when None) in log-time order, decoded from the bag's schema
         by mcap_ros2 (attribute access), or as CDR bytes with raw=True."""
-        for mf, buf, log, pub, doffs, dlens, chans in self._locations(topics):
-            for i in range(len(log)):
-                cid = int(chans[i])
-                o = int(doffs[i])
-                data = bytes(buf[o:o + int(dlens[i])])
+        for mf, buf, *arrays in self._locations(topics):
+            log, pub, doffs, dlens, chans = (a.tolist() for a in arrays)
+            for i, (cid, o, n) in enumerate(zip(chans, doffs, dlens)):
+                msg = bytes(buf[o:o + n])
                 topic = mf.channels[cid].topic
-                if raw:
-                    msg = data
-                else:
+                if not raw:
+                    decode = self._decoder(mf, cid)
                     try:
-                        msg = self._decoder(mf, cid)(data)
-                    except BagError:
-                        raise
+                        msg = decode(msg)
                     except Exception as err:
                         raise BagError(f"bag {self.path}: message {i} on {topic} does not decode as "
                                        f"{self.topics[topic].type_name}: {err}") from None
-                yield BagMessage(topic, int(log[i]), int(pub[i]), msg)
+                yield BagMessage(topic, log[i], pub[i], msg)
 
     def _layout(self, topic: str) -> FlatType:
         info = self.topic(topic)
@@ -934,8 +913,8 @@ def _joint_matrix(topic: str, field_name: str, col: Any, n: int, width: int, per
             continue
         if k != width:
             raise BagError(f"topic {topic}: message {i} has {k} {field_name} values for {width} joints")
-        p = perms[i] if perms is not None else None
-        out[i] = np.asarray(row, dtype=dtype) if p is None else np.asarray(row, dtype=dtype)[p]
+        row = np.asarray(row, dtype=dtype)
+        out[i] = row if perms is None or perms[i] is None else row[perms[i]]
     return out
 
 
@@ -943,7 +922,7 @@ def _read_arrays(bag: BagReader | str | os.PathLike, topic: str, cls: type):
     """All messages of ``topic`` (of type ``cls.type_name``) as a ``cls``: per-joint arrays
     in the order of the first message's names (NaN / False where a message had an empty
     array)."""
-    def load(reader: BagReader):
+    with nullcontext(bag) if isinstance(bag, BagReader) else BagReader(bag) as reader:
         reader.topic(topic, cls.type_name)
         cols = reader.columns(topic)
         n = len(cols["log_time_ns"])
@@ -962,11 +941,6 @@ def _read_arrays(bag: BagReader | str | os.PathLike, topic: str, cls: type):
             elif kind == codec.STRING:
                 out[name] = tuple(dict.fromkeys(cols[name]))
         return cls(**out)
-
-    if isinstance(bag, BagReader):
-        return load(bag)
-    with BagReader(bag) as reader:
-        return load(reader)
 
 
 def read_joint_states(bag: BagReader | str | os.PathLike, topic: str = "/joint_states") -> JointStates:
@@ -1034,14 +1008,8 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
             raise BagError(f"cannot read {f}: {err.strerror}") from None
     if not any(r.channels for _, r in results):
         raise BagError(f"{src}: no channel (topic) record survived; nothing to recover")
-    custom = None
-    for _, r in results:
-        rec = r.metadata.get("rosbag2", {}).get("serialized_metadata")
-        if rec:
-            try:
-                custom = (_load_yaml(rec) or {}).get("custom_data")
-            except yaml.YAMLError:
-                pass
+    metas = [m for _, r in results if (m := _serialized_metadata(r.metadata)) is not None]
+    custom = metas[-1].get("custom_data") if metas else None
     skipped: list[str] = []
     with BagWriter(out, overwrite=overwrite, custom_data=custom or None) as writer:
         for _f, r in results:
@@ -1056,15 +1024,10 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
                                  definition=schema.data.decode("utf-8"),
                                  type_hash_=ch.metadata.get("topic_type_hash", ""))
                 topic_of[cid] = ch.topic
-            log, pub, seq, doffs, dlens = message_fields(r.buf, r.message_offsets)
-            buf = r.buf
-            chans = r.message_channels
-            for i in range(len(log)):
-                topic = topic_of.get(int(chans[i]))
-                if topic is None:
-                    continue
-                o = int(doffs[i])
-                writer.write_raw(topic, buf[o:o + int(dlens[i])], int(log[i]), int(pub[i]), int(seq[i]))
+            fields = (a.tolist() for a in message_fields(r.buf, r.message_offsets))
+            for cid, log, pub, seq, o, n in zip(r.message_channels.tolist(), *fields):
+                if cid in topic_of:
+                    writer.write_raw(topic_of[cid], r.buf[o:o + n], log, pub, seq)
         summary = writer.close()
     last_times = [int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)]
     total = sum(r.bytes_total for _, r in results)
