@@ -256,7 +256,7 @@ def _parse(record: type, buf, pos: int, length: int):
     try:
         return record.read(ReadDataStream(io.BytesIO(buf[pos:pos + length])))
     except (McapError, UnicodeDecodeError) as err:
-        why = err or "a field overruns it"
+        why = str(err) or "a field overruns it"
         raise McapFormatError(f"malformed {record.__name__} record ({why})") from None
 
 
