@@ -26,7 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from mcap.data_stream import ReadDataStream
+from mcap import records as mcap_records
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, ChunkIndex, Metadata, Schema, Statistics
@@ -35,19 +36,15 @@ __all__ = ["MAGIC", "McapFormatError", "McapTruncatedError", "McapWriter", "Mcap
 
 MAGIC = b"\x89MCAP0\r\n"
 
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 0x07, 0x08, 0x09, 0x0A
-OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 0x0B, 0x0C, 0x0D, 0x0E, 0x0F
+OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
+OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX = 0x08, 0x0B, 0x0C, 0x0D
 
-_U8 = struct.Struct("<B")
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<BQHIQQ")      # opcode, length, channel, sequence, log, publish
 _CHUNK_HEAD = struct.Struct("<QQQI")      # start, end, uncompressed size, crc
-_CHUNK_INDEX_HEAD = struct.Struct("<QQQQ")  # start, end, chunk offset, chunk length
-_STATISTICS_HEAD = struct.Struct("<QHIIIIQQ")  # the counts and the time span of Statistics
 MSG_HEAD_SIZE = _MSG_HEAD.size            # 31: message data starts 31 bytes after the opcode
 
 
@@ -64,13 +61,12 @@ def _str(s: str) -> bytes:
     return _U32.pack(len(b)) + b
 
 
-def _map_ss(d: dict[str, str]) -> bytes:
-    body = b"".join(_str(k) + _str(v) for k, v in d.items())
-    return _U32.pack(len(body)) + body
-
-
-def _record(op: int, body: bytes) -> bytes:
-    return _REC.pack(op, len(body)) + body
+def _records(*records) -> bytes:
+    """Records serialized by mcap's record classes (all but the chunks and message indexes)."""
+    builder = RecordBuilder()
+    for rec in records:
+        rec.write(builder)
+    return builder.end()
 
 
 class McapWriter:
@@ -86,13 +82,13 @@ class McapWriter:
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self.statistics = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
-                                 metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
-                                 channel_message_counts={})
-        self._chunk_indexes: list[bytes] = []
-        self._metadata_indexes: list[bytes] = []
+                                     metadata_count=0, chunk_count=0, message_start_time=0,
+                                     message_end_time=0, channel_message_counts={})
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[mcap_records.MetadataIndex] = []
         self._finished = False
         self._reset_chunk()
-        self._write(MAGIC + _record(OP_HEADER, _str(profile) + _str(library)))
+        self._write(MAGIC + _records(mcap_records.Header(profile=profile, library=library)))
 
     # -- low level
     def _write(self, *parts: bytes) -> None:
@@ -110,31 +106,19 @@ class McapWriter:
 
     # -- records
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
-        sid = len(self._schemas) + 1
-        rec = Schema(id=sid, name=name, encoding=encoding, data=bytes(data))
-        self._schemas.append(rec)
-        self._write(self._schema_bytes(rec))
-        return sid
+        self._schemas.append(Schema(id=len(self._schemas) + 1, name=name, encoding=encoding,
+                                    data=bytes(data)))
+        self._write(_records(self._schemas[-1]))
+        return self._schemas[-1].id
 
     def add_channel(self, topic: str, message_encoding: str, schema_id: int,
                     metadata: dict[str, str] | None = None) -> int:
         cid = len(self._channels) + 1
-        rec = Channel(id=cid, schema_id=schema_id, topic=topic, message_encoding=message_encoding,
-                      metadata=dict(metadata or {}))
-        self._channels.append(rec)
+        self._channels.append(Channel(id=cid, schema_id=schema_id, topic=topic,
+                                      message_encoding=message_encoding, metadata=dict(metadata or {})))
         self.statistics.channel_message_counts[cid] = 0
-        self._write(self._channel_bytes(rec))
+        self._write(_records(self._channels[-1]))
         return cid
-
-    @staticmethod
-    def _schema_bytes(rec: Schema) -> bytes:
-        return _record(OP_SCHEMA, _U16.pack(rec.id) + _str(rec.name) + _str(rec.encoding)
-                       + _U32.pack(len(rec.data)) + rec.data)
-
-    @staticmethod
-    def _channel_bytes(rec: Channel) -> bytes:
-        return _record(OP_CHANNEL, _U16.pack(rec.id) + _U16.pack(rec.schema_id) + _str(rec.topic)
-                       + _str(rec.message_encoding) + _map_ss(rec.metadata))
 
     def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes,
                     sequence: int = 0) -> None:
@@ -169,23 +153,22 @@ class McapWriter:
         times = np.concatenate([np.frombuffer(e, np.uint64)[::2] for e in self._chunk_index.values()])
         t0, t1 = int(times.min()), int(times.max())
         records = bytes(self._chunk)
-        size = _U64.pack(len(records))
-        body_head = _CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records)) + _str("") + size
+        body_head = (_CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records)) + _str("")
+                     + _U64.pack(len(records)))
         head = _REC.pack(OP_CHUNK, len(body_head) + len(records)) + body_head
-        chunk_start = self._pos
-        chunk_length = len(head) + len(records)
-        indexes = {cid: _record(OP_MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(e) * 8) + e.tobytes())
-                   for cid, e in self._chunk_index.items()}
-        self._write(head, records, *indexes.values())
-        offsets_map = b""
-        pos = chunk_start + chunk_length
-        for cid, rec in indexes.items():
-            offsets_map += _U16.pack(cid) + _U64.pack(pos)
-            pos += len(rec)
-        self._chunk_indexes.append(_record(
-            OP_CHUNK_INDEX, _CHUNK_INDEX_HEAD.pack(t0, t1, chunk_start, chunk_length)
-            + _U32.pack(len(offsets_map)) + offsets_map + _U64.pack(pos - chunk_start - chunk_length)
-            + _str("") + size + size))
+        ci = ChunkIndex(message_start_time=t0, message_end_time=t1, chunk_start_offset=self._pos,
+                        chunk_length=len(head) + len(records), message_index_offsets={},
+                        message_index_length=0, compression="", compressed_size=len(records),
+                        uncompressed_size=len(records))
+        pos = ci.chunk_start_offset + ci.chunk_length
+        indexes = []
+        for cid, entries in self._chunk_index.items():   # (hand-written: the hot path)
+            indexes.append(_REC.pack(OP_MESSAGE_INDEX, 6 + len(entries) * 8) + _U16.pack(cid)
+                           + _U32.pack(len(entries) * 8) + entries.tobytes())
+            ci.message_index_offsets[cid] = pos + ci.message_index_length
+            ci.message_index_length += len(indexes[-1])
+        self._write(head, records, *indexes)
+        self._chunk_indexes.append(ci)
         st = self.statistics
         st.message_start_time = min(st.message_start_time, t0) if st.chunk_count else t0
         st.message_end_time = max(st.message_end_time, t1)
@@ -194,44 +177,37 @@ class McapWriter:
 
     def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
         self.flush()
-        rec = _record(OP_METADATA, _str(name) + _map_ss(metadata))
-        offset = self._pos
+        rec = _records(Metadata(name=name, metadata=metadata))
+        index = mcap_records.MetadataIndex(offset=self._pos, length=len(rec), name=name)
+        self._metadata_indexes.append(index)
         self._write(rec)
         self.statistics.metadata_count += 1
-        self._metadata_indexes.append(_record(
-            OP_METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec)) + _str(name)))
 
     def finish(self) -> None:
         """Write the last chunk, the summary and the footer, and close the file."""
         if self._finished:
             return
         self.flush()
-        self._write(_record(OP_DATA_END, _U32.pack(0)))
+        self._write(_records(mcap_records.DataEnd(data_section_crc=0)))
         summary_start = self._pos
         st = self.statistics
         st.schema_count = len(self._schemas)
         st.channel_count = len(self._channels)
-        counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in st.channel_message_counts.items())
-        stats_rec = _record(OP_STATISTICS, _STATISTICS_HEAD.pack(
-            st.message_count, st.schema_count, st.channel_count, st.attachment_count, st.metadata_count,
-            st.chunk_count, st.message_start_time, st.message_end_time) + _U32.pack(len(counts)) + counts)
-        groups = [(OP_SCHEMA, b"".join(map(self._schema_bytes, self._schemas))),
-                  (OP_CHANNEL, b"".join(map(self._channel_bytes, self._channels))),
-                  (OP_STATISTICS, stats_rec),
-                  (OP_CHUNK_INDEX, b"".join(self._chunk_indexes)),
-                  (OP_METADATA_INDEX, b"".join(self._metadata_indexes))]
-        summary = bytearray()
-        offsets = bytearray()
-        for op, data in groups:
-            if not data:
-                continue
-            offsets += _record(OP_SUMMARY_OFFSET, _U8.pack(op) + _U64.pack(summary_start + len(summary))
-                               + _U64.pack(len(data)))
-            summary += data
-        summary_offset_start = summary_start + len(summary)
-        footer_head = _REC.pack(OP_FOOTER, 20) + _U64.pack(summary_start) + _U64.pack(summary_offset_start)
-        crc = zlib.crc32(bytes(summary) + bytes(offsets) + footer_head)
-        self._write(bytes(summary), bytes(offsets), footer_head, _U32.pack(crc), MAGIC)
+        groups = [(OP_SCHEMA, self._schemas), (OP_CHANNEL, self._channels), (OP_STATISTICS, [st]),
+                  (OP_CHUNK_INDEX, self._chunk_indexes), (OP_METADATA_INDEX, self._metadata_indexes)]
+        summary = b""
+        offsets = []
+        for op, records in groups:
+            if records:
+                data = _records(*records)
+                offsets.append(mcap_records.SummaryOffset(
+                    group_opcode=op, group_start=summary_start + len(summary), group_length=len(data)))
+                summary += data
+        offsets_start = summary_start + len(summary)
+        summary += _records(*offsets)
+        footer_head = _REC.pack(OP_FOOTER, 20) + _U64.pack(summary_start) + _U64.pack(offsets_start)
+        crc = zlib.crc32(summary + footer_head)
+        self._write(summary, footer_head, _U32.pack(crc), MAGIC)
         os.close(self._fd)
         self._finished = True
 
