@@ -1,15 +1,14 @@
-"""Message definitions from the ament index, as rosbag2 puts them into a bag.
+"""Message definitions from the ament index, as rosbag2 puts them into a bag (no rclpy).
 
-Pure Python (no rclpy). Finds `share/<pkg>/msg/<Type>.msg` under the prefixes of
-AMENT_PREFIX_PATH, falling back to sys.prefix (the venv is an ament prefix here).
+Finds `share/<pkg>/msg/<Type>.msg` under AMENT_PREFIX_PATH, then sys.prefix (the venv is an
+ament prefix here). The schema text is what rosbag2 (Jazzy) writes: the type's .msg file, then
+each dependency once, depth first (those of one file sorted, as rosbag2's std::set), each after
+a line of 80 '=' and `MSG: pkg/Type`.
 
-The schema text is what rosbag2 (Jazzy) writes: the type's .msg file, then each
-dependency once, depth first (dependencies of one file in sorted order, as rosbag2's
-std::set), each preceded by a line of 80 '=' and `MSG: pkg/Type`.
-
-Type hashes (RIHS01), the check that a bag's schema is one of the rig's flat types, and
-the encoding of the types exo_rig.codec does not cover come from rosbags' typestore,
-registered from that text.
+rosbags' typestore, registered from that text, is the general codec: it encodes any type
+exactly (the rig's flat types and reference windows go through the faster exo_rig.codec),
+computes RIHS01 type hashes as ament does (test_bag checks them against the installed .json
+files), and checks that a bag's schema is one of the rig's flat types.
 """
 from __future__ import annotations
 
@@ -27,9 +26,8 @@ __all__ = [
 
 DELIMITER = "=" * 80
 
-PRIMITIVE_TYPES = frozenset(("bool", "byte", "char", "octet", "int8", "uint8", "int16", "uint16",
-                             "int32", "uint32", "int64", "uint64", "float32", "float64"))
-STRING_TYPES = ("string", "wstring")
+_BUILTIN_TYPES = frozenset(("bool", "byte", "char", "octet", "int8", "uint8", "int16", "uint16", "int32",
+                            "uint32", "int64", "uint64", "float32", "float64", "string", "wstring"))
 
 
 class SchemaError(Exception):
@@ -54,13 +52,8 @@ def short_type_name(type_name: str) -> str:
 
 def ament_prefixes() -> list[Path]:
     """The ament prefixes searched: AMENT_PREFIX_PATH in order, then sys.prefix."""
-    out: list[Path] = []
-    for item in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if item and Path(item) not in out:
-            out.append(Path(item))
-    if Path(sys.prefix) not in out:
-        out.append(Path(sys.prefix))
-    return out
+    listed = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    return list(dict.fromkeys([*listed, Path(sys.prefix)]))
 
 
 def _package_share(package: str) -> list[Path]:
@@ -93,16 +86,10 @@ _FIELD_LINE = re.compile(r"^\s*([A-Za-z0-9_/]+)(<=\d+)?(\[[^\]]*\])?\s+([A-Za-z]
 
 def _dependencies(text: str, package: str) -> list[str]:
     """Complex field types of one .msg text, as `pkg/Type`, sorted (rosbag2 keeps a std::set)."""
-    deps = set()
-    for raw in text.splitlines():
-        m = _FIELD_LINE.match(raw.split("#", 1)[0])   # (a '#' in a string constant: skipped anyway)
-        if not m:
-            continue
-        base = m.group(1)
-        if base in PRIMITIVE_TYPES or base in STRING_TYPES:
-            continue
-        deps.add(_resolve(base, package))
-    return sorted(deps)
+    # (a '#' in a string constant: the line is a constant, skipped anyway)
+    fields = (_FIELD_LINE.match(line.split("#", 1)[0]) for line in text.splitlines())
+    return sorted({_resolve(m.group(1), package) for m in fields
+                   if m and m.group(1) not in _BUILTIN_TYPES})
 
 
 def _resolve(base: str, package: str) -> str:
@@ -110,10 +97,8 @@ def _resolve(base: str, package: str) -> str:
     parts = base.split("/")
     if len(parts) == 1:
         return "std_msgs/Header" if base == "Header" else f"{package}/{base}"
-    if len(parts) == 2:
-        return base
-    if len(parts) == 3:
-        return f"{parts[0]}/{parts[2]}"
+    if len(parts) in (2, 3):
+        return f"{parts[0]}/{parts[-1]}"
     raise SchemaError(f"cannot resolve field type {base!r}")
 
 
@@ -123,17 +108,13 @@ def message_definition(type_name: str) -> str:
     root = normalize_type_name(type_name)
     seen: set[str] = set()
 
-    def text_of(short: str) -> str:
-        try:
-            return find_interface_file(short).read_text(encoding="utf-8")
-        except OSError as err:  # pragma: no cover - unreadable file
-            raise SchemaError(f"cannot read the definition of {short}: {err}") from err
-
     def append(short: str, depth: int) -> str:
         if depth > 50:
             raise SchemaError(f"definition of {root} nests too deeply")
-        text = text_of(short)
-        out = text
+        try:
+            out = text = find_interface_file(short).read_text(encoding="utf-8")
+        except OSError as err:  # pragma: no cover - unreadable file
+            raise SchemaError(f"cannot read the definition of {short}: {err}") from err
         for dep in _dependencies(text, short.split("/")[0]):
             if dep not in seen:
                 seen.add(dep)
@@ -144,11 +125,6 @@ def message_definition(type_name: str) -> str:
 
 
 # ---------------------------------------------------------------------------- typestore
-# rosbags' typestore is the general codec: it registers any type from its definition text
-# (the .msg files, or the schema a bag embeds), encodes it exactly, and computes the RIHS01
-# type hash as ament does (test_bag checks it against the installed .json files). The
-# rig's flat types and reference windows go through exo_rig.codec, which is faster.
-
 @functools.lru_cache(maxsize=64)
 def typestore(type_name: str, definition: str | None = None):
     """A rosbags Typestore holding ``type_name`` (and its dependencies) registered from
