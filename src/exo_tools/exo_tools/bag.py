@@ -190,11 +190,13 @@ def ns_to_stamp(t_ns: int) -> dict[str, int]:
     return {"sec": t_ns // NS_PER_S, "nanosec": t_ns % NS_PER_S}
 
 
+def _get(msg: Any, name: str) -> Any:
+    return msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
+
+
 def stamp_to_ns(stamp: Any) -> int:
     """A Time (dict or object with sec/nanosec) -> integer nanoseconds."""
-    if isinstance(stamp, Mapping):
-        return int(stamp["sec"]) * NS_PER_S + int(stamp["nanosec"])
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+    return int(_get(stamp, "sec")) * NS_PER_S + int(_get(stamp, "nanosec"))
 
 
 def _header(stamp_ns: int, frame_id: str = "") -> dict[str, Any]:
@@ -284,10 +286,6 @@ def diagnostic_array_msg(stamp_ns: int, statuses: Sequence[Mapping[str, Any]]) -
 
 
 _TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
-
-
-def _get(msg: Any, name: str) -> Any:
-    return msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
 
 
 def _trajectory_encoder(general):
@@ -648,11 +646,8 @@ class BagReader(_Closing):
         return mf
 
     def _build_topics(self) -> None:
-        meta_topics = {}
-        if self.metadata:
-            for t in self.metadata.get("topics_with_message_count", []) or []:
-                tm = t.get("topic_metadata", {})
-                meta_topics[tm.get("name")] = tm
+        listed = (self.metadata or {}).get("topics_with_message_count") or []
+        meta_topics = {tm.get("name"): tm for tm in (t.get("topic_metadata", {}) for t in listed)}
         topics: dict[str, TopicInfo] = {}
         self._channels: list[tuple[McapFile, dict[str, list[int]]]] = []
         for mf in self._files:
@@ -662,11 +657,10 @@ class BagReader(_Closing):
                 schema = mf.schemas.get(ch.schema_id)
                 type_name = schema.name if schema else ""
                 by_topic.setdefault(ch.topic, []).append(cid)
-                qos = qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
-                if not qos and ch.topic in meta_topics:
-                    qos = qos_list_from_yaml(meta_topics[ch.topic].get("offered_qos_profiles"))
-                thash = ch.metadata.get("topic_type_hash") or meta_topics.get(ch.topic, {}).get(
-                    "type_description_hash", "")
+                listed_topic = meta_topics.get(ch.topic, {})
+                qos = (qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
+                       or qos_list_from_yaml(listed_topic.get("offered_qos_profiles")))
+                thash = ch.metadata.get("topic_type_hash") or listed_topic.get("type_description_hash", "")
                 prev = topics.get(ch.topic)
                 count = int(counts.get(cid, 0)) + (prev.count if prev else 0)
                 if prev is not None:
@@ -808,8 +802,10 @@ class BagReader(_Closing):
         "publish_time_ns" (int64). See bag_cdr.columns for the column shapes.
         """
         layout = self._layout(topic)
+        z = np.zeros(0, np.int64)
+        located = self._locations([topic]) or [(None, b"", z, z, z, z, None)]   # none: empty columns
         parts = []
-        for _mf, buf, log, pub, doffs, dlens, _chans in self._locations([topic]):
+        for _mf, buf, log, pub, doffs, dlens, _chans in located:
             try:
                 cols = flat_columns(layout, buf, doffs, dlens)
             except CdrError as err:
@@ -817,11 +813,6 @@ class BagReader(_Closing):
             cols["log_time_ns"] = log
             cols["publish_time_ns"] = pub
             parts.append(cols)
-        if not parts:
-            empty = flat_columns(layout, b"", np.zeros(0, np.int64), np.zeros(0, np.int64))
-            empty["log_time_ns"] = np.zeros(0, np.int64)
-            empty["publish_time_ns"] = np.zeros(0, np.int64)
-            return empty
         if len(parts) == 1:
             return parts[0]
         out = {}
@@ -934,10 +925,8 @@ def _read_arrays(bag: BagReader | str | os.PathLike, topic: str, cls: type):
                 out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms)
             elif kind == codec.BOOLS:
                 out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms, dtype=bool, fill=False)
-            elif kind == codec.U8:
-                out[name] = np.asarray(cols[name], dtype=np.uint8)
-            elif kind == codec.BOOL:
-                out[name] = np.asarray(cols[name], dtype=bool)
+            elif kind in (codec.U8, codec.BOOL):
+                out[name] = np.asarray(cols[name], dtype=np.uint8 if kind == codec.U8 else bool)
             elif kind == codec.STRING:
                 out[name] = tuple(dict.fromkeys(cols[name]))
         return cls(**out)
@@ -999,9 +988,7 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
     results = []
     for f in files:
         try:
-            with open(f, "rb") as fh:
-                data = fh.read()
-            results.append((f, scan(data)))
+            results.append((f, scan(f.read_bytes())))
         except McapFormatError as err:
             raise BagError(f"{f} is not an MCAP file ({err}); nothing to recover") from None
         except OSError as err:
@@ -1030,7 +1017,6 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
                     writer.write_raw(topic_of[cid], r.buf[o:o + n], log, pub, seq)
         summary = writer.close()
     last_times = [int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)]
-    total = sum(r.bytes_total for _, r in results)
     unread = sum(r.bytes_total - r.bytes_read for _, r in results)
     complete = all(r.complete for _, r in results)
     problems = [f"{f.name}: {r.problem}" for f, r in results if r.problem]
@@ -1051,5 +1037,6 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
         chunks_recovered=sum(r.chunks_complete for _, r in results),
         partial_chunk_messages=sum(r.messages_from_partial for _, r in results),
         bad_chunks=sum(r.bad_chunks for _, r in results),
-        bytes_total=total, bytes_unreadable=unread, problems=problems + skipped, lost=lost)
+        bytes_total=sum(r.bytes_total for _, r in results), bytes_unreadable=unread,
+        problems=problems + skipped, lost=lost)
 
