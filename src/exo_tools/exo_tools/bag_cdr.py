@@ -1,12 +1,10 @@
 """Columnar loading of the rig's flat messages from a bag: many messages at once into numpy.
 
-Built on the one codec's layout description (:class:`exo_rig.codec.FlatType`): messages of
-equal length whose strings and sequence counts equal those of the first one share its byte
-layout, so each numeric field is a strided view of an N x L byte matrix (one
-:meth:`FlatType.walk` per group tells where each field sits). Messages that differ (other
-names, an empty array, another frame_id of the same length) are parsed one by one with the
-same walk. This is what makes loading a 30 s bag take a tenth of a second
-(docs/BAGS.md has the figures against rosbags and mcap_ros2).
+Messages of equal length whose strings and sequence counts equal the first one's share its
+byte layout (one :meth:`exo_rig.codec.FlatType.walk` tells where each field sits), so each
+numeric field is a strided view of an N x L byte matrix; messages that differ (other names,
+an empty array, another frame_id of the same length) get their own walk. A 30 s bag loads in
+a tenth of a second (docs/BAGS.md compares rosbags and mcap_ros2).
 """
 from __future__ import annotations
 
@@ -37,8 +35,7 @@ def columns(ft: FlatType, buf, offsets: np.ndarray, lengths: np.ndarray) -> dict
     pieces: list[list[tuple[np.ndarray, Any]]] = [[] for _ in ft.fields]
     frame_ids: list[tuple[np.ndarray, list]] = []
     for length in np.unique(lengths) if n_msgs else ():
-        rows = np.nonzero(lengths == length)[0]
-        _group(ft, buf, offsets, rows, int(length), pieces, frame_ids)
+        _group(ft, buf, offsets, np.nonzero(lengths == length)[0], int(length), pieces, frame_ids)
     out = {"stamp_ns" if kind == HEADER else name: _assemble(kind, pieces[i], n_msgs)
            for i, (name, kind) in enumerate(ft.fields)}
     if any(kind == HEADER for _, kind in ft.fields):
@@ -49,11 +46,9 @@ def columns(ft: FlatType, buf, offsets: np.ndarray, lengths: np.ndarray) -> dict
 def _group(ft: FlatType, buf, offsets, rows, length, pieces, frame_ids) -> None:
     o0 = int(offsets[rows[0]])
     values, places = ft.walk(buf, o0, o0 + length)
-    fixed = [0, 1]   # the encapsulation header's kind bytes
-    for fixed_from, fixed_to, _, _ in places:
-        fixed.extend(range(fixed_from, fixed_to))
+    # the bytes the layout fixes, and the encapsulation header's kind bytes
+    cols = np.unique(np.array([0, 1, *(i for a, b, _, _ in places for i in range(a, b))], np.int64))
     mat = gather(buf, offsets[rows], length)
-    cols = np.array(sorted(set(fixed)), dtype=np.int64)
     same = np.all(mat[:, cols] == mat[0, cols][None, :], axis=1)
     _take(ft, values, places, mat[same], rows[same], pieces, frame_ids)
     for r, row in zip(rows[~same], mat[~same]):   # other strings or counts: one by one

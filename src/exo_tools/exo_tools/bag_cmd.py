@@ -79,9 +79,7 @@ def _recover(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[
         report = recover(args.broken, args.out, overwrite=args.overwrite)
     except BagError as err:
         raise CliError(str(err)) from None
-    out = dict(report)
-    out["start"] = _iso(report["start_ns"])
-    out["end"] = _iso(report["end_ns"])
+    out = dict(report, start=_iso(report["start_ns"]), end=_iso(report["end_ns"]))
     progress(f"recovered {report['message_count']} messages over {report['duration_s']:.3f} s into {args.out}")
     return out
 

@@ -1,16 +1,14 @@
 """Low-level MCAP writing and reading for exo_tools.bag (MCAP format version 0).
 
-Writer: chunked, uncompressed (as rosbag2's MCAP plugin writes by default), message
-indexes after each chunk, and a summary section (schemas, channels, statistics, chunk and
-metadata indexes, summary offsets). Schema and channel records are written to the data
-section as soon as they are added, and every chunk goes to the file (an unbuffered file
-descriptor) as soon as it is closed, so a process killed with SIGKILL leaves every closed
-chunk readable by `scan()`. A chunk is closed when it holds `chunk_size` bytes or when it
-has been open for `chunk_interval_s` (checked at each message and by `flush_if_due()`).
+Writer: chunked, uncompressed (as rosbag2's MCAP plugin writes by default), message indexes
+after each chunk, and a summary section. Schemas and channels go to the file when added and
+every chunk when closed (an unbuffered file descriptor), so a process killed with SIGKILL
+leaves every closed chunk readable by `scan()`. A chunk is closed when it holds `chunk_size`
+bytes or has been open for `chunk_interval_s` (checked at each message and by `flush_if_due()`).
 
-Reader: `McapFile` maps the file and reads the summary with mcap's reader (whose record
-classes serve here too), then the message indexes itself; `scan()` walks the records of
-any file, complete or cut short, and keeps what is complete.
+Reader: `McapFile` maps the file and reads the summary with mcap's reader, then the message
+indexes itself; `scan()` walks the records of any file, complete or cut short, and keeps what
+is complete.
 """
 from __future__ import annotations
 
@@ -361,10 +359,9 @@ class McapFile:
                 entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + 9 + 6)
                 parts_off.append(entries[1::2].astype(np.int64) + origin)
                 parts_ch.append(np.full(n // 16, cid, dtype=np.uint16))
-        buf = b"".join(joined) if compressed else self.buf
-        if not parts_off:
-            return buf, np.zeros(0, np.int64), np.zeros(0, np.uint16)
-        return buf, np.concatenate(parts_off), np.concatenate(parts_ch)
+        return (b"".join(joined) if compressed else self.buf,
+                np.concatenate([np.zeros(0, np.int64), *parts_off]),
+                np.concatenate([np.zeros(0, np.uint16), *parts_ch]))
 
     def close(self) -> None:
         try:
@@ -433,20 +430,17 @@ def scan(data) -> ScanResult:
     if total < 8 or bytes(data[:8]) != MAGIC:
         raise McapFormatError("not an MCAP file (bad magic)")
     joined = bytearray()
-    offsets: list[int] = []
-    chans: list[int] = []
-    times: list[int] = []
+    offsets, chans, times = [], [], []   # of each message kept: offset in joined, channel, log time
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     metadata: dict[str, dict[str, str]] = {}
     complete = False
     chunks_complete = from_partial = bad = 0
     problem = ""
-    pos = 8
-    read_to = 8
+    pos = read_to = 8
 
     def take_messages(buf, start, end, lenient: bool) -> int:
-        n = 0
+        before = len(offsets)
         p = start
         while p + 9 <= end:
             op, length = _REC.unpack_from(buf, p)
@@ -459,7 +453,6 @@ def scan(data) -> ScanResult:
                 offsets.append(len(joined) + (p - start))
                 chans.append(cid)
                 times.append(lt)
-                n += 1
             elif op == OP_SCHEMA:
                 s = _parse(Schema, buf, p + 9, length)
                 schemas[s.id] = s
@@ -468,7 +461,7 @@ def scan(data) -> ScanResult:
                 channels[c.id] = c
             p += 9 + length
         joined.extend(bytes(buf[start:p]))
-        return n
+        return len(offsets) - before
 
     while pos < total:
         if pos + 9 > total:
@@ -518,5 +511,4 @@ def scan(data) -> ScanResult:
         message_channels=np.array(chans, dtype=np.uint16),
         message_log_times=np.array(times, dtype=np.int64),
         complete=complete, bytes_total=total, bytes_read=read_to, chunks_complete=chunks_complete,
-        messages_from_partial=from_partial, bad_chunks=bad,
-        problem=problem)
+        messages_from_partial=from_partial, bad_chunks=bad, problem=problem)
