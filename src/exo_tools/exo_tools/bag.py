@@ -1,11 +1,8 @@
-"""The project's one bag library: rosbag2-compatible bags (ROS 2 Jazzy, MCAP storage), as
-`ros2 bag record -s mcap` writes them, so `ros2 bag`, rosbags and the mcap tools read them.
-Layout, tools and recovery: docs/BAGS.md; API: docs/API_exo_tools_bag.md.
-
-No rclpy here. Messages are encoded exactly and deterministically by the codec the nodes
-publish with (exo_rig.codec: the rig's flat types and reference windows), other types by
-rosbags' typestore (bag_schema); they are decoded from the schema embedded in the bag
-(mcap_ros2), with numpy loaders (`read_joint_states`, ...) for the flat types (bag_cdr).
+"""The project's one bag library (no rclpy): rosbag2 bags (ROS 2 Jazzy, MCAP storage) as
+`ros2 bag record -s mcap` writes them. Layout and recovery: docs/BAGS.md; API:
+docs/API_exo_tools_bag.md. Messages are encoded exactly by the codec the nodes publish with
+(exo_rig.codec: flat types, reference windows) or rosbags' typestore (bag_schema), decoded
+from the bag's embedded schema (mcap_ros2), and loaded by numpy for the flat types (bag_cdr).
 """
 from __future__ import annotations
 
@@ -76,13 +73,9 @@ def _duration_from_yaml(d: Any) -> int | None:
 
 
 def _policy(value: Any, table: dict[int, str], default: str) -> str:
-    if isinstance(value, bool):
-        return default
-    if isinstance(value, int):
+    if isinstance(value, int) and not isinstance(value, bool):
         return table.get(value, "unknown")
-    if isinstance(value, str) and value:
-        return value.lower()
-    return default
+    return value.lower() if isinstance(value, str) and value else default
 
 
 @dataclass(frozen=True)
@@ -378,7 +371,6 @@ class BagWriter(_Closing):
         self._schemas: dict[str, int] = {}
         self._encoders: dict[str, Any] = {}
         self._topics: dict[str, _TopicState] = {}
-        self._by_channel: dict[int, _TopicState] = {}
         self.closed = False
         self._summary: dict[str, Any] | None = None
 
@@ -386,12 +378,9 @@ class BagWriter(_Closing):
     def add_topic(self, name: str, type_name: str | None = None,
                   qos: Qos | Sequence[Qos] | None = None, *, definition: str | None = None,
                   type_hash_: str | None = None) -> None:
-        """Declare a topic before writing to it.
-
-        type_name and qos default to standard_topics()[name]. `definition` (schema text) and
-        `type_hash_` default to the ament index; give them to copy a topic from another bag.
-        Adding a topic again with the same type is a no-op; with another type, a BagError.
-        """
+        """Declare a topic before writing to it. type_name and qos default to standard_topics(),
+        `definition` (schema text) and `type_hash_` to the ament index (give them to copy a topic
+        from another bag). The same topic again: a no-op; with another type, a BagError."""
         with self._lock:
             self._check_open()
             spec = _STANDARD.get(name)
@@ -429,7 +418,6 @@ class BagWriter(_Closing):
             cid = self._mcap.add_channel(name, "cdr", self._schemas[type_name], meta)
             state = _TopicState(name, type_name, profiles, thash, cid, encode)
             self._topics[name] = state
-            self._by_channel[cid] = state
 
     def add_standard_topics(self, names: Iterable[str] | None = None) -> None:
         """Add topics of the rig's contract (all of them when names is None)."""
@@ -528,9 +516,7 @@ class BagWriter(_Closing):
 
     def close(self) -> dict[str, Any]:
         """Finish the bag (idempotent): summary, `rosbag2` metadata record, metadata.yaml.
-
-        Returns {"path", "message_count", "topics": {topic: count}, "duration_ns", "start_ns"}.
-        """
+        Returns {"path", "message_count", "topics": {topic: count}, "duration_ns", "start_ns"}."""
         with self._lock:
             if self.closed:
                 return dict(self._summary or {})
@@ -796,11 +782,9 @@ class BagReader(_Closing):
         return layout
 
     def columns(self, topic: str) -> dict[str, Any]:
-        """All messages of a flat-typed topic as columns, in log-time order.
-
-        {field ("stamp_ns", "frame_id", "position", ...): column} plus "log_time_ns" and
-        "publish_time_ns" (int64). See bag_cdr.columns for the column shapes.
-        """
+        """All messages of a flat-typed topic as {field ("stamp_ns", "frame_id", "position", ...):
+        column} plus "log_time_ns" and "publish_time_ns" (int64), in log-time order (column
+        shapes: bag_cdr.columns)."""
         layout = self._layout(topic)
         z = np.zeros(0, np.int64)
         located = self._locations([topic]) or [(None, b"", z, z, z, z, None)]   # none: empty columns
@@ -984,9 +968,8 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
     out = Path(out_path)
     if out.resolve() == src.resolve():
         raise BagError("recover writes a new bag: give an output path other than the broken bag")
-    files = _mcap_files_of(src)
     results = []
-    for f in files:
+    for f in _mcap_files_of(src):
         try:
             results.append((f, scan(f.read_bytes())))
         except McapFormatError as err:
