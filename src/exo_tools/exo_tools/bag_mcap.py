@@ -137,12 +137,10 @@ class McapWriter:
         if len(chunk) >= self._chunk_size:
             self.flush()
 
-    def flush_if_due(self) -> bool:
-        """Close the open chunk if it has been open for chunk_interval_s; True if it did."""
+    def flush_if_due(self) -> None:
+        """Close the open chunk if it has been open for chunk_interval_s."""
         if self._chunk_index and time.monotonic() - self._chunk_opened >= self._chunk_interval:
             self.flush()
-            return True
-        return False
 
     def flush(self) -> None:
         """Close the open chunk (if it has messages); everything so far is then in the file."""
@@ -377,8 +375,6 @@ assert _MSG_HEAD_DTYPE.itemsize == MSG_HEAD_SIZE
 
 def gather(buf, offsets, length: int) -> np.ndarray:
     """The `length` bytes at each offset of buf, as an (N, length) uint8 matrix."""
-    if len(offsets) == 0:
-        return np.zeros((0, length), np.uint8)
     joined = b"".join([buf[o:o + length] for o in np.asarray(offsets).tolist()])
     if len(joined) != len(offsets) * length:
         raise McapFormatError("a message record overruns its buffer")
@@ -388,9 +384,6 @@ def gather(buf, offsets, length: int) -> np.ndarray:
 def message_fields(buf, offsets: np.ndarray):
     """Vectorised header fields of message records at `offsets` (opcode bytes):
     (log_time int64, publish_time int64, sequence uint32, data offsets, data lengths)."""
-    if len(offsets) == 0:
-        z = np.zeros(0, np.int64)
-        return z, z, np.zeros(0, np.uint32), z, z
     head = gather(buf, offsets, MSG_HEAD_SIZE).reshape(-1).view(_MSG_HEAD_DTYPE)
     if np.any(head["op"] != OP_MESSAGE):
         raise McapFormatError("a message index points at a record that is not a message")

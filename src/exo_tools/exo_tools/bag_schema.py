@@ -37,10 +37,8 @@ class SchemaError(Exception):
 def normalize_type_name(type_name: str) -> str:
     """`pkg/Type` or `pkg/msg/Type` -> `pkg/msg/Type`."""
     parts = type_name.strip().split("/")
-    if len(parts) == 2 and all(parts):
-        return f"{parts[0]}/msg/{parts[1]}"
-    if len(parts) == 3 and all(parts):
-        return type_name.strip()
+    if len(parts) in (2, 3) and all(parts):
+        return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else type_name.strip()
     raise SchemaError(f"not a ROS message type name: {type_name!r} (expected pkg/msg/Type)")
 
 
