@@ -58,9 +58,8 @@ _LIVELINESS = {0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "man
 
 
 def _duration_to_yaml(ns: int | None) -> dict[str, int]:
-    if ns is None:
-        return {"sec": _INFINITE[0], "nsec": _INFINITE[1]}
-    return {"sec": int(ns // NS_PER_S), "nsec": int(ns % NS_PER_S)}
+    sec, nsec = _INFINITE if ns is None else divmod(int(ns), NS_PER_S)
+    return {"sec": sec, "nsec": nsec}
 
 
 def _duration_from_yaml(d: Any) -> int | None:
@@ -153,8 +152,7 @@ def qos_list_from_yaml(text: Any) -> list[Qos]:
         items = _load_yaml(text) if isinstance(text, str) else text
     except yaml.YAMLError as err:
         raise BagError(f"offered_qos_profiles is not YAML: {err}") from None
-    if not isinstance(items, list):
-        return []
+    items = items if isinstance(items, list) else []
     return [Qos.from_rosbag2(item) for item in items if isinstance(item, Mapping)]
 
 
@@ -322,9 +320,8 @@ def _flat_layout(type_name: str, definition: str) -> FlatType | None:
 
 # ---------------------------------------------------------------------------- writer
 def _looks_like_bag(path: Path) -> bool:
-    entries = list(path.iterdir())
     return all(e.is_file() and (e.name == "metadata.yaml" or e.suffix == ".mcap"
-                                or e.name.endswith(".mcap.tmp")) for e in entries)
+                                or e.name.endswith(".mcap.tmp")) for e in path.iterdir())
 
 
 @dataclass

@@ -151,11 +151,8 @@ def type_hash(type_name: str) -> str:
 
 
 def flat_kinds(type_name: str, definition: str) -> tuple[tuple[str, str], ...] | None:
-    """The fields (name, exo_rig.codec kind) of a definition if it is a flat type, else None.
-
-    The columnar loader checks a bag's embedded schema with this against
-    ``exo_rig.codec.FLAT_TYPES`` before it trusts the codec's layout for that topic.
-    """
+    """The fields (name, exo_rig.codec kind) of a definition if it is a flat type, else None
+    (checked against exo_rig.codec.FLAT_TYPES before the codec's layout is trusted)."""
     from rosbags.interfaces import Nodetype
 
     from exo_rig import codec
@@ -185,11 +182,8 @@ _NUMPY_TYPES = {"bool": "?", "byte": "u1", "char": "u1", "octet": "u1", "int8": 
 
 
 def encoder(type_name: str, definition: str | None = None):
-    """A CDR encoder (message -> bytes) for any type, through rosbags' typestore.
-
-    The message is nested dicts or objects with the fields as attributes; it is turned into
-    the typestore's message classes (numeric arrays as numpy arrays, as rosbags wants them).
-    """
+    """A CDR encoder (message -> bytes) for any type, through rosbags' typestore: the message
+    (nested dicts or objects with the fields as attributes) becomes the typestore's classes."""
     import numpy as np
     from rosbags.interfaces import Nodetype
 
