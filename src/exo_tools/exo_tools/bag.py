@@ -245,11 +245,8 @@ def joint_trajectory_msg(stamp_ns: int, joint_names: Sequence[str], positions: S
                          accelerations: Sequence[Sequence[float]] | None = None,
                          dt_s: float = 0.0005, times_s: Sequence[float] | None = None,
                          frame_id: str = "") -> dict[str, Any]:
-    """trajectory_msgs/JointTrajectory (a reference window) as a dict.
-
-    positions/velocities/accelerations: one row per point (K x J). Point i has
-    time_from_start = times_s[i], or i * dt_s when times_s is None.
-    """
+    """trajectory_msgs/JointTrajectory (a reference window) as a dict: positions/velocities/
+    accelerations one row per point (K x J), point i at times_s[i] (else i * dt_s) from start."""
     points = []
     for i, row in enumerate(positions):
         t = float(times_s[i]) if times_s is not None else i * float(dt_s)
@@ -264,11 +261,8 @@ def joint_trajectory_msg(stamp_ns: int, joint_names: Sequence[str], positions: S
 
 
 def diagnostic_array_msg(stamp_ns: int, statuses: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """diagnostic_msgs/DiagnosticArray as a dict.
-
-    Each status: {"name", "level" (0 OK, 1 WARN, 2 ERROR, 3 STALE), "message",
-    "hardware_id", "values": {key: value}}.
-    """
+    """diagnostic_msgs/DiagnosticArray as a dict. Each status: {"name", "level" (0 OK, 1 WARN,
+    2 ERROR, 3 STALE), "message", "hardware_id", "values": {key: value}}."""
     return {"header": _header(stamp_ns), "status": [
         {"level": int(s.get("level", 0)), "name": str(s.get("name", "")),
          "message": str(s.get("message", "")), "hardware_id": str(s.get("hardware_id", "")),
@@ -335,11 +329,8 @@ class _TopicState:
 
 
 class BagWriter(_Closing):
-    """Write a rosbag2-compatible bag (see the module doc and docs/API_exo_tools_bag.md).
-
-    The file is written as it goes (closed chunks are on disk); `close()` adds the summary,
-    the `rosbag2` metadata record and metadata.yaml. Thread-safe.
-    """
+    """Write a rosbag2-compatible bag, thread-safe. The file is written as it goes (closed
+    chunks are on disk); `close()` adds the summary, the `rosbag2` record and metadata.yaml."""
 
     def __init__(self, path: str | os.PathLike, *, overwrite: bool = False,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, chunk_interval_s: float = DEFAULT_CHUNK_INTERVAL_S,

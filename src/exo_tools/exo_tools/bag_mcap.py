@@ -323,11 +323,9 @@ class McapFile:
         self._scanned = result
 
     def message_locations(self, channel_ids: set[int]):
-        """(buffer, record offsets (int64), channel ids (uint16)) of the messages on `channel_ids`.
-
-        The offsets point at the message records' opcode bytes in `buffer` (the file map when
-        the chunks are uncompressed, else the decompressed chunks joined). File order.
-        """
+        """(buffer, record offsets (int64), channel ids (uint16)) of the messages on `channel_ids`,
+        in file order; the offsets point at the opcode bytes in `buffer` (the file map when the
+        chunks are uncompressed, else the decompressed chunks joined)."""
         scanned = getattr(self, "_scanned", None)
         if scanned is not None:
             sel = np.isin(scanned.message_channels, list(channel_ids))
@@ -413,12 +411,9 @@ class ScanResult:
 
 
 def scan(data) -> ScanResult:
-    """Walk every record of an MCAP file (bytes or a map), keeping all complete chunks.
-
-    Messages of complete chunks are kept; of a last chunk that was cut short, the message
-    records that are whole are kept too (uncompressed chunks only). Never raises for a
-    file that is cut short; raises McapFormatError for bytes that are not MCAP at all.
-    """
+    """Walk every record of an MCAP file (bytes or a map), keeping the messages of all complete
+    chunks and the whole message records of an uncompressed last chunk cut short. Never raises
+    for a file cut short; McapFormatError for bytes that are not MCAP at all."""
     total = len(data)
     if total < 8 or bytes(data[:8]) != MAGIC:
         raise McapFormatError("not an MCAP file (bad magic)")
