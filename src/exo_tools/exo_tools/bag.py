@@ -282,11 +282,10 @@ def _trajectory_encoder(general):
             if any(len(_get(p, "effort")) for p in points):
                 return general(msg)
             header = _get(msg, "header")
-            times = [stamp_to_ns(_get(p, "time_from_start")) for p in points]
             return encode_joint_trajectory(
                 stamp_to_ns(_get(header, "stamp")), [str(n) for n in _get(msg, "joint_names")],
-                times, [_get(p, "positions") for p in points],
-                [_get(p, "velocities") for p in points],
+                [stamp_to_ns(_get(p, "time_from_start")) for p in points],
+                [_get(p, "positions") for p in points], [_get(p, "velocities") for p in points],
                 [_get(p, "accelerations") for p in points], str(_get(header, "frame_id")))
         except (KeyError, AttributeError) as err:
             raise CdrError(f"{_TRAJECTORY}: message lacks field {err}") from None
@@ -404,8 +403,7 @@ class BagWriter(_Closing):
             meta = {"offered_qos_profiles": _dump_yaml([q.to_rosbag2() for q in profiles]).strip(),
                     "topic_type_hash": thash}
             cid = self._mcap.add_channel(name, "cdr", self._schemas[type_name], meta)
-            state = _TopicState(name, type_name, profiles, thash, cid, encode)
-            self._topics[name] = state
+            self._topics[name] = _TopicState(name, type_name, profiles, thash, cid, encode)
 
     def add_standard_topics(self, names: Iterable[str] | None = None) -> None:
         """Add topics of the rig's contract (all of them when names is None)."""
