@@ -1,17 +1,16 @@
-"""The project's one bag library: rosbag2-compatible bags (ROS 2 Jazzy, MCAP storage), as
-`ros2 bag record -s mcap` writes them, so `ros2 bag`, rosbags and the mcap tools read them.
-Layout, tools and recovery: docs/BAGS.md; API: docs/API_exo_tools_bag.md.
-
-No rclpy here. Messages are encoded exactly and deterministically by the codec the nodes
-publish with (exo_rig.codec: the rig's flat types and reference windows), other types by
-rosbags' typestore (bag_schema); they are decoded from the schema embedded in the bag
-(mcap_ros2), with numpy loaders (`read_joint_states`, ...) for the flat types (bag_cdr).
+"""The project's one bag library (no rclpy): rosbag2 bags (ROS 2 Jazzy, MCAP storage) as
+`ros2 bag record -s mcap` writes them. Layout and recovery: docs/BAGS.md; API:
+docs/API_exo_tools_bag.md. Messages are encoded exactly by the codec the nodes publish with
+(exo_rig.codec: flat types, reference windows) or rosbags' typestore (bag_schema), decoded
+from the bag's embedded schema (mcap_ros2), and loaded by numpy for the flat types (bag_cdr).
 """
 from __future__ import annotations
 
 import os
 import shutil
+import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, make_dataclass
 from pathlib import Path
 from typing import Any, NamedTuple, Self
@@ -59,9 +58,8 @@ _LIVELINESS = {0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "man
 
 
 def _duration_to_yaml(ns: int | None) -> dict[str, int]:
-    if ns is None:
-        return {"sec": _INFINITE[0], "nsec": _INFINITE[1]}
-    return {"sec": int(ns // NS_PER_S), "nsec": int(ns % NS_PER_S)}
+    sec, nsec = _INFINITE if ns is None else divmod(int(ns), NS_PER_S)
+    return {"sec": sec, "nsec": nsec}
 
 
 def _duration_from_yaml(d: Any) -> int | None:
@@ -74,13 +72,9 @@ def _duration_from_yaml(d: Any) -> int | None:
 
 
 def _policy(value: Any, table: dict[int, str], default: str) -> str:
-    if isinstance(value, bool):
-        return default
-    if isinstance(value, int):
+    if isinstance(value, int) and not isinstance(value, bool):
         return table.get(value, "unknown")
-    if isinstance(value, str) and value:
-        return value.lower()
-    return default
+    return value.lower() if isinstance(value, str) and value else default
 
 
 @dataclass(frozen=True)
@@ -141,9 +135,13 @@ def _dump_yaml(data: Any) -> str:
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=False, allow_unicode=True)
 
 
-def qos_list_to_yaml(profiles: Sequence[Qos]) -> str:
-    """The YAML text of a QoS list (the `offered_qos_profiles` channel metadata)."""
-    return _dump_yaml([q.to_rosbag2() for q in profiles]).strip()
+def _serialized_metadata(records: Mapping[str, Mapping[str, str]]) -> dict | None:
+    """The rosbag2 metadata in an MCAP file's `rosbag2` metadata record (None without one)."""
+    try:
+        loaded = _load_yaml(records.get("rosbag2", {}).get("serialized_metadata") or "")
+    except yaml.YAMLError:
+        return None
+    return loaded if isinstance(loaded, dict) else None
 
 
 def qos_list_from_yaml(text: Any) -> list[Qos]:
@@ -154,8 +152,7 @@ def qos_list_from_yaml(text: Any) -> list[Qos]:
         items = _load_yaml(text) if isinstance(text, str) else text
     except yaml.YAMLError as err:
         raise BagError(f"offered_qos_profiles is not YAML: {err}") from None
-    if not isinstance(items, list):
-        return []
+    items = items if isinstance(items, list) else []
     return [Qos.from_rosbag2(item) for item in items if isinstance(item, Mapping)]
 
 
@@ -184,11 +181,13 @@ def ns_to_stamp(t_ns: int) -> dict[str, int]:
     return {"sec": t_ns // NS_PER_S, "nanosec": t_ns % NS_PER_S}
 
 
+def _get(msg: Any, name: str) -> Any:
+    return msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
+
+
 def stamp_to_ns(stamp: Any) -> int:
     """A Time (dict or object with sec/nanosec) -> integer nanoseconds."""
-    if isinstance(stamp, Mapping):
-        return int(stamp["sec"]) * NS_PER_S + int(stamp["nanosec"])
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+    return int(_get(stamp, "sec")) * NS_PER_S + int(_get(stamp, "nanosec"))
 
 
 def _header(stamp_ns: int, frame_id: str = "") -> dict[str, Any]:
@@ -246,44 +245,32 @@ def joint_trajectory_msg(stamp_ns: int, joint_names: Sequence[str], positions: S
                          accelerations: Sequence[Sequence[float]] | None = None,
                          dt_s: float = 0.0005, times_s: Sequence[float] | None = None,
                          frame_id: str = "") -> dict[str, Any]:
-    """trajectory_msgs/JointTrajectory (a reference window) as a dict.
-
-    positions/velocities/accelerations: one row per point (K x J). Point i has
-    time_from_start = times_s[i], or i * dt_s when times_s is None.
-    """
+    """trajectory_msgs/JointTrajectory (a reference window) as a dict: positions/velocities/
+    accelerations one row per point (K x J), point i at times_s[i] (else i * dt_s) from start."""
     points = []
     for i, row in enumerate(positions):
         t = float(times_s[i]) if times_s is not None else i * float(dt_s)
-        t_ns = int(round(t * 1e9))
         points.append({
             "positions": _floats(row),
             "velocities": _floats(velocities[i]) if velocities is not None else [],
             "accelerations": _floats(accelerations[i]) if accelerations is not None else [],
             "effort": [],
-            "time_from_start": {"sec": t_ns // NS_PER_S, "nanosec": t_ns % NS_PER_S},
+            "time_from_start": ns_to_stamp(round(t * 1e9)),
         })
     return {"header": _header(stamp_ns, frame_id), "joint_names": list(joint_names), "points": points}
 
 
 def diagnostic_array_msg(stamp_ns: int, statuses: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """diagnostic_msgs/DiagnosticArray as a dict.
-
-    Each status: {"name", "level" (0 OK, 1 WARN, 2 ERROR, 3 STALE), "message",
-    "hardware_id", "values": {key: value}}.
-    """
-    out = []
-    for s in statuses:
-        out.append({"level": int(s.get("level", 0)), "name": str(s.get("name", "")),
-                    "message": str(s.get("message", "")), "hardware_id": str(s.get("hardware_id", "")),
-                    "values": [{"key": str(k), "value": str(v)} for k, v in dict(s.get("values", {})).items()]})
-    return {"header": _header(stamp_ns), "status": out}
+    """diagnostic_msgs/DiagnosticArray as a dict. Each status: {"name", "level" (0 OK, 1 WARN,
+    2 ERROR, 3 STALE), "message", "hardware_id", "values": {key: value}}."""
+    return {"header": _header(stamp_ns), "status": [
+        {"level": int(s.get("level", 0)), "name": str(s.get("name", "")),
+         "message": str(s.get("message", "")), "hardware_id": str(s.get("hardware_id", "")),
+         "values": [{"key": str(k), "value": str(v)} for k, v in dict(s.get("values", {})).items()]}
+        for s in statuses]}
 
 
 _TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
-
-
-def _get(msg: Any, name: str) -> Any:
-    return msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
 
 
 def _trajectory_encoder(general):
@@ -295,11 +282,10 @@ def _trajectory_encoder(general):
             if any(len(_get(p, "effort")) for p in points):
                 return general(msg)
             header = _get(msg, "header")
-            times = [stamp_to_ns(_get(p, "time_from_start")) for p in points]
             return encode_joint_trajectory(
                 stamp_to_ns(_get(header, "stamp")), [str(n) for n in _get(msg, "joint_names")],
-                times, [_get(p, "positions") for p in points],
-                [_get(p, "velocities") for p in points],
+                [stamp_to_ns(_get(p, "time_from_start")) for p in points],
+                [_get(p, "positions") for p in points], [_get(p, "velocities") for p in points],
                 [_get(p, "accelerations") for p in points], str(_get(header, "frame_id")))
         except (KeyError, AttributeError) as err:
             raise CdrError(f"{_TRAJECTORY}: message lacks field {err}") from None
@@ -327,9 +313,8 @@ def _flat_layout(type_name: str, definition: str) -> FlatType | None:
 
 # ---------------------------------------------------------------------------- writer
 def _looks_like_bag(path: Path) -> bool:
-    entries = list(path.iterdir())
     return all(e.is_file() and (e.name == "metadata.yaml" or e.suffix == ".mcap"
-                                or e.name.endswith(".mcap.tmp")) for e in entries)
+                                or e.name.endswith(".mcap.tmp")) for e in path.iterdir())
 
 
 @dataclass
@@ -343,17 +328,12 @@ class _TopicState:
 
 
 class BagWriter(_Closing):
-    """Write a rosbag2-compatible bag (see the module doc and docs/API_exo_tools_bag.md).
-
-    The file is written as it goes (closed chunks are on disk); `close()` adds the summary,
-    the `rosbag2` metadata record and metadata.yaml. Thread-safe.
-    """
+    """Write a rosbag2-compatible bag, thread-safe. The file is written as it goes (closed
+    chunks are on disk); `close()` adds the summary, the `rosbag2` record and metadata.yaml."""
 
     def __init__(self, path: str | os.PathLike, *, overwrite: bool = False,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, chunk_interval_s: float = DEFAULT_CHUNK_INTERVAL_S,
                  custom_data: Mapping[str, str] | None = None):
-        import threading
-
         self.path = Path(path)
         if self.path.suffix == ".mcap":
             raise BagError(f"{self.path}: give the bag directory to write, not an .mcap file name")
@@ -376,9 +356,8 @@ class BagWriter(_Closing):
         self._mcap = McapWriter(self.mcap_path, profile="ros2", library=LIBRARY,
                                 chunk_size=chunk_size, chunk_interval_s=chunk_interval_s)
         self._schemas: dict[str, int] = {}
-        self._layouts: dict[str, Any] = {}
+        self._encoders: dict[str, Any] = {}
         self._topics: dict[str, _TopicState] = {}
-        self._by_channel: dict[int, _TopicState] = {}
         self.closed = False
         self._summary: dict[str, Any] | None = None
 
@@ -386,12 +365,9 @@ class BagWriter(_Closing):
     def add_topic(self, name: str, type_name: str | None = None,
                   qos: Qos | Sequence[Qos] | None = None, *, definition: str | None = None,
                   type_hash_: str | None = None) -> None:
-        """Declare a topic before writing to it.
-
-        type_name and qos default to standard_topics()[name]. `definition` (schema text) and
-        `type_hash_` default to the ament index; give them to copy a topic from another bag.
-        Adding a topic again with the same type is a no-op; with another type, a BagError.
-        """
+        """Declare a topic before writing to it. type_name and qos default to standard_topics(),
+        `definition` (schema text) and `type_hash_` to the ament index (give them to copy a topic
+        from another bag). The same topic again: a no-op; with another type, a BagError."""
         with self._lock:
             self._check_open()
             spec = _STANDARD.get(name)
@@ -420,16 +396,14 @@ class BagWriter(_Closing):
                 except SchemaError as err:
                     raise BagError(f"topic {name!r}: {err}") from None
             thash = type_hash(type_name) if type_hash_ is None else type_hash_
-            sid = self._schemas.get(type_name)
-            if sid is None:
-                sid = self._mcap.add_schema(type_name, "ros2msg", definition.encode("utf-8"))
-                self._schemas[type_name] = sid
+            if type_name not in self._schemas:
+                self._schemas[type_name] = self._mcap.add_schema(type_name, "ros2msg",
+                                                                 definition.encode("utf-8"))
             encode = self._encoder(type_name, definition)
-            meta = {"offered_qos_profiles": qos_list_to_yaml(profiles), "topic_type_hash": thash}
-            cid = self._mcap.add_channel(name, "cdr", sid, meta)
-            state = _TopicState(name, type_name, profiles, thash, cid, encode)
-            self._topics[name] = state
-            self._by_channel[cid] = state
+            meta = {"offered_qos_profiles": _dump_yaml([q.to_rosbag2() for q in profiles]).strip(),
+                    "topic_type_hash": thash}
+            cid = self._mcap.add_channel(name, "cdr", self._schemas[type_name], meta)
+            self._topics[name] = _TopicState(name, type_name, profiles, thash, cid, encode)
 
     def add_standard_topics(self, names: Iterable[str] | None = None) -> None:
         """Add topics of the rig's contract (all of them when names is None)."""
@@ -437,20 +411,14 @@ class BagWriter(_Closing):
             self.add_topic(name)
 
     def _encoder(self, type_name: str, definition: str):
-        if type_name in self._layouts:
-            return self._layouts[type_name]
-        try:
-            ft = _flat_layout(type_name, definition)
-            if ft is not None:
-                enc = ft.encode
-            else:
-                enc = encoder(type_name, definition)
-                if type_name == _TRAJECTORY:
-                    enc = _trajectory_encoder(enc)
-        except SchemaError as err:
-            raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
-        self._layouts[type_name] = enc
-        return enc
+        if type_name not in self._encoders:
+            try:
+                ft = _flat_layout(type_name, definition)
+                enc = ft.encode if ft is not None else encoder(type_name, definition)
+            except SchemaError as err:
+                raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
+            self._encoders[type_name] = _trajectory_encoder(enc) if type_name == _TRAJECTORY else enc
+        return self._encoders[type_name]
 
     @property
     def counts(self) -> dict[str, int]:
@@ -467,17 +435,14 @@ class BagWriter(_Closing):
                   sequence: int = 0) -> None:
         """Append CDR bytes (as a raw subscription delivers them) to a topic."""
         with self._lock:
+            self._check_open()
             state = self._topics.get(topic)
             if state is None:
-                self._check_open()
                 raise BagError(f"topic {topic!r} was not added to bag {self.path} (add_topic first)")
-            if self.closed:
-                self._check_open()
-            mc = self._mcap
-            mc.add_message(state.channel_id, int(log_time_ns),
-                           int(log_time_ns if publish_time_ns is None else publish_time_ns), data,
-                           sequence)
-            mc.flush_if_due()
+            self._mcap.add_message(state.channel_id, int(log_time_ns),
+                                   int(log_time_ns if publish_time_ns is None else publish_time_ns),
+                                   data, sequence)
+            self._mcap.flush_if_due()
 
     def encode(self, topic: str, message: Any) -> bytes:
         """The CDR bytes of a message for a topic's type."""
@@ -537,14 +502,12 @@ class BagWriter(_Closing):
 
     def close(self) -> dict[str, Any]:
         """Finish the bag (idempotent): summary, `rosbag2` metadata record, metadata.yaml.
-
-        Returns {"path", "message_count", "topics": {topic: count}, "duration_ns", "start_ns"}.
-        """
+        Returns {"path", "message_count", "topics": {topic: count}, "duration_ns", "start_ns"}."""
         with self._lock:
             if self.closed:
                 return dict(self._summary or {})
-            meta = self._metadata()
             self._mcap.flush()
+            meta = self._metadata()
             self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
             self._mcap.finish()
             tmp = self.path / "metadata.yaml.tmp"
@@ -594,10 +557,7 @@ class BagReader(_Closing):
         self.metadata: dict[str, Any] | None = None
         if not self.path.exists():
             raise BagError(f"no such bag: {self.path}")
-        if self.path.is_dir():
-            files = self._files_of_dir()
-        else:
-            files = [self.path]
+        files = self._files_of_dir() if self.path.is_dir() else [self.path]
         self._files: list[McapFile] = []
         try:
             for f in files:
@@ -607,13 +567,7 @@ class BagReader(_Closing):
             raise
         self.mcap_path = files[0]
         if self.metadata is None:
-            rec = self._files[0].metadata.get("rosbag2", {}).get("serialized_metadata")
-            if rec:
-                try:
-                    loaded = _load_yaml(rec)
-                    self.metadata = loaded if isinstance(loaded, dict) else None
-                except yaml.YAMLError:
-                    self.metadata = None
+            self.metadata = _serialized_metadata(self._files[0].metadata)
         self._build_topics()
         self._decoders: dict[int, Any] = {}
         self._layouts: dict[str, FlatType | None] = {}
@@ -664,11 +618,8 @@ class BagReader(_Closing):
         return mf
 
     def _build_topics(self) -> None:
-        meta_topics = {}
-        if self.metadata:
-            for t in self.metadata.get("topics_with_message_count", []) or []:
-                tm = t.get("topic_metadata", {})
-                meta_topics[tm.get("name")] = tm
+        listed = (self.metadata or {}).get("topics_with_message_count") or []
+        meta_topics = {tm.get("name"): tm for tm in (t.get("topic_metadata", {}) for t in listed)}
         topics: dict[str, TopicInfo] = {}
         self._channels: list[tuple[McapFile, dict[str, list[int]]]] = []
         for mf in self._files:
@@ -678,11 +629,10 @@ class BagReader(_Closing):
                 schema = mf.schemas.get(ch.schema_id)
                 type_name = schema.name if schema else ""
                 by_topic.setdefault(ch.topic, []).append(cid)
-                qos = qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
-                if not qos and ch.topic in meta_topics:
-                    qos = qos_list_from_yaml(meta_topics[ch.topic].get("offered_qos_profiles"))
-                thash = ch.metadata.get("topic_type_hash") or meta_topics.get(ch.topic, {}).get(
-                    "type_description_hash", "")
+                listed_topic = meta_topics.get(ch.topic, {})
+                qos = (qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
+                       or qos_list_from_yaml(listed_topic.get("offered_qos_profiles")))
+                thash = ch.metadata.get("topic_type_hash") or listed_topic.get("type_description_hash", "")
                 prev = topics.get(ch.topic)
                 count = int(counts.get(cid, 0)) + (prev.count if prev else 0)
                 if prev is not None:
@@ -698,17 +648,16 @@ class BagReader(_Closing):
     def message_count(self) -> int:
         return sum(t.count for t in self.topics.values())
 
+    def _stats(self) -> list:
+        return [mf.statistics for mf in self._files if mf.statistics and mf.statistics.message_count]
+
     @property
     def start_ns(self) -> int:
-        starts = [mf.statistics.message_start_time for mf in self._files
-                  if mf.statistics and mf.statistics.message_count]
-        return min(starts) if starts else 0
+        return min((st.message_start_time for st in self._stats()), default=0)
 
     @property
     def end_ns(self) -> int:
-        ends = [mf.statistics.message_end_time for mf in self._files
-                if mf.statistics and mf.statistics.message_count]
-        return max(ends) if ends else 0
+        return max((st.message_end_time for st in self._stats()), default=0)
 
     @property
     def duration_ns(self) -> int:
@@ -787,23 +736,19 @@ class BagReader(_Closing):
     def messages(self, topics: Iterable[str] | None = None, *, raw: bool = False) -> Iterator[BagMessage]:
         """Messages of `topics` (all when None) in log-time order, decoded from the bag's schema
         by mcap_ros2 (attribute access), or as CDR bytes with raw=True."""
-        for mf, buf, log, pub, doffs, dlens, chans in self._locations(topics):
-            for i in range(len(log)):
-                cid = int(chans[i])
-                o = int(doffs[i])
-                data = bytes(buf[o:o + int(dlens[i])])
+        for mf, buf, *arrays in self._locations(topics):
+            log, pub, doffs, dlens, chans = (a.tolist() for a in arrays)
+            for i, (cid, o, n) in enumerate(zip(chans, doffs, dlens)):
+                msg = bytes(buf[o:o + n])
                 topic = mf.channels[cid].topic
-                if raw:
-                    msg = data
-                else:
+                if not raw:
+                    decode = self._decoder(mf, cid)
                     try:
-                        msg = self._decoder(mf, cid)(data)
-                    except BagError:
-                        raise
+                        msg = decode(msg)
                     except Exception as err:
                         raise BagError(f"bag {self.path}: message {i} on {topic} does not decode as "
                                        f"{self.topics[topic].type_name}: {err}") from None
-                yield BagMessage(topic, int(log[i]), int(pub[i]), msg)
+                yield BagMessage(topic, log[i], pub[i], msg)
 
     def _layout(self, topic: str) -> FlatType:
         info = self.topic(topic)
@@ -823,14 +768,14 @@ class BagReader(_Closing):
         return layout
 
     def columns(self, topic: str) -> dict[str, Any]:
-        """All messages of a flat-typed topic as columns, in log-time order.
-
-        {field ("stamp_ns", "frame_id", "position", ...): column} plus "log_time_ns" and
-        "publish_time_ns" (int64). See bag_cdr.columns for the column shapes.
-        """
+        """All messages of a flat-typed topic as {field ("stamp_ns", "frame_id", "position", ...):
+        column} plus "log_time_ns" and "publish_time_ns" (int64), in log-time order (column
+        shapes: bag_cdr.columns)."""
         layout = self._layout(topic)
+        z = np.zeros(0, np.int64)
+        located = self._locations([topic]) or [(None, b"", z, z, z, z, None)]   # none: empty columns
         parts = []
-        for _mf, buf, log, pub, doffs, dlens, _chans in self._locations([topic]):
+        for _mf, buf, log, pub, doffs, dlens, _chans in located:
             try:
                 cols = flat_columns(layout, buf, doffs, dlens)
             except CdrError as err:
@@ -838,11 +783,6 @@ class BagReader(_Closing):
             cols["log_time_ns"] = log
             cols["publish_time_ns"] = pub
             parts.append(cols)
-        if not parts:
-            empty = flat_columns(layout, b"", np.zeros(0, np.int64), np.zeros(0, np.int64))
-            empty["log_time_ns"] = np.zeros(0, np.int64)
-            empty["publish_time_ns"] = np.zeros(0, np.int64)
-            return empty
         if len(parts) == 1:
             return parts[0]
         out = {}
@@ -934,8 +874,8 @@ def _joint_matrix(topic: str, field_name: str, col: Any, n: int, width: int, per
             continue
         if k != width:
             raise BagError(f"topic {topic}: message {i} has {k} {field_name} values for {width} joints")
-        p = perms[i] if perms is not None else None
-        out[i] = np.asarray(row, dtype=dtype) if p is None else np.asarray(row, dtype=dtype)[p]
+        row = np.asarray(row, dtype=dtype)
+        out[i] = row if perms is None or perms[i] is None else row[perms[i]]
     return out
 
 
@@ -943,7 +883,7 @@ def _read_arrays(bag: BagReader | str | os.PathLike, topic: str, cls: type):
     """All messages of ``topic`` (of type ``cls.type_name``) as a ``cls``: per-joint arrays
     in the order of the first message's names (NaN / False where a message had an empty
     array)."""
-    def load(reader: BagReader):
+    with nullcontext(bag) if isinstance(bag, BagReader) else BagReader(bag) as reader:
         reader.topic(topic, cls.type_name)
         cols = reader.columns(topic)
         n = len(cols["log_time_ns"])
@@ -955,18 +895,11 @@ def _read_arrays(bag: BagReader | str | os.PathLike, topic: str, cls: type):
                 out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms)
             elif kind == codec.BOOLS:
                 out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms, dtype=bool, fill=False)
-            elif kind == codec.U8:
-                out[name] = np.asarray(cols[name], dtype=np.uint8)
-            elif kind == codec.BOOL:
-                out[name] = np.asarray(cols[name], dtype=bool)
+            elif kind in (codec.U8, codec.BOOL):
+                out[name] = np.asarray(cols[name], dtype=np.uint8 if kind == codec.U8 else bool)
             elif kind == codec.STRING:
                 out[name] = tuple(dict.fromkeys(cols[name]))
         return cls(**out)
-
-    if isinstance(bag, BagReader):
-        return load(bag)
-    with BagReader(bag) as reader:
-        return load(reader)
 
 
 def read_joint_states(bag: BagReader | str | os.PathLike, topic: str = "/joint_states") -> JointStates:
@@ -1021,27 +954,18 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
     out = Path(out_path)
     if out.resolve() == src.resolve():
         raise BagError("recover writes a new bag: give an output path other than the broken bag")
-    files = _mcap_files_of(src)
     results = []
-    for f in files:
+    for f in _mcap_files_of(src):
         try:
-            with open(f, "rb") as fh:
-                data = fh.read()
-            results.append((f, scan(data)))
+            results.append((f, scan(f.read_bytes())))
         except McapFormatError as err:
             raise BagError(f"{f} is not an MCAP file ({err}); nothing to recover") from None
         except OSError as err:
             raise BagError(f"cannot read {f}: {err.strerror}") from None
     if not any(r.channels for _, r in results):
         raise BagError(f"{src}: no channel (topic) record survived; nothing to recover")
-    custom = None
-    for _, r in results:
-        rec = r.metadata.get("rosbag2", {}).get("serialized_metadata")
-        if rec:
-            try:
-                custom = (_load_yaml(rec) or {}).get("custom_data")
-            except yaml.YAMLError:
-                pass
+    metas = [m for _, r in results if (m := _serialized_metadata(r.metadata)) is not None]
+    custom = metas[-1].get("custom_data") if metas else None
     skipped: list[str] = []
     with BagWriter(out, overwrite=overwrite, custom_data=custom or None) as writer:
         for _f, r in results:
@@ -1056,18 +980,12 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
                                  definition=schema.data.decode("utf-8"),
                                  type_hash_=ch.metadata.get("topic_type_hash", ""))
                 topic_of[cid] = ch.topic
-            log, pub, seq, doffs, dlens = message_fields(r.buf, r.message_offsets)
-            buf = r.buf
-            chans = r.message_channels
-            for i in range(len(log)):
-                topic = topic_of.get(int(chans[i]))
-                if topic is None:
-                    continue
-                o = int(doffs[i])
-                writer.write_raw(topic, buf[o:o + int(dlens[i])], int(log[i]), int(pub[i]), int(seq[i]))
+            fields = (a.tolist() for a in message_fields(r.buf, r.message_offsets))
+            for cid, log, pub, seq, o, n in zip(r.message_channels.tolist(), *fields):
+                if cid in topic_of:
+                    writer.write_raw(topic_of[cid], r.buf[o:o + n], log, pub, seq)
         summary = writer.close()
     last_times = [int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)]
-    total = sum(r.bytes_total for _, r in results)
     unread = sum(r.bytes_total - r.bytes_read for _, r in results)
     complete = all(r.complete for _, r in results)
     problems = [f"{f.name}: {r.problem}" for f, r in results if r.problem]
@@ -1088,5 +1006,6 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
         chunks_recovered=sum(r.chunks_complete for _, r in results),
         partial_chunk_messages=sum(r.messages_from_partial for _, r in results),
         bad_chunks=sum(r.bad_chunks for _, r in results),
-        bytes_total=total, bytes_unreadable=unread, problems=problems + skipped, lost=lost)
+        bytes_total=sum(r.bytes_total for _, r in results), bytes_unreadable=unread,
+        problems=problems + skipped, lost=lost)
 

@@ -1,52 +1,48 @@
 """Low-level MCAP writing and reading for exo_tools.bag (MCAP format version 0).
 
-Writer: chunked, uncompressed (as rosbag2's MCAP plugin writes by default), message
-indexes after each chunk, and a summary section (schemas, channels, statistics, chunk and
-metadata indexes, summary offsets). Schema and channel records are written to the data
-section as soon as they are added, and every chunk goes to the file (an unbuffered file
-descriptor) as soon as it is closed, so a process killed with SIGKILL leaves every closed
-chunk readable by `scan()`. A chunk is closed when it holds `chunk_size` bytes or when it
-has been open for `chunk_interval_s` (checked at each message and by `flush_if_due()`).
+Writer: chunked, uncompressed (as rosbag2's MCAP plugin writes by default), message indexes
+after each chunk, and a summary section. Schemas and channels go to the file when added and
+every chunk when closed (an unbuffered file descriptor), so a process killed with SIGKILL
+leaves every closed chunk readable by `scan()`. A chunk is closed when it holds `chunk_size`
+bytes or has been open for `chunk_interval_s` (checked at each message and by `flush_if_due()`).
 
-Reader: `McapFile` maps the file and reads the summary with mcap's reader (whose record
-classes serve here too), then the message indexes itself; `scan()` walks the records of
-any file, complete or cut short, and keeps what is complete.
+Reader: `McapFile` maps the file and reads the summary with mcap's reader, then the message
+indexes itself; `scan()` walks the records of any file, complete or cut short, and keeps what
+is complete.
 """
 from __future__ import annotations
 
+import importlib
+import io
 import mmap
 import os
 import struct
 import time
 import zlib
 from array import array
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
+from mcap import records as mcap_records
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Channel, ChunkIndex, Schema, Statistics
+from mcap.records import Channel, ChunkIndex, Metadata, Schema, Statistics
 
 __all__ = ["MAGIC", "McapFormatError", "McapTruncatedError", "McapWriter", "McapFile", "ScanResult", "scan"]
 
 MAGIC = b"\x89MCAP0\r\n"
 
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 0x07, 0x08, 0x09, 0x0A
-OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 0x0B, 0x0C, 0x0D, 0x0E, 0x0F
+OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
+OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX = 0x08, 0x0B, 0x0C, 0x0D
 
-_U8 = struct.Struct("<B")
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<BQHIQQ")      # opcode, length, channel, sequence, log, publish
 _CHUNK_HEAD = struct.Struct("<QQQI")      # start, end, uncompressed size, crc
-_CHUNK_INDEX_HEAD = struct.Struct("<QQQQ")  # start, end, chunk offset, chunk length
-_STATISTICS_HEAD = struct.Struct("<QHIIIIQQ")  # the counts and the time span of Statistics
 MSG_HEAD_SIZE = _MSG_HEAD.size            # 31: message data starts 31 bytes after the opcode
 
 
@@ -63,13 +59,12 @@ def _str(s: str) -> bytes:
     return _U32.pack(len(b)) + b
 
 
-def _map_ss(d: dict[str, str]) -> bytes:
-    body = b"".join(_str(k) + _str(v) for k, v in d.items())
-    return _U32.pack(len(body)) + body
-
-
-def _record(op: int, body: bytes) -> bytes:
-    return _REC.pack(op, len(body)) + body
+def _records(*records) -> bytes:
+    """Records serialized by mcap's record classes (all but the chunks and message indexes)."""
+    builder = RecordBuilder()
+    for rec in records:
+        rec.write(builder)
+    return builder.end()
 
 
 class McapWriter:
@@ -85,13 +80,13 @@ class McapWriter:
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self.statistics = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
-                                 metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
-                                 channel_message_counts={})
-        self._chunk_indexes: list[bytes] = []
-        self._metadata_indexes: list[bytes] = []
+                                     metadata_count=0, chunk_count=0, message_start_time=0,
+                                     message_end_time=0, channel_message_counts={})
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[mcap_records.MetadataIndex] = []
         self._finished = False
         self._reset_chunk()
-        self._write(MAGIC + _record(OP_HEADER, _str(profile) + _str(library)))
+        self._write(MAGIC + _records(mcap_records.Header(profile=profile, library=library)))
 
     # -- low level
     def _write(self, *parts: bytes) -> None:
@@ -104,38 +99,24 @@ class McapWriter:
 
     def _reset_chunk(self) -> None:
         self._chunk = bytearray()
-        self._chunk_index: dict[int, array] = {}
-        self._chunk_start_time = None
-        self._chunk_end_time = 0
+        self._chunk_index: dict[int, array] = {}   # per channel: log time, offset, log time, ...
         self._chunk_opened = 0.0
 
     # -- records
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
-        sid = len(self._schemas) + 1
-        rec = Schema(id=sid, name=name, encoding=encoding, data=bytes(data))
-        self._schemas.append(rec)
-        self._write(self._schema_bytes(rec))
-        return sid
+        self._schemas.append(Schema(id=len(self._schemas) + 1, name=name, encoding=encoding,
+                                    data=bytes(data)))
+        self._write(_records(self._schemas[-1]))
+        return self._schemas[-1].id
 
     def add_channel(self, topic: str, message_encoding: str, schema_id: int,
                     metadata: dict[str, str] | None = None) -> int:
         cid = len(self._channels) + 1
-        rec = Channel(id=cid, schema_id=schema_id, topic=topic, message_encoding=message_encoding,
-                      metadata=dict(metadata or {}))
-        self._channels.append(rec)
+        self._channels.append(Channel(id=cid, schema_id=schema_id, topic=topic,
+                                      message_encoding=message_encoding, metadata=dict(metadata or {})))
         self.statistics.channel_message_counts[cid] = 0
-        self._write(self._channel_bytes(rec))
+        self._write(_records(self._channels[-1]))
         return cid
-
-    @staticmethod
-    def _schema_bytes(rec: Schema) -> bytes:
-        return _record(OP_SCHEMA, _U16.pack(rec.id) + _str(rec.name) + _str(rec.encoding)
-                       + _U32.pack(len(rec.data)) + rec.data)
-
-    @staticmethod
-    def _channel_bytes(rec: Channel) -> bytes:
-        return _record(OP_CHANNEL, _U16.pack(rec.id) + _U16.pack(rec.schema_id) + _str(rec.topic)
-                       + _str(rec.message_encoding) + _map_ss(rec.metadata))
 
     def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes,
                     sequence: int = 0) -> None:
@@ -145,109 +126,84 @@ class McapWriter:
         chunk += data
         idx = self._chunk_index.get(channel_id)
         if idx is None:
+            if not self._chunk_index:
+                self._chunk_opened = time.monotonic()
             idx = self._chunk_index[channel_id] = array("Q")
         idx.append(log_time)
         idx.append(offset)
-        if self._chunk_start_time is None:
-            self._chunk_start_time = log_time
-            self._chunk_end_time = log_time
-            self._chunk_opened = time.monotonic()
-        elif log_time < self._chunk_start_time:
-            self._chunk_start_time = log_time
-        elif log_time > self._chunk_end_time:
-            self._chunk_end_time = log_time
         st = self.statistics
-        if st.message_count == 0:
-            st.message_start_time = st.message_end_time = log_time
-        elif log_time < st.message_start_time:
-            st.message_start_time = log_time
-        elif log_time > st.message_end_time:
-            st.message_end_time = log_time
         st.message_count += 1
         st.channel_message_counts[channel_id] += 1
         if len(chunk) >= self._chunk_size:
             self.flush()
 
-    def flush_if_due(self) -> bool:
-        """Close the open chunk if it has been open for chunk_interval_s; True if it did."""
-        if self._chunk_start_time is not None and time.monotonic() - self._chunk_opened >= self._chunk_interval:
+    def flush_if_due(self) -> None:
+        """Close the open chunk if it has been open for chunk_interval_s."""
+        if self._chunk_index and time.monotonic() - self._chunk_opened >= self._chunk_interval:
             self.flush()
-            return True
-        return False
 
     def flush(self) -> None:
         """Close the open chunk (if it has messages); everything so far is then in the file."""
-        if self._chunk_start_time is None:
+        if not self._chunk_index:
             return
+        times = np.concatenate([np.frombuffer(e, np.uint64)[::2] for e in self._chunk_index.values()])
+        t0, t1 = int(times.min()), int(times.max())
         records = bytes(self._chunk)
-        crc = zlib.crc32(records)
-        compression = ""
-        body_head = (_CHUNK_HEAD.pack(self._chunk_start_time, self._chunk_end_time, len(records), crc)
-                     + _str(compression) + _U64.pack(len(records)))
+        body_head = (_CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records)) + _str("")
+                     + _U64.pack(len(records)))
         head = _REC.pack(OP_CHUNK, len(body_head) + len(records)) + body_head
-        chunk_start = self._pos
-        chunk_length = len(head) + len(records)
-        index_parts = []
-        index_offsets = {}
-        pos = chunk_start + chunk_length
-        for cid, entries in self._chunk_index.items():
-            body = _U16.pack(cid) + _U32.pack(len(entries) * 8) + entries.tobytes()
-            rec = _record(OP_MESSAGE_INDEX, body)
-            index_offsets[cid] = pos
-            pos += len(rec)
-            index_parts.append(rec)
-        index_length = pos - (chunk_start + chunk_length)
-        self._write(head, records, *index_parts)
-        offsets_map = b"".join(_U16.pack(c) + _U64.pack(o) for c, o in index_offsets.items())
-        self._chunk_indexes.append(_record(
-            OP_CHUNK_INDEX,
-            _CHUNK_INDEX_HEAD.pack(self._chunk_start_time, self._chunk_end_time, chunk_start, chunk_length)
-            + _U32.pack(len(offsets_map)) + offsets_map + _U64.pack(index_length)
-            + _str(compression) + _U64.pack(len(records)) + _U64.pack(len(records))))
-        self.statistics.chunk_count += 1
+        ci = ChunkIndex(message_start_time=t0, message_end_time=t1, chunk_start_offset=self._pos,
+                        chunk_length=len(head) + len(records), message_index_offsets={},
+                        message_index_length=0, compression="", compressed_size=len(records),
+                        uncompressed_size=len(records))
+        pos = ci.chunk_start_offset + ci.chunk_length
+        indexes = []
+        for cid, entries in self._chunk_index.items():   # (hand-written: the hot path)
+            indexes.append(_REC.pack(OP_MESSAGE_INDEX, 6 + len(entries) * 8) + _U16.pack(cid)
+                           + _U32.pack(len(entries) * 8) + entries.tobytes())
+            ci.message_index_offsets[cid] = pos + ci.message_index_length
+            ci.message_index_length += len(indexes[-1])
+        self._write(head, records, *indexes)
+        self._chunk_indexes.append(ci)
+        st = self.statistics
+        st.message_start_time = min(st.message_start_time, t0) if st.chunk_count else t0
+        st.message_end_time = max(st.message_end_time, t1)
+        st.chunk_count += 1
         self._reset_chunk()
 
     def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
         self.flush()
-        rec = _record(OP_METADATA, _str(name) + _map_ss(metadata))
-        offset = self._pos
+        rec = _records(Metadata(name=name, metadata=metadata))
+        index = mcap_records.MetadataIndex(offset=self._pos, length=len(rec), name=name)
+        self._metadata_indexes.append(index)
         self._write(rec)
         self.statistics.metadata_count += 1
-        self._metadata_indexes.append(_record(
-            OP_METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec)) + _str(name)))
 
     def finish(self) -> None:
         """Write the last chunk, the summary and the footer, and close the file."""
         if self._finished:
             return
         self.flush()
-        self._write(_record(OP_DATA_END, _U32.pack(0)))
+        self._write(_records(mcap_records.DataEnd(data_section_crc=0)))
         summary_start = self._pos
-        groups: list[tuple[int, bytes]] = []
         st = self.statistics
         st.schema_count = len(self._schemas)
         st.channel_count = len(self._channels)
-        counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in st.channel_message_counts.items())
-        stats_rec = _record(OP_STATISTICS, _STATISTICS_HEAD.pack(
-            st.message_count, st.schema_count, st.channel_count, st.attachment_count, st.metadata_count,
-            st.chunk_count, st.message_start_time, st.message_end_time) + _U32.pack(len(counts)) + counts)
-        groups.append((OP_SCHEMA, b"".join(self._schema_bytes(s) for s in self._schemas)))
-        groups.append((OP_CHANNEL, b"".join(self._channel_bytes(c) for c in self._channels)))
-        groups.append((OP_STATISTICS, stats_rec))
-        groups.append((OP_CHUNK_INDEX, b"".join(self._chunk_indexes)))
-        groups.append((OP_METADATA_INDEX, b"".join(self._metadata_indexes)))
-        summary = bytearray()
-        offsets = bytearray()
-        for op, data in groups:
-            if not data:
-                continue
-            offsets += _record(OP_SUMMARY_OFFSET, _U8.pack(op) + _U64.pack(summary_start + len(summary))
-                               + _U64.pack(len(data)))
-            summary += data
-        summary_offset_start = summary_start + len(summary)
-        footer_head = _REC.pack(OP_FOOTER, 20) + _U64.pack(summary_start) + _U64.pack(summary_offset_start)
-        crc = zlib.crc32(bytes(summary) + bytes(offsets) + footer_head)
-        self._write(bytes(summary), bytes(offsets), footer_head, _U32.pack(crc), MAGIC)
+        groups = [(OP_SCHEMA, self._schemas), (OP_CHANNEL, self._channels), (OP_STATISTICS, [st]),
+                  (OP_CHUNK_INDEX, self._chunk_indexes), (OP_METADATA_INDEX, self._metadata_indexes)]
+        summary = b""
+        offsets = []
+        for op, records in groups:
+            if records:
+                data = _records(*records)
+                offsets.append(mcap_records.SummaryOffset(
+                    group_opcode=op, group_start=summary_start + len(summary), group_length=len(data)))
+                summary += data
+        offsets_start = summary_start + len(summary)
+        summary += _records(*offsets)
+        footer_head = _REC.pack(OP_FOOTER, 20) + _U64.pack(summary_start) + _U64.pack(offsets_start)
+        crc = zlib.crc32(summary + footer_head)
+        self._write(summary, footer_head, _U32.pack(crc), MAGIC)
         os.close(self._fd)
         self._finished = True
 
@@ -267,98 +223,49 @@ def _read_str(buf, pos: int) -> tuple[str, int]:
     return bytes(buf[pos + 4:end]).decode("utf-8"), end
 
 
-def _read_map_ss(buf, pos: int) -> tuple[dict[str, str], int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    end = pos + 4 + n
-    pos += 4
-    out = {}
-    while pos < end:
-        k, pos = _read_str(buf, pos)
-        v, pos = _read_str(buf, pos)
-        out[k] = v
-    return out, end
+def _parse(record: type, buf, pos: int, length: int):
+    """A Schema, Channel or Metadata record from its content buf[pos:pos + length], by mcap."""
+    try:
+        return record.read(ReadDataStream(io.BytesIO(buf[pos:pos + length])))
+    except (McapError, UnicodeDecodeError) as err:
+        why = str(err) or "a field overruns it"
+        raise McapFormatError(f"malformed {record.__name__} record ({why})") from None
 
 
-def _parse_schema(buf, pos: int) -> Schema:
-    (sid,) = _U16.unpack_from(buf, pos)
-    name, pos = _read_str(buf, pos + 2)
-    enc, pos = _read_str(buf, pos)
-    (n,) = _U32.unpack_from(buf, pos)
-    return Schema(id=sid, name=name, encoding=enc, data=bytes(buf[pos + 4:pos + 4 + n]))
-
-
-def _parse_channel(buf, pos: int) -> Channel:
-    cid, sid = struct.unpack_from("<HH", buf, pos)
-    topic, pos = _read_str(buf, pos + 4)
-    enc, pos = _read_str(buf, pos)
-    meta, pos = _read_map_ss(buf, pos)
-    return Channel(id=cid, schema_id=sid, topic=topic, message_encoding=enc, metadata=meta)
-
-
-def _parse_metadata(buf, pos: int) -> tuple[str, dict[str, str]]:
-    name, pos = _read_str(buf, pos)
-    meta, _ = _read_map_ss(buf, pos)
-    return name, meta
+_DECOMPRESSORS = {   # chunk compression -> (module, decompress(module, data, uncompressed size))
+    "zstd": ("zstandard", lambda m, data, n: m.ZstdDecompressor().decompress(data, max_output_size=n)),
+    "lz4": ("lz4.frame", lambda m, data, n: m.decompress(data)),
+}
 
 
 def decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        try:
-            import zstandard
-        except ImportError as err:
-            raise McapFormatError("the bag has zstd-compressed chunks; pip install zstandard") from err
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == "lz4":
-        try:
-            import lz4.frame
-        except ImportError as err:
-            raise McapFormatError("the bag has lz4-compressed chunks; pip install lz4") from err
-        return lz4.frame.decompress(data)
-    raise McapFormatError(f"unknown chunk compression {compression!r}")
+    if compression not in _DECOMPRESSORS:
+        raise McapFormatError(f"unknown chunk compression {compression!r}")
+    module, run = _DECOMPRESSORS[compression]
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as err:
+        raise McapFormatError(f"the bag has {compression}-compressed chunks; pip install "
+                              f"{module.split('.')[0]}") from err
+    return run(mod, data, size)
 
 
-class ChunkView(NamedTuple):
-    """The records of one chunk: buf[start:end] (buf = the file map or decompressed bytes)."""
-
-    buf: object
-    start: int
-    end: int
-
-
-def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> ChunkView:
-    """pos/length = the chunk record's content."""
+def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> tuple[object, int, int]:
+    """The records of the chunk whose content is fbuf[pos:pos + length]: (buf, start, end),
+    buf[start:end] (buf = fbuf when uncompressed, else the decompressed bytes)."""
     _t0, _t1, usize, crc = _CHUNK_HEAD.unpack_from(fbuf, pos)
     comp, p = _read_str(fbuf, pos + _CHUNK_HEAD.size)
     (rlen,) = _U64.unpack_from(fbuf, p)
-    rstart = p + 8
-    if rstart + rlen > pos + length:
+    start, end = p + 8, p + 8 + rlen
+    if end > pos + length:
         raise McapFormatError("chunk records overrun the chunk record")
-    if comp == "":
-        if verify_crc and crc and zlib.crc32(fbuf[rstart:rstart + rlen]) != crc:
-            raise McapFormatError("chunk CRC mismatch")
-        return ChunkView(fbuf, rstart, rstart + rlen)
-    data = decompress(comp, bytes(fbuf[rstart:rstart + rlen]), usize)
-    if verify_crc and crc and zlib.crc32(data) != crc:
+    buf = fbuf
+    if comp:
+        buf = decompress(comp, bytes(fbuf[start:end]), usize)
+        start, end = 0, len(buf)
+    if verify_crc and crc and zlib.crc32(buf[start:end]) != crc:
         raise McapFormatError("chunk CRC mismatch")
-    return ChunkView(data, 0, len(data))
-
-
-def iter_records(buf, start: int, end: int) -> Iterator[tuple[int, int, int]]:
-    """(opcode, content start, content length) of the records in buf[start:end].
-
-    Stops with McapTruncatedError at a record that does not fit.
-    """
-    pos = start
-    while pos < end:
-        if pos + 9 > end:
-            raise McapTruncatedError(f"record header cut at byte {pos}")
-        op, length = _REC.unpack_from(buf, pos)
-        if pos + 9 + length > end:
-            raise McapTruncatedError(f"record (opcode 0x{op:02x}) at byte {pos} cut short")
-        yield op, pos + 9, length
-        pos += 9 + length
+    return buf, start, end
 
 
 class McapFile:
@@ -397,32 +304,28 @@ class McapFile:
         self.channels: dict[int, Channel] = dict(summary.channels)
         self.chunk_indexes: list[ChunkIndex] = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
         self.statistics: Statistics | None = summary.statistics
-        if self.statistics is None or not self.chunk_indexes and self.statistics.message_count:
-            # no statistics/chunk indexes: count by scanning (foreign writers)
-            self._fill_from_scan()
+        if (self.statistics is None or not self.chunk_indexes and self.statistics.message_count
+                or not all(ci.message_index_offsets for ci in self.chunk_indexes)):
+            self._fill_from_scan()   # no statistics or no (message) indexes: a foreign writer
 
     def _fill_from_scan(self) -> None:
         result = scan(self.buf)
         self.schemas.update(result.schemas)
         self.channels.update(result.channels)
-        counts: dict[int, int] = {}
-        t0 = t1 = None
-        for cid, lt in zip(result.message_channels, result.message_log_times):
-            counts[cid] = counts.get(cid, 0) + 1
-            t0 = lt if t0 is None or lt < t0 else t0
-            t1 = lt if t1 is None or lt > t1 else t1
+        cids, n = np.unique(result.message_channels, return_counts=True)
+        times = result.message_log_times
         self.statistics = Statistics(
-            message_count=sum(counts.values()), schema_count=len(self.schemas), channel_count=len(self.channels),
-            attachment_count=0, metadata_count=len(self.metadata), chunk_count=0, message_start_time=t0 or 0,
-            message_end_time=t1 or 0, channel_message_counts=counts)
+            message_count=len(times), schema_count=len(self.schemas), channel_count=len(self.channels),
+            attachment_count=0, metadata_count=len(self.metadata), chunk_count=0,
+            message_start_time=int(times.min()) if len(times) else 0,
+            message_end_time=int(times.max()) if len(times) else 0,
+            channel_message_counts=dict(zip(cids.tolist(), n.tolist())))
         self._scanned = result
 
     def message_locations(self, channel_ids: set[int]):
-        """(buffer, record offsets (int64), channel ids (uint16)) of the messages on `channel_ids`.
-
-        The offsets point at the message records' opcode bytes in `buffer` (the file map when
-        the chunks are uncompressed, else the decompressed chunks joined). File order.
-        """
+        """(buffer, record offsets (int64), channel ids (uint16)) of the messages on `channel_ids`,
+        in file order; the offsets point at the opcode bytes in `buffer` (the file map when the
+        chunks are uncompressed, else the decompressed chunks joined)."""
         scanned = getattr(self, "_scanned", None)
         if scanned is not None:
             sel = np.isin(scanned.message_channels, list(channel_ids))
@@ -434,40 +337,27 @@ class McapFile:
         base = 0
         for ci in self.chunk_indexes:
             wanted = [c for c in channel_ids if c in ci.message_index_offsets]
-            if not wanted and ci.message_index_offsets:
+            if not wanted:
                 continue
-            op, length = _REC.unpack_from(self.buf, ci.chunk_start_offset)
-            view = _chunk_view(self.buf, ci.chunk_start_offset + 9, length)
+            _op, length = _REC.unpack_from(self.buf, ci.chunk_start_offset)
+            vbuf, start, end = _chunk_view(self.buf, ci.chunk_start_offset + 9, length)
+            origin = start
             if compressed:
-                origin = base - view.start
-                joined.append(bytes(view.buf[view.start:view.end]))
-                base += view.end - view.start
-            else:
-                origin = view.start
-            if ci.message_index_offsets:
-                for cid in wanted:
-                    ipos = ci.message_index_offsets[cid]
-                    op, length = _REC.unpack_from(self.buf, ipos)
-                    if op != OP_MESSAGE_INDEX:
-                        raise McapFormatError(f"{self.path}: bad message index offset")
-                    (n,) = _U32.unpack_from(self.buf, ipos + 9 + 2)
-                    entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + 9 + 6)
-                    parts_off.append(entries[1::2].astype(np.int64) + origin)
-                    parts_ch.append(np.full(n // 16, cid, dtype=np.uint16))
-            else:  # no message indexes: walk the chunk
-                offs, chans = [], []
-                for op, pos, _length in iter_records(view.buf, view.start, view.end):
-                    if op == OP_MESSAGE:
-                        (cid,) = _U16.unpack_from(view.buf, pos)
-                        if cid in channel_ids:
-                            offs.append(pos - 9 - view.start + origin)
-                            chans.append(cid)
-                parts_off.append(np.array(offs, dtype=np.int64))
-                parts_ch.append(np.array(chans, dtype=np.uint16))
-        buf = b"".join(joined) if compressed else self.buf
-        if not parts_off:
-            return buf, np.zeros(0, np.int64), np.zeros(0, np.uint16)
-        return buf, np.concatenate(parts_off), np.concatenate(parts_ch)
+                origin = base - start
+                joined.append(bytes(vbuf[start:end]))
+                base += end - start
+            for cid in wanted:
+                ipos = ci.message_index_offsets[cid]
+                op, length = _REC.unpack_from(self.buf, ipos)
+                if op != OP_MESSAGE_INDEX:
+                    raise McapFormatError(f"{self.path}: bad message index offset")
+                (n,) = _U32.unpack_from(self.buf, ipos + 9 + 2)
+                entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + 9 + 6)
+                parts_off.append(entries[1::2].astype(np.int64) + origin)
+                parts_ch.append(np.full(n // 16, cid, dtype=np.uint16))
+        return (b"".join(joined) if compressed else self.buf,
+                np.concatenate([np.zeros(0, np.int64), *parts_off]),
+                np.concatenate([np.zeros(0, np.uint16), *parts_ch]))
 
     def close(self) -> None:
         try:
@@ -483,8 +373,6 @@ assert _MSG_HEAD_DTYPE.itemsize == MSG_HEAD_SIZE
 
 def gather(buf, offsets, length: int) -> np.ndarray:
     """The `length` bytes at each offset of buf, as an (N, length) uint8 matrix."""
-    if len(offsets) == 0:
-        return np.zeros((0, length), np.uint8)
     joined = b"".join([buf[o:o + length] for o in np.asarray(offsets).tolist()])
     if len(joined) != len(offsets) * length:
         raise McapFormatError("a message record overruns its buffer")
@@ -494,9 +382,6 @@ def gather(buf, offsets, length: int) -> np.ndarray:
 def message_fields(buf, offsets: np.ndarray):
     """Vectorised header fields of message records at `offsets` (opcode bytes):
     (log_time int64, publish_time int64, sequence uint32, data offsets, data lengths)."""
-    if len(offsets) == 0:
-        z = np.zeros(0, np.int64)
-        return z, z, np.zeros(0, np.uint32), z, z
     head = gather(buf, offsets, MSG_HEAD_SIZE).reshape(-1).view(_MSG_HEAD_DTYPE)
     if np.any(head["op"] != OP_MESSAGE):
         raise McapFormatError("a message index points at a record that is not a message")
@@ -526,30 +411,24 @@ class ScanResult:
 
 
 def scan(data) -> ScanResult:
-    """Walk every record of an MCAP file (bytes or a map), keeping all complete chunks.
-
-    Messages of complete chunks are kept; of a last chunk that was cut short, the message
-    records that are whole are kept too (uncompressed chunks only). Never raises for a
-    file that is cut short; raises McapFormatError for bytes that are not MCAP at all.
-    """
+    """Walk every record of an MCAP file (bytes or a map), keeping the messages of all complete
+    chunks and the whole message records of an uncompressed last chunk cut short. Never raises
+    for a file cut short; McapFormatError for bytes that are not MCAP at all."""
     total = len(data)
     if total < 8 or bytes(data[:8]) != MAGIC:
         raise McapFormatError("not an MCAP file (bad magic)")
     joined = bytearray()
-    offsets: list[int] = []
-    chans: list[int] = []
-    times: list[int] = []
+    offsets, chans, times = [], [], []   # of each message kept: offset in joined, channel, log time
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     metadata: dict[str, dict[str, str]] = {}
     complete = False
     chunks_complete = from_partial = bad = 0
     problem = ""
-    pos = 8
-    read_to = 8
+    pos = read_to = 8
 
     def take_messages(buf, start, end, lenient: bool) -> int:
-        n = 0
+        before = len(offsets)
         p = start
         while p + 9 <= end:
             op, length = _REC.unpack_from(buf, p)
@@ -562,16 +441,15 @@ def scan(data) -> ScanResult:
                 offsets.append(len(joined) + (p - start))
                 chans.append(cid)
                 times.append(lt)
-                n += 1
             elif op == OP_SCHEMA:
-                s = _parse_schema(buf, p + 9)
+                s = _parse(Schema, buf, p + 9, length)
                 schemas[s.id] = s
             elif op == OP_CHANNEL:
-                c = _parse_channel(buf, p + 9)
+                c = _parse(Channel, buf, p + 9, length)
                 channels[c.id] = c
             p += 9 + length
         joined.extend(bytes(buf[start:p]))
-        return n
+        return len(offsets) - before
 
     while pos < total:
         if pos + 9 > total:
@@ -599,14 +477,13 @@ def scan(data) -> ScanResult:
                 take_messages(data, pos, cstart + length, lenient=False)
             elif op == OP_CHUNK:
                 try:
-                    view = _chunk_view(data, cstart, length, verify_crc=True)
-                    take_messages(view.buf, view.start, view.end, lenient=False)
+                    take_messages(*_chunk_view(data, cstart, length, verify_crc=True), lenient=False)
                     chunks_complete += 1
                 except (McapFormatError, struct.error):
                     bad += 1
             elif op == OP_METADATA:
-                name, meta = _parse_metadata(data, cstart)
-                metadata[name] = meta
+                m = _parse(Metadata, data, cstart, length)
+                metadata[m.name] = m.metadata
             elif op == OP_FOOTER:
                 complete = bytes(data[cstart + length:cstart + length + 8]) == MAGIC
                 read_to = cstart + length + (8 if complete else 0)
@@ -622,5 +499,4 @@ def scan(data) -> ScanResult:
         message_channels=np.array(chans, dtype=np.uint16),
         message_log_times=np.array(times, dtype=np.int64),
         complete=complete, bytes_total=total, bytes_read=read_to, chunks_complete=chunks_complete,
-        messages_from_partial=from_partial, bad_chunks=bad,
-        problem=problem)
+        messages_from_partial=from_partial, bad_chunks=bad, problem=problem)
