@@ -582,6 +582,21 @@ def test_scan_keeps_whole_messages_of_a_cut_chunk(tmp_path):
     assert cut.message_log_times.tolist() == list(range(len(cut.message_offsets)))
 
 
+def test_recover_skips_a_topic_whose_schema_is_not_text(tmp_path):
+    """A schema record that is not UTF-8 loses its topic, named in the report, not the bag."""
+    f = tmp_path / "x.mcap"
+    w = McapWriter(f, chunk_size=1 << 20)
+    good = w.add_channel("/e", "cdr", w.add_schema("std_msgs/msg/Empty", "ros2msg", b""), {})
+    bad = w.add_channel("/b", "cdr", w.add_schema("std_msgs/msg/Empty", "ros2msg", b"\xff\xfe"), {})
+    for k in range(10):
+        w.add_message(good, k, k, b"\x00\x01\x00\x00\x00")
+        w.add_message(bad, k, k, b"\x00\x01\x00\x00\x00")
+    w.finish()
+    report = bag.recover(f, tmp_path / "fixed")
+    assert report["topics"] == {"/e": 10}
+    assert any("/b" in p and "UTF-8" in p for p in report["problems"])
+
+
 # ---------------------------------------------------------------------------- exo bag
 def test_exo_bag_info_and_recover(tmp_path, capsys):
     from exo_tools import cli

@@ -975,9 +975,14 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
                 if schema is None:
                     skipped.append(f"{ch.topic}: its schema record was lost")
                     continue
+                try:
+                    definition = schema.data.decode("utf-8")
+                except UnicodeDecodeError:
+                    skipped.append(f"{ch.topic}: its schema record ({schema.name}) is not UTF-8 text")
+                    continue
                 writer.add_topic(ch.topic, schema.name,
                                  qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", "")) or None,
-                                 definition=schema.data.decode("utf-8"),
+                                 definition=definition,
                                  type_hash_=ch.metadata.get("topic_type_hash", ""))
                 topic_of[cid] = ch.topic
             fields = (a.tolist() for a in message_fields(r.buf, r.message_offsets))
