@@ -66,16 +66,10 @@ def _decimate(t, y, max_buckets: int = 3000):
     m = n // k
     tb = t[:m * k].reshape(m, k)
     yb = y[:m * k].reshape(m, k)
-    i_min = np.argmin(yb, axis=1)
-    i_max = np.argmax(yb, axis=1)
-    first = np.minimum(i_min, i_max)
-    second = np.maximum(i_min, i_max)
-    rows = np.arange(m)
-    tt = np.column_stack((tb[rows, first], tb[rows, second])).ravel()
-    yy = np.column_stack((yb[rows, first], yb[rows, second])).ravel()
-    if m * k < n:  # the remainder as it is
-        tt = np.concatenate((tt, t[m * k:]))
-        yy = np.concatenate((yy, y[m * k:]))
+    pick = np.sort(np.column_stack((np.argmin(yb, axis=1), np.argmax(yb, axis=1))), axis=1)
+    # then the remainder as it is
+    tt = np.concatenate((np.take_along_axis(tb, pick, axis=1).ravel(), t[m * k:]))
+    yy = np.concatenate((np.take_along_axis(yb, pick, axis=1).ravel(), y[m * k:]))
     return tt, yy
 
 

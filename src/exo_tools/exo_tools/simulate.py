@@ -42,6 +42,7 @@ Pure Python + numpy (no rclpy).  Units: rad, rad/s, bar, N, N·m, s.  Joint orde
 """
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import gc
 import itertools
@@ -280,65 +281,65 @@ def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Simulat
     # The reference of every tick, evaluated up front: the same floats as sampling it in the
     # loop (t_k = t0 + k·Ts both ways), and the loop itself stays short.
     times = [t0 + k * h for k in range(n)]
-    sample = traj.sample
-    refs = [sample(t) for t in times]
+    refs = [traj.sample(t) for t in times]
     qref = [r[0] for r in refs]
 
     c_h, c_k = loop.controllers
     compute = loop.compute
     meas = plant.measured_position
     step = plant.step
-    states = []          # true state at t_k
-    measured = []        # encoder view at t_k
-    ctrl = []            # (dp_h, dp_k, proxy_h, proxy_k, sigma_h, sigma_k, sat_h, sat_k, mode) of tick k
-    applied = []         # command held over [t_k, t_k+1)
-    s_append, m_append, c_append, a_append = states.append, measured.append, ctrl.append, applied.append
+    rows = []            # one per tick, the columns of closed_loop.RECORD
+    modes = []
+    append, m_append = rows.append, modes.append
     pending = [(0.0, 0.0)] * delay     # ring of the commands not yet applied
     n_report = max(1, n // 20) if progress else n + 1
-    rec = None
     for k in range(n):
-        s_append(plant.state)
+        state = plant.state
         qm = meas()
-        m_append(qm)
-        if k % nc == 0:
+        if k % nc == 0:   # else out, internals and mode hold from the last control tick
             dp = compute(times[k], qm, qref[k])
-            rec = (dp[0], dp[1], c_h.proxy_position_rad, c_k.proxy_position_rad,
-                   c_h.sliding_variable_rad, c_k.sliding_variable_rad,
-                   c_h.saturated, c_k.saturated, loop.mode)
-        c_append(rec)  # between control ticks: the held output and its internals
+            out = (dp[0], dp[1])
+            internals = (c_h.proxy_position_rad, c_k.proxy_position_rad, c_h.sliding_variable_rad,
+                         c_k.sliding_variable_rad, c_h.saturated, c_k.saturated)
+            mode = loop.mode
         if delay:
             i = k % delay
-            ah, ak = pending[i]
-            pending[i] = (rec[0], rec[1])
+            applied = pending[i]
+            pending[i] = out
         else:
-            ah, ak = rec[0], rec[1]
-        a_append((ah, ak))
-        step(ah, ak)
+            applied = out
+        append((*state, *qm, *out, *applied, *internals))
+        m_append(mode)
+        step(*applied)
         if k % n_report == 0 and k:
             progress(k / n)
     if progress:
         progress(1.0)
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-
-    x = _table(states, 4)
-    c = _table(ctrl, 9)
     return _result(cfg, plant, traj, delay, nc, h, dec, _table(map(_flatten, refs), 6),
-                   t_s=np.array(times, dtype=float), q_rad=x[:, :2], dq_rad_s=x[:, 2:],
-                   q_meas_rad=_table(measured, 2), delta_p_applied_bar=_table(applied, 2),
-                   delta_p_computed_bar=c[:, 0:2], proxy_position_rad=c[:, 2:4],
-                   sliding_variable_rad=c[:, 4:6], saturated=c[:, 6:8].astype(bool),
-                   mode=c[:, 8].astype(np.uint8), final_state=plant.state, wall_time_s=wall, cpu_time_s=cpu)
+                   _table(rows, len(RECORD)), np.array(modes, dtype=np.uint8),
+                   t_s=np.array(times, dtype=float), final_state=plant.state, wall_time_s=wall,
+                   cpu_time_s=cpu)
 
 
-def _result(cfg, plant, traj, delay, nc, h, dec, ref, **record) -> SimulationResult:
+def _result(cfg, plant, traj, delay, nc, h, dec, ref, rec, mode, **fields) -> SimulationResult:
     """The SimulationResult of either loop: ``ref`` (N, 6) the reference of every tick
-    (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k), ``record`` the loop's own fields."""
+    (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k), ``rec`` (N, len(RECORD)) the loop's record,
+    ``mode`` (N,) the controller mode, ``fields`` the loop's other fields."""
+    col = {name: i for i, name in enumerate(RECORD)}
+
+    def pick(stem):   # (N, 2) copy of the record columns of both joints
+        return rec[:, [col[f"{stem}_hip"], col[f"{stem}_knee"]]]
+
     result = SimulationResult(
         config=cfg, controller_type=cfg.controller.type, reference_type=getattr(traj, "type_name", "custom"),
         rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
         q_ref_rad=ref[:, 0:2], dq_ref_rad_s=ref[:, 2:4], ddq_ref_rad_s2=ref[:, 4:6],
-        control_tick=(np.arange(ref.shape[0]) % nc) == 0, **record)
+        control_tick=(np.arange(ref.shape[0]) % nc) == 0, q_rad=pick("q"), dq_rad_s=pick("w"),
+        q_meas_rad=pick("qm"), delta_p_applied_bar=pick("applied"), delta_p_computed_bar=pick("out"),
+        proxy_position_rad=pick("proxy"), sliding_variable_rad=pick("sigma"),
+        saturated=pick("saturated").astype(bool), mode=mode, **fields)
     if dec:
         result._diagnostics = recompute_diagnostics(result, decimation=dec)
     return result
@@ -349,14 +350,9 @@ def _result(cfg, plant, traj, delay, nc, h, dec, ref, **record) -> SimulationRes
 def _first_control_tick(loop, n: int, nc: int, h: float, t0: float) -> int:
     """The first control tick k (a multiple of nc) that ControlLoop.compute does not hold
     before the start (its own rule, bisected: the ticks before the start come first)."""
-    lo, hi = 0, (n + nc - 1) // nc   # in control ticks; hi: none in range
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if loop.before_start(t0 + mid * nc * h):
-            lo = mid + 1
-        else:
-            hi = mid
-    return min(lo * nc, n)
+    on = bisect.bisect_left(range((n + nc - 1) // nc), True,
+                            key=lambda m: not loop.before_start(t0 + m * nc * h))
+    return min(on * nc, n)
 
 
 def _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> SimulationResult | None:
@@ -383,19 +379,9 @@ def _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -
         progress(1.0)
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-    col = {name: i for i, name in enumerate(RECORD)}
-
-    def pick(*names):   # (N, len(names)) copy of the named record columns
-        return rec[:, [col[c] for c in names]]
-
-    return _result(cfg, plant, traj, delay, nc, h, dec, ref,
+    mode = np.where(np.arange(n) >= k_on, Mode.TRACKING, Mode.WAITING).astype(np.uint8)
+    return _result(cfg, plant, traj, delay, nc, h, dec, ref, rec, mode,
                    t_s=t0 + h * np.arange(n, dtype=float),   # = t0 + k·h, bit for bit
-                   q_rad=pick("q_hip", "q_knee"), dq_rad_s=pick("w_hip", "w_knee"),
-                   q_meas_rad=pick("qm_hip", "qm_knee"), delta_p_applied_bar=pick("applied_hip", "applied_knee"),
-                   delta_p_computed_bar=pick("out_hip", "out_knee"), proxy_position_rad=pick("proxy_hip", "proxy_knee"),
-                   sliding_variable_rad=pick("sigma_hip", "sigma_knee"),
-                   saturated=pick("saturated_hip", "saturated_knee").astype(bool),
-                   mode=np.where(np.arange(n) >= k_on, Mode.TRACKING, Mode.WAITING).astype(np.uint8),
                    final_state=tuple(st[:4].tolist()), wall_time_s=wall, cpu_time_s=cpu, fast_path=True)
 
 
@@ -521,9 +507,8 @@ def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
     per = max(1, int(round(reference_period_s / result.sample_time_s)))
     win = max(per, int(round(reference_window_s / result.sample_time_s)))
     lead = _ns(reference_lead_s)
-    windows = []  # (log_ns, first sample index, last+1)
-    for w0 in range(0, len(rows), per):
-        windows.append((max(t_ns[rows[0]], t_ns[rows[w0]] - lead), w0, min(len(rows), w0 + win)))
+    windows = [(max(t_ns[rows[0]], t_ns[rows[w0]] - lead), w0, min(len(rows), w0 + win))
+               for w0 in range(0, len(rows), per)]   # (log_ns, first sample index, last+1)
     writer = bag.BagWriter(path, overwrite=overwrite, custom_data={
         "exo.source": "exo simulate (offline closed loop)", "exo.config": str(cfg.source),
         "exo.controller": ctype, "exo.reference": result.reference_type,
