@@ -39,19 +39,15 @@ RECORD = ("q_hip", "q_knee", "w_hip", "w_knee", "qm_hip", "qm_knee", "out_hip", 
           "applied_hip", "applied_knee", "proxy_hip", "proxy_knee", "sigma_hip", "sigma_knee",
           "saturated_hip", "saturated_knee")
 
-_psmc_update = compile_plain(psmc_update)
-_psmc_reset = compile_plain(psmc_reset)
-_pid_update = compile_plain(pid_update)
-_pid_reset = compile_plain(pid_reset)
+_psmc_update, _psmc_reset, _pid_update, _pid_reset = map(compile_plain, (psmc_update, psmc_reset,
+                                                                      pid_update, pid_reset))
 
 
 # ---------------------------------------------------------------------- the reference
 
 _TRAJECTORY_LAWS = {sinusoid_point: 0, step_point: 1, ramp_point: 2}
-_sinusoid_point = compile_plain(sinusoid_point)
-_step_point = compile_plain(step_point)
-_ramp_point = compile_plain(ramp_point)
-_clamp_to_limits = compile_plain(clamp_to_limits)
+_sinusoid_point, _step_point, _ramp_point, _clamp_to_limits = map(compile_plain, (
+    sinusoid_point, step_point, ramp_point, clamp_to_limits))
 
 
 @njit

@@ -162,17 +162,8 @@ def make_points(axes: list, random_n, seed: int) -> list:
     import numpy as np
 
     rng = np.random.default_rng(seed)
-    points = []
-    for _ in range(random_n):
-        p = {}
-        for a in axes:
-            if a.values is None:
-                p[a.key] = float(rng.uniform(a.low, a.high))
-            else:
-                v = a.values[int(rng.integers(len(a.values)))]
-                p[a.key] = v.item() if hasattr(v, "item") else v
-        points.append(p)
-    return points
+    return [{a.key: float(rng.uniform(a.low, a.high)) if a.values is None
+             else a.values[int(rng.integers(len(a.values)))] for a in axes} for _ in range(random_n)]
 
 
 # ---------------------------------------------------------------------- one point (worker)
@@ -260,14 +251,9 @@ def _open_out(out: Path, definition: dict) -> dict:
 def _table_rows(axes, records) -> tuple:
     header = ["index"] + [a.key for a in axes] + ["status"]
     header += [f"{j}_{m}" for j in JOINTS for m in METRICS] + ["error"]
-    rows = []
-    for rec in records:
-        row = [rec["index"]] + [rec["values"][a.key] for a in axes] + [rec["status"]]
-        for j in JOINTS:
-            for m in METRICS:
-                row.append(rec["joints"][j][m] if rec["status"] == "ok" else "")
-        row.append(rec.get("error", ""))
-        rows.append(row)
+    rows = [[rec["index"], *(rec["values"][a.key] for a in axes), rec["status"],
+             *(rec["joints"][j][m] if rec["status"] == "ok" else "" for j in JOINTS for m in METRICS),
+             rec.get("error", "")] for rec in records]
     return header, rows
 
 

@@ -58,11 +58,9 @@ class TrajectorySample(NamedTuple):
     ddq_rad_s2: tuple[float, float]
 
 
-# --------------------------------------------------------------------------
-# the analytic laws: plain functions of floats, (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) at t [s]
+# ---- the analytic laws: plain functions of floats, (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) at t [s]
 # from a parameter tuple p.  The classes below call them; the offline loop compiles these
 # same functions to sample a whole run at once (exo_tools.closed_loop).
-# --------------------------------------------------------------------------
 def sinusoid_point(t, p):
     """q_j = c_j − A_j cos(w (t − start)) for t ≥ start, held at c_j − A_j before;
     p = (start [s], w [rad/s], c_hip, c_knee, A_hip, A_knee [rad])."""
@@ -110,9 +108,7 @@ def clamp_to_limits(x, limits):
     return qh, qk, dh, dk, ah, ak
 
 
-# --------------------------------------------------------------------------
-# base class
-# --------------------------------------------------------------------------
+# ---------------------------------------------------------------------- base class
 class Trajectory:
     """Base class: subclasses implement ``_eval(t) -> 6 floats``
     (q_hip, q_knee, dq_hip, dq_knee, ddq_hip, ddq_knee), unclamped, or give the analytic
@@ -154,9 +150,7 @@ def _pair(v: Sequence[float]) -> tuple[float, float]:
     return (float(v[0]), float(v[1]))
 
 
-# --------------------------------------------------------------------------
-# analytic trajectories: angles (hip, knee) in rad, times in s
-# --------------------------------------------------------------------------
+# ---- analytic trajectories: angles (hip, knee) in rad, times in s
 class SinusoidTrajectory(Trajectory):
     """q_j = c_j − A_j cos(2π (t − start)/period) for t ≥ start; held at
     c_j − A_j with zero velocity before (MODEL.md §4); period_s > 0."""
@@ -200,9 +194,7 @@ class RampTrajectory(Trajectory):
         self._law_args = (float(start_time_s), float(end_time_s), h0, k0, h1, k1, (h1 - h0) / d, (k1 - k0) / d)
 
 
-# --------------------------------------------------------------------------
-# piecewise cubic evaluation for both joints at once (per-tick, plain floats)
-# --------------------------------------------------------------------------
+# ---- piecewise cubic evaluation for both joints at once (per-tick, plain floats)
 class _Cubic2:
     """Piecewise cubics for (hip, knee) on breakpoints x[0] < … < x[m]:
     on [x_i, x_{i+1}) y = ((c3 s + c2) s + c1) s + c0, s = x − x_i.
@@ -251,9 +243,7 @@ def _spline_coefs(x: np.ndarray, y: np.ndarray, kind: str) -> np.ndarray:
     return CubicSpline(x, y, bc_type=bc).c
 
 
-# --------------------------------------------------------------------------
-# the two CSV readers' common part
-# --------------------------------------------------------------------------
+# ---- the two CSV readers' common part
 def _csv_table(text: str, name: str):
     """(header line number, header fields, rows): blank and ``#`` lines skipped, fields
     comma separated and stripped; rows yields (line number, fields), each row checked to have
@@ -286,9 +276,7 @@ def _parse(field: str, name: str, lineno: int, column: str) -> float:
     return x
 
 
-# --------------------------------------------------------------------------
-# gait data
-# --------------------------------------------------------------------------
+# ---------------------------------------------------------------------- gait data
 class GaitData(NamedTuple):
     """Mean sagittal angles of one speed: arrays over the gait cycle."""
 
@@ -332,11 +320,7 @@ def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
                                        for i, c in zip(idx[1:], _GAIT_COLUMNS[1:]))
         by_speed.setdefault(fields[idx[0]], []).append(
             (pct, 0.5 * (h_lo + h_hi), 0.5 * (k_lo + k_hi)))
-    out = {}
-    for speed, r in by_speed.items():
-        a = np.array(sorted(r))
-        out[speed] = GaitData(a[:, 0], a[:, 1], a[:, 2])
-    return out
+    return {speed: GaitData(*np.array(sorted(r)).T) for speed, r in by_speed.items()}
 
 
 class GaitTrajectory(Trajectory):
@@ -421,9 +405,7 @@ class GaitTrajectory(Trajectory):
                 dds * ek + 2.0 * ds * dk + s * ak)
 
 
-# --------------------------------------------------------------------------
-# CSV playback
-# --------------------------------------------------------------------------
+# ---------------------------------------------------------------------- CSV playback
 def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read a trajectory CSV (format in docs/API_exo_control_tools.md).
 
@@ -439,22 +421,17 @@ def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.nd
         text = f.read()
     header_line, header, rows = _csv_table(text, name)
     cols = _csv_columns(header, name, header_line)
-    t: list[float] = []
-    h: list[float] = []
-    k: list[float] = []
+    rows_out: list[tuple[float, float, float]] = []   # (time_s, hip, knee)
     for lineno, fields in rows:
-        time_s, hip, knee = (_parse(fields[i], name, lineno, header[i]) * scale
-                             for i, scale in cols)
-        if t and not time_s > t[-1]:
+        row = tuple(_parse(fields[i], name, lineno, header[i]) * scale for i, scale in cols)
+        if rows_out and not row[0] > rows_out[-1][0]:
             raise ValueError(f"{name}: line {lineno}: column 'time_s': "
                              f"{fields[cols[0][0]]} is not greater than "
-                             f"the previous time {t[-1]!r} (must increase)")
-        t.append(time_s)
-        h.append(hip)
-        k.append(knee)
-    if len(t) < 2:
-        raise ValueError(f"{name}: needs at least 2 data rows (has {len(t)})")
-    return np.array(t), np.array(h), np.array(k)
+                             f"the previous time {rows_out[-1][0]!r} (must increase)")
+        rows_out.append(row)
+    if len(rows_out) < 2:
+        raise ValueError(f"{name}: needs at least 2 data rows (has {len(rows_out)})")
+    return tuple(np.array(rows_out).T.copy())   # each column contiguous
 
 
 def _csv_columns(header: list[str], name: str, lineno: int) -> list[tuple[int, float]]:
@@ -539,9 +516,7 @@ class CsvTrajectory(Trajectory):
         return self._pp.eval(x)
 
 
-# --------------------------------------------------------------------------
-# factory from the typed `reference` config
-# --------------------------------------------------------------------------
+# ---- factory from the typed `reference` config
 def _rad(block, name: str) -> tuple[float, float]:
     return (getattr(block.hip, name) * _DEG, getattr(block.knee, name) * _DEG)
 
