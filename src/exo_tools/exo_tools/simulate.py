@@ -15,26 +15,20 @@ Tick k (t_k = t0 + k·Ts, Ts = ``integrator.step_s``)::
     applied(k) = dp(k − loop_delay_ticks)             0 bar before the first command
     plant.step(*applied(k))                           ZOH over [t_k, t_k+1)
 
-Everything that belongs to tick k (the sample at t_k and the command applied from t_k on) is
-row k of the :class:`SimulationResult` arrays; there are N = round(duration/Ts) rows, and the
-state after the last step (t_N) is ``result.final_state``.
+Row k of the :class:`SimulationResult` arrays holds tick k (the sample at t_k and the command
+applied from t_k on); N = round(duration/Ts) rows; the state at t_N is ``result.final_state``.
 
-Plant diagnostics (muscle pressures and forces, actuator torque = JointState effort) cost
-as much as a plant step, so they are not evaluated inside the loop: they come from an exact
-re-run with the recorded applied ΔP (:func:`recompute_diagnostics`), on first access or,
-with ``diagnostics_decimation=n``, with the run.
+Plant diagnostics (muscle pressures and forces, actuator torque = JointState effort) cost a
+plant step each, so they come from an exact re-run with the recorded applied ΔP
+(:func:`recompute_diagnostics`), on first access or with ``diagnostics_decimation=n``.  Row k
+is what the live plant publishes with the sample at t_k: ``delta_p_bar`` of row k =
+``delta_p_applied_bar`` of row k − 1, 0 in row 0.
 
-Diagnostics of row k are what the live plant publishes with the sample at t_k: the state at
-t_k with the command applied over the previous step (``delta_p_bar`` of row k =
-``delta_p_applied_bar`` of row k − 1, 0 in row 0).
+Outputs: :func:`write_bag`, :func:`write_csv`, :func:`model_replay` (Fig. 8 third row);
+metrics in :mod:`exo_tools.metrics`, figures in :mod:`exo_tools.plots`.
 
-Outputs: :func:`write_bag` (the live graph's topics through :mod:`exo_tools.bag`),
-:func:`write_csv` (per tick, units in the column names), :func:`model_replay` (the recorded
-ΔP through the model, Fig. 8 third row); metrics in :mod:`exo_tools.metrics`, figures in
-:mod:`exo_tools.plots`, the command line in :mod:`exo_tools.simulate_cmd` (``exo simulate``).
-
-Speed: by default the loop runs compiled (:mod:`exo_tools.closed_loop`), bit for bit the
-record of stepping the Plant and ControlLoop objects (``fast=False``, what the ROS nodes do;
+By default the loop runs compiled (:mod:`exo_tools.closed_loop`), bit for bit the record of
+stepping the Plant and ControlLoop objects (``fast=False``, what the ROS nodes do;
 docs/ARCHITECTURE.md).  Non-finite inputs (start or reference) run on the objects, whose
 rules handle them.
 

@@ -133,12 +133,8 @@ class Trajectory:
         return self._law(t, self._law_args)
 
     def sample(self, t_s: float) -> TrajectorySample:
-        """Position, velocity, acceleration of (hip, knee) at t_s (s),
-        clamped to the joint limits.
-
-        Raises:
-            ValueError: if t_s is not a finite number.
-        """
+        """Position, velocity, acceleration of (hip, knee) at t_s (s), clamped to the joint
+        limits; ValueError if t_s is not a finite number."""
         t = float(t_s)
         if not math.isfinite(t):
             raise ValueError(f"t_s must be finite (got {t_s!r})")
@@ -299,15 +295,9 @@ def _gait_text(path: str | Path | None) -> tuple[str, str]:
 
 
 def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
-    """Read the Schwartz 2008 gait file; return {speed: GaitData} with the
-    mean = (mean−SD + mean+SD)/2 of each joint, sorted by cycle percent.
-
-    Args:
-        path: a file in the same format; default the package's copy.
-
-    Raises:
-        ValueError: malformed file (file, line and column named).
-    """
+    """Read the Schwartz 2008 gait file (default the package's copy); return {speed: GaitData}
+    with the mean = (mean−SD + mean+SD)/2 of each joint, sorted by cycle percent.  ValueError
+    for a malformed file (file, line and column named)."""
     name, text = _gait_text(path)
     header_line, header, rows = _csv_table(text, name)
     missing = [c for c in _GAIT_COLUMNS if c not in header]
@@ -407,15 +397,9 @@ class GaitTrajectory(Trajectory):
 
 # ---------------------------------------------------------------------- CSV playback
 def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a trajectory CSV (format in docs/API_exo_control_tools.md).
-
-    Returns:
-        (time_s, hip_rad, knee_rad) as float arrays (degrees converted).
-
-    Raises:
-        ValueError: malformed file; the message names file, line and column.
-        OSError: the file cannot be read.
-    """
+    """(time_s, hip_rad, knee_rad) float arrays (degrees converted) of a trajectory CSV
+    (format in docs/API_exo_control_tools.md).  ValueError for a malformed file (the message
+    names file, line and column), OSError if it cannot be read."""
     name = str(path)
     with open(path, encoding="utf-8") as f:
         text = f.read()
@@ -456,14 +440,9 @@ def _csv_columns(header: list[str], name: str, lineno: int) -> list[tuple[int, f
 def write_trajectory_csv(path: str | Path, time_s: Sequence[float],
                          hip: Sequence[float], knee: Sequence[float],
                          comment: str | None = None) -> None:
-    """Write a trajectory CSV readable by :func:`read_trajectory_csv`.
-
-    Args:
-        time_s, hip, knee: equal-length sequences (s, rad, rad).
-        comment: optional text written as leading ``#`` lines.
-
-    Values are written with ``repr`` so that a round trip is exact.
-    """
+    """Write a trajectory CSV readable by :func:`read_trajectory_csv`: equal-length
+    ``time_s`` [s], ``hip``, ``knee`` [rad], the optional ``comment`` as leading ``#`` lines.
+    Values are written with ``repr`` so that a round trip is exact."""
     t = [float(v) for v in time_s]
     a = [float(v) for v in hip]
     b = [float(v) for v in knee]
@@ -536,16 +515,10 @@ _FROM_CONFIG = {
 
 def make_trajectory(reference: ReferenceConfig,
                     joint_limits_rad: Sequence[Sequence[float]] | None = None) -> Trajectory:
-    """The trajectory of a ``reference`` config (``exo_rig.config.ReferenceConfig``, already
-    validated by the loader, paths absolute).
-
-    Args:
-        reference: ``config.reference``; ``reference.type`` selects its block.
-        joint_limits_rad: ((hip_lo, hip_hi), (knee_lo, knee_hi)) rad, default ±π/2.
-
-    Raises:
-        ValueError: a data file that cannot be read or parsed (named with the block).
-    """
+    """The trajectory of ``config.reference`` (``exo_rig.config.ReferenceConfig``, validated by
+    the loader, paths absolute; ``reference.type`` selects its block), ``joint_limits_rad`` as
+    for :class:`Trajectory`.  ValueError for a data file that cannot be read or parsed (named
+    with the block)."""
     where = f"reference.{reference.type}"
     try:
         return _FROM_CONFIG[reference.type](reference.params, joint_limits_rad)

@@ -478,16 +478,13 @@ class Validation:
     summary: dict
 
 
-def validate_bag(path, cfg: Config, *, rig: bool | None = None, start_s: float | None = None,
-                 end_s: float | None = None, max_gap_s: float | None = DEFAULT_MAX_GAP_S,
-                 allow_gaps: bool = False, command_time: str = "stamp", max_lag_s: float = 1.0,
-                 joint_topic: str = JOINT_TOPIC, command_topic: str = COMMAND_TOPIC) -> Validation:
-    """Load, replay and compare (see the module doc).  ``summary`` is JSON-ready:
+def validate_bag(path, cfg: Config, *, rig: bool | None = None, max_lag_s: float = 1.0,
+                 **load_options) -> Validation:
+    """Load (:func:`load_run` with ``load_options`` and ``cfg``), replay and compare (see the
+    module doc).  ``summary`` is JSON-ready:
     ``{"joints": {"hip": {...}, "knee": {...}}, "bag": {...}, "replay": {...}, "warnings": [...]}``."""
     t0 = time.perf_counter()
-    run = load_run(path, start_s=start_s, end_s=end_s, max_gap_s=max_gap_s, allow_gaps=allow_gaps,
-                   command_time=command_time, joint_topic=joint_topic, command_topic=command_topic,
-                   cfg=cfg)
+    run = load_run(path, cfg=cfg, **load_options)
     t_load = time.perf_counter() - t0
     rep = replay_run(cfg, run, rig=rig)
     joints = metrics.compare_trajectories(run.t_s, run.q_rad, rep.q_rad, max_lag_s=max_lag_s)
