@@ -286,9 +286,7 @@ def draw_plot(path: Path, axes, records, grid: bool) -> str:
             im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
             ax.set_xticks(range(len(xs)), [f"{x:.4g}" for x in xs], rotation=45)
             ax.set_yticks(range(len(ys)), [f"{y:.4g}" for y in ys])
-            ax.set_xlabel(axes[0].key)
-            ax.set_ylabel(axes[1].key)
-            ax.set_title(f"{j} RMS error [deg]")
+            ax.set(xlabel=axes[0].key, ylabel=axes[1].key, title=f"{j} RMS error [deg]")
             fig.colorbar(im, ax=ax)
     elif len(axes) == 1 and numeric and ok:
         kind = "RMS error against the value"
@@ -296,9 +294,7 @@ def draw_plot(path: Path, axes, records, grid: bool) -> str:
         order = np.argsort(x)
         for ax, j in zip(panels, JOINTS):
             ax.plot(x[order], rms[j][order], "o-")
-            ax.set_xlabel(axes[0].key)
-            ax.set_ylabel("RMS error [deg]")
-            ax.set_title(j)
+            ax.set(xlabel=axes[0].key, ylabel="RMS error [deg]", title=j)
             ax.grid(True, alpha=0.3)
     else:
         kind = "sensitivity bars"
@@ -313,8 +309,8 @@ def draw_plot(path: Path, axes, records, grid: bool) -> str:
                 coef = np.linalg.lstsq(a, rms[j], rcond=None)[0][1:]
             ax.barh(range(len(keys)), coef)
             ax.set_yticks(range(len(keys)), keys)
-            ax.set_xlabel("change of the RMS error [deg] per standard deviation of the value")
-            ax.set_title(f"{j}: sensitivity ({len(ok)} points)")
+            ax.set(xlabel="change of the RMS error [deg] per standard deviation of the value",
+                   title=f"{j}: sensitivity ({len(ok)} points)")
             ax.grid(True, axis="x", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
