@@ -392,9 +392,7 @@ def recompute_diagnostics(result: SimulationResult, decimation: int = 1) -> Plan
     :func:`exo_sim.physics.diagnostics` is evaluated before the step of each such tick."""
     dec = max(1, int(decimation))
     plant = Plant(result.config, rig=result.rig_active)
-    q0 = result.q_rad[0]
-    dq0 = result.dq_rad_s[0]
-    plant.reset(q_rad=(float(q0[0]), float(q0[1])), dq_rad_s=(float(dq0[0]), float(dq0[1])),
+    plant.reset(q_rad=tuple(result.q_rad[0].tolist()), dq_rad_s=tuple(result.dq_rad_s[0].tolist()),
                 t_s=float(result.t_s[0]))
     st, line = plant.state_arrays()
     applied = result.delta_p_applied_bar
@@ -432,10 +430,8 @@ def model_replay(result: SimulationResult, config: Config | None = None, *, rig:
 
     cfg = result.config if config is None else config
     q0 = result.q_meas_rad[0] if measured_start else result.q_rad[0]
-    dq0 = result.dq_rad_s[0]
-    r = replay(cfg, result.t_s, result.delta_p_applied_bar, (float(q0[0]), float(q0[1])),
-               (float(dq0[0]), float(dq0[1])), t_end_s=float(result.t_s[-1]) + result.step_s,
-               rig=rig)
+    r = replay(cfg, result.t_s, result.delta_p_applied_bar, tuple(q0.tolist()),
+               tuple(result.dq_rad_s[0].tolist()), t_end_s=float(result.t_s[-1]) + result.step_s, rig=rig)
     n = result.n_ticks
     return ReplayResult(r.t_s[:n], r.q_rad[:n], r.dq_rad_s[:n])
 

@@ -113,8 +113,7 @@ def run(args: argparse.Namespace, progress) -> dict:
     if args.csv is not None:
         progress(f"writing CSV {args.csv}")
         info = write_csv(result, args.csv)
-        outputs["csv"] = {"path": os.path.abspath(info["path"]), "rows": info["rows"],
-                          "columns": info["columns"]}
+        outputs["csv"] = {**info, "path": os.path.abspath(info["path"])}
     if args.plot is not None:
         from .plots import save_fig8
 

@@ -286,19 +286,16 @@ _GAIT_COLUMNS = ("speed", "cycle_percent",
                  "knee_flexion_mean_minus_sd_deg", "knee_flexion_mean_plus_sd_deg")
 
 
-def _gait_text(path: str | Path | None) -> tuple[str, str]:
-    if path is not None:
-        p = Path(path)
-        return str(p), p.read_text(encoding="utf-8")
-    res = resources.files(__package__ or "exo_tools").joinpath("data", GAIT_DATA_FILE)
-    return f"exo_tools/data/{GAIT_DATA_FILE}", res.read_text(encoding="utf-8")
-
-
 def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
     """Read the Schwartz 2008 gait file (default the package's copy); return {speed: GaitData}
     with the mean = (mean−SD + mean+SD)/2 of each joint, sorted by cycle percent.  ValueError
     for a malformed file (file, line and column named)."""
-    name, text = _gait_text(path)
+    if path is None:
+        name = f"exo_tools/data/{GAIT_DATA_FILE}"
+        text = resources.files(__package__ or "exo_tools").joinpath("data", GAIT_DATA_FILE).read_text(
+            encoding="utf-8")
+    else:
+        name, text = str(path), Path(path).read_text(encoding="utf-8")
     header_line, header, rows = _csv_table(text, name)
     missing = [c for c in _GAIT_COLUMNS if c not in header]
     if missing:
