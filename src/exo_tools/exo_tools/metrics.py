@@ -121,9 +121,7 @@ def phase_lag(t_s, a, b, max_lag_s: float | None = None) -> float:
 
     ``t_s`` must be (close to) uniformly spaced.  ``max_lag_s`` bounds the search (default
     and at most: a quarter of the record).  NaN for a constant signal or a too short record."""
-    t = np.asarray(t_s, dtype=float).reshape(-1)
-    x = np.asarray(a, dtype=float).reshape(-1)
-    y = np.asarray(b, dtype=float).reshape(-1)
+    t, x, y = (np.asarray(v, dtype=float).reshape(-1) for v in (t_s, a, b))
     n = t.shape[0]
     if x.shape[0] != n or y.shape[0] != n:
         raise ValueError("phase_lag: t_s, a and b must have the same length")
@@ -186,10 +184,8 @@ def _uniform(t_s: np.ndarray, *cols):
     """(t, cols) on a uniform grid at the median spacing (linear interpolation) if the
     samples are not uniformly spaced already (a recording with gaps)."""
     d = np.diff(t_s)
-    if d.size == 0:
-        return (t_s,) + cols
-    dt = float(np.median(d))
-    if np.max(np.abs(d - dt)) <= 1e-3 * dt:
+    dt = float(np.median(d)) if d.size else 0.0
+    if d.size == 0 or np.max(np.abs(d - dt)) <= 1e-3 * dt:
         return (t_s,) + cols
     n = int(math.floor((t_s[-1] - t_s[0]) / dt)) + 1
     tu = t_s[0] + np.arange(n) * dt

@@ -198,7 +198,6 @@ def fig8_figure(result, replay_q_rad=None, *, metric_start_s: float | None = Non
     mstart = cfg.experiment.metric_start_s if metric_start_s is None else metric_start_s
     F = {j: getattr(cfg.controller.joints, j).F_bar for j in JOINTS}
     limits = {j: max(FIG8_DELTA_P_LIMITS_BAR[j], F[j]) for j in JOINTS}
-    letters = "abcdef"
     plot_control_signals(axes[0], result.t_s, result.delta_p_applied_bar, limits_bar=limits,
                          bounds_bar=F if any(F[j] != limits[j] for j in JOINTS) else None,
                          control_start_s=start)
@@ -208,7 +207,7 @@ def fig8_figure(result, replay_q_rad=None, *, metric_start_s: float | None = Non
         plot_replay(result.t_s, result.q_meas_rad, replay_q_rad, axes=axes[2],
                     metric_start_s=mstart, control_start_s=start)
     for i, ax in enumerate(np.ravel(axes)):
-        ax.set_title(f"({letters[i]}) {ax.get_title()}", fontsize=9.5)
+        ax.set_title(f"({'abcdef'[i]}) {ax.get_title()}", fontsize=9.5)
         ax.set_xlim(float(result.t_s[0]), float(result.t_s[-1] + result.step_s))
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")

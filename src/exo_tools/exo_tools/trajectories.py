@@ -213,10 +213,7 @@ class _Cubic2:
             i = int((x - self._x0) * self._inv_h)
         else:
             i = bisect.bisect_right(self._x, x) - 1
-        if i < 0:
-            i = 0
-        elif i >= self._m:
-            i = self._m - 1
+        i = 0 if i < 0 else min(i, self._m - 1)
         s = x - self._x[i]
         a3, a2, a1, a0, b3, b2, b1, b0 = self._c[i]
         return (((a3 * s + a2) * s + a1) * s + a0,
@@ -349,16 +346,12 @@ class GaitTrajectory(Trajectory):
         # Close the cycle: the 0 % and 100 % rows are different strides.
         h = d.hip_deg * _DEG
         k = d.knee_deg * _DEG
-        h[0] = h[-1] = 0.5 * (h[0] + h[-1])
-        k[0] = k[-1] = 0.5 * (k[0] + k[-1])
+        for y in (h, k):
+            y[0] = y[-1] = 0.5 * (y[0] + y[-1])
         self._spline = _Cubic2(pct, _spline_coefs(pct, h, "periodic"),
                                _spline_coefs(pct, k, "periodic"), uniform=True)
         self._pct_per_s = 100.0 / self.cycle_time_s
-        if initial_rad is None:
-            g = self._gait(self.start_time_s)
-            self.initial_rad = (g[0], g[1])
-        else:
-            self.initial_rad = _pair(initial_rad)
+        self.initial_rad = self._gait(self.start_time_s)[:2] if initial_rad is None else _pair(initial_rad)
 
     def _gait(self, t: float):
         # Cycle percent in [0, 100); velocity/acceleration scaled by d%/dt.
