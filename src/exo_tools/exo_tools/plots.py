@@ -103,8 +103,7 @@ def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOIN
     dp = columns(delta_p_bar, "delta_p_bar", len(t))
     lim = dict(FIG8_DELTA_P_LIMITS_BAR, **(limits_bar or {}))
     for j, (ax, name) in enumerate(zip(axes, joints)):
-        tt, yy = _decimate(t, dp[:, j])
-        ax.plot(tt, yy, color=_C_DP, lw=0.9, label="ΔP command")
+        ax.plot(*_decimate(t, dp[:, j]), color=_C_DP, lw=0.9, label="ΔP command")
         L = lim.get(name, float(np.max(np.abs(dp[:, j]))) or 1.0)
         ax.set_ylim(-1.08 * L, 1.08 * L)
         ax.set_yticks(np.arange(-np.floor(L), np.floor(L) + 0.5, 1.0))

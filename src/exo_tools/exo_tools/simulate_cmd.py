@@ -63,9 +63,8 @@ def _load(args):
             preset[f"{what}.type"] = value
 
     def hint(err) -> str:
-        if args.reference == "csv" and "reference.csv" in str(err):
-            return " (give the file with --set reference.csv.path=FILE)"
-        return ""
+        csv = args.reference == "csv" and "reference.csv" in str(err)
+        return " (give the file with --set reference.csv.path=FILE)" if csv else ""
     return load_cli_config(args, preset, hint)
 
 

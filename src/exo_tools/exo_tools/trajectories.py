@@ -433,9 +433,7 @@ def write_trajectory_csv(path: str | Path, time_s: Sequence[float],
     """Write a trajectory CSV readable by :func:`read_trajectory_csv`: equal-length
     ``time_s`` [s], ``hip``, ``knee`` [rad], the optional ``comment`` as leading ``#`` lines.
     Values are written with ``repr`` so that a round trip is exact."""
-    t = [float(v) for v in time_s]
-    a = [float(v) for v in hip]
-    b = [float(v) for v in knee]
+    t, a, b = ([float(v) for v in seq] for seq in (time_s, hip, knee))
     if not len(t) == len(a) == len(b):
         raise ValueError("time_s, hip and knee must have the same length")
     lines = []

@@ -212,15 +212,12 @@ def gate_commands(cols: dict, js_t_ns: np.ndarray, js_publish_ns: np.ndarray, ga
     newest = _newest_sample_before(np.asarray(js_t_ns, dtype=np.int64),
                                    np.asarray(js_publish_ns, dtype=np.int64),
                                    np.asarray(cols["publish_time_ns"], dtype=np.int64))
-    names = cols["name"]
     dp, pa, pb = (_rows(cols[k], n) for k in ("delta_p", "pressure_a", "pressure_b"))
     log = np.asarray(cols["log_time_ns"], dtype=np.int64)
     keep, values = [], []
-    stamp_list = stamps.tolist()
     newest_list = newest.tolist() if newest is not None else [None] * n
-    for i in range(n):
-        verdict = gate.offer(stamp_list[i], names[i], dp[i], pa[i], pb[i], newest_list[i])
-        if verdict.accepted:
+    for i, offer in enumerate(zip(stamps.tolist(), cols["name"], dp, pa, pb, newest_list)):
+        if gate.offer(*offer).accepted:
             keep.append(i)
             values.append(gate.held[1])
     keep = np.asarray(keep, dtype=np.int64)
