@@ -361,7 +361,6 @@ def _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -
     if not np.all(np.isfinite(ref)):
         return None
     noise = np.array([plant.noise_sample() for _ in range(n)]) if plant.noise_std_rad > 0.0 else np.zeros((n, 2))
-    # the first control tick of ControlLoop.compute (its own start rule)
     k_on = _first_control_tick(loop, n, nc, h, t0)
     c_h, c_k = loop.controllers
     st, line = plant.state_arrays()
