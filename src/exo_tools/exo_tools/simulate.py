@@ -331,9 +331,10 @@ def _result(cfg, plant, traj, delay, nc, h, dec, ref, rec, mode, **fields) -> Si
         rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
         q_ref_rad=ref[:, 0:2], dq_ref_rad_s=ref[:, 2:4], ddq_ref_rad_s2=ref[:, 4:6],
         control_tick=(np.arange(ref.shape[0]) % nc) == 0, q_rad=pick("q"), dq_rad_s=pick("w"),
-        q_meas_rad=pick("qm"), delta_p_applied_bar=pick("applied"), delta_p_computed_bar=pick("out"),
-        proxy_position_rad=pick("proxy"), sliding_variable_rad=pick("sigma"),
-        saturated=pick("saturated").astype(bool), mode=mode, **fields)
+        q_meas_rad=pick("qm"), delta_p_applied_bar=pick("applied"),
+        delta_p_computed_bar=pick("out"), proxy_position_rad=pick("proxy"),
+        sliding_variable_rad=pick("sigma"), saturated=pick("saturated").astype(bool), mode=mode,
+        **fields)
     if dec:
         result._diagnostics = recompute_diagnostics(result, decimation=dec)
     return result
@@ -430,7 +431,8 @@ def model_replay(result: SimulationResult, config: Config | None = None, *, rig:
     cfg = result.config if config is None else config
     q0 = result.q_meas_rad[0] if measured_start else result.q_rad[0]
     r = replay(cfg, result.t_s, result.delta_p_applied_bar, tuple(q0.tolist()),
-               tuple(result.dq_rad_s[0].tolist()), t_end_s=float(result.t_s[-1]) + result.step_s, rig=rig)
+               tuple(result.dq_rad_s[0].tolist()), t_end_s=float(result.t_s[-1]) + result.step_s,
+               rig=rig)
     n = result.n_ticks
     return ReplayResult(r.t_s[:n], r.q_rad[:n], r.dq_rad_s[:n])
 

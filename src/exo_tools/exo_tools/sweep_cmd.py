@@ -163,7 +163,8 @@ def make_points(axes: list, random_n, seed: int) -> list:
 
     rng = np.random.default_rng(seed)
     return [{a.key: float(rng.uniform(a.low, a.high)) if a.values is None
-             else a.values[int(rng.integers(len(a.values)))] for a in axes} for _ in range(random_n)]
+             else a.values[int(rng.integers(len(a.values)))] for a in axes}
+            for _ in range(random_n)]
 
 
 # ---------------------------------------------------------------------- one point (worker)
@@ -252,7 +253,8 @@ def _table_rows(axes, records) -> tuple:
     header = ["index"] + [a.key for a in axes] + ["status"]
     header += [f"{j}_{m}" for j in JOINTS for m in METRICS] + ["error"]
     rows = [[rec["index"], *(rec["values"][a.key] for a in axes), rec["status"],
-             *(rec["joints"][j][m] if rec["status"] == "ok" else "" for j in JOINTS for m in METRICS),
+             *(rec["joints"][j][m] if rec["status"] == "ok" else ""
+               for j in JOINTS for m in METRICS),
              rec.get("error", "")] for rec in records]
     return header, rows
 

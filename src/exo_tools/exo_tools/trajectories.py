@@ -289,8 +289,8 @@ def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
     for a malformed file (file, line and column named)."""
     if path is None:
         name = f"exo_tools/data/{GAIT_DATA_FILE}"
-        text = resources.files(__package__ or "exo_tools").joinpath("data", GAIT_DATA_FILE).read_text(
-            encoding="utf-8")
+        res = resources.files(__package__ or "exo_tools").joinpath("data", GAIT_DATA_FILE)
+        text = res.read_text(encoding="utf-8")
     else:
         name, text = str(path), Path(path).read_text(encoding="utf-8")
     header_line, header, rows = _csv_table(text, name)
@@ -351,7 +351,8 @@ class GaitTrajectory(Trajectory):
         self._spline = _Cubic2(pct, _spline_coefs(pct, h, "periodic"),
                                _spline_coefs(pct, k, "periodic"), uniform=True)
         self._pct_per_s = 100.0 / self.cycle_time_s
-        self.initial_rad = self._gait(self.start_time_s)[:2] if initial_rad is None else _pair(initial_rad)
+        self.initial_rad = (self._gait(self.start_time_s)[:2] if initial_rad is None
+                            else _pair(initial_rad))
 
     def _gait(self, t: float):
         # Cycle percent in [0, 100); velocity/acceleration scaled by d%/dt.
