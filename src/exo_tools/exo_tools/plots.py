@@ -66,16 +66,10 @@ def _decimate(t, y, max_buckets: int = 3000):
     m = n // k
     tb = t[:m * k].reshape(m, k)
     yb = y[:m * k].reshape(m, k)
-    i_min = np.argmin(yb, axis=1)
-    i_max = np.argmax(yb, axis=1)
-    first = np.minimum(i_min, i_max)
-    second = np.maximum(i_min, i_max)
-    rows = np.arange(m)
-    tt = np.column_stack((tb[rows, first], tb[rows, second])).ravel()
-    yy = np.column_stack((yb[rows, first], yb[rows, second])).ravel()
-    if m * k < n:  # the remainder as it is
-        tt = np.concatenate((tt, t[m * k:]))
-        yy = np.concatenate((yy, y[m * k:]))
+    pick = np.sort(np.column_stack((np.argmin(yb, axis=1), np.argmax(yb, axis=1))), axis=1)
+    # then the remainder as it is
+    tt = np.concatenate((np.take_along_axis(tb, pick, axis=1).ravel(), t[m * k:]))
+    yy = np.concatenate((np.take_along_axis(yb, pick, axis=1).ravel(), y[m * k:]))
     return tt, yy
 
 
@@ -109,8 +103,7 @@ def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOIN
     dp = columns(delta_p_bar, "delta_p_bar", len(t))
     lim = dict(FIG8_DELTA_P_LIMITS_BAR, **(limits_bar or {}))
     for j, (ax, name) in enumerate(zip(axes, joints)):
-        tt, yy = _decimate(t, dp[:, j])
-        ax.plot(tt, yy, color=_C_DP, lw=0.9, label="ΔP command")
+        ax.plot(*_decimate(t, dp[:, j]), color=_C_DP, lw=0.9, label="ΔP command")
         L = lim.get(name, float(np.max(np.abs(dp[:, j]))) or 1.0)
         ax.set_ylim(-1.08 * L, 1.08 * L)
         ax.set_yticks(np.arange(-np.floor(L), np.floor(L) + 0.5, 1.0))
@@ -204,7 +197,6 @@ def fig8_figure(result, replay_q_rad=None, *, metric_start_s: float | None = Non
     mstart = cfg.experiment.metric_start_s if metric_start_s is None else metric_start_s
     F = {j: getattr(cfg.controller.joints, j).F_bar for j in JOINTS}
     limits = {j: max(FIG8_DELTA_P_LIMITS_BAR[j], F[j]) for j in JOINTS}
-    letters = "abcdef"
     plot_control_signals(axes[0], result.t_s, result.delta_p_applied_bar, limits_bar=limits,
                          bounds_bar=F if any(F[j] != limits[j] for j in JOINTS) else None,
                          control_start_s=start)
@@ -214,7 +206,7 @@ def fig8_figure(result, replay_q_rad=None, *, metric_start_s: float | None = Non
         plot_replay(result.t_s, result.q_meas_rad, replay_q_rad, axes=axes[2],
                     metric_start_s=mstart, control_start_s=start)
     for i, ax in enumerate(np.ravel(axes)):
-        ax.set_title(f"({letters[i]}) {ax.get_title()}", fontsize=9.5)
+        ax.set_title(f"({'abcdef'[i]}) {ax.get_title()}", fontsize=9.5)
         ax.set_xlim(float(result.t_s[0]), float(result.t_s[-1] + result.step_s))
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")

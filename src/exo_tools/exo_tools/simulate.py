@@ -15,26 +15,20 @@ Tick k (t_k = t0 + k·Ts, Ts = ``integrator.step_s``)::
     applied(k) = dp(k − loop_delay_ticks)             0 bar before the first command
     plant.step(*applied(k))                           ZOH over [t_k, t_k+1)
 
-Everything that belongs to tick k (the sample at t_k and the command applied from t_k on) is
-row k of the :class:`SimulationResult` arrays; there are N = round(duration/Ts) rows, and the
-state after the last step (t_N) is ``result.final_state``.
+Row k of the :class:`SimulationResult` arrays holds tick k (the sample at t_k and the command
+applied from t_k on); N = round(duration/Ts) rows; the state at t_N is ``result.final_state``.
 
-Plant diagnostics (muscle pressures and forces, actuator torque = JointState effort) cost
-as much as a plant step, so they are not evaluated inside the loop: they come from an exact
-re-run with the recorded applied ΔP (:func:`recompute_diagnostics`), on first access or,
-with ``diagnostics_decimation=n``, with the run.
+Plant diagnostics (muscle pressures and forces, actuator torque = JointState effort) cost a
+plant step each, so they come from an exact re-run with the recorded applied ΔP
+(:func:`recompute_diagnostics`), on first access or with ``diagnostics_decimation=n``.  Row k
+is what the live plant publishes with the sample at t_k: ``delta_p_bar`` of row k =
+``delta_p_applied_bar`` of row k − 1, 0 in row 0.
 
-Diagnostics of row k are what the live plant publishes with the sample at t_k: the state at
-t_k with the command applied over the previous step (``delta_p_bar`` of row k =
-``delta_p_applied_bar`` of row k − 1, 0 in row 0).
+Outputs: :func:`write_bag`, :func:`write_csv`, :func:`model_replay` (Fig. 8 third row);
+metrics in :mod:`exo_tools.metrics`, figures in :mod:`exo_tools.plots`.
 
-Outputs: :func:`write_bag` (the live graph's topics through :mod:`exo_tools.bag`),
-:func:`write_csv` (per tick, units in the column names), :func:`model_replay` (the recorded
-ΔP through the model, Fig. 8 third row); metrics in :mod:`exo_tools.metrics`, figures in
-:mod:`exo_tools.plots`, the command line in :mod:`exo_tools.simulate_cmd` (``exo simulate``).
-
-Speed: by default the loop runs compiled (:mod:`exo_tools.closed_loop`), bit for bit the
-record of stepping the Plant and ControlLoop objects (``fast=False``, what the ROS nodes do;
+By default the loop runs compiled (:mod:`exo_tools.closed_loop`), bit for bit the record of
+stepping the Plant and ControlLoop objects (``fast=False``, what the ROS nodes do;
 docs/ARCHITECTURE.md).  Non-finite inputs (start or reference) run on the objects, whose
 rules handle them.
 
@@ -42,6 +36,7 @@ Pure Python + numpy (no rclpy).  Units: rad, rad/s, bar, N, N·m, s.  Joint orde
 """
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import gc
 import itertools
@@ -280,65 +275,66 @@ def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Simulat
     # The reference of every tick, evaluated up front: the same floats as sampling it in the
     # loop (t_k = t0 + k·Ts both ways), and the loop itself stays short.
     times = [t0 + k * h for k in range(n)]
-    sample = traj.sample
-    refs = [sample(t) for t in times]
+    refs = [traj.sample(t) for t in times]
     qref = [r[0] for r in refs]
 
     c_h, c_k = loop.controllers
     compute = loop.compute
     meas = plant.measured_position
     step = plant.step
-    states = []          # true state at t_k
-    measured = []        # encoder view at t_k
-    ctrl = []            # (dp_h, dp_k, proxy_h, proxy_k, sigma_h, sigma_k, sat_h, sat_k, mode) of tick k
-    applied = []         # command held over [t_k, t_k+1)
-    s_append, m_append, c_append, a_append = states.append, measured.append, ctrl.append, applied.append
+    rows = []            # one per tick, the columns of closed_loop.RECORD
+    modes = []
+    append, m_append = rows.append, modes.append
     pending = [(0.0, 0.0)] * delay     # ring of the commands not yet applied
     n_report = max(1, n // 20) if progress else n + 1
-    rec = None
     for k in range(n):
-        s_append(plant.state)
+        state = plant.state
         qm = meas()
-        m_append(qm)
-        if k % nc == 0:
+        if k % nc == 0:   # else out, internals and mode hold from the last control tick
             dp = compute(times[k], qm, qref[k])
-            rec = (dp[0], dp[1], c_h.proxy_position_rad, c_k.proxy_position_rad,
-                   c_h.sliding_variable_rad, c_k.sliding_variable_rad,
-                   c_h.saturated, c_k.saturated, loop.mode)
-        c_append(rec)  # between control ticks: the held output and its internals
+            out = (dp[0], dp[1])
+            internals = (c_h.proxy_position_rad, c_k.proxy_position_rad, c_h.sliding_variable_rad,
+                         c_k.sliding_variable_rad, c_h.saturated, c_k.saturated)
+            mode = loop.mode
         if delay:
             i = k % delay
-            ah, ak = pending[i]
-            pending[i] = (rec[0], rec[1])
+            applied = pending[i]
+            pending[i] = out
         else:
-            ah, ak = rec[0], rec[1]
-        a_append((ah, ak))
-        step(ah, ak)
+            applied = out
+        append((*state, *qm, *out, *applied, *internals))
+        m_append(mode)
+        step(*applied)
         if k % n_report == 0 and k:
             progress(k / n)
     if progress:
         progress(1.0)
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-
-    x = _table(states, 4)
-    c = _table(ctrl, 9)
     return _result(cfg, plant, traj, delay, nc, h, dec, _table(map(_flatten, refs), 6),
-                   t_s=np.array(times, dtype=float), q_rad=x[:, :2], dq_rad_s=x[:, 2:],
-                   q_meas_rad=_table(measured, 2), delta_p_applied_bar=_table(applied, 2),
-                   delta_p_computed_bar=c[:, 0:2], proxy_position_rad=c[:, 2:4],
-                   sliding_variable_rad=c[:, 4:6], saturated=c[:, 6:8].astype(bool),
-                   mode=c[:, 8].astype(np.uint8), final_state=plant.state, wall_time_s=wall, cpu_time_s=cpu)
+                   _table(rows, len(RECORD)), np.array(modes, dtype=np.uint8),
+                   t_s=np.array(times, dtype=float), final_state=plant.state, wall_time_s=wall,
+                   cpu_time_s=cpu)
 
 
-def _result(cfg, plant, traj, delay, nc, h, dec, ref, **record) -> SimulationResult:
+def _result(cfg, plant, traj, delay, nc, h, dec, ref, rec, mode, **fields) -> SimulationResult:
     """The SimulationResult of either loop: ``ref`` (N, 6) the reference of every tick
-    (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k), ``record`` the loop's own fields."""
+    (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k), ``rec`` (N, len(RECORD)) the loop's record,
+    ``mode`` (N,) the controller mode, ``fields`` the loop's other fields."""
+    col = {name: i for i, name in enumerate(RECORD)}
+
+    def pick(stem):   # (N, 2) copy of the record columns of both joints
+        return rec[:, [col[f"{stem}_hip"], col[f"{stem}_knee"]]]
+
     result = SimulationResult(
         config=cfg, controller_type=cfg.controller.type, reference_type=getattr(traj, "type_name", "custom"),
         rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
         q_ref_rad=ref[:, 0:2], dq_ref_rad_s=ref[:, 2:4], ddq_ref_rad_s2=ref[:, 4:6],
-        control_tick=(np.arange(ref.shape[0]) % nc) == 0, **record)
+        control_tick=(np.arange(ref.shape[0]) % nc) == 0, q_rad=pick("q"), dq_rad_s=pick("w"),
+        q_meas_rad=pick("qm"), delta_p_applied_bar=pick("applied"),
+        delta_p_computed_bar=pick("out"), proxy_position_rad=pick("proxy"),
+        sliding_variable_rad=pick("sigma"), saturated=pick("saturated").astype(bool), mode=mode,
+        **fields)
     if dec:
         result._diagnostics = recompute_diagnostics(result, decimation=dec)
     return result
@@ -349,14 +345,9 @@ def _result(cfg, plant, traj, delay, nc, h, dec, ref, **record) -> SimulationRes
 def _first_control_tick(loop, n: int, nc: int, h: float, t0: float) -> int:
     """The first control tick k (a multiple of nc) that ControlLoop.compute does not hold
     before the start (its own rule, bisected: the ticks before the start come first)."""
-    lo, hi = 0, (n + nc - 1) // nc   # in control ticks; hi: none in range
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if loop.before_start(t0 + mid * nc * h):
-            lo = mid + 1
-        else:
-            hi = mid
-    return min(lo * nc, n)
+    on = bisect.bisect_left(range((n + nc - 1) // nc), True,
+                            key=lambda m: not loop.before_start(t0 + m * nc * h))
+    return min(on * nc, n)
 
 
 def _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> SimulationResult | None:
@@ -371,7 +362,6 @@ def _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -
     if not np.all(np.isfinite(ref)):
         return None
     noise = np.array([plant.noise_sample() for _ in range(n)]) if plant.noise_std_rad > 0.0 else np.zeros((n, 2))
-    # the first control tick of ControlLoop.compute (its own start rule)
     k_on = _first_control_tick(loop, n, nc, h, t0)
     c_h, c_k = loop.controllers
     st, line = plant.state_arrays()
@@ -383,19 +373,9 @@ def _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -
         progress(1.0)
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-    col = {name: i for i, name in enumerate(RECORD)}
-
-    def pick(*names):   # (N, len(names)) copy of the named record columns
-        return rec[:, [col[c] for c in names]]
-
-    return _result(cfg, plant, traj, delay, nc, h, dec, ref,
+    mode = np.where(np.arange(n) >= k_on, Mode.TRACKING, Mode.WAITING).astype(np.uint8)
+    return _result(cfg, plant, traj, delay, nc, h, dec, ref, rec, mode,
                    t_s=t0 + h * np.arange(n, dtype=float),   # = t0 + k·h, bit for bit
-                   q_rad=pick("q_hip", "q_knee"), dq_rad_s=pick("w_hip", "w_knee"),
-                   q_meas_rad=pick("qm_hip", "qm_knee"), delta_p_applied_bar=pick("applied_hip", "applied_knee"),
-                   delta_p_computed_bar=pick("out_hip", "out_knee"), proxy_position_rad=pick("proxy_hip", "proxy_knee"),
-                   sliding_variable_rad=pick("sigma_hip", "sigma_knee"),
-                   saturated=pick("saturated_hip", "saturated_knee").astype(bool),
-                   mode=np.where(np.arange(n) >= k_on, Mode.TRACKING, Mode.WAITING).astype(np.uint8),
                    final_state=tuple(st[:4].tolist()), wall_time_s=wall, cpu_time_s=cpu, fast_path=True)
 
 
@@ -412,9 +392,7 @@ def recompute_diagnostics(result: SimulationResult, decimation: int = 1) -> Plan
     :func:`exo_sim.physics.diagnostics` is evaluated before the step of each such tick."""
     dec = max(1, int(decimation))
     plant = Plant(result.config, rig=result.rig_active)
-    q0 = result.q_rad[0]
-    dq0 = result.dq_rad_s[0]
-    plant.reset(q_rad=(float(q0[0]), float(q0[1])), dq_rad_s=(float(dq0[0]), float(dq0[1])),
+    plant.reset(q_rad=tuple(result.q_rad[0].tolist()), dq_rad_s=tuple(result.dq_rad_s[0].tolist()),
                 t_s=float(result.t_s[0]))
     st, line = plant.state_arrays()
     applied = result.delta_p_applied_bar
@@ -452,9 +430,8 @@ def model_replay(result: SimulationResult, config: Config | None = None, *, rig:
 
     cfg = result.config if config is None else config
     q0 = result.q_meas_rad[0] if measured_start else result.q_rad[0]
-    dq0 = result.dq_rad_s[0]
-    r = replay(cfg, result.t_s, result.delta_p_applied_bar, (float(q0[0]), float(q0[1])),
-               (float(dq0[0]), float(dq0[1])), t_end_s=float(result.t_s[-1]) + result.step_s,
+    r = replay(cfg, result.t_s, result.delta_p_applied_bar, tuple(q0.tolist()),
+               tuple(result.dq_rad_s[0].tolist()), t_end_s=float(result.t_s[-1]) + result.step_s,
                rig=rig)
     n = result.n_ticks
     return ReplayResult(r.t_s[:n], r.q_rad[:n], r.dq_rad_s[:n])
@@ -521,9 +498,8 @@ def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
     per = max(1, int(round(reference_period_s / result.sample_time_s)))
     win = max(per, int(round(reference_window_s / result.sample_time_s)))
     lead = _ns(reference_lead_s)
-    windows = []  # (log_ns, first sample index, last+1)
-    for w0 in range(0, len(rows), per):
-        windows.append((max(t_ns[rows[0]], t_ns[rows[w0]] - lead), w0, min(len(rows), w0 + win)))
+    windows = [(max(t_ns[rows[0]], t_ns[rows[w0]] - lead), w0, min(len(rows), w0 + win))
+               for w0 in range(0, len(rows), per)]   # (log_ns, first sample index, last+1)
     writer = bag.BagWriter(path, overwrite=overwrite, custom_data={
         "exo.source": "exo simulate (offline closed loop)", "exo.config": str(cfg.source),
         "exo.controller": ctype, "exo.reference": result.reference_type,

@@ -63,9 +63,8 @@ def _load(args):
             preset[f"{what}.type"] = value
 
     def hint(err) -> str:
-        if args.reference == "csv" and "reference.csv" in str(err):
-            return " (give the file with --set reference.csv.path=FILE)"
-        return ""
+        csv = args.reference == "csv" and "reference.csv" in str(err)
+        return " (give the file with --set reference.csv.path=FILE)" if csv else ""
     return load_cli_config(args, preset, hint)
 
 
@@ -113,8 +112,7 @@ def run(args: argparse.Namespace, progress) -> dict:
     if args.csv is not None:
         progress(f"writing CSV {args.csv}")
         info = write_csv(result, args.csv)
-        outputs["csv"] = {"path": os.path.abspath(info["path"]), "rows": info["rows"],
-                          "columns": info["columns"]}
+        outputs["csv"] = {**info, "path": os.path.abspath(info["path"])}
     if args.plot is not None:
         from .plots import save_fig8
 

@@ -162,17 +162,9 @@ def make_points(axes: list, random_n, seed: int) -> list:
     import numpy as np
 
     rng = np.random.default_rng(seed)
-    points = []
-    for _ in range(random_n):
-        p = {}
-        for a in axes:
-            if a.values is None:
-                p[a.key] = float(rng.uniform(a.low, a.high))
-            else:
-                v = a.values[int(rng.integers(len(a.values)))]
-                p[a.key] = v.item() if hasattr(v, "item") else v
-        points.append(p)
-    return points
+    return [{a.key: float(rng.uniform(a.low, a.high)) if a.values is None
+             else a.values[int(rng.integers(len(a.values)))] for a in axes}
+            for _ in range(random_n)]
 
 
 # ---------------------------------------------------------------------- one point (worker)
@@ -260,14 +252,10 @@ def _open_out(out: Path, definition: dict) -> dict:
 def _table_rows(axes, records) -> tuple:
     header = ["index"] + [a.key for a in axes] + ["status"]
     header += [f"{j}_{m}" for j in JOINTS for m in METRICS] + ["error"]
-    rows = []
-    for rec in records:
-        row = [rec["index"]] + [rec["values"][a.key] for a in axes] + [rec["status"]]
-        for j in JOINTS:
-            for m in METRICS:
-                row.append(rec["joints"][j][m] if rec["status"] == "ok" else "")
-        row.append(rec.get("error", ""))
-        rows.append(row)
+    rows = [[rec["index"], *(rec["values"][a.key] for a in axes), rec["status"],
+             *(rec["joints"][j][m] if rec["status"] == "ok" else ""
+               for j in JOINTS for m in METRICS),
+             rec.get("error", "")] for rec in records]
     return header, rows
 
 
@@ -300,9 +288,7 @@ def draw_plot(path: Path, axes, records, grid: bool) -> str:
             im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
             ax.set_xticks(range(len(xs)), [f"{x:.4g}" for x in xs], rotation=45)
             ax.set_yticks(range(len(ys)), [f"{y:.4g}" for y in ys])
-            ax.set_xlabel(axes[0].key)
-            ax.set_ylabel(axes[1].key)
-            ax.set_title(f"{j} RMS error [deg]")
+            ax.set(xlabel=axes[0].key, ylabel=axes[1].key, title=f"{j} RMS error [deg]")
             fig.colorbar(im, ax=ax)
     elif len(axes) == 1 and numeric and ok:
         kind = "RMS error against the value"
@@ -310,9 +296,7 @@ def draw_plot(path: Path, axes, records, grid: bool) -> str:
         order = np.argsort(x)
         for ax, j in zip(panels, JOINTS):
             ax.plot(x[order], rms[j][order], "o-")
-            ax.set_xlabel(axes[0].key)
-            ax.set_ylabel("RMS error [deg]")
-            ax.set_title(j)
+            ax.set(xlabel=axes[0].key, ylabel="RMS error [deg]", title=j)
             ax.grid(True, alpha=0.3)
     else:
         kind = "sensitivity bars"
@@ -327,8 +311,8 @@ def draw_plot(path: Path, axes, records, grid: bool) -> str:
                 coef = np.linalg.lstsq(a, rms[j], rcond=None)[0][1:]
             ax.barh(range(len(keys)), coef)
             ax.set_yticks(range(len(keys)), keys)
-            ax.set_xlabel("change of the RMS error [deg] per standard deviation of the value")
-            ax.set_title(f"{j}: sensitivity ({len(ok)} points)")
+            ax.set(xlabel="change of the RMS error [deg] per standard deviation of the value",
+                   title=f"{j}: sensitivity ({len(ok)} points)")
             ax.grid(True, axis="x", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

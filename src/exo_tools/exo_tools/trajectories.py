@@ -58,11 +58,9 @@ class TrajectorySample(NamedTuple):
     ddq_rad_s2: tuple[float, float]
 
 
-# --------------------------------------------------------------------------
-# the analytic laws: plain functions of floats, (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) at t [s]
+# ---- the analytic laws: plain functions of floats, (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) at t [s]
 # from a parameter tuple p.  The classes below call them; the offline loop compiles these
 # same functions to sample a whole run at once (exo_tools.closed_loop).
-# --------------------------------------------------------------------------
 def sinusoid_point(t, p):
     """q_j = c_j − A_j cos(w (t − start)) for t ≥ start, held at c_j − A_j before;
     p = (start [s], w [rad/s], c_hip, c_knee, A_hip, A_knee [rad])."""
@@ -110,9 +108,7 @@ def clamp_to_limits(x, limits):
     return qh, qk, dh, dk, ah, ak
 
 
-# --------------------------------------------------------------------------
-# base class
-# --------------------------------------------------------------------------
+# ---------------------------------------------------------------------- base class
 class Trajectory:
     """Base class: subclasses implement ``_eval(t) -> 6 floats``
     (q_hip, q_knee, dq_hip, dq_knee, ddq_hip, ddq_knee), unclamped, or give the analytic
@@ -137,12 +133,8 @@ class Trajectory:
         return self._law(t, self._law_args)
 
     def sample(self, t_s: float) -> TrajectorySample:
-        """Position, velocity, acceleration of (hip, knee) at t_s (s),
-        clamped to the joint limits.
-
-        Raises:
-            ValueError: if t_s is not a finite number.
-        """
+        """Position, velocity, acceleration of (hip, knee) at t_s (s), clamped to the joint
+        limits; ValueError if t_s is not a finite number."""
         t = float(t_s)
         if not math.isfinite(t):
             raise ValueError(f"t_s must be finite (got {t_s!r})")
@@ -154,9 +146,7 @@ def _pair(v: Sequence[float]) -> tuple[float, float]:
     return (float(v[0]), float(v[1]))
 
 
-# --------------------------------------------------------------------------
-# analytic trajectories: angles (hip, knee) in rad, times in s
-# --------------------------------------------------------------------------
+# ---- analytic trajectories: angles (hip, knee) in rad, times in s
 class SinusoidTrajectory(Trajectory):
     """q_j = c_j − A_j cos(2π (t − start)/period) for t ≥ start; held at
     c_j − A_j with zero velocity before (MODEL.md §4); period_s > 0."""
@@ -200,9 +190,7 @@ class RampTrajectory(Trajectory):
         self._law_args = (float(start_time_s), float(end_time_s), h0, k0, h1, k1, (h1 - h0) / d, (k1 - k0) / d)
 
 
-# --------------------------------------------------------------------------
-# piecewise cubic evaluation for both joints at once (per-tick, plain floats)
-# --------------------------------------------------------------------------
+# ---- piecewise cubic evaluation for both joints at once (per-tick, plain floats)
 class _Cubic2:
     """Piecewise cubics for (hip, knee) on breakpoints x[0] < … < x[m]:
     on [x_i, x_{i+1}) y = ((c3 s + c2) s + c1) s + c0, s = x − x_i.
@@ -225,10 +213,7 @@ class _Cubic2:
             i = int((x - self._x0) * self._inv_h)
         else:
             i = bisect.bisect_right(self._x, x) - 1
-        if i < 0:
-            i = 0
-        elif i >= self._m:
-            i = self._m - 1
+        i = 0 if i < 0 else min(i, self._m - 1)
         s = x - self._x[i]
         a3, a2, a1, a0, b3, b2, b1, b0 = self._c[i]
         return (((a3 * s + a2) * s + a1) * s + a0,
@@ -251,9 +236,7 @@ def _spline_coefs(x: np.ndarray, y: np.ndarray, kind: str) -> np.ndarray:
     return CubicSpline(x, y, bc_type=bc).c
 
 
-# --------------------------------------------------------------------------
-# the two CSV readers' common part
-# --------------------------------------------------------------------------
+# ---- the two CSV readers' common part
 def _csv_table(text: str, name: str):
     """(header line number, header fields, rows): blank and ``#`` lines skipped, fields
     comma separated and stripped; rows yields (line number, fields), each row checked to have
@@ -286,9 +269,7 @@ def _parse(field: str, name: str, lineno: int, column: str) -> float:
     return x
 
 
-# --------------------------------------------------------------------------
-# gait data
-# --------------------------------------------------------------------------
+# ---------------------------------------------------------------------- gait data
 class GaitData(NamedTuple):
     """Mean sagittal angles of one speed: arrays over the gait cycle."""
 
@@ -302,25 +283,16 @@ _GAIT_COLUMNS = ("speed", "cycle_percent",
                  "knee_flexion_mean_minus_sd_deg", "knee_flexion_mean_plus_sd_deg")
 
 
-def _gait_text(path: str | Path | None) -> tuple[str, str]:
-    if path is not None:
-        p = Path(path)
-        return str(p), p.read_text(encoding="utf-8")
-    res = resources.files(__package__ or "exo_tools").joinpath("data", GAIT_DATA_FILE)
-    return f"exo_tools/data/{GAIT_DATA_FILE}", res.read_text(encoding="utf-8")
-
-
 def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
-    """Read the Schwartz 2008 gait file; return {speed: GaitData} with the
-    mean = (mean−SD + mean+SD)/2 of each joint, sorted by cycle percent.
-
-    Args:
-        path: a file in the same format; default the package's copy.
-
-    Raises:
-        ValueError: malformed file (file, line and column named).
-    """
-    name, text = _gait_text(path)
+    """Read the Schwartz 2008 gait file (default the package's copy); return {speed: GaitData}
+    with the mean = (mean−SD + mean+SD)/2 of each joint, sorted by cycle percent.  ValueError
+    for a malformed file (file, line and column named)."""
+    if path is None:
+        name = f"exo_tools/data/{GAIT_DATA_FILE}"
+        res = resources.files(__package__ or "exo_tools").joinpath("data", GAIT_DATA_FILE)
+        text = res.read_text(encoding="utf-8")
+    else:
+        name, text = str(path), Path(path).read_text(encoding="utf-8")
     header_line, header, rows = _csv_table(text, name)
     missing = [c for c in _GAIT_COLUMNS if c not in header]
     if missing:
@@ -332,11 +304,7 @@ def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
                                        for i, c in zip(idx[1:], _GAIT_COLUMNS[1:]))
         by_speed.setdefault(fields[idx[0]], []).append(
             (pct, 0.5 * (h_lo + h_hi), 0.5 * (k_lo + k_hi)))
-    out = {}
-    for speed, r in by_speed.items():
-        a = np.array(sorted(r))
-        out[speed] = GaitData(a[:, 0], a[:, 1], a[:, 2])
-    return out
+    return {speed: GaitData(*np.array(sorted(r)).T) for speed, r in by_speed.items()}
 
 
 class GaitTrajectory(Trajectory):
@@ -378,16 +346,13 @@ class GaitTrajectory(Trajectory):
         # Close the cycle: the 0 % and 100 % rows are different strides.
         h = d.hip_deg * _DEG
         k = d.knee_deg * _DEG
-        h[0] = h[-1] = 0.5 * (h[0] + h[-1])
-        k[0] = k[-1] = 0.5 * (k[0] + k[-1])
+        for y in (h, k):
+            y[0] = y[-1] = 0.5 * (y[0] + y[-1])
         self._spline = _Cubic2(pct, _spline_coefs(pct, h, "periodic"),
                                _spline_coefs(pct, k, "periodic"), uniform=True)
         self._pct_per_s = 100.0 / self.cycle_time_s
-        if initial_rad is None:
-            g = self._gait(self.start_time_s)
-            self.initial_rad = (g[0], g[1])
-        else:
-            self.initial_rad = _pair(initial_rad)
+        self.initial_rad = (self._gait(self.start_time_s)[:2] if initial_rad is None
+                            else _pair(initial_rad))
 
     def _gait(self, t: float):
         # Cycle percent in [0, 100); velocity/acceleration scaled by d%/dt.
@@ -421,40 +386,27 @@ class GaitTrajectory(Trajectory):
                 dds * ek + 2.0 * ds * dk + s * ak)
 
 
-# --------------------------------------------------------------------------
-# CSV playback
-# --------------------------------------------------------------------------
+# ---------------------------------------------------------------------- CSV playback
 def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a trajectory CSV (format in docs/API_exo_control_tools.md).
-
-    Returns:
-        (time_s, hip_rad, knee_rad) as float arrays (degrees converted).
-
-    Raises:
-        ValueError: malformed file; the message names file, line and column.
-        OSError: the file cannot be read.
-    """
+    """(time_s, hip_rad, knee_rad) float arrays (degrees converted) of a trajectory CSV
+    (format in docs/API_exo_control_tools.md).  ValueError for a malformed file (the message
+    names file, line and column), OSError if it cannot be read."""
     name = str(path)
     with open(path, encoding="utf-8") as f:
         text = f.read()
     header_line, header, rows = _csv_table(text, name)
     cols = _csv_columns(header, name, header_line)
-    t: list[float] = []
-    h: list[float] = []
-    k: list[float] = []
+    rows_out: list[tuple[float, float, float]] = []   # (time_s, hip, knee)
     for lineno, fields in rows:
-        time_s, hip, knee = (_parse(fields[i], name, lineno, header[i]) * scale
-                             for i, scale in cols)
-        if t and not time_s > t[-1]:
+        row = tuple(_parse(fields[i], name, lineno, header[i]) * scale for i, scale in cols)
+        if rows_out and not row[0] > rows_out[-1][0]:
             raise ValueError(f"{name}: line {lineno}: column 'time_s': "
                              f"{fields[cols[0][0]]} is not greater than "
-                             f"the previous time {t[-1]!r} (must increase)")
-        t.append(time_s)
-        h.append(hip)
-        k.append(knee)
-    if len(t) < 2:
-        raise ValueError(f"{name}: needs at least 2 data rows (has {len(t)})")
-    return np.array(t), np.array(h), np.array(k)
+                             f"the previous time {rows_out[-1][0]!r} (must increase)")
+        rows_out.append(row)
+    if len(rows_out) < 2:
+        raise ValueError(f"{name}: needs at least 2 data rows (has {len(rows_out)})")
+    return tuple(np.array(rows_out).T.copy())   # each column contiguous
 
 
 def _csv_columns(header: list[str], name: str, lineno: int) -> list[tuple[int, float]]:
@@ -479,17 +431,10 @@ def _csv_columns(header: list[str], name: str, lineno: int) -> list[tuple[int, f
 def write_trajectory_csv(path: str | Path, time_s: Sequence[float],
                          hip: Sequence[float], knee: Sequence[float],
                          comment: str | None = None) -> None:
-    """Write a trajectory CSV readable by :func:`read_trajectory_csv`.
-
-    Args:
-        time_s, hip, knee: equal-length sequences (s, rad, rad).
-        comment: optional text written as leading ``#`` lines.
-
-    Values are written with ``repr`` so that a round trip is exact.
-    """
-    t = [float(v) for v in time_s]
-    a = [float(v) for v in hip]
-    b = [float(v) for v in knee]
+    """Write a trajectory CSV readable by :func:`read_trajectory_csv`: equal-length
+    ``time_s`` [s], ``hip``, ``knee`` [rad], the optional ``comment`` as leading ``#`` lines.
+    Values are written with ``repr`` so that a round trip is exact."""
+    t, a, b = ([float(v) for v in seq] for seq in (time_s, hip, knee))
     if not len(t) == len(a) == len(b):
         raise ValueError("time_s, hip and knee must have the same length")
     lines = []
@@ -539,9 +484,7 @@ class CsvTrajectory(Trajectory):
         return self._pp.eval(x)
 
 
-# --------------------------------------------------------------------------
-# factory from the typed `reference` config
-# --------------------------------------------------------------------------
+# ---- factory from the typed `reference` config
 def _rad(block, name: str) -> tuple[float, float]:
     return (getattr(block.hip, name) * _DEG, getattr(block.knee, name) * _DEG)
 
@@ -561,16 +504,10 @@ _FROM_CONFIG = {
 
 def make_trajectory(reference: ReferenceConfig,
                     joint_limits_rad: Sequence[Sequence[float]] | None = None) -> Trajectory:
-    """The trajectory of a ``reference`` config (``exo_rig.config.ReferenceConfig``, already
-    validated by the loader, paths absolute).
-
-    Args:
-        reference: ``config.reference``; ``reference.type`` selects its block.
-        joint_limits_rad: ((hip_lo, hip_hi), (knee_lo, knee_hi)) rad, default ±π/2.
-
-    Raises:
-        ValueError: a data file that cannot be read or parsed (named with the block).
-    """
+    """The trajectory of ``config.reference`` (``exo_rig.config.ReferenceConfig``, validated by
+    the loader, paths absolute; ``reference.type`` selects its block), ``joint_limits_rad`` as
+    for :class:`Trajectory`.  ValueError for a data file that cannot be read or parsed (named
+    with the block)."""
     where = f"reference.{reference.type}"
     try:
         return _FROM_CONFIG[reference.type](reference.params, joint_limits_rad)
