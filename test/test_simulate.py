@@ -283,6 +283,13 @@ def test_stepping_rule_matches_an_independent_loop(delay, sample_time, rig):
     assert np.array_equal(r.delta_p_computed_bar, computed)
     assert np.array_equal(r.delta_p_applied_bar, applied)
     assert r.final_state == final
+    # the object path of run_closed_loop (fast=False) records the same run
+    slow = run_closed_loop(cfg, loop_delay_ticks=delay, rig=rig, fast=False)
+    assert not slow.fast_path and slow.final_state == final
+    for name in ("t_s", "q_rad", "dq_rad_s", "q_meas_rad", "q_ref_rad", "delta_p_computed_bar",
+                 "delta_p_applied_bar", "control_tick", "proxy_position_rad",
+                 "sliding_variable_rad", "saturated", "mode"):
+        assert np.array_equal(getattr(slow, name), getattr(r, name), equal_nan=True), name
     every = round(sample_time / 0.0005)
     assert r.sample_time_s == pytest.approx(sample_time)
     assert np.array_equal(r.control_tick, np.arange(r.n_ticks) % every == 0)
