@@ -24,11 +24,6 @@ from exo_rig.contract import JOINT_NAMES
 from exo_sim.plant import PlantDiverged, plant_parameters, settled_state
 from exo_sim.replay import at_positions, grid_positions, numeric_model_keys, run_steps, zoh_indices
 
-__all__ = [
-    "IdentifyError", "ParamSpec", "RunData", "ALIASES", "resolve_params", "replay_members",
-    "flatten_config", "identify", "IdentifyResult", "numeric_model_keys", "fitted_config",
-]
-
 
 class IdentifyError(ValueError):
     """A user error in an identification request (unknown parameter, nothing to fit, ...)."""
@@ -97,29 +92,30 @@ _TAU_GUESS = 0.01
 _ZERO_SCALE = {"model.alpha.alpha0": 0.1, "rig.valve.time_constant_s": 0.02}
 
 
+def _section(cfg: Config, dotted: str) -> tuple:
+    """(the config object holding the key ``dotted``, the key's last name)."""
+    *path, name = dotted.split(".")
+    obj: Any = cfg
+    for part in path:
+        obj = getattr(obj, part)
+    return obj, name
+
+
 def _lower_bound(cfg: Config, dotted: str) -> tuple:
     """(lower bound, strict) of a numeric key from the config schema (``gt``/``ge`` of the
     field); alpha0 >= 0 in the cosine modes (exo_rig.config._check_model)."""
     if dotted == "model.alpha.alpha0":
-        return (0.0, False) if cfg.model.alpha.mode != "const" else (0.0, True)
-    obj: Any = cfg
-    parts = dotted.split(".")
-    for part in parts[:-1]:
-        obj = getattr(obj, part)
-    for f in dataclasses.fields(obj):
-        if f.name == parts[-1]:
-            if f.metadata.get("gt") is not None:
-                return float(f.metadata["gt"]), True
-            if f.metadata.get("ge") is not None:
-                return float(f.metadata["ge"]), False
+        return 0.0, cfg.model.alpha.mode == "const"
+    obj, name = _section(cfg, dotted)
+    meta = {f.name: f.metadata for f in dataclasses.fields(obj)}.get(name, {})
+    for bound, strict in (("gt", True), ("ge", False)):
+        if meta.get(bound) is not None:
+            return float(meta[bound]), strict
     return -math.inf, False
 
 
 def _get(cfg: Config, dotted: str) -> float:
-    obj: Any = cfg
-    for part in dotted.split("."):
-        obj = getattr(obj, part)
-    return float(obj)
+    return float(getattr(*_section(cfg, dotted)))
 
 
 @dataclass(frozen=True)
@@ -138,6 +134,16 @@ class ParamSpec:
 
     def assign(self, value: float) -> dict:
         return {k: value * w for k, w in zip(self.keys, self.weights)}
+
+
+def _assign_all(specs: Sequence[ParamSpec], values) -> dict:
+    """The dotted overrides that set each spec to its value in ``values``."""
+    return {k: v for s, value in zip(specs, values) for k, v in s.assign(float(value)).items()}
+
+
+def _stacked(angles) -> np.ndarray:
+    """(N, 2) angle arrays, one per run, as one flat vector (the residual layout)."""
+    return np.concatenate([np.asarray(q, dtype=float).reshape(-1) for q in angles])
 
 
 def resolve_params(names: Sequence[str], cfg: Config) -> tuple:
@@ -168,18 +174,17 @@ def resolve_params(names: Sequence[str], cfg: Config) -> tuple:
     # the damping pair: only the sum is identifiable (MODEL.md I-11)
     for sname, (ka, kb) in _SUMS.items():
         have = [k for _, k in keys]
+        a, b = ka.split(".")[-1], kb.split(".")[-1]
         if ka in have and kb in have:
-            warnings.append(
-                f"{ka.split('.')[-1]} and {kb.split('.')[-1]} requested together: the joint damping depends only "
-                f"on their sum (MODEL.md I-11, damping: {cfg.model.damping}); fitting {sname} with their ratio fixed")
+            warnings.append(f"{a} and {b} requested together: the joint damping depends only on their sum "
+                            f"(MODEL.md I-11, damping: {cfg.model.damping}); fitting {sname} with their ratio fixed")
             pos = min(have.index(ka), have.index(kb))
             keys = [x for x in keys if x[1] not in (ka, kb)]
             keys.insert(pos, (sname, sname))
         elif ka in have or kb in have:
-            one = ka if ka in have else kb
-            other = kb if one == ka else ka
-            warnings.append(f"{one.split('.')[-1]}: the angles determine only the sum with "
-                            f"{other.split('.')[-1]} (MODEL.md I-11); fitting it with {other.split('.')[-1]} fixed")
+            one, other = (a, b) if ka in have else (b, a)
+            warnings.append(f"{one}: the angles determine only the sum with {other} (MODEL.md I-11); "
+                            f"fitting it with {other} fixed")
     seen = set()
     specs = []
     for name, key in keys:
@@ -397,8 +402,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         raise IdentifyError("no runs to fit")
     h = float(flat.integrator.step_s)
     prepared = [_prepare(r, h) for r in runs]
-    q_meas = [np.asarray(r.q_rad, dtype=float) for r in runs]
-    y = np.concatenate([q.reshape(-1) for q in q_meas])
+    y = _stacked(r.q_rad for r in runs)
     p = len(specs)
     n_res = y.size
     if n_res <= p:
@@ -417,27 +421,13 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     last_jac = [None, None]
     penalty = 10.0  # rad: residual of a member that is invalid or diverges
 
-    def members_of(xs):
-        mem = []
-        for x in xs:
-            d = {}
-            for s, xi in zip(specs, x):
-                d.update(s.assign(s.start + s.scale * xi))
-            mem.append(d)
-        return mem
-
     def residuals_of(xs):
         if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s:
             raise _Timeout()
-        sims = replay_members(flat, members_of(xs), runs, valve=use_valve, prepared=prepared)
+        members = [_assign_all(specs, start + scale * x) for x in xs]
+        sims = replay_members(flat, members, runs, valve=use_valve, prepared=prepared)
         counters["replays"] += len(xs)
-        out = []
-        for sim in sims:
-            if sim is None:
-                out.append(np.full(n_res, penalty))
-            else:
-                out.append(np.concatenate([q.reshape(-1) for q in sim]) - y)
-        return out
+        return [np.full(n_res, penalty) if sim is None else _stacked(sim) - y for sim in sims]
 
     def fun(x):
         key = x.tobytes()
@@ -455,16 +445,12 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     def jac(x):
         r0 = fun(x)
         hs = rel_step * np.maximum(1.0, np.abs(x))
-        xs = []
-        for i in range(p):
-            xi = x.copy()
-            # step inward at an upper bound
-            xi[i] = x[i] + hs[i] if x[i] + hs[i] <= upper[i] else x[i] - hs[i]
-            xs.append(xi)
+        steps = np.where(x + hs <= upper, hs, -hs)   # inward at an upper bound
+        xs = [x.copy() for _ in range(p)]
+        for i, xi in enumerate(xs):
+            xi[i] += steps[i]
         rs = residuals_of(xs)
-        J = np.empty((n_res, p))
-        for i in range(p):
-            J[:, i] = (rs[i] - r0) / (xs[i][i] - x[i])
+        J = np.column_stack([(rs[i] - r0) / (xs[i][i] - x[i]) for i in range(p)])
         counters["iter"] += 1
         vals = ", ".join(f"{s.name}={s.start + s.scale * xi:.6g}" for s, xi in zip(specs, x))
         say(f"identify: iteration {counters['iter']:2d}  cost {0.5 * float(r0 @ r0):.6e}  "
@@ -484,13 +470,12 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     if 0.5 * float(r_start @ r_start) >= 0.5 * n_res * penalty ** 2 * 0.999:
         raise IdentifyError("the starting model cannot replay these runs (invalid or diverging)")
     # "before" = the config as given (a valve_tau started at a guess is 0 there)
+    r_before = r_start
     if any(s.note.startswith("started at") for s in specs):
         orig = {k: _get(flat, k) for s in specs for k in s.keys}
         sim = replay_members(flat, [orig], runs, valve=use_valve, prepared=prepared)[0]
-        r_before = (np.concatenate([q.reshape(-1) for q in sim]) - y) if sim is not None else r_start
+        r_before = r_start if sim is None else _stacked(sim) - y
         counters["replays"] += 1
-    else:
-        r_before = r_start
     cost_before = 0.5 * float(r_before @ r_before)
     time_limit_s = max_time_s
     try:
@@ -508,10 +493,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         x_hat = best["x"]
     r_hat = fun(x_hat)
     # Jacobian at the solution (reuse the last one if it was taken there)
-    if last_jac[0] == x_hat.tobytes():
-        J = last_jac[1]
-    else:
-        J = jac(x_hat)
+    J = last_jac[1] if last_jac[0] == x_hat.tobytes() else jac(x_hat)
     cost_after = 0.5 * float(r_hat @ r_hat)
     n_warn_before = len(warnings)
     dof = max(n_res - p, 1)
@@ -558,16 +540,14 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     rho = min(max(ac, 0.0), 0.999)
     ar1_factor = math.sqrt((1.0 + rho) / (1.0 - rho))
     # RMS per joint before / after: per run (rows (N, 2) of each run in turn), and over all
-    bounds = np.cumsum([q.shape[0] for q in q_meas])[:-1]
+    bounds = np.cumsum([len(r.q_rad) for r in runs])[:-1]
 
     def rms(r):
         return np.array([np.sqrt(np.mean(e * e, axis=0)) for e in np.split(r.reshape(-1, 2), bounds)])
     rb, ra = rms(r_before), rms(r_hat)
     all_b, all_a = (np.sqrt(np.mean(r.reshape(-1, 2) ** 2, axis=0)) for r in (r_before, r_hat))
     estimate = start + scale * x_hat
-    overrides = {}
-    for s, v in zip(specs, estimate):
-        overrides.update(s.assign(float(v)))
+    overrides = _assign_all(specs, estimate)
     for w in warnings[n_warn_before:]:
         say(f"identify: warning: {w}")
     return IdentifyResult(specs, start, estimate, se, corr, cond_jtj, rb, ra, all_b, all_a,

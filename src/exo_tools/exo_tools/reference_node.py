@@ -63,11 +63,6 @@ class ReferenceNode(Node):
         p = declare_parameters(self, PARAMETERS)
         apply_realtime_priority(self, 0, p["reception_priority"])   # its threads: chrt's
         cfg = load_experiment_config(self, p["config_file"])
-        self.time_origin = p["time_origin"]
-        self.window_s = p["window_s"]
-        self.lead_s = p["lead_s"]
-        self.duration_s = p["duration_s"]
-
         overrides = {}
         if p["reference_type"]:
             overrides["reference.type"] = p["reference_type"]
@@ -77,28 +72,26 @@ class ReferenceNode(Node):
             cfg = with_overrides(cfg, overrides)
         self.trajectory = make_reference(cfg)
         self.step_s = float(cfg.integrator.step_s)
-        self.sample_time_s = float(cfg.controller.sample_time_s)
-        self.substeps = max(1, int(round(self.sample_time_s / self.step_s)))
-        self.dt_ns = seconds_to_ns(self.sample_time_s)
-        self.window_samples = max(1, int(round(self.window_s / self.sample_time_s)))
-        self._lead_ns = seconds_to_ns(self.lead_s)
-        self._end_ns = seconds_to_ns(self.duration_s) if self.duration_s > 0 else None
+        sample_time_s = float(cfg.controller.sample_time_s)
+        self.substeps = max(1, int(round(sample_time_s / self.step_s)))
+        self.dt_ns = seconds_to_ns(sample_time_s)
+        self.window_samples = max(1, int(round(p["window_s"] / sample_time_s)))
+        self.window_ns = self.window_samples * self.dt_ns
+        self._lead_ns = seconds_to_ns(p["lead_s"])
+        self._end_ns = seconds_to_ns(p["duration_s"]) if p["duration_s"] > 0 else None
 
         self._pub = self.create_publisher(JointTrajectory, REFERENCE, reference_qos(p["qos_depth"]))
         self.epoch_ns: int | None = None
         self.next_window = 0
         self._js_sub = None
         self._ready = {}   # window index -> bytes encoded with epoch 0 (stamp patched later)
-        if self.time_origin == "first_joint_state":
+        if p["time_origin"] == "first_joint_state":
             # The first windows are due the moment the first sample arrives: encode them now
             # (they do not depend on the epoch but for the header stamp, patched in then).
-            first = 0
-            while first * self.window_samples * self.dt_ns <= self._lead_ns:
-                self._ready[first] = self._encode(first, 0)
-                first += 1
+            self._ready = {m: self._encode(m, 0) for m in range(self._lead_ns // self.window_ns + 1)}
             self._js_sub = self.create_subscription(JointState, JOINT_STATES,
                                                     self._on_joint_state, stream_qos())
-        elif self.time_origin == "zero":
+        elif p["time_origin"] == "zero":
             self.epoch_ns = 0
         else:
             self.epoch_ns = self.get_clock().now().nanoseconds
@@ -106,8 +99,8 @@ class ReferenceNode(Node):
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"reference {getattr(self.trajectory, 'type_name', 'custom')}: windows of "
-            f"{self.window_samples} samples ({self.window_s:g} s) published {self.lead_s:g} s "
-            f"ahead, epoch: {self.time_origin}")
+            f"{self.window_samples} samples ({p['window_s']:g} s) published {p['lead_s']:g} s "
+            f"ahead, epoch: {p['time_origin']}")
         self._publish_due()
 
     def _on_joint_state(self, msg: JointState) -> None:
@@ -123,18 +116,14 @@ class ReferenceNode(Node):
             self.destroy_subscription(self._js_sub)  # only the epoch was needed
             self._js_sub = None
         now_exp = self.get_clock().now().nanoseconds - self.epoch_ns
-        window_ns = self.window_samples * self.dt_ns
-        if now_exp > (self.next_window + 1) * window_ns:
+        if now_exp > (self.next_window + 1) * self.window_ns:
             # Windows wholly in the past are of no use to anyone: start at the current one.
-            self.next_window = now_exp // window_ns
-        while True:
-            start = self.next_window * self.window_samples * self.dt_ns
-            if start - self._lead_ns > now_exp:
-                break
-            if self._end_ns is not None and start >= self._end_ns:
-                break
+            self.next_window = now_exp // self.window_ns
+        start = self.next_window * self.window_ns
+        while start - self._lead_ns <= now_exp and (self._end_ns is None or start < self._end_ns):
             self._pub.publish(self.window(self.next_window))
             self.next_window += 1
+            start += self.window_ns
 
     def window(self, m: int) -> bytes:
         """Window m as the CDR bytes of a JointTrajectory (header.stamp = the epoch)."""
@@ -146,16 +135,9 @@ class ReferenceNode(Node):
         return bytes(data)
 
     def _encode(self, m: int, epoch_ns: int) -> bytes:
-        sample = self.trajectory.sample
-        k0 = m * self.window_samples
-        times, pos, vel, acc = [], [], [], []
-        for k in range(k0, k0 + self.window_samples):
-            q, dq, ddq = sample((k * self.substeps) * self.step_s)
-            times.append(k * self.dt_ns)
-            pos.append(q)
-            vel.append(dq)
-            acc.append(ddq)
-        return encode_joint_trajectory(epoch_ns, JOINT_NAMES, times, pos, vel, acc)
+        ks = range(m * self.window_samples, (m + 1) * self.window_samples)
+        pos, vel, acc = zip(*(self.trajectory.sample(k * self.substeps * self.step_s) for k in ks))
+        return encode_joint_trajectory(epoch_ns, JOINT_NAMES, [k * self.dt_ns for k in ks], pos, vel, acc)
 
 
 def main(args=None) -> None:

@@ -37,20 +37,10 @@ class UsageError(Exception):
     """A bad option of the rig script: one line, exit status 2."""
 
 
-def _mode_names() -> dict:
-    from exo_control.control_loop import Mode
-    return {int(m): m.name for m in Mode}
-
-
 def preflight(config: str | None, duration: str | None, controller: str | None = None,
               reference: str | None = None) -> tuple[str, float]:
     """(absolute config path, duration [s]) of a run, or UsageError saying what is wrong."""
-    from exo_rig.config import (
-        ConfigError,
-        default_config_path,
-        load_config,
-        with_overrides,
-    )
+    from exo_rig.config import ConfigError, default_config_path, load_config, with_overrides
 
     if duration is not None:
         try:
@@ -82,11 +72,8 @@ def preflight(config: str | None, duration: str | None, controller: str | None =
 def _check_list(pairs) -> dict:
     """``["nodes=ok", "bag=no metadata.yaml"]`` -> {"nodes": None, "bag": "no metadata.yaml"}
     (None = passed, else the reason it failed)."""
-    checks = {}
-    for text in pairs:
-        name, _, verdict = text.partition("=")
-        checks[name] = None if verdict == "ok" else (verdict or "failed")
-    return checks
+    split = (text.partition("=") for text in pairs)
+    return {name: None if verdict == "ok" else (verdict or "failed") for name, _, verdict in split}
 
 
 # /diagnostics keys that are figures of the last window of a status (about a second), not
@@ -109,15 +96,9 @@ def node_counters(reader) -> dict:
     last = {}
     for m in reader.messages(["/diagnostics"]):
         for status in m.message.status:
-            values = {}
-            for kv in status.values:
-                if kv.key in WINDOW_KEYS:
-                    continue
-                value = parse_value(kv.value)   # None: NaN or inf
-                if value is None or (isinstance(value, str) and not value.strip()):
-                    continue
-                values[kv.key] = value
-            last[status.name] = values
+            values = ((kv.key, parse_value(kv.value)) for kv in status.values if kv.key not in WINDOW_KEYS)
+            last[status.name] = {key: v for key, v in values   # v None: NaN or inf
+                                 if v is not None and not (isinstance(v, str) and not v.strip())}
     return last
 
 
@@ -126,6 +107,7 @@ def tracking(reader, cfg) -> dict:
     control start in a run too short for it) and the share of ticks in each mode."""
     import numpy as np
 
+    from exo_control.control_loop import Mode
     from exo_tools import bag
     from exo_tools.metrics import tracking_metrics
 
@@ -138,7 +120,7 @@ def tracking(reader, cfg) -> dict:
     # a run too short for the metric window: from the control start, or all of it
     start = next((s for s in (cfg.experiment.metric_start_s, cfg.experiment.control_start_s)
                   if t[-1] > s), 0.0)
-    names = _mode_names()
+    names = {int(m): m.name for m in Mode}
     modes, counts = np.unique(cs.mode, return_counts=True)
     period_ms = np.diff(js.t_ns) / 1e6
     # A tick answered without a reference (SAFE_STALE_REFERENCE) has none to be compared
@@ -231,15 +213,6 @@ def loop_figures(reader) -> dict:
     return out
 
 
-def replay(path: str, cfg) -> dict:
-    """`exo replay`'s figures for the bag (raises ValidationError when it cannot replay)."""
-    from exo_tools.validate import validate_bag
-
-    s = validate_bag(path, cfg).summary
-    return {"joints": s["joints"], "model": s["replay"]["model"],
-            "duration_s": s["replay"]["duration_s"], "warnings": s["warnings"]}
-
-
 def one_line(err: BaseException) -> str:
     return " ".join(str(err).split()) or type(err).__name__
 
@@ -249,7 +222,7 @@ def build_summary(bag_path: str, config: str, checks: dict) -> dict:
     reason instead of an exception."""
     from exo_rig.config import load_config
     from exo_tools.bag import BagError, BagReader
-    from exo_tools.validate import ValidationError
+    from exo_tools.validate import ValidationError, validate_bag
 
     summary: dict[str, Any] = {"bag": os.path.abspath(bag_path), "config": config,
                                "checks": dict(checks)}
@@ -272,16 +245,14 @@ def build_summary(bag_path: str, config: str, checks: dict) -> dict:
     except BagError as err:
         summary["checks"]["bag"] = one_line(err)
         return summary
-    try:
-        summary["replay"] = replay(bag_path, cfg)
+    try:   # `exo replay`'s figures for the bag
+        s = validate_bag(bag_path, cfg).summary
+        summary["replay"] = {"joints": s["joints"], "model": s["replay"]["model"],
+                             "duration_s": s["replay"]["duration_s"], "warnings": s["warnings"]}
         summary["checks"]["replay"] = None
     except (ValidationError, BagError, ValueError) as err:
         summary["checks"]["replay"] = one_line(err)
     return summary
-
-
-def failed_checks(summary: dict) -> dict:
-    return {name: why for name, why in summary["checks"].items() if why is not None}
 
 
 def _fmt(value) -> str:
@@ -368,14 +339,6 @@ def finite(value):
     return value
 
 
-def write_summary(summary: dict, log_dir: str) -> str:
-    path = os.path.join(log_dir, SUMMARY_FILE)
-    text = json.dumps(finite(summary), indent=1, allow_nan=False, default=str)
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(text + "\n")
-    return path
-
-
 # ----------------------------------------------------------------------------- command
 
 
@@ -384,14 +347,11 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="action", required=True)
     pre = sub.add_parser("preflight")
-    pre.add_argument("--config")
-    pre.add_argument("--duration")
-    pre.add_argument("--controller")
-    pre.add_argument("--reference")
+    for option in ("--config", "--duration", "--controller", "--reference"):
+        pre.add_argument(option)
     summ = sub.add_parser("summary")
-    summ.add_argument("bag")
-    summ.add_argument("config")
-    summ.add_argument("log_dir")
+    for name in ("bag", "config", "log_dir"):
+        summ.add_argument(name)
     summ.add_argument("--check", action="append", default=[], metavar="NAME=ok|REASON")
     args = parser.parse_args(argv)
     if args.action == "preflight":
@@ -408,9 +368,11 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         from exo_tools.cli import quiet_broken_pipe
         quiet_broken_pipe()
-    path = write_summary(summary, args.log_dir)
+    path = os.path.join(args.log_dir, SUMMARY_FILE)
+    with open(path, "w", encoding="utf-8") as fh:   # summary is finite(): JSON has no NaN
+        fh.write(json.dumps(summary, indent=1, allow_nan=False, default=str) + "\n")
     print(f"summary: {path}", file=sys.stderr)
-    failed = failed_checks(summary)
+    failed = [name for name, why in summary["checks"].items() if why is not None]
     if failed:
         print(f"run_rig: FAILED checks: {', '.join(failed)} (reasons above and in {path})",
               file=sys.stderr)
