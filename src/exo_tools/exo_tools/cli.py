@@ -157,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _print_human(summary: Any, indent: int = 0) -> None:
+def _print_human(summary: dict | list, indent: int = 0) -> None:
     pad = "  " * indent
     if isinstance(summary, dict):
         for key, value in summary.items():
@@ -173,8 +173,6 @@ def _print_human(summary: Any, indent: int = 0) -> None:
                 _print_human(item, indent + 1)
             else:
                 print(f"{pad}- {_fmt(item)}")
-    else:
-        print(f"{pad}{_fmt(summary)}")
 
 
 def _fmt(value: Any) -> str:

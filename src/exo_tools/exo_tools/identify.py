@@ -246,8 +246,7 @@ def flatten_config(cfg: Config, rig: bool | None = None) -> Config:
 class _Prepared:
     """A run on the integration grid of step h."""
 
-    n: int                  # number of steps
-    dp_hip: np.ndarray      # (n,) ΔP held over each step [bar]
+    dp_hip: np.ndarray      # (number of steps,) ΔP held over each step [bar]
     dp_knee: np.ndarray
     meas_idx: np.ndarray    # (N,) grid index of each JointState (or fractional)
     meas_w: np.ndarray | None  # None if every JointState is on the grid, else interpolation weights
@@ -259,7 +258,7 @@ def _prepare(run: RunData, h: float) -> _Prepared:
     n = int(math.floor(t[-1] / h + 1e-9))
     idx = zoh_indices(np.asarray(run.cmd_t_s, dtype=float), np.arange(n) * h, h)
     dp = np.asarray(run.dp_bar, dtype=float)
-    return _Prepared(n, dp[idx, 0], dp[idx, 1], *grid_positions(t, h, n), run)
+    return _Prepared(dp[idx, 0], dp[idx, 1], *grid_positions(t, h, n), run)
 
 
 def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Sequence,
@@ -452,7 +451,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         rs = residuals_of(xs)
         J = np.column_stack([(rs[i] - r0) / (xs[i][i] - x[i]) for i in range(p)])
         counters["iter"] += 1
-        vals = ", ".join(f"{s.name}={s.start + s.scale * xi:.6g}" for s, xi in zip(specs, x))
+        vals = ", ".join(f"{s.name}={v:.6g}" for s, v in zip(specs, start + scale * x))
         say(f"identify: iteration {counters['iter']:2d}  cost {0.5 * float(r0 @ r0):.6e}  "
             f"rms {math.degrees(math.sqrt(float(r0 @ r0) / n_res)):.4f} deg  {vals}  "
             f"({time.perf_counter() - t_start:.1f} s)")
@@ -496,8 +495,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     J = last_jac[1] if last_jac[0] == x_hat.tobytes() else jac(x_hat)
     cost_after = 0.5 * float(r_hat @ r_hat)
     n_warn_before = len(warnings)
-    dof = max(n_res - p, 1)
-    s2 = 2.0 * cost_after / dof
+    s2 = 2.0 * cost_after / max(n_res - p, 1)   # residual variance, n_res - p degrees of freedom
     col = np.linalg.norm(J, axis=0)
     dead = [specs[i].name for i in range(p) if not col[i] > 1e-12 * max(1.0, col.max(initial=0.0))]
     if dead:
@@ -523,8 +521,8 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
             if abs(corr[i, j]) > 0.95:
                 warnings.append(f"{specs[i].name} and {specs[j].name} are strongly correlated "
                                 f"(ρ = {corr[i, j]:+.3f}): the runs determine mainly a combination of them")
-    for i in range(p):
-        est = specs[i].start + specs[i].scale * x_hat[i]
+    estimate = start + scale * x_hat
+    for i, est in enumerate(estimate):
         ref = abs(est) if est != 0 else abs(specs[i].start)
         if ref > 0 and se[i] > 0.5 * ref:
             warnings.append(f"{specs[i].name}: standard error {se[i]:.3g} is over 50 % of "
@@ -546,7 +544,6 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         return np.array([np.sqrt(np.mean(e * e, axis=0)) for e in np.split(r.reshape(-1, 2), bounds)])
     rb, ra = rms(r_before), rms(r_hat)
     all_b, all_a = (np.sqrt(np.mean(r.reshape(-1, 2) ** 2, axis=0)) for r in (r_before, r_hat))
-    estimate = start + scale * x_hat
     overrides = _assign_all(specs, estimate)
     for w in warnings[n_warn_before:]:
         say(f"identify: warning: {w}")
@@ -557,12 +554,10 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
 
 def fitted_config(cfg: Config, result: IdentifyResult, rig: bool | None = None) -> Config:
     """``cfg`` (flattened) with the fitted values; if the valve dynamics were part of the fit,
-    the rig section is enabled (its valve is then part of the identified model)."""
-    rig_active = cfg.rig.enabled if rig is None else bool(rig)
-    flat = flatten_config(cfg, rig_active)
+    the rig section is enabled (its valve is then part of the identified model), else disabled
+    (the fitted model is the nominal one, replayed with the rig off)."""
+    flat = flatten_config(cfg, rig)
     over = dict(result.overrides)
-    if result.valve and not flat.rig.enabled:
-        over["rig.enabled"] = True
-    elif not result.valve and flat.rig.enabled:
-        over["rig.enabled"] = False  # the fitted model is the nominal one (replayed with the rig off)
+    if result.valve != flat.rig.enabled:
+        over["rig.enabled"] = result.valve
     return with_overrides(flat, over)

@@ -71,8 +71,7 @@ def write_fitted_config(path: str, base_path: str, base_cfg, fitted_cfg, overrid
         # base's active rig overrides would shadow
         rig_key = "rig.model_overrides."
         shadowed = base_cfg.rig.model_overrides if rig_active else {}
-        ordered = {k: v for k, v in overrides.items() if not k.startswith(rig_key)}
-        ordered.update({k: v for k, v in overrides.items() if k.startswith(rig_key)})
+        ordered = dict(sorted(overrides.items(), key=lambda kv: kv[0].startswith(rig_key)))
         ordered.update({rig_key + k.removeprefix("model."): v for k, v in overrides.items()
                         if k.startswith("model.") and k.removeprefix("model.") in shadowed})
         rel = os.path.relpath(os.path.abspath(base_path), os.path.dirname(os.path.abspath(path)))

@@ -151,17 +151,15 @@ def run(args: argparse.Namespace, progress) -> dict:
         v = validate_bag(args.bag, cfg, rig=args.rig, max_lag_s=args.max_lag, **opts)
     except ValidationError as err:
         raise CliError(str(err)) from None
-    for w in v.summary["warnings"]:
-        progress(f"warning: {w}")
     s = v.summary
+    for w in s["warnings"]:
+        progress(f"warning: {w}")
     progress(f"replayed {s['replay']['duration_s']:.3f} s of {args.bag} through {os.path.basename(config_path)} "
              f"({s['replay']['model']}) in {s['replay']['load_time_s'] + s['replay']['replay_time_s']:.3f} s "
              f"(load {s['replay']['load_time_s']:.3f} s, replay {s['replay']['replay_time_s']:.3f} s)")
-    s["replay"]["config"] = config_path
-    s["replay"]["overrides"] = sets
+    s["replay"].update(config=config_path, overrides=sets)
     if args.plot is not None:
         path = save_replay_plot(args.plot, v)
         s["plot"] = os.path.abspath(path)
         progress(f"plot written to {args.plot}")
-    # bag info trimmed for the person reading it; --json keeps everything
     return s
