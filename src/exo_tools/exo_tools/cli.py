@@ -12,10 +12,9 @@ prints that summary as one JSON object on stdout (progress goes to stderr); with
 --json it is printed for a person. A user error (bad file, bad option) is raised as
 `CliError` and ends the command with exit code 2 and a one-line message.
 
-Every option that names a file or directory to write is declared with
-`add_output_option`; `main` checks them all before the subcommand runs (one rule: an
-existing path is refused unless `--overwrite`, which that helper adds). A reader that
-closes stdout early (`exo bag info BAG | head`) ends the command quietly.
+Every output path is declared with `add_output_option` and checked by `main` before the
+subcommand runs. A reader that closes stdout early (`exo bag info BAG | head`) ends the
+command quietly.
 """
 from __future__ import annotations
 
@@ -28,7 +27,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-# subcommand -> module implementing it (imported only when that subcommand runs)
+# subcommand -> the module implementing it (all imported when the parser is built)
 SUBCOMMANDS = {
     "simulate": "exo_tools.simulate_cmd",
     "replay": "exo_tools.replay_cmd",

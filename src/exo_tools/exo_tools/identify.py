@@ -300,10 +300,6 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
 # -------------------------------------------------------------------------------- identification
 
 
-class _Timeout(Exception):
-    pass
-
-
 @dataclass
 class IdentifyResult:
     specs: list
@@ -422,7 +418,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
 
     def residuals_of(xs):
         if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s:
-            raise _Timeout()
+            raise TimeoutError
         members = [_assign_all(specs, start + scale * x) for x in xs]
         sims = replay_members(flat, members, runs, valve=use_valve, prepared=prepared)
         counters["replays"] += len(xs)
@@ -482,7 +478,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
                             x_scale=1.0, max_nfev=max_iterations, xtol=1e-8, ftol=1e-8, gtol=1e-8)
         x_hat = sol.x
         status = "converged" if sol.status > 0 else "iteration limit" if sol.status == 0 else str(sol.status)
-    except _Timeout:
+    except TimeoutError:   # raised by residuals_of at the time limit
         x_hat = best["x"]
         status = f"time limit ({max_time_s} s): best estimate so far"
         warnings.append(f"stopped at the time limit of {max_time_s} s before convergence")
@@ -539,10 +535,8 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     ar1_factor = math.sqrt((1.0 + rho) / (1.0 - rho))
     # RMS per joint before / after: per run (rows (N, 2) of each run in turn), and over all
     bounds = np.cumsum([len(r.q_rad) for r in runs])[:-1]
-
-    def rms(r):
-        return np.array([np.sqrt(np.mean(e * e, axis=0)) for e in np.split(r.reshape(-1, 2), bounds)])
-    rb, ra = rms(r_before), rms(r_hat)
+    rb, ra = (np.array([np.sqrt(np.mean(e * e, axis=0)) for e in np.split(r.reshape(-1, 2), bounds)])
+              for r in (r_before, r_hat))
     all_b, all_a = (np.sqrt(np.mean(r.reshape(-1, 2) ** 2, axis=0)) for r in (r_before, r_hat))
     overrides = _assign_all(specs, estimate)
     for w in warnings[n_warn_before:]:
