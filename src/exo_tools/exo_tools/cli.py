@@ -91,10 +91,10 @@ def add_config_options(parser: argparse.ArgumentParser, rig_help: str) -> None:
     parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None, help=rig_help)
 
 
-def require_positive(flag: str, value: float | None, unit: str = "s") -> None:
-    """CliError unless ``value`` is None (not given) or a finite number > 0."""
+def require_positive(flag: str, value: float | None) -> None:
+    """CliError unless ``value`` [s] is None (not given) or a finite number > 0."""
     if value is not None and not (math.isfinite(value) and value > 0):
-        raise CliError(f"{flag} must be > 0 {unit}, got {value:g}")
+        raise CliError(f"{flag} must be > 0 s, got {value:g}")
 
 
 def add_output_option(parser: argparse.ArgumentParser, flag: str, *, directory: bool = False,

@@ -90,6 +90,7 @@ _DISCRETE = {"rig.valve.transport_delay_s": "the transport delay is a whole numb
 #: additive scale of parameters whose start value is 0 (normalised unknown = value / scale)
 _TAU_GUESS = 0.01
 _ZERO_SCALE = {"model.alpha.alpha0": 0.1, "rig.valve.time_constant_s": 0.02}
+_REL_STEP = 1e-6   # forward-difference step of the Jacobian, relative to max(1, |unknown|)
 
 
 def _section(cfg: Config, dotted: str) -> tuple:
@@ -373,10 +374,8 @@ def rms_deg(before_rad, after_rad) -> dict:
 
 
 def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
-             max_time_s: float | None = None, max_iterations: int = 30,
-             valve: bool | None = None, rel_step: float = 1e-6,
-             progress: Callable[[str], None] | None = None,
-             rig: bool | None = None) -> IdentifyResult:
+             max_time_s: float | None = None, max_iterations: int = 30, valve: bool | None = None,
+             progress: Callable[[str], None] | None = None, rig: bool | None = None) -> IdentifyResult:
     """Fit the parameters ``names`` (short names or dotted keys, see :data:`ALIASES`) to
     ``runs`` by least squares on the replay residuals (rad, hip and knee, all runs stacked).
 
@@ -439,7 +438,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
 
     def jac(x):
         r0 = fun(x)
-        hs = rel_step * np.maximum(1.0, np.abs(x))
+        hs = _REL_STEP * np.maximum(1.0, np.abs(x))
         steps = np.where(x + hs <= upper, hs, -hs)   # inward at an upper bound
         xs = [x.copy() for _ in range(p)]
         for i, xi in enumerate(xs):

@@ -137,7 +137,8 @@ class ReferenceNode(Node):
     def _encode(self, m: int, epoch_ns: int) -> bytes:
         ks = range(m * self.window_samples, (m + 1) * self.window_samples)
         pos, vel, acc = zip(*(self.trajectory.sample(k * self.substeps * self.step_s) for k in ks))
-        return encode_joint_trajectory(epoch_ns, JOINT_NAMES, [k * self.dt_ns for k in ks], pos, vel, acc)
+        times = [k * self.dt_ns for k in ks]
+        return encode_joint_trajectory(epoch_ns, JOINT_NAMES, times, pos, vel, acc)
 
 
 def main(args=None) -> None:

@@ -85,18 +85,17 @@ def control_start_of(run) -> float | None:
     return t if t > run.t_offset_s + 1e-9 else None
 
 
-def save_replay_plot(path, validation, title: str | None = None) -> str:
+def save_replay_plot(path, validation) -> str:
     """The paper's Fig. 8 third row for a validation: measured vs simulated angle, hip | knee
     (:func:`exo_tools.plots.plot_replay`), with the replay's RMS error and phase lag per panel."""
     from .plots import plot_replay, save_figure
 
     run, rep, s = validation.run, validation.replay, validation.summary
     t = run.t_s + run.t_offset_s
-    if title is None:
-        model = "with valve dynamics" if rep.rig_active else "nominal"
-        title = (f"Same control signals, simulated vs real angles (Fig. 8, row 3): "
-                 f"{os.path.basename(os.path.normpath(run.path))} through "
-                 f"{os.path.basename(s['replay']['config'])} ({model})")
+    model = "with valve dynamics" if rep.rig_active else "nominal"
+    title = (f"Same control signals, simulated vs real angles (Fig. 8, row 3): "
+             f"{os.path.basename(os.path.normpath(run.path))} through "
+             f"{os.path.basename(s['replay']['config'])} ({model})")
     fig = plot_replay(t, run.q_rad, rep.q_rad, labels=("real", "simulated"),
                       control_start_s=control_start_of(run), title=title)
     # the paper's wording per panel: "Real hip angle" / "Simulated hip angle", time 0-30 s

@@ -96,7 +96,8 @@ def node_counters(reader) -> dict:
     last = {}
     for m in reader.messages(["/diagnostics"]):
         for status in m.message.status:
-            values = ((kv.key, parse_value(kv.value)) for kv in status.values if kv.key not in WINDOW_KEYS)
+            values = ((kv.key, parse_value(kv.value)) for kv in status.values
+                      if kv.key not in WINDOW_KEYS)
             last[status.name] = {key: v for key, v in values   # v None: NaN or inf
                                  if v is not None and not (isinstance(v, str) and not v.strip())}
     return last
