@@ -332,16 +332,15 @@ class IdentifyResult:
             x = float(x)
             return x if math.isfinite(x) else None
         params = {}
-        for i, s in enumerate(self.specs):
-            se = self.std_error[i]
+        for s, x0, est, se in zip(self.specs, self.start, self.estimate, self.std_error):
             params[s.name] = {
                 "keys": list(s.keys),
-                "start": f(self.start[i]),
-                "estimate": f(self.estimate[i]),
+                "start": f(x0),
+                "estimate": f(est),
                 "std_error": f(se),
                 "std_error_ar1": f(se * self.ar1_factor),
-                "rel_std_error": f(se / abs(self.estimate[i])) if self.estimate[i] else None,
-                "change_percent": f(100.0 * (self.estimate[i] / self.start[i] - 1.0)) if self.start[i] else None,
+                "rel_std_error": f(se / abs(est)) if est else None,
+                "change_percent": f(100.0 * (est / x0 - 1.0)) if x0 else None,
                 **({"note": s.note} if s.note else {}),
             }
         names = [s.name for s in self.specs]

@@ -127,11 +127,8 @@ def run(args: argparse.Namespace, progress) -> dict:
     out = res.as_dict()
     for i, row in enumerate(bag_rows):
         row["rms_error_deg"] = ident.rms_deg(res.rms_before_rad[i], res.rms_after_rad[i])
-    out["bags"] = bag_rows
-    out["config"] = config_path
-    out["overrides"] = sets
-    out["fitted_values"] = dict(res.overrides)
-    out["out_config"] = None
+    out.update(bags=bag_rows, config=config_path, overrides=sets, fitted_values=dict(res.overrides),
+               out_config=None)
     for name, p in out["parameters"].items():
         se = p["std_error"]
         progress(f"  {name:>12s} = {p['estimate']:.6g} ± {se:.3g}  (start {p['start']:.6g})"

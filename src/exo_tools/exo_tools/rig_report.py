@@ -264,8 +264,8 @@ def _fmt(value) -> str:
     return str(value)
 
 
-def _fixed(value, digits: int = 3) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
+def _fixed(value) -> str:
+    return "-" if value is None else f"{value:.3f}"
 
 
 def _spread(p: dict | None) -> str:
