@@ -12,10 +12,9 @@ prints that summary as one JSON object on stdout (progress goes to stderr); with
 --json it is printed for a person. A user error (bad file, bad option) is raised as
 `CliError` and ends the command with exit code 2 and a one-line message.
 
-Every option that names a file or directory to write is declared with
-`add_output_option`; `main` checks them all before the subcommand runs (one rule: an
-existing path is refused unless `--overwrite`, which that helper adds). A reader that
-closes stdout early (`exo bag info BAG | head`) ends the command quietly.
+Every output path is declared with `add_output_option` and checked by `main` before the
+subcommand runs. A reader that closes stdout early (`exo bag info BAG | head`) ends the
+command quietly.
 """
 from __future__ import annotations
 
@@ -28,7 +27,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-# subcommand -> module implementing it (imported only when that subcommand runs)
+# subcommand -> the module implementing it (all imported when the parser is built)
 SUBCOMMANDS = {
     "simulate": "exo_tools.simulate_cmd",
     "replay": "exo_tools.replay_cmd",
@@ -92,10 +91,10 @@ def add_config_options(parser: argparse.ArgumentParser, rig_help: str) -> None:
     parser.add_argument("--rig", action=argparse.BooleanOptionalAction, default=None, help=rig_help)
 
 
-def require_positive(flag: str, value: float | None, unit: str = "s") -> None:
-    """CliError unless ``value`` is None (not given) or a finite number > 0."""
+def require_positive(flag: str, value: float | None) -> None:
+    """CliError unless ``value`` [s] is None (not given) or a finite number > 0."""
     if value is not None and not (math.isfinite(value) and value > 0):
-        raise CliError(f"{flag} must be > 0 {unit}, got {value:g}")
+        raise CliError(f"{flag} must be > 0 s, got {value:g}")
 
 
 def add_output_option(parser: argparse.ArgumentParser, flag: str, *, directory: bool = False,
@@ -157,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _print_human(summary: Any, indent: int = 0) -> None:
+def _print_human(summary: dict | list, indent: int = 0) -> None:
     pad = "  " * indent
     if isinstance(summary, dict):
         for key, value in summary.items():
@@ -173,8 +172,6 @@ def _print_human(summary: Any, indent: int = 0) -> None:
                 _print_human(item, indent + 1)
             else:
                 print(f"{pad}- {_fmt(item)}")
-    else:
-        print(f"{pad}{_fmt(summary)}")
 
 
 def _fmt(value: Any) -> str:

@@ -24,11 +24,6 @@ from exo_rig.contract import JOINT_NAMES
 from exo_sim.plant import PlantDiverged, plant_parameters, settled_state
 from exo_sim.replay import at_positions, grid_positions, numeric_model_keys, run_steps, zoh_indices
 
-__all__ = [
-    "IdentifyError", "ParamSpec", "RunData", "ALIASES", "resolve_params", "replay_members",
-    "flatten_config", "identify", "IdentifyResult", "numeric_model_keys", "fitted_config",
-]
-
 
 class IdentifyError(ValueError):
     """A user error in an identification request (unknown parameter, nothing to fit, ...)."""
@@ -95,31 +90,33 @@ _DISCRETE = {"rig.valve.transport_delay_s": "the transport delay is a whole numb
 #: additive scale of parameters whose start value is 0 (normalised unknown = value / scale)
 _TAU_GUESS = 0.01
 _ZERO_SCALE = {"model.alpha.alpha0": 0.1, "rig.valve.time_constant_s": 0.02}
+_REL_STEP = 1e-6   # forward-difference step of the Jacobian, relative to max(1, |unknown|)
+
+
+def _section(cfg: Config, dotted: str) -> tuple:
+    """(the config object holding the key ``dotted``, the key's last name)."""
+    *path, name = dotted.split(".")
+    obj: Any = cfg
+    for part in path:
+        obj = getattr(obj, part)
+    return obj, name
 
 
 def _lower_bound(cfg: Config, dotted: str) -> tuple:
     """(lower bound, strict) of a numeric key from the config schema (``gt``/``ge`` of the
     field); alpha0 >= 0 in the cosine modes (exo_rig.config._check_model)."""
     if dotted == "model.alpha.alpha0":
-        return (0.0, False) if cfg.model.alpha.mode != "const" else (0.0, True)
-    obj: Any = cfg
-    parts = dotted.split(".")
-    for part in parts[:-1]:
-        obj = getattr(obj, part)
-    for f in dataclasses.fields(obj):
-        if f.name == parts[-1]:
-            if f.metadata.get("gt") is not None:
-                return float(f.metadata["gt"]), True
-            if f.metadata.get("ge") is not None:
-                return float(f.metadata["ge"]), False
+        return 0.0, cfg.model.alpha.mode == "const"
+    obj, name = _section(cfg, dotted)
+    meta = {f.name: f.metadata for f in dataclasses.fields(obj)}.get(name, {})
+    for bound, strict in (("gt", True), ("ge", False)):
+        if meta.get(bound) is not None:
+            return float(meta[bound]), strict
     return -math.inf, False
 
 
 def _get(cfg: Config, dotted: str) -> float:
-    obj: Any = cfg
-    for part in dotted.split("."):
-        obj = getattr(obj, part)
-    return float(obj)
+    return float(getattr(*_section(cfg, dotted)))
 
 
 @dataclass(frozen=True)
@@ -138,6 +135,16 @@ class ParamSpec:
 
     def assign(self, value: float) -> dict:
         return {k: value * w for k, w in zip(self.keys, self.weights)}
+
+
+def _assign_all(specs: Sequence[ParamSpec], values) -> dict:
+    """The dotted overrides that set each spec to its value in ``values``."""
+    return {k: v for s, value in zip(specs, values) for k, v in s.assign(float(value)).items()}
+
+
+def _stacked(angles) -> np.ndarray:
+    """(N, 2) angle arrays, one per run, as one flat vector (the residual layout)."""
+    return np.concatenate([np.asarray(q, dtype=float).reshape(-1) for q in angles])
 
 
 def resolve_params(names: Sequence[str], cfg: Config) -> tuple:
@@ -168,18 +175,17 @@ def resolve_params(names: Sequence[str], cfg: Config) -> tuple:
     # the damping pair: only the sum is identifiable (MODEL.md I-11)
     for sname, (ka, kb) in _SUMS.items():
         have = [k for _, k in keys]
+        a, b = ka.split(".")[-1], kb.split(".")[-1]
         if ka in have and kb in have:
-            warnings.append(
-                f"{ka.split('.')[-1]} and {kb.split('.')[-1]} requested together: the joint damping depends only "
-                f"on their sum (MODEL.md I-11, damping: {cfg.model.damping}); fitting {sname} with their ratio fixed")
+            warnings.append(f"{a} and {b} requested together: the joint damping depends only on their sum "
+                            f"(MODEL.md I-11, damping: {cfg.model.damping}); fitting {sname} with their ratio fixed")
             pos = min(have.index(ka), have.index(kb))
             keys = [x for x in keys if x[1] not in (ka, kb)]
             keys.insert(pos, (sname, sname))
         elif ka in have or kb in have:
-            one = ka if ka in have else kb
-            other = kb if one == ka else ka
-            warnings.append(f"{one.split('.')[-1]}: the angles determine only the sum with "
-                            f"{other.split('.')[-1]} (MODEL.md I-11); fitting it with {other.split('.')[-1]} fixed")
+            one, other = (a, b) if ka in have else (b, a)
+            warnings.append(f"{one}: the angles determine only the sum with {other} (MODEL.md I-11); "
+                            f"fitting it with {other} fixed")
     seen = set()
     specs = []
     for name, key in keys:
@@ -241,8 +247,7 @@ def flatten_config(cfg: Config, rig: bool | None = None) -> Config:
 class _Prepared:
     """A run on the integration grid of step h."""
 
-    n: int                  # number of steps
-    dp_hip: np.ndarray      # (n,) ΔP held over each step [bar]
+    dp_hip: np.ndarray      # (number of steps,) ΔP held over each step [bar]
     dp_knee: np.ndarray
     meas_idx: np.ndarray    # (N,) grid index of each JointState (or fractional)
     meas_w: np.ndarray | None  # None if every JointState is on the grid, else interpolation weights
@@ -254,7 +259,7 @@ def _prepare(run: RunData, h: float) -> _Prepared:
     n = int(math.floor(t[-1] / h + 1e-9))
     idx = zoh_indices(np.asarray(run.cmd_t_s, dtype=float), np.arange(n) * h, h)
     dp = np.asarray(run.dp_bar, dtype=float)
-    return _Prepared(n, dp[idx, 0], dp[idx, 1], *grid_positions(t, h, n), run)
+    return _Prepared(dp[idx, 0], dp[idx, 1], *grid_positions(t, h, n), run)
 
 
 def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Sequence,
@@ -296,10 +301,6 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
 # -------------------------------------------------------------------------------- identification
 
 
-class _Timeout(Exception):
-    pass
-
-
 @dataclass
 class IdentifyResult:
     specs: list
@@ -331,16 +332,15 @@ class IdentifyResult:
             x = float(x)
             return x if math.isfinite(x) else None
         params = {}
-        for i, s in enumerate(self.specs):
-            se = self.std_error[i]
+        for s, x0, est, se in zip(self.specs, self.start, self.estimate, self.std_error):
             params[s.name] = {
                 "keys": list(s.keys),
-                "start": f(self.start[i]),
-                "estimate": f(self.estimate[i]),
+                "start": f(x0),
+                "estimate": f(est),
                 "std_error": f(se),
                 "std_error_ar1": f(se * self.ar1_factor),
-                "rel_std_error": f(se / abs(self.estimate[i])) if self.estimate[i] else None,
-                "change_percent": f(100.0 * (self.estimate[i] / self.start[i] - 1.0)) if self.start[i] else None,
+                "rel_std_error": f(se / abs(est)) if est else None,
+                "change_percent": f(100.0 * (est / x0 - 1.0)) if x0 else None,
                 **({"note": s.note} if s.note else {}),
             }
         names = [s.name for s in self.specs]
@@ -373,10 +373,8 @@ def rms_deg(before_rad, after_rad) -> dict:
 
 
 def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
-             max_time_s: float | None = None, max_iterations: int = 30,
-             valve: bool | None = None, rel_step: float = 1e-6,
-             progress: Callable[[str], None] | None = None,
-             rig: bool | None = None) -> IdentifyResult:
+             max_time_s: float | None = None, max_iterations: int = 30, valve: bool | None = None,
+             progress: Callable[[str], None] | None = None, rig: bool | None = None) -> IdentifyResult:
     """Fit the parameters ``names`` (short names or dotted keys, see :data:`ALIASES`) to
     ``runs`` by least squares on the replay residuals (rad, hip and knee, all runs stacked).
 
@@ -397,8 +395,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         raise IdentifyError("no runs to fit")
     h = float(flat.integrator.step_s)
     prepared = [_prepare(r, h) for r in runs]
-    q_meas = [np.asarray(r.q_rad, dtype=float) for r in runs]
-    y = np.concatenate([q.reshape(-1) for q in q_meas])
+    y = _stacked(r.q_rad for r in runs)
     p = len(specs)
     n_res = y.size
     if n_res <= p:
@@ -417,27 +414,13 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     last_jac = [None, None]
     penalty = 10.0  # rad: residual of a member that is invalid or diverges
 
-    def members_of(xs):
-        mem = []
-        for x in xs:
-            d = {}
-            for s, xi in zip(specs, x):
-                d.update(s.assign(s.start + s.scale * xi))
-            mem.append(d)
-        return mem
-
     def residuals_of(xs):
         if time_limit_s is not None and time.perf_counter() - t_start > time_limit_s:
-            raise _Timeout()
-        sims = replay_members(flat, members_of(xs), runs, valve=use_valve, prepared=prepared)
+            raise TimeoutError
+        members = [_assign_all(specs, start + scale * x) for x in xs]
+        sims = replay_members(flat, members, runs, valve=use_valve, prepared=prepared)
         counters["replays"] += len(xs)
-        out = []
-        for sim in sims:
-            if sim is None:
-                out.append(np.full(n_res, penalty))
-            else:
-                out.append(np.concatenate([q.reshape(-1) for q in sim]) - y)
-        return out
+        return [np.full(n_res, penalty) if sim is None else _stacked(sim) - y for sim in sims]
 
     def fun(x):
         key = x.tobytes()
@@ -454,19 +437,15 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
 
     def jac(x):
         r0 = fun(x)
-        hs = rel_step * np.maximum(1.0, np.abs(x))
-        xs = []
-        for i in range(p):
-            xi = x.copy()
-            # step inward at an upper bound
-            xi[i] = x[i] + hs[i] if x[i] + hs[i] <= upper[i] else x[i] - hs[i]
-            xs.append(xi)
+        hs = _REL_STEP * np.maximum(1.0, np.abs(x))
+        steps = np.where(x + hs <= upper, hs, -hs)   # inward at an upper bound
+        xs = [x.copy() for _ in range(p)]
+        for i, xi in enumerate(xs):
+            xi[i] += steps[i]
         rs = residuals_of(xs)
-        J = np.empty((n_res, p))
-        for i in range(p):
-            J[:, i] = (rs[i] - r0) / (xs[i][i] - x[i])
+        J = np.column_stack([(rs[i] - r0) / (xs[i][i] - x[i]) for i in range(p)])
         counters["iter"] += 1
-        vals = ", ".join(f"{s.name}={s.start + s.scale * xi:.6g}" for s, xi in zip(specs, x))
+        vals = ", ".join(f"{s.name}={v:.6g}" for s, v in zip(specs, start + scale * x))
         say(f"identify: iteration {counters['iter']:2d}  cost {0.5 * float(r0 @ r0):.6e}  "
             f"rms {math.degrees(math.sqrt(float(r0 @ r0) / n_res)):.4f} deg  {vals}  "
             f"({time.perf_counter() - t_start:.1f} s)")
@@ -484,13 +463,12 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     if 0.5 * float(r_start @ r_start) >= 0.5 * n_res * penalty ** 2 * 0.999:
         raise IdentifyError("the starting model cannot replay these runs (invalid or diverging)")
     # "before" = the config as given (a valve_tau started at a guess is 0 there)
+    r_before = r_start
     if any(s.note.startswith("started at") for s in specs):
         orig = {k: _get(flat, k) for s in specs for k in s.keys}
         sim = replay_members(flat, [orig], runs, valve=use_valve, prepared=prepared)[0]
-        r_before = (np.concatenate([q.reshape(-1) for q in sim]) - y) if sim is not None else r_start
+        r_before = r_start if sim is None else _stacked(sim) - y
         counters["replays"] += 1
-    else:
-        r_before = r_start
     cost_before = 0.5 * float(r_before @ r_before)
     time_limit_s = max_time_s
     try:
@@ -498,7 +476,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
                             x_scale=1.0, max_nfev=max_iterations, xtol=1e-8, ftol=1e-8, gtol=1e-8)
         x_hat = sol.x
         status = "converged" if sol.status > 0 else "iteration limit" if sol.status == 0 else str(sol.status)
-    except _Timeout:
+    except TimeoutError:   # raised by residuals_of at the time limit
         x_hat = best["x"]
         status = f"time limit ({max_time_s} s): best estimate so far"
         warnings.append(f"stopped at the time limit of {max_time_s} s before convergence")
@@ -508,14 +486,10 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
         x_hat = best["x"]
     r_hat = fun(x_hat)
     # Jacobian at the solution (reuse the last one if it was taken there)
-    if last_jac[0] == x_hat.tobytes():
-        J = last_jac[1]
-    else:
-        J = jac(x_hat)
+    J = last_jac[1] if last_jac[0] == x_hat.tobytes() else jac(x_hat)
     cost_after = 0.5 * float(r_hat @ r_hat)
     n_warn_before = len(warnings)
-    dof = max(n_res - p, 1)
-    s2 = 2.0 * cost_after / dof
+    s2 = 2.0 * cost_after / max(n_res - p, 1)   # residual variance, n_res - p degrees of freedom
     col = np.linalg.norm(J, axis=0)
     dead = [specs[i].name for i in range(p) if not col[i] > 1e-12 * max(1.0, col.max(initial=0.0))]
     if dead:
@@ -541,8 +515,8 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
             if abs(corr[i, j]) > 0.95:
                 warnings.append(f"{specs[i].name} and {specs[j].name} are strongly correlated "
                                 f"(ρ = {corr[i, j]:+.3f}): the runs determine mainly a combination of them")
-    for i in range(p):
-        est = specs[i].start + specs[i].scale * x_hat[i]
+    estimate = start + scale * x_hat
+    for i, est in enumerate(estimate):
         ref = abs(est) if est != 0 else abs(specs[i].start)
         if ref > 0 and se[i] > 0.5 * ref:
             warnings.append(f"{specs[i].name}: standard error {se[i]:.3g} is over 50 % of "
@@ -558,16 +532,11 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     rho = min(max(ac, 0.0), 0.999)
     ar1_factor = math.sqrt((1.0 + rho) / (1.0 - rho))
     # RMS per joint before / after: per run (rows (N, 2) of each run in turn), and over all
-    bounds = np.cumsum([q.shape[0] for q in q_meas])[:-1]
-
-    def rms(r):
-        return np.array([np.sqrt(np.mean(e * e, axis=0)) for e in np.split(r.reshape(-1, 2), bounds)])
-    rb, ra = rms(r_before), rms(r_hat)
+    bounds = np.cumsum([len(r.q_rad) for r in runs])[:-1]
+    rb, ra = (np.array([np.sqrt(np.mean(e * e, axis=0)) for e in np.split(r.reshape(-1, 2), bounds)])
+              for r in (r_before, r_hat))
     all_b, all_a = (np.sqrt(np.mean(r.reshape(-1, 2) ** 2, axis=0)) for r in (r_before, r_hat))
-    estimate = start + scale * x_hat
-    overrides = {}
-    for s, v in zip(specs, estimate):
-        overrides.update(s.assign(float(v)))
+    overrides = _assign_all(specs, estimate)
     for w in warnings[n_warn_before:]:
         say(f"identify: warning: {w}")
     return IdentifyResult(specs, start, estimate, se, corr, cond_jtj, rb, ra, all_b, all_a,
@@ -577,12 +546,10 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
 
 def fitted_config(cfg: Config, result: IdentifyResult, rig: bool | None = None) -> Config:
     """``cfg`` (flattened) with the fitted values; if the valve dynamics were part of the fit,
-    the rig section is enabled (its valve is then part of the identified model)."""
-    rig_active = cfg.rig.enabled if rig is None else bool(rig)
-    flat = flatten_config(cfg, rig_active)
+    the rig section is enabled (its valve is then part of the identified model), else disabled
+    (the fitted model is the nominal one, replayed with the rig off)."""
+    flat = flatten_config(cfg, rig)
     over = dict(result.overrides)
-    if result.valve and not flat.rig.enabled:
-        over["rig.enabled"] = True
-    elif not result.valve and flat.rig.enabled:
-        over["rig.enabled"] = False  # the fitted model is the nominal one (replayed with the rig off)
+    if result.valve != flat.rig.enabled:
+        over["rig.enabled"] = result.valve
     return with_overrides(flat, over)

@@ -71,8 +71,7 @@ def write_fitted_config(path: str, base_path: str, base_cfg, fitted_cfg, overrid
         # base's active rig overrides would shadow
         rig_key = "rig.model_overrides."
         shadowed = base_cfg.rig.model_overrides if rig_active else {}
-        ordered = {k: v for k, v in overrides.items() if not k.startswith(rig_key)}
-        ordered.update({k: v for k, v in overrides.items() if k.startswith(rig_key)})
+        ordered = dict(sorted(overrides.items(), key=lambda kv: kv[0].startswith(rig_key)))
         ordered.update({rig_key + k.removeprefix("model."): v for k, v in overrides.items()
                         if k.startswith("model.") and k.removeprefix("model.") in shadowed})
         rel = os.path.relpath(os.path.abspath(base_path), os.path.dirname(os.path.abspath(path)))
@@ -128,11 +127,8 @@ def run(args: argparse.Namespace, progress) -> dict:
     out = res.as_dict()
     for i, row in enumerate(bag_rows):
         row["rms_error_deg"] = ident.rms_deg(res.rms_before_rad[i], res.rms_after_rad[i])
-    out["bags"] = bag_rows
-    out["config"] = config_path
-    out["overrides"] = sets
-    out["fitted_values"] = dict(res.overrides)
-    out["out_config"] = None
+    out.update(bags=bag_rows, config=config_path, overrides=sets, fitted_values=dict(res.overrides),
+               out_config=None)
     for name, p in out["parameters"].items():
         se = p["std_error"]
         progress(f"  {name:>12s} = {p['estimate']:.6g} ± {se:.3g}  (start {p['start']:.6g})"

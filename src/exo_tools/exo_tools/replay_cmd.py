@@ -85,18 +85,17 @@ def control_start_of(run) -> float | None:
     return t if t > run.t_offset_s + 1e-9 else None
 
 
-def save_replay_plot(path, validation, title: str | None = None) -> str:
+def save_replay_plot(path, validation) -> str:
     """The paper's Fig. 8 third row for a validation: measured vs simulated angle, hip | knee
     (:func:`exo_tools.plots.plot_replay`), with the replay's RMS error and phase lag per panel."""
     from .plots import plot_replay, save_figure
 
     run, rep, s = validation.run, validation.replay, validation.summary
     t = run.t_s + run.t_offset_s
-    if title is None:
-        model = "with valve dynamics" if rep.rig_active else "nominal"
-        title = (f"Same control signals, simulated vs real angles (Fig. 8, row 3): "
-                 f"{os.path.basename(os.path.normpath(run.path))} through "
-                 f"{os.path.basename(s['replay']['config'])} ({model})")
+    model = "with valve dynamics" if rep.rig_active else "nominal"
+    title = (f"Same control signals, simulated vs real angles (Fig. 8, row 3): "
+             f"{os.path.basename(os.path.normpath(run.path))} through "
+             f"{os.path.basename(s['replay']['config'])} ({model})")
     fig = plot_replay(t, run.q_rad, rep.q_rad, labels=("real", "simulated"),
                       control_start_s=control_start_of(run), title=title)
     # the paper's wording per panel: "Real hip angle" / "Simulated hip angle", time 0-30 s
@@ -151,17 +150,15 @@ def run(args: argparse.Namespace, progress) -> dict:
         v = validate_bag(args.bag, cfg, rig=args.rig, max_lag_s=args.max_lag, **opts)
     except ValidationError as err:
         raise CliError(str(err)) from None
-    for w in v.summary["warnings"]:
-        progress(f"warning: {w}")
     s = v.summary
+    for w in s["warnings"]:
+        progress(f"warning: {w}")
     progress(f"replayed {s['replay']['duration_s']:.3f} s of {args.bag} through {os.path.basename(config_path)} "
              f"({s['replay']['model']}) in {s['replay']['load_time_s'] + s['replay']['replay_time_s']:.3f} s "
              f"(load {s['replay']['load_time_s']:.3f} s, replay {s['replay']['replay_time_s']:.3f} s)")
-    s["replay"]["config"] = config_path
-    s["replay"]["overrides"] = sets
+    s["replay"].update(config=config_path, overrides=sets)
     if args.plot is not None:
         path = save_replay_plot(args.plot, v)
         s["plot"] = os.path.abspath(path)
         progress(f"plot written to {args.plot}")
-    # bag info trimmed for the person reading it; --json keeps everything
     return s
