@@ -141,7 +141,10 @@ def side_medians(runs: list, keys: list) -> dict:
 
 
 def _fmt(v) -> str:
-    return "-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))
+    """4 significant digits, rates in whole Hz (not 2e+03)."""
+    if not isinstance(v, float):
+        return "-" if v is None else str(v)
+    return f"{v:.0f}" if abs(v) >= 1000 else f"{v:.4g}"
 
 
 def main() -> int:
