@@ -116,8 +116,8 @@ class ControlLoop:
     def set_kind(self, kind: str) -> None:
         """Switch the control law (ValueError for a kind not in KINDS); the new controllers
         start from the measured leg."""
-        controllers = [make_controller(kind, *self._gains[j].values(), self.sample_time_s)
-                       for j in self.joint_names]
+        controllers = [make_controller(kind, *(self._gains[j][key] for key in GAIN_KEYS),
+                                       self.sample_time_s) for j in self.joint_names]
         self.kind = kind
         self.controllers = controllers
         self._updates = [ctrl.update for ctrl in controllers]  # bound once: per-tick path

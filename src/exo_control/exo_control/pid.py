@@ -16,8 +16,6 @@ it reports ``proxy_position_rad = q_meas`` (as ControllerState.msg defines).
 
 from __future__ import annotations
 
-from operator import attrgetter
-
 from .common import ControllerBase, Gains, integral_for_output, saturate
 
 __all__ = ["PIDController", "pid_coefficients", "pid_update", "pid_reset"]
@@ -85,7 +83,10 @@ class PIDController(ControllerBase):
         """"pid" or "pid_antiwindup"."""
         return "pid_antiwindup" if self._anti_windup else "pid"
 
-    anti_windup = property(attrgetter("_anti_windup"))
+    @property
+    def anti_windup(self) -> bool:
+        """Conditional integration on (False: Kikuuwe's baseline PID)."""
+        return self._anti_windup
 
     def _repr_extra(self) -> str:
         return f", anti_windup={self._anti_windup}"
