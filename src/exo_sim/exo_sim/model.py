@@ -54,6 +54,7 @@ class Model:
                                 float(pa), float(pb), bool(rising))
 
     def moment_arm(self, theta: float) -> float:
+        """Moment arm of eq. 5-6 [m], by the ``moment_arm`` option (physics.moment_arm)."""
         return ph.moment_arm(self.prm, self.opt, float(theta))
 
     def pair_torque(self, joint: str, theta: float, dtheta: float, dp: float,

@@ -55,16 +55,20 @@ def reader_history_limit(profile_file: str | None) -> int:
     if not profile_file:
         return FAST_DDS_DEFAULT_MAX_SAMPLES
     import xml.etree.ElementTree as ET
+
+    def local_name(element) -> str:   # the tag without its XML namespace
+        return element.tag.rsplit("}", 1)[-1]
     try:
-        elements = list(ET.parse(profile_file).getroot().iter())
+        root = ET.parse(profile_file).getroot()
     except (OSError, ET.ParseError):
         return FAST_DDS_DEFAULT_MAX_SAMPLES
-    readers = [e for e in elements if e.tag.rsplit("}", 1)[-1] == "data_reader"
-               and e.get("is_default_profile") == "true"]
-    limits = [e.text for r in readers[:1] for e in r.iter() if e.tag.rsplit("}", 1)[-1] == "max_samples"]
+    reader = next((e for e in root.iter() if local_name(e) == "data_reader"
+                   and e.get("is_default_profile") == "true"), None)
+    limit = None if reader is None else next(
+        (e.text for e in reader.iter() if local_name(e) == "max_samples"), None)
     try:
-        return max(1, int(limits[0]))
-    except (IndexError, TypeError, ValueError):
+        return max(1, int(limit))
+    except (TypeError, ValueError):
         return FAST_DDS_DEFAULT_MAX_SAMPLES
 
 
