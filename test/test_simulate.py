@@ -199,27 +199,24 @@ def test_replay_of_the_recorded_command_is_exact(default_run):
     assert np.max(np.abs(rep.dq_rad_s - default_run.dq_rad_s)) == 0.0
 
 
-def test_diagnostics_in_loop_equal_the_re_run():
+def test_diagnostics_on_demand_equal_the_re_run():
     cfg = quick_config()
-    inside = run_closed_loop(cfg, diagnostics_decimation=1)
     plain = run_closed_loop(cfg)
-    assert not plain.has_diagnostics and inside.has_diagnostics
-    assert np.array_equal(inside.q_rad, plain.q_rad)
-    a, b = inside.diagnostics, plain.diagnostics
+    a = plain.diagnostics                      # computed on first access, every row
+    assert np.array_equal(a.index, np.arange(plain.n_ticks))
+    b = recompute_diagnostics(plain)
     for field in ("delta_p_bar", "pressure_a_bar", "pressure_b_bar", "force_a_n", "force_b_n",
                   "effort_n_m", "stop_torque_n_m", "alpha"):
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
     # row k: the state at t_k with the command of the step before (as the live plant publishes)
     assert np.all(a.delta_p_bar[0] == 0.0)
-    assert np.array_equal(a.delta_p_bar[1:], inside.delta_p_applied_bar[:-1])
-    assert np.array_equal(a.pressure_a_bar[1:], 4.0 + inside.delta_p_applied_bar[:-1])
+    assert np.array_equal(a.delta_p_bar[1:], plain.delta_p_applied_bar[:-1])
+    assert np.array_equal(a.pressure_a_bar[1:], 4.0 + plain.delta_p_applied_bar[:-1])
     assert np.array_equal(plain.effort_n_m, a.effort_n_m)
     dec = recompute_diagnostics(plain, decimation=7)
-    assert np.array_equal(dec.index, np.arange(0, plain.n_ticks, 7)) and dec.decimation == 7
-    assert np.array_equal(dec.force_a_n, a.force_a_n[::7])
-    sparse = run_closed_loop(cfg, diagnostics_decimation=5)
-    assert np.array_equal(sparse.diagnostics.effort_n_m, a.effort_n_m[::5])
-    assert np.array_equal(sparse.effort_n_m, a.effort_n_m)   # full rate on demand
+    assert np.array_equal(dec.index, np.arange(0, plain.n_ticks, 7))
+    for field in ("force_a_n", "effort_n_m", "alpha"):
+        assert np.array_equal(getattr(dec, field), getattr(a, field)[::7]), field
 
 
 # --------------------------------------------------------------------------- stepping rule
@@ -321,12 +318,13 @@ def test_rig_replay_through_the_nominal_model_differs():
 # --------------------------------------------------------------------------- overrides, errors
 
 def test_overrides_of_controller_reference_and_duration(default_cfg):
-    r = run_closed_loop(default_cfg, controller="pid_antiwindup", duration_s=0.25, reference="step",
-                        initial_position_rad=(0.1, 0.2))
+    start = with_overrides(default_cfg, {"experiment.initial_position_deg.hip": 5.0,
+                                         "experiment.initial_position_deg.knee": 15.0})
+    r = run_closed_loop(start, controller="pid_antiwindup", duration_s=0.25, reference="step")
     assert r.controller_type == "pid_antiwindup" and r.reference_type == "step"
     assert r.config.reference.type == "step"
     assert r.q_ref_rad[0] == pytest.approx(np.radians([10.0, 20.0]))
-    assert tuple(r.q_rad[0]) == (0.1, 0.2)
+    assert tuple(r.q_rad[0]) == (math.radians(5.0), math.radians(15.0))
     ramp = with_overrides(default_cfg, {"reference.type": "ramp", "reference.ramp.start_s": 0.0,
                                         "reference.ramp.end_s": 1.0, "reference.ramp.hip.from_deg": 0,
                                         "reference.ramp.hip.to_deg": 10, "reference.ramp.knee.from_deg": 0,

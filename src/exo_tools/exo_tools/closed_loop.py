@@ -1,17 +1,11 @@
-"""The offline closed loop as one compiled loop over the same functions the nodes run.
+"""The offline closed loop as one compiled loop over the same functions the nodes run
+(docs/ARCHITECTURE.md).
 
-Per tick k (what the plant node, the controller node and :class:`~exo_control.control_loop.
-ControlLoop` do in lockstep, without ROS): the encoder view of the plant state
-(:func:`exo_sim.physics.encoder_reading`), on control ticks from ``k_on`` on the control law
-of both joints (:func:`exo_control.psmc.psmc_update` or :func:`exo_control.pid.pid_update`,
-reset on the measured leg at ``k_on``; 0 bar before), the command through the loop delay,
-then one plant step (:func:`exo_sim.physics.plant_step`).  The control laws are plain Python
-in :mod:`exo_control` (the controller node runs them so); here they are compiled from that
-same source by :func:`exo_sim.jit.compile_plain`.
-
-Inputs are sampled up front: the reference (n, 2) and the encoder noise (n, 2), so the loop
-itself holds no reference or random-number code.  The loop assumes finite inputs (the caller
-checks; ControlLoop's rules for bad inputs run on the object path of
+Per tick k: the encoder view of the plant state, on control ticks from ``k_on`` on the
+control law of both joints (reset on the measured leg at ``k_on``; 0 bar before), the
+command through the loop delay, then one plant step.  The reference and the encoder noise
+are sampled up front, so the loop holds no reference or random-number code; it assumes
+finite inputs (ControlLoop's rules for bad inputs run on the object path of
 :func:`exo_tools.simulate.run_closed_loop`).
 """
 from __future__ import annotations
@@ -28,7 +22,7 @@ from .trajectories import Trajectory, clamp_to_limits, ramp_point, sinusoid_poin
 
 __all__ = ["LAWS", "RECORD", "run_loop", "sample_reference"]
 
-#: Control laws by controller kind: (index in the loop, coefficient tuple of a controller).
+#: Index of the control law in the loop by controller kind.
 LAWS = {"psmc": 0, "pid": 1, "pid_antiwindup": 1}
 _PSMC, _PID = 0, 1
 
@@ -67,8 +61,8 @@ def _reference_grid(law, p, limits, t0, h, out):
             out[k, i] = x[i]
 
 
-def sample_reference(traj: Trajectory, t0_s: float, n: int, step_s: float) -> np.ndarray:
-    """(n, 6) samples (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) of ``traj`` at t0 + k·step_s, the
+def sample_reference(traj: Trajectory, n: int, step_s: float) -> np.ndarray:
+    """(n, 6) samples (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k) of ``traj`` at k·step_s, the
     same floats as ``traj.sample`` there: the analytic trajectories' laws compiled, any other
     trajectory sampled tick by tick."""
     cls = type(traj)
@@ -76,10 +70,10 @@ def sample_reference(traj: Trajectory, t0_s: float, n: int, step_s: float) -> np
     out = np.empty((int(n), 6))
     if cls.sample is Trajectory.sample and cls._eval is Trajectory._eval and law in _TRAJECTORY_LAWS:
         _reference_grid(_TRAJECTORY_LAWS[law], np.asarray(traj._law_args, dtype=float),
-                        np.asarray(traj._limits_flat, dtype=float), float(t0_s), float(step_s), out)
+                        np.asarray(traj._limits_flat, dtype=float), 0.0, float(step_s), out)
         return out
     for k in range(int(n)):
-        q, dq, ddq = traj.sample(t0_s + k * step_s)
+        q, dq, ddq = traj.sample(k * step_s)
         out[k] = (*q, *dq, *ddq)
     return out
 
@@ -141,14 +135,11 @@ def _loop(st, line, prm, opt, law, c_hip, c_knee, q_ref, noise, k_on, every, del
 def run_loop(st: np.ndarray, line: np.ndarray, prm: np.ndarray, opt: np.ndarray, kind: str,
              coef_hip: tuple, coef_knee: tuple, q_ref: np.ndarray, noise: np.ndarray,
              k_on: int, every: int, delay: int):
-    """Run the compiled loop for n = len(q_ref) ticks from the plant state (st, line).
-
-    ``kind``: a key of :data:`LAWS`; ``coef_*``: the controllers' coefficient tuples
-    (``controller.coefficients``); ``q_ref`` (n, 2) [rad]; ``noise`` (n, 2) encoder noise
-    samples [rad]; ``k_on``: first control tick (reset there); ``every``: control every that
-    many ticks; ``delay``: ticks from a command to its application.
-
-    Returns (record (n, len(RECORD)), ticks done); ``st``/``line`` end as the plant's state."""
+    """Run the compiled loop for n = len(q_ref) ticks from the plant state (st, line), the
+    reference ``q_ref`` and encoder noise ``noise`` (n, 2) [rad]: control law ``kind`` (a key
+    of :data:`LAWS`) from tick ``k_on`` on (reset there), every ``every`` ticks, each command
+    applied ``delay`` ticks later.  Returns (record (n, len(RECORD)), ticks done); ``st`` and
+    ``line`` end as the plant's state."""
     n = q_ref.shape[0]
     rec = np.empty((n, len(RECORD)))
     done = _loop(st, line, prm, opt, LAWS[kind], np.asarray(coef_hip, dtype=float),

@@ -4,8 +4,8 @@ Fig. 8 has three rows of two panels (hip | knee), one function each, drawing int
 axes: the control signals ΔP (:func:`plot_control_signals`), tracking
 (:func:`plot_tracking`) and the model check, the recorded ΔP replayed open loop against the
 measured angle (:func:`plot_replay`, also a figure of its own for ``exo replay --plot``).
-:func:`fig8_figure` puts the three together for a SimulationResult, :func:`save_fig8`
-writes it to a PNG.
+:func:`fig8_figure` puts the three together for a SimulationResult, :func:`save_figure`
+writes a figure to a PNG.
 
 No pyplot: figures are :class:`matplotlib.figure.Figure` objects rendered by the Agg
 canvas, so nothing here touches the global backend or opens a window.  Angles are given
@@ -23,8 +23,8 @@ from exo_rig.contract import JOINT_NAMES as JOINTS
 
 from .metrics import columns, compare_trajectories, tracking_metrics
 
-__all__ = ["plot_control_signals", "plot_tracking", "plot_replay", "fig8_figure", "save_fig8",
-           "save_figure", "FIG8_DELTA_P_LIMITS_BAR"]
+__all__ = ["plot_control_signals", "plot_tracking", "plot_replay", "fig8_figure", "save_figure",
+           "FIG8_DELTA_P_LIMITS_BAR"]
 
 #: ΔP axis range of Fig. 8 per joint [bar]
 FIG8_DELTA_P_LIMITS_BAR = {"hip": 3.0, "knee": 4.0}
@@ -33,13 +33,6 @@ _C_REF = "#444444"
 _C_MEAS = "#1f77b4"
 _C_MODEL = "#d62728"
 _C_DP = "#2ca02c"
-
-
-def _pair(axes, n: int = 2):
-    axes = list(np.ravel(axes)) if not isinstance(axes, (list, tuple)) else list(axes)
-    if len(axes) < n:
-        raise ValueError(f"need {n} axes (one per joint), got {len(axes)}")
-    return axes
 
 
 def _mark_start(ax, t_start: float | None, label: bool):
@@ -56,9 +49,7 @@ def _decimate(t, y, max_buckets: int = 3000):
     """Min/max decimation for drawing: the samples are split into at most ``max_buckets``
     runs and each run is drawn by its minimum and maximum (in time order), so a line keeps
     its extremes and a chattering signal keeps its band, with ~6000 points instead of
-    60 000 (which a PNG cannot show and only slow the rendering)."""
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
+    60 000 (which a PNG cannot show and only slow the rendering).  ``t``, ``y``: float arrays."""
     n = len(t)
     k = int(np.ceil(n / max_buckets))
     if k <= 2:
@@ -93,82 +84,69 @@ def _titled(ax, title: str, ylabel: str):
     ax.grid(True, lw=0.3, alpha=0.5)
 
 
-def plot_control_signals(axes, t_s, delta_p_bar, *, joints: Sequence[str] = JOINTS,
-                         limits_bar: dict | None = None, bounds_bar: dict | None = None,
-                         control_start_s: float | None = None) -> list:
-    """Row 1: ΔP per joint.  ``limits_bar`` = y axis half-range per joint (default Fig. 8:
-    ±3 hip, ±4 knee); ``bounds_bar`` = the controller bound F per joint, drawn dashed."""
-    axes = _pair(axes, len(joints))
+def plot_control_signals(axes, t_s, delta_p_bar, *, limits_bar: dict | None = None,
+                         bounds_bar: dict | None = None, control_start_s: float | None = None):
+    """Row 1: ΔP per joint into the axes (hip, knee).  ``limits_bar`` = y axis half-range per
+    joint (default Fig. 8: ±3 hip, ±4 knee); ``bounds_bar`` = the controller bound F per joint,
+    drawn dashed."""
     t = np.asarray(t_s, dtype=float)
     dp = columns(delta_p_bar, "delta_p_bar", len(t))
     lim = dict(FIG8_DELTA_P_LIMITS_BAR, **(limits_bar or {}))
-    for j, (ax, name) in enumerate(zip(axes, joints)):
+    for j, (ax, name) in enumerate(zip(axes, JOINTS)):
         ax.plot(*_decimate(t, dp[:, j]), color=_C_DP, lw=0.9, label="ΔP command")
-        L = lim.get(name, float(np.max(np.abs(dp[:, j]))) or 1.0)
+        L = lim[name]
         ax.set_ylim(-1.08 * L, 1.08 * L)
         ax.set_yticks(np.arange(-np.floor(L), np.floor(L) + 0.5, 1.0))
-        if bounds_bar and name in bounds_bar:
+        if bounds_bar:
             for s in (-1, 1):
                 ax.axhline(s * bounds_bar[name], color="0.5", lw=0.7, ls="--", zorder=0)
         ax.axhline(0.0, color="0.85", lw=0.6, zorder=0)
         _mark_start(ax, control_start_s, label=(j == 0))
         _titled(ax, f"{name.capitalize()}: control signal ΔP", "ΔP [bar]")
-    return axes
 
 
-def plot_tracking(axes, t_s, q_ref_rad, q_rad, *, joints: Sequence[str] = JOINTS,
-                  labels: Sequence[str] = ("reference", "measured"),
-                  metric_start_s: float | None = None, control_start_s: float | None = None) -> list:
-    """Row 2: reference (dashed) and measured angle per joint [deg]; with
-    ``metric_start_s`` the RMS error from then on is written in the panel."""
-    axes = _pair(axes, len(joints))
+def plot_tracking(axes, t_s, q_ref_rad, q_rad, *, metric_start_s: float | None = None,
+                  control_start_s: float | None = None):
+    """Row 2: reference (dashed) and measured angle per joint [deg] into the axes (hip,
+    knee); with ``metric_start_s`` the RMS error from then on is written in the panel."""
     t = np.asarray(t_s, dtype=float)
     ref = columns(q_ref_rad, "q_ref_rad", len(t))
     q = columns(q_rad, "q_rad", len(t))
     m = None
     if metric_start_s is not None and np.any(t >= metric_start_s):
-        m = tracking_metrics(t, ref, q, t_start_s=metric_start_s, joints=joints)
-    for j, (ax, name) in enumerate(zip(axes, joints)):
+        m = tracking_metrics(t, ref, q, t_start_s=metric_start_s)
+    for j, (ax, name) in enumerate(zip(axes, JOINTS)):
         text = f"{name.capitalize()}: tracking"
         if m is not None:
             text += (f" — RMS error {m[name]['rms_error_deg']:.2f}°, max {m[name]['max_error_deg']:.2f}°"
                      f" (t ≥ {metric_start_s:g} s)")
         _angle_panel(ax, text, control_start_s, t,
-                     (np.degrees(ref[:, j]), labels[0], {"color": _C_REF, "lw": 1.1, "ls": "--"}),
-                     (np.degrees(q[:, j]), labels[1], {"color": _C_MEAS, "lw": 0.9}))
-    return axes
+                     (np.degrees(ref[:, j]), "reference", {"color": _C_REF, "lw": 1.1, "ls": "--"}),
+                     (np.degrees(q[:, j]), "measured", {"color": _C_MEAS, "lw": 0.9}))
 
 
-def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, joints: Sequence[str] = JOINTS,
+def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None,
                 labels: Sequence[str] = ("measured", "model (replayed ΔP)"),
                 metric_start_s: float | None = None, control_start_s: float | None = None,
                 title: str | None = None):
     """Row 3 (the paper's model check): measured angle against the model's response to the
-    recorded ΔP, per joint [deg].
-
-    Args:
-        t_s, q_measured_rad, q_model_rad: the sample times (N,) and both angles (N, J) [rad].
-        axes: J axes to draw into; None makes a figure of its own (J panels side by side).
-        metric_start_s: if given, the RMS difference and phase lag (model behind measured)
-            from then on are written in each panel.
-        title: figure title (own figure only).
-
-    Returns the Figure (own figure) or the list of axes.
-    """
-    own = axes is None
-    if own:
+    recorded ΔP, per joint [deg], from the times (N,) and both angles (N, 2) [rad].  Draws into
+    the two ``axes`` (hip, knee), or into a figure of its own (titled ``title``) that it returns
+    when ``axes`` is None.  With ``metric_start_s`` the RMS difference and phase lag (model
+    behind measured) from then on are written in each panel."""
+    fig = None
+    if axes is None:
         fig = Figure(figsize=(11, 3.4), layout="constrained")
-        axes = fig.subplots(1, len(joints), sharex=True)
+        axes = fig.subplots(1, len(JOINTS), sharex=True)
         if title:
             fig.suptitle(title, fontsize=11)
-    axes = _pair(axes, len(joints))
     t = np.asarray(t_s, dtype=float)
     qm = columns(q_measured_rad, "q_measured_rad", len(t))
     qs = columns(q_model_rad, "q_model_rad", len(t))
     cmp = None
     if metric_start_s is not None and np.any(t >= metric_start_s):
-        cmp = compare_trajectories(t, qm, qs, t_start_s=metric_start_s, joints=joints)
-    for j, (ax, name) in enumerate(zip(axes, joints)):
+        cmp = compare_trajectories(t, qm, qs, t_start_s=metric_start_s)
+    for j, (ax, name) in enumerate(zip(axes, JOINTS)):
         text = f"{name.capitalize()}: model vs measured"
         if cmp is not None:
             c = cmp[name]
@@ -182,7 +160,7 @@ def plot_replay(t_s, q_measured_rad, q_model_rad, *, axes=None, joints: Sequence
                      (np.degrees(qm[:, j]), labels[0], {"color": _C_MEAS, "lw": 1.4}),
                      (np.degrees(qs[:, j]), labels[1], {"color": _C_MODEL, "lw": 0.9, "ls": "--"}))
         ax.set_xlabel("time [s]")
-    return fig if own else axes
+    return fig
 
 
 def fig8_figure(result, replay_q_rad=None, *, metric_start_s: float | None = None) -> Figure:
@@ -221,8 +199,3 @@ def save_figure(fig: Figure, path, dpi: int = 130) -> str:
     path = os.fspath(path)
     fig.savefig(path, dpi=dpi)
     return path
-
-
-def save_fig8(path, result, replay_q_rad=None, **kwargs) -> str:
-    """:func:`fig8_figure` written to ``path`` (PNG)."""
-    return save_figure(fig8_figure(result, replay_q_rad, **kwargs), path)

@@ -5,7 +5,7 @@
 (the per-tick control rules and the PSMC/PID) and :func:`exo_tools.trajectories.make_reference`
 (the reference) — in one process, so an offline run equals a lockstep ROS run.
 
-Tick k (t_k = t0 + k·Ts, Ts = ``integrator.step_s``)::
+Tick k (t_k = k·Ts, Ts = ``integrator.step_s``)::
 
     q_meas(k) = plant.measured_position()            encoder view at t_k
     q_ref(k)  = trajectory.sample(t_k)                clamped to the model's joint limits
@@ -20,17 +20,15 @@ applied from t_k on); N = round(duration/Ts) rows; the state at t_N is ``result.
 
 Plant diagnostics (muscle pressures and forces, actuator torque = JointState effort) cost a
 plant step each, so they come from an exact re-run with the recorded applied ΔP
-(:func:`recompute_diagnostics`), on first access or with ``diagnostics_decimation=n``.  Row k
-is what the live plant publishes with the sample at t_k: ``delta_p_bar`` of row k =
-``delta_p_applied_bar`` of row k − 1, 0 in row 0.
+(:func:`recompute_diagnostics`), on first access.  Row k is what the live plant publishes with
+the sample at t_k: ``delta_p_bar`` of row k = ``delta_p_applied_bar`` of row k − 1, 0 in row 0.
 
 Outputs: :func:`write_bag`, :func:`write_csv`, :func:`model_replay` (Fig. 8 third row);
 metrics in :mod:`exo_tools.metrics`, figures in :mod:`exo_tools.plots`.
 
 By default the loop runs compiled (:mod:`exo_tools.closed_loop`), bit for bit the record of
 stepping the Plant and ControlLoop objects (``fast=False``, what the ROS nodes do;
-docs/ARCHITECTURE.md).  Non-finite inputs (start or reference) run on the objects, whose
-rules handle them.
+docs/ARCHITECTURE.md).  A non-finite reference runs on the objects, whose rules handle it.
 
 Pure Python + numpy (no rclpy).  Units: rad, rad/s, bar, N, N·m, s.  Joint order (hip, knee).
 """
@@ -38,12 +36,12 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import functools
 import gc
 import itertools
 import math
 import os
 import time
-from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -60,11 +58,8 @@ from exo_sim.plant import Plant, diverged_error
 from .closed_loop import RECORD, run_loop, sample_reference
 from .trajectories import make_reference
 
-_flatten = itertools.chain.from_iterable
-
-__all__ = ["SimulationResult", "PlantDiagnosticsRecord", "run_closed_loop",
-           "model_replay", "recompute_diagnostics", "write_bag", "write_csv", "csv_columns", "BAG_TOPICS",
-           "run_window"]
+__all__ = ["SimulationResult", "PlantDiagnosticsRecord", "run_closed_loop", "model_replay",
+           "recompute_diagnostics", "write_bag", "write_csv", "BAG_TOPICS", "run_window"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,10 +81,6 @@ class PlantDiagnosticsRecord:
     effort_n_m: np.ndarray       # actuator torque at the joint (τhip, α·τknee)
     stop_torque_n_m: np.ndarray
 
-    @property
-    def decimation(self) -> int:
-        return int(self.index[1] - self.index[0]) if self.index.size > 1 else 1
-
 
 @dataclasses.dataclass
 class SimulationResult:
@@ -103,7 +94,7 @@ class SimulationResult:
     loop_delay_ticks: int
     step_s: float                        # plant step Ts
     sample_time_s: float                 # controller sample time (n·Ts)
-    t_s: np.ndarray                      # (N,) sample times t0 + k·Ts
+    t_s: np.ndarray                      # (N,) sample times k·Ts
     q_rad: np.ndarray                    # true joint angles at t_k
     dq_rad_s: np.ndarray                 # true joint velocities at t_k
     q_meas_rad: np.ndarray               # encoder view at t_k (what the controller saw)
@@ -120,8 +111,7 @@ class SimulationResult:
     final_state: tuple                   # (q_hip, q_knee, dq_hip, dq_knee) at t_N
     wall_time_s: float                   # wall time of the run (reference sampling + loop)
     cpu_time_s: float                    # CPU time of the same (unaffected by other processes)
-    fast_path: bool = False              # the compiled loop ran (else the Plant/ControlLoop objects)
-    _diagnostics: PlantDiagnosticsRecord | None = dataclasses.field(default=None, repr=False)
+    fast_path: bool                      # the compiled loop ran (else the Plant/ControlLoop objects)
 
     # ------------------------------------------------------------------ derived
     @property
@@ -149,42 +139,18 @@ class SimulationResult:
         otherwise idle core)."""
         return self.duration_s / self.cpu_time_s if self.cpu_time_s > 0 else math.inf
 
-    @property
+    @functools.cached_property
     def diagnostics(self) -> PlantDiagnosticsRecord:
-        """Plant diagnostics (computed on first access if the loop did not record them)."""
-        if self._diagnostics is None:
-            self._diagnostics = recompute_diagnostics(self)
-        return self._diagnostics
-
-    @property
-    def has_diagnostics(self) -> bool:
-        return self._diagnostics is not None
-
-    def diagnostics_every_tick(self) -> PlantDiagnosticsRecord:
-        """:attr:`diagnostics` of every row (re-run once if they were recorded decimated)."""
-        d = self.diagnostics
-        if d.index.size != self.n_ticks:
-            d = self._diagnostics = recompute_diagnostics(self, decimation=1)
-        return d
+        """Plant diagnostics of every row (computed on first access)."""
+        return recompute_diagnostics(self)
 
     @property
     def effort_n_m(self) -> np.ndarray:
         """(N, 2) actuator torque at the joint per tick (the JointState effort)."""
-        return self.diagnostics_every_tick().effort_n_m
+        return self.diagnostics.effort_n_m
 
 
-# ---------------------------------------------------------------------- set-up helpers
-
-def _apply_overrides(config: Config, controller: str | None, reference: Any) -> Config:
-    over = {}
-    if controller is not None:
-        if controller not in CONTROLLERS:
-            raise ValueError(f"unknown controller {controller!r}; expected one of {', '.join(CONTROLLERS)}")
-        over["controller.type"] = controller
-    if isinstance(reference, str):
-        over["reference.type"] = reference
-    return with_overrides(config, over) if over else config
-
+# ---------------------------------------------------------------------- the loop
 
 def run_window(cfg: Config, duration_s: float | None = None, metric_start_s: float | None = None) -> tuple:
     """(duration, metric start) [s] of a run as `exo simulate` and `exo sweep` measure it: the
@@ -197,51 +163,35 @@ def run_window(cfg: Config, duration_s: float | None = None, metric_start_s: flo
     return duration, metric_start_s
 
 
-# ---------------------------------------------------------------------- the loop
-
 def run_closed_loop(config: Config | str | os.PathLike, controller: str | None = None,
                     duration_s: float | None = None, reference: Any = None,
                     loop_delay_ticks: int = 0, rig: bool | None = None, *,
-                    t0_s: float = 0.0, initial_position_rad: tuple | None = None,
-                    diagnostics_decimation: int = 0,
-                    progress: Callable[[float], None] | None = None,
                     fast: bool = True) -> SimulationResult:
-    """Run the closed loop offline and record every tick.
+    """Run the closed loop offline from t = 0, the leg at rest in
+    ``experiment.initial_position_deg``, and record every tick.
 
-    Args:
-        config: a loaded :class:`Config` or a YAML path.
-        controller: override ``controller.type`` ("psmc" | "pid" | "pid_antiwindup").
-        duration_s: run length (default ``experiment.duration_s``); N = round(duration/Ts) ticks.
-        reference: override of the reference: a type name (``reference.type``, the block
-            comes from the config) or a Trajectory.
-        loop_delay_ticks: the command computed at tick k is applied from tick k + d on
-            (a computational/communication delay); 0 bar before.
-        rig: None follows ``rig.enabled``; True/False forces the rig extensions.
-        t0_s: time of tick 0.
-        initial_position_rad: start posture (default ``experiment.initial_position_deg``), at rest.
-        diagnostics_decimation: 0 = plant diagnostics on demand; n ≥ 1 = recorded with the
-            run every n ticks (both by the exact re-run, :func:`recompute_diagnostics`).
-        progress: called with the fraction done (0…1) a few times during the run.
-        fast: use the compiled loop where it applies (see :func:`_compiled_loop`); False runs the
-            Plant and ControlLoop objects tick by tick.  Both give the same result bit for bit
-            (``result.fast_path`` tells which ran).
-
-    Raises:
-        ValueError (ConfigError) for a bad override, duration or delay.
-    """
-    cfg = _apply_overrides(config if isinstance(config, Config) else load_config(config), controller, reference)
-    ref_arg = None if isinstance(reference, str) else reference
+    ``config``: a :class:`Config` or a YAML path.  Overrides: ``controller`` (of
+    ``controller.type``), ``reference`` (a type name for ``reference.type``, its block from the
+    config, or a Trajectory), ``rig`` (None follows ``rig.enabled``).  ``duration_s`` (default
+    ``experiment.duration_s``) gives N = round(duration/Ts) ticks.  With ``loop_delay_ticks`` =
+    d the command of tick k is applied from tick k + d on (a computational/communication
+    delay; 0 bar before).  ``fast=False`` steps the Plant and ControlLoop objects instead of
+    the compiled loop: the same result bit for bit (``result.fast_path`` tells which ran).
+    ValueError (ConfigError) for a bad override, duration or delay."""
+    cfg = config if isinstance(config, Config) else load_config(config)
+    if controller is not None and controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; expected one of {', '.join(CONTROLLERS)}")
+    over = {key: value for key, value in (("controller.type", controller),
+                                          ("reference.type", reference)) if isinstance(value, str)}
+    cfg = with_overrides(cfg, over) if over else cfg
     duration = cfg.experiment.duration_s if duration_s is None else float(duration_s)
     if not (math.isfinite(duration) and duration > 0.0):
         raise ValueError(f"duration must be > 0 s, got {duration_s!r}")
     delay = int(loop_delay_ticks)
     if delay != loop_delay_ticks or delay < 0:
         raise ValueError(f"loop_delay_ticks must be a whole number >= 0, got {loop_delay_ticks!r}")
-    dec = int(diagnostics_decimation)
-    if dec < 0:
-        raise ValueError(f"diagnostics_decimation must be >= 0, got {diagnostics_decimation!r}")
 
-    plant = Plant(cfg, rig=rig)
+    plant = Plant(cfg, rig=rig)   # at rest in the initial posture, t = 0
     h = plant.step_s
     n = int(round(duration / h))
     if n < 1:
@@ -250,34 +200,49 @@ def run_closed_loop(config: Config | str | os.PathLike, controller: str | None =
     if nc < 1 or abs(nc * h - cfg.controller.sample_time_s) > 1e-9 * h:
         raise ValueError(f"controller.sample_time_s {cfg.controller.sample_time_s} is not a multiple "
                          f"of the plant step {h}")
-    traj = make_reference(cfg, ref_arg, plant.model_config)
+    traj = make_reference(cfg, None if isinstance(reference, str) else reference, plant.model_config)
     loop = control_loop_from_config(cfg.controller, cfg.experiment.control_start_s)
-    t0 = float(t0_s)
-    plant.reset(q_rad=initial_position_rad, t_s=t0)
 
     # The loop creates ~10 small tuples a tick and keeps them: with the cyclic garbage
     # collector on, its periodic passes over the growing lists cost ~10 % of the run.
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        result = _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) if fast else None
-        return result or _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress)
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        ref = sample_reference(traj, n, h)   # (q, dq, ddq) of every tick, up front
+        fast = fast and bool(np.all(np.isfinite(ref)))   # else ControlLoop's rules for bad inputs
+        run = _compiled_loop if fast else _loop
+        rec, mode, final_state = run(plant, loop, ref[:, 0:2], nc, delay)
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     finally:
         if gc_was_enabled:
             gc.enable()
 
+    def pick(stem):
+        return _pair_columns(rec, RECORD, stem)
 
-def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> SimulationResult:
+    return SimulationResult(
+        config=cfg, controller_type=cfg.controller.type, reference_type=getattr(traj, "type_name", "custom"),
+        rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
+        t_s=h * np.arange(n, dtype=float), q_ref_rad=ref[:, 0:2], dq_ref_rad_s=ref[:, 2:4],
+        ddq_ref_rad_s2=ref[:, 4:6], control_tick=(np.arange(n) % nc) == 0, q_rad=pick("q"),
+        dq_rad_s=pick("w"), q_meas_rad=pick("qm"), delta_p_applied_bar=pick("applied"),
+        delta_p_computed_bar=pick("out"), proxy_position_rad=pick("proxy"),
+        sliding_variable_rad=pick("sigma"), saturated=pick("saturated").astype(bool), mode=mode,
+        final_state=final_state, wall_time_s=wall, cpu_time_s=cpu, fast_path=fast)
+
+
+def _pair_columns(table: np.ndarray, names, stem: str) -> np.ndarray:
+    """(N, 2) copy of the columns ``{stem}_hip``, ``{stem}_knee`` of a table of columns ``names``."""
+    return table[:, [names.index(f"{stem}_{joint}") for joint in JOINTS]]
+
+
+def _loop(plant, loop, q_ref, nc, delay) -> tuple:
     """The general path: the Plant and ControlLoop objects stepped tick by tick, as the ROS
-    nodes do (and what the fast path, :func:`_compiled_loop`, equals)."""
-    wall0 = time.perf_counter()
-    cpu0 = time.process_time()
-    # The reference of every tick, evaluated up front: the same floats as sampling it in the
-    # loop (t_k = t0 + k·Ts both ways), and the loop itself stays short.
-    times = [t0 + k * h for k in range(n)]
-    refs = [traj.sample(t) for t in times]
-    qref = [r[0] for r in refs]
-
+    nodes do (and what the fast path, :func:`_compiled_loop`, equals).  ``q_ref`` (N, 2)
+    [rad]; returns (record (N, len(RECORD)), mode (N,), final state)."""
+    h = plant.step_s
+    qref = q_ref.tolist()
     c_h, c_k = loop.controllers
     compute = loop.compute
     meas = plant.measured_position
@@ -286,12 +251,11 @@ def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Simulat
     modes = []
     append, m_append = rows.append, modes.append
     pending = [(0.0, 0.0)] * delay     # ring of the commands not yet applied
-    n_report = max(1, n // 20) if progress else n + 1
-    for k in range(n):
+    for k in range(len(qref)):
         state = plant.state
         qm = meas()
         if k % nc == 0:   # else out, internals and mode hold from the last control tick
-            dp = compute(times[k], qm, qref[k])
+            dp = compute(k * h, qm, qref[k])   # t_k = k·Ts, as the compiled loop and the nodes
             out = (dp[0], dp[1])
             internals = (c_h.proxy_position_rad, c_k.proxy_position_rad, c_h.sliding_variable_rad,
                          c_k.sliding_variable_rad, c_h.saturated, c_k.saturated)
@@ -305,95 +269,44 @@ def _loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> Simulat
         append((*state, *qm, *out, *applied, *internals))
         m_append(mode)
         step(*applied)
-        if k % n_report == 0 and k:
-            progress(k / n)
-    if progress:
-        progress(1.0)
-    wall = time.perf_counter() - wall0
-    cpu = time.process_time() - cpu0
-    return _result(cfg, plant, traj, delay, nc, h, dec, _table(map(_flatten, refs), 6),
-                   _table(rows, len(RECORD)), np.array(modes, dtype=np.uint8),
-                   t_s=np.array(times, dtype=float), final_state=plant.state, wall_time_s=wall,
-                   cpu_time_s=cpu)
+    rec = np.fromiter(itertools.chain.from_iterable(rows), dtype=float).reshape(-1, len(RECORD))
+    return rec, np.array(modes, dtype=np.uint8), plant.state
 
 
-def _result(cfg, plant, traj, delay, nc, h, dec, ref, rec, mode, **fields) -> SimulationResult:
-    """The SimulationResult of either loop: ``ref`` (N, 6) the reference of every tick
-    (q_h, q_k, dq_h, dq_k, ddq_h, ddq_k), ``rec`` (N, len(RECORD)) the loop's record,
-    ``mode`` (N,) the controller mode, ``fields`` the loop's other fields."""
-    col = {name: i for i, name in enumerate(RECORD)}
-
-    def pick(stem):   # (N, 2) copy of the record columns of both joints
-        return rec[:, [col[f"{stem}_hip"], col[f"{stem}_knee"]]]
-
-    result = SimulationResult(
-        config=cfg, controller_type=cfg.controller.type, reference_type=getattr(traj, "type_name", "custom"),
-        rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,
-        q_ref_rad=ref[:, 0:2], dq_ref_rad_s=ref[:, 2:4], ddq_ref_rad_s2=ref[:, 4:6],
-        control_tick=(np.arange(ref.shape[0]) % nc) == 0, q_rad=pick("q"), dq_rad_s=pick("w"),
-        q_meas_rad=pick("qm"), delta_p_applied_bar=pick("applied"),
-        delta_p_computed_bar=pick("out"), proxy_position_rad=pick("proxy"),
-        sliding_variable_rad=pick("sigma"), saturated=pick("saturated").astype(bool), mode=mode,
-        **fields)
-    if dec:
-        result._diagnostics = recompute_diagnostics(result, decimation=dec)
-    return result
-
-
-# ---------------------------------------------------------------------- the compiled loop
-
-def _first_control_tick(loop, n: int, nc: int, h: float, t0: float) -> int:
-    """The first control tick k (a multiple of nc) that ControlLoop.compute does not hold
-    before the start (its own rule, bisected: the ticks before the start come first)."""
-    on = bisect.bisect_left(range((n + nc - 1) // nc), True,
-                            key=lambda m: not loop.before_start(t0 + m * nc * h))
-    return min(on * nc, n)
-
-
-def _compiled_loop(cfg, plant, traj, loop, n, nc, h, t0, delay, dec, progress) -> SimulationResult | None:
+def _compiled_loop(plant, loop, q_ref, nc, delay) -> tuple:
     """The fast path: the run as one compiled loop (:mod:`exo_tools.closed_loop`) over the
-    same functions the nodes run, or None where the object path (:func:`_loop`) applies: a
-    non-finite start (time or state) or reference (ControlLoop's rules for bad inputs)."""
-    if not (math.isfinite(t0) and all(map(math.isfinite, plant.state))):
-        return None
-    wall0 = time.perf_counter()
-    cpu0 = time.process_time()
-    ref = sample_reference(traj, t0, n, h)   # the reference of every tick, up front
-    if not np.all(np.isfinite(ref)):
-        return None
+    same functions the nodes run, for a finite reference (the start posture is within the
+    joint limits, so finite, by the config's rules); returns what :func:`_loop` returns."""
+    n, h = q_ref.shape[0], plant.step_s
     noise = np.array([plant.noise_sample() for _ in range(n)]) if plant.noise_std_rad > 0.0 else np.zeros((n, 2))
-    k_on = _first_control_tick(loop, n, nc, h, t0)
+    # the first control tick (a multiple of nc) that ControlLoop.compute does not hold before
+    # the start: its own rule, bisected (the ticks before the start come first)
+    on = bisect.bisect_left(range((n + nc - 1) // nc), True,
+                            key=lambda m: not loop.before_start(m * nc * h))
+    k_on = min(on * nc, n)
     c_h, c_k = loop.controllers
     st, line = plant.state_arrays()
     rec, done = run_loop(st, line, plant.prm, plant.opt, loop.kind, c_h.coefficients,
-                         c_k.coefficients, ref[:, 0:2], noise, k_on, nc, delay)
+                         c_k.coefficients, q_ref, noise, k_on, nc, delay)
     if done < n:   # as Plant.step: the message shows the state the step started from
-        raise diverged_error(t0 + done * h, tuple(rec[done, 0:4].tolist()), "non-finite state")
-    if progress is not None:
-        progress(1.0)
-    wall = time.perf_counter() - wall0
-    cpu = time.process_time() - cpu0
+        raise diverged_error(done * h, tuple(rec[done, 0:4].tolist()), "non-finite state")
     mode = np.where(np.arange(n) >= k_on, Mode.TRACKING, Mode.WAITING).astype(np.uint8)
-    return _result(cfg, plant, traj, delay, nc, h, dec, ref, rec, mode,
-                   t_s=t0 + h * np.arange(n, dtype=float),   # = t0 + k·h, bit for bit
-                   final_state=tuple(st[:4].tolist()), wall_time_s=wall, cpu_time_s=cpu, fast_path=True)
+    return rec, mode, tuple(st[:4].tolist())
 
 
-def _table(rows, width: int) -> np.ndarray:
-    """(N, width) float array from an iterable of N flat tuples (fast: no nested parsing)."""
-    flat = np.fromiter(_flatten(rows), dtype=float)
-    return flat.reshape(-1, width)
+#: (stem, unit) of the per-joint fields of a PlantDiagnosticsRecord (and CSV columns), beside
+#: delta_p_bar and alpha
+_DIAGNOSTIC_PAIRS = (("effort", "n_m"), ("pressure_a", "bar"), ("pressure_b", "bar"),
+                     ("force_a", "n"), ("force_b", "n"), ("stop_torque", "n_m"))
 
 
 def recompute_diagnostics(result: SimulationResult, decimation: int = 1) -> PlantDiagnosticsRecord:
     """Plant diagnostics of a finished run, every ``decimation`` ticks: a fresh Plant of the
-    run's config is driven with the recorded applied ΔP from the recorded initial state (the
-    same compiled step, so the same states bit for bit — checked) and
+    run's config is driven with the recorded applied ΔP from the run's start (the same
+    compiled step, so the same states bit for bit — checked) and
     :func:`exo_sim.physics.diagnostics` is evaluated before the step of each such tick."""
     dec = max(1, int(decimation))
-    plant = Plant(result.config, rig=result.rig_active)
-    plant.reset(q_rad=tuple(result.q_rad[0].tolist()), dq_rad_s=tuple(result.dq_rad_s[0].tolist()),
-                t_s=float(result.t_s[0]))
+    plant = Plant(result.config, rig=result.rig_active)   # at rest in the initial posture
     st, line = plant.state_arrays()
     applied = result.delta_p_applied_bar
     idx = np.arange(0, result.n_ticks, dec)
@@ -403,34 +316,27 @@ def recompute_diagnostics(result: SimulationResult, decimation: int = 1) -> Plan
     if final != tuple(result.final_state):
         raise RuntimeError("recompute_diagnostics: the re-run did not reproduce the recorded run "
                            f"(final state {final} != {result.final_state})")
-    col = {name: i for i, name in enumerate(physics.DIAGNOSTICS)}
-
-    def pair(stem):
-        return out[:, [col[f"{stem}_hip"], col[f"{stem}_knee"]]]
     # the command held over the step that ended at the sample (0 before the first step)
     held = np.vstack([np.zeros((1, 2)), applied[:-1]])[idx]
-    return PlantDiagnosticsRecord(
-        index=idx, t_s=result.t_s[idx], delta_p_bar=held, pressure_a_bar=pair("pressure_a"),
-        pressure_b_bar=pair("pressure_b"), force_a_n=pair("force_a"), force_b_n=pair("force_b"),
-        alpha=out[:, col["alpha"]].copy(),
-        effort_n_m=pair("effort"), stop_torque_n_m=pair("stop_torque"))
+    pairs = {f"{stem}_{unit}": _pair_columns(out, physics.DIAGNOSTICS, stem)
+             for stem, unit in _DIAGNOSTIC_PAIRS}
+    return PlantDiagnosticsRecord(index=idx, t_s=result.t_s[idx], delta_p_bar=held,
+                                  alpha=out[:, physics.DIAGNOSTICS.index("alpha")].copy(), **pairs)
 
 
-def model_replay(result: SimulationResult, config: Config | None = None, *, rig: bool = False,
-                 measured_start: bool = True):
+def model_replay(result: SimulationResult, *, rig: bool = False, measured_start: bool = True):
     """The paper's model check (Fig. 8, third row): the run's applied ΔP replayed open loop
     through the model (:func:`exo_sim.replay.replay`, ZOH at the run's ticks).
 
     Starts at t_s[0] from the measured posture (or the true one with
-    ``measured_start=False``) with the recorded initial velocity.  ``config`` defaults to
-    the run's; ``rig=False`` replays through the nominal model (what the paper did).
+    ``measured_start=False``) with the recorded initial velocity, through the run's config;
+    ``rig=False`` replays through the nominal model (what the paper did).
     Returns the :class:`exo_sim.replay.ReplayResult` cut to the run's N rows, so that row k
     is the model's state at t_s[k].  Without rig effects this equals the run exactly."""
     from exo_sim.replay import ReplayResult, replay
 
-    cfg = result.config if config is None else config
     q0 = result.q_meas_rad[0] if measured_start else result.q_rad[0]
-    r = replay(cfg, result.t_s, result.delta_p_applied_bar, tuple(q0.tolist()),
+    r = replay(result.config, result.t_s, result.delta_p_applied_bar, tuple(q0.tolist()),
                tuple(result.dq_rad_s[0].tolist()), t_end_s=float(result.t_s[-1]) + result.step_s,
                rig=rig)
     n = result.n_ticks
@@ -443,11 +349,7 @@ def model_replay(result: SimulationResult, config: Config | None = None, *, rig:
 BAG_TOPICS = tuple("/" + t for t in (JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, PLANT_DIAGNOSTICS, REFERENCE))
 
 
-def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
-              diagnostics_decimation: int = 1, reference_window_s: float = 0.1,
-              reference_period_s: float = 0.08, reference_lead_s: float = 0.05,
-              custom_data: Mapping[str, str] | None = None,
-              progress: Callable[[float], None] | None = None) -> dict:
+def write_bag(result: SimulationResult, path, *, overwrite: bool = False) -> dict:
     """Write a run as the live node graph records it, through :class:`exo_tools.bag.BagWriter`.
 
     One sample per controller period (the live plant publishes one JointState per control
@@ -462,13 +364,13 @@ def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
       applies it).
     * ``/controller_state`` (exo_msgs/ControllerState): reference, measured position,
       error = reference − position, proxy, σ, saturated, ΔP, mode, controller type.
-    * ``/plant_diagnostics`` (exo_msgs/PlantDiagnostics) every ``diagnostics_decimation``
-      samples: delta_p_applied = the command held over the step that ended at the sample,
-      pressures, forces, actuator and stop torques, safe_state = False.
-    * ``/reference`` (trajectory_msgs/JointTrajectory): windows of ``reference_window_s``
-      starting every ``reference_period_s`` (so they overlap), points at the controller
-      period holding exactly the samples the controller used; header stamp = window start,
-      logged ``reference_lead_s`` before it (never before the first sample).
+    * ``/plant_diagnostics`` (exo_msgs/PlantDiagnostics) with every sample: delta_p_applied =
+      the command held over the step that ended at the sample, pressures, forces, actuator
+      and stop torques, safe_state = False.
+    * ``/reference`` (trajectory_msgs/JointTrajectory): windows of 0.1 s starting every 0.08 s
+      (so they overlap), points at the controller period holding exactly the samples the
+      controller used; header stamp = window start, logged 0.05 s before it (never before the
+      first sample).
 
     Refuses to overwrite an existing bag unless ``overwrite``.  Returns the writer's
     summary ({"path", "message_count", "topics": {topic: count}, "duration_ns", ...}).
@@ -481,8 +383,7 @@ def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
     p0a = (p0.hip.a, p0.knee.a)
     p0b = (p0.hip.b, p0.knee.b)
     rows = np.flatnonzero(result.control_tick)
-    dec = max(1, int(diagnostics_decimation))
-    diag = result.diagnostics_every_tick()
+    diag = result.diagnostics
     t_ns = [_ns(t) for t in result.t_s.tolist()]
     delay_ns = [_ns(t + result.loop_delay_ticks * result.step_s) for t in result.t_s.tolist()]
     # plain lists: the loop below indexes them per message
@@ -494,25 +395,23 @@ def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
         diag.effort_n_m, diag.delta_p_bar, diag.pressure_a_bar, diag.pressure_b_bar, diag.force_a_n,
         diag.force_b_n, diag.stop_torque_n_m))
     ctype = result.controller_type
-    # reference windows, in rows of the samples
-    per = max(1, int(round(reference_period_s / result.sample_time_s)))
-    win = max(per, int(round(reference_window_s / result.sample_time_s)))
-    lead = _ns(reference_lead_s)
+    # reference windows (0.1 s every 0.08 s, logged 0.05 s ahead), in rows of the samples
+    per = max(1, int(round(0.08 / result.sample_time_s)))
+    win = max(per, int(round(0.1 / result.sample_time_s)))
+    lead = _ns(0.05)
     windows = [(max(t_ns[rows[0]], t_ns[rows[w0]] - lead), w0, min(len(rows), w0 + win))
                for w0 in range(0, len(rows), per)]   # (log_ns, first sample index, last+1)
     writer = bag.BagWriter(path, overwrite=overwrite, custom_data={
         "exo.source": "exo simulate (offline closed loop)", "exo.config": str(cfg.source),
         "exo.controller": ctype, "exo.reference": result.reference_type,
-        "exo.rig": str(result.rig_active).lower(), **(custom_data or {})})
+        "exo.rig": str(result.rig_active).lower()})
     with writer:
         writer.add_standard_topics(BAG_TOPICS)
         wi = 0
-        n_rows = len(rows)
-        report = max(1, n_rows // 10)
         jsm, vcm, csm, pdm = (bag.joint_state_msg, bag.valve_command_msg, bag.controller_state_msg,
                               bag.plant_diagnostics_msg)
         write = writer.write
-        for i, k in enumerate(rows.tolist()):
+        for k in rows.tolist():
             ts = t_ns[k]
             while wi < len(windows) and windows[wi][0] <= ts:
                 log, a, b = windows[wi]
@@ -529,58 +428,37 @@ def write_bag(result: SimulationResult, path, *, overwrite: bool = False,
             r = ref[k]
             write("/controller_state", csm(ts, names, ctype, mode[k], r, q, (r[0] - q[0], r[1] - q[1]),
                                            prox[k], sig[k], sat[k], u), ts)
-            if i % dec == 0:
-                write("/plant_diagnostics", pdm(ts, names, d_dp[k], d_pa[k], d_pb[k], d_fa[k], d_fb[k],
-                                                eff[k], d_st[k], False), ts)
-            if progress and i % report == 0 and i:
-                progress(i / n_rows)
-        summary = writer.close()
-    if progress:
-        progress(1.0)
-    return summary
+            write("/plant_diagnostics", pdm(ts, names, d_dp[k], d_pa[k], d_pb[k], d_fa[k], d_fb[k],
+                                            eff[k], d_st[k], False), ts)
+        return writer.close()
 
 
-#: (column name, unit-suffixed header) of :func:`write_csv`, in order.
-def csv_columns(result: SimulationResult, with_diagnostics: bool = True) -> list:
-    cols = [("t_s", result.t_s)]
-
-    def pair(stem, unit, arr):
-        for j, name in enumerate(JOINTS):
-            cols.append((f"{stem}_{name}_{unit}", arr[:, j]))
-
-    pair("q", "rad", result.q_rad)
-    pair("dq", "rad_s", result.dq_rad_s)
-    pair("q_meas", "rad", result.q_meas_rad)
-    pair("q_ref", "rad", result.q_ref_rad)
-    pair("dq_ref", "rad_s", result.dq_ref_rad_s)
-    pair("ddq_ref", "rad_s2", result.ddq_ref_rad_s2)
-    pair("error", "rad", result.error_rad)
-    pair("delta_p_applied", "bar", result.delta_p_applied_bar)
-    pair("delta_p_computed", "bar", result.delta_p_computed_bar)
-    pair("proxy_position", "rad", result.proxy_position_rad)
-    pair("sliding_variable", "rad", result.sliding_variable_rad)
-    pair("saturated", "bool", result.saturated.astype(float))
-    cols.append(("mode_enum", result.mode.astype(float)))
-    cols.append(("control_tick_bool", result.control_tick.astype(float)))
-    if with_diagnostics:
-        d = result.diagnostics_every_tick()
-        pair("effort", "n_m", d.effort_n_m)
-        pair("pressure_a", "bar", d.pressure_a_bar)
-        pair("pressure_b", "bar", d.pressure_b_bar)
-        pair("force_a", "n", d.force_a_n)
-        pair("force_b", "n", d.force_b_n)
-        pair("stop_torque", "n_m", d.stop_torque_n_m)
-        cols.append(("alpha_1", d.alpha))
-    return cols
+#: (stem, unit) of the per-joint CSV columns of the SimulationResult field ``{stem}_{unit}``
+_CSV_PAIRS = (("q", "rad"), ("dq", "rad_s"), ("q_meas", "rad"), ("q_ref", "rad"),
+              ("dq_ref", "rad_s"), ("ddq_ref", "rad_s2"), ("error", "rad"),
+              ("delta_p_applied", "bar"), ("delta_p_computed", "bar"), ("proxy_position", "rad"),
+              ("sliding_variable", "rad"))
 
 
-def write_csv(result: SimulationResult, path, *, with_diagnostics: bool = True) -> dict:
+def write_csv(result: SimulationResult, path) -> dict:
     """Per-tick CSV: one header line of column names whose last part is the unit
     (``t_s``, ``q_hip_rad``, ``delta_p_applied_knee_bar``, ``effort_hip_n_m``,
     ``saturated_hip_bool`` (0/1), ``mode_enum`` (ControllerState MODE_*), ...), then one
     row per tick, comma separated, 10 significant digits (``%.10g``).  Returns
     {"path", "rows", "columns"}."""
-    cols = csv_columns(result, with_diagnostics)
+    cols = [("t_s", result.t_s)]
+
+    def pairs(source, table):
+        cols.extend((f"{stem}_{joint}_{unit}", getattr(source, f"{stem}_{unit}")[:, j])
+                    for stem, unit in table for j, joint in enumerate(JOINTS))
+
+    pairs(result, _CSV_PAIRS)
+    cols += [(f"saturated_{joint}_bool", result.saturated[:, j].astype(float))
+             for j, joint in enumerate(JOINTS)]
+    cols += [("mode_enum", result.mode.astype(float)),
+             ("control_tick_bool", result.control_tick.astype(float))]
+    pairs(result.diagnostics, _DIAGNOSTIC_PAIRS)
+    cols.append(("alpha_1", result.diagnostics.alpha))
     table = np.column_stack([c[1] for c in cols])
     header = ",".join(c[0] for c in cols)
     np.savetxt(os.fspath(path), table, fmt="%.10g", delimiter=",", header=header, comments="")

@@ -52,9 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="draw the Fig. 8 layout (ΔP | tracking | model replay vs measured)")
 
 
-def _load(args):
-    """(path, Config, --set overrides): the config with --controller/--reference applied."""
-    preset = {}
+def run(args: argparse.Namespace, progress) -> dict:
+    preset = {}   # --controller/--reference, applied before the --set overrides
     for what, value, allowed in (("controller", args.controller, CONTROLLERS),
                                  ("reference", args.reference, REFERENCE_TYPES)):
         if value is not None:
@@ -65,11 +64,7 @@ def _load(args):
     def hint(err) -> str:
         csv = args.reference == "csv" and "reference.csv" in str(err)
         return " (give the file with --set reference.csv.path=FILE)" if csv else ""
-    return load_cli_config(args, preset, hint)
-
-
-def run(args: argparse.Namespace, progress) -> dict:
-    config_path, cfg, sets = _load(args)
+    config_path, cfg, sets = load_cli_config(args, preset, hint)
     require_positive("--duration", args.duration)
     if args.loop_delay_ticks < 0:
         raise CliError(f"--loop-delay-ticks must be >= 0, got {args.loop_delay_ticks}")
@@ -114,10 +109,10 @@ def run(args: argparse.Namespace, progress) -> dict:
         info = write_csv(result, args.csv)
         outputs["csv"] = {**info, "path": os.path.abspath(info["path"])}
     if args.plot is not None:
-        from .plots import save_fig8
+        from .plots import fig8_figure, save_figure
 
         progress(f"replaying the applied ΔP through the model and drawing {args.plot}")
         rep = model_replay(result)
-        save_fig8(args.plot, result, rep.q_rad, metric_start_s=metric_start)
+        save_figure(fig8_figure(result, rep.q_rad, metric_start_s=metric_start), args.plot)
         outputs["plot"] = {"path": os.path.abspath(args.plot)}
     return {"joints": joints, "settings": settings, "outputs": outputs}
