@@ -24,11 +24,8 @@ from exo_rig.contract import JOINT_NAMES, JOINT_STATES, TOPICS, VALVE_COMMAND
 
 from . import metrics
 
-__all__ = [
-    "ValidationError", "BagRun", "ReplayOutput", "JOINT_TOPIC", "COMMAND_TOPIC", "JOINT_TYPE",
-    "COMMAND_TYPE", "DEFAULT_MAX_GAP_S", "load_run", "find_gaps", "initial_velocity", "replay_run",
-    "validate_bag", "to_run_data",
-]
+__all__ = ["ValidationError", "BagRun", "ReplayOutput", "DEFAULT_MAX_GAP_S", "load_run",
+           "find_gaps", "initial_velocity", "replay_run", "validate_bag", "to_run_data"]
 
 JOINT_TOPIC, COMMAND_TOPIC = "/" + JOINT_STATES, "/" + VALVE_COMMAND
 JOINT_TYPE, COMMAND_TYPE = TOPICS[JOINT_STATES].type_name, TOPICS[VALVE_COMMAND].type_name
@@ -49,8 +46,8 @@ class ValidationError(ValueError):
 # ------------------------------------------------------------------------------------ gaps
 
 
-def find_gaps(t_ns: np.ndarray, nominal_dt_ns: float | None = None, factor: float = 1.5) -> dict:
-    """Intervals between consecutive stamps longer than ``factor`` × the nominal period
+def find_gaps(t_ns: np.ndarray, nominal_dt_ns: float | None = None) -> dict:
+    """Intervals between consecutive stamps longer than 1.5 × the nominal period
     (default: the median interval).  Returns a JSON-ready dict: ``count``, ``longest_s``
     (longest interval without a sample), ``missing_samples`` (estimated, all gaps),
     ``missing_s`` (time without samples beyond the nominal period, all gaps),
@@ -64,18 +61,13 @@ def find_gaps(t_ns: np.ndarray, nominal_dt_ns: float | None = None, factor: floa
     nom = float(np.median(d)) if nominal_dt_ns is None else float(nominal_dt_ns)
     if not nom > 0:
         nom = float(np.max(d)) if np.max(d) > 0 else 1.0
-    idx = np.flatnonzero(d > factor * nom)
+    idx = np.flatnonzero(d > 1.5 * nom)
     missing = np.maximum(np.rint(d[idx] / nom).astype(np.int64) - 1, 1)
     first = [{"at_s": float((t[i] - t[0]) / 1e9), "length_s": float(d[i] / 1e9),
               "missing_samples": int(m)} for i, m in zip(idx[:5], missing[:5])]
-    return {
-        "count": int(idx.size),
-        "longest_s": float(d.max() / 1e9),
-        "missing_samples": int(missing.sum()),
-        "missing_s": float(np.sum(d[idx] - nom) / 1e9),
-        "nominal_period_s": nom / 1e9,
-        "first": first,
-    }
+    return {"count": int(idx.size), "longest_s": float(d.max() / 1e9),
+            "missing_samples": int(missing.sum()), "missing_s": float(np.sum(d[idx] - nom) / 1e9),
+            "nominal_period_s": nom / 1e9, "first": first}
 
 
 # ------------------------------------------------------------------------------------ loading
@@ -88,7 +80,6 @@ class BagRun:
     path: str
     t_s: np.ndarray            # (N,) JointState times from the first one in the window [s]
     q_rad: np.ndarray          # (N, 2) measured angles (hip, knee) [rad]
-    dq_rad_s: np.ndarray       # (N, 2) recorded velocities, NaN where the bag has none
     cmd_t_s: np.ndarray        # (M,) command times on the same clock, cmd_t_s[0] = 0
     dp_bar: np.ndarray         # (M, 2) ΔP (hip, knee) [bar], held from each time to the next
     t_offset_s: float          # time of t_s = 0 from the bag's first JointState [s]
@@ -103,26 +94,17 @@ class BagRun:
         return float(self.t_s[-1]) if self.t_s.size else 0.0
 
 
-def _columns_for(names, topic: str, kind: str) -> list:
-    names = tuple(names)
-    missing = [j for j in JOINT_NAMES if j not in names]
-    if missing:
-        raise ValidationError(f"{topic}: the {kind} name the joints {list(names)}; "
-                              f"missing {', '.join(repr(m) for m in missing)} (expected hip and knee)")
-    return [names.index(j) for j in JOINT_NAMES]
-
-
-def _check_topics(reader, joint_topic: str, command_topic: str):
+def _check_topics(reader):
     have = reader.topics
     listing = ", ".join(f"{n} ({t.type_name}, {t.count})" for n, t in sorted(have.items())) or "none"
-    missing = [(n, ty) for n, ty in ((joint_topic, JOINT_TYPE), (command_topic, COMMAND_TYPE))
-               if n not in have]
+    needed = ((JOINT_TOPIC, JOINT_TYPE), (COMMAND_TOPIC, COMMAND_TYPE))
+    missing = [(n, ty) for n, ty in needed if n not in have]
     if missing:
         what = " and ".join(f"{n} ({ty})" for n, ty in missing)
         raise ValidationError(
-            f"bag {reader.path} has no {what}: a replay needs the measured angles on {joint_topic} "
-            f"({JOINT_TYPE}) and the commands on {command_topic} ({COMMAND_TYPE}); the bag has: {listing}")
-    for n, ty in ((joint_topic, JOINT_TYPE), (command_topic, COMMAND_TYPE)):
+            f"bag {reader.path} has no {what}: a replay needs the measured angles on {JOINT_TOPIC} "
+            f"({JOINT_TYPE}) and the commands on {COMMAND_TOPIC} ({COMMAND_TYPE}); the bag has: {listing}")
+    for n, ty in needed:
         info = have[n]
         if info.type_name != ty:
             raise ValidationError(
@@ -142,31 +124,17 @@ def _sorted_unique(t_ns: np.ndarray):
     return order[keep], int(ts.size - keep.sum())
 
 
-def initial_velocity(t_s: np.ndarray, q_rad: np.ndarray, window_s: float = VELOCITY_FIT_WINDOW_S):
+def initial_velocity(t_s: np.ndarray, q_rad: np.ndarray):
     """Velocity at t_s[0] from a least-squares quadratic through the positions of the first
-    ``window_s`` (at least 3 samples): robust to encoder quantisation, unlike a two-point
-    difference (0.088° over 0.5 ms would be ±3 rad/s)."""
+    VELOCITY_FIT_WINDOW_S (at least 3 samples): robust to encoder quantisation, unlike a
+    two-point difference (0.088° over 0.5 ms would be ±3 rad/s)."""
     t = np.asarray(t_s, dtype=float)
-    n = int(np.searchsorted(t, t[0] + window_s, side="right"))
+    n = int(np.searchsorted(t, t[0] + VELOCITY_FIT_WINDOW_S, side="right"))
     n = min(max(n, 3), t.size)
     if n < 2:
         return (0.0, 0.0)
     c = np.polyfit(t[:n] - t[0], q_rad[:n, :2], 2 if n >= 3 else 1)   # both joints at once
     return (float(c[-2, 0]), float(c[-2, 1]))
-
-
-@dataclass(frozen=True)
-class GatedCommands:
-    """The commands of a bag as the plant applied them (:func:`gate_commands`)."""
-
-    t_ns: np.ndarray          # (M,) stamps of the accepted commands, increasing
-    log_time_ns: np.ndarray   # (M,) their log (receive) times
-    dp_bar: np.ndarray        # (M, 2) ΔP (hip, knee) after clipping [bar]
-    received: int
-    rejected: dict            # reason -> count (only reasons that occurred)
-    repeated: int
-    clipped: int
-    safe_t_ns: np.ndarray     # stamps of the samples where the timeout put the valves at P0
 
 
 def _newest_sample_before(js_t_ns, js_publish_ns, cmd_publish_ns):
@@ -197,16 +165,19 @@ def _rows(col, n: int) -> list:
     return [tuple(np.asarray(r, dtype=float).tolist()) for r in col]
 
 
-def gate_commands(cols: dict, js_t_ns: np.ndarray, js_publish_ns: np.ndarray, gate: CommandGate
-                  ) -> GatedCommands:
+def gate_commands(cols: dict, js_t_ns: np.ndarray, js_publish_ns: np.ndarray, gate: CommandGate):
     """Pass a bag's ValveCommands (``BagReader.columns`` of the topic, in receive order)
     through the plant's command gate, and apply its timeout rule on the bag's samples.
 
     Each command is judged as the plant judged it live: against the newest sample sent
     before it (for the future-stamp rule) and the command held at the time (newest wins,
-    stale stamps, repeats). Rejected commands are skipped, not fatal. Where the held
-    command expired before the next accepted one, the valves went to the safe state at the
-    first sample past its expiry; ``safe_t_ns`` are those samples."""
+    stale stamps, repeats). Rejected commands are skipped, not fatal (the gate counts them).
+    Where the held command expired before the next accepted one, the valves went to the
+    safe state at the first sample past its expiry.
+
+    Returns (t_ns, log_time_ns, dp_bar, safe_t_ns): the accepted commands' stamps (M,),
+    increasing, their log (receive) times (M,), their ΔP (hip, knee) after clipping (M, 2)
+    [bar], and the stamps of the samples where the timeout put the valves at P0."""
     n = len(cols["log_time_ns"])
     stamps = np.asarray(cols["stamp_ns"], dtype=np.int64)
     newest = _newest_sample_before(np.asarray(js_t_ns, dtype=np.int64),
@@ -232,16 +203,12 @@ def gate_commands(cols: dict, js_t_ns: np.ndarray, js_publish_ns: np.ndarray, ga
             j = int(np.searchsorted(samples, expiry, side="right"))
             if j < samples.size and samples[j] < b:
                 safe.append(int(samples[j]))
-    return GatedCommands(t_ok, log[keep], dp_ok, n,
-                         {k: v for k, v in gate.rejected.items() if v},
-                         gate.counts["repeated"], gate.counts["clipped"],
-                         np.asarray(safe, dtype=np.int64))
+    return t_ok, log[keep], dp_ok, np.asarray(safe, dtype=np.int64)
 
 
 def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
              max_gap_s: float | None = DEFAULT_MAX_GAP_S, allow_gaps: bool = False,
-             command_time: str = "stamp", joint_topic: str = JOINT_TOPIC,
-             command_topic: str = COMMAND_TOPIC, cfg: Config | None = None,
+             command_time: str = "stamp", cfg: Config | None = None,
              command_timeout_s: float = DEFAULT_COMMAND_TIMEOUT_S) -> BagRun:
     """Read the commands and measured angles of a bag and check them (the options as
     `exo replay`'s: docs/VALIDATION.md section 1; ``start_s``/``end_s`` in s from the bag's
@@ -258,38 +225,38 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
     path = os.fspath(path)
     warnings = []
     try:
-        reader = bag.BagReader(path)
+        with bag.BagReader(path) as reader:
+            _check_topics(reader)
+            js = bag.read_joint_states(reader, JOINT_TOPIC)
+            reader.topic(COMMAND_TOPIC, COMMAND_TYPE)
+            vc_cols = reader.columns(COMMAND_TOPIC)
+            bag_info = {"path": path, "duration_s": reader.duration_ns / 1e9,
+                        "message_count": reader.message_count,
+                        "topics": {n: {"type": t.type_name, "count": t.count}
+                                   for n, t in sorted(reader.topics.items())}}
     except bag.BagError as err:
         raise ValidationError(str(err)) from None
-    try:
-        _check_topics(reader, joint_topic, command_topic)
-        try:
-            js = bag.read_joint_states(reader, joint_topic)
-            reader.topic(command_topic, COMMAND_TYPE)
-            vc_cols = reader.columns(command_topic)
-        except bag.BagError as err:
-            raise ValidationError(str(err)) from None
-        bag_info = {"path": path, "duration_s": reader.duration_ns / 1e9,
-                    "message_count": reader.message_count,
-                    "topics": {n: {"type": t.type_name, "count": t.count} for n, t in sorted(reader.topics.items())}}
-    finally:
-        reader.close()
 
     # ---- joint states
-    jcols = _columns_for(js.names, joint_topic, "JointStates")
+    names = tuple(js.names)
+    missing = [j for j in JOINT_NAMES if j not in names]
+    if missing:
+        raise ValidationError(f"{JOINT_TOPIC}: the JointStates name the joints {list(names)}; "
+                              f"missing {', '.join(repr(m) for m in missing)} (expected hip and knee)")
+    jcols = [names.index(j) for j in JOINT_NAMES]
     t_js = np.asarray(js.t_ns, dtype=np.int64)
     keep, dup_js = _sorted_unique(t_js)
     if dup_js:
-        warnings.append(f"{joint_topic}: {dup_js} duplicate stamp(s) dropped")
+        warnings.append(f"{JOINT_TOPIC}: {dup_js} duplicate stamp(s) dropped")
     q_all = np.asarray(js.position, dtype=float)[keep][:, jcols]
     v_all = np.asarray(js.velocity, dtype=float)[keep][:, jcols]
     t_js = t_js[keep]
     good = np.all(np.isfinite(q_all), axis=1)
     if not np.all(good):
-        warnings.append(f"{joint_topic}: {int((~good).sum())} message(s) with a non-finite position dropped")
+        warnings.append(f"{JOINT_TOPIC}: {int((~good).sum())} message(s) with a non-finite position dropped")
         q_all, v_all, t_js = q_all[good], v_all[good], t_js[good]
     if t_js.size < 3:
-        raise ValidationError(f"{joint_topic}: only {t_js.size} usable JointState message(s); need at least 3")
+        raise ValidationError(f"{JOINT_TOPIC}: only {t_js.size} usable JointState message(s); need at least 3")
 
     # ---- commands: as the plant's command gate took them
     if cfg is None:
@@ -297,42 +264,45 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
         cfg = load_config(default_config_path("default.yaml"))
     gate = CommandGate(JOINT_NAMES, default_delta_p_limits(cfg.model.nominal_pressure_bar,
                                                            JOINT_NAMES), command_timeout_s)
-    gated = gate_commands(vc_cols, np.asarray(js.t_ns, dtype=np.int64),
-                          np.asarray(js.publish_time_ns, dtype=np.int64), gate)
-    if gated.rejected:
-        what = ", ".join(f"{k} {v}" for k, v in gated.rejected.items())
-        warnings.append(f"{command_topic}: {sum(gated.rejected.values())} command(s) the plant "
+    t_ok, log_ok, dp_ok, safe_t = gate_commands(vc_cols, np.asarray(js.t_ns, dtype=np.int64),
+                                                np.asarray(js.publish_time_ns, dtype=np.int64),
+                                                gate)
+    received = len(vc_cols["log_time_ns"])
+    rejected = {k: v for k, v in gate.rejected.items() if v}
+    dup_vc, clipped = gate.counts["repeated"], gate.counts["clipped"]
+    if rejected:
+        what = ", ".join(f"{k} {v}" for k, v in rejected.items())
+        warnings.append(f"{COMMAND_TOPIC}: {sum(rejected.values())} command(s) the plant "
                         f"rejects skipped ({what}); the command held before is held on")
-    dup_vc = gated.repeated
     if dup_vc:
-        warnings.append(f"{command_topic}: {dup_vc} repeat(s) of the held command's stamp ignored")
-    if gated.clipped:
-        warnings.append(f"{command_topic}: {gated.clipped} command(s) clipped to ±min(P0a, P0b) "
+        warnings.append(f"{COMMAND_TOPIC}: {dup_vc} repeat(s) of the held command's stamp ignored")
+    if clipped:
+        warnings.append(f"{COMMAND_TOPIC}: {clipped} command(s) clipped to ±min(P0a, P0b) "
                         f"= {list(gate.limits)} bar")
     # t_recv: the commands received and accepted (gaps are judged on them); t_vc, dp_all:
     # the series the plant applied (with the safe-state entries of the timeout rule)
     if command_time == "stamp":
-        t_recv = gated.t_ns
-        t_vc = np.concatenate([gated.t_ns, gated.safe_t_ns])
-        dp_all = np.concatenate([gated.dp_bar, np.zeros((gated.safe_t_ns.size, len(JOINT_NAMES)))])
+        t_recv = t_ok
+        t_vc = np.concatenate([t_ok, safe_t])
+        dp_all = np.concatenate([dp_ok, np.zeros((safe_t.size, len(JOINT_NAMES)))])
         order = np.argsort(t_vc, kind="stable")
         t_vc, dp_all = t_vc[order], dp_all[order]
-        if gated.safe_t_ns.size:
-            warnings.append(f"{command_topic}: {gated.safe_t_ns.size} time(s) the held command "
+        if safe_t.size:
+            warnings.append(f"{COMMAND_TOPIC}: {safe_t.size} time(s) the held command "
                             f"expired ({command_timeout_s * 1e3:g} ms timeout) before the next "
                             f"one: ΔP = 0 (the safe state) from the first sample past it")
     else:
-        order = np.argsort(gated.log_time_ns, kind="stable")
-        t_vc, dp_all = gated.log_time_ns[order], gated.dp_bar[order]
+        order = np.argsort(log_ok, kind="stable")
+        t_vc, dp_all = log_ok[order], dp_ok[order]
         t_recv = t_vc
     if t_vc.size == 0:
-        raise ValidationError(f"{command_topic}: no usable ValveCommand message "
-                              f"({gated.received} received, all rejected by the plant's rules)")
+        raise ValidationError(f"{COMMAND_TOPIC}: no usable ValveCommand message "
+                              f"({received} received, all rejected by the plant's rules)")
 
     bag_t0 = int(t_js[0])
     matched = int(np.isin(t_vc, t_js).sum()) if command_time == "stamp" else None
     if command_time == "stamp" and matched == 0:
-        warnings.append(f"no {command_topic} stamp equals a {joint_topic} stamp: the bag does not follow the "
+        warnings.append(f"no {COMMAND_TOPIC} stamp equals a {JOINT_TOPIC} stamp: the bag does not follow the "
                         f"topic contract (header.stamp = the JointState answered); the replay uses the "
                         f"command stamps as they are")
 
@@ -348,9 +318,8 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
         sel &= t_js <= bag_t0 + int(round(end_s * 1e9)) + 1000
     lead = t_js < t_vc[0]
     if np.any(lead & sel):
-        n_lead = int((lead & sel).sum())
-        warnings.append(f"{n_lead} JointState(s) before the first command skipped: the replay starts at the "
-                        f"first JointState with a command")
+        warnings.append(f"{int((lead & sel).sum())} JointState(s) before the first command "
+                        f"skipped: the replay starts at the first JointState with a command")
         sel &= ~lead
     cmd_period = gaps_vc["nominal_period_s"] or gaps_js["nominal_period_s"] or 0.0
     tail = t_js > t_vc[-1] + int(round(1.5 * cmd_period * 1e9))
@@ -378,8 +347,8 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
     wg_vc = find_gaps(np.concatenate([t_got, [w1]]) if t_got[-1] < w1 else t_got,
                       gaps_vc["nominal_period_s"] and gaps_vc["nominal_period_s"] * 1e9)
     limit = math.inf if max_gap_s is None else float(max_gap_s)
-    for topic, g, what in ((command_topic, wg_vc, "commands (ΔP held over the gap)"),
-                           (joint_topic, wg_js, "JointStates")):
+    for topic, g, what in ((COMMAND_TOPIC, wg_vc, "commands (ΔP held over the gap)"),
+                           (JOINT_TOPIC, wg_js, "JointStates")):
         if g["count"] == 0:
             continue
         msg = (f"{topic}: {g['count']} gap(s) in the {what}, {g['missing_samples']} sample(s) missing, "
@@ -401,17 +370,17 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
         dq0, vsrc = (float(v[0, 0]), float(v[0, 1])), "bag"
     else:
         dq0, vsrc = initial_velocity(t_s, q), "fit of the first positions"
-        warnings.append(f"{joint_topic} has no velocity at the start: initial velocity from a quadratic fit "
+        warnings.append(f"{JOINT_TOPIC} has no velocity at the start: initial velocity from a quadratic fit "
                         f"over the first {VELOCITY_FIT_WINDOW_S * 1e3:.0f} ms ({dq0[0]:+.4f}, {dq0[1]:+.4f} rad/s)")
     rate = 1.0 / gaps_js["nominal_period_s"] if gaps_js["nominal_period_s"] else None
     crate = 1.0 / gaps_vc["nominal_period_s"] if gaps_vc["nominal_period_s"] else None
     info = {
         **bag_info,
         "joint_states": int(js.t_ns.size),
-        "valve_commands": gated.received,
-        "valve_commands_skipped": dict(gated.rejected),
-        "valve_commands_clipped": gated.clipped,
-        "safe_state_entries": int(gated.safe_t_ns.size) if command_time == "stamp" else None,
+        "valve_commands": received,
+        "valve_commands_skipped": rejected,
+        "valve_commands_clipped": clipped,
+        "safe_state_entries": int(safe_t.size) if command_time == "stamp" else None,
         "joint_states_used": int(t_s.size),
         "valve_commands_used": int(cmd_t_s.size),
         "sample_rate_hz": rate,
@@ -424,7 +393,7 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
         "velocity_source": vsrc,
         "initial_state": {"q_deg": [math.degrees(x) for x in q0], "dq_deg_s": [math.degrees(x) for x in dq0]},
     }
-    return BagRun(path, t_s, q, v, cmd_t_s, dp, float((w0 - bag_t0) / 1e9), q0, dq0, vsrc, info, warnings)
+    return BagRun(path, t_s, q, cmd_t_s, dp, float((w0 - bag_t0) / 1e9), q0, dq0, vsrc, info, warnings)
 
 
 def to_run_data(run: BagRun):
