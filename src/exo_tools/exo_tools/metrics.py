@@ -210,10 +210,8 @@ def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: float | None = None,
     for j, name in enumerate(joints):
         x, y = aw[:, j], bw[:, j]
         sx, sy = float(np.std(x)), float(np.std(y))
-        if sx > 0.0 and sy > 0.0:
-            corr = float(np.mean((x - x.mean()) * (y - y.mean())) / (sx * sy))
-        else:
-            corr = None
+        corr = (float(np.mean((x - x.mean()) * (y - y.mean())) / (sx * sy))
+                if sx > 0.0 and sy > 0.0 else None)
         try:
             lag = phase_lag(tu, au[:, j], bu[:, j], max_lag_s) if m >= 3 else math.nan
         except ValueError:

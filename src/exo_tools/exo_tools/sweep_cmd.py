@@ -178,42 +178,31 @@ def _init_worker(config_path: str, sets: dict, settings: dict) -> None:
     _BASE.update(cfg=load_config(config_path), sets=sets, settings=settings)
 
 
-def run_point(cfg, sets: dict, values: dict, settings: dict) -> dict:
-    """The metrics of one point: the loaded config ``cfg`` with the sweep's ``--set``
-    overrides and the point's ``values`` applied together, run as `exo simulate` runs it."""
+def _worker(task) -> dict:
+    """The metrics of one point ``(index, values)``: the worker's config with the sweep's
+    ``--set`` overrides and the point's values applied together, run as `exo simulate` runs it."""
     from exo_rig.config import ConfigError, with_overrides
     from exo_sim.plant import PlantDiverged
 
     from .metrics import result_metrics
     from .simulate import run_closed_loop, run_window
 
+    index, values = task
+    settings = _BASE["settings"]
     try:
-        point_cfg = with_overrides(cfg, {**sets, **values})
+        point_cfg = with_overrides(_BASE["cfg"], {**_BASE["sets"], **values})
         duration, start = run_window(point_cfg, settings["duration_s"], settings["metric_start_s"])
         result = run_closed_loop(point_cfg, duration_s=duration, rig=settings["rig"])
         m = result_metrics(result, t_start_s=start)
     except (ConfigError, PlantDiverged, ValueError) as err:
-        return {"status": "failed", "error": str(err).splitlines()[0]}
-    return {"status": "ok", "joints": {j: {k: m[j][k] for k in METRICS} for j in JOINTS},
-            "cpu_time_s": result.cpu_time_s}
-
-
-def _worker(task):
-    index, values = task
-    out = run_point(_BASE["cfg"], _BASE["sets"], values, _BASE["settings"])
-    out.update(index=index, values=values)
-    return out
+        out = {"status": "failed", "error": str(err).splitlines()[0]}
+    else:
+        out = {"status": "ok", "joints": {j: {k: m[j][k] for k in METRICS} for j in JOINTS},
+               "cpu_time_s": result.cpu_time_s}
+    return {**out, "index": index, "values": values}
 
 
 # ---------------------------------------------------------------------- output directory
-
-def _definition(config_path, sets, axes, random_n, seed, settings, points) -> dict:
-    return {"format": FORMAT, "config": config_path, "overrides": sets,
-            "vary": [{"key": a.key, "spec": a.spec} for a in axes],
-            "random": random_n, "seed": seed if random_n is not None else None,
-            "duration_s": settings["duration_s"], "metric_start_s": settings["metric_start_s"],
-            "rig": settings["rig"], "points": points}
-
 
 def _open_out(out: Path, definition: dict) -> dict:
     """Create the output directory or check that it holds this sweep; the finished points
@@ -263,8 +252,7 @@ def _write_csv(path: Path, header, rows) -> None:
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(header)
-        for row in rows:
-            w.writerow([f"{v:.10g}" if isinstance(v, float) else v for v in row])
+        w.writerows([f"{v:.10g}" if isinstance(v, float) else v for v in row] for row in rows)
 
 
 def draw_plot(path: Path, axes, records, grid: bool) -> str:
@@ -325,10 +313,9 @@ def run(args: argparse.Namespace, progress) -> dict:
     config_path, cfg, sets = load_cli_config(args)
     if not args.vary:
         raise CliError("nothing to sweep: give at least one --vary KEY=SPEC")
-    if args.random is not None and args.random < 1:
-        raise CliError(f"--random must be >= 1, got {args.random}")
-    if args.jobs is not None and args.jobs < 1:
-        raise CliError(f"--jobs must be >= 1, got {args.jobs}")
+    for option, value in (("--random", args.random), ("--jobs", args.jobs)):
+        if value is not None and value < 1:
+            raise CliError(f"{option} must be >= 1, got {value}")
     require_positive("--duration", args.duration)
     axes = [parse_axis(text, cfg, args.random is not None) for text in args.vary]
     keys = [a.key for a in axes]
@@ -337,7 +324,11 @@ def run(args: argparse.Namespace, progress) -> dict:
     points = make_points(axes, args.random, args.seed)
     settings = {"duration_s": args.duration, "metric_start_s": args.metric_start, "rig": args.rig}
     out = Path(args.out)
-    done = _open_out(out, _definition(config_path, sets, axes, args.random, args.seed, settings, points))
+    definition = {"format": FORMAT, "config": config_path, "overrides": sets,
+                  "vary": [{"key": a.key, "spec": a.spec} for a in axes],
+                  "random": args.random, "seed": args.seed if args.random is not None else None,
+                  **settings, "points": points}
+    done = _open_out(out, definition)
     todo = [(i, p) for i, p in enumerate(points) if i not in done]
     jobs = min(args.jobs or os.cpu_count() or 1, max(1, len(todo)))
     progress(f"sweep: {len(points)} points ({'random' if args.random else 'grid'} over {', '.join(keys)}), "
@@ -381,17 +372,15 @@ def run(args: argparse.Namespace, progress) -> dict:
             draw_plot(Path(args.plot), axes, records, args.random is None)
     except ImportError:
         progress("sweep: matplotlib is not installed: no plot")
-    failed = sum(r["status"] != "ok" for r in records)
     ok = [r for r in records if r["status"] == "ok"]
     extremes = {}
-    for j in JOINTS:
-        if ok:
-            lo = min(ok, key=lambda r: r["joints"][j]["rms_error_deg"])
-            hi = max(ok, key=lambda r: r["joints"][j]["rms_error_deg"])
-            extremes[j] = {"lowest_rms_error_deg": lo["joints"][j]["rms_error_deg"], "at": lo["values"],
-                           "highest_rms_error_deg": hi["joints"][j]["rms_error_deg"], "at_highest": hi["values"]}
+    for j in JOINTS if ok else ():
+        lo, hi = (pick(ok, key=lambda r: r["joints"][j]["rms_error_deg"]) for pick in (min, max))
+        extremes[j] = {"lowest_rms_error_deg": lo["joints"][j]["rms_error_deg"], "at": lo["values"],
+                       "highest_rms_error_deg": hi["joints"][j]["rms_error_deg"], "at_highest": hi["values"]}
     summary = {
-        "points": len(points), "ran": len(todo), "resumed": len(points) - len(todo), "failed": failed,
+        "points": len(points), "ran": len(todo), "resumed": len(points) - len(todo),
+        "failed": len(records) - len(ok),
         "wall_time_s": round(wall, 3), "jobs": jobs,
         "outputs": {"dir": os.path.abspath(out), "table": os.path.abspath(out / "table.csv"),
                     "csv": os.path.abspath(args.csv) if args.csv else None,

@@ -11,12 +11,9 @@ playback), no numpy. Joint order (hip, knee), anatomical angles, flexion positiv
 (docs/ARCHITECTURE.md). Each position is clamped to its joint limits (default ±π/2, the
 model's validity range); a clamped joint has velocity and acceleration 0.
 
-The one schema of the reference is ``exo_rig.config.ReferenceConfig`` (validated, with its
-defaults in config/default.yaml); :func:`make_trajectory` and :func:`make_reference` build
-from it. The classes take explicit values in rad and s, as the loader has checked them or as
-code gives them; the parameters beyond the schema (gait phase, blend and initial posture, CSV
-interpolation and start time) are for code. The types, the gait data and the CSV format:
-docs/API_exo_control_tools.md.
+:func:`make_trajectory` and :func:`make_reference` build from the config's
+``exo_rig.config.ReferenceConfig``; the classes take explicit values in rad and s, not checked
+again. The types, the gait data and the CSV format: docs/API_exo_control_tools.md.
 """
 
 from __future__ import annotations
@@ -34,15 +31,13 @@ from exo_rig.config import Config, ReferenceConfig
 from exo_rig.contract import JOINT_NAMES as JOINTS
 
 __all__ = [
-    "JOINTS", "DEFAULT_JOINT_LIMITS_RAD", "GAIT_DATA_FILE",
-    "TrajectorySample", "Trajectory",
+    "JOINTS", "DEFAULT_JOINT_LIMITS_RAD", "GAIT_DATA_FILE", "TrajectorySample", "Trajectory",
     "SinusoidTrajectory", "StepTrajectory", "RampTrajectory", "GaitTrajectory", "CsvTrajectory",
-    "GaitData", "load_gait_data", "read_trajectory_csv",
-    "write_trajectory_csv", "make_trajectory", "make_reference",
+    "GaitData", "load_gait_data", "read_trajectory_csv", "write_trajectory_csv", "make_trajectory",
+    "make_reference",
 ]
 
-DEFAULT_JOINT_LIMITS_RAD = ((-math.pi / 2, math.pi / 2),
-                            (-math.pi / 2, math.pi / 2))
+DEFAULT_JOINT_LIMITS_RAD = ((-math.pi / 2, math.pi / 2), (-math.pi / 2, math.pi / 2))
 #: File name of the gait data inside the package folder ``exo_tools/data``.
 GAIT_DATA_FILE = "schwartz2008_sagittal_hip_knee.csv"
 
@@ -308,20 +303,11 @@ def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
 
 
 class GaitTrajectory(Trajectory):
-    """Periodic normal gait (mean of Schwartz et al. 2008), periodic cubic
-    spline (docs/API_exo_control_tools.md).
-
-    Args:
-        speed: one of ``exo_rig.config.GAIT_SPEEDS`` present in the data file.
-        cycle_time_s: duration of one gait cycle (s, > 0).
-        start_time_s: time the gait starts (s).
-        blend_time_s: duration (s) of the quintic blend from the initial
-            posture onto the gait; default 0 (none).
-        initial_rad: (hip, knee) posture held before the start (rad);
-            default the gait posture at the start (heel strike, 0 % of the cycle).
-        data_file: gait file; default the package's copy.
-        joint_limits_rad: see :class:`Trajectory`.
-    """
+    """Periodic normal gait (mean of Schwartz et al. 2008 at ``speed``, one of
+    ``exo_rig.config.GAIT_SPEEDS``), periodic cubic spline, one cycle every ``cycle_time_s`` > 0
+    from ``start_time_s``; before it ``initial_rad`` (default the gait posture at heel strike)
+    is held, and a quintic blend of ``blend_time_s`` (default 0: none) leads onto the gait.
+    ``data_file`` defaults to the package's copy (docs/API_exo_control_tools.md)."""
 
     type_name = "gait"
 
@@ -331,8 +317,6 @@ class GaitTrajectory(Trajectory):
                  data_file: str | Path | None = None,
                  joint_limits_rad: Sequence[Sequence[float]] | None = None) -> None:
         super().__init__(joint_limits_rad)
-        self.speed = speed
-        self.cycle_time_s = float(cycle_time_s)
         self.start_time_s = float(start_time_s)
         self.blend_time_s = float(blend_time_s)
         data = load_gait_data(data_file)
@@ -350,7 +334,7 @@ class GaitTrajectory(Trajectory):
             y[0] = y[-1] = 0.5 * (y[0] + y[-1])
         self._spline = _Cubic2(pct, _spline_coefs(pct, h, "periodic"),
                                _spline_coefs(pct, k, "periodic"), uniform=True)
-        self._pct_per_s = 100.0 / self.cycle_time_s
+        self._pct_per_s = 100.0 / float(cycle_time_s)
         self.initial_rad = (self._gait(self.start_time_s)[:2] if initial_rad is None
                             else _pair(initial_rad))
 
@@ -392,10 +376,20 @@ def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.nd
     (format in docs/API_exo_control_tools.md).  ValueError for a malformed file (the message
     names file, line and column), OSError if it cannot be read."""
     name = str(path)
-    with open(path, encoding="utf-8") as f:
-        text = f.read()
-    header_line, header, rows = _csv_table(text, name)
-    cols = _csv_columns(header, name, header_line)
+    header_line, header, rows = _csv_table(Path(path).read_text(encoding="utf-8"), name)
+    if len(set(header)) != len(header):
+        dup = sorted({c for c in header if header.count(c) > 1})
+        raise ValueError(f"{name}: line {header_line}: duplicate column(s) {', '.join(dup)}")
+    if "time_s" not in header:
+        raise ValueError(f"{name}: line {header_line}: missing column 'time_s'")
+    cols = [(header.index("time_s"), 1.0)]   # (column index, factor to s or rad)
+    for joint in JOINTS:
+        have = [c for c in (f"{joint}_rad", f"{joint}_deg") if c in header]
+        if len(have) != 1:
+            what = "both" if have else "neither of"
+            raise ValueError(f"{name}: line {header_line}: need exactly one of the "
+                             f"columns '{joint}_rad', '{joint}_deg' ({what} given)")
+        cols.append((header.index(have[0]), 1.0 if have[0].endswith("_rad") else _DEG))
     rows_out: list[tuple[float, float, float]] = []   # (time_s, hip, knee)
     for lineno, fields in rows:
         row = tuple(_parse(fields[i], name, lineno, header[i]) * scale for i, scale in cols)
@@ -409,25 +403,6 @@ def read_trajectory_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.nd
     return tuple(np.array(rows_out).T.copy())   # each column contiguous
 
 
-def _csv_columns(header: list[str], name: str, lineno: int) -> list[tuple[int, float]]:
-    """(column index, factor to rad or s) of time_s, hip, knee."""
-    if len(set(header)) != len(header):
-        dup = sorted({c for c in header if header.count(c) > 1})
-        raise ValueError(f"{name}: line {lineno}: duplicate column(s) "
-                         f"{', '.join(dup)}")
-    if "time_s" not in header:
-        raise ValueError(f"{name}: line {lineno}: missing column 'time_s'")
-    cols = [(header.index("time_s"), 1.0)]
-    for joint in JOINTS:
-        have = [c for c in (f"{joint}_rad", f"{joint}_deg") if c in header]
-        if len(have) != 1:
-            what = "both" if have else "neither of"
-            raise ValueError(f"{name}: line {lineno}: need exactly one of the "
-                             f"columns '{joint}_rad', '{joint}_deg' ({what} given)")
-        cols.append((header.index(have[0]), 1.0 if have[0].endswith("_rad") else _DEG))
-    return cols
-
-
 def write_trajectory_csv(path: str | Path, time_s: Sequence[float],
                          hip: Sequence[float], knee: Sequence[float],
                          comment: str | None = None) -> None:
@@ -437,23 +412,15 @@ def write_trajectory_csv(path: str | Path, time_s: Sequence[float],
     t, a, b = ([float(v) for v in seq] for seq in (time_s, hip, knee))
     if not len(t) == len(a) == len(b):
         raise ValueError("time_s, hip and knee must have the same length")
-    lines = []
-    if comment:
-        lines += [f"# {c}" for c in comment.splitlines()]
-    lines.append("time_s,hip_rad,knee_rad")
+    lines = [f"# {c}" for c in (comment or "").splitlines()] + ["time_s,hip_rad,knee_rad"]
     lines += [f"{ti!r},{ai!r},{bi!r}" for ti, ai, bi in zip(t, a, b)]
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
 class CsvTrajectory(Trajectory):
-    """Playback of a trajectory CSV file.
-
-    Args:
-        path: CSV file (format in docs/API_exo_control_tools.md).
-        interpolation: "linear" (default) or "cubic" (not-a-knot spline).
-        start_time_s: the time at which file time 0 is played; default 0.
-        joint_limits_rad: see :class:`Trajectory`.
-    """
+    """Playback of a trajectory CSV file (format in docs/API_exo_control_tools.md) with
+    "linear" or "cubic" (not-a-knot spline) interpolation; file time 0 is played at
+    ``start_time_s``."""
 
     type_name = "csv"
 
@@ -464,8 +431,6 @@ class CsvTrajectory(Trajectory):
         if interpolation not in ("linear", "cubic"):
             raise ValueError("interpolation must be 'linear' or 'cubic' "
                              f"(got {interpolation!r})")
-        self.path = str(path)
-        self.interpolation = interpolation
         self.start_time_s = float(start_time_s)
         t, h, k = read_trajectory_csv(path)
         self._t_first = float(t[0])
