@@ -84,25 +84,21 @@ def tracking_metrics(t_s, q_ref_rad, q_rad, delta_p_bar=None, saturated=None, *,
     e = np.degrees(ref - q)
     dp = None if delta_p_bar is None else columns(delta_p_bar, "delta_p_bar", n)[mask]
     sat = None if saturated is None else np.asarray(saturated, dtype=bool).reshape(n, -1)[mask]
-    out = {}
-    for j, name in enumerate(joints):
-        out[name] = {
-            **_error_stats(e[:, j]),
-            "max_abs_delta_p_bar": None if dp is None else float(np.max(np.abs(dp[:, j]))),
-            "saturated_fraction": None if sat is None else float(np.mean(sat[:, j])),
-            "samples": m,
-        }
-    return out
+    return {name: {
+        **_error_stats(e[:, j]),
+        "max_abs_delta_p_bar": None if dp is None else float(np.max(np.abs(dp[:, j]))),
+        "saturated_fraction": None if sat is None else float(np.mean(sat[:, j])),
+        "samples": m,
+    } for j, name in enumerate(joints)}
 
 
 def result_metrics(result, t_start_s: float | None = None, t_end_s: float | None = None) -> dict:
     """:func:`tracking_metrics` of a SimulationResult: error of the true angle, ΔP as applied
     to the plant, the controller's saturation flags.  Window default:
     ``experiment.metric_start_s`` to the end."""
-    if t_start_s is None:
-        t_start_s = result.config.experiment.metric_start_s
+    start = result.config.experiment.metric_start_s if t_start_s is None else t_start_s
     return tracking_metrics(result.t_s, result.q_ref_rad, result.q_rad, result.delta_p_applied_bar,
-                            result.saturated, t_start_s=t_start_s, t_end_s=t_end_s)
+                            result.saturated, t_start_s=start, t_end_s=t_end_s)
 
 
 def phase_lag(t_s, a, b, max_lag_s: float | None = None) -> float:

@@ -218,9 +218,7 @@ def run_closed_loop(config: Config | str | os.PathLike, controller: str | None =
         if gc_was_enabled:
             gc.enable()
 
-    def pick(stem):
-        return _pair_columns(rec, RECORD, stem)
-
+    pick = functools.partial(_pair_columns, rec, RECORD)   # (N, 2) record columns of a stem
     return SimulationResult(
         config=cfg, controller_type=cfg.controller.type, reference_type=getattr(traj, "type_name", "custom"),
         rig_active=plant.rig_active, loop_delay_ticks=delay, step_s=h, sample_time_s=nc * h,

@@ -227,8 +227,7 @@ def _spline_coefs(x: np.ndarray, y: np.ndarray, kind: str) -> np.ndarray:
         c[3] = y[:-1]
         return c
     from scipy.interpolate import CubicSpline  # construction only
-    bc = "periodic" if kind == "periodic" else "not-a-knot"
-    return CubicSpline(x, y, bc_type=bc).c
+    return CubicSpline(x, y, bc_type="periodic" if kind == "periodic" else "not-a-knot").c
 
 
 # ---- the two CSV readers' common part

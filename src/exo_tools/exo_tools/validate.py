@@ -264,9 +264,7 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
         cfg = load_config(default_config_path("default.yaml"))
     gate = CommandGate(JOINT_NAMES, default_delta_p_limits(cfg.model.nominal_pressure_bar,
                                                            JOINT_NAMES), command_timeout_s)
-    t_ok, log_ok, dp_ok, safe_t = gate_commands(vc_cols, np.asarray(js.t_ns, dtype=np.int64),
-                                                np.asarray(js.publish_time_ns, dtype=np.int64),
-                                                gate)
+    t_ok, log_ok, dp_ok, safe_t = gate_commands(vc_cols, js.t_ns, js.publish_time_ns, gate)
     received = len(vc_cols["log_time_ns"])
     rejected = {k: v for k, v in gate.rejected.items() if v}
     dup_vc, clipped = gate.counts["repeated"], gate.counts["clipped"]
@@ -309,6 +307,7 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
     # ---- gaps over the whole bag, with the nominal period of each topic
     gaps_js = find_gaps(t_js)
     gaps_vc = find_gaps(t_recv)
+    per_js, per_vc = gaps_js["nominal_period_s"], gaps_vc["nominal_period_s"]   # [s] or None
 
     # ---- window: start at a JointState at or after the first command; end where commands end
     sel = np.ones(t_js.size, dtype=bool)
@@ -321,7 +320,7 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
         warnings.append(f"{int((lead & sel).sum())} JointState(s) before the first command "
                         f"skipped: the replay starts at the first JointState with a command")
         sel &= ~lead
-    cmd_period = gaps_vc["nominal_period_s"] or gaps_js["nominal_period_s"] or 0.0
+    cmd_period = per_vc or per_js or 0.0
     tail = t_js > t_vc[-1] + int(round(1.5 * cmd_period * 1e9))
     if np.any(tail & sel):
         warnings.append(f"{int((tail & sel).sum())} JointState(s) after the last command dropped")
@@ -340,12 +339,12 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
     t_cmd[0] = w0  # the held value from the start on
 
     # gaps inside the window decide acceptance
-    wg_js = find_gaps(t_sel, gaps_js["nominal_period_s"] and gaps_js["nominal_period_s"] * 1e9)
+    wg_js = find_gaps(t_sel, per_js and per_js * 1e9)
     r0 = max(int(np.searchsorted(t_recv, w0, side="right")) - 1, 0)
     t_got = t_recv[r0:int(np.searchsorted(t_recv, w1, side="right"))].copy()
     t_got[0] = w0
     wg_vc = find_gaps(np.concatenate([t_got, [w1]]) if t_got[-1] < w1 else t_got,
-                      gaps_vc["nominal_period_s"] and gaps_vc["nominal_period_s"] * 1e9)
+                      per_vc and per_vc * 1e9)
     limit = math.inf if max_gap_s is None else float(max_gap_s)
     for topic, g, what in ((COMMAND_TOPIC, wg_vc, "commands (ΔP held over the gap)"),
                            (JOINT_TOPIC, wg_js, "JointStates")):
@@ -372,8 +371,6 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
         dq0, vsrc = initial_velocity(t_s, q), "fit of the first positions"
         warnings.append(f"{JOINT_TOPIC} has no velocity at the start: initial velocity from a quadratic fit "
                         f"over the first {VELOCITY_FIT_WINDOW_S * 1e3:.0f} ms ({dq0[0]:+.4f}, {dq0[1]:+.4f} rad/s)")
-    rate = 1.0 / gaps_js["nominal_period_s"] if gaps_js["nominal_period_s"] else None
-    crate = 1.0 / gaps_vc["nominal_period_s"] if gaps_vc["nominal_period_s"] else None
     info = {
         **bag_info,
         "joint_states": int(js.t_ns.size),
@@ -383,8 +380,8 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
         "safe_state_entries": int(safe_t.size) if command_time == "stamp" else None,
         "joint_states_used": int(t_s.size),
         "valve_commands_used": int(cmd_t_s.size),
-        "sample_rate_hz": rate,
-        "command_rate_hz": crate,
+        "sample_rate_hz": 1.0 / per_js if per_js else None,
+        "command_rate_hz": 1.0 / per_vc if per_vc else None,
         "command_time": command_time,
         "commands_matching_a_joint_state": matched,
         "window_s": [float((w0 - bag_t0) / 1e9), float((w1 - bag_t0) / 1e9)],
