@@ -1,13 +1,9 @@
 """The one loader of the project's YAML configuration files (docs/API_exo_sim.md: API, key
-layout, what is refused).
+layout, what is refused, the form of the error messages).
 
-``load_config(path)`` reads a YAML file (following ``base:`` chains), deep-merges it, validates
-it once and returns a frozen :class:`Config` of plain Python values.  Every problem raises
-:class:`ConfigError` whose message names the file that set the offending value and its dotted
-key, e.g. ``config/x.yaml: model.links.m2_kg: must be > 0, got -1``.  Units are part of every
-key name; angles keep the unit written in the file (``_deg``), with ``*_rad`` properties for
-code.  The dataclasses below are the schema: each field carries its rules and the comment
-that :func:`dump_config` writes beside it.
+Units are part of every key name; angles keep the unit written in the file (``_deg``), with
+``*_rad`` properties for code.  The dataclasses below are the schema: each field carries its
+rules and the comment that :func:`dump_config` writes beside it.
 """
 
 import collections.abc
@@ -53,8 +49,6 @@ class ConfigError(ValueError):
 def _spec(doc, *, gt=None, ge=None, le=None, choices=None, path=False, default=dataclasses.MISSING):
     """Field with its validation rules and the one-line comment written beside it in YAML."""
     meta = {"doc": doc, "gt": gt, "ge": ge, "le": le, "choices": choices, "path": path}
-    if default is dataclasses.MISSING:
-        return field(metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -374,9 +368,7 @@ def yaml_error_text(exc: yaml.YAMLError) -> tuple:
     context = getattr(exc, "context", None)
     if context and getattr(exc, "problem", None):
         what = f"{' '.join(str(context).split())}: {what}"
-    if mark is None:
-        return None, None, what
-    return mark.line + 1, mark.column + 1, what
+    return (None, None, what) if mark is None else (mark.line + 1, mark.column + 1, what)
 
 
 def _read_yaml(path: str):
@@ -591,13 +583,12 @@ def _check_model(m: ModelConfig, prefix: str, ctx: _Ctx):
         if not al.alpha0 > 0.0:
             raise ctx.error(f"{prefix}.alpha.alpha0", f"must be > 0 for mode const, got {al.alpha0}",
                             [f"{prefix}.alpha.mode"])
-    else:
-        if al.alpha0 < 0.0:
-            raise ctx.error(f"{prefix}.alpha.alpha0", f"must be >= 0, got {al.alpha0}")
-        if not al.alpha0 + al.alpha1 > 0.0:
-            raise ctx.error(f"{prefix}.alpha.alpha1",
-                            f"alpha0 + alpha1 (alpha at 0 deg) must be > 0, got {al.alpha0 + al.alpha1}",
-                            [f"{prefix}.alpha.alpha0", f"{prefix}.alpha.mode"])
+    elif al.alpha0 < 0.0:
+        raise ctx.error(f"{prefix}.alpha.alpha0", f"must be >= 0, got {al.alpha0}")
+    elif not al.alpha0 + al.alpha1 > 0.0:
+        raise ctx.error(f"{prefix}.alpha.alpha1",
+                        f"alpha0 + alpha1 (alpha at 0 deg) must be > 0, got {al.alpha0 + al.alpha1}",
+                        [f"{prefix}.alpha.alpha0", f"{prefix}.alpha.mode"])
     clip = m.pressure_clip_bar
     if clip is not None and not 0.0 <= clip[0] < clip[1]:
         raise ctx.error(f"{prefix}.pressure_clip_bar", f"must be [min, max] with 0 <= min < max, got {list(clip)}")
@@ -617,7 +608,7 @@ def _require(section, prefix: str, key: str, op: str, other: str, ctx: _Ctx):
         raise ctx.error(f"{prefix}.{key}", f"must be {op} {other} = {bound}, got {value}", [f"{prefix}.{other}"])
 
 
-def _apply_dotted(d: dict, dotted: str, value, ctx: _Ctx, label: str):
+def _apply_dotted(d: dict, dotted: str, value, ctx: _Ctx):
     """Set the dotted key in the nested dict ``d``, making the missing sections (e.g. an
     optional reference block); below ``model_overrides`` the rest is one dotted key."""
     parts = dotted.split(".")
@@ -627,7 +618,7 @@ def _apply_dotted(d: dict, dotted: str, value, ctx: _Ctx, label: str):
         if nxt is None and isinstance(node, dict) and part not in node:
             nxt = node[part] = {}
         if not isinstance(nxt, dict):
-            raise ctx.error(label, "unknown key")
+            raise ctx.error(dotted, "unknown key")
         if part == "model_overrides":
             nxt[".".join(parts[i + 1:])] = value  # a mapping of dotted keys
             return
@@ -731,14 +722,9 @@ def config_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Config:
 def config_to_dict(obj):
     """A Config (or a section) as a plain nested dict in the file layout (no ``base``; paths
     absolute); loads back equal."""
-    if dataclasses.is_dataclass(obj):
-        out = {}
-        for f in _schema(type(obj)):
-            v = getattr(obj, f.name)
-            if v is None and not f.required:
-                continue  # absent optional block
-            out[f.name] = config_to_dict(v) if f.kind in ("dataclass", "mapping", "tuple") else v
-        return out
+    if dataclasses.is_dataclass(obj):   # absent optional blocks left out
+        return {f.name: config_to_dict(v) if f.kind in ("dataclass", "mapping", "tuple") else v
+                for f in _schema(type(obj)) if (v := getattr(obj, f.name)) is not None or f.required}
     if isinstance(obj, Mapping):
         return {k: config_to_dict(v) for k, v in obj.items()}
     if isinstance(obj, tuple):
@@ -754,9 +740,8 @@ def with_overrides(cfg: Config, overrides: Mapping[str, Any]) -> Config:
     for key, value in overrides.items():
         if not isinstance(key, str) or not key:
             raise ctx.error(str(key), "override keys must be dotted strings")
-        _apply_dotted(d, key, copy.deepcopy(value) if isinstance(value, (dict, list)) else value, ctx, key)
-    out = _finish(d, ctx)
-    return dataclasses.replace(out, source=cfg.source)
+        _apply_dotted(d, key, copy.deepcopy(value), ctx)
+    return dataclasses.replace(_finish(d, ctx), source=cfg.source)
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -793,46 +778,30 @@ def effective_model(cfg: Config, rig: bool | None = None) -> ModelConfig:
 def yaml_scalar(v) -> str:
     """A scalar as this loader writes and reads it back exactly (floats by repr, null,
     true/false, strings quoted where YAML needs it)."""
-    if v is None:
-        return "null"
-    if isinstance(v, bool):
-        return "true" if v else "false"
     if isinstance(v, float):
         return repr(v)  # round-trips exactly; our loader reads 1e-05 too
-    if isinstance(v, int):
-        return str(v)
     return yaml.safe_dump(v, default_flow_style=True, width=10**6).strip().removesuffix("...").strip()
 
 
-def _yaml_lines(d: Mapping, indent: int) -> list[str]:
-    """A plain nested mapping as block YAML lines, scalars as :func:`yaml_scalar` writes them."""
-    lines = []
-    for k, v in d.items():
-        if isinstance(v, dict):
-            lines.append("  " * indent + f"{k}:")
-            lines.extend(_yaml_lines(v, indent + 1))
-        else:
-            lines.append("  " * indent + f"{k}: {yaml_scalar(v)}")
-    return lines
-
-
-def _dump_lines(obj, cls, indent: int, lines: list):
+def _yaml_lines(obj, indent: int) -> list[str]:
+    """Block YAML lines of a config dataclass, each value with its field's comment, or of a
+    plain nested mapping; scalars as :func:`yaml_scalar` writes them."""
+    if isinstance(obj, Mapping):
+        items = [(k, v, "") for k, v in obj.items()]
+    else:   # absent optional blocks left out
+        items = [(f.name, v, f"  # {f.meta['doc']}") for f in _schema(type(obj))
+                 if (v := getattr(obj, f.name)) is not None or f.required]
     pad = "  " * indent
-    for f in _schema(cls):
-        v = getattr(obj, f.name)
-        if v is None and not f.required:
-            continue  # absent optional block
-        doc = f.meta.get("doc", "")
-        if f.kind == "dataclass" and v is not None:
-            lines.append(f"{pad}{f.name}:  # {doc}")
-            _dump_lines(v, f.tp, indent + 1, lines)
-        elif isinstance(v, Mapping):
-            lines.append(f"{pad}{f.name}:{' {}' if not v else ''}  # {doc}")
+    lines = []
+    for k, v, doc in items:
+        if isinstance(v, Mapping) or dataclasses.is_dataclass(v):
+            lines.append(f"{pad}{k}:{' {}' if doc and not v else ''}{doc}")
             lines.extend(_yaml_lines(v, indent + 1))
         elif isinstance(v, tuple):
-            lines.append(f"{pad}{f.name}: [{', '.join(yaml_scalar(x) for x in v)}]  # {doc}")
+            lines.append(f"{pad}{k}: [{', '.join(yaml_scalar(x) for x in v)}]{doc}")
         else:
-            lines.append(f"{pad}{f.name}: {yaml_scalar(v)}  # {doc}")
+            lines.append(f"{pad}{k}: {yaml_scalar(v)}{doc}")
+    return lines
 
 
 def _write_yaml(lines: list[str], path, header: str) -> str:
@@ -846,9 +815,7 @@ def _write_yaml(lines: list[str], path, header: str) -> str:
 def dump_config(cfg: Config, path=None, header: str = "") -> str:
     """YAML text of ``cfg`` (full, no ``base``) with a comment beside every value; written to
     ``path`` if given.  ``load_config`` of the result gives a Config equal to ``cfg``."""
-    lines: list[str] = []
-    _dump_lines(cfg, Config, 0, lines)
-    return _write_yaml(lines, path, header)
+    return _write_yaml(_yaml_lines(cfg, 0), path, header)
 
 
 def dump_overrides(base: str, overrides: Mapping[str, Any], path=None, header: str = "") -> str:
@@ -858,7 +825,7 @@ def dump_overrides(base: str, overrides: Mapping[str, Any], path=None, header: s
     nested: dict = {}
     ctx = _Ctx(f"{base} (overrides)")
     for key, value in overrides.items():
-        _apply_dotted(nested, key, value, ctx, key)
+        _apply_dotted(nested, key, value, ctx)
     return _write_yaml([f"base: {base}"] + _yaml_lines(nested, 0), path, header)
 
 
