@@ -205,7 +205,7 @@ def test_encoders_are_byte_identical_to_rosbags(tmp_path):
             assert plain(back, msg) == msg
             ft = codec.flat_type(t)
             if ft is not None:
-                values = ft.decode(reference)
+                values = dict(zip((name for name, _ in ft.fields), ft.values(reference)))
                 assert values["header"] == (bag.stamp_to_ns(msg["header"]["stamp"]),
                                             msg["header"]["frame_id"])
                 assert list(values["name"]) == msg["name"]
@@ -259,7 +259,7 @@ def test_compiled_decoder_reads_what_walk_reads():
         data = cs.encode(msg)
         for padded in (data, data + b"\x00" * (-len(data) % 4)):   # Fast DDS pads to 4 bytes
             assert cs.values(padded) == cs.walk(padded)[0]
-            assert codec.flat_type("exo_msgs/msg/ControllerState").decode(padded)["mode"] == msg["mode"]
+            assert cs.values(padded)[2] == msg["mode"]
     js = codec.flat_type("sensor_msgs/msg/JointState")
     vc = bag.valve_command_msg(7, JOINTS, (0.1, -0.1), (2.6, 2.4), (2.4, 2.6))
     assert codec.decode_stamped_arrays(js.encode(bag.joint_state_msg(7, JOINTS, (0.1, 0.2)))) == (

@@ -5,16 +5,10 @@ Pure Python (``struct``), no rclpy, no numpy. Plain CDR (XCDR1) as Fast DDS send
 that header; zero padding and no trailing bytes, so the bytes are deterministic (rclpy's
 serialiser leaves padding uninitialised).
 
-- **Flat types** (:data:`FLAT_TYPES`: JointState, ValveCommand, PlantDiagnostics,
-  ControllerState) hold only a header, strings, a u8/bool and float64/bool sequences, so for
-  given strings and lengths every number sits at a fixed offset: :class:`FlatMessage` (the
-  2 kHz publishers' and subscribers' template, :func:`flat_layout`), :class:`FlatType` (a
-  message as a dict or an object: the bag writer; :meth:`FlatType.walk`: where each value
-  sits, for the bag's columnar loaders).
-- **Reference windows**: :func:`encode_joint_trajectory` and
-  :func:`decode_joint_trajectory` (trajectory_msgs/JointTrajectory, positions and times).
-
-Every other type goes through a general library (the bag writer uses rosbags' typestore).
+The flat types (:data:`FLAT_TYPES`) hold only a header, strings, a u8/bool and float64/bool
+sequences, so for given strings and lengths every number sits at a fixed offset; the reference
+windows are trajectory_msgs/JointTrajectory. Every other type goes through a general library
+(the bag writer uses rosbags' typestore).
 """
 from __future__ import annotations
 
@@ -82,15 +76,14 @@ def _string_bytes(text: str) -> bytes:
 class FlatMessage:
     """The CDR bytes of a flat message with fixed strings and lengths, packed in one call.
 
-    ``fields``: (kind, constant) pairs in message order (see the kinds above). With the
-    strings and lengths fixed, the message is one ``struct`` format: the constant parts
-    (encapsulation header, counts, strings, zero padding) as byte blobs and the numbers
-    between them. :meth:`encode` takes one value per HEADER (the stamp, int ns),
-    DOUBLES/BOOLS (a sequence of that length), U8 and BOOL field, in order. Publishing these
-    bytes costs about half of publishing a message object (rclpy converts the object field
-    by field). ``decode(data)`` reads the same format back in one unpack: the field values
-    (as :meth:`FlatType.walk` gives them), None if ``data`` (at least ``size`` bytes) lacks
-    this layout's constant parts. Both are generated per instance.
+    ``fields``: (kind, constant) pairs in message order (see the kinds above): one ``struct``
+    format, the constant parts (encapsulation header, counts, strings, zero padding) as byte
+    blobs and the numbers between them. :meth:`encode` takes one value per HEADER (the stamp,
+    int ns), DOUBLES/BOOLS (a sequence of that length), U8 and BOOL field, in order:
+    publishing these bytes costs about half of publishing a message object (rclpy converts
+    the object field by field). ``decode(data)`` reads them back in one unpack: the values as
+    :meth:`FlatType.walk` gives them, None if ``data`` (at least ``size`` bytes) lacks this
+    layout's constant parts.
     """
 
     def __init__(self, fields: Sequence[tuple[str, Any]]) -> None:
@@ -140,34 +133,30 @@ class FlatMessage:
 
         for i, (kind, c) in enumerate(fields):
             v = f"v{i}"
-            if kind == HEADER:
+            if kind not in (U8, BOOL):
                 align(4)
+            if kind == HEADER:
                 params.append(v)
                 k = number("iI", 8, f"*divmod({v}, {NS_PER_S})", 2)
                 outs.append(f"(v[{k}] * {NS_PER_S} + v[{k + 1}], {c!r})")
                 const(_string_bytes(c))
             elif kind == STRING:
-                align(4)
                 const(_string_bytes(c))
                 outs.append(repr(c))
             elif kind == STRINGS:
-                align(4)
                 const(_U32.pack(len(c)))
                 for text in c:
                     align(4)
                     const(_string_bytes(text))
                 outs.append(repr(tuple(c)))
             elif kind in (DOUBLES, BOOLS):
-                align(4)
                 const(_U32.pack(c))
                 params.append(v)
-                outs.append("()")
+                code, nbytes = ("d", 8) if kind == DOUBLES else ("?", 1)
                 if c:
-                    if kind == DOUBLES:
-                        align(8)
-                    k = number(f"{c}{'d' if kind == DOUBLES else '?'}", c * (8 if kind == DOUBLES else 1),
-                               f"*{v}", c)
-                    outs[-1] = f"v[{k}:{k + c}]"
+                    align(nbytes)
+                    k = number(f"{c}{code}", c * nbytes, f"*{v}", c)
+                outs.append(f"v[{k}:{k + c}]" if c else "()")
             elif kind in (U8, BOOL):
                 params.append(v)
                 outs.append(f"v[{number('B' if kind == U8 else '?', 1, v)}]")
@@ -195,12 +184,7 @@ def _encoder(fields, access: str, cache: dict, make):
     "dict"), objects ("attr") or either ("any"): it reads the fields, looks up the packing
     function of the message's strings and lengths in ``cache`` (``make(key)`` on a miss)
     and calls it with the numbers."""
-    def get(obj: str, name: str) -> str:
-        if access == "dict":
-            return f"{obj}[{name!r}]"
-        if access == "attr":
-            return f"{obj}.{name}"
-        return f"_get({obj}, {name!r})"
+    get = {"dict": "{0}[{1!r}]", "attr": "{0}.{1}", "any": "_get({0}, {1!r})"}[access].format
 
     lines = ["def encode(m):"]
     key: list[str] = []
@@ -229,13 +213,9 @@ def _encoder(fields, access: str, cache: dict, make):
 
 
 class FlatType:
-    """Encoder and parser of one flat message type of :data:`FLAT_TYPES`.
-
-    :meth:`encode` takes a message as nested dicts or as an object with the fields as
-    attributes (``header.stamp.sec`` ...) and writes it through a cached
-    :class:`FlatMessage` for its strings and lengths. :meth:`walk` parses one message;
-    :meth:`values` reads one through the FlatMessage of its layout (the subscribers' path).
-    ``fields`` (default ``FLAT_TYPES[type_name]``) serves types of one layout under one name.
+    """Encoder and parser of one flat message type of :data:`FLAT_TYPES` (``fields``, by
+    default ``FLAT_TYPES[type_name]``, serves types of one layout under one name), through a
+    cached :class:`FlatMessage` per strings and lengths.
     """
 
     def __init__(self, type_name: str, fields: tuple[tuple[str, str], ...] | None = None) -> None:
@@ -371,10 +351,6 @@ class FlatType:
             [v[1] if kind == HEADER else len(v) if kind in (DOUBLES, BOOLS) else v
              for v, (_, kind) in zip(values, self.fields) if kind in _CONSTANT_KINDS])
         return values
-
-    def decode(self, data) -> dict[str, Any]:
-        """One message as {field name: value} (values as :meth:`walk` gives them)."""
-        return {name: v for (name, _), v in zip(self.fields, self.values(data))}
 
 
 @functools.cache
