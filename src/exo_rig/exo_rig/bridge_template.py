@@ -1,13 +1,7 @@
-"""The hardware bridge template: ``ros2 run exo_rig bridge_template``.
-
-A node that honours docs/BRIDGE_CONTRACT.md over a small driver interface
-(``exo_rig.bridge_driver.Driver``: read the encoders, write the two valve pressures of each
-joint), so a rig engineer writes only the driver. What it does around the driver (the sample
-loop on absolute CLOCK_MONOTONIC deadlines and its stamps, the command gate, the command
-timeout and the safe state, driver faults, /diagnostics, ``~/reset``) is the contract's
-section "From the template to your own driver". The driver is chosen by parameter
-``driver`` (``module:Class``, default the simulated driver of exo_rig.bridge_driver):
-``ros2 run exo_rig bridge_template --ros-args -p driver:=my_rig.valves:ValveDriver``.
+"""The hardware bridge template, ``ros2 run exo_rig bridge_template``: a node that honours
+docs/BRIDGE_CONTRACT.md over a small driver interface (``exo_rig.bridge_driver.Driver``), so
+that a rig engineer writes only the driver; what it does around the driver is the contract's
+section "From the template to your own driver".
 """
 from __future__ import annotations
 
@@ -122,8 +116,7 @@ class BridgeNode(Node):
             ValveCommand, VALVE_COMMAND, self._on_command,
             loop_input_qos(p["input_reliability"], p["qos_depth"]), raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
-        self._status_pub, self._publish_status = diagnostics_timer(
-            self, p["diagnostics_period_s"], self._statuses)
+        diagnostics_timer(self, p["diagnostics_period_s"], self._statuses)
         self._js_layout = flat_layout("sensor_msgs/msg/JointState", self.joint_names)
         self._pd_layout = flat_layout("exo_msgs/msg/PlantDiagnostics", self.joint_names)
         self._zeros = (0.0,) * n

@@ -1,14 +1,9 @@
 """The command gate: what a rig does with the ValveCommands it receives (pure, no rclpy).
 
 The one implementation of the acceptance rules, clipping, newest-wins and command timeout of
-docs/BRIDGE_CONTRACT.md ("Valve commands", "Safe state"), used by the simulated plant, the
-bridge template and ``exo replay`` (which must reproduce what the plant did with the commands
-of a bag). A rejected command is counted by reason (``REJECT_*``: the keys
-``rejected_<reason>`` of /diagnostics) and never applied; a repeat of the held command's
-stamp is ignored and counted, not rejected (lockstep answers a re-published sample again).
-The held command (one tuple, replaced whole: :meth:`CommandGate.offer` from the executor
-thread, :meth:`CommandGate.select` from the loop) applies to a sample stamped at most the
-command timeout after it; otherwise, and before the first command, ΔP = 0 (the safe state).
+docs/BRIDGE_CONTRACT.md ("Valve commands", "Safe state"). The held command is one tuple,
+replaced whole: :meth:`CommandGate.offer` runs in the executor thread,
+:meth:`CommandGate.select` in the loop.
 """
 from __future__ import annotations
 
@@ -43,8 +38,6 @@ def default_delta_p_limits(nominal_pressure_bar, joint_names: Sequence[str]) -> 
 
 @dataclass(frozen=True)
 class Verdict:
-    """What the gate did with one command."""
-
     accepted: bool
     reason: str = ""       # a REJECT_* when rejected
     detail: str = ""       # for the warning
@@ -104,8 +97,8 @@ class CommandGate:
     def offer(self, stamp_ns: int, names: Sequence[str], delta_p: Sequence[float],
               pressure_a: Sequence[float] = (), pressure_b: Sequence[float] = (),
               newest_sample_ns: int | None = None) -> Verdict:
-        """Judge one command against the newest sample published so far (stamp [ns];
-        None: no future-stamp check) and hold it if accepted."""
+        """Judge one command against the newest sample published so far (stamp [ns]; None: no
+        future-stamp check) and hold it if accepted; a repeat of the held stamp is ignored."""
         self.counts["received"] += 1
         n = len(self.joint_names)
         if len(names) != n or set(names) != self._known:

@@ -1,6 +1,5 @@
-"""Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges), one
-section each below. The pure cores never import rclpy; this module and the node modules do.
-"""
+"""Plumbing shared by the rig's nodes (plant, controller, reference, recorder, bridges). The
+pure cores never import rclpy; this module and the node modules do."""
 from __future__ import annotations
 
 import ctypes
@@ -41,7 +40,7 @@ def default_config_file() -> str:
 
 
 def load_experiment_config(node, path: str):
-    """Load the experiment config (exo_rig.config.load_config), logging which file."""
+    """exo_rig.config.load_config, logging which file."""
     from exo_rig.config import load_config
     path = os.path.expanduser(path)
     cfg = load_config(path)
@@ -119,8 +118,8 @@ class Throttled:
 
 
 class GcPauses:
-    """Counts the garbage collector's runs and its longest pause [ns] in this process (the
-    collector stops every thread that needs the GIL while it runs)."""
+    """Counts the garbage collector's runs and its longest pause [ns] (it stops every thread
+    that needs the GIL while it runs)."""
 
     def __init__(self) -> None:
         self.collections = 0
@@ -157,10 +156,9 @@ def apply_realtime_priority(node, priority: int, reception_priority: int = 0,
                             applies: bool = True) -> int:
     """Real-time scheduling of a rig node (parameters REALTIME_PRIORITY, RECEPTION_PRIORITY,
     docs/REALTIME.md), once the node exists (its middleware threads start with it): every
-    thread of the process on SCHED_FIFO ``priority`` (later threads inherit it), the
-    middleware's shared-memory reception threads on ``reception_priority``; 0 leaves them as
-    they are. Without the right to it (root or CAP_SYS_NICE) the node warns; with ``applies``
-    false (lockstep) nothing changes. Returns the ``priority`` granted (0 = none)."""
+    thread on SCHED_FIFO ``priority`` (later threads inherit it), the shared-memory reception
+    threads on ``reception_priority``; 0 leaves them as they are; ``applies`` false
+    (lockstep): nothing. Returns the ``priority`` granted (0 = none)."""
     if not applies:
         return 0
     log = node.get_logger()
@@ -194,8 +192,7 @@ def apply_realtime_priority(node, priority: int, reception_priority: int = 0,
 
 # ----------------------------------------------------------------------------- diagnostics
 
-OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
-                          DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
+OK, WARN = DiagnosticStatus.OK, DiagnosticStatus.WARN
 
 
 def _fmt(value: Any) -> str:
@@ -209,16 +206,14 @@ def _fmt(value: Any) -> str:
 def diagnostic_status(name: str, hardware_id: str, level, message: str,
                       values: Mapping[str, Any]) -> DiagnosticStatus:
     """A DiagnosticStatus; ``values`` become KeyValue pairs (floats with 6 digits)."""
-    if isinstance(level, int):
-        level = bytes([level])
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
 
 
 def diagnostics_timer(node, period_s: float, statuses: Callable[[], list]) -> tuple:
     """/diagnostics of a rig node: every ``period_s`` of the steady clock (so on sim time
-    too) a DiagnosticArray of the statuses ``statuses()`` returns. Returns (the publisher,
-    the function that publishes one array, e.g. a run's final status)."""
+    too) the statuses ``statuses()`` returns. Returns (the publisher, the function that
+    publishes one array, e.g. a run's final status)."""
     publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS, diagnostics_qos())
 
     def publish() -> None:
@@ -232,9 +227,8 @@ def diagnostics_timer(node, period_s: float, statuses: Callable[[], list]) -> tu
 
 
 def command_diagnostics(gate, safe_state: bool, ok_text: str = "commands applied") -> tuple:
-    """(level, message, key/values) of the valve commands a rig took through its
-    exo_rig.command_gate.CommandGate ``gate``, with the keys docs/BRIDGE_CONTRACT.md asks of
-    a bridge's /diagnostics; ``safe_state`` as the rig reports it."""
+    """(level, message, key/values) of the valve commands through the CommandGate ``gate``,
+    with the keys docs/BRIDGE_CONTRACT.md asks of a bridge's /diagnostics."""
     c = gate.counts
     values = {
         "safe_state": safe_state, "safe_state_entries": c["safe_state_entries"],
@@ -263,10 +257,9 @@ def percentiles(values: Sequence[float], qs: Iterable[float]) -> list:
 
 
 class DrainedGroup(CallbackGroup):
-    """The callback group of :func:`drained_subscription`: never ready, so that an executor
-    that honours callback groups (rclpy's SingleThreadedExecutor) leaves these subscriptions
-    out of its wait set. The EventsExecutor does not honour it: never add a node with such
-    subscriptions to one."""
+    """The callback group of :func:`drained_subscription`: never ready, so that rclpy's
+    SingleThreadedExecutor leaves these subscriptions out of its wait set. The EventsExecutor
+    does not honour callback groups: never add a node with such subscriptions to one."""
 
     def can_execute(self, entity) -> bool:
         return False
@@ -297,14 +290,13 @@ def drained_subscription(node, msg_type, topic: str, qos, group: DrainedGroup):
 
 
 def make_executor(context=None):
-    """The EventsExecutor (rclpy.experimental): 2 kHz callbacks at a fraction of the CPU of
-    the SingleThreadedExecutor (measured on the project's machines: docs/TOPICS.md). Spin it
-    with :func:`spin`."""
+    """The EventsExecutor: 2 kHz callbacks at a fraction of the CPU of the
+    SingleThreadedExecutor (docs/TOPICS.md). Spin it with :func:`spin`."""
     from rclpy.experimental import EventsExecutor
     return EventsExecutor(context=context)
 
 
-def spin(executor, context=None, stop: threading.Event | None = None) -> None:
+def spin(executor, stop: threading.Event | None = None) -> None:
     """Spin until the context shuts down (or ``stop`` is set).
 
     A loop of ``spin_once(timeout)``: with the rclpy 7.1 wheels, ``EventsExecutor.spin()``
@@ -312,7 +304,7 @@ def spin(executor, context=None, stop: threading.Event | None = None) -> None:
     when called from a second thread and ignore shut-down, while ``spin_once`` blocks
     properly, dispatches at 2 kHz (about 30 % of a core) and wakes up on shut-down.
     """
-    context = context or executor.context
+    context = executor.context
     try:
         while context.ok() and not (stop is not None and stop.is_set()):
             executor.spin_once(timeout_sec=0.1)
@@ -320,20 +312,19 @@ def spin(executor, context=None, stop: threading.Event | None = None) -> None:
         pass
 
 
-def spin_in_thread(executor, context=None, stop: threading.Event | None = None,
+def spin_in_thread(executor, stop: threading.Event | None = None,
                    name: str = "executor") -> threading.Thread:
-    """:func:`spin` in a daemon thread; it ends when the context shuts down or ``stop`` is
-    set (then call ``executor.wake()`` to end it at once)."""
-    thread = threading.Thread(target=spin, args=(executor, context, stop), name=name,
-                              daemon=True)
+    """:func:`spin` in a daemon thread (after setting ``stop``, ``executor.wake()`` ends it at
+    once)."""
+    thread = threading.Thread(target=spin, args=(executor, stop), name=name, daemon=True)
     thread.start()
     return thread
 
 
 def close_executor(executor, thread: threading.Thread | None = None, *nodes) -> None:
-    """Tear down what :func:`spin_in_thread` started: wake the executor and join its thread
-    (after the caller has set the thread's stop event or shut its context down), destroy
-    ``nodes`` (None: no node), then shut the executor down."""
+    """Tear down what :func:`spin_in_thread` started (after the caller has set its stop event
+    or shut its context down): join the thread, destroy ``nodes`` (None: no node), shut the
+    executor down."""
     if thread is not None:
         executor.wake()
         thread.join(timeout=2.0)
@@ -345,10 +336,9 @@ def close_executor(executor, thread: threading.Thread | None = None, *nodes) -> 
 
 
 def run_node(make_node: Callable[[], Any], args=None, own_loop: bool = False) -> int:
-    """``main()`` of a rig node: init, build the node, spin it with the EventsExecutor,
-    clean shut-down on SIGINT/SIGTERM. With ``own_loop`` the executor spins in a second
-    thread and the main thread runs ``node.run()`` (the plant's and the bridge's loop);
-    otherwise the main thread spins. Returns the process exit code (1 if the node failed)."""
+    """``main()`` of a rig node, with a clean shut-down on SIGINT/SIGTERM. With ``own_loop``
+    the executor spins in a second thread and the main thread runs ``node.run()`` (the
+    plant's and the bridge's loop). Returns the process exit code (1 if the node failed)."""
     rclpy.init(args=args)
     node = None
     code = 0

@@ -1,15 +1,11 @@
 """Node parameters declared from one table of :class:`Param` rows per node, by
-:func:`declare_parameters`: a descriptor per row (``ros2 param describe``), checked ranges and
-choices, and integers accepted for float parameters both at start-up (``-p duration_s:=30``)
-and at run time (``ros2 param set /controller hip.K_bar_per_rad 80``), with rclpy's public API:
-
-- at start-up a row is first declared dynamically typed, so that an integer override of
-  a float is taken as it is (and a wrong type or range gets our message), then declared
-  again, typed, with the checked value (rclpy's pre-set callbacks do not run for declarations);
-- at run time a pre-set parameters callback turns an integer into a float for the float
-  rows, before rclpy checks the type.
-
-The rows every rig node shares are here too (``config_file``, ``realtime_priority``, ...).
+:func:`declare_parameters`: a descriptor per row, checked ranges and choices, and integers
+accepted for float parameters both at start-up (``-p duration_s:=30``) and at run time
+(``ros2 param set /controller hip.K_bar_per_rad 80``), with rclpy's public API: at start-up a
+row is first declared dynamically typed, so that an integer override of a float is taken as
+it is (and a wrong type or range gets our message), then declared again, typed, with the
+checked value (rclpy's pre-set callbacks do not run for declarations); at run time a pre-set
+parameters callback turns an integer into a float for the float rows.
 """
 from __future__ import annotations
 
@@ -24,26 +20,21 @@ from rclpy.parameter import Parameter
 
 from exo_rig.nodes import default_config_file
 
-KINDS = ("float", "int", "bool", "str", "float[]", "int[]", "str[]")
-
 _PYTHON_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
 _PARAMETER_TYPES = {
     "float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER, "bool": Parameter.Type.BOOL,
     "str": Parameter.Type.STRING, "float[]": Parameter.Type.DOUBLE_ARRAY,
     "int[]": Parameter.Type.INTEGER_ARRAY, "str[]": Parameter.Type.STRING_ARRAY,
 }
+KINDS = tuple(_PARAMETER_TYPES)
 
 
 @dataclass(frozen=True)
 class Param:
-    """One node parameter.
-
-    ``kind``: float | int | bool | str | float[] | int[] | str[]. ``default``: a value of
-    that kind, or a function of no argument giving it (evaluated at declaration, e.g. a
-    path found through the ament index). ``range``: (lo, hi), inclusive, enforced by rclpy
-    on every later set (and on each element of a list by :func:`declare_parameters`).
-    ``choices``: the allowed values of a str parameter. ``description`` starts with the unit
-    in brackets where there is one.
+    """One node parameter. ``kind``: one of :data:`KINDS`; ``default``: a value of that kind,
+    or a function of no argument giving it (evaluated at declaration); ``range``: (lo, hi),
+    inclusive, also on each element of a list; ``choices``: the allowed values of a str
+    parameter; ``description`` starts with the unit in brackets where there is one.
     """
 
     name: str
@@ -121,11 +112,10 @@ def _coerce_integers(rows: Mapping[str, Param]) -> Callable[[list], list]:
     def coerce(parameters: list) -> list:
         out = []
         for p in parameters:
-            row = rows.get(p.name)
-            if row is not None and row.kind == "float" and p.type_ == Parameter.Type.INTEGER:
+            kind = rows[p.name].kind if p.name in rows else None
+            if kind == "float" and p.type_ == Parameter.Type.INTEGER:
                 p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-            elif row is not None and row.kind == "float[]" \
-                    and p.type_ == Parameter.Type.INTEGER_ARRAY:
+            elif kind == "float[]" and p.type_ == Parameter.Type.INTEGER_ARRAY:
                 p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
             out.append(p)
         return out
