@@ -614,9 +614,7 @@ def _apply_dotted(d: dict, dotted: str, value, ctx: _Ctx):
     parts = dotted.split(".")
     node = d
     for i, part in enumerate(parts[:-1]):
-        nxt = node.get(part) if isinstance(node, dict) else None
-        if nxt is None and isinstance(node, dict) and part not in node:
-            nxt = node[part] = {}
+        nxt = node.setdefault(part, {})
         if not isinstance(nxt, dict):
             raise ctx.error(dotted, "unknown key")
         if part == "model_overrides":
