@@ -360,10 +360,9 @@ def flat_type(type_name: str) -> FlatType | None:
 
 
 def flat_layout(type_name: str, names: Sequence[str], **constants) -> FlatMessage:
-    """The FlatMessage of the flat type ``type_name`` (:data:`FLAT_TYPES`, whose field order
-    :meth:`FlatMessage.encode` takes) for the joint ``names``: empty frame_id, every array one
-    value per joint unless its length is in ``constants`` by field name (``effort=0``: an
-    empty JointState effort, given as ``()``), which also gives the strings
+    """The FlatMessage of the flat type ``type_name`` for the joint ``names``: empty frame_id,
+    every array one value per joint unless its length is in ``constants`` by field name
+    (``effort=0``: an empty JointState effort, given as ``()``), which also gives the strings
     (``controller_type="psmc"``). Built once at start-up; encoding with it is the per-tick cost."""
     const = []
     for name, kind in FLAT_TYPES[type_name]:
@@ -393,9 +392,8 @@ _STAMPED_ARRAYS = FlatType("JointState/ValveCommand", FLAT_TYPES["sensor_msgs/ms
 
 def decode_stamped_arrays(data: bytes):
     """``(stamp_ns, names, arrays)`` (a list, a list of three tuples) of a JointState or a
-    ValveCommand from its CDR bytes (a raw subscription's), by :meth:`FlatType.values`: about
-    10 times cheaper than rclpy's conversion, which matters at 2 kHz. Raises CdrError for
-    bytes that do not parse (little-endian CDR only)."""
+    ValveCommand from its CDR bytes: about 10 times cheaper than rclpy's conversion, which
+    matters at 2 kHz. Raises CdrError (little-endian CDR only)."""
     header, names, *arrays = _STAMPED_ARRAYS.values(data)
     return header[0], list(names), arrays
 

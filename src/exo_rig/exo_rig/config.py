@@ -374,12 +374,7 @@ def yaml_error_text(exc: yaml.YAMLError) -> tuple:
 def _read_yaml(path: str):
     try:
         with open(path, encoding="utf-8") as fh:
-            loader = _Loader(fh)
-            loader.name = path
-            try:
-                data = loader.get_single_data()
-            finally:
-                loader.dispose()
+            data = yaml.load(fh, Loader=_Loader)   # a SafeLoader; named after fh.name, the path
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     except yaml.YAMLError as exc:
@@ -535,11 +530,9 @@ def _convert(f: _Field, value, key, ctx):
             raise ctx.error(key, f"must be finite, got {_fmt(value)}")
         return out
     elif kind == "mapping":  # rig.model_overrides: {dotted key: value}
-        if value is None:
-            value = {}
-        if not isinstance(value, dict):
+        if not isinstance(value, (dict, type(None))):
             raise ctx.error(key, f"must be a mapping, got {_fmt(value)}")
-        return types.MappingProxyType(dict(value))
+        return types.MappingProxyType(dict(value or {}))
     elif kind == "bool":
         if not isinstance(value, bool):
             raise ctx.error(key, f"must be true or false, got {_fmt(value)}")
@@ -702,11 +695,8 @@ def _finish(data: dict, ctx: _Ctx) -> Config:
 # ------------------------------------------------------------------- public API
 
 def load_config(path) -> Config:
-    """Load, merge (``base:`` chain) and validate a YAML config file.
-
-    Relative paths inside the file (``reference.csv.path``, ``reference.gait.data_path``) are
-    resolved against the directory of the file that sets them.  Raises :class:`ConfigError`.
-    """
+    """Load, merge (``base:`` chain) and validate a YAML config file; relative paths inside
+    it are resolved against the directory of the file that sets them. Raises ConfigError."""
     path = os.path.normpath(os.fspath(path))
     data, origins, chain = _load_chain(path, ())
     return _finish(data, _Ctx(path, origins, chain))
@@ -758,9 +748,8 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 def model_with_overrides(model: ModelConfig, overrides: Mapping[str, Any],
                          source: str = "<overrides>") -> ModelConfig:
-    """New ModelConfig with values replaced by dotted keys *below* ``model`` (e.g.
-    ``{"pma.f1_n_per_bar": 540.0}``), validated like the model section of a file.  Cheaper
-    than :func:`with_overrides` for many parameter sets (identification, batch replay)."""
+    """New ModelConfig with values replaced by dotted keys *below* ``model``, validated like
+    the model section of a file; cheaper than :func:`with_overrides` for many parameter sets."""
     return _model_overridden(model, overrides, "model", _Ctx(source))
 
 
@@ -817,9 +806,9 @@ def dump_config(cfg: Config, path=None, header: str = "") -> str:
 
 
 def dump_overrides(base: str, overrides: Mapping[str, Any], path=None, header: str = "") -> str:
-    """YAML text of a config that is ``base: <base>`` and the dotted ``overrides`` as nested
-    keys (in their order; below ``rig.model_overrides`` one dotted key each); written to
-    ``path`` if given. Not validated: ``load_config`` the file to check it."""
+    """YAML text of ``base: <base>`` and the dotted ``overrides`` as nested keys (in their
+    order; below ``rig.model_overrides`` one dotted key each), written to ``path`` if given;
+    not validated."""
     nested: dict = {}
     ctx = _Ctx(f"{base} (overrides)")
     for key, value in overrides.items():
@@ -828,8 +817,8 @@ def dump_overrides(base: str, overrides: Mapping[str, Any], path=None, header: s
 
 
 def default_config_path(name: str = "default.yaml") -> str:
-    """Path of a config file shipped with the project: ``$EXO_CONFIG_DIR/name``, else the
-    source tree's ``config/name``, else the installed ``share/exo_rig/config/name``."""
+    """Path of a config file shipped with the project (``$EXO_CONFIG_DIR``, the source tree's
+    ``config/``, the installed ``share/exo_rig/config/``, in this order)."""
     here = os.path.dirname(os.path.abspath(__file__))
     dirs = (os.environ.get("EXO_CONFIG_DIR"), os.path.join(here, "..", "..", "..", "config"),
             os.path.join(sys.prefix, "share", "exo_rig", "config"))

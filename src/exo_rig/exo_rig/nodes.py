@@ -341,7 +341,6 @@ def run_node(make_node: Callable[[], Any], args=None, own_loop: bool = False) ->
     plant's and the bridge's loop). Returns the process exit code (1 if the node failed)."""
     rclpy.init(args=args)
     node = None
-    code = 0
     executor = make_executor()
     stop = threading.Event()
     thread = None
@@ -361,15 +360,15 @@ def run_node(make_node: Callable[[], Any], args=None, own_loop: bool = False) ->
         pass
     except Exception as exc:  # noqa: BLE001 - report why the node died, then exit non-zero
         if not executor.context.ok():
-            return code  # shut down (SIGINT) while publishing: a normal stop
-        code = 1
+            return 0  # shut down (SIGINT) while publishing: a normal stop
         logger = node.get_logger() if node is not None else rclpy.logging.get_logger("exo")
         logger.fatal(f"{type(exc).__name__}: {exc}")
         if os.environ.get("EXO_TRACEBACK"):
             import traceback
             traceback.print_exc()
+        return 1
     finally:
         stop.set()
         close_executor(executor, thread, node)
         rclpy.try_shutdown()
-    return code
+    return 0

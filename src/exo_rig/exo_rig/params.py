@@ -126,8 +126,7 @@ def _check_changes(rows: Mapping[str, Param]) -> Callable[[list], SetParametersR
     """An on-set parameters callback: finite values, list ranges and choices of the rows."""
     def check(parameters: list) -> SetParametersResult:
         for p in parameters:
-            problem = check_value(rows[p.name], p.value) if p.name in rows else ""
-            if problem:
+            if p.name in rows and (problem := check_value(rows[p.name], p.value)):
                 return SetParametersResult(successful=False, reason=problem)
         return SetParametersResult(successful=True)
     return check
@@ -140,15 +139,13 @@ def declare_parameters(node, table: Iterable[Param]) -> dict:
     rows = {row.name: row for row in table}
     values = {}
     for row in rows.values():
-        default = row.default() if callable(row.default) else row.default
-        default = _as_kind(row, default)
+        default = _as_kind(row, row.default() if callable(row.default) else row.default)
         if row.kind.endswith("[]") and not default:
             raise ValueError(f"parameter {row.name}: an empty list default has no type")
         given = node.declare_parameter(row.name, default, ParameterDescriptor(dynamic_typing=True)).value
         node.undeclare_parameter(row.name)
         value = _as_kind(row, given)
-        problem = check_value(row, value)
-        if problem:
+        if problem := check_value(row, value):
             raise ParameterError(problem)
         values[row.name] = node.declare_parameter(row.name, value, row.descriptor(),
                                                   ignore_override=True).value
@@ -209,7 +206,6 @@ def table(*rows: Param | Iterable[Param]) -> tuple:
     for r in rows:
         out.extend([r] if isinstance(r, Param) else r)
     names = [r.name for r in out]
-    repeated = sorted({n for n in names if names.count(n) > 1})
-    if repeated:
+    if repeated := sorted({n for n in names if names.count(n) > 1}):
         raise ValueError(f"parameters given twice: {repeated}")
     return tuple(out)
