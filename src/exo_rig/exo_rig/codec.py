@@ -239,9 +239,8 @@ class FlatType:
                 self._packers.clear()
                 self._by_length.clear()
             it = iter(key)
-            fm = FlatMessage([(kind, next(it) if kind in _CONSTANT_KINDS else None)
-                              for _, kind in self.fields])
-            self._messages[key] = fm
+            fm = self._messages[key] = FlatMessage(
+                [(kind, next(it) if kind in _CONSTANT_KINDS else None) for _, kind in self.fields])
         return fm
 
     def _packer(self, key: tuple):
