@@ -72,9 +72,8 @@ class SimulatedDriver(Driver):
     rad, driven by a torque proportional to ΔP, between end stops at ±π/2.
 
     J q'' = k_t ΔP − b q' − k q, with ΔP = ((pa − P0a) − (pb − P0b)) / 2, integrated
-    semi-implicitly in 0.1 ms steps over the wall-clock time between two reads. It is a
-    plausible leg for checking signs, units, timing and the safe state, not the rig's model
-    (that is the simulated plant, ``ros2 run exo_sim plant``).
+    semi-implicitly in 0.1 ms steps over the wall-clock time between two reads: a leg to
+    check signs, units, timing and the safe state with, not the rig's model.
     """
 
     inertia_kg_m2 = 0.1
