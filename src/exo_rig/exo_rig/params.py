@@ -1,15 +1,11 @@
 """Node parameters declared from one table of :class:`Param` rows per node, by
-:func:`declare_parameters`: a descriptor per row (``ros2 param describe``), checked ranges and
-choices, and integers accepted for float parameters both at start-up (``-p duration_s:=30``)
-and at run time (``ros2 param set /controller hip.K_bar_per_rad 80``), with rclpy's public API:
-
-- at start-up a row is first declared dynamically typed, so that an integer override of
-  a float is taken as it is (and a wrong type or range gets our message), then declared
-  again, typed, with the checked value (rclpy's pre-set callbacks do not run for declarations);
-- at run time a pre-set parameters callback turns an integer into a float for the float
-  rows, before rclpy checks the type.
-
-The rows every rig node shares are here too (``config_file``, ``realtime_priority``, ...).
+:func:`declare_parameters`: a descriptor per row, checked ranges and choices, and integers
+accepted for float parameters both at start-up (``-p duration_s:=30``) and at run time
+(``ros2 param set /controller hip.K_bar_per_rad 80``), with rclpy's public API: at start-up a
+row is first declared dynamically typed, so that an integer override of a float is taken as
+it is (and a wrong type or range gets our message), then declared again, typed, with the
+checked value (rclpy's pre-set callbacks do not run for declarations); at run time a pre-set
+parameters callback turns an integer into a float for the float rows.
 """
 from __future__ import annotations
 
@@ -24,26 +20,21 @@ from rclpy.parameter import Parameter
 
 from exo_rig.nodes import default_config_file
 
-KINDS = ("float", "int", "bool", "str", "float[]", "int[]", "str[]")
-
 _PYTHON_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
 _PARAMETER_TYPES = {
     "float": Parameter.Type.DOUBLE, "int": Parameter.Type.INTEGER, "bool": Parameter.Type.BOOL,
     "str": Parameter.Type.STRING, "float[]": Parameter.Type.DOUBLE_ARRAY,
     "int[]": Parameter.Type.INTEGER_ARRAY, "str[]": Parameter.Type.STRING_ARRAY,
 }
+KINDS = tuple(_PARAMETER_TYPES)
 
 
 @dataclass(frozen=True)
 class Param:
-    """One node parameter.
-
-    ``kind``: float | int | bool | str | float[] | int[] | str[]. ``default``: a value of
-    that kind, or a function of no argument giving it (evaluated at declaration, e.g. a
-    path found through the ament index). ``range``: (lo, hi), inclusive, enforced by rclpy
-    on every later set (and on each element of a list by :func:`declare_parameters`).
-    ``choices``: the allowed values of a str parameter. ``description`` starts with the unit
-    in brackets where there is one.
+    """One node parameter. ``kind``: one of :data:`KINDS`; ``default``: a value of that kind,
+    or a function of no argument giving it (evaluated at declaration); ``range``: (lo, hi),
+    inclusive, also on each element of a list; ``choices``: the allowed values of a str
+    parameter; ``description`` starts with the unit in brackets where there is one.
     """
 
     name: str
@@ -121,11 +112,10 @@ def _coerce_integers(rows: Mapping[str, Param]) -> Callable[[list], list]:
     def coerce(parameters: list) -> list:
         out = []
         for p in parameters:
-            row = rows.get(p.name)
-            if row is not None and row.kind == "float" and p.type_ == Parameter.Type.INTEGER:
+            kind = rows[p.name].kind if p.name in rows else None
+            if kind == "float" and p.type_ == Parameter.Type.INTEGER:
                 p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-            elif row is not None and row.kind == "float[]" \
-                    and p.type_ == Parameter.Type.INTEGER_ARRAY:
+            elif kind == "float[]" and p.type_ == Parameter.Type.INTEGER_ARRAY:
                 p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
             out.append(p)
         return out
@@ -136,8 +126,7 @@ def _check_changes(rows: Mapping[str, Param]) -> Callable[[list], SetParametersR
     """An on-set parameters callback: finite values, list ranges and choices of the rows."""
     def check(parameters: list) -> SetParametersResult:
         for p in parameters:
-            problem = check_value(rows[p.name], p.value) if p.name in rows else ""
-            if problem:
+            if p.name in rows and (problem := check_value(rows[p.name], p.value)):
                 return SetParametersResult(successful=False, reason=problem)
         return SetParametersResult(successful=True)
     return check
@@ -150,15 +139,13 @@ def declare_parameters(node, table: Iterable[Param]) -> dict:
     rows = {row.name: row for row in table}
     values = {}
     for row in rows.values():
-        default = row.default() if callable(row.default) else row.default
-        default = _as_kind(row, default)
+        default = _as_kind(row, row.default() if callable(row.default) else row.default)
         if row.kind.endswith("[]") and not default:
             raise ValueError(f"parameter {row.name}: an empty list default has no type")
         given = node.declare_parameter(row.name, default, ParameterDescriptor(dynamic_typing=True)).value
         node.undeclare_parameter(row.name)
         value = _as_kind(row, given)
-        problem = check_value(row, value)
-        if problem:
+        if problem := check_value(row, value):
             raise ParameterError(problem)
         values[row.name] = node.declare_parameter(row.name, value, row.descriptor(),
                                                   ignore_override=True).value
@@ -219,7 +206,6 @@ def table(*rows: Param | Iterable[Param]) -> tuple:
     for r in rows:
         out.extend([r] if isinstance(r, Param) else r)
     names = [r.name for r in out]
-    repeated = sorted({n for n in names if names.count(n) > 1})
-    if repeated:
+    if repeated := sorted({n for n in names if names.count(n) > 1}):
         raise ValueError(f"parameters given twice: {repeated}")
     return tuple(out)
