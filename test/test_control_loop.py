@@ -62,11 +62,13 @@ def test_gain_change_is_validated_and_atomic():
     loop = make()
     with pytest.raises(ValueError):
         loop.set_gains("hip", K_bar_per_rad=-1.0)
-    assert loop.gains("hip")["K_bar_per_rad"] == 60.0
+    assert loop.controllers[0].gains.K == 60.0
     with pytest.raises(ValueError):
         loop.set_gains("hip", Q=1.0)
     loop.set_gains("knee", F_bar=3.5)
-    assert loop.gains("knee")["F_bar"] == 3.5
+    assert loop.controllers[1].gains.F == 3.5
+    loop.set_kind("pid")  # the new controllers take the gains as changed, the refused ones not
+    assert loop.controllers[0].gains.K == 60.0 and loop.controllers[1].gains.F == 3.5
 
 
 def test_kind_switch_keeps_joints_and_rejects_unknown():

@@ -178,7 +178,7 @@ def test_static_torque_table():
 def test_linearised_pair_coefficients():
     """τJ ≈ m(θ)[84.0 ΔP − 256.5 θ − 36.2 θ̇] (MODEL.md 1.4)."""
     mdl = model(**{"model.moment_arm": "const"})
-    r = mdl.r
+    r = mdl.config.pma.pulley_radius_m
     assert mdl.pair_torque("hip", 0.0, 0.0, 1.0) / r == pytest.approx(84.0 / r, rel=1e-3)
     assert (mdl.pair_torque("hip", 0.01, 0.0, 0.0) / 0.01) == pytest.approx(-256.5, rel=1e-3)
     assert (mdl.pair_torque("hip", 0.0, 0.01, 0.0) / 0.01) == pytest.approx(-36.2, rel=2e-3)
@@ -200,7 +200,9 @@ def test_pressures_and_clip():
 
 def test_switch_damping_picks_sets_by_direction():
     mdl = model(**{"model.damping": "switch"})
-    infl, defl = mdl.b_inflation, mdl.b_deflation
+    pma = mdl.config.pma
+    infl = (pma.b0_inflation_n_s_per_m, pma.b1_inflation_n_s_per_m_bar)
+    defl = (pma.b0_deflation_n_s_per_m, pma.b1_deflation_n_s_per_m_bar)
     assert mdl.damping_coefficients(True) == (infl, defl)
     assert mdl.damping_coefficients(False) == (defl, infl)
     assert model().damping_coefficients(False) == (infl, defl)  # fixed

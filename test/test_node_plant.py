@@ -344,7 +344,7 @@ def test_a_stall_steps_the_leg_over_the_lost_periods_unpublished(ros_context, st
         assert node._next_t_ns == t0 + (1 + stall_periods) * DT_NS
         assert node.tick == stall_periods         # the next sample sent is 1 + stall_periods
         assert node.plant.state == ref.state      # bit for bit
-        assert node.safe_state == (stall_periods > timeout_ticks)
+        assert node.gate.safe_state == (stall_periods > timeout_ticks)
         assert node.gate.counts["safe_state_entries"] == (1 if stall_periods > timeout_ticks else 0)
     finally:
         node.destroy_node()
@@ -391,7 +391,7 @@ def test_start_waits_until_the_recorder_subscribes_to_every_topic(start_plant, r
         recorder.create_subscription(types[topic], topic, lambda _m: None, stream_qos())
     spin_for(executor, 0.5)
     assert not probe.joint_states, "a sample before the recorder subscribed to every topic"
-    assert plant._unrecorded_topics() == [RIG_TOPICS[-1]]
+    assert plant._missing_peers(0, False) == [f"rig_recorder not subscribed to {RIG_TOPICS[-1]}"]
     recorder.create_subscription(types[RIG_TOPICS[-1]], RIG_TOPICS[-1], lambda _m: None,
                                  stream_qos())
     spin_until(executor, lambda: probe.joint_states, 15, "samples once everything is recorded")

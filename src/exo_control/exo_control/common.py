@@ -129,7 +129,7 @@ class ControllerBase:
     """
 
     __slots__ = (
-        "_T", "_gains", "_F", "_coef", "_mem", "_initialised", "_missed",
+        "_T", "_gains", "_coef", "_mem", "_initialised", "_missed",
         # outputs of the last update
         "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
     )
@@ -144,12 +144,8 @@ class ControllerBase:
         self._out = self._err = self._sigma = self._proxy = 0.0
         self._sat = False
         self._fault = Fault.OK
-        self._apply_gains(validate_gains(K, B, L, H, F))
-
-    def _apply_gains(self, g: Gains) -> None:
-        self._gains = g
-        self._F = g.F
-        self._coef = self._coefficients(g, self._T)
+        self._gains = validate_gains(K, B, L, H, F)
+        self._coef = self._coefficients(self._gains, self._T)
 
     @property
     def integral_rad_s(self) -> float:
@@ -173,19 +169,14 @@ class ControllerBase:
     # ------------------------------------------------------------------ reset
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
               output_bar: float = 0.0) -> float:
-        """Restart the controller at the measured position ``q_meas_rad`` [rad], the
-        reference ``q_ref_rad`` [rad] (default q_meas), continuing from ``output_bar`` [bar]
-        (e.g. the command applied now, clipped to ±F; with L = 0 the start is from 0 bar):
-        the integral state is set so that the integral term produces that output, and the
-        previous samples of the backward differences to (q_meas, q_ref), so the first update
-        has no derivative kick (PSMC: the proxy is put on the object). Clears the fault.
-        Returns the integral part of the output after the reset [bar]; ValueError if an
-        argument is not a finite number."""
+        """Restart at the measured ``q_meas_rad`` and the reference ``q_ref_rad`` [rad] (default
+        q_meas), continuing from ``output_bar`` [bar] clipped to ±F (the integral state then
+        produces it; with L = 0 the start is from 0 bar), the previous samples set so that the
+        first update has no derivative kick (docs/API_exo_control_tools.md). Clears the fault.
+        Returns the integral part of the output [bar]; ValueError for a non-finite argument."""
         q = _number("q_meas_rad", q_meas_rad)
         qr = q if q_ref_rad is None else _number("q_ref_rad", q_ref_rad)
-        u0 = _number("output_bar", output_bar)
-        F = self._F
-        u0 = F if u0 > F else (-F if u0 < -F else u0)
+        u0, _ = saturate(_number("output_bar", output_bar), self._gains.F)
         self._mem, integral_part = self._law_reset(self._coef, q, qr, u0)
         self._initialised = True
         self._missed = 0
@@ -231,7 +222,8 @@ class ControllerBase:
             mem = list(self._mem)
             mem[self._integral_index] *= old.L / new.L if new.L > 0.0 else 0.0
             self._mem = tuple(mem)
-        self._apply_gains(new)
+        self._gains = new
+        self._coef = self._coefficients(new, self._T)
 
     def _reject(self, why: Fault) -> float:
         # The state (integral, previous samples) is deliberately left untouched;

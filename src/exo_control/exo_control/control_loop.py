@@ -83,10 +83,8 @@ class ControlLoop:
         except TypeError:
             all_finite = False
         self.mode = Mode.TRACKING
-        if not all_finite:
-            for ctrl in self.controllers:
-                if ctrl.fault is not Fault.OK:
-                    self.mode = Mode.SAFE_BAD_INPUT
+        if not all_finite and any(ctrl.fault is not Fault.OK for ctrl in self.controllers):
+            self.mode = Mode.SAFE_BAD_INPUT
         return out
 
     def hold_safe(self, mode: Mode) -> list[float]:
@@ -98,10 +96,6 @@ class ControlLoop:
         return out
 
     # ---------------------------------------------------------- run-time changes
-    def gains(self, joint: str) -> dict[str, float]:
-        """The gains of `joint`, by config key."""
-        return dict(self._gains[joint])
-
     def set_gains(self, joint: str, **values: float) -> None:
         """Change gains of one joint (config keys, e.g. K_bar_per_rad=50.0); the whole new set
         is validated first, on error nothing changes (ValueError)."""

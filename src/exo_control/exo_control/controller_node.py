@@ -148,9 +148,7 @@ class ControllerNode(LifecycleNode):
             self, p["realtime_priority"], p["reception_priority"], self.mode == "realtime")
         # Lockstep publishes every controller_state (its bag must equal exo simulate's).
         self.state_decimation = p["state_decimation"] if self.mode == "realtime" else 1
-        self._values = p
-        _, _, _, self.gains, self.p0 = self._proposed(())
-        self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
+        self._values, self.gains, self.p0 = self._proposed(p, ())
         problem = self._check(self.gains, self.p0)
         if problem:
             raise ValueError(f"invalid controller parameters: {problem}")
@@ -182,12 +180,11 @@ class ControllerNode(LifecycleNode):
     def _check(gains, p0) -> str:
         """'' if the gains and P0 of every joint are valid together, else the reason (each
         value's type, finiteness, range and choices: the parameter table, exo_rig.params)."""
-        for joint, g in gains.items():
+        for (joint, g), (pa, pb) in zip(gains.items(), p0):
             try:
                 validate_gains(*(g[key] for key in GAIN_KEYS))
             except ValueError as exc:
                 return f"{joint}: {exc}"
-            pa, pb = p0[joint]
             for name, value in (("P0a_bar", pa), ("P0b_bar", pb)):
                 if not (math.isfinite(value) and value > 0.0):
                     return f"{joint}.{name} must be a finite pressure > 0 bar, got {value!r}"
@@ -196,17 +193,16 @@ class ControllerNode(LifecycleNode):
                         f"{min(pa, pb):g} bar: a muscle pressure would go negative")
         return ""
 
-    def _proposed(self, params):
-        """(every parameter's value, controller type, control start, gains per joint, P0 per
-        joint) once ``params`` are applied."""
-        values = dict(self._values)
-        values.update((p.name, p.value) for p in params)
+    def _proposed(self, values, params):
+        """(every parameter's value, gains per joint, (P0a, P0b) per joint in joint order)
+        once ``params`` are applied to ``values``."""
+        values = {**values, **{p.name: p.value for p in params}}
         gains = {j: {key: values[f"{j}.{key}"] for key in GAIN_PARAMS} for j in self.joint_names}
-        p0 = {j: [values[f"{j}.{key}"] for key in P0_PARAMS] for j in self.joint_names}
-        return values, values["controller_type"], values["control_start_s"], gains, p0
+        p0 = [tuple(values[f"{j}.{key}"] for key in P0_PARAMS) for j in self.joint_names]
+        return values, gains, p0
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        *_, gains, p0 = self._proposed(params)
+        _, gains, p0 = self._proposed(self._values, params)
         problem = self._check(gains, p0)
         if problem:
             self.get_logger().warning(f"refused parameter change: {problem}")
@@ -214,10 +210,10 @@ class ControllerNode(LifecycleNode):
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params) -> None:
-        self._values, kind, start, gains, p0 = self._proposed(params)
+        self._values, gains, self.p0 = self._proposed(self._values, params)
         changed = [j for j in self.joint_names if gains[j] != self.gains[j]]
-        self.gains, self.p0, self.control_start_s = gains, p0, float(start)
-        self._p0_pairs = [tuple(self.p0[j]) for j in self.joint_names]
+        self.gains, self.control_start_s = gains, float(self._values["control_start_s"])
+        kind = self._values["controller_type"]
         kind_changed = kind != self.controller_type
         self.controller_type = kind
         loop = self.loop
@@ -428,7 +424,7 @@ class ControllerNode(LifecycleNode):
         else:
             epoch, q_ref = ref
             dp = loop.compute((t_ns - epoch) / NS_PER_S, q, q_ref)
-        p0 = self._p0_pairs
+        p0 = self.p0
         cmd = self._vc_layout.encode(t_ns, dp, [pa + x for (pa, _), x in zip(p0, dp)],
                                      [pb - x for (_, pb), x in zip(p0, dp)])
         self._cmd_pub.publish(cmd)

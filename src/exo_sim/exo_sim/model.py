@@ -29,10 +29,6 @@ class Model:
         self.prm, self.opt = plant_parameters(model_config, 1.0)
         p0 = model_config.nominal_pressure_bar
         self.p0 = {j: (getattr(p0, j).a, getattr(p0, j).b) for j in JOINT_NAMES}
-        pma = model_config.pma
-        self.r = pma.pulley_radius_m
-        self.b_inflation = (pma.b0_inflation_n_s_per_m, pma.b1_inflation_n_s_per_m_bar)
-        self.b_deflation = (pma.b0_deflation_n_s_per_m, pma.b1_deflation_n_s_per_m_bar)
 
     # ---------------------------------------------------------------- PMA pair (eq. 1-7)
 
@@ -129,15 +125,13 @@ class Model:
         Solves τ_actuator(ΔP) = G_θ − τ_stop per joint with secant steps on the full form
         (exact also with clip / tension_only when a solution exists).  NaN where the pair has
         no authority (e.g. θ = 0 with the |sin| arm)."""
-        need = self.gravity_torques(q)
-        stop = self.stop_torques(q, (0.0, 0.0))
-        alpha = self.alpha(q)
+        stops = self.stop_torques(q, (0.0, 0.0))
         out = []
-        for i, joint in enumerate(JOINT_NAMES):
-            scale = 1.0 if i == 0 else alpha
-            target = need[i] - stop[i]
+        for joint, theta, scale, need, stop in zip(JOINT_NAMES, q, (1.0, self.alpha(q)),
+                                                   self.gravity_torques(q), stops):
+            target = need - stop
 
-            def resid(dp, joint=joint, theta=q[i], scale=scale, target=target):
+            def resid(dp, joint=joint, theta=theta, scale=scale, target=target):
                 return scale * self.pair_torque(joint, theta, 0.0, dp) - target
 
             x0, x1 = 0.0, 1.0

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .jit import njit
 
 # ------------------------------------------------------------------ prm: float parameters
@@ -58,7 +56,6 @@ _HALF_PI = 0.5 * math.pi
 
 @njit
 def clip(x, lo, hi):
-    """X limited to [lo, hi]."""
     return lo if x < lo else (hi if x > hi else x)
 
 
@@ -211,15 +208,6 @@ def coriolis_psi(prm, psi2, dpsi1, dpsi2):
 
 
 @njit
-def gravity_psi(prm, psi1, psi2):
-    """Gravity part of N [N·m]: g[(m2 a1 + m1 l1) cos ψ1 + m2 l2 cos(ψ1+ψ2)], g m2 l2 cos(ψ1+ψ2)."""
-    c12 = math.cos(psi1 + psi2)
-    g = prm[GRAVITY]
-    return (g * ((prm[M2] * prm[A1] + prm[M1] * prm[L1]) * math.cos(psi1) + prm[M2] * prm[L2] * c12),
-            g * prm[M2] * prm[L2] * c12)
-
-
-@njit
 def mass_matrix(prm, opt, q_knee):
     """(M11, M12, M22) in joint coordinates (M12 multiplied by s)."""
     m11, m12, m22 = mass_matrix_psi(prm, opt, prm[SIGN] * q_knee)
@@ -228,32 +216,29 @@ def mass_matrix(prm, opt, q_knee):
 
 @njit
 def bias_torques(prm, q_hip, q_knee, w_hip, w_knee):
-    """N_θ = T (C(ψ, ψ̇) + G(ψ)) in joint coordinates [N·m]."""
+    """N_θ = T (C(ψ, ψ̇) + G(ψ)) in joint coordinates [N·m], gravity G(ψ) =
+    (g[(m2 a1 + m1 l1) cos ψ1 + m2 l2 cos(ψ1+ψ2)], g m2 l2 cos(ψ1+ψ2))."""
     psi1, psi2, dpsi1, dpsi2 = to_psi(prm, q_hip, q_knee, w_hip, w_knee)
     c1, c2 = coriolis_psi(prm, psi2, dpsi1, dpsi2)
-    g1, g2 = gravity_psi(prm, psi1, psi2)
+    c12, g = math.cos(psi1 + psi2), prm[GRAVITY]
+    g1 = g * ((prm[M2] * prm[A1] + prm[M1] * prm[L1]) * math.cos(psi1) + prm[M2] * prm[L2] * c12)
+    g2 = g * prm[M2] * prm[L2] * c12
     return c1 + g1, prm[SIGN] * (c2 + g2)
 
 
 @njit
-def joint_accelerations(prm, opt, q_hip, q_knee, w_hip, w_knee, tau_hip, tau_knee):
-    """θ̈ [rad/s²] from M_θ θ̈ = τ − N_θ (2×2 solve by Cramer's rule)."""
-    m11, m12, m22 = mass_matrix(prm, opt, q_knee)
-    n1, n2 = bias_torques(prm, q_hip, q_knee, w_hip, w_knee)
-    r1 = tau_hip - n1
-    r2 = tau_knee - n2
-    det = m11 * m22 - m12 * m12
-    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
-
-
-@njit
 def leg_accelerations(prm, opt, q_hip, q_knee, w_hip, w_knee, pressures, rise_hip, rise_knee):
-    """θ̈ [rad/s²] of the leg driven by both pairs at ``pressures`` and held by the stops."""
+    """θ̈ [rad/s²] of the leg driven by both pairs at ``pressures`` and held by the stops:
+    M_θ θ̈ = τ_actuators + τ_stops − N_θ, a 2×2 solve by Cramer's rule."""
     ta_hip, ta_knee = actuator_torques(prm, opt, q_hip, q_knee, w_hip, w_knee, pressures,
                                        rise_hip, rise_knee)
     ts_hip, ts_knee = stop_torques(prm, q_hip, q_knee, w_hip, w_knee)
-    return joint_accelerations(prm, opt, q_hip, q_knee, w_hip, w_knee,
-                               ta_hip + ts_hip, ta_knee + ts_knee)
+    m11, m12, m22 = mass_matrix(prm, opt, q_knee)
+    n1, n2 = bias_torques(prm, q_hip, q_knee, w_hip, w_knee)
+    r1 = ta_hip + ts_hip - n1
+    r2 = ta_knee + ts_knee - n2
+    det = m11 * m22 - m12 * m12
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
 @njit
@@ -462,8 +447,3 @@ def diagnostics_along(st, line, prm, opt, dp_hip, dp_knee, every, out):
             j += 1
         plant_step(st, line, prm, opt, dp_hip[k], dp_knee[k])
     return st[Q_HIP], st[Q_KNEE], st[W_HIP], st[W_KNEE]
-
-
-def new_state(n_line: int):
-    """A zeroed (state, delay line) pair for a plant with ``n_line`` delay steps."""
-    return np.zeros(N_ST), np.zeros((max(1, int(n_line)), 4))

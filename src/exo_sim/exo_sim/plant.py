@@ -91,7 +91,7 @@ def plant_parameters(m: ModelConfig, step_s: float, method: str = "rk4",
 def settled_state(prm: np.ndarray, opt: np.ndarray, q_rad, dq_rad_s) -> tuple[np.ndarray, np.ndarray]:
     """(st, line) of a plant at rest command: state (q, dq), ΔP = 0, valves settled at P0
     (within the supply) and the delay line full of those pressures."""
-    st, line = ph.new_state(opt[ph.DELAY_STEPS])
+    st, line = np.zeros(ph.N_ST), np.zeros((max(1, int(opt[ph.DELAY_STEPS])), 4))
     st[[ph.Q_HIP, ph.Q_KNEE]] = q_rad
     st[[ph.W_HIP, ph.W_KNEE]] = dq_rad_s
     st[ph.RISE_HIP] = st[ph.RISE_KNEE] = 1.0
@@ -126,7 +126,6 @@ class Plant:
             raise ValueError(f"Plant: bad step_s {self.step_s} or method {self.method!r}")
         enc = config.rig.encoder
         self._enc_noise = enc.noise_std_rad if self.rig_active else 0.0
-        self._enc_seed = enc.seed
         self.prm, self.opt = plant_parameters(
             self.model_config, self.step_s, self.method,
             valve=config.rig.valve if self.rig_active else None,
@@ -148,7 +147,7 @@ class Plant:
         self._st, self._line = settled_state(self.prm, self.opt, self._x[:2], self._x[2:])
         self._t0 = float(t_s)
         self.tick = 0
-        self._rng = random.Random(self._enc_seed)
+        self._rng = random.Random(self.config.rig.encoder.seed)
         self._meas_tick = -1
         self._meas = (0.0, 0.0)
 

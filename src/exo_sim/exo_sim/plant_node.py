@@ -1,14 +1,11 @@
 """The simulated rig: ``ros2 run exo_sim plant`` (or ``python -m exo_sim.plant_node``).
 
-It integrates the leg model (``exo_sim.plant.Plant``, plain floats) and honours the hardware
-bridge contract, docs/BRIDGE_CONTRACT.md (the plant is its reference implementation), so the
-controller cannot tell it from a valve/encoder bridge: ``joint_states``, ``valve_command``
-through the command gate (``exo_rig.command_gate``), ``plant_diagnostics``, ``/diagnostics``
-and ``~/reset`` (std_srvs/Trigger: the leg back to its initial state at the next sample).
-Its two loops (parameter ``mode``) are docs/TOPICS.md's "The two loops": ``realtime``, the
-main thread on absolute CLOCK_MONOTONIC deadlines while the EventsExecutor spins in a second
-thread; ``lockstep``, the plant as the clock (``/clock``, then the sample, and a step only
-once the command stamped with it has arrived), deterministic and equal to the offline loop.
+It steps the leg model (``exo_sim.plant.Plant``) behind the hardware bridge contract,
+docs/BRIDGE_CONTRACT.md (the plant is its reference implementation), with ``~/reset``
+(std_srvs/Trigger: the leg back to its initial state at the next sample). Its two loops
+(parameter ``mode``) are docs/TOPICS.md's "The two loops": ``realtime``, the main thread on
+absolute CLOCK_MONOTONIC deadlines while the executor spins in a second thread; ``lockstep``,
+the plant as the clock, deterministic and equal to the offline loop.
 """
 from __future__ import annotations
 
@@ -224,10 +221,6 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ commands (executor)
 
-    @property
-    def safe_state(self) -> bool:
-        return self.gate.safe_state
-
     def _on_command(self, data: bytes) -> None:
         """valve_command, taken raw: the gate reads the fields straight from the CDR bytes
         (rclpy's conversion to a message object costs more than the model step)."""
@@ -281,9 +274,7 @@ class PlantNode(Node):
         """Reliable delivery repeats lost samples only while the writer exists: before the
         plant exits, let every subscriber catch up (bounded by final_ack_timeout_s)."""
         deadline = time.monotonic() + self.final_ack_timeout_s
-        for pub in (self._js_pub, self._diag_pub, self._clock_pub, self._status_pub):
-            if pub is None:
-                continue
+        for pub in filter(None, (self._js_pub, self._diag_pub, self._clock_pub, self._status_pub)):
             left = max(0.0, deadline - time.monotonic())
             if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * NS_PER_S))):
                 self.get_logger().warning(
@@ -298,16 +289,12 @@ class PlantNode(Node):
             missing.append(f"{subs}/{need_subs} joint_states subscribers")
         if need_cmd and self._cmd_sub.get_publisher_count() < 1:
             missing.append("no valve_command publisher (controller not active?)")
-        unrecorded = self._unrecorded_topics()
-        if unrecorded:
-            missing.append(f"{self.wait_for_recorder} not subscribed to {', '.join(unrecorded)}")
-        return missing
-
-    def _unrecorded_topics(self) -> list:
-        """The run's topics that the node ``wait_for_recorder`` does not subscribe to yet."""
         name = self.wait_for_recorder
-        return [topic for topic in RIG_TOPICS if name and not any(
+        unrecorded = [topic for topic in RIG_TOPICS if name and not any(
             info.node_name == name for info in self.get_subscriptions_info_by_topic(topic))]
+        if unrecorded:
+            missing.append(f"{name} not subscribed to {', '.join(unrecorded)}")
+        return missing
 
     def _wait_for_peers(self) -> bool:
         need_subs = self.wait_for_subscribers
@@ -440,7 +427,7 @@ class PlantNode(Node):
                                                              plant.dq, ())
         self._next_pd = self._pd_layout.encode(
             t_ns, self.applied, d["pressure_a_bar"], d["pressure_b_bar"], d["force_a_n"],
-            d["force_b_n"], d["effort_n_m"], d["stop_torque_n_m"], self.safe_state) \
+            d["force_b_n"], d["effort_n_m"], d["stop_torque_n_m"], self.gate.safe_state) \
             if with_diag else None
 
     def _send_sample(self) -> None:
@@ -464,10 +451,6 @@ class PlantNode(Node):
         self._publish_times.append(self._published_at)
         if self._next_pd is not None:
             self._diag_pub.publish(self._next_pd)
-
-    def _publish_sample(self, t_ns: int) -> None:
-        self._prepare_sample(t_ns)
-        self._send_sample()
 
     def _done(self) -> bool:
         return 0 <= self._end_tick <= self.tick
@@ -543,7 +526,8 @@ class PlantNode(Node):
     def _run_lockstep(self) -> None:
         wait_ns = seconds_to_ns(self.lockstep_wait_s)
         republish_s = self.lockstep_republish_s
-        self._publish_sample(0)
+        self._prepare_sample(0)
+        self._send_sample()
         while self._running():
             # Wait for the command that answers the last sample.
             give_up = time.monotonic_ns() + wait_ns
@@ -560,18 +544,16 @@ class PlantNode(Node):
                                f"lockstep: no command for t = {self.stamp_ns / 1e9:.4f} s "
                                f"after {self.lockstep_wait_s:g} s; stepping on")
                     break
-                self._republish()
+                if self._clock_pub is not None:
+                    self._clock_pub.publish(self._clock_bytes)
+                self._js_pub.publish(self._js_bytes)
             if not self._running() or self._done():
                 break
             self._step()   # over one sample period, then the next sample
-            self._publish_sample(self.stamp_ns + self.dt_ns)
+            self._prepare_sample(self.stamp_ns + self.dt_ns)
+            self._send_sample()
         if self._done():
             self.get_logger().info(f"duration {self.duration_s:g} s reached: stopping")
-
-    def _republish(self) -> None:
-        if self._clock_pub is not None:
-            self._clock_pub.publish(self._clock_bytes)
-        self._js_pub.publish(self._js_bytes)
 
     # ------------------------------------------------------------------ /diagnostics
 
@@ -604,7 +586,7 @@ class PlantNode(Node):
             "gc_pause_max_ms": self._gc.max_ns / 1e6 if self._gc else 0.0,
             "sim_time_s": max(0, self.stamp_ns) / 1e9 if self.mode == "lockstep" else "",
         }
-        cmd_level, cmd_msg, cmd_values = command_diagnostics(self.gate, self.safe_state)
+        cmd_level, cmd_msg, cmd_values = command_diagnostics(self.gate, self.gate.safe_state)
         cmd_values.update({
             "delta_p_applied_bar": list(self.applied),
             "round_trip_p50_ms": rt50 / 1e6, "round_trip_p99_ms": rt99 / 1e6,

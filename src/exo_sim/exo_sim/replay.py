@@ -135,8 +135,7 @@ def _members(config: Config, param_sets) -> list:
         sizes = {c.size for c in cols.values()}
         if len(sizes) != 1:
             raise ValueError(f"batch_replay: parameter arrays differ in length: {sorted(sizes)}")
-        b = sizes.pop()
-        members = [{k: float(c[i]) for k, c in cols.items()} for i in range(b)]
+        members = [dict(zip(cols, map(float, row))) for row in zip(*cols.values())]
     else:
         members = [dict(p) for p in param_sets]
     if not members:
