@@ -117,15 +117,13 @@ def is_finite_number(x: object) -> bool:
 
 class ControllerBase:
     """State, read-out, reset and update shared by the PSMC and the PID; gains K [bar/rad], B
-    [bar·s/rad], L [bar/(rad·s)] ≥ 0, H [s] > 0, F [bar] > 0 and the sample time T [s] > 0
-    (ValueError with the reason for an invalid one).
+    [bar·s/rad], L [bar/(rad·s)] ≥ 0, H [s] > 0, F [bar] > 0, sample time T [s] > 0.
 
     A subclass names its law: ``_law_update(c, q, qr, mem, gap)`` -> (output, saturated,
-    error, σ, proxy, mem) and ``_law_reset(c, q, qr, u0)`` -> (mem, integral part of the
-    output), plain functions of floats over the coefficient tuple ``c`` (from
-    ``_coefficients(gains, T)``) and the law's memory tuple ``mem``, and where in ``mem``
-    its integral state (``_integral_index``) and proxy offset (``_offset_index``, None for
-    none) are.
+    error, σ, proxy, mem) and ``_law_reset(c, q, qr, u0)`` -> (mem, L·integral), plain
+    functions of floats over the coefficients ``c = _coefficients(gains, T)`` and the memory
+    tuple ``mem``, and where in ``mem`` its integral (``_integral_index``) and proxy offset
+    (``_offset_index``, None for none) are.
     """
 
     __slots__ = (
@@ -157,14 +155,6 @@ class ControllerBase:
     def proxy_offset_rad(self) -> float:
         """∇a = proxy − object (rad); 0.0 for a law without a proxy (the PID)."""
         return 0.0 if self._offset_index is None else self._mem[self._offset_index]
-
-    def _repr_extra(self) -> str:
-        return ""
-
-    def __repr__(self) -> str:
-        g = self._gains
-        return (f"{type(self).__name__}(K={g.K}, B={g.B}, L={g.L}, H={g.H}, F={g.F}, "
-                f"T={self._T}{self._repr_extra()})")
 
     # ------------------------------------------------------------------ reset
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
@@ -211,11 +201,9 @@ class ControllerBase:
     def set_gains(self, K: float | None = None, B: float | None = None,
                   L: float | None = None, H: float | None = None,
                   F: float | None = None, *, bumpless: bool = True) -> None:
-        """Change gains at run time; ``None`` keeps a gain. The whole new set is validated
-        first (:func:`validate_gains`; ValueError naming the gain, the old gains stay). With
-        ``bumpless`` the integral state is rescaled so that the integral term (L times the
-        integral, the part of the output that holds the load) is unchanged by a change of L
-        (dropped if the new L is 0). Changes of K, B, H, F act from the next update."""
+        """Change gains at run time (``None`` keeps one; ValueError: none changes). With
+        ``bumpless`` the integral state is rescaled so that L times it, the part of the output
+        that holds the load, is unchanged by a change of L (dropped if the new L is 0)."""
         old = self._gains
         new = validate_gains(*(o if v is None else v for o, v in zip(old, (K, B, L, H, F))))
         if bumpless and new.L != old.L:

@@ -1,18 +1,14 @@
-"""The joint-space control law of one tick, shared by the controller node and the
-offline closed loop (`exo simulate`), so that both compute the same numbers.
+"""The joint-space control law of one tick, shared by the controller node and the offline
+closed loop (`exo simulate`, docs/API_exo_control_loop.md): one controller per joint (PSMC or
+PID, :mod:`exo_control.factory`) and the rules around them:
 
-A :class:`ControlLoop` owns one controller per joint (PSMC or PID, see
-:mod:`exo_control.factory`) and the rules around them:
-
-* before ``control_start_s`` the output is ΔP = 0 (mode ``WAITING``), as in the paper's
-  experiment where control starts after 5 s;
-* the first tick at or after the start, and the first tick after any safe hold, resets
-  every controller on the measured leg (proxy on the object, output 0 bar), so that a
-  large error is closed slowly and without overshoot (PSMC);
-* a NaN or infinite measurement or reference never reaches the output: that joint's ΔP
-  is 0 bar for the tick and the mode says ``SAFE_BAD_INPUT``;
-* :meth:`hold_safe` outputs ΔP = 0 for the caller's reasons (stale feedback, stale
-  reference) and re-arms the reset.
+* before ``control_start_s`` ΔP = 0 (mode ``WAITING``), as in the paper's experiment;
+* the first tick at or after the start, and the first after any safe hold, resets every
+  controller on the measured leg (proxy on the object, output 0 bar), so that a large error
+  is closed slowly and without overshoot (PSMC);
+* a NaN or infinite measurement or reference never reaches the output: that joint's ΔP is
+  0 bar for the tick and the mode says ``SAFE_BAD_INPUT``;
+* :meth:`hold_safe` outputs ΔP = 0 for the caller's reasons and re-arms the reset.
 
 Units: angles rad, time s, ΔP bar (positive = flexing). Plain floats on the per-tick path.
 """
@@ -97,8 +93,7 @@ class ControlLoop:
 
     # ---------------------------------------------------------- run-time changes
     def set_gains(self, joint: str, **values: float) -> None:
-        """Change gains of one joint (config keys, e.g. K_bar_per_rad=50.0); the whole new set
-        is validated first, on error nothing changes (ValueError)."""
+        """Change gains of one joint by config key (K_bar_per_rad=50.0); ValueError: none."""
         unknown = set(values) - set(GAIN_KEYS)
         if unknown:
             raise ValueError(f"unknown gain(s) {sorted(unknown)}; expected {list(GAIN_KEYS)}")
@@ -108,8 +103,7 @@ class ControlLoop:
         self._gains[joint].update(values)
 
     def set_kind(self, kind: str) -> None:
-        """Switch the control law (ValueError for a kind not in KINDS); the new controllers
-        start from the measured leg."""
+        """Switch the control law (ValueError for a kind not in KINDS), reset on the next tick."""
         controllers = [make_controller(kind, *(self._gains[j][key] for key in GAIN_KEYS),
                                        self.sample_time_s) for j in self.joint_names]
         self.kind = kind

@@ -1,16 +1,14 @@
 """The joint controller: ``ros2 run exo_control controller`` (or ``python -m
 exo_control.controller_node``).
 
-A managed (lifecycle) node around :class:`exo_control.control_loop.ControlLoop`, the per-tick
-rules and PSMC/PID that the offline loop (``exo simulate``) steps too. It knows only the topic
-contract (docs/TOPICS.md: messages, reference windows, the two loops): each ``joint_states``
-sample is answered at once with a ``valve_command`` of its stamp and a ``controller_state``.
-Safe output (ΔP = 0, and a reset so that the leg is picked up slowly and without overshoot
-from wherever it is when data returns): feedback older than ``feedback_timeout_s``
-(realtime), a gap in the feedback longer than that, a sample the reference windows do not
-cover (realtime; in lockstep the sample is held until its window arrives), NaN/Inf or
-malformed feedback. Gains, F, H, P0 per joint, ``controller_type`` and ``control_start_s``
-change at run time (``ros2 param set``); invalid values are refused with the reason.
+A managed (lifecycle) node around :class:`exo_control.control_loop.ControlLoop`, which the
+offline loop (``exo simulate``) steps too, knowing only the topic contract (docs/TOPICS.md):
+each ``joint_states`` sample is answered at once with a ``valve_command`` of its stamp and a
+``controller_state``. Safe output (ΔP = 0, and a reset so that the leg is picked up slowly
+and without overshoot when data returns): feedback older than ``feedback_timeout_s``
+(realtime) or a gap longer than that, a sample no reference window covers (lockstep holds it
+until its window arrives), NaN/Inf or malformed feedback. Gains, P0, ``controller_type`` and
+``control_start_s`` change at run time (``ros2 param set``); invalid values are refused.
 """
 from __future__ import annotations
 
@@ -155,10 +153,9 @@ class ControllerNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
-        self.dt_ns = seconds_to_ns(self.sample_time_s)
         self._timeout_ns = seconds_to_ns(self.feedback_timeout_s)
         self.loop: ControlLoop | None = None
-        self.references = ReferenceWindows(self.joint_names, self.dt_ns // 2)
+        self.references = ReferenceWindows(self.joint_names, seconds_to_ns(self.sample_time_s) // 2)
         self.active = False
         self._pending: collections.deque = collections.deque()  # lockstep: (msg, wall time)
         self.counts = collections.Counter()

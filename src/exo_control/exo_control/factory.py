@@ -1,7 +1,5 @@
-"""Build joint controllers by name, from plain numbers: ``make_controller(kind, K, B, L, H, F,
-T)`` with kind in :data:`KINDS`, the config's ``controller.type`` choices (psmc, pid, and
-pid_antiwindup: the PID with conditional integration). The controllers of a loaded config:
-``exo_control.control_loop.control_loop_from_config``.
+"""Build joint controllers by name (:data:`KINDS`, the config's ``controller.type`` choices)
+from plain numbers; those of a loaded config: ``control_loop.control_loop_from_config``.
 """
 
 from __future__ import annotations

@@ -87,6 +87,3 @@ class PIDController(ControllerBase):
     def anti_windup(self) -> bool:
         """Conditional integration on (False: Kikuuwe's baseline PID)."""
         return self._anti_windup
-
-    def _repr_extra(self) -> str:
-        return f", anti_windup={self._anti_windup}"

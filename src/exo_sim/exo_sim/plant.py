@@ -107,9 +107,8 @@ class Plant:
     """The exoskeleton leg stepped at a fixed step with the ΔP input held (ZOH).
 
     ``rig`` None follows ``config.rig.enabled``; True/False forces the rig extensions (valves,
-    encoder, ``rig.model_overrides``: docs/MODEL.md §6) on or off; off, the plant is the
-    nominal model of ``config.model``. ``step_s`` / ``method`` override ``config.integrator``.
-    State: ``t_s`` [s], ``q`` (θ_hip, θ_knee) [rad], ``dq`` [rad/s], plain floats.
+    encoder, ``rig.model_overrides``: docs/MODEL.md §6) on or off. ``step_s`` / ``method``
+    override ``config.integrator``. State: ``t_s`` [s], ``q`` [rad], ``dq`` [rad/s], floats.
     """
 
     joint_names = JOINT_NAMES
@@ -226,8 +225,7 @@ class Plant:
 
     def diagnostics(self) -> dict:
         """The last command and the muscle pressures, forces and torques now, each a (hip,
-        knee) tuple: pair torque τa − τb (knee before α), effort = actuator torque at the joint
-        (knee α·pair)."""
+        knee) tuple (the keys: docs/API_exo_sim.md)."""
         d = ph.diagnostics(self._st, self.prm, self.opt)   # the fields of physics.DIAGNOSTICS
         return {
             "t_s": self.t_s,

@@ -160,7 +160,6 @@ class PlantNode(Node):
                                 self.command_timeout_s)
         # Lockstep always carries effort (its bag must equal exo simulate's).
         self.effort_decimation = p["effort_decimation"] if self.mode == "realtime" else 1
-        qos_depth = p["qos_depth"]
 
         # Timing: one published sample per control period, integrated in whole model steps.
         sample_s = self.config.controller.sample_time_s
@@ -169,15 +168,14 @@ class PlantNode(Node):
         self._end_tick = (int(round(self.duration_s * NS_PER_S / self.dt_ns))
                           if self.duration_s > 0.0 else -1)
 
-        qos = stream_qos(qos_depth)
-        kept = stream_qos(max(qos_depth, self.writer_depth))
+        kept = stream_qos(max(self.qos_depth, self.writer_depth))
         self._js_pub = self.create_publisher(JointState, JOINT_STATES, kept)
         self._diag_pub = self.create_publisher(PlantDiagnostics, PLANT_DIAGNOSTICS, kept)
-        self._clock_pub = (self.create_publisher(ClockMsg, CLOCK, qos)
+        self._clock_pub = (self.create_publisher(ClockMsg, CLOCK, stream_qos(self.qos_depth))
                            if self.mode == "lockstep" else None)
         self._cmd_sub = self.create_subscription(
             ValveCommand, VALVE_COMMAND, self._on_command,
-            loop_input_qos(p["input_reliability"], qos_depth, self.mode == "lockstep"),
+            loop_input_qos(self.input_reliability, self.qos_depth, self.mode == "lockstep"),
             raw=True)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self._status_pub, self._publish_status = diagnostics_timer(

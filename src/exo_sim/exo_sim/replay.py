@@ -86,13 +86,10 @@ def _grid(t, t_end_s, step_s):
 def replay(config: Config, t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0),
            t_end_s: float | None = None, step_s: float | None = None,
            rig: bool = False) -> ReplayResult:
-    """Integrate the plant open loop from state (q0, dq0) at ``t_s[0]`` to ``t_end_s``
-    (default ``t_s[-1]``) with ΔP (N×2, hip/knee, bar) held between its samples.
-
-    Step ``k`` (time t0 + k·step_s) uses the latest sample at or before its start time, the
-    same as a plant that was commanded once per tick.  ``step_s`` defaults to
-    ``config.integrator.step_s``; ``rig`` as in :class:`Plant` (default nominal model).
-    Row 0 of the result is the initial state."""
+    """Integrate the plant open loop from (q0, dq0) at ``t_s[0]`` to ``t_end_s`` (default
+    ``t_s[-1]``) with ΔP (N×2, hip/knee, bar) held (ZOH) between its samples: step k uses the
+    latest sample at or before its start, as a plant commanded once per tick would
+    (docs/API_exo_sim.md). Row 0 of the result is the initial state."""
     t, dp = _input(t_s, delta_p_bar)
     plant = Plant(config, rig=rig, step_s=step_s)
     h = plant.step_s
@@ -151,14 +148,11 @@ def _members(config: Config, param_sets) -> list:
 def batch_replay(config: Config, param_sets: Sequence[Mapping[str, Any]] | Mapping[str, Any],
                  t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0), t_end_s: float | None = None,
                  step_s: float | None = None, output_stride: int = 1) -> BatchReplayResult:
-    """Replay one input through B parameter sets of the nominal model at once.
-
-    ``param_sets``: a list of B dicts of dotted-key overrides (``{"model.pma.f1_n_per_bar":
-    540.0}``; the ``model.`` prefix may be left out), or one dict of arrays (B,) per key.
-    Only numeric model parameters may vary; each member is validated like a config.
-    ``q0_rad``/``dq0_rad_s``: (2,) for all members or (B, 2).  Output every
-    ``output_stride`` steps (memory: B·K·2·2 floats).  Member i equals
-    ``replay(with_overrides(config, param_sets[i]), ...)`` exactly (the same compiled loop)."""
+    """Replay one input through B parameter sets of the nominal model (docs/API_exo_sim.md):
+    ``param_sets`` a list of B dicts of dotted numeric ``model.`` keys (the prefix optional)
+    or one dict of arrays (B,) per key, each member validated like a config; q0/dq0 (2,) or
+    (B, 2); output every ``output_stride`` steps. Member i equals :func:`replay` of its
+    overrides exactly (the same compiled loop)."""
     t, dp = _input(t_s, delta_p_bar)
     members = _members(config, param_sets)
     b = len(members)
