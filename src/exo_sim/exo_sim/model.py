@@ -1,9 +1,8 @@
 """The model's equations one by one, for a configuration (tests, statics, diagnostics).
 
 :class:`Model` is a thin view of :mod:`exo_sim.physics` (where each law is written once, with
-its units and signs) for one ``ModelConfig``: its methods name the joints and take tuples, and
-call the compiled functions that the plant, replay, identification and the offline loop run
-too. Joint angles θ = (θ1 hip flexion, θ2 knee flexion), anatomical or the paper's
+its units and signs) for one ``ModelConfig``: its methods name the joints and take tuples.
+Joint angles θ = (θ1 hip flexion, θ2 knee flexion), anatomical or the paper's
 (``convention``), mapped to the paper's ψ as docs/MODEL.md §1.6 says.
 """
 

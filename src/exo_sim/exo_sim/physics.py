@@ -227,18 +227,24 @@ def bias_torques(prm, q_hip, q_knee, w_hip, w_knee):
 
 
 @njit
+def joint_accelerations(prm, opt, q_hip, q_knee, w_hip, w_knee, tau_hip, tau_knee):
+    """θ̈ [rad/s²] from M_θ θ̈ = τ − N_θ (2×2 solve by Cramer's rule)."""
+    m11, m12, m22 = mass_matrix(prm, opt, q_knee)
+    n1, n2 = bias_torques(prm, q_hip, q_knee, w_hip, w_knee)
+    r1 = tau_hip - n1
+    r2 = tau_knee - n2
+    det = m11 * m22 - m12 * m12
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+@njit
 def leg_accelerations(prm, opt, q_hip, q_knee, w_hip, w_knee, pressures, rise_hip, rise_knee):
-    """θ̈ [rad/s²] of the leg driven by both pairs at ``pressures`` and held by the stops:
-    M_θ θ̈ = τ_actuators + τ_stops − N_θ, a 2×2 solve by Cramer's rule."""
+    """θ̈ [rad/s²] of the leg driven by both pairs at ``pressures`` and held by the stops."""
     ta_hip, ta_knee = actuator_torques(prm, opt, q_hip, q_knee, w_hip, w_knee, pressures,
                                        rise_hip, rise_knee)
     ts_hip, ts_knee = stop_torques(prm, q_hip, q_knee, w_hip, w_knee)
-    m11, m12, m22 = mass_matrix(prm, opt, q_knee)
-    n1, n2 = bias_torques(prm, q_hip, q_knee, w_hip, w_knee)
-    r1 = ta_hip + ts_hip - n1
-    r2 = ta_knee + ts_knee - n2
-    det = m11 * m22 - m12 * m12
-    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+    return joint_accelerations(prm, opt, q_hip, q_knee, w_hip, w_knee,
+                               ta_hip + ts_hip, ta_knee + ts_knee)
 
 
 @njit

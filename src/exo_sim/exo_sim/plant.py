@@ -1,9 +1,8 @@
 """Per-tick plant: the leg of :mod:`exo_sim.physics` stepped at a fixed step, ΔP held (ZOH).
 
 A :class:`Plant` holds one configuration's parameters and state in the flat arrays of
-:mod:`exo_sim.physics` and calls its compiled functions (``plant_step`` once per tick of the
-plant node, ``encoder_reading``, ``diagnostics``), the same that the offline loop, replay and
-identification call. Joint coordinates and signs as in :mod:`exo_sim.physics`.
+:mod:`exo_sim.physics` and calls the compiled functions that the offline loop, replay and
+identification call too. Joint coordinates and signs as in :mod:`exo_sim.physics`.
 """
 
 import math
@@ -148,7 +147,6 @@ class Plant:
         self.tick = 0
         self._rng = random.Random(self.config.rig.encoder.seed)
         self._meas_tick = -1
-        self._meas = (0.0, 0.0)
 
     @property
     def t_s(self) -> float:

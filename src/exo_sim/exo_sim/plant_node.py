@@ -297,8 +297,6 @@ class PlantNode(Node):
     def _wait_for_peers(self) -> bool:
         need_subs = self.wait_for_subscribers
         need_cmd = self.mode == "lockstep" or self.wait_for_first_command
-        if need_subs <= 0 and not need_cmd and not self.wait_for_recorder:
-            return True
         deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s > 0 else None
         logged = False
         while self._running():
@@ -569,7 +567,6 @@ class PlantNode(Node):
         p50, p99, pmax = percentiles(periods, (50, 99, 100))
         rate = (ticks - last_ticks) / ((now - last_time) / NS_PER_S) if now > last_time else 0.0
         c = self.counts
-        stepped = max(1, c["ticks"])
         loop_values = {
             "mode": self.mode, "sample_time_ms": self.dt_ns / 1e6,
             "rate_hz": rate, "period_p50_ms": p50, "period_p99_ms": p99, "period_max_ms": pmax,
@@ -588,13 +585,12 @@ class PlantNode(Node):
         cmd_values.update({
             "delta_p_applied_bar": list(self.applied),
             "round_trip_p50_ms": rt50 / 1e6, "round_trip_p99_ms": rt99 / 1e6,
-            "ticks_fresh_command_pct": 100.0 * c["ticks_fresh_command"] / stepped,
+            "ticks_fresh_command_pct": 100.0 * c["ticks_fresh_command"] / max(1, c["ticks"]),
             **{key: c[key] for key in ("ticks_held_command", "ticks_safe",
                                        "ticks_waited_for_command")},
         })
         name = self.get_fully_qualified_name()
-        running = ticks >= 0
-        if not running:
+        if ticks < 0:
             loop_level, loop_msg = WARN, "waiting to start"
         elif self.mode == "realtime" and rate < 0.95 * NS_PER_S / self.dt_ns:
             loop_level, loop_msg = WARN, f"loop slow: {rate:.0f} Hz"

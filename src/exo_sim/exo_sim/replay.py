@@ -1,10 +1,9 @@
 """Open-loop replay of a recorded ΔP command through the model (the paper's Fig. 8 check).
 
 :func:`replay` runs the plant step of :mod:`exo_sim.physics` (the one the plant node calls
-per tick) in a compiled loop with the samples held (ZOH), so that feeding it the per-tick
-commands of a closed-loop run at the same step reproduces that run bit for bit.
-:func:`batch_replay` replays one input through many parameter sets, each through the same
-compiled loop.
+per tick) in a compiled loop with the samples held (ZOH), so that the per-tick commands of a
+closed-loop run at the same step reproduce that run bit for bit; :func:`batch_replay` runs
+one input through many parameter sets.
 """
 
 import dataclasses
@@ -94,8 +93,7 @@ def replay(config: Config, t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0),
     plant = Plant(config, rig=rig, step_s=step_s)
     h = plant.step_s
     t0, n, grid, idx = _grid(t, t_end_s, h)
-    plant.reset(q0_rad, dq0_rad_s, t_s=t0)
-    st, line = plant.state_arrays()
+    st, line = settled_state(plant.prm, plant.opt, q0_rad, dq0_rad_s)
     x = run_steps(st, line, plant.prm, plant.opt, dp[idx, 0], dp[idx, 1], t0, h)
     return ReplayResult(grid, x[:, :2], x[:, 2:])
 
