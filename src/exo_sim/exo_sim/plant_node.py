@@ -387,10 +387,9 @@ class PlantNode(Node):
         self.applied = dp
 
     def _step_unpublished(self, periods: int, stall: bool = True) -> None:
-        """Step the leg over ``periods`` sample periods after the prepared (unsent) sample,
-        publishing none of them: the newest command held, or the safe state once it is older
-        than the command timeout (the same rule as every tick), then prepare the sample at
-        the end. A replay of the bag (ΔP held over the gap) then follows the leg exactly."""
+        """Step the leg over ``periods`` sample periods after the prepared (unsent) sample under
+        the rule of every tick, publishing none of them, then prepare the sample at the end. A
+        replay of the bag (ΔP held over the gap) then follows the leg exactly."""
         dt = self.dt_ns
         t_ns = self._next_t_ns
         if self._end_tick >= 0:  # not past the end of the run
@@ -405,7 +404,7 @@ class PlantNode(Node):
         self._prepare_sample(t_ns)
 
     def _prepare_sample(self, t_ns: int) -> None:
-        """Encode the current state as the sample at ``t_ns`` (sent by _send_sample)."""
+        """Encode the current state as the sample at ``t_ns``."""
         plant = self.plant
         k = self.tick + 1
         self._next_t_ns = t_ns
