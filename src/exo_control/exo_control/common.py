@@ -95,12 +95,9 @@ def validate_gains(K: object, B: object, L: object, H: object, F: object) -> Gai
     all finite; K, B, L ≥ 0; H, F > 0; K, B, L not all zero (B + K·T + L·T² divides in the
     PSMC closed form)."""
     g = Gains(*(_number(name, v) for name, v in zip(_GAIN_NAMES, (K, B, L, H, F))))
-    for name, v in zip(_GAIN_NAMES[:3], g[:3]):   # K, B, L
-        if v < 0.0:
-            raise ValueError(f"{name} must be >= 0 (got {v!r})")
-    for name, v in zip(_GAIN_NAMES[3:], g[3:]):   # H, F
-        if v <= 0.0:
-            raise ValueError(f"{name} must be > 0 (got {v!r})")
+    for i, (name, v) in enumerate(zip(_GAIN_NAMES, g)):   # K, B, L >= 0; H, F > 0
+        if v < 0.0 or (i >= 3 and v == 0.0):
+            raise ValueError(f"{name} must be {'>' if i >= 3 else '>='} 0 (got {v!r})")
     if g.K == 0.0 and g.B == 0.0 and g.L == 0.0:
         raise ValueError("K, B and L must not all be zero")
     return g
@@ -117,19 +114,17 @@ def is_finite_number(x: object) -> bool:
 
 class ControllerBase:
     """State, read-out, reset and update shared by the PSMC and the PID; gains K [bar/rad], B
-    [bar·s/rad], L [bar/(rad·s)] ≥ 0, H [s] > 0, F [bar] > 0 and the sample time T [s] > 0
-    (ValueError with the reason for an invalid one).
+    [bar·s/rad], L [bar/(rad·s)] ≥ 0, H [s] > 0, F [bar] > 0, sample time T [s] > 0.
 
     A subclass names its law: ``_law_update(c, q, qr, mem, gap)`` -> (output, saturated,
-    error, σ, proxy, mem) and ``_law_reset(c, q, qr, u0)`` -> (mem, integral part of the
-    output), plain functions of floats over the coefficient tuple ``c`` (from
-    ``_coefficients(gains, T)``) and the law's memory tuple ``mem``, and where in ``mem``
-    its integral state (``_integral_index``) and proxy offset (``_offset_index``, None for
-    none) are.
+    error, σ, proxy, mem) and ``_law_reset(c, q, qr, u0)`` -> (mem, L·integral), plain
+    functions of floats over the coefficients ``c = _coefficients(gains, T)`` and the memory
+    tuple ``mem``, and where in ``mem`` its integral (``_integral_index``) and proxy offset
+    (``_offset_index``, None for none) are.
     """
 
     __slots__ = (
-        "_T", "_gains", "_F", "_coef", "_mem", "_initialised", "_missed",
+        "_T", "_gains", "_coef", "_mem", "_initialised", "_missed",
         # outputs of the last update
         "_out", "_err", "_sigma", "_proxy", "_sat", "_fault",
     )
@@ -144,12 +139,8 @@ class ControllerBase:
         self._out = self._err = self._sigma = self._proxy = 0.0
         self._sat = False
         self._fault = Fault.OK
-        self._apply_gains(validate_gains(K, B, L, H, F))
-
-    def _apply_gains(self, g: Gains) -> None:
-        self._gains = g
-        self._F = g.F
-        self._coef = self._coefficients(g, self._T)
+        self._gains = validate_gains(K, B, L, H, F)
+        self._coef = self._coefficients(self._gains, self._T)
 
     @property
     def integral_rad_s(self) -> float:
@@ -162,30 +153,17 @@ class ControllerBase:
         """∇a = proxy − object (rad); 0.0 for a law without a proxy (the PID)."""
         return 0.0 if self._offset_index is None else self._mem[self._offset_index]
 
-    def _repr_extra(self) -> str:
-        return ""
-
-    def __repr__(self) -> str:
-        g = self._gains
-        return (f"{type(self).__name__}(K={g.K}, B={g.B}, L={g.L}, H={g.H}, F={g.F}, "
-                f"T={self._T}{self._repr_extra()})")
-
     # ------------------------------------------------------------------ reset
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
               output_bar: float = 0.0) -> float:
-        """Restart the controller at the measured position ``q_meas_rad`` [rad], the
-        reference ``q_ref_rad`` [rad] (default q_meas), continuing from ``output_bar`` [bar]
-        (e.g. the command applied now, clipped to ±F; with L = 0 the start is from 0 bar):
-        the integral state is set so that the integral term produces that output, and the
-        previous samples of the backward differences to (q_meas, q_ref), so the first update
-        has no derivative kick (PSMC: the proxy is put on the object). Clears the fault.
-        Returns the integral part of the output after the reset [bar]; ValueError if an
-        argument is not a finite number."""
+        """Restart at the measured ``q_meas_rad`` and the reference ``q_ref_rad`` [rad] (default
+        q_meas), continuing from ``output_bar`` [bar] clipped to ±F (the integral state then
+        produces it; with L = 0 the start is from 0 bar), the previous samples set so that the
+        first update has no derivative kick (docs/API_exo_control_tools.md). Clears the fault.
+        Returns the integral part of the output [bar]; ValueError for a non-finite argument."""
         q = _number("q_meas_rad", q_meas_rad)
         qr = q if q_ref_rad is None else _number("q_ref_rad", q_ref_rad)
-        u0 = _number("output_bar", output_bar)
-        F = self._F
-        u0 = F if u0 > F else (-F if u0 < -F else u0)
+        u0, _ = saturate(_number("output_bar", output_bar), self._gains.F)
         self._mem, integral_part = self._law_reset(self._coef, q, qr, u0)
         self._initialised = True
         self._missed = 0
@@ -220,18 +198,17 @@ class ControllerBase:
     def set_gains(self, K: float | None = None, B: float | None = None,
                   L: float | None = None, H: float | None = None,
                   F: float | None = None, *, bumpless: bool = True) -> None:
-        """Change gains at run time; ``None`` keeps a gain. The whole new set is validated
-        first (:func:`validate_gains`; ValueError naming the gain, the old gains stay). With
-        ``bumpless`` the integral state is rescaled so that the integral term (L times the
-        integral, the part of the output that holds the load) is unchanged by a change of L
-        (dropped if the new L is 0). Changes of K, B, H, F act from the next update."""
+        """Change gains at run time (``None`` keeps one; ValueError: none changes). With
+        ``bumpless`` the integral state is rescaled so that L times it, the part of the output
+        that holds the load, is unchanged by a change of L (dropped if the new L is 0)."""
         old = self._gains
         new = validate_gains(*(o if v is None else v for o, v in zip(old, (K, B, L, H, F))))
         if bumpless and new.L != old.L:
             mem = list(self._mem)
             mem[self._integral_index] *= old.L / new.L if new.L > 0.0 else 0.0
             self._mem = tuple(mem)
-        self._apply_gains(new)
+        self._gains = new
+        self._coef = self._coefficients(new, self._T)
 
     def _reject(self, why: Fault) -> float:
         # The state (integral, previous samples) is deliberately left untouched;

@@ -1,9 +1,8 @@
 """Per-tick plant: the leg of :mod:`exo_sim.physics` stepped at a fixed step, ΔP held (ZOH).
 
 A :class:`Plant` holds one configuration's parameters and state in the flat arrays of
-:mod:`exo_sim.physics` and calls its compiled functions (``plant_step`` once per tick of the
-plant node, ``encoder_reading``, ``diagnostics``), the same that the offline loop, replay and
-identification call. Joint coordinates and signs as in :mod:`exo_sim.physics`.
+:mod:`exo_sim.physics` and calls the compiled functions that the offline loop, replay and
+identification call too. Joint coordinates and signs as in :mod:`exo_sim.physics`.
 """
 
 import math
@@ -91,7 +90,7 @@ def plant_parameters(m: ModelConfig, step_s: float, method: str = "rk4",
 def settled_state(prm: np.ndarray, opt: np.ndarray, q_rad, dq_rad_s) -> tuple[np.ndarray, np.ndarray]:
     """(st, line) of a plant at rest command: state (q, dq), ΔP = 0, valves settled at P0
     (within the supply) and the delay line full of those pressures."""
-    st, line = ph.new_state(opt[ph.DELAY_STEPS])
+    st, line = np.zeros(ph.N_ST), np.zeros((max(1, int(opt[ph.DELAY_STEPS])), 4))
     st[[ph.Q_HIP, ph.Q_KNEE]] = q_rad
     st[[ph.W_HIP, ph.W_KNEE]] = dq_rad_s
     st[ph.RISE_HIP] = st[ph.RISE_KNEE] = 1.0
@@ -107,9 +106,8 @@ class Plant:
     """The exoskeleton leg stepped at a fixed step with the ΔP input held (ZOH).
 
     ``rig`` None follows ``config.rig.enabled``; True/False forces the rig extensions (valves,
-    encoder, ``rig.model_overrides``: docs/MODEL.md §6) on or off; off, the plant is the
-    nominal model of ``config.model``. ``step_s`` / ``method`` override ``config.integrator``.
-    State: ``t_s`` [s], ``q`` (θ_hip, θ_knee) [rad], ``dq`` [rad/s], plain floats.
+    encoder, ``rig.model_overrides``: docs/MODEL.md §6) on or off. ``step_s`` / ``method``
+    override ``config.integrator``. State: ``t_s`` [s], ``q`` [rad], ``dq`` [rad/s], floats.
     """
 
     joint_names = JOINT_NAMES
@@ -126,7 +124,6 @@ class Plant:
             raise ValueError(f"Plant: bad step_s {self.step_s} or method {self.method!r}")
         enc = config.rig.encoder
         self._enc_noise = enc.noise_std_rad if self.rig_active else 0.0
-        self._enc_seed = enc.seed
         self.prm, self.opt = plant_parameters(
             self.model_config, self.step_s, self.method,
             valve=config.rig.valve if self.rig_active else None,
@@ -148,9 +145,8 @@ class Plant:
         self._st, self._line = settled_state(self.prm, self.opt, self._x[:2], self._x[2:])
         self._t0 = float(t_s)
         self.tick = 0
-        self._rng = random.Random(self._enc_seed)
+        self._rng = random.Random(self.config.rig.encoder.seed)
         self._meas_tick = -1
-        self._meas = (0.0, 0.0)
 
     @property
     def t_s(self) -> float:
@@ -227,8 +223,7 @@ class Plant:
 
     def diagnostics(self) -> dict:
         """The last command and the muscle pressures, forces and torques now, each a (hip,
-        knee) tuple: pair torque τa − τb (knee before α), effort = actuator torque at the joint
-        (knee α·pair)."""
+        knee) tuple (the keys: docs/API_exo_sim.md)."""
         d = ph.diagnostics(self._st, self.prm, self.opt)   # the fields of physics.DIAGNOSTICS
         return {
             "t_s": self.t_s,

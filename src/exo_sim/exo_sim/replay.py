@@ -1,10 +1,9 @@
 """Open-loop replay of a recorded ΔP command through the model (the paper's Fig. 8 check).
 
 :func:`replay` runs the plant step of :mod:`exo_sim.physics` (the one the plant node calls
-per tick) in a compiled loop with the samples held (ZOH), so that feeding it the per-tick
-commands of a closed-loop run at the same step reproduces that run bit for bit.
-:func:`batch_replay` replays one input through many parameter sets, each through the same
-compiled loop.
+per tick) in a compiled loop with the samples held (ZOH), so that the per-tick commands of a
+closed-loop run at the same step reproduce that run bit for bit; :func:`batch_replay` runs
+one input through many parameter sets.
 """
 
 import dataclasses
@@ -86,19 +85,15 @@ def _grid(t, t_end_s, step_s):
 def replay(config: Config, t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0),
            t_end_s: float | None = None, step_s: float | None = None,
            rig: bool = False) -> ReplayResult:
-    """Integrate the plant open loop from state (q0, dq0) at ``t_s[0]`` to ``t_end_s``
-    (default ``t_s[-1]``) with ΔP (N×2, hip/knee, bar) held between its samples.
-
-    Step ``k`` (time t0 + k·step_s) uses the latest sample at or before its start time, the
-    same as a plant that was commanded once per tick.  ``step_s`` defaults to
-    ``config.integrator.step_s``; ``rig`` as in :class:`Plant` (default nominal model).
-    Row 0 of the result is the initial state."""
+    """Integrate the plant open loop from (q0, dq0) at ``t_s[0]`` to ``t_end_s`` (default
+    ``t_s[-1]``) with ΔP (N×2, hip/knee, bar) held (ZOH) between its samples: step k uses the
+    latest sample at or before its start, as a plant commanded once per tick would
+    (docs/API_exo_sim.md). Row 0 of the result is the initial state."""
     t, dp = _input(t_s, delta_p_bar)
     plant = Plant(config, rig=rig, step_s=step_s)
     h = plant.step_s
     t0, n, grid, idx = _grid(t, t_end_s, h)
-    plant.reset(q0_rad, dq0_rad_s, t_s=t0)
-    st, line = plant.state_arrays()
+    st, line = settled_state(plant.prm, plant.opt, q0_rad, dq0_rad_s)
     x = run_steps(st, line, plant.prm, plant.opt, dp[idx, 0], dp[idx, 1], t0, h)
     return ReplayResult(grid, x[:, :2], x[:, 2:])
 
@@ -135,8 +130,7 @@ def _members(config: Config, param_sets) -> list:
         sizes = {c.size for c in cols.values()}
         if len(sizes) != 1:
             raise ValueError(f"batch_replay: parameter arrays differ in length: {sorted(sizes)}")
-        b = sizes.pop()
-        members = [{k: float(c[i]) for k, c in cols.items()} for i in range(b)]
+        members = [dict(zip(cols, map(float, row))) for row in zip(*cols.values())]
     else:
         members = [dict(p) for p in param_sets]
     if not members:
@@ -152,14 +146,11 @@ def _members(config: Config, param_sets) -> list:
 def batch_replay(config: Config, param_sets: Sequence[Mapping[str, Any]] | Mapping[str, Any],
                  t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0), t_end_s: float | None = None,
                  step_s: float | None = None, output_stride: int = 1) -> BatchReplayResult:
-    """Replay one input through B parameter sets of the nominal model at once.
-
-    ``param_sets``: a list of B dicts of dotted-key overrides (``{"model.pma.f1_n_per_bar":
-    540.0}``; the ``model.`` prefix may be left out), or one dict of arrays (B,) per key.
-    Only numeric model parameters may vary; each member is validated like a config.
-    ``q0_rad``/``dq0_rad_s``: (2,) for all members or (B, 2).  Output every
-    ``output_stride`` steps (memory: B·K·2·2 floats).  Member i equals
-    ``replay(with_overrides(config, param_sets[i]), ...)`` exactly (the same compiled loop)."""
+    """Replay one input through B parameter sets of the nominal model (docs/API_exo_sim.md):
+    ``param_sets`` a list of B dicts of dotted numeric ``model.`` keys (the prefix optional)
+    or one dict of arrays (B,) per key, each member validated like a config; q0/dq0 (2,) or
+    (B, 2); output every ``output_stride`` steps. Member i equals :func:`replay` of its
+    overrides exactly (the same compiled loop)."""
     t, dp = _input(t_s, delta_p_bar)
     members = _members(config, param_sets)
     b = len(members)
