@@ -25,17 +25,10 @@ import math
 import os
 import sys
 from collections.abc import Callable
-from typing import Any
 
-# subcommand -> the module implementing it (all imported when the parser is built)
-SUBCOMMANDS = {
-    "simulate": "exo_tools.simulate_cmd",
-    "replay": "exo_tools.replay_cmd",
-    "identify": "exo_tools.identify_cmd",
-    "bag": "exo_tools.bag_cmd",
-    "monitor": "exo_tools.monitor_cmd",
-    "sweep": "exo_tools.sweep_cmd",
-}
+# subcommand NAME is implemented by the module exo_tools.NAME_cmd (all imported when the
+# parser is built)
+SUBCOMMANDS = ("simulate", "replay", "identify", "bag", "monitor", "sweep")
 
 
 class CliError(Exception):
@@ -65,13 +58,10 @@ def load_cli_config(args: argparse.Namespace, preset: dict | None = None,
         cfg = load_config(path)
     except ConfigError as err:
         raise CliError(f"bad config: {err}") from None
-    sets = {}
-    for text in args.overrides:
-        try:
-            key, value = parse_override(text)
-        except ConfigError as err:
-            raise CliError(f"--set: {err}") from None
-        sets[key] = value
+    try:
+        sets = dict(parse_override(text) for text in args.overrides)
+    except ConfigError as err:
+        raise CliError(f"--set: {err}") from None
     overrides = {**(preset or {}), **sets}
     if overrides:
         try:
@@ -145,8 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
         "replay bags through the model, identify parameters, inspect and recover bags.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, module_name in SUBCOMMANDS.items():
-        module = importlib.import_module(module_name)
+    for name in SUBCOMMANDS:
+        module = importlib.import_module(f"exo_tools.{name}_cmd")
         cmd = sub.add_parser(name, help=module.HELP, description=module.__doc__,
                              formatter_class=argparse.RawDescriptionHelpFormatter)
         cmd.add_argument("--json", action="store_true",
@@ -157,25 +147,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _print_human(summary: dict | list, indent: int = 0) -> None:
+    """A dict as "key: value" lines, a list as "- item" lines; a non-empty dict or list
+    value (any one in a list) nested below its key, indented two spaces a level."""
     pad = "  " * indent
-    if isinstance(summary, dict):
-        for key, value in summary.items():
-            if isinstance(value, (dict, list)) and value:
-                print(f"{pad}{key}:")
-                _print_human(value, indent + 1)
-            else:
-                print(f"{pad}{key}: {_fmt(value)}")
-    elif isinstance(summary, list):
-        for item in summary:
-            if isinstance(item, (dict, list)):
-                print(f"{pad}-")
-                _print_human(item, indent + 1)
-            else:
-                print(f"{pad}- {_fmt(item)}")
-
-
-def _fmt(value: Any) -> str:
-    return f"{value:.6g}" if isinstance(value, float) else str(value)
+    in_dict = isinstance(summary, dict)
+    for key, value in summary.items() if in_dict else ((None, v) for v in summary):
+        label = f"{pad}{key}:" if in_dict else f"{pad}-"
+        if isinstance(value, (dict, list)) and (value or not in_dict):
+            print(label)
+            _print_human(value, indent + 1)
+        else:
+            print(f"{label} {f'{value:.6g}' if isinstance(value, float) else value}")
 
 
 def main(argv: list[str] | None = None) -> int:
