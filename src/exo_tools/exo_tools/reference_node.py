@@ -84,7 +84,7 @@ class ReferenceNode(Node):
         self.epoch_ns: int | None = None
         self.next_window = 0
         self._js_sub = None
-        self._ready = {}   # window index -> bytes encoded with epoch 0 (stamp patched later)
+        self._ready = {}   # window index -> CDR bytes of the first windows, encoded ahead
         if p["time_origin"] == "first_joint_state":
             # The first windows are due the moment the first sample arrives: encode them now
             # (they do not depend on the epoch but for the header stamp, patched in then).
@@ -106,6 +106,8 @@ class ReferenceNode(Node):
     def _on_joint_state(self, msg: JointState) -> None:
         if self.epoch_ns is None:
             self.epoch_ns = stamp_ns(msg.header.stamp)
+            stamp = _STAMP.pack(*divmod(self.epoch_ns, NS_PER_S))   # header.stamp, at byte 4
+            self._ready = {m: data[:4] + stamp + data[12:] for m, data in self._ready.items()}
             self.get_logger().info(f"epoch = first joint_states stamp, {self.epoch_ns / 1e9:.6f} s")
             self._publish_due()
 
@@ -121,20 +123,13 @@ class ReferenceNode(Node):
             self.next_window = now_exp // self.window_ns
         start = self.next_window * self.window_ns
         while start - self._lead_ns <= now_exp and (self._end_ns is None or start < self._end_ns):
-            self._pub.publish(self.window(self.next_window))
+            m = self.next_window
+            self._pub.publish(self._ready.pop(m, None) or self._encode(m, self.epoch_ns))
             self.next_window += 1
             start += self.window_ns
 
-    def window(self, m: int) -> bytes:
-        """Window m as the CDR bytes of a JointTrajectory (header.stamp = the epoch)."""
-        ready = self._ready.pop(m, None)
-        if ready is None:
-            return self._encode(m, self.epoch_ns)
-        data = bytearray(ready)
-        _STAMP.pack_into(data, 4, *divmod(self.epoch_ns, NS_PER_S))   # header.stamp
-        return bytes(data)
-
     def _encode(self, m: int, epoch_ns: int) -> bytes:
+        """Window m as the CDR bytes of a JointTrajectory (header.stamp = the epoch)."""
         ks = range(m * self.window_samples, (m + 1) * self.window_samples)
         pos, vel, acc = zip(*(self.trajectory.sample(k * self.substeps * self.step_s) for k in ks))
         times = [k * self.dt_ns for k in ks]
