@@ -46,7 +46,6 @@ class RunData:
     dp_bar: np.ndarray
     q0_rad: tuple
     dq0_rad_s: tuple
-    name: str = "run"
 
 
 # -------------------------------------------------------------------------------- parameters
@@ -57,14 +56,10 @@ ALIASES = {
     "f1": "model.pma.f1_n_per_bar",
     "k0": "model.pma.k0_n_per_m",
     "k1": "model.pma.k1_n_per_m_bar",
-    "b0i": "model.pma.b0_inflation_n_s_per_m",
-    "b0_inflation": "model.pma.b0_inflation_n_s_per_m",
-    "b0d": "model.pma.b0_deflation_n_s_per_m",
-    "b0_deflation": "model.pma.b0_deflation_n_s_per_m",
-    "b1i": "model.pma.b1_inflation_n_s_per_m_bar",
-    "b1_inflation": "model.pma.b1_inflation_n_s_per_m_bar",
-    "b1d": "model.pma.b1_deflation_n_s_per_m_bar",
-    "b1_deflation": "model.pma.b1_deflation_n_s_per_m_bar",
+    **dict.fromkeys(("b0i", "b0_inflation"), "model.pma.b0_inflation_n_s_per_m"),
+    **dict.fromkeys(("b0d", "b0_deflation"), "model.pma.b0_deflation_n_s_per_m"),
+    **dict.fromkeys(("b1i", "b1_inflation"), "model.pma.b1_inflation_n_s_per_m_bar"),
+    **dict.fromkeys(("b1d", "b1_deflation"), "model.pma.b1_deflation_n_s_per_m_bar"),
     "r": "model.pma.pulley_radius_m",
     "alpha0": "model.alpha.alpha0",
     "alpha1": "model.alpha.alpha1",
@@ -129,7 +124,6 @@ class ParamSpec:
     start: float
     scale: float
     lower: float
-    upper: float = math.inf
     note: str = ""
     strict: bool = False   # the value must stay > lower (config "gt"), else >= lower
 
@@ -138,7 +132,6 @@ class ParamSpec:
 
 
 def _assign_all(specs: Sequence[ParamSpec], values) -> dict:
-    """The dotted overrides that set each spec to its value in ``values``."""
     return {k: v for s, value in zip(specs, values) for k, v in s.assign(float(value)).items()}
 
 
@@ -179,19 +172,17 @@ def resolve_params(names: Sequence[str], cfg: Config) -> tuple:
         if ka in have and kb in have:
             warnings.append(f"{a} and {b} requested together: the joint damping depends only on their sum "
                             f"(MODEL.md I-11, damping: {cfg.model.damping}); fitting {sname} with their ratio fixed")
-            pos = min(have.index(ka), have.index(kb))
+            keys[min(have.index(ka), have.index(kb))] = (sname, sname)
             keys = [x for x in keys if x[1] not in (ka, kb)]
-            keys.insert(pos, (sname, sname))
         elif ka in have or kb in have:
             one, other = (a, b) if ka in have else (b, a)
             warnings.append(f"{one}: the angles determine only the sum with {other} (MODEL.md I-11); "
                             f"fitting it with {other} fixed")
-    seen = set()
-    specs = []
+    first = {}   # a key asked for twice is fitted once, under its first name
     for name, key in keys:
-        if key in seen:
-            continue
-        seen.add(key)
+        first.setdefault(key, name)
+    specs = []
+    for key, name in first.items():
         if key in _SUMS:
             ka, kb = _SUMS[key]
             va, vb = _get(cfg, ka), _get(cfg, kb)
@@ -272,7 +263,6 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
     of simulated angles (N, 2) at the run's JointState times; a member whose parameters are
     invalid or whose replay diverges gives None."""
     h = float(cfg.integrator.step_s)
-    method = cfg.integrator.method
     if prepared is None:
         prepared = [_prepare(r, h) for r in runs]
     out = []
@@ -287,7 +277,7 @@ def replay_members(cfg: Config, members: Sequence[Mapping[str, float]], runs: Se
         except ConfigError:
             out.append(None)
             continue
-        prm, opt = plant_parameters(mc, h, method, valve=dataclasses.replace(
+        prm, opt = plant_parameters(mc, h, cfg.integrator.method, valve=dataclasses.replace(
             cfg.rig.valve, time_constant_s=tau) if valve else None)
         try:
             out.append([at_positions(run_steps(*settled_state(prm, opt, p.run.q0_rad, p.run.dq0_rad_s), prm, opt,
@@ -393,8 +383,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     use_valve = bool(rig_active or valve or any(k in _VALVE_KEYS for s in specs for k in s.keys))
     if not runs:
         raise IdentifyError("no runs to fit")
-    h = float(flat.integrator.step_s)
-    prepared = [_prepare(r, h) for r in runs]
+    prepared = [_prepare(r, float(flat.integrator.step_s)) for r in runs]
     y = _stacked(r.q_rad for r in runs)
     p = len(specs)
     n_res = y.size
@@ -403,11 +392,9 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     x_start = np.zeros(p)
     start = np.array([s.start for s in specs])
     scale = np.array([s.scale for s in specs])
-    lower = np.array([(s.lower - s.start) / s.scale for s in specs])
-    upper = np.array([(s.upper - s.start) / s.scale for s in specs])
-    # keep strictly inside the ranges the config requires to be open (e.g. masses > 0)
-    strict = np.array([s.strict for s in specs], dtype=bool)
-    lower = np.where(strict & np.isfinite(lower), lower + 1e-6, lower)
+    # lower bounds only, kept strictly inside the ranges the config requires open (masses > 0)
+    lower = np.array([(s.lower - s.start) / s.scale + (1e-6 if s.strict and math.isfinite(s.lower) else 0.0)
+                      for s in specs])
     counters = {"replays": 0, "iter": 0}
     best = {"cost": math.inf, "x": x_start.copy()}
     cache = {}
@@ -437,13 +424,9 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
 
     def jac(x):
         r0 = fun(x)
-        hs = _REL_STEP * np.maximum(1.0, np.abs(x))
-        steps = np.where(x + hs <= upper, hs, -hs)   # inward at an upper bound
-        xs = [x.copy() for _ in range(p)]
-        for i, xi in enumerate(xs):
-            xi[i] += steps[i]
+        xs = x + np.diag(_REL_STEP * np.maximum(1.0, np.abs(x)))   # row i: x with x[i] stepped
         rs = residuals_of(xs)
-        J = np.column_stack([(rs[i] - r0) / (xs[i][i] - x[i]) for i in range(p)])
+        J = np.column_stack([(rs[i] - r0) / (xs[i, i] - x[i]) for i in range(p)])
         counters["iter"] += 1
         vals = ", ".join(f"{s.name}={v:.6g}" for s, v in zip(specs, start + scale * x))
         say(f"identify: iteration {counters['iter']:2d}  cost {0.5 * float(r0 @ r0):.6e}  "
@@ -472,7 +455,7 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     cost_before = 0.5 * float(r_before @ r_before)
     time_limit_s = max_time_s
     try:
-        sol = least_squares(fun, x_start, jac=jac, bounds=(lower, upper), method="dogbox",
+        sol = least_squares(fun, x_start, jac=jac, bounds=(lower, np.inf), method="dogbox",
                             x_scale=1.0, max_nfev=max_iterations, xtol=1e-8, ftol=1e-8, gtol=1e-8)
         x_hat = sol.x
         status = "converged" if sol.status > 0 else "iteration limit" if sol.status == 0 else str(sol.status)
@@ -498,10 +481,8 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
     sv = np.linalg.svd(Js, compute_uv=False)
     cond_jtj = float((sv[0] / sv[-1]) ** 2) if sv[-1] > 0 else math.inf
     jtj = Js.T @ Js
-    try:
-        cov_s = np.linalg.inv(jtj) if math.isfinite(cond_jtj) and cond_jtj < 1e15 else np.linalg.pinv(jtj)
-    except np.linalg.LinAlgError:
-        cov_s = np.linalg.pinv(jtj)
+    # inv cannot meet a singular matrix below cond 1e15 (no zero singular value)
+    cov_s = np.linalg.inv(jtj) if cond_jtj < 1e15 else np.linalg.pinv(jtj)
     cov_x = s2 * cov_s / np.outer(np.where(col > 0, col, np.inf), np.where(col > 0, col, np.inf))
     se_x = np.sqrt(np.clip(np.diag(cov_x), 0.0, None))
     se = se_x * scale
@@ -543,13 +524,3 @@ def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,
                           cost_before, cost_after, n_res, counters["iter"], counters["replays"], status,
                           time.perf_counter() - t_start, warnings, overrides, use_valve, ac, ar1_factor)
 
-
-def fitted_config(cfg: Config, result: IdentifyResult, rig: bool | None = None) -> Config:
-    """``cfg`` (flattened) with the fitted values; if the valve dynamics were part of the fit,
-    the rig section is enabled (its valve is then part of the identified model), else disabled
-    (the fitted model is the nominal one, replayed with the rig off)."""
-    flat = flatten_config(cfg, rig)
-    over = dict(result.overrides)
-    if result.valve != flat.rig.enabled:
-        over["rig.enabled"] = result.valve
-    return with_overrides(flat, over)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from exo_rig.config import ConfigError, dump_config, dump_overrides, effective_model, load_config
+from exo_rig.config import ConfigError, dump_config, dump_overrides, effective_model, load_config, with_overrides
 
 from .cli import CliError, add_output_option, require_positive
 from .replay_cmd import add_bag_arguments, add_config_arguments, bag_options, load_cli_config
@@ -80,12 +80,11 @@ def write_fitted_config(path: str, base_path: str, base_cfg, fitted_cfg, overrid
         dump_overrides(rel, ordered, path, header)
         try:
             back = load_config(path)
-            same = (effective_model(back, back.rig.enabled) == effective_model(fitted_cfg, fitted_cfg.rig.enabled)
-                    and back.rig.enabled == fitted_cfg.rig.enabled and back.rig.valve == fitted_cfg.rig.valve)
+            if (effective_model(back, back.rig.enabled) == effective_model(fitted_cfg, fitted_cfg.rig.enabled)
+                    and back.rig.enabled == fitted_cfg.rig.enabled and back.rig.valve == fitted_cfg.rig.valve):
+                return "base"
         except ConfigError:
-            same = False
-        if same:
-            return "base"
+            pass
     dump_config(fitted_cfg, path, header=header)
     return "full"
 
@@ -137,16 +136,18 @@ def run(args: argparse.Namespace, progress) -> dict:
     progress(f"replay RMS error hip {rb['hip']:.3f}° -> {ra['hip']:.3f}°, knee {rb['knee']:.3f}° -> "
              f"{ra['knee']:.3f}° ({out['status']}, {out['iterations']} iterations, {out['wall_time_s']:.1f} s)")
     if args.out_config is not None:
-        fitted = ident.fitted_config(cfg, res, rig=args.rig)
+        # the fitted values; the rig section on if the valve dynamics were part of the fit (the
+        # valve is then part of the identified model), else off (the nominal model is fitted)
+        fit = dict(res.overrides)
+        if res.valve != cfg.rig.enabled:
+            fit["rig.enabled"] = res.valve
+        fitted = with_overrides(ident.flatten_config(cfg, args.rig), fit)
         header = (f"exo identify: {', '.join(s.name for s in res.specs)} fitted to "
                   f"{', '.join(os.path.basename(os.path.normpath(b)) for b in args.bags)}\n"
                   f"start config: {config_path}\n"
                   + "".join(f"{k}: {v!r}\n" for k, v in res.overrides.items())
                   + f"replay RMS error after: hip {ra['hip']:.4f} deg, knee {ra['knee']:.4f} deg")
-        written = {**sets, **out["fitted_values"]}
-        if fitted.rig.enabled != cfg.rig.enabled:
-            written["rig.enabled"] = fitted.rig.enabled
-        fmt = write_fitted_config(args.out_config, config_path, cfg, fitted, written, args.out_format,
+        fmt = write_fitted_config(args.out_config, config_path, cfg, fitted, {**sets, **fit}, args.out_format,
                                   header, rig_active)
         if fmt != args.out_format:
             progress(f"warning: --out-format base cannot express the fit over {config_path} "

@@ -430,8 +430,7 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
 def to_run_data(run: BagRun):
     """The :class:`exo_tools.identify.RunData` of a run (for identification)."""
     from .identify import RunData
-    return RunData(run.t_s, run.q_rad, run.cmd_t_s, run.dp_bar, run.q0_rad, run.dq0_rad_s,
-                   name=os.path.basename(os.path.normpath(run.path)))
+    return RunData(run.t_s, run.q_rad, run.cmd_t_s, run.dp_bar, run.q0_rad, run.dq0_rad_s)
 
 
 # ------------------------------------------------------------------------------------ replay
