@@ -74,30 +74,23 @@ def bag_options(args) -> dict:
 # ----------------------------------------------------------------------- plot
 
 
-def control_start_of(run) -> float | None:
-    """Time (bag time) of the first non-zero command, to mark "control on"; None if none."""
-    import numpy as np
-
-    nz = np.flatnonzero(np.any(run.dp_bar != 0.0, axis=1))
-    if nz.size == 0:
-        return None
-    t = float(run.cmd_t_s[nz[0]]) + run.t_offset_s
-    return t if t > run.t_offset_s + 1e-9 else None
-
-
 def save_replay_plot(path, validation) -> str:
     """The paper's Fig. 8 third row for a validation: measured vs simulated angle, hip | knee
     (:func:`exo_tools.plots.plot_replay`), with the replay's RMS error and phase lag per panel."""
+    import numpy as np
+
     from .plots import plot_replay, save_figure
 
     run, rep, s = validation.run, validation.replay, validation.summary
     t = run.t_s + run.t_offset_s
+    nz = np.flatnonzero(np.any(run.dp_bar != 0.0, axis=1))   # "control on": the first ΔP ≠ 0
+    on = float(run.cmd_t_s[nz[0]]) + run.t_offset_s if nz.size else -math.inf
     model = "with valve dynamics" if rep.rig_active else "nominal"
     title = (f"Same control signals, simulated vs real angles (Fig. 8, row 3): "
              f"{os.path.basename(os.path.normpath(run.path))} through "
              f"{os.path.basename(s['replay']['config'])} ({model})")
     fig = plot_replay(t, run.q_rad, rep.q_rad, labels=("real", "simulated"),
-                      control_start_s=control_start_of(run), title=title)
+                      control_start_s=on if on > run.t_offset_s + 1e-9 else None, title=title)
     # the paper's wording per panel: "Real hip angle" / "Simulated hip angle", time 0-30 s
     period = run.info.get("gaps", {}).get("joint_states", {}).get("nominal_period_s") or 0.0
     for ax, joint in zip(fig.axes, JOINT_NAMES):
@@ -106,17 +99,11 @@ def save_replay_plot(path, validation) -> str:
         ax.set_title(f"{joint.capitalize()} joint: simulated vs real angle", fontsize=9.5)
         ax.set_ylabel(f"{joint.capitalize()} angle [°]")
         ax.set_xlabel("Time [s]")
-        leg = ax.get_legend()
-        if leg is not None:
-            for text, what in zip(leg.get_texts(), ("Real", "Simulated")):
-                text.set_text(f"{what} {joint} angle")
+        for text, what in zip(ax.get_legend().get_texts(), ("Real", "Simulated")):
+            text.set_text(f"{what} {joint} angle")
         lag = m["phase_lag_s"]
-        if lag is None:
-            lag_text = "phase lag n/a"
-        elif abs(lag) < 5e-5:
-            lag_text = "phase lag 0 ms"
-        else:
-            lag_text = f"simulated {'lags' if lag > 0 else 'leads'} by {abs(lag) * 1e3:.1f} ms"
+        lag_text = ("phase lag n/a" if lag is None else "phase lag 0 ms" if abs(lag) < 5e-5
+                    else f"simulated {'lags' if lag > 0 else 'leads'} by {abs(lag) * 1e3:.1f} ms")
         ax.text(0.99, 0.97, f"RMS error {m['rms_error_deg']:.2f}°, max {m['max_error_deg']:.2f}°\n"
                 f"correlation {m['correlation']:.4f}, {lag_text}"
                 if m["correlation"] is not None else f"RMS error {m['rms_error_deg']:.2f}°",

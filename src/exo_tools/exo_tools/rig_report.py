@@ -69,13 +69,6 @@ def preflight(config: str | None, duration: str | None, controller: str | None =
 # ----------------------------------------------------------------------------- summary
 
 
-def _check_list(pairs) -> dict:
-    """``["nodes=ok", "bag=no metadata.yaml"]`` -> {"nodes": None, "bag": "no metadata.yaml"}
-    (None = passed, else the reason it failed)."""
-    split = (text.partition("=") for text in pairs)
-    return {name: None if verdict == "ok" else (verdict or "failed") for name, _, verdict in split}
-
-
 # /diagnostics keys that are figures of the last window of a status (about a second), not
 # counters of the run: empty (0 Hz, NaN) in the status a node publishes after its last sample
 WINDOW_KEYS = frozenset({
@@ -363,7 +356,10 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         print(f"{config}\t{duration!r}")
         return 0
-    summary = finite(build_summary(args.bag, args.config, _check_list(args.check)))
+    # "nodes=ok" -> nodes: None (passed), "bag=REASON" -> bag: REASON ("bag=": "failed")
+    checks = {name: None if verdict == "ok" else (verdict or "failed")
+              for name, _, verdict in (text.partition("=") for text in args.check)}
+    summary = finite(build_summary(args.bag, args.config, checks))
     try:
         print(format_summary(summary), flush=True)
     except BrokenPipeError:
