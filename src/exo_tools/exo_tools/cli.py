@@ -26,8 +26,7 @@ import os
 import sys
 from collections.abc import Callable
 
-# subcommand NAME is implemented by the module exo_tools.NAME_cmd (all imported when the
-# parser is built)
+# `exo NAME` runs the module exo_tools.NAME_cmd (all imported when the parser is built)
 SUBCOMMANDS = ("simulate", "replay", "identify", "bag", "monitor", "sweep")
 
 
@@ -179,8 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         if args.json:
-            json.dump(summary, sys.stdout, allow_nan=False, default=str)
-            sys.stdout.write("\n")
+            print(json.dumps(summary, allow_nan=False, default=str))
         else:
             _print_human(summary)
         sys.stdout.flush()

@@ -357,9 +357,8 @@ class IdentifyResult:
 def rms_deg(before_rad, after_rad) -> dict:
     """{"before": {"hip": deg, "knee": deg}, "after": {...}} of (2,) RMS errors [rad]; None
     where not finite."""
-    def deg(v) -> dict:
-        return {j: (float(np.degrees(x)) if math.isfinite(x) else None) for j, x in zip(JOINT_NAMES, v)}
-    return {"before": deg(before_rad), "after": deg(after_rad)}
+    return {when: {j: (float(np.degrees(x)) if math.isfinite(x) else None) for j, x in zip(JOINT_NAMES, v)}
+            for when, v in (("before", before_rad), ("after", after_rad))}
 
 
 def identify(cfg: Config, runs: Sequence[RunData], names: Sequence[str], *,

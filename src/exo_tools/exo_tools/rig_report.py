@@ -199,10 +199,9 @@ def loop_figures(reader) -> dict:
             idx = np.clip(np.searchsorted(stamps, cmd_stamp), 0, stamps.size - 1)
             hit = stamps[idx] == cmd_stamp
             if np.any(hit):
-                origin = (sent if has_send else log)[idx[hit]]
                 out["round_trip_from"] = ("sample sent -> command received" if has_send
                                           else "sample received -> command received")
-                out["round_trip"] = _percentiles_ms(v_recv[cmd_first[hit]] - origin)
+                out["round_trip"] = _percentiles_ms(v_recv[cmd_first[hit]] - wall[idx[hit]])
                 out["answered_pct"] = 100.0 * int(np.count_nonzero(hit)) / stamps.size
     return out
 
@@ -322,17 +321,6 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def finite(value):
-    """``value`` with every NaN/inf float replaced by None (JSON has no NaN)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [finite(v) for v in value]
-    return value
-
-
 # ----------------------------------------------------------------------------- command
 
 
@@ -359,15 +347,17 @@ def main(argv: list[str] | None = None) -> int:
     # "nodes=ok" -> nodes: None (passed), "bag=REASON" -> bag: REASON ("bag=": "failed")
     checks = {name: None if verdict == "ok" else (verdict or "failed")
               for name, _, verdict in (text.partition("=") for text in args.check)}
-    summary = finite(build_summary(args.bag, args.config, checks))
+    # as JSON has it: NaN and inf (written NaN, Infinity) read back as None
+    summary = json.loads(json.dumps(build_summary(args.bag, args.config, checks), default=str),
+                         parse_constant=lambda _: None)
     try:
         print(format_summary(summary), flush=True)
     except BrokenPipeError:
         from exo_tools.cli import quiet_broken_pipe
         quiet_broken_pipe()
     path = os.path.join(args.log_dir, SUMMARY_FILE)
-    with open(path, "w", encoding="utf-8") as fh:   # summary is finite(): JSON has no NaN
-        fh.write(json.dumps(summary, indent=1, allow_nan=False, default=str) + "\n")
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(json.dumps(summary, indent=1, allow_nan=False) + "\n")
     print(f"summary: {path}", file=sys.stderr)
     failed = [name for name, why in summary["checks"].items() if why is not None]
     if failed:
