@@ -261,9 +261,7 @@ def _fixed(value) -> str:
 
 
 def _spread(p: dict | None) -> str:
-    if not p:
-        return "n/a"
-    return f"p50 {p['p50_ms']:.3f} / p99 {p['p99_ms']:.3f} / max {p['max_ms']:.3f} ms"
+    return f"p50 {p['p50_ms']:.3f} / p99 {p['p99_ms']:.3f} / max {p['max_ms']:.3f} ms" if p else "n/a"
 
 
 def _opt(value, fmt: str, unit: str = "") -> str:
