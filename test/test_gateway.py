@@ -147,3 +147,64 @@ def test_recorder_refuses_to_relay_onto_its_own_domain(ros_context, tmp_path):
         Recorder(context=ros_context, parameter_overrides=[
             Parameter("output", value=str(tmp_path / "bag")), Parameter("relay_domain_id", value=own)])
     assert not (tmp_path / "bag").exists()
+
+
+def test_a_gateway_that_ends_early_is_reported_and_what_it_missed_counted(ros_context, tmp_path, capfd):
+    """The gateway process killed under a recording recorder: a warning names it at once, the
+    recording goes on, and the close-time line counts as relayed only what reached its pipe."""
+    import os
+    import signal
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from exo_rig.qos import stream_qos
+    from exo_tools.recorder_node import Recorder
+
+    exe = SingleThreadedExecutor(context=ros_context)
+    plant = Node("plant", context=ros_context)
+    pub = plant.create_publisher(JointState, "/joint_states", stream_qos())
+    recorder = Recorder(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(tmp_path / "bag")),
+        Parameter("topics", value=["/joint_states"]),
+        Parameter("discovery_period_s", value=0.1),
+        Parameter("relay_domain_id", value=other_domain_id())])
+    gateway = recorder.gateway
+    log = ""
+
+    def publish(ks, what: str) -> None:
+        for k in ks:
+            pub.publish(_joint_state(k))
+            _spin_for((exe,), 0.01)
+        _spin_both((exe,), lambda: recorder.counts.get("/joint_states", 0) > ks[-1], 10.0, what)
+
+    def warned() -> bool:
+        nonlocal log
+        log += capfd.readouterr().err
+        return "before the recorder closed it" in log
+
+    try:
+        for node in (plant, recorder):
+            exe.add_node(node)
+        _spin_both((exe,), lambda: pub.get_subscription_count() >= 1, 10.0, "the recorder's subscription")
+        publish(range(20), "20 messages recorded")
+        os.kill(gateway.proc.pid, signal.SIGKILL)
+        _spin_both((exe,), warned, 10.0, "the warning that the gateway ended")
+        publish(range(20, 50), "50 messages recorded")
+    finally:
+        recorder.close()
+        for node in (plant, recorder):
+            exe.remove_node(node)
+            node.destroy_node()
+        exe.shutdown()
+    log += capfd.readouterr().err
+    assert (f"gateway: the process (pid {gateway.proc.pid}) ended with status -9 before the "
+            f"recorder closed it; the rig is no longer shown on domain {other_domain_id()}") in log
+    assert recorder.summary["topics"]["/joint_states"] == 50
+    # each recorded message relayed or not delivered; all sent after the warning not delivered
+    assert gateway.relay_dropped == 0 and gateway.relayed + gateway.undelivered == 50
+    assert gateway.undelivered >= 30
+    assert (f"gateway: {gateway.relayed} messages relayed, 0 dropped (it fell behind), "
+            f"{gateway.undelivered} not delivered (it ended), 0 calls forwarded, 0 failed") in log

@@ -17,8 +17,12 @@ gateway → recorder: ``R`` call ``ident``: service id (u32) + the serialised re
 from __future__ import annotations
 
 import collections
+import contextlib
+import importlib
+import itertools
 import json
 import os
+import signal
 import struct
 import subprocess
 import sys
@@ -26,6 +30,15 @@ import threading
 import time
 from collections.abc import Callable
 from typing import Any
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
+
+from exo_rig.contract import TopicQos
+from exo_rig.nodes import Throttled, close_executor, spin_in_thread
+from exo_rig.qos import profile
 
 HEADER = struct.Struct("<cII")
 SERVICE_ID = struct.Struct("<I")
@@ -43,7 +56,6 @@ OWN_SERVICE_SUFFIX = "/get_type_description"
 
 def import_interface(type_name: str):
     """``pkg/msg/Type`` or ``pkg/srv/Type`` -> the rosidl Python class."""
-    import importlib
     parts = type_name.split("/")
     if len(parts) != 3:
         raise ImportError(f"not an interface type name: {type_name}")
@@ -52,7 +64,7 @@ def import_interface(type_name: str):
 
 def full_node_name(name: str, namespace: str) -> str:
     """``/namespace/name`` of a node the graph reports as (name, namespace)."""
-    return (namespace.rstrip("/") + "/" + name) if namespace not in ("", "/") else "/" + name
+    return f"{namespace.rstrip('/')}/{name}"
 
 
 def frame(kind: bytes, ident: int, payload: bytes) -> bytes:
@@ -61,12 +73,9 @@ def frame(kind: bytes, ident: int, payload: bytes) -> bytes:
 
 def read_frames(stream) -> Any:
     """Yield (kind, ident, payload) from a binary stream until it ends."""
-    while True:
-        head = stream.read(HEADER.size)
-        if len(head) < HEADER.size:
-            return
+    while len(head := stream.read(HEADER.size)) == HEADER.size:
         kind, ident, size = HEADER.unpack(head)
-        payload = stream.read(size) if size else b""
+        payload = stream.read(size)
         if len(payload) < size:
             return
         yield kind, ident, payload
@@ -81,26 +90,26 @@ class GatewayLink:
     Call :meth:`relay_topic` once per recorded topic (returns the function that relays one
     message), :meth:`mirror_services` now and then and :meth:`start_calls` often, both from
     the recorder's executor, :meth:`close` at the end. Nothing here waits on the gateway:
-    frames go through a bounded queue to a writer thread.
+    frames go through a bounded queue to a writer thread. Of the messages relayed,
+    ``relayed`` counts those written to the gateway's pipe, ``relay_dropped`` those left out
+    because it fell behind, ``undelivered`` those it never got because it ended on its own.
     """
 
-    def __init__(self, loop_node, domain_id: int, forward_timeout_s: float = FORWARD_TIMEOUT_S):
-        from exo_rig.nodes import Throttled
+    def __init__(self, loop_node, domain_id: int):
         self.loop_node = loop_node
         self.domain_id = int(domain_id)
-        self.forward_timeout_s = forward_timeout_s
-        self._warn = Throttled(loop_node.get_logger(), 5.0)
-        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id))
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "exo_tools.gateway", "--timeout", str(forward_timeout_s)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        self._log = loop_node.get_logger()
+        self._warn = Throttled(self._log, 5.0)
+        self.proc = subprocess.Popen([sys.executable, "-m", "exo_tools.gateway"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     env=dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id)))
         self._queue: collections.deque = collections.deque()
-        self._closed = False
-        self.relayed = 0
-        self.relay_dropped = 0
-        self.forwarded_calls = 0
-        self.failed_calls = 0
-        self._topics = 0
+        self._closing = False   # close() was called: the writer sends what is queued, then ends
+        self._stopped = False   # nothing more is queued: closing, or the gateway ended
+        self._unsent: list = []   # the frames of a write that failed
+        self.relayed = self.relay_dropped = self.undelivered = 0
+        self.forwarded_calls = self.failed_calls = 0
+        self._topic_idents = itertools.count()
         self._seen_services: set[str] = set()   # declared, or not forwardable
         self._by_ident: list = []               # service ident -> (name, client, srv type)
         self._calls: collections.deque = collections.deque()   # (call id, service ident, request)
@@ -113,7 +122,9 @@ class GatewayLink:
     def _send(self, data: bytes, droppable: bool = False) -> None:
         # No lock and no wake-up per message (the 2 kHz streams pass here): deque appends
         # are atomic, and the writer thread drains the queue every WRITE_PERIOD_S.
-        if self._closed:
+        if self._stopped:
+            if droppable:
+                self.undelivered += 1
             return
         if droppable:
             if len(self._queue) >= MAX_QUEUED_FRAMES:
@@ -124,36 +135,36 @@ class GatewayLink:
 
     def _write_loop(self) -> None:
         out, queue = self.proc.stdin, self._queue
-        while True:
-            closing = self._closed
+        while queue or not self._closing:
             if not queue:
-                if closing:
-                    break
                 time.sleep(WRITE_PERIOD_S)
                 continue
-            batch = b"".join(queue.popleft() for _ in range(min(len(queue), 512)))
+            batch = [queue.popleft() for _ in range(min(len(queue), 512))]
             try:
-                out.write(batch)   # blocks (without the GIL) while the gateway is behind
+                out.write(b"".join(batch))   # blocks (without the GIL) while the gateway is behind
                 out.flush()
-            except (BrokenPipeError, ValueError, OSError):
+            except (OSError, ValueError):   # the gateway ended
+                self._unsent = batch
                 break
-        try:
+        with contextlib.suppress(OSError):
             out.close()
-        except OSError:
-            pass
 
     def _read_loop(self) -> None:
         for kind, ident, payload in read_frames(self.proc.stdout):
             if kind == b"R" and len(payload) >= SERVICE_ID.size:
                 (service_ident,) = SERVICE_ID.unpack_from(payload)
                 self._calls.append((ident, service_ident, payload[SERVICE_ID.size:]))
+        if not self._closing:   # its end of the pipe closed: the gateway process ended
+            self._stopped = True
+            self._log.warning(f"gateway: the process (pid {self.proc.pid}) ended with status "
+                              f"{self.proc.wait()} before the recorder closed it; the rig is no "
+                              f"longer shown on domain {self.domain_id}")
 
     # -- topics
     def relay_topic(self, topic: str, type_name: str, qos, publisher_node: str) -> Callable[[bytes], None]:
         """Declare ``topic`` to the gateway; returns the function relaying one serialised
         message (drops it, counted, if the gateway is more than MAX_QUEUED_FRAMES behind)."""
-        ident = self._topics
-        self._topics += 1
+        ident = next(self._topic_idents)
         spec = {"topic": topic, "type": type_name, "node": publisher_node,
                 "reliability": qos.reliability.name.lower(), "durability": qos.durability.name.lower(),
                 "depth": int(qos.depth)}
@@ -169,7 +180,7 @@ class GatewayLink:
         """Declare to the gateway the services of loop-domain nodes not declared yet, each
         with a client on the loop domain (made from the recorder's executor, which then
         delivers its responses)."""
-        if self._closed:
+        if self._stopped:
             return
         node = self.loop_node
         for name, namespace in node.get_node_names_and_namespaces():
@@ -196,46 +207,51 @@ class GatewayLink:
     def start_calls(self) -> None:
         """Call the loop-domain services for the requests the gateway passed in (from the
         recorder's executor, which then delivers the responses)."""
-        from rclpy.serialization import deserialize_message, serialize_message
         while self._calls:
             call, service_ident, data = self._calls.popleft()
             service, client, srv_type = self._by_ident[service_ident]
             try:
                 request = deserialize_message(data, srv_type.Request)
             except Exception:  # noqa: BLE001 - a frame we cannot read: answer empty
-                self._answer(call, serialize_message(srv_type.Response()), ok=False)
+                self._answer(call, srv_type, None)
                 continue
             if not client.service_is_ready():
                 self._warn(f"call:{service}", f"{service}: not available on the loop domain")
-                self._answer(call, serialize_message(srv_type.Response()), ok=False)
+                self._answer(call, srv_type, None)
                 continue
-            future = client.call_async(request)
+            client.call_async(request).add_done_callback(
+                lambda f, call=call, srv_type=srv_type: self._answer(call, srv_type, f.result()))
 
-            def done(f, call=call, srv_type=srv_type):
-                result = f.result()
-                ok = result is not None
-                self._answer(call, serialize_message(result if ok else srv_type.Response()), ok)
-            future.add_done_callback(done)
-
-    def _answer(self, call: int, data: bytes, ok: bool) -> None:
-        if ok:
-            self.forwarded_calls += 1
-        else:
+    def _answer(self, call: int, srv_type, response) -> None:
+        """Pass the response to call ``call`` to the gateway (None: the call failed, an empty one)."""
+        if response is None:
             self.failed_calls += 1
-        self._send(frame(b"A", call, data))
+            response = srv_type.Response()
+        else:
+            self.forwarded_calls += 1
+        self._send(frame(b"A", call, serialize_message(response)))
 
     def close(self) -> None:
-        """Close the pipe (the gateway then leaves the user's domain) and wait for it."""
-        if self._closed:
+        """Close the pipe (the gateway then leaves the user's domain), wait for it and log the
+        counts: the messages still queued, or in a write that failed, were not delivered."""
+        if self._closing:
             return
-        self._closed = True
+        self._closing = self._stopped = True
         self._writer.join(timeout=5.0)
         try:
             self.proc.wait(timeout=10.0)
         except subprocess.TimeoutExpired:
             self.proc.terminate()
             self.proc.wait(timeout=5.0)
-        self._reader.join(timeout=2.0)
+        for thread in (self._writer, self._reader):
+            thread.join(timeout=2.0)
+        lost = sum(f.startswith(b"D") for f in itertools.chain(self._unsent, self._queue))
+        self.relayed -= lost
+        self.undelivered += lost
+        undelivered = f"{self.undelivered} not delivered (it ended), " if self.undelivered else ""
+        self._log.info(f"gateway: {self.relayed} messages relayed, {self.relay_dropped} dropped (it "
+                       f"fell behind), {undelivered}{self.forwarded_calls} calls forwarded, "
+                       f"{self.failed_calls} failed")
 
 
 # ----------------------------------------------------------------------------- gateway process
@@ -244,72 +260,56 @@ class GatewayLink:
 class _Gateway:
     """The process on the user's domain: publishers and services on mirror nodes."""
 
-    def __init__(self, timeout_s: float) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        self.rclpy = rclpy
-        self.timeout_s = timeout_s
+    def __init__(self) -> None:
         self.executor = SingleThreadedExecutor()
         self.mirrors: dict[str, Any] = {}
         self.publishers: dict[int, Any] = {}
-        self.services: dict[int, Any] = {}
-        self.waiting: dict[int, list] = {}   # call id -> [event, response bytes]
-        self.next_call = 0
-        self.lock = threading.Lock()
+        # call id -> [event, response bytes]; no lock: each dict operation is atomic, and
+        # calls come one at a time (a single-threaded executor), answers from read()
+        self.waiting: dict[int, list] = {}
+        self.call_ids = itertools.count()
         self.out = sys.stdout.buffer
-        self.out_lock = threading.Lock()
 
     def mirror(self, full_name: str):
         node = self.mirrors.get(full_name)
         if node is None:
             namespace, _, name = full_name.rpartition("/")
-            node = self.rclpy.create_node(name, namespace=namespace or "/",
-                                          start_parameter_services=False, enable_rosout=False)
+            node = rclpy.create_node(name, namespace=namespace or "/",
+                                     start_parameter_services=False, enable_rosout=False)
             self.mirrors[full_name] = node
             self.executor.add_node(node)
         return node
 
     def declare_topic(self, ident: int, spec: dict) -> None:
-        from exo_rig.contract import TopicQos
-        from exo_rig.qos import profile
         qos = profile(TopicQos(spec["reliability"], spec["durability"], "keep_last", spec["depth"]))
         node = self.mirror(spec["node"])
         self.publishers[ident] = node.create_publisher(import_interface(spec["type"]), spec["topic"], qos)
 
     def declare_service(self, ident: int, spec: dict) -> None:
         srv_type = import_interface(spec["type"])
-        self.services[ident] = self.mirror(spec["node"]).create_service(
-            srv_type, spec["service"], self._forwarder(ident, srv_type))
+        self.mirror(spec["node"]).create_service(srv_type, spec["service"],
+                                                 self._forwarder(ident, srv_type))
 
     def _forwarder(self, service_ident: int, srv_type) -> Callable[[Any, Any], Any]:
-        from rclpy.serialization import deserialize_message, serialize_message
-
         def forward(request: Any, response: Any) -> Any:
-            event = threading.Event()
-            with self.lock:
-                call = self.next_call
-                self.next_call += 1
-                self.waiting[call] = [event, None]
-            data = SERVICE_ID.pack(service_ident) + serialize_message(request)
-            with self.out_lock:
-                self.out.write(frame(b"R", call, data))
-                self.out.flush()
-            answered = event.wait(self.timeout_s)
-            with self.lock:
-                _, reply = self.waiting.pop(call)
+            call, event = next(self.call_ids), threading.Event()
+            self.waiting[call] = [event, None]
+            self.out.write(frame(b"R", call, SERVICE_ID.pack(service_ident) + serialize_message(request)))
+            self.out.flush()
+            answered = event.wait(FORWARD_TIMEOUT_S)
+            _, reply = self.waiting.pop(call)
             if not answered or reply is None:
-                print(f"gateway: no answer from the loop domain within {self.timeout_s:g} s: "
+                print(f"gateway: no answer from the loop domain within {FORWARD_TIMEOUT_S:g} s: "
                       "an empty response was sent", file=sys.stderr, flush=True)
                 return response
             return deserialize_message(reply, srv_type.Response)
         return forward
 
     def answer(self, call: int, data: bytes) -> None:
-        with self.lock:
-            slot = self.waiting.get(call)
-            if slot is not None:
-                slot[1] = data
-                slot[0].set()
+        slot = self.waiting.get(call)
+        if slot is not None:
+            slot[1] = data
+            slot[0].set()
 
     def read(self) -> None:
         """Apply the recorder's frames until its pipe closes."""
@@ -329,29 +329,16 @@ class _Gateway:
                           file=sys.stderr, flush=True)
 
 
-def main(argv: list[str] | None = None) -> int:
+def main() -> int:
     """``python -m exo_tools.gateway``: started by the recorder, not by hand."""
-    import argparse
-
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    from exo_rig.nodes import close_executor, spin_in_thread
-    parser = argparse.ArgumentParser(description="the rig's gateway to the user's ROS domain "
-                                     "(started by the recorder with relay_domain_id)")
-    parser.add_argument("--timeout", type=float, default=FORWARD_TIMEOUT_S)
-    args = parser.parse_args(argv)
     # the recorder stops it by closing the pipe; Ctrl-C reaches the whole process group
-    import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Not real-time: the recorder may run on SCHED_FIFO, and the gateway must only ever
     # take what the rig leaves, like any other tool (its threads, made after this, inherit it).
-    try:
+    with contextlib.suppress(OSError, AttributeError):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (OSError, AttributeError):
-        pass
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    gateway = _Gateway(args.timeout)
+    gateway = _Gateway()
     stop = threading.Event()
     thread = spin_in_thread(gateway.executor, stop=stop, name="gateway")
     try:

@@ -1,11 +1,10 @@
 """Live recorder of the rig graph: `ros2 run exo_tools recorder` (rosbag2-compatible MCAP bag).
 
-Parameters: PARAMETERS below (`output`, `topics`, `discovery_period_s`, `drain_period_s`,
-`chunk_size`, `chunk_interval_s`, `relay_domain_id`, the reception priority). What it does,
-docs/BAGS.md "Recording": each topic is subscribed raw when its first publisher appears, with
-the type the graph reports and a QoS matching the publishers' (keep last as many as the
-Fast DDS profile config/fastdds_recorder.xml lets a reader hold, which `main` loads);
-log_time = the middleware's receive time, publish_time = the publisher's source timestamp.
+Parameters: PARAMETERS below. What it does, docs/BAGS.md "Recording": each topic is
+subscribed raw when its first publisher appears, with the type the graph reports and a QoS
+matching the publishers' (keep last as many as the Fast DDS profile
+config/fastdds_recorder.xml lets a reader hold, which `main` loads); log_time = the
+middleware's receive time, publish_time = the publisher's source timestamp.
 SIGINT and SIGTERM finalise the bag exactly once; after a SIGKILL, `exo bag recover` rebuilds it.
 
 The recorded topics are not handed to an executor message by message: a thread of the
@@ -106,13 +105,8 @@ PARAMETERS = table(
 )
 
 def _duration_ns(d: Any) -> int | None:
-    try:
-        ns = int(d.nanoseconds)
-    except AttributeError:
-        return None
-    if ns <= 0 or ns >= 9223372036 * 10**9:   # rmw's infinite (2**63 - 1 ns) and rosbag2's
-        return None
-    return ns
+    ns = int(getattr(d, "nanoseconds", 0))
+    return ns if 0 < ns < 9223372036 * 10**9 else None   # not rmw's infinite (2**63 - 1 ns), rosbag2's
 
 
 def _policy_name(value: Any) -> str:
@@ -159,23 +153,22 @@ class Recorder(Node):
         p = declare_parameters(self, PARAMETERS)
         apply_realtime_priority(self, 0, p["reception_priority"])   # its threads: chrt's
         output = p["output"] or str(Path("runs") / time.strftime("recording_%Y%m%d_%H%M%S"))
-        topics = list(p["topics"])
-        period = p["discovery_period_s"]
         # as deep as the middleware lets a reader hold (the profile main() loads)
         self._subscription_depth = reader_history_limit(os.environ.get(PROFILES_ENV))
-        interval = p["chunk_interval_s"]
-        if p["relay_domain_id"] == self.context.get_domain_id():
+        relay_domain = p["relay_domain_id"]
+        if relay_domain == self.context.get_domain_id():
             self.destroy_node()
-            raise BagError(f"relay_domain_id {p['relay_domain_id']} is the recorder's own domain: "
+            raise BagError(f"relay_domain_id {relay_domain} is the recorder's own domain: "
                            "the rig's loop domain and the relay domain must differ")
         try:
-            self.writer = BagWriter(output, chunk_size=p["chunk_size"], chunk_interval_s=interval)
+            self.writer = BagWriter(output, chunk_size=p["chunk_size"],
+                                    chunk_interval_s=p["chunk_interval_s"])
         except BagError:
             self.destroy_node()
             raise
         self.output = Path(output)
-        self.topics = topics
-        self._pending = list(topics)
+        self.topics = list(p["topics"])
+        self._pending = list(self.topics)
         self._subs: dict[str, Subscription] = {}
         self._streams: list[tuple] = []   # (topic, subscription handle, type, relay or None)
         self._streams_group = DrainedGroup()
@@ -185,16 +178,15 @@ class Recorder(Node):
         self._closed = False
         self.summary: dict[str, Any] | None = None
         self.gateway: GatewayLink | None = None
-        relay_domain = p["relay_domain_id"]
         if relay_domain >= 0:
             self.gateway = GatewayLink(self, relay_domain)
             self._calls_timer = self.create_timer(0.02, self.gateway.start_calls)
             self.get_logger().info(f"relaying the rig from domain {self.context.get_domain_id()} "
                                    f"to domain {relay_domain}")
-        self.get_logger().info(f"recording {', '.join(topics)} to {self.output.resolve()}; each "
+        self.get_logger().info(f"recording {', '.join(self.topics)} to {self.output.resolve()}; each "
                                f"topic holds up to {self._subscription_depth} messages between "
                                f"batches (Fast DDS profile: {os.environ.get(PROFILES_ENV) or 'none'})")
-        self._discovery_timer = self.create_timer(max(period, 0.05), self._discover)
+        self._discovery_timer = self.create_timer(max(p["discovery_period_s"], 0.05), self._discover)
         self._discover()
         self._drain_stop = threading.Event()
         self._drainer = threading.Thread(target=self._drain_loop, args=(p["drain_period_s"],),
@@ -221,7 +213,8 @@ class Recorder(Node):
                 self.get_logger().error(f"{topic}: cannot import type {type_name} ({err}); not recorded")
                 self._pending.remove(topic)
                 continue
-            profiles = [i.qos_profile for i in infos if i.topic_type == type_name]
+            infos = [i for i in infos if i.topic_type == type_name]
+            profiles = [i.qos_profile for i in infos]
             try:
                 with self._write_lock:
                     self.writer.add_topic(topic, type_name, [offered_qos(p, topic) for p in profiles])
@@ -232,9 +225,8 @@ class Recorder(Node):
             qos = subscription_qos(profiles, self._subscription_depth)
             relay = None
             if self.gateway is not None:
-                first = next(i for i in infos if i.topic_type == type_name)
                 relay = self.gateway.relay_topic(topic, type_name, qos,
-                                                 full_node_name(first.node_name, first.node_namespace))
+                                                 full_node_name(infos[0].node_name, infos[0].node_namespace))
             sub = drained_subscription(self, msg_type, topic, qos, self._streams_group)
             self._subs[topic] = sub
             self._streams.append((topic, sub.handle, msg_type, relay))
@@ -306,9 +298,6 @@ class Recorder(Node):
             log = self.get_logger()
             if self.gateway is not None:
                 self.gateway.close()
-                g = self.gateway
-                log.info(f"gateway: {g.relayed} messages relayed, {g.relay_dropped} dropped (it fell "
-                         f"behind), {g.forwarded_calls} calls forwarded, {g.failed_calls} failed")
             self.summary = self.writer.close()
             log.info(f"bag closed: {self.output.resolve()} ({self.summary['message_count']} messages, "
                      f"{self.summary['duration_ns'] / 1e9:.3f} s)")
@@ -320,6 +309,7 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.logging import get_logger
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
@@ -332,28 +322,23 @@ def main(args: list[str] | None = None) -> int:
             stop.set_result(signum)
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # SingleThreadedExecutor honours callback groups (the recorded topics stay with the
+    # drain thread); it wakes only for the timers and the services
+    executor = SingleThreadedExecutor()
     node = None
     try:
         try:
             node = Recorder()
         except BagError as err:
-            from rclpy.logging import get_logger
-
             get_logger("recorder").error(str(err))
             return 1
-        # SingleThreadedExecutor honours callback groups (the recorded topics stay with the
-        # drain thread); it wakes only for the timers and the services
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        try:
-            while not stop.done():
-                executor.spin_until_future_complete(stop, timeout_sec=1.0)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            node.close()
-            executor.shutdown()
+        while not stop.done():
+            executor.spin_until_future_complete(stop, timeout_sec=1.0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
     finally:
+        executor.shutdown()
         if node is not None:
             node.close()
             node.destroy_node()
