@@ -11,11 +11,9 @@ The monitor node feeds this module three kinds of input:
   (reference − position per joint, rad).
 
 ``Monitor.snapshot(now_ns)`` turns the window since the previous snapshot into one dict
-(JSON-ready; the `--json` line) and starts a new window; ``format_view`` renders it for a
-terminal. Rates are counts over the window's wall time; the answered share and the answer
-delay pair each sample of /joint_states with the /valve_command carrying the same stamp
-(the monitor's view of the loop; the plant's own figures, from /diagnostics, are shown
-beside them).
+(JSON-ready; the `--json` line); ``format_view`` renders it for a terminal. The answered
+share and the answer delay pair each sample of /joint_states with the /valve_command
+carrying the same stamp (the monitor's view of the loop, beside the plant's own figures).
 """
 from __future__ import annotations
 
@@ -51,10 +49,9 @@ class TopicWindow:
     """Receive times and stamps of one stream since the last snapshot. ``take`` is the
     per-message path: two list appends."""
 
-    __slots__ = ("name", "recv_ns", "stamp_ns", "total")
+    __slots__ = ("recv_ns", "stamp_ns", "total")
 
-    def __init__(self, name: str) -> None:
-        self.name = name
+    def __init__(self) -> None:
         self.recv_ns: list = []
         self.stamp_ns: list = []
         self.total = 0
@@ -97,18 +94,15 @@ def answered(samples: tuple, commands: tuple, previous: dict) -> tuple:
     after the window closed on its sample); updated in place. Returns (share of this
     window's samples answered, in %, or None without samples; answer delays [ms])."""
     sample_recv = dict(previous)
-    for recv, stamp in zip(*samples):
-        sample_recv[stamp] = recv
-    delays = []
-    answered_stamps = set()
+    sample_recv.update(zip(samples[1], samples[0]))
+    delays, answered_stamps = [], set()
     for recv, stamp in zip(*commands):
         sent = sample_recv.get(stamp)
         if sent is not None:
             answered_stamps.add(stamp)
             delays.append((recv - sent) / 1e6)
-    this_window = samples[1]
-    share = (100.0 * sum(1 for s in this_window if s in answered_stamps) / len(this_window)
-             if this_window else None)
+    stamps = samples[1]
+    share = 100.0 * sum(s in answered_stamps for s in stamps) / len(stamps) if stamps else None
     previous.clear()
     previous.update({s: r for r, s in zip(*samples) if s not in answered_stamps})
     return share, delays
@@ -131,10 +125,8 @@ class Monitor:
     """The state behind `exo monitor`: the stream windows, the last /diagnostics of each
     node, and the sampled tracking errors."""
 
-    def __init__(self, topics: Sequence[str] = STREAM_TOPICS, joints: Sequence[str] = JOINT_NAMES,
-                 start_ns: int = 0) -> None:
-        self.windows = {t: TopicWindow(t) for t in topics}
-        self.joints = tuple(joints)
+    def __init__(self, topics: Sequence[str] = STREAM_TOPICS, start_ns: int = 0) -> None:
+        self.windows = {t: TopicWindow() for t in topics}
         self.nodes: dict = {}          # node name -> merged key/values of its statuses
         self._status_levels: dict = {}   # status name -> its last level (0 OK, 1 WARN, 2 ERROR)
         self._errors: list = []
@@ -157,18 +149,17 @@ class Monitor:
         self._last_ns = now_ns
         swapped = {t: w.swap() for t, w in self.windows.items()}
         topics = {t: stream_figures(recv, stamps, window_s) for t, (recv, stamps) in swapped.items()}
-        loop: dict[str, Any] = {"answered_pct": None, "answer_delay_p50_ms": None,
-                                "answer_delay_p99_ms": None}
+        share, delays = None, []
         if SAMPLE_TOPIC in swapped and COMMAND_TOPIC in swapped:
             share, delays = answered(swapped[SAMPLE_TOPIC], swapped[COMMAND_TOPIC], self._unanswered)
-            loop = {"answered_pct": share,
-                    "answer_delay_p50_ms": nearest_rank(delays, 50) if delays else None,
-                    "answer_delay_p99_ms": nearest_rank(delays, 99) if delays else None}
+        loop: dict[str, Any] = {"answered_pct": share}
+        for q in (50, 99):
+            loop[f"answer_delay_p{q}_ms"] = nearest_rank(delays, q) if delays else None
         errors, self._errors = self._errors, []
         tracking = None
         if errors:
             tracking = {}
-            for j, name in enumerate(self.joints):
+            for j, name in enumerate(JOINT_NAMES):
                 e = [math.degrees(x[j]) for x in errors if len(x) > j and math.isfinite(x[j])]
                 tracking[name] = ({"rms_deg": math.sqrt(sum(v * v for v in e) / len(e)),
                                    "max_abs_deg": max(abs(v) for v in e), "samples": len(e)}
@@ -188,12 +179,9 @@ class Monitor:
 
     def rejections(self) -> dict:
         """Per node: every counter of rejected input it publishes (``*rejected*``)."""
-        out = {}
-        for node, values in self.nodes.items():
-            counts = {k: v for k, v in values.items() if "rejected" in k and isinstance(v, int)}
-            if counts:
-                out[node] = counts
-        return out
+        counts = {node: {k: v for k, v in values.items() if "rejected" in k and isinstance(v, int)}
+                  for node, values in self.nodes.items()}
+        return {node: c for node, c in counts.items() if c}
 
 
 # ----------------------------------------------------------------------------- view
@@ -219,29 +207,20 @@ def format_view(snap: dict, domain: str = "") -> str:
     lines.append(f"  loop (seen here): samples answered {_num(loop['answered_pct'], '.1f', ' %')}, "
                  f"answer delay p50 {_num(loop['answer_delay_p50_ms'], '.2f', ' ms')}, "
                  f"p99 {_num(loop['answer_delay_p99_ms'], '.2f', ' ms')}")
-    plant = snap["plant"]
-    if plant:
-        lines.append(f"  plant {plant['node']}: safe state {plant.get('safe_state', '-')} "
-                     f"(entries {_num(plant.get('safe_state_entries'), 'd')}), fresh commands "
-                     f"{_num(plant.get('ticks_fresh_command_pct'), '.1f', ' %')}, round trip p50 "
-                     f"{_num(plant.get('round_trip_p50_ms'), '.2f', ' ms')} p99 "
-                     f"{_num(plant.get('round_trip_p99_ms'), '.2f', ' ms')}, loop "
-                     f"{_num(plant.get('rate_hz'))} Hz")
-    else:
-        lines.append("  plant: no /diagnostics yet")
-    ctrl = snap["controller"]
-    if ctrl:
-        lines.append(f"  controller {ctrl['node']}: {ctrl.get('lifecycle_state', '-')}, mode "
-                     f"{ctrl.get('mode', '-')}, {ctrl.get('controller_type', '-')}")
-    else:
-        lines.append("  controller: no /diagnostics yet")
-    tracking = snap["tracking_error"]
-    if tracking:
-        lines.append("  tracking error: " + ", ".join(
-            f"{j} RMS {_num(t['rms_deg'], '.3f')} max {_num(t['max_abs_deg'], '.3f')} deg"
-            if t else f"{j} -" for j, t in tracking.items()))
-    else:
-        lines.append("  tracking error: no /controller_state")
+    plant, ctrl, tracking = snap["plant"], snap["controller"], snap["tracking_error"]
+    lines.append("  plant: no /diagnostics yet" if not plant else
+                 f"  plant {plant['node']}: safe state {plant.get('safe_state', '-')} "
+                 f"(entries {_num(plant.get('safe_state_entries'), 'd')}), fresh commands "
+                 f"{_num(plant.get('ticks_fresh_command_pct'), '.1f', ' %')}, round trip p50 "
+                 f"{_num(plant.get('round_trip_p50_ms'), '.2f', ' ms')} p99 "
+                 f"{_num(plant.get('round_trip_p99_ms'), '.2f', ' ms')}, loop "
+                 f"{_num(plant.get('rate_hz'))} Hz")
+    lines.append("  controller: no /diagnostics yet" if not ctrl else
+                 f"  controller {ctrl['node']}: {ctrl.get('lifecycle_state', '-')}, mode "
+                 f"{ctrl.get('mode', '-')}, {ctrl.get('controller_type', '-')}")
+    lines.append("  tracking error: " + (", ".join(
+        f"{j} RMS {_num(t['rms_deg'], '.3f')} max {_num(t['max_abs_deg'], '.3f')} deg"
+        if t else f"{j} -" for j, t in tracking.items()) if tracking else "no /controller_state"))
     rejected = snap["rejected"]
     lines.append("  rejected: " + ("; ".join(
         f"{node} " + ", ".join(f"{k} {v}" for k, v in counts.items())

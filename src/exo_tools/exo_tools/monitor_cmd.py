@@ -54,8 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 class MonitorNode:
-    """The thin ROS side: subscriptions taken in batches (:meth:`drain`) into a
-    :class:`Monitor`."""
+    """The thin ROS side: subscriptions taken in batches (:meth:`drain`) into a :class:`Monitor`."""
 
     def __init__(self, context, monitor: Monitor, topics) -> None:
         import rclpy
@@ -74,7 +73,7 @@ class MonitorNode:
         self.node = rclpy.create_node("exo_monitor", context=context)
         self.monitor = monitor
         self._stamp_of, self._decode = cdr_stamp_ns, deserialize_message
-        self._tracking_type = ControllerState
+        self._tracking_type, self._diagnostics_type = ControllerState, DiagnosticArray
         group = DrainedGroup()
         # best effort (keep last STREAM_DEPTH, volatile): matches every publisher and adds no
         # acknowledgements to their work
@@ -92,7 +91,6 @@ class MonitorNode:
             self.subscriptions.append(sub)
             self._streams.append((sub.handle, msg_type, monitor.windows[topic],
                                   topic == "/controller_state"))
-        self._diagnostics_type = DiagnosticArray
         self._diagnostics = drained_subscription(self.node, DiagnosticArray, "/diagnostics",
                                                  diagnostics_qos(), group)
         self.subscriptions.append(self._diagnostics)
@@ -106,8 +104,12 @@ class MonitorNode:
             while (item := handle.take_message(msg_type, True)) is not None:
                 data, info = item
                 take(info.get("received_timestamp") or now(), stamp_of(data))
-                if tracking:
-                    self._sample_tracking(data)
+                if tracking:   # every TRACKING_DECIMATION-th /controller_state decoded
+                    self._states_seen += 1
+                    if self._states_seen % TRACKING_DECIMATION == 0:
+                        msg = self._decode(data, self._tracking_type)
+                        if msg.mode == msg.MODE_TRACKING:
+                            self.monitor.on_tracking_error(tuple(msg.error))
         handle = self._diagnostics.handle
         while (item := handle.take_message(self._diagnostics_type, True)) is not None:
             for status in self._decode(item[0], self._diagnostics_type).status:
@@ -115,29 +117,14 @@ class MonitorNode:
                 self.monitor.on_diagnostics(status.name, {kv.key: kv.value for kv in status.values},
                                             level)
 
-    def _sample_tracking(self, data: bytes) -> None:
-        self._states_seen += 1
-        if self._states_seen % TRACKING_DECIMATION == 0:
-            msg = self._decode(data, self._tracking_type)
-            if msg.mode == self._tracking_type.MODE_TRACKING:
-                self.monitor.on_tracking_error(tuple(msg.error))
-
-    def publishers_seen(self) -> bool:
-        """Whether the graph has a publisher of any watched topic (a rig that is starting)."""
-        return any(sub.get_publisher_count() > 0 for sub in self.subscriptions)
-
-
-def _check(args) -> None:
-    for opt, value, low in (("--period", args.period, 0.05), ("--wait", args.wait, 0.0)):
-        if not (math.isfinite(value) and value >= low):
-            raise CliError(f"{opt} must be >= {low:g} s, got {value:g}")
-    require_positive("--duration", args.duration)
-
 
 def run(args: argparse.Namespace, progress) -> None:
     """Runs until Ctrl-C (or --duration) and prints as it goes; returns None (nothing more
     to print)."""
-    _check(args)
+    for opt, value, low in (("--period", args.period, 0.05), ("--wait", args.wait, 0.0)):
+        if not (math.isfinite(value) and value >= low):
+            raise CliError(f"{opt} must be >= {low:g} s, got {value:g}")
+    require_positive("--duration", args.duration)
     import rclpy
     from rclpy.context import Context
 
@@ -160,7 +147,9 @@ def run(args: argparse.Namespace, progress) -> None:
                 time.sleep(min(DRAIN_PERIOD_S, left))
                 continue
             next_refresh += args.period
-            if not (monitor.found_anything() or node.publishers_seen()):
+            # nothing received yet, and no publisher of a watched topic (a rig that is starting)
+            if not (monitor.found_anything()
+                    or any(sub.get_publisher_count() > 0 for sub in node.subscriptions)):
                 if time.monotonic() - started >= args.wait:
                     raise NothingFound(
                         f"nothing of the rig found in ROS domain {domain} within {args.wait:g} s "
@@ -187,4 +176,3 @@ def run(args: argparse.Namespace, progress) -> None:
         if node is not None:
             node.node.destroy_node()
         context.try_shutdown()
-    return
