@@ -178,7 +178,7 @@ def test_a_gateway_that_ends_early_is_reported_and_what_it_missed_counted(ros_co
         for k in ks:
             pub.publish(_joint_state(k))
             _spin_for((exe,), 0.01)
-        _spin_both((exe,), lambda: recorder.counts.get("/joint_states", 0) > ks[-1], 10.0, what)
+        _spin_both((exe,), lambda: recorder.writer.counts.get("/joint_states", 0) > ks[-1], 10.0, what)
 
     def warned() -> bool:
         nonlocal log

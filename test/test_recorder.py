@@ -129,9 +129,12 @@ def test_recorder_in_process_records_every_message_byte_for_byte(ros_context, tm
         _publish_at(400.0, n, publish)
         diag = DiagnosticArray()
         pub_diag.publish(diag)
-        _wait(lambda: recorder.counts.get("/joint_states", 0) >= n and recorder.counts.get("/valve_command", 0) >= n
-              and len(sent["/joint_states"]) >= n and recorder.counts.get("/reference", 0) >= 1
-              and recorder.counts.get("/diagnostics", 0) >= 1, 10, "all messages")
+        def count(topic):   # written to the bag so far
+            return recorder.writer.counts.get(topic, 0)
+
+        _wait(lambda: count("/joint_states") >= n and count("/valve_command") >= n
+              and len(sent["/joint_states"]) >= n and count("/reference") >= 1
+              and count("/diagnostics") >= 1, 10, "all messages")
     finally:
         stop.set()
         thread.join(5)

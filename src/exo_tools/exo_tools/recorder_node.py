@@ -16,6 +16,7 @@ runs, so such an executor leaves their messages to the thread.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -203,6 +204,7 @@ class Recorder(Node):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue
+            self._pending.remove(topic)   # recorded from now on, or never
             types = sorted({i.topic_type for i in infos})
             type_name = types[0]
             if len(types) > 1:
@@ -211,7 +213,6 @@ class Recorder(Node):
                 msg_type = import_interface(type_name)
             except (ImportError, AttributeError) as err:
                 self.get_logger().error(f"{topic}: cannot import type {type_name} ({err}); not recorded")
-                self._pending.remove(topic)
                 continue
             infos = [i for i in infos if i.topic_type == type_name]
             profiles = [i.qos_profile for i in infos]
@@ -220,7 +221,6 @@ class Recorder(Node):
                     self.writer.add_topic(topic, type_name, [offered_qos(p, topic) for p in profiles])
             except BagError as err:
                 self.get_logger().error(f"{topic}: {err}; not recorded")
-                self._pending.remove(topic)
                 continue
             qos = subscription_qos(profiles, self._subscription_depth)
             relay = None
@@ -230,7 +230,6 @@ class Recorder(Node):
             sub = drained_subscription(self, msg_type, topic, qos, self._streams_group)
             self._subs[topic] = sub
             self._streams.append((topic, sub.handle, msg_type, relay))
-            self._pending.remove(topic)
             self.get_logger().info(
                 f"recording {topic} ({type_name}) from {len(profiles)} publisher(s), subscribed "
                 f"{_policy_name(qos.reliability)}/{_policy_name(qos.durability)}")
@@ -243,13 +242,13 @@ class Recorder(Node):
                 self.get_logger().warning(f"{topic}: a best-effort publisher joined after the reliable "
                                           f"subscription was made; its messages are not recorded")
 
-    def drain(self) -> int:
+    def drain(self) -> None:
         """Take every message that has arrived on the recorded topics, write it (and relay
-        it), and close a chunk that is due; returns how many were taken."""
-        write, now, taken = self.writer.write_raw, time.time_ns, 0
+        it), and close a chunk that is due."""
+        write, now = self.writer.write_raw, time.time_ns
         with self._write_lock:
             if self._closed:
-                return 0
+                return
             for topic, handle, msg_type, relay in tuple(self._streams):
                 while (item := handle.take_message(msg_type, True)) is not None:
                     data, info = item
@@ -257,11 +256,9 @@ class Recorder(Node):
                     write(topic, data, recv, info.get("source_timestamp") or recv)
                     if relay is not None:
                         relay(data)
-                    taken += 1
             # a chunk open for chunk_interval_s is closed even when traffic stops, so a kill
             # loses little
             self.writer.flush_if_due()
-        return taken
 
     def _drain_loop(self, period_s: float) -> None:
         while not self._drain_stop.wait(period_s):
@@ -272,10 +269,6 @@ class Recorder(Node):
                     self.get_logger().error(f"recording stopped: {err!r}")
                 return
 
-    @property
-    def counts(self) -> dict[str, int]:
-        return self.writer.counts
-
     # -- end
     def close(self) -> dict[str, Any]:
         """Stop the subscriptions and finalise the bag; returns the writer's summary."""
@@ -284,16 +277,12 @@ class Recorder(Node):
                 return dict(self.summary or {})
             self._drain_stop.set()
             self._drainer.join(5.0)
-            try:
+            with contextlib.suppress(Exception):   # the context is already shut down
                 self.drain()   # what arrived since the last batch
-            except Exception:  # noqa: BLE001 - context already shut down
-                pass
             self._closed = True
-            for sub in list(self._subs.values()):
-                try:
+            for sub in self._subs.values():
+                with contextlib.suppress(Exception):   # the context is already shut down
                     self.destroy_subscription(sub)
-                except Exception:  # noqa: BLE001 - context already shut down
-                    pass
             self._subs.clear()
             log = self.get_logger()
             if self.gateway is not None:
