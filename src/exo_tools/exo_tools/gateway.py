@@ -1,13 +1,12 @@
 """The rig seen from the user's ROS domain: topics relayed out, service calls forwarded in.
 
-The rig's nodes run on a loop domain that only they join, and nothing there may freeze
-(docs/REALTIME.md, cause 1, where the gateway is described). The gateway (``python -m
-exo_tools.gateway``) is a process of its own on the user's domain, started and fed over a pipe
-by the recorder (``relay_domain_id``): it republishes every message the recorder records (raw
-CDR, the publishers' QoS, from a node of the publisher's name) and answers every service of
-the rig's nodes by passing the request to the recorder, which calls the node on the loop
-domain. The recorder never waits for it (a queue and a writer thread). One way only: nothing
-published on the user's domain reaches the loop.
+Why the rig's nodes run on a loop domain that only they join, and why the gateway is a
+process of its own: docs/REALTIME.md, cause 1. Started and fed over a pipe by the recorder
+(``relay_domain_id``), it republishes on the user's domain every message the recorder
+records (raw CDR, the publishers' QoS, from a node of the publisher's name) and answers
+every service of the rig's nodes by passing the request to the recorder, which calls the
+node on the loop domain. The recorder never waits for it (a queue and a writer thread). One
+way only: nothing published on the user's domain reaches the loop.
 
 Frames on the pipes: ``kind`` (1 byte), ``ident`` (u32), payload length (u32), payload.
 recorder → gateway: ``T`` declare topic ``ident`` (JSON), ``D`` a message of topic
@@ -280,16 +279,6 @@ class _Gateway:
             self.executor.add_node(node)
         return node
 
-    def declare_topic(self, ident: int, spec: dict) -> None:
-        qos = profile(TopicQos(spec["reliability"], spec["durability"], "keep_last", spec["depth"]))
-        node = self.mirror(spec["node"])
-        self.publishers[ident] = node.create_publisher(import_interface(spec["type"]), spec["topic"], qos)
-
-    def declare_service(self, ident: int, spec: dict) -> None:
-        srv_type = import_interface(spec["type"])
-        self.mirror(spec["node"]).create_service(srv_type, spec["service"],
-                                                 self._forwarder(ident, srv_type))
-
     def _forwarder(self, service_ident: int, srv_type) -> Callable[[Any, Any], Any]:
         def forward(request: Any, response: Any) -> Any:
             call, event = next(self.call_ids), threading.Event()
@@ -323,7 +312,15 @@ class _Gateway:
             elif kind in (b"T", b"S"):
                 spec = json.loads(payload)
                 try:
-                    (self.declare_topic if kind == b"T" else self.declare_service)(ident, spec)
+                    interface = import_interface(spec["type"])
+                    node = self.mirror(spec["node"])
+                    if kind == b"T":
+                        qos = profile(TopicQos(spec["reliability"], spec["durability"], "keep_last",
+                                               spec["depth"]))
+                        self.publishers[ident] = node.create_publisher(interface, spec["topic"], qos)
+                    else:
+                        node.create_service(interface, spec["service"],
+                                            self._forwarder(ident, interface))
                 except Exception as err:  # noqa: BLE001 - one bad declaration, not the gateway
                     print(f"gateway: {spec}: not shown ({type(err).__name__}: {err})",
                           file=sys.stderr, flush=True)

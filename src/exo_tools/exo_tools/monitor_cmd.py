@@ -147,6 +147,7 @@ def run(args: argparse.Namespace, progress) -> None:
                 time.sleep(min(DRAIN_PERIOD_S, left))
                 continue
             next_refresh += args.period
+            snap = monitor.snapshot(time.monotonic_ns())   # also while waiting: short windows
             # nothing received yet, and no publisher of a watched topic (a rig that is starting)
             if not (monitor.found_anything()
                     or any(sub.get_publisher_count() > 0 for sub in node.subscriptions)):
@@ -155,9 +156,7 @@ def run(args: argparse.Namespace, progress) -> None:
                         f"nothing of the rig found in ROS domain {domain} within {args.wait:g} s "
                         f"(no {', '.join(args.topics)}, no /diagnostics): is it running, and in "
                         f"this ROS_DOMAIN_ID?")
-                monitor.snapshot(time.monotonic_ns())   # keep the windows short meanwhile
                 continue
-            snap = monitor.snapshot(time.monotonic_ns())
             if args.json:
                 text = json.dumps(snap, allow_nan=False, default=str)
             else:
