@@ -164,18 +164,16 @@ class Monitor:
                 tracking[name] = ({"rms_deg": math.sqrt(sum(v * v for v in e) / len(e)),
                                    "max_abs_deg": max(abs(v) for v in e), "samples": len(e)}
                                   if e else None)
-        plant = self._node_with("commands_rejected", PLANT_KEYS)
-        controller = self._node_with("lifecycle_state", CONTROLLER_KEYS)
-        return {"window_s": window_s, "topics": topics, "loop": loop, "plant": plant,
-                "controller": controller, "tracking_error": tracking,
-                "rejected": self.rejections(), "levels": dict(self._status_levels)}
+        return {"window_s": window_s, "topics": topics, "loop": loop,
+                "plant": self._node_with("commands_rejected", PLANT_KEYS),
+                "controller": self._node_with("lifecycle_state", CONTROLLER_KEYS),
+                "tracking_error": tracking, "rejected": self.rejections(),
+                "levels": dict(self._status_levels)}
 
     def _node_with(self, marker: str, keys: Sequence[str]) -> dict | None:
         """The chosen keys of the first node whose diagnostics have ``marker``."""
-        for node, values in self.nodes.items():
-            if marker in values:
-                return {"node": node, **{k: values[k] for k in keys if k in values}}
-        return None
+        return next(({"node": node, **{k: values[k] for k in keys if k in values}}
+                     for node, values in self.nodes.items() if marker in values), None)
 
     def rejections(self) -> dict:
         """Per node: every counter of rejected input it publishes (``*rejected*``)."""

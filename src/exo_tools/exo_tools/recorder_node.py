@@ -75,8 +75,7 @@ def reader_history_limit(profile_file: str | None) -> int:
 def use_reader_profile() -> str | None:
     """Point Fast DDS at the shipped reader profile, unless the user chose a profile file;
     call before rclpy.init. Returns the profile file in effect (None: none)."""
-    chosen = os.environ.get(PROFILES_ENV)
-    if chosen:
+    if chosen := os.environ.get(PROFILES_ENV):
         return chosen
     path = os.path.join(os.path.dirname(default_config_file()), READER_PROFILE)
     if not os.path.isfile(path):
@@ -157,11 +156,10 @@ class Recorder(Node):
         # as deep as the middleware lets a reader hold (the profile main() loads)
         self._subscription_depth = reader_history_limit(os.environ.get(PROFILES_ENV))
         relay_domain = p["relay_domain_id"]
-        if relay_domain == self.context.get_domain_id():
-            self.destroy_node()
-            raise BagError(f"relay_domain_id {relay_domain} is the recorder's own domain: "
-                           "the rig's loop domain and the relay domain must differ")
         try:
+            if relay_domain == self.context.get_domain_id():
+                raise BagError(f"relay_domain_id {relay_domain} is the recorder's own domain: "
+                               "the rig's loop domain and the relay domain must differ")
             self.writer = BagWriter(output, chunk_size=p["chunk_size"],
                                     chunk_interval_s=p["chunk_interval_s"])
         except BagError:
