@@ -1,11 +1,10 @@
 """Live recorder of the rig graph: `ros2 run exo_tools recorder` (rosbag2-compatible MCAP bag).
 
-Parameters: PARAMETERS below (`output`, `topics`, `discovery_period_s`, `drain_period_s`,
-`chunk_size`, `chunk_interval_s`, `relay_domain_id`, the reception priority). What it does,
-docs/BAGS.md "Recording": each topic is subscribed raw when its first publisher appears, with
-the type the graph reports and a QoS matching the publishers' (keep last as many as the
-Fast DDS profile config/fastdds_recorder.xml lets a reader hold, which `main` loads);
-log_time = the middleware's receive time, publish_time = the publisher's source timestamp.
+Parameters: PARAMETERS below. What it does, docs/BAGS.md "Recording": each topic is
+subscribed raw when its first publisher appears, with the type the graph reports and a QoS
+matching the publishers' (keep last as many as the Fast DDS profile
+config/fastdds_recorder.xml lets a reader hold, which `main` loads); log_time = the
+middleware's receive time, publish_time = the publisher's source timestamp.
 SIGINT and SIGTERM finalise the bag exactly once; after a SIGKILL, `exo bag recover` rebuilds it.
 
 The recorded topics are not handed to an executor message by message: a thread of the
@@ -17,6 +16,7 @@ runs, so such an executor leaves their messages to the thread.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -75,8 +75,7 @@ def reader_history_limit(profile_file: str | None) -> int:
 def use_reader_profile() -> str | None:
     """Point Fast DDS at the shipped reader profile, unless the user chose a profile file;
     call before rclpy.init. Returns the profile file in effect (None: none)."""
-    chosen = os.environ.get(PROFILES_ENV)
-    if chosen:
+    if chosen := os.environ.get(PROFILES_ENV):
         return chosen
     path = os.path.join(os.path.dirname(default_config_file()), READER_PROFILE)
     if not os.path.isfile(path):
@@ -106,13 +105,8 @@ PARAMETERS = table(
 )
 
 def _duration_ns(d: Any) -> int | None:
-    try:
-        ns = int(d.nanoseconds)
-    except AttributeError:
-        return None
-    if ns <= 0 or ns >= 9223372036 * 10**9:   # rmw's infinite (2**63 - 1 ns) and rosbag2's
-        return None
-    return ns
+    ns = int(getattr(d, "nanoseconds", 0))
+    return ns if 0 < ns < 9223372036 * 10**9 else None   # not rmw's infinite (2**63 - 1 ns), rosbag2's
 
 
 def _policy_name(value: Any) -> str:
@@ -159,23 +153,21 @@ class Recorder(Node):
         p = declare_parameters(self, PARAMETERS)
         apply_realtime_priority(self, 0, p["reception_priority"])   # its threads: chrt's
         output = p["output"] or str(Path("runs") / time.strftime("recording_%Y%m%d_%H%M%S"))
-        topics = list(p["topics"])
-        period = p["discovery_period_s"]
         # as deep as the middleware lets a reader hold (the profile main() loads)
         self._subscription_depth = reader_history_limit(os.environ.get(PROFILES_ENV))
-        interval = p["chunk_interval_s"]
-        if p["relay_domain_id"] == self.context.get_domain_id():
-            self.destroy_node()
-            raise BagError(f"relay_domain_id {p['relay_domain_id']} is the recorder's own domain: "
-                           "the rig's loop domain and the relay domain must differ")
+        relay_domain = p["relay_domain_id"]
         try:
-            self.writer = BagWriter(output, chunk_size=p["chunk_size"], chunk_interval_s=interval)
+            if relay_domain == self.context.get_domain_id():
+                raise BagError(f"relay_domain_id {relay_domain} is the recorder's own domain: "
+                               "the rig's loop domain and the relay domain must differ")
+            self.writer = BagWriter(output, chunk_size=p["chunk_size"],
+                                    chunk_interval_s=p["chunk_interval_s"])
         except BagError:
             self.destroy_node()
             raise
         self.output = Path(output)
-        self.topics = topics
-        self._pending = list(topics)
+        self.topics = list(p["topics"])
+        self._pending = list(self.topics)
         self._subs: dict[str, Subscription] = {}
         self._streams: list[tuple] = []   # (topic, subscription handle, type, relay or None)
         self._streams_group = DrainedGroup()
@@ -185,16 +177,15 @@ class Recorder(Node):
         self._closed = False
         self.summary: dict[str, Any] | None = None
         self.gateway: GatewayLink | None = None
-        relay_domain = p["relay_domain_id"]
         if relay_domain >= 0:
             self.gateway = GatewayLink(self, relay_domain)
             self._calls_timer = self.create_timer(0.02, self.gateway.start_calls)
             self.get_logger().info(f"relaying the rig from domain {self.context.get_domain_id()} "
                                    f"to domain {relay_domain}")
-        self.get_logger().info(f"recording {', '.join(topics)} to {self.output.resolve()}; each "
+        self.get_logger().info(f"recording {', '.join(self.topics)} to {self.output.resolve()}; each "
                                f"topic holds up to {self._subscription_depth} messages between "
                                f"batches (Fast DDS profile: {os.environ.get(PROFILES_ENV) or 'none'})")
-        self._discovery_timer = self.create_timer(max(period, 0.05), self._discover)
+        self._discovery_timer = self.create_timer(max(p["discovery_period_s"], 0.05), self._discover)
         self._discover()
         self._drain_stop = threading.Event()
         self._drainer = threading.Thread(target=self._drain_loop, args=(p["drain_period_s"],),
@@ -211,6 +202,7 @@ class Recorder(Node):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue
+            self._pending.remove(topic)   # recorded from now on, or never
             types = sorted({i.topic_type for i in infos})
             type_name = types[0]
             if len(types) > 1:
@@ -219,26 +211,23 @@ class Recorder(Node):
                 msg_type = import_interface(type_name)
             except (ImportError, AttributeError) as err:
                 self.get_logger().error(f"{topic}: cannot import type {type_name} ({err}); not recorded")
-                self._pending.remove(topic)
                 continue
-            profiles = [i.qos_profile for i in infos if i.topic_type == type_name]
+            infos = [i for i in infos if i.topic_type == type_name]
+            profiles = [i.qos_profile for i in infos]
             try:
                 with self._write_lock:
                     self.writer.add_topic(topic, type_name, [offered_qos(p, topic) for p in profiles])
             except BagError as err:
                 self.get_logger().error(f"{topic}: {err}; not recorded")
-                self._pending.remove(topic)
                 continue
             qos = subscription_qos(profiles, self._subscription_depth)
             relay = None
             if self.gateway is not None:
-                first = next(i for i in infos if i.topic_type == type_name)
                 relay = self.gateway.relay_topic(topic, type_name, qos,
-                                                 full_node_name(first.node_name, first.node_namespace))
+                                                 full_node_name(infos[0].node_name, infos[0].node_namespace))
             sub = drained_subscription(self, msg_type, topic, qos, self._streams_group)
             self._subs[topic] = sub
             self._streams.append((topic, sub.handle, msg_type, relay))
-            self._pending.remove(topic)
             self.get_logger().info(
                 f"recording {topic} ({type_name}) from {len(profiles)} publisher(s), subscribed "
                 f"{_policy_name(qos.reliability)}/{_policy_name(qos.durability)}")
@@ -251,13 +240,13 @@ class Recorder(Node):
                 self.get_logger().warning(f"{topic}: a best-effort publisher joined after the reliable "
                                           f"subscription was made; its messages are not recorded")
 
-    def drain(self) -> int:
+    def drain(self) -> None:
         """Take every message that has arrived on the recorded topics, write it (and relay
-        it), and close a chunk that is due; returns how many were taken."""
-        write, now, taken = self.writer.write_raw, time.time_ns, 0
+        it), and close a chunk that is due."""
+        write, now = self.writer.write_raw, time.time_ns
         with self._write_lock:
             if self._closed:
-                return 0
+                return
             for topic, handle, msg_type, relay in tuple(self._streams):
                 while (item := handle.take_message(msg_type, True)) is not None:
                     data, info = item
@@ -265,11 +254,9 @@ class Recorder(Node):
                     write(topic, data, recv, info.get("source_timestamp") or recv)
                     if relay is not None:
                         relay(data)
-                    taken += 1
             # a chunk open for chunk_interval_s is closed even when traffic stops, so a kill
             # loses little
             self.writer.flush_if_due()
-        return taken
 
     def _drain_loop(self, period_s: float) -> None:
         while not self._drain_stop.wait(period_s):
@@ -280,10 +267,6 @@ class Recorder(Node):
                     self.get_logger().error(f"recording stopped: {err!r}")
                 return
 
-    @property
-    def counts(self) -> dict[str, int]:
-        return self.writer.counts
-
     # -- end
     def close(self) -> dict[str, Any]:
         """Stop the subscriptions and finalise the bag; returns the writer's summary."""
@@ -292,23 +275,16 @@ class Recorder(Node):
                 return dict(self.summary or {})
             self._drain_stop.set()
             self._drainer.join(5.0)
-            try:
+            with contextlib.suppress(Exception):   # the context is already shut down
                 self.drain()   # what arrived since the last batch
-            except Exception:  # noqa: BLE001 - context already shut down
-                pass
             self._closed = True
-            for sub in list(self._subs.values()):
-                try:
+            for sub in self._subs.values():
+                with contextlib.suppress(Exception):   # the context is already shut down
                     self.destroy_subscription(sub)
-                except Exception:  # noqa: BLE001 - context already shut down
-                    pass
             self._subs.clear()
             log = self.get_logger()
             if self.gateway is not None:
                 self.gateway.close()
-                g = self.gateway
-                log.info(f"gateway: {g.relayed} messages relayed, {g.relay_dropped} dropped (it fell "
-                         f"behind), {g.forwarded_calls} calls forwarded, {g.failed_calls} failed")
             self.summary = self.writer.close()
             log.info(f"bag closed: {self.output.resolve()} ({self.summary['message_count']} messages, "
                      f"{self.summary['duration_ns'] / 1e9:.3f} s)")
@@ -320,6 +296,7 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.logging import get_logger
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
 
@@ -332,28 +309,23 @@ def main(args: list[str] | None = None) -> int:
             stop.set_result(signum)
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # SingleThreadedExecutor honours callback groups (the recorded topics stay with the
+    # drain thread); it wakes only for the timers and the services
+    executor = SingleThreadedExecutor()
     node = None
     try:
         try:
             node = Recorder()
         except BagError as err:
-            from rclpy.logging import get_logger
-
             get_logger("recorder").error(str(err))
             return 1
-        # SingleThreadedExecutor honours callback groups (the recorded topics stay with the
-        # drain thread); it wakes only for the timers and the services
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        try:
-            while not stop.done():
-                executor.spin_until_future_complete(stop, timeout_sec=1.0)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            node.close()
-            executor.shutdown()
+        while not stop.done():
+            executor.spin_until_future_complete(stop, timeout_sec=1.0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
     finally:
+        executor.shutdown()
         if node is not None:
             node.close()
             node.destroy_node()
