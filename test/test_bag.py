@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -557,10 +558,12 @@ def test_open_chunks_reach_the_disk_within_the_chunk_interval(tmp_path):
     time.sleep(0.06)
     w.flush_if_due()
     assert len(scan(w.mcap_path.read_bytes()).message_offsets) == 7
-    w._mcap.abandon()  # never closed: no summary, no metadata.yaml
-    assert not (path / "metadata.yaml").exists()
-    report = bag.recover(path, tmp_path / "fixed")
-    assert report["topics"] == {"/joint_states": 7}
+    killed = tmp_path / "killed"   # what the writer left on disk before any close: no summary
+    killed.mkdir()
+    shutil.copy(w.mcap_path, killed)
+    w.close()
+    report = bag.recover(killed, tmp_path / "fixed")
+    assert report["topics"] == {"/joint_states": 7} and not report["complete_source"]
 
 
 def test_scan_keeps_whole_messages_of_a_cut_chunk(tmp_path):

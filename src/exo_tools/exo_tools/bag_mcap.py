@@ -12,7 +12,6 @@ is complete.
 """
 from __future__ import annotations
 
-import importlib
 import io
 import mmap
 import os
@@ -26,9 +25,10 @@ from pathlib import Path
 import numpy as np
 from mcap import records as mcap_records
 from mcap.data_stream import ReadDataStream, RecordBuilder
-from mcap.exceptions import McapError
+from mcap.exceptions import McapError, UnsupportedCompressionError
 from mcap.reader import SeekingReader
-from mcap.records import Channel, ChunkIndex, Metadata, Schema, Statistics
+from mcap.records import Channel, Chunk, ChunkIndex, Metadata, Schema, Statistics
+from mcap.stream_reader import get_chunk_data_stream
 
 __all__ = ["MAGIC", "McapFormatError", "McapTruncatedError", "McapWriter", "McapFile", "ScanResult", "scan"]
 
@@ -52,11 +52,6 @@ class McapFormatError(Exception):
 
 class McapTruncatedError(McapFormatError):
     """An MCAP file without its footer/summary: cut short (e.g. a killed recorder)."""
-
-
-def _str(s: str) -> bytes:
-    b = s.encode("utf-8")
-    return _U32.pack(len(b)) + b
 
 
 def _records(*records) -> bytes:
@@ -149,8 +144,8 @@ class McapWriter:
         times = np.concatenate([np.frombuffer(e, np.uint64)[::2] for e in self._chunk_index.values()])
         t0, t1 = int(times.min()), int(times.max())
         records = bytes(self._chunk)
-        body_head = (_CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records)) + _str("")
-                     + _U64.pack(len(records)))
+        body_head = (_CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records))
+                     + _U32.pack(0) + _U64.pack(len(records)))   # compression "" (none)
         head = _REC.pack(OP_CHUNK, len(body_head) + len(records)) + body_head
         ci = ChunkIndex(message_start_time=t0, message_end_time=t1, chunk_start_offset=self._pos,
                         chunk_length=len(head) + len(records), message_index_offsets={},
@@ -207,12 +202,6 @@ class McapWriter:
         os.close(self._fd)
         self._finished = True
 
-    def abandon(self) -> None:
-        """Close the file descriptor without finishing (tests of truncated files)."""
-        if not self._finished:
-            os.close(self._fd)
-            self._finished = True
-
 
 # ---------------------------------------------------------------------------- reading
 def _read_str(buf, pos: int) -> tuple[str, int]:
@@ -232,22 +221,7 @@ def _parse(record: type, buf, pos: int, length: int):
         raise McapFormatError(f"malformed {record.__name__} record ({why})") from None
 
 
-_DECOMPRESSORS = {   # chunk compression -> (module, decompress(module, data, uncompressed size))
-    "zstd": ("zstandard", lambda m, data, n: m.ZstdDecompressor().decompress(data, max_output_size=n)),
-    "lz4": ("lz4.frame", lambda m, data, n: m.decompress(data)),
-}
-
-
-def decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression not in _DECOMPRESSORS:
-        raise McapFormatError(f"unknown chunk compression {compression!r}")
-    module, run = _DECOMPRESSORS[compression]
-    try:
-        mod = importlib.import_module(module)
-    except ImportError as err:
-        raise McapFormatError(f"the bag has {compression}-compressed chunks; pip install "
-                              f"{module.split('.')[0]}") from err
-    return run(mod, data, size)
+_DECOMPRESSORS = {"zstd": "zstandard", "lz4": "lz4"}   # chunk compression -> the module mcap uses
 
 
 def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> tuple[object, int, int]:
@@ -260,8 +234,16 @@ def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> tuple[
     if end > pos + length:
         raise McapFormatError("chunk records overrun the chunk record")
     buf = fbuf
-    if comp:
-        buf = decompress(comp, bytes(fbuf[start:end]), usize)
+    if comp:   # a foreign writer's compressed chunk: decompressed by mcap
+        if comp not in _DECOMPRESSORS:
+            raise McapFormatError(f"unknown chunk compression {comp!r}")
+        chunk = Chunk(compression=comp, data=bytes(fbuf[start:end]), message_start_time=_t0,
+                      message_end_time=_t1, uncompressed_crc=crc, uncompressed_size=usize)
+        try:
+            buf = get_chunk_data_stream(chunk)[0].read(usize)
+        except UnsupportedCompressionError:
+            raise McapFormatError(f"the bag has {comp}-compressed chunks; pip install "
+                                  f"{_DECOMPRESSORS[comp]}") from None
         start, end = 0, len(buf)
     if verify_crc and crc and zlib.crc32(buf[start:end]) != crc:
         raise McapFormatError("chunk CRC mismatch")
@@ -286,13 +268,9 @@ class McapFile:
             raise McapFormatError(f"{self.path} is not an MCAP file (bad magic)")
         if size < 8 + 9 + 20 + 8 or buf[size - 8:] != MAGIC:
             raise McapTruncatedError(f"{self.path} has no MCAP footer: the file was cut short")
-        fpos = size - 8 - 29
-        op, length = _REC.unpack_from(buf, fpos)
-        if op != OP_FOOTER or length != 20:
-            raise McapTruncatedError(f"{self.path}: no valid MCAP footer")
-        (summary_start,) = _U64.unpack_from(buf, fpos + 9)
-        if summary_start == 0:
-            raise McapTruncatedError(f"{self.path} has no summary section")
+        op, length, summary_start = struct.unpack_from("<BQQ", buf, size - 8 - 29)
+        if op != OP_FOOTER or length != 20 or summary_start == 0:
+            raise McapTruncatedError(f"{self.path}: no valid MCAP footer or no summary section")
         try:   # the summary (schemas, channels, statistics, indexes) through mcap's reader
             reader = SeekingReader(buf)
             self.profile = reader.get_header().profile
@@ -461,14 +439,9 @@ def scan(data) -> ScanResult:
             problem = f"unknown opcode 0x{op:02x} at byte {pos}: stopped reading there"
             break
         if cstart + length > total:
-            if op == OP_CHUNK and cstart + 40 <= total:
-                # the last chunk, cut short: keep its whole messages if it is uncompressed
-                try:
-                    comp, p = _read_str(data, cstart + _CHUNK_HEAD.size)
-                except (McapFormatError, struct.error):
-                    comp, p = "?", 0
-                if comp == "" and p + 8 <= total:
-                    from_partial += take_messages(data, p + 8, total, lenient=True)
+            if op == OP_CHUNK and cstart + 40 <= total and _U32.unpack_from(data, cstart + 28)[0] == 0:
+                # the last chunk, cut short, uncompressed (compression ""): keep its whole messages
+                from_partial += take_messages(data, cstart + 40, total, lenient=True)
             problem = (f"the last record (opcode 0x{op:02x}, {length} bytes at byte {pos}) is "
                        f"cut short: {total - pos} bytes unreadable")
             break
