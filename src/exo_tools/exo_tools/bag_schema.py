@@ -19,9 +19,8 @@ import sys
 from pathlib import Path
 
 __all__ = [
-    "SchemaError", "normalize_type_name", "short_type_name", "ament_prefixes",
-    "find_interface_file", "message_definition", "type_hash", "typestore", "flat_kinds",
-    "encoder",
+    "SchemaError", "normalize_type_name", "ament_prefixes", "find_interface_file",
+    "message_definition", "type_hash", "typestore", "flat_kinds", "encoder",
 ]
 
 DELIMITER = "=" * 80
@@ -42,35 +41,19 @@ def normalize_type_name(type_name: str) -> str:
     raise SchemaError(f"not a ROS message type name: {type_name!r} (expected pkg/msg/Type)")
 
 
-def short_type_name(type_name: str) -> str:
-    """`pkg/msg/Type` -> `pkg/Type` (the form of `MSG:` lines and .msg field types)."""
-    parts = normalize_type_name(type_name).split("/")
-    return f"{parts[0]}/{parts[2]}"
-
-
 def ament_prefixes() -> list[Path]:
     """The ament prefixes searched: AMENT_PREFIX_PATH in order, then sys.prefix."""
     listed = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     return list(dict.fromkeys([*listed, Path(sys.prefix)]))
 
 
-def _package_share(package: str) -> list[Path]:
-    """Share directories of `package`: those with the ament index marker first."""
-    marked, unmarked = [], []
-    for prefix in ament_prefixes():
-        share = prefix / "share" / package
-        if (prefix / "share" / "ament_index" / "resource_index" / "packages" / package).exists():
-            marked.append(share)
-        elif share.is_dir():
-            unmarked.append(share)
-    return marked + unmarked
-
-
 def find_interface_file(type_name: str, ext: str = ".msg") -> Path:
-    """Path of `share/<pkg>/msg/<Type><ext>` for a message type; SchemaError if none."""
+    """Path of `share/<pkg>/msg/<Type><ext>` for a message type, from the prefixes whose ament
+    index lists the package first; SchemaError if none."""
     pkg, _, name = normalize_type_name(type_name).split("/")
-    for share in _package_share(pkg):
-        candidate = share / "msg" / f"{name}{ext}"
+    index = Path("share", "ament_index", "resource_index", "packages", pkg)
+    for prefix in sorted(ament_prefixes(), key=lambda p: not (p / index).exists()):   # stable sort
+        candidate = prefix / "share" / pkg / "msg" / f"{name}{ext}"
         if candidate.is_file():
             return candidate
     raise SchemaError(
@@ -103,12 +86,10 @@ def _resolve(base: str, package: str) -> str:
 @functools.cache
 def message_definition(type_name: str) -> str:
     """The full `ros2msg` schema text of a message type, as rosbag2 (Jazzy) writes it."""
-    root = normalize_type_name(type_name)
-    seen: set[str] = set()
+    pkg, _, name = normalize_type_name(type_name).split("/")
+    seen: set[str] = set()   # each dependency once: the recursion ends
 
-    def append(short: str, depth: int) -> str:
-        if depth > 50:
-            raise SchemaError(f"definition of {root} nests too deeply")
+    def append(short: str) -> str:
         try:
             out = text = find_interface_file(short).read_text(encoding="utf-8")
         except OSError as err:  # pragma: no cover - unreadable file
@@ -116,10 +97,10 @@ def message_definition(type_name: str) -> str:
         for dep in _dependencies(text, short.split("/")[0]):
             if dep not in seen:
                 seen.add(dep)
-                out += "\n" + DELIMITER + "\n" + "MSG: " + dep + "\n" + append(dep, depth + 1)
+                out += "\n" + DELIMITER + "\n" + "MSG: " + dep + "\n" + append(dep)
         return out
 
-    return append(short_type_name(root), 0)
+    return append(f"{pkg}/{name}")
 
 
 # ---------------------------------------------------------------------------- typestore
