@@ -312,11 +312,6 @@ def _flat_layout(type_name: str, definition: str) -> FlatType | None:
 
 
 # ---------------------------------------------------------------------------- writer
-def _looks_like_bag(path: Path) -> bool:
-    return all(e.is_file() and (e.name == "metadata.yaml" or e.suffix == ".mcap"
-                                or e.name.endswith(".mcap.tmp")) for e in path.iterdir())
-
-
 @dataclass
 class _TopicState:
     name: str
@@ -345,7 +340,8 @@ class BagWriter(_Closing):
                     raise BagError(f"{self.path} already exists (a bag or other files); refusing to "
                                    f"overwrite it: choose another output path or pass overwrite=True "
                                    f"(--overwrite)")
-                if not _looks_like_bag(self.path):
+                if not all(e.is_file() and (e.name == "metadata.yaml" or e.name.endswith((".mcap", ".mcap.tmp")))
+                           for e in self.path.iterdir()):   # only a bag's files are deleted
                     raise BagError(f"{self.path} holds files that are not a bag's; not deleting it "
                                    f"even with overwrite")
                 shutil.rmtree(self.path)
@@ -355,8 +351,7 @@ class BagWriter(_Closing):
         self._lock = threading.RLock()
         self._mcap = McapWriter(self.mcap_path, profile="ros2", library=LIBRARY,
                                 chunk_size=chunk_size, chunk_interval_s=chunk_interval_s)
-        self._schemas: dict[str, int] = {}
-        self._encoders: dict[str, Any] = {}
+        self._schemas: dict[str, tuple[int, Any]] = {}   # type -> (schema id, encoder)
         self._topics: dict[str, _TopicState] = {}
         self.closed = False
         self._summary: dict[str, Any] | None = None
@@ -397,28 +392,25 @@ class BagWriter(_Closing):
                     raise BagError(f"topic {name!r}: {err}") from None
             thash = type_hash(type_name) if type_hash_ is None else type_hash_
             if type_name not in self._schemas:
-                self._schemas[type_name] = self._mcap.add_schema(type_name, "ros2msg",
-                                                                 definition.encode("utf-8"))
-            encode = self._encoder(type_name, definition)
+                try:
+                    ft = _flat_layout(type_name, definition)
+                    encode = ft.encode if ft is not None else encoder(type_name, definition)
+                except SchemaError as err:
+                    raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
+                if type_name == _TRAJECTORY:
+                    encode = _trajectory_encoder(encode)
+                sid = self._mcap.add_schema(type_name, "ros2msg", definition.encode("utf-8"))
+                self._schemas[type_name] = sid, encode
+            sid, encode = self._schemas[type_name]
             meta = {"offered_qos_profiles": _dump_yaml([q.to_rosbag2() for q in profiles]).strip(),
                     "topic_type_hash": thash}
-            cid = self._mcap.add_channel(name, "cdr", self._schemas[type_name], meta)
+            cid = self._mcap.add_channel(name, "cdr", sid, meta)
             self._topics[name] = _TopicState(name, type_name, profiles, thash, cid, encode)
 
     def add_standard_topics(self, names: Iterable[str] | None = None) -> None:
         """Add topics of the rig's contract (all of them when names is None)."""
         for name in (names if names is not None else _STANDARD):
             self.add_topic(name)
-
-    def _encoder(self, type_name: str, definition: str):
-        if type_name not in self._encoders:
-            try:
-                ft = _flat_layout(type_name, definition)
-                enc = ft.encode if ft is not None else encoder(type_name, definition)
-            except SchemaError as err:
-                raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
-            self._encoders[type_name] = _trajectory_encoder(enc) if type_name == _TRAJECTORY else enc
-        return self._encoders[type_name]
 
     @property
     def counts(self) -> dict[str, int]:
@@ -515,9 +507,7 @@ class BagWriter(_Closing):
             os.replace(tmp, self.path / "metadata.yaml")
             self.closed = True
             self._summary = {
-                "path": str(self.path), "message_count": meta["message_count"],
-                "topics": {t["topic_metadata"]["name"]: t["message_count"]
-                           for t in meta["topics_with_message_count"]},
+                "path": str(self.path), "message_count": meta["message_count"], "topics": self.counts,
                 "duration_ns": meta["duration"]["nanoseconds"],
                 "start_ns": meta["starting_time"]["nanoseconds_since_epoch"],
             }
@@ -569,6 +559,11 @@ class BagReader(_Closing):
         if self.metadata is None:
             self.metadata = _serialized_metadata(self._files[0].metadata)
         self._build_topics()
+        self.message_count = sum(t.count for t in self.topics.values())
+        stats = [mf.statistics for mf in self._files if mf.statistics and mf.statistics.message_count]
+        self.start_ns = min((st.message_start_time for st in stats), default=0)
+        self.end_ns = max((st.message_end_time for st in stats), default=0)
+        self.duration_ns = self.end_ns - self.start_ns
         self._decoders: dict[int, Any] = {}
         self._layouts: dict[str, FlatType | None] = {}
 
@@ -642,26 +637,6 @@ class BagReader(_Closing):
                 topics[ch.topic] = TopicInfo(ch.topic, type_name, count, qos, thash, ch.message_encoding)
             self._channels.append((mf, by_topic))
         self.topics: dict[str, TopicInfo] = topics
-
-    # -- summary properties
-    @property
-    def message_count(self) -> int:
-        return sum(t.count for t in self.topics.values())
-
-    def _stats(self) -> list:
-        return [mf.statistics for mf in self._files if mf.statistics and mf.statistics.message_count]
-
-    @property
-    def start_ns(self) -> int:
-        return min((st.message_start_time for st in self._stats()), default=0)
-
-    @property
-    def end_ns(self) -> int:
-        return max((st.message_end_time for st in self._stats()), default=0)
-
-    @property
-    def duration_ns(self) -> int:
-        return self.end_ns - self.start_ns
 
     def topic(self, name: str, type_name: str | None = None) -> TopicInfo:
         """The topic `name`; BagError if it is missing or (type_name given) of another type."""
@@ -929,17 +904,6 @@ class RecoveryReport(dict):
     """What `recover` did (a JSON-ready dict; see recover)."""
 
 
-def _mcap_files_of(path: Path) -> list[Path]:
-    if path.is_dir():
-        files = sorted(path.glob("*.mcap"))
-        if not files:
-            raise BagError(f"{path} holds no .mcap file: nothing to recover")
-        return files
-    if path.is_file():
-        return [path]
-    raise BagError(f"no such bag or file: {path}")
-
-
 def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
             overwrite: bool = False) -> RecoveryReport:
     """Rebuild a readable bag at `out_path` from what a killed recorder left at `broken_path`.
@@ -954,8 +918,13 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
     out = Path(out_path)
     if out.resolve() == src.resolve():
         raise BagError("recover writes a new bag: give an output path other than the broken bag")
+    if not src.exists():
+        raise BagError(f"no such bag or file: {src}")
+    files = sorted(src.glob("*.mcap")) if src.is_dir() else [src]
+    if not files:
+        raise BagError(f"{src} holds no .mcap file: nothing to recover")
     results = []
-    for f in _mcap_files_of(src):
+    for f in files:
         try:
             results.append((f, scan(f.read_bytes())))
         except McapFormatError as err:
@@ -990,7 +959,6 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
                 if cid in topic_of:
                     writer.write_raw(topic_of[cid], r.buf[o:o + n], log, pub, seq)
         summary = writer.close()
-    last_times = [int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)]
     unread = sum(r.bytes_total - r.bytes_read for _, r in results)
     complete = all(r.complete for _, r in results)
     problems = [f"{f.name}: {r.problem}" for f, r in results if r.problem]
@@ -1007,7 +975,8 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
         topics=summary["topics"], message_count=summary["message_count"],
         start_ns=summary["start_ns"], end_ns=summary["start_ns"] + summary["duration_ns"],
         duration_s=summary["duration_ns"] / 1e9,
-        last_message_ns=max(last_times) if last_times else None,
+        last_message_ns=max((int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)),
+                            default=None),
         chunks_recovered=sum(r.chunks_complete for _, r in results),
         partial_chunk_messages=sum(r.messages_from_partial for _, r in results),
         bad_chunks=sum(r.bad_chunks for _, r in results),
