@@ -667,10 +667,8 @@ class BagReader(_Closing):
     def topic_span_ns(self, name: str) -> tuple[int, int] | None:
         """(first, last) log time [ns] of the messages on topic ``name``; None without any.
         A topic's rate is (count - 1) / (last - first): over its own span, not the bag's."""
-        ends = [(int(log[0]), int(log[-1])) for _mf, _buf, log, *_ in self._locations([name]) if log.size]
-        if not ends:
-            return None
-        return min(e[0] for e in ends), max(e[1] for e in ends)
+        logs = [log for _mf, _buf, log, *_ in self._locations([name]) if log.size]
+        return (min(int(log[0]) for log in logs), max(int(log[-1]) for log in logs)) if logs else None
 
     # -- messages
     def _locations(self, topics: Iterable[str] | None):
@@ -789,9 +787,7 @@ class _Stamped:
     @property
     def t_s(self) -> np.ndarray:
         """Header stamps in s from the first one."""
-        if len(self.t_ns) == 0:
-            return np.zeros(0)
-        return (self.t_ns - self.t_ns[0]) / 1e9
+        return (self.t_ns - (self.t_ns[0] if len(self.t_ns) else 0)) / 1e9
 
     def __len__(self) -> int:
         return len(self.t_ns)
@@ -833,17 +829,13 @@ def _names_and_order(topic: str, name_col: list) -> tuple[tuple[str, ...], list[
     return first, perms
 
 
-def _joint_matrix(topic: str, field_name: str, col: Any, n: int, width: int, perms,
+def _joint_matrix(topic: str, field_name: str, col: Any, width: int, perms,
                   dtype=np.float64, fill=np.nan) -> np.ndarray:
     """A per-joint column -> (N, J); empty arrays -> fill; rows reordered by name."""
-    if isinstance(col, np.ndarray) and col.ndim == 2 and perms is None:
-        if col.shape[1] == width:
-            return col.astype(dtype, copy=False)
-        if col.shape[1] == 0:
-            return np.full((n, width), fill, dtype=dtype)
-    out = np.full((n, width), fill, dtype=dtype)
-    rows = col if not isinstance(col, np.ndarray) else list(col)
-    for i, row in enumerate(rows):
+    if isinstance(col, np.ndarray) and col.ndim == 2 and perms is None and col.shape[1] in (width, 0):
+        return col.astype(dtype, copy=False) if col.shape[1] else np.full((len(col), width), fill, dtype)
+    out = np.full((len(col), width), fill, dtype=dtype)
+    for i, row in enumerate(col):
         k = len(row)
         if k == 0:
             continue
@@ -861,15 +853,14 @@ def _read_arrays(bag: BagReader | str | os.PathLike, topic: str, cls: type):
     with nullcontext(bag) if isinstance(bag, BagReader) else BagReader(bag) as reader:
         reader.topic(topic, cls.type_name)
         cols = reader.columns(topic)
-        n = len(cols["log_time_ns"])
         names, perms = _names_and_order(topic, cols["name"])
         out: dict[str, Any] = {"t_ns": cols["stamp_ns"], "log_time_ns": cols["log_time_ns"],
                                "publish_time_ns": cols["publish_time_ns"], "names": names}
         for name, kind in codec.FLAT_TYPES[cls.type_name]:
             if kind == codec.DOUBLES:
-                out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms)
+                out[name] = _joint_matrix(topic, name, cols[name], len(names), perms)
             elif kind == codec.BOOLS:
-                out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms, dtype=bool, fill=False)
+                out[name] = _joint_matrix(topic, name, cols[name], len(names), perms, dtype=bool, fill=False)
             elif kind in (codec.U8, codec.BOOL):
                 out[name] = np.asarray(cols[name], dtype=np.uint8 if kind == codec.U8 else bool)
             elif kind == codec.STRING:
@@ -906,14 +897,9 @@ class RecoveryReport(dict):
 
 def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
             overwrite: bool = False) -> RecoveryReport:
-    """Rebuild a readable bag at `out_path` from what a killed recorder left at `broken_path`.
-
-    broken_path: a bag directory (metadata.yaml may be missing) or an .mcap file, whose MCAP
-    data may lack the summary and footer or end in a half-written record. Every complete
-    chunk is kept (CRC-checked), and the whole message records of a last chunk cut short.
-    Messages the recorder still held in memory (its open chunk, at most chunk_interval_s or
-    chunk_size) were never written and cannot be recovered.
-    """
+    """Rebuild a readable bag at `out_path` from what a killed recorder left at `broken_path`
+    (a bag directory, metadata.yaml may be missing, or an .mcap file, perhaps without summary
+    and footer or cut inside a record): what is kept and lost, docs/BAGS.md (Recovery)."""
     src = Path(broken_path)
     out = Path(out_path)
     if out.resolve() == src.resolve():

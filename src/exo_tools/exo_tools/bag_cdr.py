@@ -22,19 +22,17 @@ _NUMERIC = {DOUBLES: np.dtype("<f8"), BOOLS: np.dtype("u1")}
 
 
 def columns(ft: FlatType, buf, offsets: np.ndarray, lengths: np.ndarray) -> dict[str, Any]:
-    """Decode the messages ``buf[offsets[i]:offsets[i] + lengths[i]]`` of type ``ft``.
+    """Decode the messages ``buf[offsets[i]:offsets[i] + lengths[i]]`` (int64) of type ``ft``.
 
     Returns {column: values}: ``stamp_ns`` (int64) and ``frame_id`` (list of str) for the
     header; a float64[] field -> (N, n) array when every message has n elements, else a
     list of 1-D arrays; bool[] -> bool arrays likewise; uint8 -> (N,) uint8; bool -> (N,)
     bool; string -> list of str; string[] -> list of tuples. Raises CdrError.
     """
-    offsets = np.asarray(offsets, dtype=np.int64)
-    lengths = np.asarray(lengths, dtype=np.int64)
     n_msgs = len(offsets)
     pieces: list[list[tuple[np.ndarray, Any]]] = [[] for _ in ft.fields]
     frame_ids: list[tuple[np.ndarray, list]] = []
-    for length in np.unique(lengths) if n_msgs else ():
+    for length in np.unique(lengths):
         _group(ft, buf, offsets, np.nonzero(lengths == length)[0], int(length), pieces, frame_ids)
     out = {"stamp_ns" if kind == HEADER else name: _assemble(kind, pieces[i], n_msgs)
            for i, (name, kind) in enumerate(ft.fields)}
@@ -77,8 +75,7 @@ def _take(ft: FlatType, values, places, mat, good, pieces, frame_ids) -> None:
 
 def _assemble(kind: str, parts, n_msgs: int):
     if len(parts) == 1 and len(parts[0][0]) == n_msgs:
-        col = parts[0][1]   # one group holds every message, in order
-        return list(col) if isinstance(col, list) else col
+        return parts[0][1]   # one group holds every message, in order
     if kind in (HEADER, U8, BOOL, DOUBLES, BOOLS):
         widths = {col.shape[1:] for _, col in parts}   # () for a column of scalars
         if len(widths) <= 1:

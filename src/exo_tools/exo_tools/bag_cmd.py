@@ -43,13 +43,9 @@ def _iso(t_ns: int | None) -> str | None:
 
 
 def _info(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:
-    from .bag import BagError, BagReader
+    from .bag import BagReader
 
-    try:
-        reader = BagReader(args.bag)
-    except BagError as err:
-        raise CliError(str(err)) from None
-    with reader:
+    with BagReader(args.bag) as reader:
         topics: dict[str, Any] = {}
         for name, t in sorted(reader.topics.items()):
             span = reader.topic_span_ns(name) if t.count > 1 else None
@@ -72,17 +68,19 @@ def _info(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str
 
 
 def _recover(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:
-    from .bag import BagError, recover
+    from .bag import recover
 
     progress(f"recovering {args.broken} -> {args.out}")
-    try:
-        report = recover(args.broken, args.out, overwrite=args.overwrite)
-    except BagError as err:
-        raise CliError(str(err)) from None
+    report = recover(args.broken, args.out, overwrite=args.overwrite)
     out = dict(report, start=_iso(report["start_ns"]), end=_iso(report["end_ns"]))
     progress(f"recovered {report['message_count']} messages over {report['duration_s']:.3f} s into {args.out}")
     return out
 
 
 def run(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:
-    return {"info": _info, "recover": _recover}[args.bag_action](args, progress)   # argparse checks the action
+    from .bag import BagError
+
+    try:
+        return {"info": _info, "recover": _recover}[args.bag_action](args, progress)   # argparse checks the action
+    except BagError as err:
+        raise CliError(str(err)) from None
