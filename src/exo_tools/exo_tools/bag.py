@@ -380,11 +380,8 @@ class BagWriter(_Closing):
                                    f"{self._topics[name].type_name}, not {type_name}")
                 return
             if qos is None:
-                profiles = [spec.qos] if spec is not None and spec.type_name == type_name else [Qos()]
-            elif isinstance(qos, Qos):
-                profiles = [qos]
-            else:
-                profiles = list(qos)
+                qos = spec.qos if spec is not None and spec.type_name == type_name else Qos()
+            profiles = [qos] if isinstance(qos, Qos) else list(qos)
             if definition is None:
                 try:
                     definition = message_definition(type_name)
@@ -466,9 +463,8 @@ class BagWriter(_Closing):
 
     # -- closing
     def _metadata(self) -> dict[str, Any]:
-        st = self._mcap.statistics
-        start = st.message_start_time if st.message_count else 0
-        duration = (st.message_end_time - st.message_start_time) if st.message_count else 0
+        st = self._mcap.statistics   # (times 0 without messages; the chunks are closed)
+        start, duration = st.message_start_time, st.message_end_time - st.message_start_time
         counts = st.channel_message_counts
         rel = self.mcap_path.name
         return {
