@@ -312,11 +312,6 @@ def _flat_layout(type_name: str, definition: str) -> FlatType | None:
 
 
 # ---------------------------------------------------------------------------- writer
-def _looks_like_bag(path: Path) -> bool:
-    return all(e.is_file() and (e.name == "metadata.yaml" or e.suffix == ".mcap"
-                                or e.name.endswith(".mcap.tmp")) for e in path.iterdir())
-
-
 @dataclass
 class _TopicState:
     name: str
@@ -345,7 +340,8 @@ class BagWriter(_Closing):
                     raise BagError(f"{self.path} already exists (a bag or other files); refusing to "
                                    f"overwrite it: choose another output path or pass overwrite=True "
                                    f"(--overwrite)")
-                if not _looks_like_bag(self.path):
+                if not all(e.is_file() and (e.name == "metadata.yaml" or e.name.endswith((".mcap", ".mcap.tmp")))
+                           for e in self.path.iterdir()):   # only a bag's files are deleted
                     raise BagError(f"{self.path} holds files that are not a bag's; not deleting it "
                                    f"even with overwrite")
                 shutil.rmtree(self.path)
@@ -355,8 +351,7 @@ class BagWriter(_Closing):
         self._lock = threading.RLock()
         self._mcap = McapWriter(self.mcap_path, profile="ros2", library=LIBRARY,
                                 chunk_size=chunk_size, chunk_interval_s=chunk_interval_s)
-        self._schemas: dict[str, int] = {}
-        self._encoders: dict[str, Any] = {}
+        self._schemas: dict[str, tuple[int, Any]] = {}   # type -> (schema id, encoder)
         self._topics: dict[str, _TopicState] = {}
         self.closed = False
         self._summary: dict[str, Any] | None = None
@@ -385,11 +380,8 @@ class BagWriter(_Closing):
                                    f"{self._topics[name].type_name}, not {type_name}")
                 return
             if qos is None:
-                profiles = [spec.qos] if spec is not None and spec.type_name == type_name else [Qos()]
-            elif isinstance(qos, Qos):
-                profiles = [qos]
-            else:
-                profiles = list(qos)
+                qos = spec.qos if spec is not None and spec.type_name == type_name else Qos()
+            profiles = [qos] if isinstance(qos, Qos) else list(qos)
             if definition is None:
                 try:
                     definition = message_definition(type_name)
@@ -397,28 +389,25 @@ class BagWriter(_Closing):
                     raise BagError(f"topic {name!r}: {err}") from None
             thash = type_hash(type_name) if type_hash_ is None else type_hash_
             if type_name not in self._schemas:
-                self._schemas[type_name] = self._mcap.add_schema(type_name, "ros2msg",
-                                                                 definition.encode("utf-8"))
-            encode = self._encoder(type_name, definition)
+                try:
+                    ft = _flat_layout(type_name, definition)
+                    encode = ft.encode if ft is not None else encoder(type_name, definition)
+                except SchemaError as err:
+                    raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
+                if type_name == _TRAJECTORY:
+                    encode = _trajectory_encoder(encode)
+                sid = self._mcap.add_schema(type_name, "ros2msg", definition.encode("utf-8"))
+                self._schemas[type_name] = sid, encode
+            sid, encode = self._schemas[type_name]
             meta = {"offered_qos_profiles": _dump_yaml([q.to_rosbag2() for q in profiles]).strip(),
                     "topic_type_hash": thash}
-            cid = self._mcap.add_channel(name, "cdr", self._schemas[type_name], meta)
+            cid = self._mcap.add_channel(name, "cdr", sid, meta)
             self._topics[name] = _TopicState(name, type_name, profiles, thash, cid, encode)
 
     def add_standard_topics(self, names: Iterable[str] | None = None) -> None:
         """Add topics of the rig's contract (all of them when names is None)."""
         for name in (names if names is not None else _STANDARD):
             self.add_topic(name)
-
-    def _encoder(self, type_name: str, definition: str):
-        if type_name not in self._encoders:
-            try:
-                ft = _flat_layout(type_name, definition)
-                enc = ft.encode if ft is not None else encoder(type_name, definition)
-            except SchemaError as err:
-                raise BagError(f"cannot parse the definition of {type_name}: {err}") from None
-            self._encoders[type_name] = _trajectory_encoder(enc) if type_name == _TRAJECTORY else enc
-        return self._encoders[type_name]
 
     @property
     def counts(self) -> dict[str, int]:
@@ -474,9 +463,8 @@ class BagWriter(_Closing):
 
     # -- closing
     def _metadata(self) -> dict[str, Any]:
-        st = self._mcap.statistics
-        start = st.message_start_time if st.message_count else 0
-        duration = (st.message_end_time - st.message_start_time) if st.message_count else 0
+        st = self._mcap.statistics   # (times 0 without messages; the chunks are closed)
+        start, duration = st.message_start_time, st.message_end_time - st.message_start_time
         counts = st.channel_message_counts
         rel = self.mcap_path.name
         return {
@@ -515,9 +503,7 @@ class BagWriter(_Closing):
             os.replace(tmp, self.path / "metadata.yaml")
             self.closed = True
             self._summary = {
-                "path": str(self.path), "message_count": meta["message_count"],
-                "topics": {t["topic_metadata"]["name"]: t["message_count"]
-                           for t in meta["topics_with_message_count"]},
+                "path": str(self.path), "message_count": meta["message_count"], "topics": self.counts,
                 "duration_ns": meta["duration"]["nanoseconds"],
                 "start_ns": meta["starting_time"]["nanoseconds_since_epoch"],
             }
@@ -569,6 +555,11 @@ class BagReader(_Closing):
         if self.metadata is None:
             self.metadata = _serialized_metadata(self._files[0].metadata)
         self._build_topics()
+        self.message_count = sum(t.count for t in self.topics.values())
+        stats = [mf.statistics for mf in self._files if mf.statistics and mf.statistics.message_count]
+        self.start_ns = min((st.message_start_time for st in stats), default=0)
+        self.end_ns = max((st.message_end_time for st in stats), default=0)
+        self.duration_ns = self.end_ns - self.start_ns
         self._decoders: dict[int, Any] = {}
         self._layouts: dict[str, FlatType | None] = {}
 
@@ -643,26 +634,6 @@ class BagReader(_Closing):
             self._channels.append((mf, by_topic))
         self.topics: dict[str, TopicInfo] = topics
 
-    # -- summary properties
-    @property
-    def message_count(self) -> int:
-        return sum(t.count for t in self.topics.values())
-
-    def _stats(self) -> list:
-        return [mf.statistics for mf in self._files if mf.statistics and mf.statistics.message_count]
-
-    @property
-    def start_ns(self) -> int:
-        return min((st.message_start_time for st in self._stats()), default=0)
-
-    @property
-    def end_ns(self) -> int:
-        return max((st.message_end_time for st in self._stats()), default=0)
-
-    @property
-    def duration_ns(self) -> int:
-        return self.end_ns - self.start_ns
-
     def topic(self, name: str, type_name: str | None = None) -> TopicInfo:
         """The topic `name`; BagError if it is missing or (type_name given) of another type."""
         info = self.topics.get(name)
@@ -692,10 +663,8 @@ class BagReader(_Closing):
     def topic_span_ns(self, name: str) -> tuple[int, int] | None:
         """(first, last) log time [ns] of the messages on topic ``name``; None without any.
         A topic's rate is (count - 1) / (last - first): over its own span, not the bag's."""
-        ends = [(int(log[0]), int(log[-1])) for _mf, _buf, log, *_ in self._locations([name]) if log.size]
-        if not ends:
-            return None
-        return min(e[0] for e in ends), max(e[1] for e in ends)
+        logs = [log for _mf, _buf, log, *_ in self._locations([name]) if log.size]
+        return (min(int(log[0]) for log in logs), max(int(log[-1]) for log in logs)) if logs else None
 
     # -- messages
     def _locations(self, topics: Iterable[str] | None):
@@ -814,9 +783,7 @@ class _Stamped:
     @property
     def t_s(self) -> np.ndarray:
         """Header stamps in s from the first one."""
-        if len(self.t_ns) == 0:
-            return np.zeros(0)
-        return (self.t_ns - self.t_ns[0]) / 1e9
+        return (self.t_ns - (self.t_ns[0] if len(self.t_ns) else 0)) / 1e9
 
     def __len__(self) -> int:
         return len(self.t_ns)
@@ -858,17 +825,13 @@ def _names_and_order(topic: str, name_col: list) -> tuple[tuple[str, ...], list[
     return first, perms
 
 
-def _joint_matrix(topic: str, field_name: str, col: Any, n: int, width: int, perms,
+def _joint_matrix(topic: str, field_name: str, col: Any, width: int, perms,
                   dtype=np.float64, fill=np.nan) -> np.ndarray:
     """A per-joint column -> (N, J); empty arrays -> fill; rows reordered by name."""
-    if isinstance(col, np.ndarray) and col.ndim == 2 and perms is None:
-        if col.shape[1] == width:
-            return col.astype(dtype, copy=False)
-        if col.shape[1] == 0:
-            return np.full((n, width), fill, dtype=dtype)
-    out = np.full((n, width), fill, dtype=dtype)
-    rows = col if not isinstance(col, np.ndarray) else list(col)
-    for i, row in enumerate(rows):
+    if isinstance(col, np.ndarray) and col.ndim == 2 and perms is None and col.shape[1] in (width, 0):
+        return col.astype(dtype, copy=False) if col.shape[1] else np.full((len(col), width), fill, dtype)
+    out = np.full((len(col), width), fill, dtype=dtype)
+    for i, row in enumerate(col):
         k = len(row)
         if k == 0:
             continue
@@ -886,15 +849,14 @@ def _read_arrays(bag: BagReader | str | os.PathLike, topic: str, cls: type):
     with nullcontext(bag) if isinstance(bag, BagReader) else BagReader(bag) as reader:
         reader.topic(topic, cls.type_name)
         cols = reader.columns(topic)
-        n = len(cols["log_time_ns"])
         names, perms = _names_and_order(topic, cols["name"])
         out: dict[str, Any] = {"t_ns": cols["stamp_ns"], "log_time_ns": cols["log_time_ns"],
                                "publish_time_ns": cols["publish_time_ns"], "names": names}
         for name, kind in codec.FLAT_TYPES[cls.type_name]:
             if kind == codec.DOUBLES:
-                out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms)
+                out[name] = _joint_matrix(topic, name, cols[name], len(names), perms)
             elif kind == codec.BOOLS:
-                out[name] = _joint_matrix(topic, name, cols[name], n, len(names), perms, dtype=bool, fill=False)
+                out[name] = _joint_matrix(topic, name, cols[name], len(names), perms, dtype=bool, fill=False)
             elif kind in (codec.U8, codec.BOOL):
                 out[name] = np.asarray(cols[name], dtype=np.uint8 if kind == codec.U8 else bool)
             elif kind == codec.STRING:
@@ -929,33 +891,22 @@ class RecoveryReport(dict):
     """What `recover` did (a JSON-ready dict; see recover)."""
 
 
-def _mcap_files_of(path: Path) -> list[Path]:
-    if path.is_dir():
-        files = sorted(path.glob("*.mcap"))
-        if not files:
-            raise BagError(f"{path} holds no .mcap file: nothing to recover")
-        return files
-    if path.is_file():
-        return [path]
-    raise BagError(f"no such bag or file: {path}")
-
-
 def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
             overwrite: bool = False) -> RecoveryReport:
-    """Rebuild a readable bag at `out_path` from what a killed recorder left at `broken_path`.
-
-    broken_path: a bag directory (metadata.yaml may be missing) or an .mcap file, whose MCAP
-    data may lack the summary and footer or end in a half-written record. Every complete
-    chunk is kept (CRC-checked), and the whole message records of a last chunk cut short.
-    Messages the recorder still held in memory (its open chunk, at most chunk_interval_s or
-    chunk_size) were never written and cannot be recovered.
-    """
+    """Rebuild a readable bag at `out_path` from what a killed recorder left at `broken_path`
+    (a bag directory, metadata.yaml may be missing, or an .mcap file, perhaps without summary
+    and footer or cut inside a record): what is kept and lost, docs/BAGS.md (Recovery)."""
     src = Path(broken_path)
     out = Path(out_path)
     if out.resolve() == src.resolve():
         raise BagError("recover writes a new bag: give an output path other than the broken bag")
+    if not src.exists():
+        raise BagError(f"no such bag or file: {src}")
+    files = sorted(src.glob("*.mcap")) if src.is_dir() else [src]
+    if not files:
+        raise BagError(f"{src} holds no .mcap file: nothing to recover")
     results = []
-    for f in _mcap_files_of(src):
+    for f in files:
         try:
             results.append((f, scan(f.read_bytes())))
         except McapFormatError as err:
@@ -990,7 +941,6 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
                 if cid in topic_of:
                     writer.write_raw(topic_of[cid], r.buf[o:o + n], log, pub, seq)
         summary = writer.close()
-    last_times = [int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)]
     unread = sum(r.bytes_total - r.bytes_read for _, r in results)
     complete = all(r.complete for _, r in results)
     problems = [f"{f.name}: {r.problem}" for f, r in results if r.problem]
@@ -1007,7 +957,8 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
         topics=summary["topics"], message_count=summary["message_count"],
         start_ns=summary["start_ns"], end_ns=summary["start_ns"] + summary["duration_ns"],
         duration_s=summary["duration_ns"] / 1e9,
-        last_message_ns=max(last_times) if last_times else None,
+        last_message_ns=max((int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)),
+                            default=None),
         chunks_recovered=sum(r.chunks_complete for _, r in results),
         partial_chunk_messages=sum(r.messages_from_partial for _, r in results),
         bad_chunks=sum(r.bad_chunks for _, r in results),
