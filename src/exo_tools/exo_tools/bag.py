@@ -340,7 +340,8 @@ class BagWriter(_Closing):
                     raise BagError(f"{self.path} already exists (a bag or other files); refusing to "
                                    f"overwrite it: choose another output path or pass overwrite=True "
                                    f"(--overwrite)")
-                if not all(e.is_file() and (e.name == "metadata.yaml" or e.name.endswith((".mcap", ".mcap.tmp")))
+                if not all(e.is_file() and (e.name == "metadata.yaml"
+                                            or e.name.endswith((".mcap", ".mcap.tmp")))
                            for e in self.path.iterdir()):   # only a bag's files are deleted
                     raise BagError(f"{self.path} holds files that are not a bag's; not deleting it "
                                    f"even with overwrite")
@@ -941,6 +942,7 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
                 if cid in topic_of:
                     writer.write_raw(topic_of[cid], r.buf[o:o + n], log, pub, seq)
         summary = writer.close()
+    last_times = [int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)]
     unread = sum(r.bytes_total - r.bytes_read for _, r in results)
     complete = all(r.complete for _, r in results)
     problems = [f"{f.name}: {r.problem}" for f, r in results if r.problem]
@@ -957,8 +959,7 @@ def recover(broken_path: str | os.PathLike, out_path: str | os.PathLike, *,
         topics=summary["topics"], message_count=summary["message_count"],
         start_ns=summary["start_ns"], end_ns=summary["start_ns"] + summary["duration_ns"],
         duration_s=summary["duration_ns"] / 1e9,
-        last_message_ns=max((int(r.message_log_times.max()) for _, r in results if len(r.message_log_times)),
-                            default=None),
+        last_message_ns=max(last_times) if last_times else None,
         chunks_recovered=sum(r.chunks_complete for _, r in results),
         partial_chunk_messages=sum(r.messages_from_partial for _, r in results),
         bad_chunks=sum(r.bad_chunks for _, r in results),

@@ -80,7 +80,7 @@ def _recover(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[
 def run(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:
     from .bag import BagError
 
-    try:
-        return {"info": _info, "recover": _recover}[args.bag_action](args, progress)   # argparse checks the action
+    try:   # (argparse checks the action)
+        return {"info": _info, "recover": _recover}[args.bag_action](args, progress)
     except BagError as err:
         raise CliError(str(err)) from None
