@@ -1,9 +1,6 @@
-"""The topic contract of the rig graph, as data (pure Python, no rclpy).
-
-What every node, bag, tool and hardware bridge must agree on (docs/TOPICS.md,
-docs/BRIDGE_CONTRACT.md): the joint names, the topic names and types, the QoS of each
-topic, the units, and the time stamps as integer nanoseconds. ``exo_rig.qos`` turns the
-QoS rows into rclpy profiles; the bag writer stores them as the offered QoS.
+"""The topic contract of the rig graph, as data (pure Python, no rclpy): what every node, bag,
+tool and hardware bridge must agree on (docs/TOPICS.md, docs/BRIDGE_CONTRACT.md). ``exo_rig.qos``
+turns the QoS rows into rclpy profiles; the bag writer stores them as the offered QoS.
 
 Units everywhere: rad, rad/s, N·m, bar, s; stamps are integer ns (matched exactly, never
 as floats). Joints are always matched by name, never by position alone.
@@ -64,10 +61,16 @@ TOPICS = {t.name: t for t in (
     Topic(CLOCK, "rosgraph_msgs/msg/Clock", STREAM_QOS),
 )}
 
+
+def absolute_name(name: str) -> str:
+    """``joint_states`` -> ``/joint_states`` (a bag's name); global names as they are."""
+    return name if name.startswith("/") else "/" + name
+
+
 #: What a run of the rig records, as absolute names (the recorder's default topics; the
 #: plant's ``wait_for_recorder`` waits for a recorder to subscribe to each of them).
-RIG_TOPICS = tuple(name if name.startswith("/") else "/" + name for name in (
-    JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, REFERENCE, PLANT_DIAGNOSTICS, DIAGNOSTICS))
+RIG_TOPICS = tuple(map(absolute_name, (
+    JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, REFERENCE, PLANT_DIAGNOSTICS, DIAGNOSTICS)))
 
 
 # ----------------------------------------------------------------------------- time stamps

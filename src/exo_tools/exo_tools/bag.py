@@ -20,7 +20,7 @@ import yaml
 
 from exo_rig import codec
 from exo_rig.codec import NS_PER_S, CdrError, FlatType, encode_joint_trajectory, flat_type
-from exo_rig.contract import TOPICS, TopicQos
+from exo_rig.contract import TOPICS, TopicQos, absolute_name
 
 from .bag_cdr import columns as flat_columns
 from .bag_mcap import McapFile, McapFormatError, McapTruncatedError, McapWriter, message_fields, scan
@@ -165,7 +165,7 @@ class TopicSpec:
 
 
 # The topic contract (exo_rig.contract.TOPICS) with absolute names, as the bag stores it.
-_STANDARD = {("" if t.name.startswith("/") else "/") + t.name: TopicSpec(t.type_name, Qos(**asdict(t.qos)))
+_STANDARD = {absolute_name(t.name): TopicSpec(t.type_name, Qos(**asdict(t.qos)))
              for t in TOPICS.values()}
 
 
