@@ -9,9 +9,10 @@ parameters callback turns an integer into a float for the float rows.
 """
 from __future__ import annotations
 
+import functools
 import math
 import weakref
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -77,7 +78,7 @@ def _as_kind(row: Param, value: Any) -> Any:
     kind = row.kind
     if kind.endswith("[]"):
         item = _PYTHON_TYPES[kind[:-2]]
-        if not isinstance(value, (list, tuple)) or isinstance(value, str):
+        if not isinstance(value, (list, tuple)):
             raise ParameterError(f"parameter {row.name} must be a list of {kind[:-2]}, "
                                  f"got {value!r}")
         return [_scalar(row, item, v) for v in value]
@@ -107,29 +108,25 @@ def check_value(row: Param, value: Any) -> str:
     return ""
 
 
-def _coerce_integers(rows: Mapping[str, Param]) -> Callable[[list], list]:
-    """A pre-set parameters callback: integers become floats for the float rows."""
-    def coerce(parameters: list) -> list:
-        out = []
-        for p in parameters:
-            kind = rows[p.name].kind if p.name in rows else None
-            if kind == "float" and p.type_ == Parameter.Type.INTEGER:
-                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-            elif kind == "float[]" and p.type_ == Parameter.Type.INTEGER_ARRAY:
-                p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
-            out.append(p)
-        return out
-    return coerce
+def _coerce_integers(rows: Mapping[str, Param], parameters: list) -> list:
+    """The pre-set parameters callback: integers become floats for the float rows."""
+    out = []
+    for p in parameters:
+        kind = rows[p.name].kind if p.name in rows else None
+        if kind == "float" and p.type_ == Parameter.Type.INTEGER:
+            p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+        elif kind == "float[]" and p.type_ == Parameter.Type.INTEGER_ARRAY:
+            p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
+        out.append(p)
+    return out
 
 
-def _check_changes(rows: Mapping[str, Param]) -> Callable[[list], SetParametersResult]:
-    """An on-set parameters callback: finite values, list ranges and choices of the rows."""
-    def check(parameters: list) -> SetParametersResult:
-        for p in parameters:
-            if p.name in rows and (problem := check_value(rows[p.name], p.value)):
-                return SetParametersResult(successful=False, reason=problem)
-        return SetParametersResult(successful=True)
-    return check
+def _check_changes(rows: Mapping[str, Param], parameters: list) -> SetParametersResult:
+    """The on-set parameters callback: finite values, list ranges and choices of the rows."""
+    for p in parameters:
+        if p.name in rows and (problem := check_value(rows[p.name], p.value)):
+            return SetParametersResult(successful=False, reason=problem)
+    return SetParametersResult(successful=True)
 
 
 def declare_parameters(node, table: Iterable[Param]) -> dict:
@@ -153,8 +150,8 @@ def declare_parameters(node, table: Iterable[Param]) -> dict:
     if known is None:
         # One pre-set callback per node: rclpy concatenates the lists that several return.
         known = _ROWS[node] = {}
-        node.add_pre_set_parameters_callback(_coerce_integers(known))
-        node.add_on_set_parameters_callback(_check_changes(known))
+        node.add_pre_set_parameters_callback(functools.partial(_coerce_integers, known))
+        node.add_on_set_parameters_callback(functools.partial(_check_changes, known))
     known.update(rows)
     return values
 
