@@ -6,7 +6,6 @@ Units are part of every key name; angles keep the unit written in the file (``_d
 rules and the comment that :func:`dump_config` writes beside it.
 """
 
-import collections.abc
 import copy
 import dataclasses
 import functools
@@ -483,7 +482,7 @@ def _schema(cls) -> tuple:
             kind = "dataclass"
         elif origin is tuple:
             kind, tp = "tuple", len(typing.get_args(tp))
-        elif origin is collections.abc.Mapping:
+        elif origin is Mapping:
             kind = "mapping"
         elif tp in (bool, int, float, str):
             kind = tp.__name__
@@ -505,11 +504,10 @@ def _build(cls, data, dotted: str, ctx: _Ctx):
     values = {}
     for f in schema:
         key = f"{dotted}.{f.name}" if dotted else f.name
-        if f.name not in data:
-            if not f.required:
-                continue
+        if f.name in data:
+            values[f.name] = _convert(f, data[f.name], key, ctx)
+        elif f.required:
             raise ctx.error(key, "missing key")
-        values[f.name] = _convert(f, data[f.name], key, ctx)
     return cls(**values)
 
 
@@ -522,9 +520,8 @@ def _convert(f: _Field, value, key, ctx):
     elif kind == "dataclass":
         return _build(f.tp, value, key, ctx)
     elif kind == "tuple":  # fixed-length tuple of floats
-        n = f.tp
-        if not isinstance(value, (list, tuple)) or len(value) != n or not all(_is_real(v) for v in value):
-            raise ctx.error(key, f"must be null or a list of {n} numbers, got {_fmt(value)}")
+        if not isinstance(value, (list, tuple)) or len(value) != f.tp or not all(map(_is_real, value)):
+            raise ctx.error(key, f"must be null or a list of {f.tp} numbers, got {_fmt(value)}")
         out = tuple(float(v) for v in value)
         if not all(math.isfinite(v) for v in out):
             raise ctx.error(key, f"must be finite, got {_fmt(value)}")
