@@ -2,6 +2,7 @@
 pure cores never import rclpy; this module and the node modules do."""
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import errno
@@ -28,13 +29,11 @@ from exo_rig.qos import diagnostics_qos
 def default_config_file() -> str:
     """share/exo_rig/config/default.yaml of the installed exo_rig (ament index), else the
     source tree's config/default.yaml."""
-    try:
+    with contextlib.suppress(ImportError, LookupError, ValueError):   # PackageNotFoundError: a KeyError
         from ament_index_python.packages import get_package_share_directory
         path = os.path.join(get_package_share_directory("exo_rig"), "config", "default.yaml")
         if os.path.isfile(path):
             return path
-    except (ImportError, LookupError, ValueError):   # PackageNotFoundError is a KeyError
-        pass
     from exo_rig.config import default_config_path
     return default_config_path("default.yaml")
 
@@ -233,11 +232,9 @@ def command_diagnostics(gate, safe_state: bool, ok_text: str = "commands applied
     values = {
         "safe_state": safe_state, "safe_state_entries": c["safe_state_entries"],
         "command_timeout_s": gate.command_timeout_s, "delta_p_limit_bar": list(gate.limits),
-        "commands_received": c["received"], "commands_accepted": c["accepted"],
-        "commands_rejected": c["rejected"],
+        **{f"commands_{k}": c[k] for k in ("received", "accepted", "rejected")},
         **{f"rejected_{k}": v for k, v in gate.rejected.items()},
-        "commands_clipped": c["clipped"], "commands_late": c["late"],
-        "commands_repeated": c["repeated"],
+        **{f"commands_{k}": c[k] for k in ("clipped", "late", "repeated")},
     }
     if safe_state:
         return WARN, "safe state: no recent valve command (delta_p = 0)", values
@@ -305,11 +302,9 @@ def spin(executor, stop: threading.Event | None = None) -> None:
     properly, dispatches at 2 kHz (about 30 % of a core) and wakes up on shut-down.
     """
     context = executor.context
-    try:
+    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
         while context.ok() and not (stop is not None and stop.is_set()):
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
 
 
 def spin_in_thread(executor, stop: threading.Event | None = None,
