@@ -88,8 +88,7 @@ class SimulatedDriver(Driver):
         self.q = [0.0] * n
         self.dq = [0.0] * n
         self._dp = [0.0] * n
-        self._pressures = ([p[0] for p in self.nominal_pressure_bar],
-                           [p[1] for p in self.nominal_pressure_bar])
+        self._pressures = tuple(list(p) for p in zip(*self.nominal_pressure_bar))
         self.t_ns: int | None = None   # CLOCK_MONOTONIC time of the state [ns]
 
     def advance_to(self, now_ns: int) -> None:
@@ -126,6 +125,5 @@ class SimulatedDriver(Driver):
         return self._pressures
 
     def reset(self) -> str:
-        n = len(self.joint_names)
-        self.q, self.dq = [0.0] * n, [0.0] * n
+        self.q, self.dq = [0.0] * len(self.q), [0.0] * len(self.q)
         return "simulated leg back at rest at 0 rad"

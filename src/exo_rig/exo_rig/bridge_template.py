@@ -102,8 +102,7 @@ class BridgeNode(Node):
         limits = list(p["delta_p_limit_bar"])
         if limits == [-1.0]:
             limits = [min(a, b) for a, b in self.p0]
-        self.realtime_priority = apply_realtime_priority(self, p["realtime_priority"],
-                                                         p["reception_priority"])
+        apply_realtime_priority(self, p["realtime_priority"], p["reception_priority"])
         self.gate = CommandGate(self.joint_names, limits, p["command_timeout_s"])
         self.dt_ns = seconds_to_ns(p["sample_time_s"])
         self.decimation = p["diagnostics_decimation"]
@@ -112,10 +111,9 @@ class BridgeNode(Node):
         qos = stream_qos(p["qos_depth"])
         self._js_pub = self.create_publisher(JointState, JOINT_STATES, qos)
         self._pd_pub = self.create_publisher(PlantDiagnostics, PLANT_DIAGNOSTICS, qos)
-        self._cmd_sub = self.create_subscription(
-            ValveCommand, VALVE_COMMAND, self._on_command,
-            loop_input_qos(p["input_reliability"], p["qos_depth"]), raw=True)
-        self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_subscription(ValveCommand, VALVE_COMMAND, self._on_command,
+                                 loop_input_qos(p["input_reliability"], p["qos_depth"]), raw=True)
+        self.create_service(Trigger, "~/reset", self._on_reset)
         diagnostics_timer(self, p["diagnostics_period_s"], self._statuses)
         self._js_layout = flat_layout("sensor_msgs/msg/JointState", self.joint_names)
         self._pd_layout = flat_layout("exo_msgs/msg/PlantDiagnostics", self.joint_names)
