@@ -1,14 +1,13 @@
-"""The one CDR codec of the rig's messages: what the nodes publish and what the bags store.
+"""The one CDR codec of the rig's messages: what the nodes publish and what the bags store
+(why one codec, and rclpy's serialiser's uninitialised padding: docs/BAGS.md, "One codec").
 
 Pure Python (``struct``), no rclpy, no numpy. Plain CDR (XCDR1) as Fast DDS sends it: a
 4-byte encapsulation header, then every value aligned to its size relative to the end of
-that header; zero padding and no trailing bytes, so the bytes are deterministic (rclpy's
-serialiser leaves padding uninitialised).
+that header; zero padding and no trailing bytes, so the bytes are deterministic.
 
 The flat types (:data:`FLAT_TYPES`) hold only a header, strings, a u8/bool and float64/bool
 sequences, so for given strings and lengths every number sits at a fixed offset; the reference
-windows are trajectory_msgs/JointTrajectory. Every other type goes through a general library
-(the bag writer uses rosbags' typestore).
+windows are trajectory_msgs/JointTrajectory; other types: rosbags' typestore, in the bag writer.
 """
 from __future__ import annotations
 
@@ -82,7 +81,7 @@ class FlatMessage:
     int ns), DOUBLES/BOOLS (a sequence of that length), U8 and BOOL field, in order:
     publishing these bytes costs about half of publishing a message object (rclpy converts
     the object field by field). ``decode(data)`` reads them back in one unpack: the values as
-    :meth:`FlatType.walk` gives them, None if ``data`` (at least ``size`` bytes) lacks this
+    :meth:`FlatType.walk` gives them, None if ``data`` (as long as the layout) lacks this
     layout's constant parts.
     """
 
@@ -163,7 +162,6 @@ class FlatMessage:
             else:
                 raise ValueError(f"unknown field kind {kind!r}")
         end_constant()
-        self.size = 4 + size
         env: dict[str, Any] = {"P": struct.Struct("".join(fmt)).pack, "U": struct.Struct("".join(dfmt)).unpack_from}
         env.update({f"C{j}": blob for j, blob in enumerate(blobs)})
         # One generated function each way per layout: the pack call with its constants in
