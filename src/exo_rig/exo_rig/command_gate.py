@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from exo_rig.codec import CdrError, decode_stamped_arrays
-from exo_rig.contract import NS_PER_S
+from exo_rig.contract import seconds_to_ns
 
 REJECT_UNDECODABLE = "undecodable"
 REJECT_NAMES = "bad_names"
@@ -68,7 +68,7 @@ class CommandGate:
             raise ValueError(f"command timeout must be > 0 s, got {command_timeout_s!r}")
         self.limits = tuple(limits)
         self.command_timeout_s = float(command_timeout_s)
-        self.timeout_ns = int(round(command_timeout_s * NS_PER_S))
+        self.timeout_ns = seconds_to_ns(command_timeout_s)
         self._names = list(self.joint_names)
         self._known = frozenset(self.joint_names)
         self._zeros = (0.0,) * n
