@@ -233,9 +233,8 @@ class FlatType:
         fm = self._messages.get(key)
         if fm is None:
             if len(self._messages) > 256:   # messages whose names or lengths keep changing
-                self._messages.clear()
-                self._packers.clear()
-                self._by_length.clear()
+                for cache in (self._messages, self._packers, self._by_length):
+                    cache.clear()
             it = iter(key)
             fm = self._messages[key] = FlatMessage(
                 [(kind, next(it) if kind in _CONSTANT_KINDS else None) for _, kind in self.fields])
