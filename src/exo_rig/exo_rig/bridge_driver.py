@@ -68,13 +68,10 @@ class Driver:
 
 
 class SimulatedDriver(Driver):
-    """A rig to try the bridge without hardware: each joint a damped inertia hanging at 0
-    rad, driven by a torque proportional to ΔP, between end stops at ±π/2.
-
-    J q'' = k_t ΔP − b q' − k q, with ΔP = ((pa − P0a) − (pb − P0b)) / 2, integrated
-    semi-implicitly in 0.1 ms steps over the wall-clock time between two reads: a leg to
-    check signs, units, timing and the safe state with, not the rig's model.
-    """
+    """The template's leg without hardware (what it is for: docs/BRIDGE_CONTRACT.md, "From the
+    template to your own driver"): per joint J q'' = k_t ΔP − b q' − k q, between end stops
+    at ±π/2, with ΔP = ((pa − P0a) − (pb − P0b)) / 2, integrated semi-implicitly in 0.1 ms
+    steps over the wall-clock time between two reads."""
 
     inertia_kg_m2 = 0.1
     damping_n_m_s_per_rad = 1.0
