@@ -338,8 +338,7 @@ class _Loader(yaml.SafeLoader):
     """SafeLoader that also reads ``5e-4`` as a float (YAML 1.2) and refuses duplicate keys."""
 
 
-_Loader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
-_Loader.add_implicit_resolver(
+_Loader.add_implicit_resolver(   # on a copy of SafeLoader's resolvers (PyYAML copies them)
     "tag:yaml.org,2002:float",
     re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
     list("-+0123456789"))
