@@ -568,7 +568,7 @@ def test_open_chunks_reach_the_disk_within_the_chunk_interval(tmp_path):
 
 def test_scan_keeps_whole_messages_of_a_cut_chunk(tmp_path):
     f = tmp_path / "x.mcap"
-    w = McapWriter(f, chunk_size=1 << 20)
+    w = McapWriter(f, chunk_size=1 << 20, chunk_interval_s=0.25)
     sid = w.add_schema("std_msgs/msg/Empty", "ros2msg", b"")
     cid = w.add_channel("/e", "cdr", sid, {})
     for k in range(100):
@@ -588,7 +588,7 @@ def test_scan_keeps_whole_messages_of_a_cut_chunk(tmp_path):
 def test_recover_skips_a_topic_whose_schema_is_not_text(tmp_path):
     """A schema record that is not UTF-8 loses its topic, named in the report, not the bag."""
     f = tmp_path / "x.mcap"
-    w = McapWriter(f, chunk_size=1 << 20)
+    w = McapWriter(f, chunk_size=1 << 20, chunk_interval_s=0.25)
     good = w.add_channel("/e", "cdr", w.add_schema("std_msgs/msg/Empty", "ros2msg", b""), {})
     bad = w.add_channel("/b", "cdr", w.add_schema("std_msgs/msg/Empty", "ros2msg", b"\xff\xfe"), {})
     for k in range(10):

@@ -1,14 +1,7 @@
-"""Low-level MCAP writing and reading for exo_tools.bag (MCAP format version 0).
-
-Writer: chunked, uncompressed (as rosbag2's MCAP plugin writes by default), message indexes
-after each chunk, and a summary section. Schemas and channels go to the file when added and
-every chunk when closed (an unbuffered file descriptor), so a process killed with SIGKILL
-leaves every closed chunk readable by `scan()`. A chunk is closed when it holds `chunk_size`
-bytes or has been open for `chunk_interval_s` (checked at each message and by `flush_if_due()`).
-
-Reader: `McapFile` maps the file and reads the summary with mcap's reader, then the message
-indexes itself; `scan()` walks the records of any file, complete or cut short, and keeps what
-is complete.
+"""Low-level MCAP writing and reading for exo_tools.bag (MCAP format version 0); the records
+written: docs/BAGS.md (Layout). Schemas, channels and each closed chunk go to the file at once
+(an unbuffered file descriptor), so a process killed with SIGKILL leaves every closed chunk
+readable by `scan()`, which walks any file, complete or cut short, and keeps what is complete.
 """
 from __future__ import annotations
 
@@ -42,7 +35,7 @@ _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<BQHIQQ")      # opcode, length, channel, sequence, log, publish
-_CHUNK_HEAD = struct.Struct("<QQQI")      # start, end, uncompressed size, crc
+_CHUNK_HEAD = struct.Struct("<QQQII")     # start, end, uncompressed size, crc, compression length
 MSG_HEAD_SIZE = _MSG_HEAD.size            # 31: message data starts 31 bytes after the opcode
 
 
@@ -65,8 +58,8 @@ def _records(*records) -> bytes:
 class McapWriter:
     """Append-only MCAP writer (see the module doc). Not thread-safe."""
 
-    def __init__(self, path: str | os.PathLike, *, profile: str = "ros2", library: str = "",
-                 chunk_size: int = 256 * 1024, chunk_interval_s: float = 0.25):
+    def __init__(self, path: str | os.PathLike, *, chunk_size: int, chunk_interval_s: float,
+                 profile: str = "ros2", library: str = ""):
         self.path = Path(path)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._pos = 0
@@ -88,8 +81,7 @@ class McapWriter:
         total = sum(len(p) for p in parts)
         written = os.writev(self._fd, parts)
         while written < total:  # short write: write the rest
-            data = b"".join(parts)[written:]
-            written += os.write(self._fd, data)
+            written += os.write(self._fd, b"".join(parts)[written:])
         self._pos += total
 
     def _reset_chunk(self) -> None:
@@ -104,11 +96,10 @@ class McapWriter:
         self._write(_records(self._schemas[-1]))
         return self._schemas[-1].id
 
-    def add_channel(self, topic: str, message_encoding: str, schema_id: int,
-                    metadata: dict[str, str] | None = None) -> int:
+    def add_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
         cid = len(self._channels) + 1
         self._channels.append(Channel(id=cid, schema_id=schema_id, topic=topic,
-                                      message_encoding=message_encoding, metadata=dict(metadata or {})))
+                                      message_encoding=message_encoding, metadata=dict(metadata)))
         self.statistics.channel_message_counts[cid] = 0
         self._write(_records(self._channels[-1]))
         return cid
@@ -144,8 +135,8 @@ class McapWriter:
         times = np.concatenate([np.frombuffer(e, np.uint64)[::2] for e in self._chunk_index.values()])
         t0, t1 = int(times.min()), int(times.max())
         records = bytes(self._chunk)
-        body_head = (_CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records))
-                     + _U32.pack(0) + _U64.pack(len(records)))   # compression "" (none)
+        body_head = (_CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records), 0)   # compression ""
+                     + _U64.pack(len(records)))
         head = _REC.pack(OP_CHUNK, len(body_head) + len(records)) + body_head
         ci = ChunkIndex(message_start_time=t0, message_end_time=t1, chunk_start_offset=self._pos,
                         chunk_length=len(head) + len(records), message_index_offsets={},
@@ -204,14 +195,6 @@ class McapWriter:
 
 
 # ---------------------------------------------------------------------------- reading
-def _read_str(buf, pos: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    end = pos + 4 + n
-    if end > len(buf):
-        raise McapFormatError("string overruns its record")
-    return bytes(buf[pos + 4:end]).decode("utf-8"), end
-
-
 def _parse(record: type, buf, pos: int, length: int):
     """A Schema, Channel or Metadata record from its content buf[pos:pos + length], by mcap."""
     try:
@@ -227,8 +210,11 @@ _DECOMPRESSORS = {"zstd": "zstandard", "lz4": "lz4"}   # chunk compression -> th
 def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> tuple[object, int, int]:
     """The records of the chunk whose content is fbuf[pos:pos + length]: (buf, start, end),
     buf[start:end] (buf = fbuf when uncompressed, else the decompressed bytes)."""
-    _t0, _t1, usize, crc = _CHUNK_HEAD.unpack_from(fbuf, pos)
-    comp, p = _read_str(fbuf, pos + _CHUNK_HEAD.size)
+    _t0, _t1, usize, crc, clen = _CHUNK_HEAD.unpack_from(fbuf, pos)
+    p = pos + _CHUNK_HEAD.size + clen
+    if p + 8 > pos + length:
+        raise McapFormatError("the compression name overruns the chunk record")
+    comp = bytes(fbuf[p - clen:p]).decode("utf-8")
     (rlen,) = _U64.unpack_from(fbuf, p)
     start, end = p + 8, p + 8 + rlen
     if end > pos + length:
@@ -363,9 +349,8 @@ def message_fields(buf, offsets: np.ndarray):
     head = gather(buf, offsets, MSG_HEAD_SIZE).reshape(-1).view(_MSG_HEAD_DTYPE)
     if np.any(head["op"] != OP_MESSAGE):
         raise McapFormatError("a message index points at a record that is not a message")
-    length = head["length"].astype(np.int64)
-    return (head["log_time"].astype(np.int64), head["publish_time"].astype(np.int64),
-            head["sequence"].copy(), np.asarray(offsets, np.int64) + MSG_HEAD_SIZE, length - 22)
+    return (head["log_time"].astype(np.int64), head["publish_time"].astype(np.int64), head["sequence"].copy(),
+            np.asarray(offsets, np.int64) + MSG_HEAD_SIZE, head["length"].astype(np.int64) - 22)
 
 
 @dataclass
