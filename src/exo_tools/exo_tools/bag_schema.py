@@ -1,14 +1,7 @@
-"""Message definitions from the ament index, as rosbag2 puts them into a bag (no rclpy).
-
-Finds `share/<pkg>/msg/<Type>.msg` under AMENT_PREFIX_PATH, then sys.prefix (the venv is an
-ament prefix here). The schema text is what rosbag2 (Jazzy) writes: the type's .msg file, then
-each dependency once, depth first (those of one file sorted, as rosbag2's std::set), each after
-a line of 80 '=' and `MSG: pkg/Type`.
-
-rosbags' typestore, registered from that text, is the general codec: it encodes any type
-exactly (the rig's flat types and reference windows go through the faster exo_rig.codec),
-computes RIHS01 type hashes as ament does (test_bag checks them against the installed .json
-files), and checks that a bag's schema is one of the rig's flat types.
+"""Message definitions from the ament index, as rosbag2 (Jazzy) puts them into a bag (no rclpy;
+the schema text: docs/BAGS.md, Layout; the venv is an ament prefix here). rosbags' typestore,
+registered from that text, encodes any type, computes RIHS01 type hashes and checks that a
+bag's schema is one of the rig's flat types (docs/BAGS.md, One codec).
 """
 from __future__ import annotations
 
