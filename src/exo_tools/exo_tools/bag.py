@@ -6,14 +6,15 @@ from the bag's embedded schema (mcap_ros2), and loaded by numpy for the flat typ
 """
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from contextlib import nullcontext
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass, make_dataclass
 from pathlib import Path
-from typing import Any, NamedTuple, Self
+from typing import Any, NamedTuple
 
 import numpy as np
 import yaml
@@ -124,11 +125,7 @@ class Qos(TopicQos):
         return f"{self.reliability}, {hist}, {self.durability}"
 
 
-_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-
-
-def _load_yaml(text: str) -> Any:
-    return yaml.load(text, Loader=_YAML_LOADER)  # noqa: S506 - a safe loader
+_load_yaml = functools.partial(yaml.load, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
 
 
 def _dump_yaml(data: Any) -> str:
@@ -294,11 +291,8 @@ def _trajectory_encoder(general):
     return encode
 
 
-class _Closing:
+class _Closing(AbstractContextManager):
     """``with`` support: ``close()`` on leaving the block (also on an exception)."""
-
-    def __enter__(self) -> Self:
-        return self
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
@@ -523,11 +517,6 @@ class TopicInfo:
     type_hash: str
     serialization_format: str = "cdr"
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "type": self.type_name, "count": self.count,
-                "qos": [q.to_rosbag2() for q in self.qos], "type_hash": self.type_hash,
-                "serialization_format": self.serialization_format}
-
 
 class BagMessage(NamedTuple):
     topic: str
@@ -625,12 +614,10 @@ class BagReader(_Closing):
                 qos = (qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
                        or qos_list_from_yaml(listed_topic.get("offered_qos_profiles")))
                 thash = ch.metadata.get("topic_type_hash") or listed_topic.get("type_description_hash", "")
-                prev = topics.get(ch.topic)
-                count = int(counts.get(cid, 0)) + (prev.count if prev else 0)
-                if prev is not None:
-                    type_name = prev.type_name
-                    qos = prev.qos or qos
-                    thash = prev.type_hash or thash
+                count = int(counts.get(cid, 0))
+                if (prev := topics.get(ch.topic)) is not None:   # the topic in an earlier file
+                    type_name, count, qos, thash = (prev.type_name, prev.count + count,
+                                                    prev.qos or qos, prev.type_hash or thash)
                 topics[ch.topic] = TopicInfo(ch.topic, type_name, count, qos, thash, ch.message_encoding)
             self._channels.append((mf, by_topic))
         self.topics: dict[str, TopicInfo] = topics
@@ -658,7 +645,10 @@ class BagReader(_Closing):
             "start_ns": self.start_ns,
             "end_ns": self.end_ns,
             "duration_s": self.duration_ns / 1e9,
-            "topics": [t.to_dict() for t in sorted(self.topics.values(), key=lambda t: t.name)],
+            "topics": [{"name": t.name, "type": t.type_name, "count": t.count,
+                        "qos": [q.to_rosbag2() for q in t.qos], "type_hash": t.type_hash,
+                        "serialization_format": t.serialization_format}
+                       for t in sorted(self.topics.values(), key=lambda t: t.name)],
         }
 
     def topic_span_ns(self, name: str) -> tuple[int, int] | None:
