@@ -51,11 +51,14 @@ class BagError(Exception):
 
 
 # ---------------------------------------------------------------------------- QoS
-_HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
-_RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"}
-_DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available"}
-_LIVELINESS = {0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "manual_by_topic",
-               4: "unknown", 5: "best_available"}
+_POLICIES = {
+    "reliability": {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"},
+    "durability": {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available"},
+    "history": {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"},
+    "liveliness": {0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "manual_by_topic",
+                   4: "unknown", 5: "best_available"},
+}
+_DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
 
 
 def _duration_to_yaml(ns: int | None) -> dict[str, int]:
@@ -106,18 +109,12 @@ class Qos(TopicQos):
 
     @classmethod
     def from_rosbag2(cls, d: Mapping[str, Any]) -> Qos:
-        """From a rosbag2 QoS mapping: version 9 (strings) or 8 and older (integers)."""
-        return cls(
-            reliability=_policy(d.get("reliability"), _RELIABILITY, "reliable"),
-            durability=_policy(d.get("durability"), _DURABILITY, "volatile"),
-            history=_policy(d.get("history"), _HISTORY, "keep_last"),
-            depth=int(d.get("depth", 0) or 0),
-            liveliness=_policy(d.get("liveliness"), _LIVELINESS, "automatic"),
-            deadline_ns=_duration_from_yaml(d.get("deadline")),
-            lifespan_ns=_duration_from_yaml(d.get("lifespan")),
-            liveliness_lease_duration_ns=_duration_from_yaml(d.get("liveliness_lease_duration")),
-            avoid_ros_namespace_conventions=bool(d.get("avoid_ros_namespace_conventions", False)),
-        )
+        """From a rosbag2 QoS mapping: version 9 (strings) or 8 and older (integers); a policy
+        the mapping lacks gets the field's default."""
+        return cls(**{k: _policy(d.get(k), table, getattr(cls, k)) for k, table in _POLICIES.items()},
+                   **{f"{k}_ns": _duration_from_yaml(d.get(k)) for k in _DURATIONS},
+                   depth=int(d.get("depth", 0) or 0),
+                   avoid_ros_namespace_conventions=bool(d.get("avoid_ros_namespace_conventions", False)))
 
     def describe(self) -> str:
         """Short text, e.g. "reliable, keep_last 100, volatile"."""
@@ -308,7 +305,6 @@ def _flat_layout(type_name: str, definition: str) -> FlatType | None:
 # ---------------------------------------------------------------------------- writer
 @dataclass
 class _TopicState:
-    name: str
     type_name: str
     qos: list[Qos]
     type_hash: str
@@ -397,7 +393,7 @@ class BagWriter(_Closing):
             meta = {"offered_qos_profiles": _dump_yaml([q.to_rosbag2() for q in profiles]).strip(),
                     "topic_type_hash": thash}
             cid = self._mcap.add_channel(name, "cdr", sid, meta)
-            self._topics[name] = _TopicState(name, type_name, profiles, thash, cid, encode)
+            self._topics[name] = _TopicState(type_name, profiles, thash, cid, encode)
 
     def add_standard_topics(self, names: Iterable[str] | None = None) -> None:
         """Add topics of the rig's contract (all of them when names is None)."""
@@ -469,11 +465,11 @@ class BagWriter(_Closing):
             "starting_time": {"nanoseconds_since_epoch": int(start)},
             "message_count": int(st.message_count),
             "topics_with_message_count": [
-                {"topic_metadata": {"name": t.name, "type": t.type_name, "serialization_format": "cdr",
+                {"topic_metadata": {"name": name, "type": t.type_name, "serialization_format": "cdr",
                                     "offered_qos_profiles": [q.to_rosbag2() for q in t.qos],
                                     "type_description_hash": t.type_hash},
                  "message_count": int(counts.get(t.channel_id, 0))}
-                for t in self._topics.values()],
+                for name, t in self._topics.items()],
             "compression_format": "",
             "compression_mode": "",
             "relative_file_paths": [rel],
