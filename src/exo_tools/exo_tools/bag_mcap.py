@@ -30,11 +30,11 @@ MAGIC = b"\x89MCAP0\r\n"
 OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
 OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX = 0x08, 0x0B, 0x0C, 0x0D
 
-_U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<BQHIQQ")      # opcode, length, channel, sequence, log, publish
+_INDEX_HEAD = struct.Struct("<BQHI")      # message index: opcode, length, channel, entries' bytes
 _CHUNK_HEAD = struct.Struct("<QQQII")     # start, end, uncompressed size, crc, compression length
 MSG_HEAD_SIZE = _MSG_HEAD.size            # 31: message data starts 31 bytes after the opcode
 
@@ -145,8 +145,8 @@ class McapWriter:
         pos = ci.chunk_start_offset + ci.chunk_length
         indexes = []
         for cid, entries in self._chunk_index.items():   # (hand-written: the hot path)
-            indexes.append(_REC.pack(OP_MESSAGE_INDEX, 6 + len(entries) * 8) + _U16.pack(cid)
-                           + _U32.pack(len(entries) * 8) + entries.tobytes())
+            size = len(entries) * 8
+            indexes.append(_INDEX_HEAD.pack(OP_MESSAGE_INDEX, 6 + size, cid, size) + entries.tobytes())
             ci.message_index_offsets[cid] = pos + ci.message_index_length
             ci.message_index_length += len(indexes[-1])
         self._write(head, records, *indexes)
@@ -312,11 +312,10 @@ class McapFile:
                 base += end - start
             for cid in wanted:
                 ipos = ci.message_index_offsets[cid]
-                op, length = _REC.unpack_from(self.buf, ipos)
+                op, _length, _cid, n = _INDEX_HEAD.unpack_from(self.buf, ipos)
                 if op != OP_MESSAGE_INDEX:
                     raise McapFormatError(f"{self.path}: bad message index offset")
-                (n,) = _U32.unpack_from(self.buf, ipos + 9 + 2)
-                entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + 9 + 6)
+                entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + _INDEX_HEAD.size)
                 parts_off.append(entries[1::2].astype(np.int64) + origin)
                 parts_ch.append(np.full(n // 16, cid, dtype=np.uint16))
         return (b"".join(joined) if compressed else self.buf,
