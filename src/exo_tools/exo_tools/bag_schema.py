@@ -79,7 +79,6 @@ def _resolve(base: str, package: str) -> str:
 @functools.cache
 def message_definition(type_name: str) -> str:
     """The full `ros2msg` schema text of a message type, as rosbag2 (Jazzy) writes it."""
-    pkg, _, name = normalize_type_name(type_name).split("/")
     seen: set[str] = set()   # each dependency once: the recursion ends
 
     def append(short: str) -> str:
@@ -93,7 +92,7 @@ def message_definition(type_name: str) -> str:
                 out += "\n" + DELIMITER + "\n" + "MSG: " + dep + "\n" + append(dep)
         return out
 
-    return append(f"{pkg}/{name}")
+    return append(normalize_type_name(type_name))
 
 
 # ---------------------------------------------------------------------------- typestore
