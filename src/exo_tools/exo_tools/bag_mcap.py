@@ -72,7 +72,6 @@ class McapWriter:
                                      message_end_time=0, channel_message_counts={})
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[mcap_records.MetadataIndex] = []
-        self._finished = False
         self._reset_chunk()
         self._write(MAGIC + _records(mcap_records.Header(profile=profile, library=library)))
 
@@ -160,15 +159,12 @@ class McapWriter:
     def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
         self.flush()
         rec = _records(Metadata(name=name, metadata=metadata))
-        index = mcap_records.MetadataIndex(offset=self._pos, length=len(rec), name=name)
-        self._metadata_indexes.append(index)
+        self._metadata_indexes.append(mcap_records.MetadataIndex(offset=self._pos, length=len(rec), name=name))
         self._write(rec)
         self.statistics.metadata_count += 1
 
     def finish(self) -> None:
-        """Write the last chunk, the summary and the footer, and close the file."""
-        if self._finished:
-            return
+        """Write the last chunk, the summary and the footer, and close the file (once)."""
         self.flush()
         self._write(_records(mcap_records.DataEnd(data_section_crc=0)))
         summary_start = self._pos
@@ -191,7 +187,6 @@ class McapWriter:
         crc = zlib.crc32(summary + footer_head)
         self._write(summary, footer_head, _U32.pack(crc), MAGIC)
         os.close(self._fd)
-        self._finished = True
 
 
 # ---------------------------------------------------------------------------- reading
@@ -268,30 +263,27 @@ class McapFile:
         self.channels: dict[int, Channel] = dict(summary.channels)
         self.chunk_indexes: list[ChunkIndex] = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
         self.statistics: Statistics | None = summary.statistics
+        self._scanned: ScanResult | None = None
         if (self.statistics is None or not self.chunk_indexes and self.statistics.message_count
                 or not all(ci.message_index_offsets for ci in self.chunk_indexes)):
-            self._fill_from_scan()   # no statistics or no (message) indexes: a foreign writer
-
-    def _fill_from_scan(self) -> None:
-        result = scan(self.buf)
-        self.schemas.update(result.schemas)
-        self.channels.update(result.channels)
-        cids, n = np.unique(result.message_channels, return_counts=True)
-        times = result.message_log_times
-        self.statistics = Statistics(
-            message_count=len(times), schema_count=len(self.schemas), channel_count=len(self.channels),
-            attachment_count=0, metadata_count=len(self.metadata), chunk_count=0,
-            message_start_time=int(times.min()) if len(times) else 0,
-            message_end_time=int(times.max()) if len(times) else 0,
-            channel_message_counts=dict(zip(cids.tolist(), n.tolist())))
-        self._scanned = result
+            # no statistics or no (message) indexes: a foreign writer; every record read
+            result = self._scanned = scan(buf)
+            self.schemas.update(result.schemas)
+            self.channels.update(result.channels)
+            cids, n = np.unique(result.message_channels, return_counts=True)
+            times = result.message_log_times
+            self.statistics = Statistics(
+                message_count=len(times), schema_count=len(self.schemas),
+                channel_count=len(self.channels), attachment_count=0, metadata_count=len(self.metadata),
+                chunk_count=0, message_start_time=int(times.min()) if len(times) else 0,
+                message_end_time=int(times.max()) if len(times) else 0,
+                channel_message_counts=dict(zip(cids.tolist(), n.tolist())))
 
     def message_locations(self, channel_ids: set[int]):
         """(buffer, record offsets (int64), channel ids (uint16)) of the messages on `channel_ids`,
         in file order; the offsets point at the opcode bytes in `buffer` (the file map when the
         chunks are uncompressed, else the decompressed chunks joined)."""
-        scanned = getattr(self, "_scanned", None)
-        if scanned is not None:
+        if (scanned := self._scanned) is not None:
             sel = np.isin(scanned.message_channels, list(channel_ids))
             return scanned.buf, scanned.message_offsets[sel], scanned.message_channels[sel]
         compressed = any(ci.compression for ci in self.chunk_indexes)
