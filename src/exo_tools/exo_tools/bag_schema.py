@@ -18,8 +18,10 @@ __all__ = [
 
 DELIMITER = "=" * 80
 
-_BUILTIN_TYPES = frozenset(("bool", "byte", "char", "octet", "int8", "uint8", "int16", "uint16", "int32",
-                            "uint32", "int64", "uint64", "float32", "float64", "string", "wstring"))
+_NUMPY_TYPES = {"bool": "?", "byte": "u1", "char": "u1", "octet": "u1", "int8": "i1",
+                "uint8": "u1", "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4",
+                "int64": "<i8", "uint64": "<u8", "float32": "<f4", "float64": "<f8"}
+_BUILTIN_TYPES = frozenset((*_NUMPY_TYPES, "string", "wstring"))
 
 
 class SchemaError(Exception):
@@ -147,11 +149,6 @@ def flat_kinds(type_name: str, definition: str) -> tuple[tuple[str, str], ...] |
             return None
         out.append((name, kind))
     return tuple(out)
-
-
-_NUMPY_TYPES = {"bool": "?", "byte": "u1", "char": "u1", "octet": "u1", "int8": "i1",
-                "uint8": "u1", "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4",
-                "int64": "<i8", "uint64": "<u8", "float32": "<f4", "float64": "<f8"}
 
 
 def encoder(type_name: str, definition: str | None = None):
