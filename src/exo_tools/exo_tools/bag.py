@@ -782,9 +782,9 @@ def _arrays_class(class_name: str, type_name: str) -> type:
     string -> the tuple of its distinct values)."""
     fields = [(name, tuple if kind == codec.STRING else np.ndarray)
               for name, kind in codec.FLAT_TYPES[type_name] if kind not in (codec.HEADER, codec.STRINGS)]
-    cls = make_dataclass(class_name, fields, bases=(_Stamped,), frozen=True)
+    cls = make_dataclass(class_name, fields, bases=(_Stamped,), namespace={"type_name": type_name},
+                         frozen=True)
     cls.__module__ = __name__
-    cls.type_name = type_name
     return cls
 
 

@@ -72,9 +72,8 @@ def _recover(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[
 
     progress(f"recovering {args.broken} -> {args.out}")
     report = recover(args.broken, args.out, overwrite=args.overwrite)
-    out = dict(report, start=_iso(report["start_ns"]), end=_iso(report["end_ns"]))
     progress(f"recovered {report['message_count']} messages over {report['duration_s']:.3f} s into {args.out}")
-    return out
+    return dict(report, start=_iso(report["start_ns"]), end=_iso(report["end_ns"]))
 
 
 def run(args: argparse.Namespace, progress: Callable[[str], None]) -> dict[str, Any]:
