@@ -139,15 +139,12 @@ def _serialized_metadata(records: Mapping[str, Mapping[str, str]]) -> dict | Non
 
 
 def qos_list_from_yaml(text: Any) -> list[Qos]:
-    """Parse `offered_qos_profiles` (YAML text or an already loaded list)."""
-    if not text:
-        return []
+    """Parse `offered_qos_profiles` (YAML text or an already loaded list; empty: [])."""
     try:
         items = _load_yaml(text) if isinstance(text, str) else text
     except yaml.YAMLError as err:
         raise BagError(f"offered_qos_profiles is not YAML: {err}") from None
-    items = items if isinstance(items, list) else []
-    return [Qos.from_rosbag2(item) for item in items if isinstance(item, Mapping)]
+    return [Qos.from_rosbag2(i) for i in items if isinstance(i, Mapping)] if isinstance(items, list) else []
 
 
 @dataclass(frozen=True)
@@ -540,7 +537,26 @@ class BagReader(_Closing):
         self.mcap_path = files[0]
         if self.metadata is None:
             self.metadata = _serialized_metadata(self._files[0].metadata)
-        self._build_topics()
+        listed = (self.metadata or {}).get("topics_with_message_count") or []   # QoS/hash a channel lacks
+        meta_topics = {tm.get("name"): tm for tm in (t.get("topic_metadata", {}) for t in listed)}
+        self.topics: dict[str, TopicInfo] = {}
+        self._channels: list[tuple[McapFile, dict[str, list[int]]]] = []
+        for mf in self._files:
+            by_topic: dict[str, list[int]] = {}
+            counts = mf.statistics.channel_message_counts if mf.statistics else {}
+            for cid, ch in sorted(mf.channels.items()):
+                type_name = getattr(mf.schemas.get(ch.schema_id), "name", "")
+                by_topic.setdefault(ch.topic, []).append(cid)
+                listed_topic = meta_topics.get(ch.topic, {})
+                qos = (qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
+                       or qos_list_from_yaml(listed_topic.get("offered_qos_profiles")))
+                thash = ch.metadata.get("topic_type_hash") or listed_topic.get("type_description_hash", "")
+                count = int(counts.get(cid, 0))
+                if (prev := self.topics.get(ch.topic)) is not None:   # the topic in an earlier file
+                    type_name, count, qos, thash = (prev.type_name, prev.count + count,
+                                                    prev.qos or qos, prev.type_hash or thash)
+                self.topics[ch.topic] = TopicInfo(ch.topic, type_name, count, qos, thash, ch.message_encoding)
+            self._channels.append((mf, by_topic))
         self.message_count = sum(t.count for t in self.topics.values())
         stats = [mf.statistics for mf in self._files if mf.statistics and mf.statistics.message_count]
         self.start_ns = min((st.message_start_time for st in stats), default=0)
@@ -593,30 +609,6 @@ class BagReader(_Closing):
             mf.close()
             raise BagError(f"{f} is an MCAP file of profile {mf.profile!r}, not a ROS 2 bag")
         return mf
-
-    def _build_topics(self) -> None:
-        listed = (self.metadata or {}).get("topics_with_message_count") or []
-        meta_topics = {tm.get("name"): tm for tm in (t.get("topic_metadata", {}) for t in listed)}
-        topics: dict[str, TopicInfo] = {}
-        self._channels: list[tuple[McapFile, dict[str, list[int]]]] = []
-        for mf in self._files:
-            by_topic: dict[str, list[int]] = {}
-            counts = mf.statistics.channel_message_counts if mf.statistics else {}
-            for cid, ch in sorted(mf.channels.items()):
-                schema = mf.schemas.get(ch.schema_id)
-                type_name = schema.name if schema else ""
-                by_topic.setdefault(ch.topic, []).append(cid)
-                listed_topic = meta_topics.get(ch.topic, {})
-                qos = (qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
-                       or qos_list_from_yaml(listed_topic.get("offered_qos_profiles")))
-                thash = ch.metadata.get("topic_type_hash") or listed_topic.get("type_description_hash", "")
-                count = int(counts.get(cid, 0))
-                if (prev := topics.get(ch.topic)) is not None:   # the topic in an earlier file
-                    type_name, count, qos, thash = (prev.type_name, prev.count + count,
-                                                    prev.qos or qos, prev.type_hash or thash)
-                topics[ch.topic] = TopicInfo(ch.topic, type_name, count, qos, thash, ch.message_encoding)
-            self._channels.append((mf, by_topic))
-        self.topics: dict[str, TopicInfo] = topics
 
     def topic(self, name: str, type_name: str | None = None) -> TopicInfo:
         """The topic `name`; BagError if it is missing or (type_name given) of another type."""
@@ -672,8 +664,7 @@ class BagReader(_Closing):
 
     def _decoder(self, mf: McapFile, cid: int):
         key = (id(mf), cid)
-        dec = self._decoders.get(key)
-        if dec is None:
+        if key not in self._decoders:
             from mcap_ros2.decoder import DecoderFactory
 
             ch = mf.channels[cid]
@@ -687,7 +678,7 @@ class BagReader(_Closing):
             if dec is None:
                 raise BagError(f"bag {self.path}: topic {ch.topic} is not CDR with a ros2msg schema")
             self._decoders[key] = dec
-        return dec
+        return self._decoders[key]
 
     def messages(self, topics: Iterable[str] | None = None, *, raw: bool = False) -> Iterator[BagMessage]:
         """Messages of `topics` (all when None) in log-time order, decoded from the bag's schema

@@ -3,8 +3,7 @@
 Messages of equal length whose strings and sequence counts equal the first one's share its
 byte layout (one :meth:`exo_rig.codec.FlatType.walk` tells where each field sits), so each
 numeric field is a strided view of an N x L byte matrix; messages that differ (other names,
-an empty array, another frame_id of the same length) get their own walk. A 30 s bag loads in
-a tenth of a second (docs/BAGS.md compares rosbags and mcap_ros2).
+an empty array, another frame_id of the same length) get their own walk (speed: docs/BAGS.md).
 """
 from __future__ import annotations
 

@@ -5,6 +5,7 @@ readable by `scan()`, which walks any file, complete or cut short, and keeps wha
 """
 from __future__ import annotations
 
+import contextlib
 import io
 import mmap
 import os
@@ -315,10 +316,8 @@ class McapFile:
                 np.concatenate([np.zeros(0, np.uint16), *parts_ch]))
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(BufferError, ValueError):  # views still alive: the map goes with them
             self.buf.close()
-        except (BufferError, ValueError):  # views still alive: the map goes with them
-            pass
 
 
 _MSG_HEAD_DTYPE = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
