@@ -6,14 +6,15 @@ from the bag's embedded schema (mcap_ros2), and loaded by numpy for the flat typ
 """
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from contextlib import nullcontext
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass, make_dataclass
 from pathlib import Path
-from typing import Any, NamedTuple, Self
+from typing import Any, NamedTuple
 
 import numpy as np
 import yaml
@@ -50,11 +51,14 @@ class BagError(Exception):
 
 
 # ---------------------------------------------------------------------------- QoS
-_HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
-_RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"}
-_DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available"}
-_LIVELINESS = {0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "manual_by_topic",
-               4: "unknown", 5: "best_available"}
+_POLICIES = {
+    "reliability": {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"},
+    "durability": {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available"},
+    "history": {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"},
+    "liveliness": {0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "manual_by_topic",
+                   4: "unknown", 5: "best_available"},
+}
+_DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
 
 
 def _duration_to_yaml(ns: int | None) -> dict[str, int]:
@@ -105,18 +109,12 @@ class Qos(TopicQos):
 
     @classmethod
     def from_rosbag2(cls, d: Mapping[str, Any]) -> Qos:
-        """From a rosbag2 QoS mapping: version 9 (strings) or 8 and older (integers)."""
-        return cls(
-            reliability=_policy(d.get("reliability"), _RELIABILITY, "reliable"),
-            durability=_policy(d.get("durability"), _DURABILITY, "volatile"),
-            history=_policy(d.get("history"), _HISTORY, "keep_last"),
-            depth=int(d.get("depth", 0) or 0),
-            liveliness=_policy(d.get("liveliness"), _LIVELINESS, "automatic"),
-            deadline_ns=_duration_from_yaml(d.get("deadline")),
-            lifespan_ns=_duration_from_yaml(d.get("lifespan")),
-            liveliness_lease_duration_ns=_duration_from_yaml(d.get("liveliness_lease_duration")),
-            avoid_ros_namespace_conventions=bool(d.get("avoid_ros_namespace_conventions", False)),
-        )
+        """From a rosbag2 QoS mapping: version 9 (strings) or 8 and older (integers); a policy
+        the mapping lacks gets the field's default."""
+        return cls(**{k: _policy(d.get(k), table, getattr(cls, k)) for k, table in _POLICIES.items()},
+                   **{f"{k}_ns": _duration_from_yaml(d.get(k)) for k in _DURATIONS},
+                   depth=int(d.get("depth", 0) or 0),
+                   avoid_ros_namespace_conventions=bool(d.get("avoid_ros_namespace_conventions", False)))
 
     def describe(self) -> str:
         """Short text, e.g. "reliable, keep_last 100, volatile"."""
@@ -124,11 +122,7 @@ class Qos(TopicQos):
         return f"{self.reliability}, {hist}, {self.durability}"
 
 
-_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-
-
-def _load_yaml(text: str) -> Any:
-    return yaml.load(text, Loader=_YAML_LOADER)  # noqa: S506 - a safe loader
+_load_yaml = functools.partial(yaml.load, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
 
 
 def _dump_yaml(data: Any) -> str:
@@ -145,15 +139,12 @@ def _serialized_metadata(records: Mapping[str, Mapping[str, str]]) -> dict | Non
 
 
 def qos_list_from_yaml(text: Any) -> list[Qos]:
-    """Parse `offered_qos_profiles` (YAML text or an already loaded list)."""
-    if not text:
-        return []
+    """Parse `offered_qos_profiles` (YAML text or an already loaded list; empty: [])."""
     try:
         items = _load_yaml(text) if isinstance(text, str) else text
     except yaml.YAMLError as err:
         raise BagError(f"offered_qos_profiles is not YAML: {err}") from None
-    items = items if isinstance(items, list) else []
-    return [Qos.from_rosbag2(item) for item in items if isinstance(item, Mapping)]
+    return [Qos.from_rosbag2(i) for i in items if isinstance(i, Mapping)] if isinstance(items, list) else []
 
 
 @dataclass(frozen=True)
@@ -294,11 +285,8 @@ def _trajectory_encoder(general):
     return encode
 
 
-class _Closing:
+class _Closing(AbstractContextManager):
     """``with`` support: ``close()`` on leaving the block (also on an exception)."""
-
-    def __enter__(self) -> Self:
-        return self
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
@@ -314,7 +302,6 @@ def _flat_layout(type_name: str, definition: str) -> FlatType | None:
 # ---------------------------------------------------------------------------- writer
 @dataclass
 class _TopicState:
-    name: str
     type_name: str
     qos: list[Qos]
     type_hash: str
@@ -403,7 +390,7 @@ class BagWriter(_Closing):
             meta = {"offered_qos_profiles": _dump_yaml([q.to_rosbag2() for q in profiles]).strip(),
                     "topic_type_hash": thash}
             cid = self._mcap.add_channel(name, "cdr", sid, meta)
-            self._topics[name] = _TopicState(name, type_name, profiles, thash, cid, encode)
+            self._topics[name] = _TopicState(type_name, profiles, thash, cid, encode)
 
     def add_standard_topics(self, names: Iterable[str] | None = None) -> None:
         """Add topics of the rig's contract (all of them when names is None)."""
@@ -475,11 +462,11 @@ class BagWriter(_Closing):
             "starting_time": {"nanoseconds_since_epoch": int(start)},
             "message_count": int(st.message_count),
             "topics_with_message_count": [
-                {"topic_metadata": {"name": t.name, "type": t.type_name, "serialization_format": "cdr",
+                {"topic_metadata": {"name": name, "type": t.type_name, "serialization_format": "cdr",
                                     "offered_qos_profiles": [q.to_rosbag2() for q in t.qos],
                                     "type_description_hash": t.type_hash},
                  "message_count": int(counts.get(t.channel_id, 0))}
-                for t in self._topics.values()],
+                for name, t in self._topics.items()],
             "compression_format": "",
             "compression_mode": "",
             "relative_file_paths": [rel],
@@ -523,11 +510,6 @@ class TopicInfo:
     type_hash: str
     serialization_format: str = "cdr"
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "type": self.type_name, "count": self.count,
-                "qos": [q.to_rosbag2() for q in self.qos], "type_hash": self.type_hash,
-                "serialization_format": self.serialization_format}
-
 
 class BagMessage(NamedTuple):
     topic: str
@@ -555,7 +537,26 @@ class BagReader(_Closing):
         self.mcap_path = files[0]
         if self.metadata is None:
             self.metadata = _serialized_metadata(self._files[0].metadata)
-        self._build_topics()
+        listed = (self.metadata or {}).get("topics_with_message_count") or []   # QoS/hash a channel lacks
+        meta_topics = {tm.get("name"): tm for tm in (t.get("topic_metadata", {}) for t in listed)}
+        self.topics: dict[str, TopicInfo] = {}
+        self._channels: list[tuple[McapFile, dict[str, list[int]]]] = []
+        for mf in self._files:
+            by_topic: dict[str, list[int]] = {}
+            counts = mf.statistics.channel_message_counts if mf.statistics else {}
+            for cid, ch in sorted(mf.channels.items()):
+                type_name = getattr(mf.schemas.get(ch.schema_id), "name", "")
+                by_topic.setdefault(ch.topic, []).append(cid)
+                listed_topic = meta_topics.get(ch.topic, {})
+                qos = (qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
+                       or qos_list_from_yaml(listed_topic.get("offered_qos_profiles")))
+                thash = ch.metadata.get("topic_type_hash") or listed_topic.get("type_description_hash", "")
+                count = int(counts.get(cid, 0))
+                if (prev := self.topics.get(ch.topic)) is not None:   # the topic in an earlier file
+                    type_name, count, qos, thash = (prev.type_name, prev.count + count,
+                                                    prev.qos or qos, prev.type_hash or thash)
+                self.topics[ch.topic] = TopicInfo(ch.topic, type_name, count, qos, thash, ch.message_encoding)
+            self._channels.append((mf, by_topic))
         self.message_count = sum(t.count for t in self.topics.values())
         stats = [mf.statistics for mf in self._files if mf.statistics and mf.statistics.message_count]
         self.start_ns = min((st.message_start_time for st in stats), default=0)
@@ -609,32 +610,6 @@ class BagReader(_Closing):
             raise BagError(f"{f} is an MCAP file of profile {mf.profile!r}, not a ROS 2 bag")
         return mf
 
-    def _build_topics(self) -> None:
-        listed = (self.metadata or {}).get("topics_with_message_count") or []
-        meta_topics = {tm.get("name"): tm for tm in (t.get("topic_metadata", {}) for t in listed)}
-        topics: dict[str, TopicInfo] = {}
-        self._channels: list[tuple[McapFile, dict[str, list[int]]]] = []
-        for mf in self._files:
-            by_topic: dict[str, list[int]] = {}
-            counts = mf.statistics.channel_message_counts if mf.statistics else {}
-            for cid, ch in sorted(mf.channels.items()):
-                schema = mf.schemas.get(ch.schema_id)
-                type_name = schema.name if schema else ""
-                by_topic.setdefault(ch.topic, []).append(cid)
-                listed_topic = meta_topics.get(ch.topic, {})
-                qos = (qos_list_from_yaml(ch.metadata.get("offered_qos_profiles", ""))
-                       or qos_list_from_yaml(listed_topic.get("offered_qos_profiles")))
-                thash = ch.metadata.get("topic_type_hash") or listed_topic.get("type_description_hash", "")
-                prev = topics.get(ch.topic)
-                count = int(counts.get(cid, 0)) + (prev.count if prev else 0)
-                if prev is not None:
-                    type_name = prev.type_name
-                    qos = prev.qos or qos
-                    thash = prev.type_hash or thash
-                topics[ch.topic] = TopicInfo(ch.topic, type_name, count, qos, thash, ch.message_encoding)
-            self._channels.append((mf, by_topic))
-        self.topics: dict[str, TopicInfo] = topics
-
     def topic(self, name: str, type_name: str | None = None) -> TopicInfo:
         """The topic `name`; BagError if it is missing or (type_name given) of another type."""
         info = self.topics.get(name)
@@ -658,7 +633,10 @@ class BagReader(_Closing):
             "start_ns": self.start_ns,
             "end_ns": self.end_ns,
             "duration_s": self.duration_ns / 1e9,
-            "topics": [t.to_dict() for t in sorted(self.topics.values(), key=lambda t: t.name)],
+            "topics": [{"name": t.name, "type": t.type_name, "count": t.count,
+                        "qos": [q.to_rosbag2() for q in t.qos], "type_hash": t.type_hash,
+                        "serialization_format": t.serialization_format}
+                       for t in sorted(self.topics.values(), key=lambda t: t.name)],
         }
 
     def topic_span_ns(self, name: str) -> tuple[int, int] | None:
@@ -686,8 +664,7 @@ class BagReader(_Closing):
 
     def _decoder(self, mf: McapFile, cid: int):
         key = (id(mf), cid)
-        dec = self._decoders.get(key)
-        if dec is None:
+        if key not in self._decoders:
             from mcap_ros2.decoder import DecoderFactory
 
             ch = mf.channels[cid]
@@ -701,7 +678,7 @@ class BagReader(_Closing):
             if dec is None:
                 raise BagError(f"bag {self.path}: topic {ch.topic} is not CDR with a ros2msg schema")
             self._decoders[key] = dec
-        return dec
+        return self._decoders[key]
 
     def messages(self, topics: Iterable[str] | None = None, *, raw: bool = False) -> Iterator[BagMessage]:
         """Messages of `topics` (all when None) in log-time order, decoded from the bag's schema
@@ -796,9 +773,9 @@ def _arrays_class(class_name: str, type_name: str) -> type:
     string -> the tuple of its distinct values)."""
     fields = [(name, tuple if kind == codec.STRING else np.ndarray)
               for name, kind in codec.FLAT_TYPES[type_name] if kind not in (codec.HEADER, codec.STRINGS)]
-    cls = make_dataclass(class_name, fields, bases=(_Stamped,), frozen=True)
+    cls = make_dataclass(class_name, fields, bases=(_Stamped,), namespace={"type_name": type_name},
+                         frozen=True)
     cls.__module__ = __name__
-    cls.type_name = type_name
     return cls
 
 

@@ -1,17 +1,11 @@
-"""Low-level MCAP writing and reading for exo_tools.bag (MCAP format version 0).
-
-Writer: chunked, uncompressed (as rosbag2's MCAP plugin writes by default), message indexes
-after each chunk, and a summary section. Schemas and channels go to the file when added and
-every chunk when closed (an unbuffered file descriptor), so a process killed with SIGKILL
-leaves every closed chunk readable by `scan()`. A chunk is closed when it holds `chunk_size`
-bytes or has been open for `chunk_interval_s` (checked at each message and by `flush_if_due()`).
-
-Reader: `McapFile` maps the file and reads the summary with mcap's reader, then the message
-indexes itself; `scan()` walks the records of any file, complete or cut short, and keeps what
-is complete.
+"""Low-level MCAP writing and reading for exo_tools.bag (MCAP format version 0); the records
+written: docs/BAGS.md (Layout). Schemas, channels and each closed chunk go to the file at once
+(an unbuffered file descriptor), so a process killed with SIGKILL leaves every closed chunk
+readable by `scan()`, which walks any file, complete or cut short, and keeps what is complete.
 """
 from __future__ import annotations
 
+import contextlib
 import io
 import mmap
 import os
@@ -37,12 +31,12 @@ MAGIC = b"\x89MCAP0\r\n"
 OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
 OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX = 0x08, 0x0B, 0x0C, 0x0D
 
-_U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
 _MSG_HEAD = struct.Struct("<BQHIQQ")      # opcode, length, channel, sequence, log, publish
-_CHUNK_HEAD = struct.Struct("<QQQI")      # start, end, uncompressed size, crc
+_INDEX_HEAD = struct.Struct("<BQHI")      # message index: opcode, length, channel, entries' bytes
+_CHUNK_HEAD = struct.Struct("<QQQII")     # start, end, uncompressed size, crc, compression length
 MSG_HEAD_SIZE = _MSG_HEAD.size            # 31: message data starts 31 bytes after the opcode
 
 
@@ -65,8 +59,8 @@ def _records(*records) -> bytes:
 class McapWriter:
     """Append-only MCAP writer (see the module doc). Not thread-safe."""
 
-    def __init__(self, path: str | os.PathLike, *, profile: str = "ros2", library: str = "",
-                 chunk_size: int = 256 * 1024, chunk_interval_s: float = 0.25):
+    def __init__(self, path: str | os.PathLike, *, chunk_size: int, chunk_interval_s: float,
+                 profile: str = "ros2", library: str = ""):
         self.path = Path(path)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._pos = 0
@@ -79,7 +73,6 @@ class McapWriter:
                                      message_end_time=0, channel_message_counts={})
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[mcap_records.MetadataIndex] = []
-        self._finished = False
         self._reset_chunk()
         self._write(MAGIC + _records(mcap_records.Header(profile=profile, library=library)))
 
@@ -88,8 +81,7 @@ class McapWriter:
         total = sum(len(p) for p in parts)
         written = os.writev(self._fd, parts)
         while written < total:  # short write: write the rest
-            data = b"".join(parts)[written:]
-            written += os.write(self._fd, data)
+            written += os.write(self._fd, b"".join(parts)[written:])
         self._pos += total
 
     def _reset_chunk(self) -> None:
@@ -104,11 +96,10 @@ class McapWriter:
         self._write(_records(self._schemas[-1]))
         return self._schemas[-1].id
 
-    def add_channel(self, topic: str, message_encoding: str, schema_id: int,
-                    metadata: dict[str, str] | None = None) -> int:
+    def add_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
         cid = len(self._channels) + 1
         self._channels.append(Channel(id=cid, schema_id=schema_id, topic=topic,
-                                      message_encoding=message_encoding, metadata=dict(metadata or {})))
+                                      message_encoding=message_encoding, metadata=dict(metadata)))
         self.statistics.channel_message_counts[cid] = 0
         self._write(_records(self._channels[-1]))
         return cid
@@ -144,8 +135,8 @@ class McapWriter:
         times = np.concatenate([np.frombuffer(e, np.uint64)[::2] for e in self._chunk_index.values()])
         t0, t1 = int(times.min()), int(times.max())
         records = bytes(self._chunk)
-        body_head = (_CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records))
-                     + _U32.pack(0) + _U64.pack(len(records)))   # compression "" (none)
+        body_head = (_CHUNK_HEAD.pack(t0, t1, len(records), zlib.crc32(records), 0)   # compression ""
+                     + _U64.pack(len(records)))
         head = _REC.pack(OP_CHUNK, len(body_head) + len(records)) + body_head
         ci = ChunkIndex(message_start_time=t0, message_end_time=t1, chunk_start_offset=self._pos,
                         chunk_length=len(head) + len(records), message_index_offsets={},
@@ -154,8 +145,8 @@ class McapWriter:
         pos = ci.chunk_start_offset + ci.chunk_length
         indexes = []
         for cid, entries in self._chunk_index.items():   # (hand-written: the hot path)
-            indexes.append(_REC.pack(OP_MESSAGE_INDEX, 6 + len(entries) * 8) + _U16.pack(cid)
-                           + _U32.pack(len(entries) * 8) + entries.tobytes())
+            size = len(entries) * 8
+            indexes.append(_INDEX_HEAD.pack(OP_MESSAGE_INDEX, 6 + size, cid, size) + entries.tobytes())
             ci.message_index_offsets[cid] = pos + ci.message_index_length
             ci.message_index_length += len(indexes[-1])
         self._write(head, records, *indexes)
@@ -169,15 +160,12 @@ class McapWriter:
     def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
         self.flush()
         rec = _records(Metadata(name=name, metadata=metadata))
-        index = mcap_records.MetadataIndex(offset=self._pos, length=len(rec), name=name)
-        self._metadata_indexes.append(index)
+        self._metadata_indexes.append(mcap_records.MetadataIndex(offset=self._pos, length=len(rec), name=name))
         self._write(rec)
         self.statistics.metadata_count += 1
 
     def finish(self) -> None:
-        """Write the last chunk, the summary and the footer, and close the file."""
-        if self._finished:
-            return
+        """Write the last chunk, the summary and the footer, and close the file (once)."""
         self.flush()
         self._write(_records(mcap_records.DataEnd(data_section_crc=0)))
         summary_start = self._pos
@@ -200,18 +188,9 @@ class McapWriter:
         crc = zlib.crc32(summary + footer_head)
         self._write(summary, footer_head, _U32.pack(crc), MAGIC)
         os.close(self._fd)
-        self._finished = True
 
 
 # ---------------------------------------------------------------------------- reading
-def _read_str(buf, pos: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    end = pos + 4 + n
-    if end > len(buf):
-        raise McapFormatError("string overruns its record")
-    return bytes(buf[pos + 4:end]).decode("utf-8"), end
-
-
 def _parse(record: type, buf, pos: int, length: int):
     """A Schema, Channel or Metadata record from its content buf[pos:pos + length], by mcap."""
     try:
@@ -227,8 +206,11 @@ _DECOMPRESSORS = {"zstd": "zstandard", "lz4": "lz4"}   # chunk compression -> th
 def _chunk_view(fbuf, pos: int, length: int, verify_crc: bool = False) -> tuple[object, int, int]:
     """The records of the chunk whose content is fbuf[pos:pos + length]: (buf, start, end),
     buf[start:end] (buf = fbuf when uncompressed, else the decompressed bytes)."""
-    _t0, _t1, usize, crc = _CHUNK_HEAD.unpack_from(fbuf, pos)
-    comp, p = _read_str(fbuf, pos + _CHUNK_HEAD.size)
+    _t0, _t1, usize, crc, clen = _CHUNK_HEAD.unpack_from(fbuf, pos)
+    p = pos + _CHUNK_HEAD.size + clen
+    if p + 8 > pos + length:
+        raise McapFormatError("the compression name overruns the chunk record")
+    comp = bytes(fbuf[p - clen:p]).decode("utf-8")
     (rlen,) = _U64.unpack_from(fbuf, p)
     start, end = p + 8, p + 8 + rlen
     if end > pos + length:
@@ -282,30 +264,27 @@ class McapFile:
         self.channels: dict[int, Channel] = dict(summary.channels)
         self.chunk_indexes: list[ChunkIndex] = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
         self.statistics: Statistics | None = summary.statistics
+        self._scanned: ScanResult | None = None
         if (self.statistics is None or not self.chunk_indexes and self.statistics.message_count
                 or not all(ci.message_index_offsets for ci in self.chunk_indexes)):
-            self._fill_from_scan()   # no statistics or no (message) indexes: a foreign writer
-
-    def _fill_from_scan(self) -> None:
-        result = scan(self.buf)
-        self.schemas.update(result.schemas)
-        self.channels.update(result.channels)
-        cids, n = np.unique(result.message_channels, return_counts=True)
-        times = result.message_log_times
-        self.statistics = Statistics(
-            message_count=len(times), schema_count=len(self.schemas), channel_count=len(self.channels),
-            attachment_count=0, metadata_count=len(self.metadata), chunk_count=0,
-            message_start_time=int(times.min()) if len(times) else 0,
-            message_end_time=int(times.max()) if len(times) else 0,
-            channel_message_counts=dict(zip(cids.tolist(), n.tolist())))
-        self._scanned = result
+            # no statistics or no (message) indexes: a foreign writer; every record read
+            result = self._scanned = scan(buf)
+            self.schemas.update(result.schemas)
+            self.channels.update(result.channels)
+            cids, n = np.unique(result.message_channels, return_counts=True)
+            times = result.message_log_times
+            self.statistics = Statistics(
+                message_count=len(times), schema_count=len(self.schemas),
+                channel_count=len(self.channels), attachment_count=0, metadata_count=len(self.metadata),
+                chunk_count=0, message_start_time=int(times.min()) if len(times) else 0,
+                message_end_time=int(times.max()) if len(times) else 0,
+                channel_message_counts=dict(zip(cids.tolist(), n.tolist())))
 
     def message_locations(self, channel_ids: set[int]):
         """(buffer, record offsets (int64), channel ids (uint16)) of the messages on `channel_ids`,
         in file order; the offsets point at the opcode bytes in `buffer` (the file map when the
         chunks are uncompressed, else the decompressed chunks joined)."""
-        scanned = getattr(self, "_scanned", None)
-        if scanned is not None:
+        if (scanned := self._scanned) is not None:
             sel = np.isin(scanned.message_channels, list(channel_ids))
             return scanned.buf, scanned.message_offsets[sel], scanned.message_channels[sel]
         compressed = any(ci.compression for ci in self.chunk_indexes)
@@ -326,11 +305,10 @@ class McapFile:
                 base += end - start
             for cid in wanted:
                 ipos = ci.message_index_offsets[cid]
-                op, length = _REC.unpack_from(self.buf, ipos)
+                op, _length, _cid, n = _INDEX_HEAD.unpack_from(self.buf, ipos)
                 if op != OP_MESSAGE_INDEX:
                     raise McapFormatError(f"{self.path}: bad message index offset")
-                (n,) = _U32.unpack_from(self.buf, ipos + 9 + 2)
-                entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + 9 + 6)
+                entries = np.frombuffer(self.buf, dtype="<u8", count=n // 8, offset=ipos + _INDEX_HEAD.size)
                 parts_off.append(entries[1::2].astype(np.int64) + origin)
                 parts_ch.append(np.full(n // 16, cid, dtype=np.uint16))
         return (b"".join(joined) if compressed else self.buf,
@@ -338,10 +316,8 @@ class McapFile:
                 np.concatenate([np.zeros(0, np.uint16), *parts_ch]))
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(BufferError, ValueError):  # views still alive: the map goes with them
             self.buf.close()
-        except (BufferError, ValueError):  # views still alive: the map goes with them
-            pass
 
 
 _MSG_HEAD_DTYPE = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
@@ -363,9 +339,8 @@ def message_fields(buf, offsets: np.ndarray):
     head = gather(buf, offsets, MSG_HEAD_SIZE).reshape(-1).view(_MSG_HEAD_DTYPE)
     if np.any(head["op"] != OP_MESSAGE):
         raise McapFormatError("a message index points at a record that is not a message")
-    length = head["length"].astype(np.int64)
-    return (head["log_time"].astype(np.int64), head["publish_time"].astype(np.int64),
-            head["sequence"].copy(), np.asarray(offsets, np.int64) + MSG_HEAD_SIZE, length - 22)
+    return (head["log_time"].astype(np.int64), head["publish_time"].astype(np.int64), head["sequence"].copy(),
+            np.asarray(offsets, np.int64) + MSG_HEAD_SIZE, head["length"].astype(np.int64) - 22)
 
 
 @dataclass

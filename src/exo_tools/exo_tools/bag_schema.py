@@ -1,14 +1,7 @@
-"""Message definitions from the ament index, as rosbag2 puts them into a bag (no rclpy).
-
-Finds `share/<pkg>/msg/<Type>.msg` under AMENT_PREFIX_PATH, then sys.prefix (the venv is an
-ament prefix here). The schema text is what rosbag2 (Jazzy) writes: the type's .msg file, then
-each dependency once, depth first (those of one file sorted, as rosbag2's std::set), each after
-a line of 80 '=' and `MSG: pkg/Type`.
-
-rosbags' typestore, registered from that text, is the general codec: it encodes any type
-exactly (the rig's flat types and reference windows go through the faster exo_rig.codec),
-computes RIHS01 type hashes as ament does (test_bag checks them against the installed .json
-files), and checks that a bag's schema is one of the rig's flat types.
+"""Message definitions from the ament index, as rosbag2 (Jazzy) puts them into a bag (no rclpy;
+the schema text: docs/BAGS.md, Layout; the venv is an ament prefix here). rosbags' typestore,
+registered from that text, encodes any type, computes RIHS01 type hashes and checks that a
+bag's schema is one of the rig's flat types (docs/BAGS.md, One codec).
 """
 from __future__ import annotations
 
@@ -25,8 +18,10 @@ __all__ = [
 
 DELIMITER = "=" * 80
 
-_BUILTIN_TYPES = frozenset(("bool", "byte", "char", "octet", "int8", "uint8", "int16", "uint16", "int32",
-                            "uint32", "int64", "uint64", "float32", "float64", "string", "wstring"))
+_NUMPY_TYPES = {"bool": "?", "byte": "u1", "char": "u1", "octet": "u1", "int8": "i1",
+                "uint8": "u1", "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4",
+                "int64": "<i8", "uint64": "<u8", "float32": "<f4", "float64": "<f8"}
+_BUILTIN_TYPES = frozenset((*_NUMPY_TYPES, "string", "wstring"))
 
 
 class SchemaError(Exception):
@@ -86,7 +81,6 @@ def _resolve(base: str, package: str) -> str:
 @functools.cache
 def message_definition(type_name: str) -> str:
     """The full `ros2msg` schema text of a message type, as rosbag2 (Jazzy) writes it."""
-    pkg, _, name = normalize_type_name(type_name).split("/")
     seen: set[str] = set()   # each dependency once: the recursion ends
 
     def append(short: str) -> str:
@@ -100,7 +94,7 @@ def message_definition(type_name: str) -> str:
                 out += "\n" + DELIMITER + "\n" + "MSG: " + dep + "\n" + append(dep)
         return out
 
-    return append(f"{pkg}/{name}")
+    return append(normalize_type_name(type_name))
 
 
 # ---------------------------------------------------------------------------- typestore
@@ -155,11 +149,6 @@ def flat_kinds(type_name: str, definition: str) -> tuple[tuple[str, str], ...] |
             return None
         out.append((name, kind))
     return tuple(out)
-
-
-_NUMPY_TYPES = {"bool": "?", "byte": "u1", "char": "u1", "octet": "u1", "int8": "i1",
-                "uint8": "u1", "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4",
-                "int64": "<i8", "uint64": "<u8", "float32": "<f4", "float64": "<f8"}
 
 
 def encoder(type_name: str, definition: str | None = None):
