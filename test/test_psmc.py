@@ -454,8 +454,9 @@ def test_state_snapshot():
 def test_factory_kinds_and_errors():
     assert isinstance(make_controller("psmc", **GAINS, T=T), ProxySlidingModeController)
     p = make_controller("pid", **GAINS, T=T)
-    assert isinstance(p, PIDController) and not p.anti_windup and p.kind == "pid"
+    # the last coefficient is the law's anti-windup switch
+    assert isinstance(p, PIDController) and p.coefficients[-1] == 0.0 and p.kind == "pid"
     aw = make_controller("pid_antiwindup", **GAINS, T=T)
-    assert aw.anti_windup and aw.kind == "pid_antiwindup"
+    assert aw.coefficients[-1] == 1.0 and aw.kind == "pid_antiwindup"
     with pytest.raises(ValueError, match="unknown controller kind"):
         make_controller("lqr", **GAINS, T=T)

@@ -82,8 +82,3 @@ class PIDController(ControllerBase):
     def kind(self) -> str:
         """"pid" or "pid_antiwindup"."""
         return "pid_antiwindup" if self._anti_windup else "pid"
-
-    @property
-    def anti_windup(self) -> bool:
-        """Conditional integration on (False: Kikuuwe's baseline PID)."""
-        return self._anti_windup
