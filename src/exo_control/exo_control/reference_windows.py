@@ -47,11 +47,7 @@ class ReferenceWindows:
         absolute = [epoch_ns + t for t in times_ns]
         if any(b <= a for a, b in zip(absolute, absolute[1:])):
             raise ValueError("time_from_start must increase")
-        if index != list(range(len(self.joint_names))) or n != len(self.joint_names):
-            positions = [tuple(p[i] for i in index) for p in positions]
-        else:
-            positions = [tuple(p) for p in positions]
-        self.windows.append((epoch_ns, absolute, positions))
+        self.windows.append((epoch_ns, absolute, [tuple(p[i] for i in index) for p in positions]))
         self.received += 1
         while len(self.windows) > self.keep:
             self.windows.popleft()
