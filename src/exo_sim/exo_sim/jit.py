@@ -25,24 +25,20 @@ COMPILED_MODULES = ("exo_sim.jit", "exo_sim.physics", "exo_control.common", "exo
                     "exo_control.pid", "exo_tools.trajectories", "exo_tools.closed_loop")
 
 
-def _sources_hash() -> str:
+def cache_dir() -> str:
+    """The numba cache directory of this process (see the module docstring)."""
     digest = hashlib.sha256(numba.__version__.encode())
     for name in COMPILED_MODULES:
         try:
             spec = importlib.util.find_spec(name)
         except ImportError:   # parent package not installed: not part of this process
-            spec = None
+            continue
         if spec is not None and spec.origin and os.path.isfile(spec.origin):
             with open(spec.origin, "rb") as f:
                 digest.update(name.encode() + b"\0" + f.read())
-    return digest.hexdigest()[:16]
-
-
-def cache_dir() -> str:
-    """The numba cache directory of this process (see the module docstring)."""
     base = os.environ.get("EXO_NUMBA_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "exo", "numba")
-    return os.path.join(base, _sources_hash())
+    return os.path.join(base, digest.hexdigest()[:16])
 
 
 numba.config.CACHE_DIR = cache_dir()
