@@ -147,8 +147,7 @@ class ControllerNode(LifecycleNode):
         # Lockstep publishes every controller_state (its bag must equal exo simulate's).
         self.state_decimation = p["state_decimation"] if self.mode == "realtime" else 1
         self._values, self.gains, self.p0 = self._proposed(p, ())
-        problem = self._check(self.gains, self.p0)
-        if problem:
+        if problem := self._check(self.gains, self.p0):
             raise ValueError(f"invalid controller parameters: {problem}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
@@ -199,29 +198,26 @@ class ControllerNode(LifecycleNode):
         return values, gains, p0
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        _, gains, p0 = self._proposed(self._values, params)
-        problem = self._check(gains, p0)
-        if problem:
+        if problem := self._check(*self._proposed(self._values, params)[1:]):
             self.get_logger().warning(f"refused parameter change: {problem}")
             return SetParametersResult(successful=False, reason=problem)
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params) -> None:
-        self._values, gains, self.p0 = self._proposed(self._values, params)
-        changed = [j for j in self.joint_names if gains[j] != self.gains[j]]
-        self.gains, self.control_start_s = gains, float(self._values["control_start_s"])
-        kind = self._values["controller_type"]
-        kind_changed = kind != self.controller_type
-        self.controller_type = kind
+        old_kind, old_gains = self.controller_type, self.gains
+        self._values, self.gains, self.p0 = self._proposed(self._values, params)
+        self.controller_type = self._values["controller_type"]
+        self.control_start_s = float(self._values["control_start_s"])
         loop = self.loop
         if loop is None:
             return  # applied at configure
         loop.control_start_s = self.control_start_s
-        if kind_changed:
+        if self.controller_type != old_kind:
             self.loop = self._make_loop()  # new law, picks the leg up from where it is
-            self.get_logger().info(f"controller type now {kind}")
-        else:
-            for joint in changed:
+            self.get_logger().info(f"controller type now {self.controller_type}")
+            return
+        for joint in self.joint_names:
+            if self.gains[joint] != old_gains[joint]:
                 loop.set_gains(joint, **self.gains[joint])
                 self.get_logger().info(f"{joint} gains now {self.gains[joint]}")
 
@@ -303,22 +299,16 @@ class ControllerNode(LifecycleNode):
             self.counts["reference_rejected"] += 1
             self._warn("reference_rejected", f"rejected reference window: {exc}")
             return
-        self._drain()
-
-    def _drain(self) -> None:
-        """Lockstep: answer the held samples, in order, as far as the windows reach."""
-        pending = self._pending
-        while pending and self.references.lookup(pending[0][0][0]):
-            sample, _ = pending.popleft()
-            self._handle(sample)
+        # lockstep: answer the held samples, in order, as far as the windows reach
+        while self._pending and self.references.lookup(self._pending[0][0][0]):
+            self._handle(self._pending.popleft()[0])
 
     def _check_pending(self) -> None:
         """Answer samples held too long as a stale reference (lockstep: after
         lockstep_reference_wait_s; realtime, at start-up: after feedback_timeout_s)."""
         if not self._pending:
             return
-        realtime = self.mode == "realtime"
-        limit = self.feedback_timeout_s if realtime else self.lockstep_reference_wait_s
+        limit = self.feedback_timeout_s if self.mode == "realtime" else self.lockstep_reference_wait_s
         now = time.monotonic()
         while self._pending and now - self._pending[0][1] > limit:
             sample, _ = self._pending.popleft()
