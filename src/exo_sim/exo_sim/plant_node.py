@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from exo_msgs.msg import PlantDiagnostics, ValveCommand
-from exo_rig.codec import flat_layout
+from exo_rig.codec import CDR_LE, flat_layout
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
 from exo_rig.contract import (
     CLOCK,
@@ -63,7 +63,6 @@ from exo_rig.params import (
 from exo_rig.qos import loop_input_qos, stream_qos
 from exo_sim.plant import Plant
 
-_CDR_HEADER = b"\x00\x01\x00\x00"
 _CLOCK = struct.Struct("<4siI")   # rosgraph_msgs/Clock: builtin_interfaces/Time
 
 #: The plant's parameters (``delta_p_limit_bar`` defaults to min(P0a, P0b) of the config).
@@ -265,12 +264,10 @@ class PlantNode(Node):
             self._run_lockstep()
         else:
             self._run_realtime()
-        if self._done():
-            self._wait_for_acknowledgements()
-
-    def _wait_for_acknowledgements(self) -> None:
-        """Reliable delivery repeats lost samples only while the writer exists: before the
-        plant exits, let every subscriber catch up (bounded by final_ack_timeout_s)."""
+        if not self._done():
+            return
+        # Reliable delivery repeats lost samples only while the writer exists: before the
+        # plant exits, let every subscriber catch up (bounded by final_ack_timeout_s).
         deadline = time.monotonic() + self.final_ack_timeout_s
         for pub in filter(None, (self._js_pub, self._diag_pub, self._clock_pub, self._status_pub)):
             left = max(0.0, deadline - time.monotonic())
@@ -433,7 +430,7 @@ class PlantNode(Node):
         self.stamp_ns = t_ns
         self.counts["samples_published"] += 1
         if self._clock_pub is not None:
-            self._clock_bytes = _CLOCK.pack(_CDR_HEADER, *divmod(t_ns, NS_PER_S))
+            self._clock_bytes = _CLOCK.pack(CDR_LE, *divmod(t_ns, NS_PER_S))
             self._clock_pub.publish(self._clock_bytes)
         self._js_bytes = self._next_js
         before = time.monotonic_ns()
