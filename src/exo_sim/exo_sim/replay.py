@@ -123,9 +123,16 @@ def numeric_model_keys(m: ModelConfig, prefix: str = "") -> list:
     return out
 
 
-def _members(config: Config, param_sets) -> list:
-    """Normalise param_sets to a list of {dotted key below model: value} dicts."""
-    if isinstance(param_sets, Mapping):
+def batch_replay(config: Config, param_sets: Sequence[Mapping[str, Any]] | Mapping[str, Any],
+                 t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0), t_end_s: float | None = None,
+                 step_s: float | None = None, output_stride: int = 1) -> BatchReplayResult:
+    """Replay one input through B parameter sets of the nominal model (docs/API_exo_sim.md):
+    ``param_sets`` a list of B dicts of dotted numeric ``model.`` keys (the prefix optional)
+    or one dict of arrays (B,) per key, each member validated like a config; q0/dq0 (2,) or
+    (B, 2); output every ``output_stride`` steps. Member i equals :func:`replay` of its
+    overrides exactly (the same compiled loop)."""
+    t, dp = _input(t_s, delta_p_bar)
+    if isinstance(param_sets, Mapping):   # one array per key: member i takes element i of each
         cols = {k: np.asarray(v, dtype=float).reshape(-1) for k, v in param_sets.items()}
         sizes = {c.size for c in cols.values()}
         if len(sizes) != 1:
@@ -140,33 +147,20 @@ def _members(config: Config, param_sets) -> list:
         if k.removeprefix("model.") not in allowed:
             raise ConfigError(f"batch_replay: model.{k.removeprefix('model.')}: only numeric model "
                               f"parameters can vary over a batch (e.g. model.pma.f1_n_per_bar)")
-    return [{k.removeprefix("model."): v for k, v in p.items()} for p in members]
-
-
-def batch_replay(config: Config, param_sets: Sequence[Mapping[str, Any]] | Mapping[str, Any],
-                 t_s, delta_p_bar, q0_rad, dq0_rad_s=(0.0, 0.0), t_end_s: float | None = None,
-                 step_s: float | None = None, output_stride: int = 1) -> BatchReplayResult:
-    """Replay one input through B parameter sets of the nominal model (docs/API_exo_sim.md):
-    ``param_sets`` a list of B dicts of dotted numeric ``model.`` keys (the prefix optional)
-    or one dict of arrays (B,) per key, each member validated like a config; q0/dq0 (2,) or
-    (B, 2); output every ``output_stride`` steps. Member i equals :func:`replay` of its
-    overrides exactly (the same compiled loop)."""
-    t, dp = _input(t_s, delta_p_bar)
-    members = _members(config, param_sets)
-    b = len(members)
-    models = [model_with_overrides(config.model, m, f"{config.source} (batch member {i})")
+    models = [model_with_overrides(config.model,
+                                   {k.removeprefix("model."): v for k, v in m.items()},
+                                   f"{config.source} (batch member {i})")
               for i, m in enumerate(members)]
+    b = len(models)
     h = float(config.integrator.step_s if step_s is None else step_s)
-    method = config.integrator.method
     t0, n, grid, idx = _grid(t, t_end_s, h)
     dp_hip, dp_knee = dp[idx, 0], dp[idx, 1]   # (n,) each, contiguous
     q0 = np.broadcast_to(np.asarray(q0_rad, dtype=float), (b, 2))
     dq0 = np.broadcast_to(np.asarray(dq0_rad_s, dtype=float), (b, 2))
-    stride = max(1, int(output_stride))
-    out_k = np.arange(0, n + 1, stride)
+    out_k = np.arange(0, n + 1, max(1, int(output_stride)))
     res = np.empty((b, out_k.size, 4))
     for i, mc in enumerate(models):
-        prm, opt = plant_parameters(mc, h, method)
+        prm, opt = plant_parameters(mc, h, config.integrator.method)
         st, line = settled_state(prm, opt, q0[i], dq0[i])
         res[i] = run_steps(st, line, prm, opt, dp_hip, dp_knee, t0, h)[out_k]
     return BatchReplayResult(grid[out_k], res[:, :, :2], res[:, :, 2:])
