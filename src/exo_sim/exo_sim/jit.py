@@ -11,6 +11,7 @@ the plain functions it calls: one source for the plain-Python node and the compi
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import os
@@ -49,16 +50,11 @@ def njit(fn):
     return numba.njit(cache=True, error_model="numpy")(fn)
 
 
-_COMPILED: dict = {}
-
-
+@functools.cache
 def compile_plain(fn):
     """``fn`` (a plain Python function of floats and tuples) compiled by :func:`njit`, with
     every plain function of the project's packages that it calls compiled the same way (the
-    compiled copy sees compiled callees; ``fn`` itself stays plain Python)."""
-    hit = _COMPILED.get(fn)
-    if hit is not None:
-        return hit
+    compiled copy sees compiled callees; ``fn`` itself stays plain Python; one per ``fn``)."""
     glb = dict(fn.__globals__)
     for name in fn.__code__.co_names:
         callee = glb.get(name)
@@ -66,5 +62,4 @@ def compile_plain(fn):
             glb[name] = compile_plain(callee)
     clone = types.FunctionType(fn.__code__, glb, fn.__name__, fn.__defaults__, fn.__closure__)
     clone.__module__, clone.__qualname__, clone.__doc__ = fn.__module__, fn.__qualname__, fn.__doc__
-    out = _COMPILED[fn] = njit(clone)
-    return out
+    return njit(clone)
