@@ -94,8 +94,7 @@ class ControlLoop:
     # ---------------------------------------------------------- run-time changes
     def set_gains(self, joint: str, **values: float) -> None:
         """Change gains of one joint by config key (K_bar_per_rad=50.0); ValueError: none."""
-        unknown = set(values) - set(GAIN_KEYS)
-        if unknown:
+        if unknown := set(values) - set(GAIN_KEYS):
             raise ValueError(f"unknown gain(s) {sorted(unknown)}; expected {list(GAIN_KEYS)}")
         values = {key: float(v) for key, v in values.items()}
         self.controllers[self.joint_names.index(joint)].set_gains(
