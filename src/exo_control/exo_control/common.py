@@ -157,10 +157,9 @@ class ControllerBase:
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
               output_bar: float = 0.0) -> float:
         """Restart at the measured ``q_meas_rad`` and the reference ``q_ref_rad`` [rad] (default
-        q_meas), continuing from ``output_bar`` [bar] clipped to ±F (the integral state then
-        produces it; with L = 0 the start is from 0 bar), the previous samples set so that the
-        first update has no derivative kick (docs/API_exo_control_tools.md). Clears the fault.
-        Returns the integral part of the output [bar]; ValueError for a non-finite argument."""
+        q_meas) from ``output_bar`` [bar] clipped to ±F, without a derivative kick (the rules:
+        docs/API_exo_control_tools.md, "Reset and start"); clears the fault. Returns the
+        integral part of the output [bar]; ValueError for a non-finite argument."""
         q = _number("q_meas_rad", q_meas_rad)
         qr = q if q_ref_rad is None else _number("q_ref_rad", q_ref_rad)
         u0, _ = saturate(_number("output_bar", output_bar), self._gains.F)
