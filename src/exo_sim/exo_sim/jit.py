@@ -1,13 +1,11 @@
-"""How the project compiles its physics and control laws: numba, with an on-disk cache.
+"""How the project compiles its physics and control laws: numba, with an on-disk cache keyed
+by the sources of :data:`COMPILED_MODULES` (where it lives, and why: docs/ARCHITECTURE.md).
 
 :func:`njit` is ``numba.njit`` with ``cache=True``; ``error_model="numpy"`` (a division by
 zero gives inf/NaN, as plain floats do on a diverging state; callers test for finiteness);
 no ``fastmath`` (IEEE arithmetic in the written order: compiled and plain Python give the same
-floats). The cache, ``$EXO_NUMBA_CACHE_DIR`` (default ``~/.cache/exo/numba``) / ``<hash>``, is
-keyed by a hash of every module in :data:`COMPILED_MODULES`, because numba checks a function
-against its own file only (docs/ARCHITECTURE.md). :func:`compile_plain` compiles a plain
-function written elsewhere (the control laws of :mod:`exo_control`, which needs no numba) with
-the plain functions it calls: one source for the plain-Python node and the compiled loop.
+floats). :func:`compile_plain` compiles the plain control laws of :mod:`exo_control` (which
+needs no numba): one source for the plain-Python node and the compiled loop.
 """
 from __future__ import annotations
 
@@ -27,7 +25,7 @@ COMPILED_MODULES = ("exo_sim.jit", "exo_sim.physics", "exo_control.common", "exo
 
 
 def cache_dir() -> str:
-    """The numba cache directory of this process (see the module docstring)."""
+    """The numba cache directory of this process (docs/ARCHITECTURE.md)."""
     digest = hashlib.sha256(numba.__version__.encode())
     for name in COMPILED_MODULES:
         try:
