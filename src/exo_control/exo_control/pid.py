@@ -1,17 +1,16 @@
 """Discrete PID baselines for one joint, with and without anti-windup (plain floats, no rclpy).
 
-The same interface as :class:`exo_control.psmc.ProxySlidingModeController`, so the node can
-swap them (docs/API_exo_control_tools.md). The law (docs/MODEL.md §1.7, Kikuuwe's comparison
-baseline), units and signs as in :mod:`exo_control.common`::
+The PSMC's interface (docs/API_exo_control_tools.md: also the σ and the proxy the PID reports);
+the law (docs/MODEL.md §1.7, Kikuuwe's comparison baseline), units and signs as in
+:mod:`exo_control.common`::
 
     e(k) = q_ref(k) − q_meas(k) [rad],  I(k) = I(k−1) + T e(k) [rad·s]
     u(k) = F sat((K e(k) + B (e(k) − e(k−1))/T + L I(k)) / F) [bar]
 
-H is not part of the law: it gives the reported σ = e + H ∇e. ``pid`` winds up while the
-output is clipped (the overshoot the PSMC avoids); ``pid_antiwindup`` skips the increment
-T e(k) when the output would be saturated with it and it has the sign of the saturation,
-which limits the overshoot after a large step but does not remove it. The PID has no proxy:
-it reports ``proxy_position_rad = q_meas`` (as ControllerState.msg defines).
+``pid`` winds up while the output is clipped (the overshoot the PSMC avoids);
+``pid_antiwindup`` skips the increment T e(k) when the output would be saturated with it and
+it has the sign of the saturation, which limits the overshoot after a large step but does
+not remove it.
 """
 
 from __future__ import annotations
