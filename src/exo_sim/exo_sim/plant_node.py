@@ -292,12 +292,11 @@ class PlantNode(Node):
         return missing
 
     def _wait_for_peers(self) -> bool:
-        need_subs = self.wait_for_subscribers
         need_cmd = self.mode == "lockstep" or self.wait_for_first_command
         deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s > 0 else None
         logged = False
         while self._running():
-            missing = self._missing_peers(need_subs, need_cmd)
+            missing = self._missing_peers(self.wait_for_subscribers, need_cmd)
             if not missing:
                 return True
             if deadline is not None and time.monotonic() > deadline:
@@ -306,7 +305,7 @@ class PlantNode(Node):
                 return True
             if not logged:
                 self.get_logger().info(
-                    f"waiting for {need_subs} joint_states subscriber(s)"
+                    f"waiting for {self.wait_for_subscribers} joint_states subscriber(s)"
                     + (" and a valve_command publisher" if need_cmd else "")
                     + (f" and {self.wait_for_recorder} on every topic"
                        if self.wait_for_recorder else ""))
@@ -448,10 +447,8 @@ class PlantNode(Node):
         return 0 <= self._end_tick <= self.tick
 
     def _run_realtime(self) -> None:
-        """Sample k+1 goes out at its absolute deadline. Between deadlines the loop waits
-        for the command answering sample k (at most ``command_wait_s`` past the deadline)
-        and steps the model as soon as it has it, so that only the publication is left for
-        the deadline."""
+        """docs/TOPICS.md's real-time loop: the model is stepped as soon as the command that
+        answers sample k is there, so that only the publication is left for the deadline."""
         dt = self.dt_ns
         deadline = time.monotonic_ns() + dt
         offset = self.get_clock().now().nanoseconds - time.monotonic_ns()
