@@ -136,8 +136,7 @@ class ControllerNode(LifecycleNode):
     def __init__(self, node_name: str = "controller", **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self._warn = Throttled(self.get_logger())
-        config_file = declare_parameters(self, (CONFIG_FILE,))["config_file"]
-        cfg = load_experiment_config(self, config_file)
+        cfg = load_experiment_config(self, declare_parameters(self, (CONFIG_FILE,))["config_file"])
         self.joint_names = JOINT_NAMES
         p = declare_parameters(self, [r for r in parameter_table(cfg) if r is not CONFIG_FILE])
         # every parameter but the per-joint ones, an attribute of its name
