@@ -7,6 +7,7 @@ identification call too. Joint coordinates and signs as in :mod:`exo_sim.physics
 
 import math
 import random
+from operator import attrgetter
 
 import numpy as np
 
@@ -160,10 +161,7 @@ class Plant:
     def dq(self) -> tuple[float, float]:
         return self._x[2], self._x[3]
 
-    @property
-    def state(self) -> tuple[float, float, float, float]:
-        """(q_hip, q_knee, dq_hip, dq_knee)."""
-        return self._x
+    state = property(attrgetter("_x"), doc="(q_hip, q_knee, dq_hip, dq_knee).")
 
     def state_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of (st, line) of :mod:`exo_sim.physics`, for compiled loops that go on from here."""
@@ -182,10 +180,8 @@ class Plant:
 
     # ------------------------------------------------------------------ outputs
 
-    @property
-    def noise_std_rad(self) -> float:
-        """Standard deviation of the encoder noise [rad] (0: none, or the rig is off)."""
-        return self._enc_noise
+    noise_std_rad = property(attrgetter("_enc_noise"), doc="Standard deviation of the encoder "
+                             "noise [rad] (0: none, or the rig is off).")
 
     def noise_sample(self) -> tuple[float, float]:
         """The next (hip, knee) encoder noise draw [rad] (0 without noise), one per tick."""
