@@ -63,7 +63,7 @@ class PIDController(ControllerBase):
     :class:`~exo_control.common.ControllerBase` says (H only for the reported σ);
     ``anti_windup`` False = Kikuuwe's baseline, True = conditional integration."""
 
-    __slots__ = ("_anti_windup",)
+    __slots__ = ("_anti_windup", "kind")
     _integral_index = 1   # I in the memory (e(k−1), I, 0, 0)
     _offset_index = None  # no proxy
     _law_reset = staticmethod(pid_reset)
@@ -72,12 +72,8 @@ class PIDController(ControllerBase):
     def __init__(self, K: float, B: float, L: float, H: float, F: float,
                  T: float, anti_windup: bool = False) -> None:
         self._anti_windup = bool(anti_windup)
+        self.kind = "pid_antiwindup" if anti_windup else "pid"
         super().__init__(K, B, L, H, F, T)
 
     def _coefficients(self, g: Gains, T: float) -> tuple:
         return pid_coefficients(g, T, self._anti_windup)
-
-    @property
-    def kind(self) -> str:
-        """"pid" or "pid_antiwindup"."""
-        return "pid_antiwindup" if self._anti_windup else "pid"
