@@ -103,11 +103,10 @@ class ControlLoop:
 
     def set_kind(self, kind: str) -> None:
         """Switch the control law (ValueError for a kind not in KINDS), reset on the next tick."""
-        controllers = [make_controller(kind, *(self._gains[j][key] for key in GAIN_KEYS),
-                                       self.sample_time_s) for j in self.joint_names]
+        self.controllers = [make_controller(kind, *(self._gains[j][key] for key in GAIN_KEYS),
+                                            self.sample_time_s) for j in self.joint_names]
         self.kind = kind
-        self.controllers = controllers
-        self._updates = [ctrl.update for ctrl in controllers]  # bound once: per-tick path
+        self._updates = [ctrl.update for ctrl in self.controllers]  # bound once: per-tick path
         self._armed = False  # False: reset the controllers on the next valid tick
 
 
