@@ -305,8 +305,6 @@ class ControllerNode(LifecycleNode):
     def _check_pending(self) -> None:
         """Answer samples held too long as a stale reference (lockstep: after
         lockstep_reference_wait_s; realtime, at start-up: after feedback_timeout_s)."""
-        if not self._pending:
-            return
         limit = self.feedback_timeout_s if self.mode == "realtime" else self.lockstep_reference_wait_s
         now = time.monotonic()
         while self._pending and now - self._pending[0][1] > limit:
