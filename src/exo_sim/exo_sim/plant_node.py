@@ -296,8 +296,7 @@ class PlantNode(Node):
         deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s > 0 else None
         logged = False
         while self._running():
-            missing = self._missing_peers(self.wait_for_subscribers, need_cmd)
-            if not missing:
+            if not (missing := self._missing_peers(self.wait_for_subscribers, need_cmd)):
                 return True
             if deadline is not None and time.monotonic() > deadline:
                 self.get_logger().warning(
