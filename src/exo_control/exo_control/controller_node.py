@@ -117,13 +117,12 @@ def parameter_table(cfg) -> tuple:
               "[s] experiment time (since the reference epoch) from which control is on; "
               "delta_p = 0 (mode WAITING) before", range=(0.0, 1e9), read_only=False),
     ]
-    nominal = cfg.model.nominal_pressure_bar
     for joint in JOINT_NAMES:
         g = getattr(cfg.controller.joints, joint)
         for key, (unit, text, rng) in GAIN_PARAMS.items():
             rows.append(Param(f"{joint}.{key}", "float", float(getattr(g, key)),
                               f"[{unit}] {joint}: {text}", range=rng, read_only=False))
-        p0 = getattr(nominal, joint)
+        p0 = getattr(cfg.model.nominal_pressure_bar, joint)
         for (key, text), value in zip(P0_PARAMS.items(), (p0.a, p0.b)):
             rows.append(Param(f"{joint}.{key}", "float", float(value), f"[bar] {joint}: {text}",
                               range=(0.0, 100.0), read_only=False))
