@@ -121,7 +121,7 @@ class Plant:
         self.model = Model(self.model_config)
         self.step_s = float(config.integrator.step_s if step_s is None else step_s)
         self.method = config.integrator.method if method is None else method
-        if not self.step_s > 0.0 or self.method not in ("rk4", "sie"):
+        if not self.step_s > 0.0 or self.method not in _METHOD:
             raise ValueError(f"Plant: bad step_s {self.step_s} or method {self.method!r}")
         enc = config.rig.encoder
         self._enc_noise = enc.noise_std_rad if self.rig_active else 0.0
