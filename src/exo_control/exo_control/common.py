@@ -1,13 +1,12 @@
 """Shared pieces of the joint controllers (pure Python, no rclpy): what lets the controller
-node and the offline loop swap the PSMC (:mod:`exo_control.psmc`) and the PID
-(:mod:`exo_control.pid`) without knowing which one they drive.
+node and the offline loop swap the PSMC and the PID without knowing which one they drive.
 
 Units and signs (every controller of this package; the public API is
 docs/API_exo_control_tools.md): angles rad, time s, the output ΔP bar; the error is
 ``e = q_ref − q_meas`` (rad); a positive ΔP inflates the flexor (muscle a) and deflates the
 extensor (b), a flexing torque, so a positive error gives a positive output. The gains
-(:class:`Gains`) are the config's ``controller.joints.<joint>.{K_bar_per_rad,
-B_bar_s_per_rad, L_bar_per_rad_s, H_s, F_bar}`` (docs/MODEL.md §1.7).
+(:class:`Gains`, docs/MODEL.md §1.7) are the config's ``controller.joints.<joint>`` keys of
+:data:`exo_control.factory.GAIN_KEYS`.
 """
 
 from __future__ import annotations
