@@ -1,13 +1,12 @@
 """Shared pieces of the joint controllers (pure Python, no rclpy): what lets the controller
-node and the offline loop swap the PSMC (:mod:`exo_control.psmc`) and the PID
-(:mod:`exo_control.pid`) without knowing which one they drive.
+node and the offline loop swap the PSMC and the PID without knowing which one they drive.
 
 Units and signs (every controller of this package; the public API is
 docs/API_exo_control_tools.md): angles rad, time s, the output ΔP bar; the error is
 ``e = q_ref − q_meas`` (rad); a positive ΔP inflates the flexor (muscle a) and deflates the
 extensor (b), a flexing torque, so a positive error gives a positive output. The gains
-(:class:`Gains`) are the config's ``controller.joints.<joint>.{K_bar_per_rad,
-B_bar_s_per_rad, L_bar_per_rad_s, H_s, F_bar}`` (docs/MODEL.md §1.7).
+(:class:`Gains`, docs/MODEL.md §1.7) are the config's ``controller.joints.<joint>`` keys of
+:data:`exo_control.factory.GAIN_KEYS`.
 """
 
 from __future__ import annotations
@@ -157,10 +156,9 @@ class ControllerBase:
     def reset(self, q_meas_rad: float, q_ref_rad: float | None = None,
               output_bar: float = 0.0) -> float:
         """Restart at the measured ``q_meas_rad`` and the reference ``q_ref_rad`` [rad] (default
-        q_meas), continuing from ``output_bar`` [bar] clipped to ±F (the integral state then
-        produces it; with L = 0 the start is from 0 bar), the previous samples set so that the
-        first update has no derivative kick (docs/API_exo_control_tools.md). Clears the fault.
-        Returns the integral part of the output [bar]; ValueError for a non-finite argument."""
+        q_meas) from ``output_bar`` [bar] clipped to ±F, without a derivative kick (the rules:
+        docs/API_exo_control_tools.md, "Reset and start"); clears the fault. Returns the
+        integral part of the output [bar]; ValueError for a non-finite argument."""
         q = _number("q_meas_rad", q_meas_rad)
         qr = q if q_ref_rad is None else _number("q_ref_rad", q_ref_rad)
         u0, _ = saturate(_number("output_bar", output_bar), self._gains.F)

@@ -94,8 +94,7 @@ class ControlLoop:
     # ---------------------------------------------------------- run-time changes
     def set_gains(self, joint: str, **values: float) -> None:
         """Change gains of one joint by config key (K_bar_per_rad=50.0); ValueError: none."""
-        unknown = set(values) - set(GAIN_KEYS)
-        if unknown:
+        if unknown := set(values) - set(GAIN_KEYS):
             raise ValueError(f"unknown gain(s) {sorted(unknown)}; expected {list(GAIN_KEYS)}")
         values = {key: float(v) for key, v in values.items()}
         self.controllers[self.joint_names.index(joint)].set_gains(
@@ -104,11 +103,10 @@ class ControlLoop:
 
     def set_kind(self, kind: str) -> None:
         """Switch the control law (ValueError for a kind not in KINDS), reset on the next tick."""
-        controllers = [make_controller(kind, *(self._gains[j][key] for key in GAIN_KEYS),
-                                       self.sample_time_s) for j in self.joint_names]
+        self.controllers = [make_controller(kind, *(self._gains[j][key] for key in GAIN_KEYS),
+                                            self.sample_time_s) for j in self.joint_names]
         self.kind = kind
-        self.controllers = controllers
-        self._updates = [ctrl.update for ctrl in controllers]  # bound once: per-tick path
+        self._updates = [ctrl.update for ctrl in self.controllers]  # bound once: per-tick path
         self._armed = False  # False: reset the controllers on the next valid tick
 
 

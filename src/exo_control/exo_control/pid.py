@@ -1,17 +1,16 @@
 """Discrete PID baselines for one joint, with and without anti-windup (plain floats, no rclpy).
 
-The same interface as :class:`exo_control.psmc.ProxySlidingModeController`, so the node can
-swap them (docs/API_exo_control_tools.md). The law (docs/MODEL.md §1.7, Kikuuwe's comparison
-baseline), units and signs as in :mod:`exo_control.common`::
+The PSMC's interface (docs/API_exo_control_tools.md: also the σ and the proxy the PID reports);
+the law (docs/MODEL.md §1.7, Kikuuwe's comparison baseline), units and signs as in
+:mod:`exo_control.common`::
 
     e(k) = q_ref(k) − q_meas(k) [rad],  I(k) = I(k−1) + T e(k) [rad·s]
     u(k) = F sat((K e(k) + B (e(k) − e(k−1))/T + L I(k)) / F) [bar]
 
-H is not part of the law: it gives the reported σ = e + H ∇e. ``pid`` winds up while the
-output is clipped (the overshoot the PSMC avoids); ``pid_antiwindup`` skips the increment
-T e(k) when the output would be saturated with it and it has the sign of the saturation,
-which limits the overshoot after a large step but does not remove it. The PID has no proxy:
-it reports ``proxy_position_rad = q_meas`` (as ControllerState.msg defines).
+``pid`` winds up while the output is clipped (the overshoot the PSMC avoids);
+``pid_antiwindup`` skips the increment T e(k) when the output would be saturated with it and
+it has the sign of the saturation, which limits the overshoot after a large step but does
+not remove it.
 """
 
 from __future__ import annotations
@@ -64,7 +63,7 @@ class PIDController(ControllerBase):
     :class:`~exo_control.common.ControllerBase` says (H only for the reported σ);
     ``anti_windup`` False = Kikuuwe's baseline, True = conditional integration."""
 
-    __slots__ = ("_anti_windup",)
+    __slots__ = ("_anti_windup", "kind")
     _integral_index = 1   # I in the memory (e(k−1), I, 0, 0)
     _offset_index = None  # no proxy
     _law_reset = staticmethod(pid_reset)
@@ -73,17 +72,8 @@ class PIDController(ControllerBase):
     def __init__(self, K: float, B: float, L: float, H: float, F: float,
                  T: float, anti_windup: bool = False) -> None:
         self._anti_windup = bool(anti_windup)
+        self.kind = "pid_antiwindup" if anti_windup else "pid"
         super().__init__(K, B, L, H, F, T)
 
     def _coefficients(self, g: Gains, T: float) -> tuple:
         return pid_coefficients(g, T, self._anti_windup)
-
-    @property
-    def kind(self) -> str:
-        """"pid" or "pid_antiwindup"."""
-        return "pid_antiwindup" if self._anti_windup else "pid"
-
-    @property
-    def anti_windup(self) -> bool:
-        """Conditional integration on (False: Kikuuwe's baseline PID)."""
-        return self._anti_windup

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from exo_msgs.msg import PlantDiagnostics, ValveCommand
-from exo_rig.codec import flat_layout
+from exo_rig.codec import CDR_LE, flat_layout
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
 from exo_rig.contract import (
     CLOCK,
@@ -63,7 +63,6 @@ from exo_rig.params import (
 from exo_rig.qos import loop_input_qos, stream_qos
 from exo_sim.plant import Plant
 
-_CDR_HEADER = b"\x00\x01\x00\x00"
 _CLOCK = struct.Struct("<4siI")   # rosgraph_msgs/Clock: builtin_interfaces/Time
 
 #: The plant's parameters (``delta_p_limit_bar`` defaults to min(P0a, P0b) of the config).
@@ -265,12 +264,10 @@ class PlantNode(Node):
             self._run_lockstep()
         else:
             self._run_realtime()
-        if self._done():
-            self._wait_for_acknowledgements()
-
-    def _wait_for_acknowledgements(self) -> None:
-        """Reliable delivery repeats lost samples only while the writer exists: before the
-        plant exits, let every subscriber catch up (bounded by final_ack_timeout_s)."""
+        if not self._done():
+            return
+        # Reliable delivery repeats lost samples only while the writer exists: before the
+        # plant exits, let every subscriber catch up (bounded by final_ack_timeout_s).
         deadline = time.monotonic() + self.final_ack_timeout_s
         for pub in filter(None, (self._js_pub, self._diag_pub, self._clock_pub, self._status_pub)):
             left = max(0.0, deadline - time.monotonic())
@@ -295,13 +292,11 @@ class PlantNode(Node):
         return missing
 
     def _wait_for_peers(self) -> bool:
-        need_subs = self.wait_for_subscribers
         need_cmd = self.mode == "lockstep" or self.wait_for_first_command
         deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s > 0 else None
         logged = False
         while self._running():
-            missing = self._missing_peers(need_subs, need_cmd)
-            if not missing:
+            if not (missing := self._missing_peers(self.wait_for_subscribers, need_cmd)):
                 return True
             if deadline is not None and time.monotonic() > deadline:
                 self.get_logger().warning(
@@ -309,7 +304,7 @@ class PlantNode(Node):
                 return True
             if not logged:
                 self.get_logger().info(
-                    f"waiting for {need_subs} joint_states subscriber(s)"
+                    f"waiting for {self.wait_for_subscribers} joint_states subscriber(s)"
                     + (" and a valve_command publisher" if need_cmd else "")
                     + (f" and {self.wait_for_recorder} on every topic"
                        if self.wait_for_recorder else ""))
@@ -340,10 +335,8 @@ class PlantNode(Node):
         self._step()
         self._prepare_sample(self.stamp_ns + dt)
         behind = max(0, (time.monotonic_ns() - deadline) // dt)
-        deadline += dt
-        if behind:
-            self._step_unpublished(behind, stall=False)
-            deadline += behind * dt
+        self._step_unpublished(behind, stall=False)   # none behind: the same sample again
+        deadline += (behind + 1) * dt
         sleep_until_ns(deadline)
         self._send_sample()
         return deadline
@@ -433,7 +426,7 @@ class PlantNode(Node):
         self.stamp_ns = t_ns
         self.counts["samples_published"] += 1
         if self._clock_pub is not None:
-            self._clock_bytes = _CLOCK.pack(_CDR_HEADER, *divmod(t_ns, NS_PER_S))
+            self._clock_bytes = _CLOCK.pack(CDR_LE, *divmod(t_ns, NS_PER_S))
             self._clock_pub.publish(self._clock_bytes)
         self._js_bytes = self._next_js
         before = time.monotonic_ns()
@@ -451,10 +444,8 @@ class PlantNode(Node):
         return 0 <= self._end_tick <= self.tick
 
     def _run_realtime(self) -> None:
-        """Sample k+1 goes out at its absolute deadline. Between deadlines the loop waits
-        for the command answering sample k (at most ``command_wait_s`` past the deadline)
-        and steps the model as soon as it has it, so that only the publication is left for
-        the deadline."""
+        """docs/TOPICS.md's real-time loop: the model is stepped as soon as the command that
+        answers sample k is there, so that only the publication is left for the deadline."""
         dt = self.dt_ns
         deadline = time.monotonic_ns() + dt
         offset = self.get_clock().now().nanoseconds - time.monotonic_ns()
