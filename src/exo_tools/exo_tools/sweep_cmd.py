@@ -85,15 +85,6 @@ class Axis:
     high: float = None
 
 
-def _nominal(cfg, key: str):
-    obj = cfg
-    for part in key.split("."):
-        if not hasattr(obj, part):
-            raise CliError(f"--vary {key}: not a key of the config")
-        obj = getattr(obj, part)
-    return obj
-
-
 def _number(text: str, nominal, key: str) -> float:
     """A number, or a percentage of the config's value of ``key``."""
     t = text.strip()
@@ -122,7 +113,11 @@ def parse_axis(text: str, cfg, random: bool) -> Axis:
     key, spec = key.strip(), spec.strip()
     if not sep or not key or not spec:
         raise CliError(f"--vary {text!r}: expected KEY=SPEC (e.g. model.pma.f1_n_per_bar=-20%:+20%:5)")
-    nominal = _nominal(cfg, key)
+    nominal = cfg
+    for part in key.split("."):
+        if not hasattr(nominal, part):
+            raise CliError(f"--vary {key}: not a key of the config")
+        nominal = getattr(nominal, part)
     if ":" in spec:
         parts = spec.split(":")
         if len(parts) not in (2, 3):
@@ -238,16 +233,6 @@ def _open_out(out: Path, definition: dict) -> dict:
     return done
 
 
-def _table_rows(axes, records) -> tuple:
-    header = ["index"] + [a.key for a in axes] + ["status"]
-    header += [f"{j}_{m}" for j in JOINTS for m in METRICS] + ["error"]
-    rows = [[rec["index"], *(rec["values"][a.key] for a in axes), rec["status"],
-             *(rec["joints"][j][m] if rec["status"] == "ok" else ""
-               for j in JOINTS for m in METRICS),
-             rec.get("error", "")] for rec in records]
-    return header, rows
-
-
 def _write_csv(path: Path, header, rows) -> None:
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
@@ -361,7 +346,11 @@ def run(args: argparse.Namespace, progress) -> dict:
                         keep(rec, k)
     wall = time.perf_counter() - t0
     records = [done[i] for i in range(len(points))]
-    header, rows = _table_rows(axes, records)
+    header = ["index", *keys, "status", *(f"{j}_{m}" for j in JOINTS for m in METRICS), "error"]
+    rows = [[rec["index"], *(rec["values"][k] for k in keys), rec["status"],
+             *(rec["joints"][j][m] if rec["status"] == "ok" else ""
+               for j in JOINTS for m in METRICS),
+             rec.get("error", "")] for rec in records]
     _write_csv(out / "table.csv", header, rows)
     if args.csv:
         _write_csv(Path(args.csv), header, rows)
