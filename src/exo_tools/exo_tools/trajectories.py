@@ -1,19 +1,11 @@
 """Reference trajectories for the two joints (hip, knee); pure Python, no rclpy.
 
 A trajectory gives position, velocity and acceleration (rad, rad/s, rad/s²) of both joints at
-a time t (s)::
-
-    traj = make_reference(load_config("config/default.yaml"))
-    (q_hip, q_knee), (dq_hip, dq_knee), (ddq_hip, ddq_knee) = traj.sample(7.3)
-
+a time t (s), each position clamped to its joint limits (default ±π/2, the model's validity
+range). Joint order (hip, knee), anatomical angles, flexion positive (docs/ARCHITECTURE.md).
 :meth:`Trajectory.sample` is the per-tick path: plain floats, O(1) (O(log n) for CSV
-playback), no numpy. Joint order (hip, knee), anatomical angles, flexion positive
-(docs/ARCHITECTURE.md). Each position is clamped to its joint limits (default ±π/2, the
-model's validity range); a clamped joint has velocity and acceleration 0.
-
-:func:`make_trajectory` and :func:`make_reference` build from the config's
-``exo_rig.config.ReferenceConfig``; the classes take explicit values in rad and s, not checked
-again. The types, the gait data and the CSV format: docs/API_exo_control_tools.md.
+playback), no numpy. The API, each type's semantics, the gait data and the CSV format:
+docs/API_exo_control_tools.md, "exo_tools.trajectories".
 """
 
 from __future__ import annotations
@@ -303,10 +295,8 @@ def load_gait_data(path: str | Path | None = None) -> dict[str, GaitData]:
 
 class GaitTrajectory(Trajectory):
     """Periodic normal gait (mean of Schwartz et al. 2008 at ``speed``, one of
-    ``exo_rig.config.GAIT_SPEEDS``), periodic cubic spline, one cycle every ``cycle_time_s`` > 0
-    from ``start_time_s``; before it ``initial_rad`` (default the gait posture at heel strike)
-    is held, and a quintic blend of ``blend_time_s`` (default 0: none) leads onto the gait.
-    ``data_file`` defaults to the package's copy (docs/API_exo_control_tools.md)."""
+    ``exo_rig.config.GAIT_SPEEDS``), one cycle every ``cycle_time_s`` > 0 from ``start_time_s``;
+    the spline, the posture held before and the blend: docs/API_exo_control_tools.md, "Gait"."""
 
     type_name = "gait"
 
