@@ -193,12 +193,10 @@ def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: float | None = None,
                          t_end_s: float | None = None, joints: Sequence[str] = JOINTS,
                          max_lag_s: float | None = 1.0) -> dict:
     """How b differs from a (e.g. a = measured, b = model replay), per joint over the window:
-
-    ``rms_error_deg``, ``max_error_deg`` (max |b − a|), ``mean_error_deg`` (signed b − a),
-    ``correlation`` (Pearson), ``amplitude_ratio`` (std b / std a), ``phase_lag_s`` (b
-    behind a, :func:`phase_lag`, searched within ±max_lag_s; on a uniform resampling if the
-    times have gaps), ``samples``.  RMS, max, mean and correlation use the samples as they
-    are.  Undefined values (a constant signal) are None, so the dict is JSON-safe."""
+    the keys of docs/VALIDATION.md section 2 with e = b − a; ``phase_lag_s`` > 0: b behind a
+    (:func:`phase_lag` within ±max_lag_s, on a uniform resampling if the times have gaps; the
+    other keys use the samples as they are).  Undefined values (a constant signal) are None,
+    so the dict is JSON-safe."""
     tw, aw, bw, _ = _in_window(t_s, a_rad, b_rad, ("a_rad", "b_rad"), t_start_s, t_end_s, joints)
     m = tw.shape[0]
     tu, au, bu = _uniform(tw, aw, bw)
@@ -209,7 +207,7 @@ def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: float | None = None,
         corr = (float(np.mean((x - x.mean()) * (y - y.mean())) / (sx * sy))
                 if sx > 0.0 and sy > 0.0 else None)
         try:
-            lag = phase_lag(tu, au[:, j], bu[:, j], max_lag_s) if m >= 3 else math.nan
+            lag = phase_lag(tu, au[:, j], bu[:, j], max_lag_s)   # NaN for a short record
         except ValueError:
             lag = math.nan
         out[name] = {
