@@ -114,26 +114,13 @@ def _check_topics(reader):
             raise ValidationError(f"bag {reader.path}: topic {n} ({ty}) has no messages")
 
 
-def _sorted_unique(t_ns: np.ndarray):
-    """Stable order by stamp; duplicates of a stamp keep the last message (a republished
-    command replaces the earlier one).  Returns (index array, number of duplicates)."""
-    order = np.argsort(t_ns, kind="stable")
-    ts = t_ns[order]
-    keep = np.ones(ts.size, dtype=bool)
-    keep[:-1] = ts[1:] != ts[:-1]
-    return order[keep], int(ts.size - keep.sum())
-
-
 def initial_velocity(t_s: np.ndarray, q_rad: np.ndarray):
     """Velocity at t_s[0] from a least-squares quadratic through the positions of the first
-    VELOCITY_FIT_WINDOW_S (at least 3 samples): robust to encoder quantisation, unlike a
-    two-point difference (0.088° over 0.5 ms would be ±3 rad/s)."""
+    VELOCITY_FIT_WINDOW_S (at least the first 3 samples; a run has 3 or more): robust to
+    encoder quantisation, unlike a two-point difference (0.088° over 0.5 ms would be ±3 rad/s)."""
     t = np.asarray(t_s, dtype=float)
-    n = int(np.searchsorted(t, t[0] + VELOCITY_FIT_WINDOW_S, side="right"))
-    n = min(max(n, 3), t.size)
-    if n < 2:
-        return (0.0, 0.0)
-    c = np.polyfit(t[:n] - t[0], q_rad[:n, :2], 2 if n >= 3 else 1)   # both joints at once
+    n = max(int(np.searchsorted(t, t[0] + VELOCITY_FIT_WINDOW_S, side="right")), 3)
+    c = np.polyfit(t[:n] - t[0], q_rad[:n, :2], 2)   # both joints at once
     return (float(c[-2, 0]), float(c[-2, 1]))
 
 
@@ -245,7 +232,9 @@ def load_run(path, *, start_s: float | None = None, end_s: float | None = None,
                               f"missing {', '.join(repr(m) for m in missing)} (expected hip and knee)")
     jcols = [names.index(j) for j in JOINT_NAMES]
     t_js = np.asarray(js.t_ns, dtype=np.int64)
-    keep, dup_js = _sorted_unique(t_js)
+    order = np.argsort(t_js, kind="stable")   # by stamp; a repeated stamp keeps its last message
+    last = np.append(t_js[order][1:] != t_js[order][:-1], True)
+    keep, dup_js = order[last], int(t_js.size - last.sum())
     if dup_js:
         warnings.append(f"{JOINT_TOPIC}: {dup_js} duplicate stamp(s) dropped")
     q_all = np.asarray(js.position, dtype=float)[keep][:, jcols]
