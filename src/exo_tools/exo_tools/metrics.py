@@ -176,19 +176,6 @@ def phase_lag(t_s, a, b, max_lag_s: float | None = None) -> float:
     return float((m + delta) * dt)
 
 
-def _uniform(t_s: np.ndarray, *cols):
-    """(t, cols) on a uniform grid at the median spacing (linear interpolation) if the
-    samples are not uniformly spaced already (a recording with gaps)."""
-    d = np.diff(t_s)
-    dt = float(np.median(d)) if d.size else 0.0
-    if d.size == 0 or np.max(np.abs(d - dt)) <= 1e-3 * dt:
-        return (t_s,) + cols
-    n = int(math.floor((t_s[-1] - t_s[0]) / dt)) + 1
-    tu = t_s[0] + np.arange(n) * dt
-    return (tu,) + tuple(np.column_stack([np.interp(tu, t_s, c[:, j]) for j in range(c.shape[1])])
-                         for c in cols)
-
-
 def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: float | None = None,
                          t_end_s: float | None = None, joints: Sequence[str] = JOINTS,
                          max_lag_s: float | None = 1.0) -> dict:
@@ -199,7 +186,14 @@ def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: float | None = None,
     so the dict is JSON-safe."""
     tw, aw, bw, _ = _in_window(t_s, a_rad, b_rad, ("a_rad", "b_rad"), t_start_s, t_end_s, joints)
     m = tw.shape[0]
-    tu, au, bu = _uniform(tw, aw, bw)
+    # the lag on a uniform grid: times with gaps resampled at the median spacing (linearly)
+    d = np.diff(tw)
+    dt = float(np.median(d)) if d.size else 0.0
+    tu, au, bu = tw, aw, bw
+    if d.size and np.max(np.abs(d - dt)) > 1e-3 * dt:
+        tu = tw[0] + np.arange(int(math.floor((tw[-1] - tw[0]) / dt)) + 1) * dt
+        au, bu = (np.column_stack([np.interp(tu, tw, c[:, j]) for j in range(c.shape[1])])
+                  for c in (aw, bw))
     out = {}
     for j, name in enumerate(joints):
         x, y = aw[:, j], bw[:, j]
