@@ -2,11 +2,8 @@
 
 The residual is the Fig. 8 (third row) comparison turned into a cost: simulated − measured
 joint angle [rad] at every JointState of every run, the recorded ΔP replayed open loop with
-candidate parameters.  :func:`identify` minimises it with ``scipy.optimize.least_squares``
-(dogbox, bounds) and a forward-difference Jacobian whose perturbed parameter sets are
-replayed as one batch (:func:`replay_members`: the compiled plant step of
-:mod:`exo_sim.physics`, bit for bit ``exo_sim.replay.replay``).  The method, the uncertainty
-and what the angles can identify (and why) are in docs/VALIDATION.md, sections 4 and 5.
+candidate parameters.  The method (dogbox, the Jacobian's batch of :func:`replay_members`),
+the uncertainty and what the angles can identify (and why): docs/VALIDATION.md, sections 4, 5.
 """
 from __future__ import annotations
 
@@ -321,9 +318,9 @@ class IdentifyResult:
         def f(x):
             x = float(x)
             return x if math.isfinite(x) else None
-        params = {}
-        for s, x0, est, se in zip(self.specs, self.start, self.estimate, self.std_error):
-            params[s.name] = {
+        names = [s.name for s in self.specs]
+        return {
+            "parameters": {s.name: {
                 "keys": list(s.keys),
                 "start": f(x0),
                 "estimate": f(est),
@@ -332,10 +329,7 @@ class IdentifyResult:
                 "rel_std_error": f(se / abs(est)) if est else None,
                 "change_percent": f(100.0 * (est / x0 - 1.0)) if x0 else None,
                 **({"note": s.note} if s.note else {}),
-            }
-        names = [s.name for s in self.specs]
-        return {
-            "parameters": params,
+            } for s, x0, est, se in zip(self.specs, self.start, self.estimate, self.std_error)},
             "correlation": {a: {b: f(self.correlation[i, j]) for j, b in enumerate(names)}
                             for i, a in enumerate(names)},
             "cond_jtj": f(self.cond_jtj),
