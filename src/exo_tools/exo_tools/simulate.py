@@ -26,9 +26,8 @@ the sample at t_k: ``delta_p_bar`` of row k = ``delta_p_applied_bar`` of row k �
 Outputs: :func:`write_bag`, :func:`write_csv`, :func:`model_replay` (Fig. 8 third row);
 metrics in :mod:`exo_tools.metrics`, figures in :mod:`exo_tools.plots`.
 
-By default the loop runs compiled (:mod:`exo_tools.closed_loop`), bit for bit the record of
-stepping the Plant and ControlLoop objects (``fast=False``, what the ROS nodes do;
-docs/ARCHITECTURE.md).  A non-finite reference runs on the objects, whose rules handle it.
+By default the loop runs compiled (:mod:`exo_tools.closed_loop`, docs/ARCHITECTURE.md); a
+non-finite reference runs on the objects, whose rules handle it.
 
 Pure Python + numpy (no rclpy).  Units: rad, rad/s, bar, N, N·m, s.  Joint order (hip, knee).
 """
@@ -129,8 +128,7 @@ class SimulationResult:
 
     @property
     def real_time_factor(self) -> float:
-        """Simulated seconds per wall second (reference sampling + loop, not the set-up
-        and the conversion to arrays)."""
+        """Simulated seconds per second of ``wall_time_s`` (not the set-up, not the arrays)."""
         return self.duration_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
 
     @property
@@ -348,27 +346,19 @@ BAG_TOPICS = tuple("/" + t for t in (JOINT_STATES, VALVE_COMMAND, CONTROLLER_STA
 
 
 def write_bag(result: SimulationResult, path, *, overwrite: bool = False) -> dict:
-    """Write a run as the live node graph records it, through :class:`exo_tools.bag.BagWriter`.
+    """Write a run as the live node graph records it, through :class:`exo_tools.bag.BagWriter`:
+    the topics of :data:`BAG_TOPICS` with the fields of docs/TOPICS.md, "Messages".
 
     One sample per controller period (the live plant publishes one JointState per control
     period; with the default sample time that is every tick), stamps = sample times in
-    integer ns (t = 0 at tick 0, as in lockstep sim time), ``log_time`` = stamp:
-
-    * ``/joint_states`` (sensor_msgs/JointState): position = measured angle, velocity =
-      plant velocity, effort = actuator torque at the joint (plant diagnostics).
-    * ``/valve_command`` (exo_msgs/ValveCommand): stamp = the JointState it answers,
-      delta_p = controller output, pressure_a/b = P0a ± ΔP (nominal pressures of the
-      config).  With ``loop_delay_ticks`` = d its log time is d ticks later (when the plant
-      applies it).
-    * ``/controller_state`` (exo_msgs/ControllerState): reference, measured position,
-      error = reference − position, proxy, σ, saturated, ΔP, mode, controller type.
-    * ``/plant_diagnostics`` (exo_msgs/PlantDiagnostics) with every sample: delta_p_applied =
-      the command held over the step that ended at the sample, pressures, forces, actuator
-      and stop torques, safe_state = False.
-    * ``/reference`` (trajectory_msgs/JointTrajectory): windows of 0.1 s starting every 0.08 s
-      (so they overlap), points at the controller period holding exactly the samples the
-      controller used; header stamp = window start, logged 0.05 s before it (never before the
-      first sample).
+    integer ns (t = 0 at tick 0, as in lockstep sim time), ``log_time`` = stamp, except: with
+    ``loop_delay_ticks`` = d a ValveCommand is logged d ticks later (when the plant applies
+    it).  JointState position = measured angle, velocity = plant velocity, effort = actuator
+    torque (plant diagnostics); ValveCommand pressures about the config's nominal P0;
+    PlantDiagnostics with every sample, safe_state = False.
+    ``/reference``: windows of 0.1 s starting every 0.08 s (so they overlap), points at the
+    controller period holding exactly the samples the controller used; header stamp = window
+    start, logged 0.05 s before it (never before the first sample).
 
     Refuses to overwrite an existing bag unless ``overwrite``.  Returns the writer's
     summary ({"path", "message_count", "topics": {topic: count}, "duration_ns", ...}).
