@@ -399,11 +399,9 @@ class ReplayOutput:
 
 
 def replay_run(cfg: Config, run: BagRun, rig: bool | None = None) -> ReplayOutput:
-    """Replay ``run``'s commands open loop through ``cfg``'s model (rig extensions when
-    ``rig`` is True, or None and ``cfg.rig.enabled``: valve dynamics and
-    ``rig.model_overrides``; encoders play no part in a replay) from its first state, and
-    sample the simulation at the run's JointState times (linear interpolation between
-    integration steps when a time is not on the grid)."""
+    """Replay ``run``'s commands open loop from its first state through ``cfg``'s model, with
+    the rig extensions when ``rig`` is True (or None and ``cfg.rig.enabled``), at the run's
+    JointState times: the set-up of docs/VALIDATION.md section 1, "How the replay is set up"."""
     from exo_sim.plant import PlantDiverged
     from exo_sim.replay import at_positions, grid_positions, replay
 
