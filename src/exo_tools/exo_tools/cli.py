@@ -19,6 +19,7 @@ command quietly.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import json
 import math
@@ -161,10 +162,7 @@ def _print_human(summary: dict | list, indent: int = 0) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-
-    def progress(text: str) -> None:
-        print(text, file=sys.stderr, flush=True)
-
+    progress = functools.partial(print, file=sys.stderr, flush=True)
     try:
         check_outputs(args)
         summary = args._module.run(args, progress)
