@@ -1,9 +1,6 @@
-"""The offline closed loop as one compiled loop over the same functions the nodes run
-(docs/ARCHITECTURE.md).
-
-Per tick k: the encoder view of the plant state, on control ticks from ``k_on`` on the
-control law of both joints (reset on the measured leg at ``k_on``; 0 bar before), the
-command through the loop delay, then one plant step.  The reference and the encoder noise
+"""The offline closed loop as one compiled loop over the same functions the nodes run, in
+their order (docs/ARCHITECTURE.md); the control law runs on the control ticks from ``k_on``
+on (reset on the measured leg at ``k_on``; 0 bar before).  The reference and the encoder noise
 are sampled up front, so the loop holds no reference or random-number code; it assumes
 finite inputs (ControlLoop's rules for bad inputs run on the object path of
 :func:`exo_tools.simulate.run_closed_loop`).
