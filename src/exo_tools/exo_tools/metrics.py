@@ -176,32 +176,24 @@ def phase_lag(t_s, a, b, max_lag_s: float | None = None) -> float:
     return float((m + delta) * dt)
 
 
-def _uniform(t_s: np.ndarray, *cols):
-    """(t, cols) on a uniform grid at the median spacing (linear interpolation) if the
-    samples are not uniformly spaced already (a recording with gaps)."""
-    d = np.diff(t_s)
-    dt = float(np.median(d)) if d.size else 0.0
-    if d.size == 0 or np.max(np.abs(d - dt)) <= 1e-3 * dt:
-        return (t_s,) + cols
-    n = int(math.floor((t_s[-1] - t_s[0]) / dt)) + 1
-    tu = t_s[0] + np.arange(n) * dt
-    return (tu,) + tuple(np.column_stack([np.interp(tu, t_s, c[:, j]) for j in range(c.shape[1])])
-                         for c in cols)
-
-
 def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: float | None = None,
                          t_end_s: float | None = None, joints: Sequence[str] = JOINTS,
                          max_lag_s: float | None = 1.0) -> dict:
     """How b differs from a (e.g. a = measured, b = model replay), per joint over the window:
-
-    ``rms_error_deg``, ``max_error_deg`` (max |b − a|), ``mean_error_deg`` (signed b − a),
-    ``correlation`` (Pearson), ``amplitude_ratio`` (std b / std a), ``phase_lag_s`` (b
-    behind a, :func:`phase_lag`, searched within ±max_lag_s; on a uniform resampling if the
-    times have gaps), ``samples``.  RMS, max, mean and correlation use the samples as they
-    are.  Undefined values (a constant signal) are None, so the dict is JSON-safe."""
+    the keys of docs/VALIDATION.md section 2 with e = b − a; ``phase_lag_s`` > 0: b behind a
+    (:func:`phase_lag` within ±max_lag_s, on a uniform resampling if the times have gaps; the
+    other keys use the samples as they are).  Undefined values (a constant signal) are None,
+    so the dict is JSON-safe."""
     tw, aw, bw, _ = _in_window(t_s, a_rad, b_rad, ("a_rad", "b_rad"), t_start_s, t_end_s, joints)
     m = tw.shape[0]
-    tu, au, bu = _uniform(tw, aw, bw)
+    # the lag on a uniform grid: times with gaps resampled at the median spacing (linearly)
+    d = np.diff(tw)
+    dt = float(np.median(d)) if d.size else 0.0
+    tu, au, bu = tw, aw, bw
+    if d.size and np.max(np.abs(d - dt)) > 1e-3 * dt:
+        tu = tw[0] + np.arange(int(math.floor((tw[-1] - tw[0]) / dt)) + 1) * dt
+        au, bu = (np.column_stack([np.interp(tu, tw, c[:, j]) for j in range(c.shape[1])])
+                  for c in (aw, bw))
     out = {}
     for j, name in enumerate(joints):
         x, y = aw[:, j], bw[:, j]
@@ -209,7 +201,7 @@ def compare_trajectories(t_s, a_rad, b_rad, *, t_start_s: float | None = None,
         corr = (float(np.mean((x - x.mean()) * (y - y.mean())) / (sx * sy))
                 if sx > 0.0 and sy > 0.0 else None)
         try:
-            lag = phase_lag(tu, au[:, j], bu[:, j], max_lag_s) if m >= 3 else math.nan
+            lag = phase_lag(tu, au[:, j], bu[:, j], max_lag_s)   # NaN for a short record
         except ValueError:
             lag = math.nan
         out[name] = {
