@@ -67,10 +67,12 @@ def absolute_name(name: str) -> str:
     return name if name.startswith("/") else "/" + name
 
 
-#: What a run of the rig records, as absolute names (the recorder's default topics; the
-#: plant's ``wait_for_recorder`` waits for a recorder to subscribe to each of them).
-RIG_TOPICS = tuple(map(absolute_name, (
-    JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, REFERENCE, PLANT_DIAGNOSTICS, DIAGNOSTICS)))
+#: The rig's five streams as absolute names (a simulated run's bag, ``exo monitor``'s topics).
+STREAM_TOPICS = tuple(map(absolute_name, (
+    JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, PLANT_DIAGNOSTICS, REFERENCE)))
+#: What a run of the rig records (the recorder's default topics; the plant's
+#: ``wait_for_recorder`` waits for a recorder to subscribe to each of them).
+RIG_TOPICS = (*STREAM_TOPICS, absolute_name(DIAGNOSTICS))
 
 
 # ----------------------------------------------------------------------------- time stamps

@@ -98,7 +98,7 @@ PARAMETERS = table(
     Param("wait_for_recorder", "str", "",
           "before the first sample, wait until the node of this name (a recorder) "
           "subscribes to every topic of the run (joint_states, valve_command, "
-          "controller_state, reference, plant_diagnostics, /diagnostics); '' = do not wait"),
+          "controller_state, plant_diagnostics, reference, /diagnostics); '' = do not wait"),
     Param("wait_for_first_command", "bool", False,
           "realtime: after the first sample, wait (at most wait_timeout_s) for the command "
           "that answers it before the next one, so that the controller starts with its "

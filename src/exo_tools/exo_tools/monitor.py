@@ -22,20 +22,9 @@ from collections.abc import Mapping, Sequence
 from itertools import pairwise
 from typing import Any
 
-from exo_rig.contract import (
-    CONTROLLER_STATE,
-    JOINT_NAMES,
-    JOINT_STATES,
-    NS_PER_S,
-    PLANT_DIAGNOSTICS,
-    REFERENCE,
-    VALVE_COMMAND,
-)
+from exo_rig.contract import JOINT_NAMES, JOINT_STATES, NS_PER_S, STREAM_TOPICS, VALVE_COMMAND, absolute_name
 
-SAMPLE_TOPIC = "/" + JOINT_STATES
-COMMAND_TOPIC = "/" + VALVE_COMMAND
-STREAM_TOPICS = tuple("/" + t for t in (JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, PLANT_DIAGNOSTICS,
-                                        REFERENCE))
+SAMPLE_TOPIC, COMMAND_TOPIC = absolute_name(JOINT_STATES), absolute_name(VALVE_COMMAND)
 
 # /diagnostics keys shown per node (when the node publishes them)
 PLANT_KEYS = ("safe_state", "safe_state_entries", "rate_hz", "period_p99_ms",

@@ -48,8 +48,8 @@ import numpy as np
 from exo_control.control_loop import Mode, control_loop_from_config
 from exo_rig.config import CONTROLLER_TYPES as CONTROLLERS
 from exo_rig.config import Config, load_config, with_overrides
-from exo_rig.contract import CONTROLLER_STATE, JOINT_STATES, PLANT_DIAGNOSTICS, REFERENCE, VALVE_COMMAND
 from exo_rig.contract import JOINT_NAMES as JOINTS
+from exo_rig.contract import STREAM_TOPICS as BAG_TOPICS
 from exo_rig.contract import seconds_to_ns as _ns
 from exo_sim import physics
 from exo_sim.plant import Plant, diverged_error
@@ -340,9 +340,6 @@ def model_replay(result: SimulationResult, *, rig: bool = False, measured_start:
 
 
 # ---------------------------------------------------------------------- outputs
-
-#: Topics of a simulation bag, as the live node graph records them (docs/TOPICS.md).
-BAG_TOPICS = tuple("/" + t for t in (JOINT_STATES, VALVE_COMMAND, CONTROLLER_STATE, PLANT_DIAGNOSTICS, REFERENCE))
 
 
 def write_bag(result: SimulationResult, path, *, overwrite: bool = False) -> dict:

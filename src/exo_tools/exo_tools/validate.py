@@ -20,14 +20,14 @@ import numpy as np
 
 from exo_rig.command_gate import DEFAULT_COMMAND_TIMEOUT_S, CommandGate, default_delta_p_limits
 from exo_rig.config import Config
-from exo_rig.contract import JOINT_NAMES, JOINT_STATES, TOPICS, VALVE_COMMAND
+from exo_rig.contract import JOINT_NAMES, JOINT_STATES, TOPICS, VALVE_COMMAND, absolute_name
 
 from . import metrics
 
 __all__ = ["ValidationError", "BagRun", "ReplayOutput", "DEFAULT_MAX_GAP_S", "load_run",
            "find_gaps", "initial_velocity", "replay_run", "validate_bag", "to_run_data"]
 
-JOINT_TOPIC, COMMAND_TOPIC = "/" + JOINT_STATES, "/" + VALVE_COMMAND
+JOINT_TOPIC, COMMAND_TOPIC = absolute_name(JOINT_STATES), absolute_name(VALVE_COMMAND)
 JOINT_TYPE, COMMAND_TYPE = TOPICS[JOINT_STATES].type_name, TOPICS[VALVE_COMMAND].type_name
 #: longest interval without a JointState or a command that is accepted without --allow-gaps
 DEFAULT_MAX_GAP_S = 0.05
