@@ -49,29 +49,36 @@ def _joint_state(k: int):
     return msg
 
 
+def _relaying_recorder(ros_context, tmp_path):
+    """A recorder of /joint_states that relays it onto the other test domain."""
+    from rclpy.parameter import Parameter
+
+    from exo_tools.recorder_node import Recorder
+
+    return Recorder(context=ros_context, parameter_overrides=[
+        Parameter("output", value=str(tmp_path / "bag")),
+        Parameter("topics", value=["/joint_states"]),
+        Parameter("discovery_period_s", value=0.1),
+        Parameter("relay_domain_id", value=other_domain_id())])
+
+
 def test_gateway_relays_topics_and_forwards_parameter_services(ros_context, user_context, tmp_path):
     from rcl_interfaces.msg import Parameter as ParameterMsg
     from rcl_interfaces.msg import ParameterType, ParameterValue
     from rcl_interfaces.srv import GetParameters, SetParameters
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from rclpy.parameter import Parameter
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
     from exo_rig.qos import stream_qos
-    from exo_tools.recorder_node import Recorder
 
     loop_exe = SingleThreadedExecutor(context=ros_context)
     user_exe = SingleThreadedExecutor(context=user_context)
     plant = Node("plant", context=ros_context)
     plant.declare_parameter("gain", 1.5)
     pub = plant.create_publisher(JointState, "/joint_states", stream_qos())
-    recorder = Recorder(context=ros_context, parameter_overrides=[
-        Parameter("output", value=str(tmp_path / "bag")),
-        Parameter("topics", value=["/joint_states"]),
-        Parameter("discovery_period_s", value=0.1),
-        Parameter("relay_domain_id", value=other_domain_id())])
+    recorder = _relaying_recorder(ros_context, tmp_path)
     probe = Node("probe", context=user_context)
     received: list[bytes] = []
     sub = probe.create_subscription(JointState, "/joint_states", received.append, stream_qos(),
@@ -157,20 +164,14 @@ def test_a_gateway_that_ends_early_is_reported_and_what_it_missed_counted(ros_co
 
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
     from exo_rig.qos import stream_qos
-    from exo_tools.recorder_node import Recorder
 
     exe = SingleThreadedExecutor(context=ros_context)
     plant = Node("plant", context=ros_context)
     pub = plant.create_publisher(JointState, "/joint_states", stream_qos())
-    recorder = Recorder(context=ros_context, parameter_overrides=[
-        Parameter("output", value=str(tmp_path / "bag")),
-        Parameter("topics", value=["/joint_states"]),
-        Parameter("discovery_period_s", value=0.1),
-        Parameter("relay_domain_id", value=other_domain_id())])
+    recorder = _relaying_recorder(ros_context, tmp_path)
     gateway = recorder.gateway
     log = ""
 
