@@ -209,3 +209,14 @@ def test_a_gateway_that_ends_early_is_reported_and_what_it_missed_counted(ros_co
     assert gateway.undelivered >= 30
     assert (f"gateway: {gateway.relayed} messages relayed, 0 dropped (it fell behind), "
             f"{gateway.undelivered} not delivered (it ended), 0 calls forwarded, 0 failed") in log
+
+
+def test_the_gateway_process_started_by_hand_says_who_starts_it():
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "exo_tools.gateway", "--help"], capture_output=True,
+                          text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.strip() == ("exo_tools.gateway takes no options: the recorder starts it "
+                                   "(parameter relay_domain_id) and feeds it over a pipe")

@@ -328,6 +328,10 @@ class _Gateway:
 
 def main() -> int:
     """``python -m exo_tools.gateway``: started by the recorder, not by hand."""
+    if len(sys.argv) > 1 or sys.stdin.isatty():   # by hand it would wait on the terminal
+        print("exo_tools.gateway takes no options: the recorder starts it (parameter "
+              "relay_domain_id) and feeds it over a pipe", file=sys.stderr)
+        return 2
     # the recorder stops it by closing the pipe; Ctrl-C reaches the whole process group
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Not real-time: the recorder may run on SCHED_FIFO, and the gateway must only ever
