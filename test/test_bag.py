@@ -640,3 +640,21 @@ def test_qos_round_trip_and_older_forms():
           "lifespan": {"sec": 2147483647, "nsec": 4294967295}, "liveliness": 1,
           "liveliness_lease_duration": {"sec": 0, "nsec": 0}, "avoid_ros_namespace_conventions": False}
     assert bag.Qos.from_rosbag2(v8) == bag.Qos(reliability="best_effort", durability="transient_local", depth=5)
+
+
+def test_a_finished_mcap_file_is_not_written_again(tmp_path):
+    """finish() twice leaves the file as the first left it, and a record written after it
+    fails instead of reaching whatever file now has the closed descriptor's number."""
+    from exo_tools.bag_mcap import McapFile, McapWriter
+
+    path = tmp_path / "x.mcap"
+    w = McapWriter(path, chunk_size=1024, chunk_interval_s=0.25)
+    w.finish()
+    data = path.read_bytes()
+    w.finish()
+    assert path.read_bytes() == data
+    with open(tmp_path / "other", "wb") as other:   # likely to get the freed descriptor number
+        with pytest.raises(OSError):
+            w.add_metadata("late", {"k": "v"})
+    assert (tmp_path / "other").read_bytes() == b""
+    assert McapFile(path).metadata == {}

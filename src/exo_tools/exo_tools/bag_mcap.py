@@ -165,7 +165,9 @@ class McapWriter:
         self.statistics.metadata_count += 1
 
     def finish(self) -> None:
-        """Write the last chunk, the summary and the footer, and close the file (once)."""
+        """Write the last chunk, the summary and the footer, and close the file; again: nothing."""
+        if self._fd < 0:
+            return
         self.flush()
         self._write(_records(mcap_records.DataEnd(data_section_crc=0)))
         summary_start = self._pos
@@ -188,6 +190,7 @@ class McapWriter:
         crc = zlib.crc32(summary + footer_head)
         self._write(summary, footer_head, _U32.pack(crc), MAGIC)
         os.close(self._fd)
+        self._fd = -1   # a later write fails (EBADF), never reaching a file that reused the number
 
 
 # ---------------------------------------------------------------------------- reading
@@ -414,9 +417,10 @@ def scan(data) -> ScanResult:
             problem = f"unknown opcode 0x{op:02x} at byte {pos}: stopped reading there"
             break
         if cstart + length > total:
-            if op == OP_CHUNK and cstart + 40 <= total and _U32.unpack_from(data, cstart + 28)[0] == 0:
+            records = cstart + _CHUNK_HEAD.size + 8   # after the header and the records' length
+            if op == OP_CHUNK and records <= total and _CHUNK_HEAD.unpack_from(data, cstart)[4] == 0:
                 # the last chunk, cut short, uncompressed (compression ""): keep its whole messages
-                from_partial += take_messages(data, cstart + 40, total, lenient=True)
+                from_partial += take_messages(data, records, total, lenient=True)
             problem = (f"the last record (opcode 0x{op:02x}, {length} bytes at byte {pos}) is "
                        f"cut short: {total - pos} bytes unreadable")
             break
