@@ -179,10 +179,12 @@ class CommandGate:
         every few ticks, and a log line costs the loop more than a tick's budget."""
         if entered:
             held = self.held
-            age = "none" if held is None else f"{(sample_ns - held[0]) / 1e6:.1f} ms old"
-            warn("safe_state", lambda: (
-                f"safe state (newest valve command: {age}, timeout "
-                f"{self.command_timeout_s * 1e3:g} ms): delta_p = 0, valves at the nominal "
-                f"pressures; {self.counts['safe_state_entries']} entries so far"))
+
+            def text() -> str:   # formatted only when the throttle lets the line through
+                age = "none" if held is None else f"{(sample_ns - held[0]) / 1e6:.1f} ms old"
+                return (f"safe state (newest valve command: {age}, timeout "
+                        f"{self.command_timeout_s * 1e3:g} ms): delta_p = 0, valves at the nominal "
+                        f"pressures; {self.counts['safe_state_entries']} entries so far")
+            warn("safe_state", text)
         else:
             warn("leave_safe", "valve commands present: leaving the safe state", level="info")
