@@ -232,9 +232,11 @@ def command_diagnostics(gate, safe_state: bool, ok_text: str = "commands applied
     values = {
         "safe_state": safe_state, "safe_state_entries": c["safe_state_entries"],
         "command_timeout_s": gate.command_timeout_s, "delta_p_limit_bar": list(gate.limits),
-        **{f"commands_{k}": c[k] for k in ("received", "accepted", "rejected")},
+        "commands_received": c["received"], "commands_accepted": c["accepted"],
+        "commands_rejected": c["rejected"],
         **{f"rejected_{k}": v for k, v in gate.rejected.items()},
-        **{f"commands_{k}": c[k] for k in ("clipped", "late", "repeated")},
+        "commands_clipped": c["clipped"], "commands_late": c["late"],
+        "commands_repeated": c["repeated"],
     }
     if safe_state:
         return WARN, "safe state: no recent valve command (delta_p = 0)", values
