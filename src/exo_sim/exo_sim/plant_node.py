@@ -335,8 +335,10 @@ class PlantNode(Node):
         self._step()
         self._prepare_sample(self.stamp_ns + dt)
         behind = max(0, (time.monotonic_ns() - deadline) // dt)
-        self._step_unpublished(behind, stall=False)   # none behind: the same sample again
-        deadline += (behind + 1) * dt
+        deadline += dt
+        if behind:
+            self._step_unpublished(behind, stall=False)
+            deadline += behind * dt
         sleep_until_ns(deadline)
         self._send_sample()
         return deadline
