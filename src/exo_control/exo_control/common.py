@@ -94,9 +94,12 @@ def validate_gains(K: object, B: object, L: object, H: object, F: object) -> Gai
     all finite; K, B, L ≥ 0; H, F > 0; K, B, L not all zero (B + K·T + L·T² divides in the
     PSMC closed form)."""
     g = Gains(*(_number(name, v) for name, v in zip(_GAIN_NAMES, (K, B, L, H, F))))
-    for i, (name, v) in enumerate(zip(_GAIN_NAMES, g)):   # K, B, L >= 0; H, F > 0
-        if v < 0.0 or (i >= 3 and v == 0.0):
-            raise ValueError(f"{name} must be {'>' if i >= 3 else '>='} 0 (got {v!r})")
+    for name, v in zip(_GAIN_NAMES[:3], g[:3]):   # K, B, L
+        if v < 0.0:
+            raise ValueError(f"{name} must be >= 0 (got {v!r})")
+    for name, v in zip(_GAIN_NAMES[3:], g[3:]):   # H, F
+        if v <= 0.0:
+            raise ValueError(f"{name} must be > 0 (got {v!r})")
     if g.K == 0.0 and g.B == 0.0 and g.L == 0.0:
         raise ValueError("K, B and L must not all be zero")
     return g
