@@ -147,17 +147,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _print_human(summary: dict | list, indent: int = 0) -> None:
-    """A dict as "key: value" lines, a list as "- item" lines; a non-empty dict or list
-    value (any one in a list) nested below its key, indented two spaces a level."""
+    """A dict as "key: value" lines, a list as "- item" lines, a nested dict or list below
+    its key (an empty one in a dict: on the key's line), indented two spaces a level."""
     pad = "  " * indent
-    in_dict = isinstance(summary, dict)
-    for key, value in summary.items() if in_dict else ((None, v) for v in summary):
-        label = f"{pad}{key}:" if in_dict else f"{pad}-"
-        if isinstance(value, (dict, list)) and (value or not in_dict):
-            print(label)
-            _print_human(value, indent + 1)
-        else:
-            print(f"{label} {f'{value:.6g}' if isinstance(value, float) else value}")
+    if isinstance(summary, dict):
+        for key, value in summary.items():
+            if isinstance(value, (dict, list)) and value:
+                print(f"{pad}{key}:")
+                _print_human(value, indent + 1)
+            else:
+                print(f"{pad}{key}: {_fmt(value)}")
+    else:
+        for item in summary:
+            if isinstance(item, (dict, list)):
+                print(f"{pad}-")
+                _print_human(item, indent + 1)
+            else:
+                print(f"{pad}- {_fmt(item)}")
+
+
+def _fmt(value) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
 
 
 def main(argv: list[str] | None = None) -> int:

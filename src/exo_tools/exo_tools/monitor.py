@@ -194,20 +194,29 @@ def format_view(snap: dict, domain: str = "") -> str:
     lines.append(f"  loop (seen here): samples answered {_num(loop['answered_pct'], '.1f', ' %')}, "
                  f"answer delay p50 {_num(loop['answer_delay_p50_ms'], '.2f', ' ms')}, "
                  f"p99 {_num(loop['answer_delay_p99_ms'], '.2f', ' ms')}")
-    plant, ctrl, tracking = snap["plant"], snap["controller"], snap["tracking_error"]
-    lines.append("  plant: no /diagnostics yet" if not plant else
-                 f"  plant {plant['node']}: safe state {plant.get('safe_state', '-')} "
-                 f"(entries {_num(plant.get('safe_state_entries'), 'd')}), fresh commands "
-                 f"{_num(plant.get('ticks_fresh_command_pct'), '.1f', ' %')}, round trip p50 "
-                 f"{_num(plant.get('round_trip_p50_ms'), '.2f', ' ms')} p99 "
-                 f"{_num(plant.get('round_trip_p99_ms'), '.2f', ' ms')}, loop "
-                 f"{_num(plant.get('rate_hz'))} Hz")
-    lines.append("  controller: no /diagnostics yet" if not ctrl else
-                 f"  controller {ctrl['node']}: {ctrl.get('lifecycle_state', '-')}, mode "
-                 f"{ctrl.get('mode', '-')}, {ctrl.get('controller_type', '-')}")
-    lines.append("  tracking error: " + (", ".join(
-        f"{j} RMS {_num(t['rms_deg'], '.3f')} max {_num(t['max_abs_deg'], '.3f')} deg"
-        if t else f"{j} -" for j, t in tracking.items()) if tracking else "no /controller_state"))
+    plant = snap["plant"]
+    if plant:
+        lines.append(f"  plant {plant['node']}: safe state {plant.get('safe_state', '-')} "
+                     f"(entries {_num(plant.get('safe_state_entries'), 'd')}), fresh commands "
+                     f"{_num(plant.get('ticks_fresh_command_pct'), '.1f', ' %')}, round trip p50 "
+                     f"{_num(plant.get('round_trip_p50_ms'), '.2f', ' ms')} p99 "
+                     f"{_num(plant.get('round_trip_p99_ms'), '.2f', ' ms')}, loop "
+                     f"{_num(plant.get('rate_hz'))} Hz")
+    else:
+        lines.append("  plant: no /diagnostics yet")
+    ctrl = snap["controller"]
+    if ctrl:
+        lines.append(f"  controller {ctrl['node']}: {ctrl.get('lifecycle_state', '-')}, mode "
+                     f"{ctrl.get('mode', '-')}, {ctrl.get('controller_type', '-')}")
+    else:
+        lines.append("  controller: no /diagnostics yet")
+    tracking = snap["tracking_error"]
+    if tracking:
+        lines.append("  tracking error: " + ", ".join(
+            f"{j} RMS {_num(t['rms_deg'], '.3f')} max {_num(t['max_abs_deg'], '.3f')} deg"
+            if t else f"{j} -" for j, t in tracking.items()))
+    else:
+        lines.append("  tracking error: no /controller_state")
     rejected = snap["rejected"]
     lines.append("  rejected: " + ("; ".join(
         f"{node} " + ", ".join(f"{k} {v}" for k, v in counts.items())

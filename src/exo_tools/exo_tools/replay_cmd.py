@@ -102,8 +102,12 @@ def save_replay_plot(path, validation) -> str:
         for text, what in zip(ax.get_legend().get_texts(), ("Real", "Simulated")):
             text.set_text(f"{what} {joint} angle")
         lag = m["phase_lag_s"]
-        lag_text = ("phase lag n/a" if lag is None else "phase lag 0 ms" if abs(lag) < 5e-5
-                    else f"simulated {'lags' if lag > 0 else 'leads'} by {abs(lag) * 1e3:.1f} ms")
+        if lag is None:
+            lag_text = "phase lag n/a"
+        elif abs(lag) < 5e-5:
+            lag_text = "phase lag 0 ms"
+        else:
+            lag_text = f"simulated {'lags' if lag > 0 else 'leads'} by {abs(lag) * 1e3:.1f} ms"
         ax.text(0.99, 0.97, f"RMS error {m['rms_error_deg']:.2f}°, max {m['max_error_deg']:.2f}°\n"
                 f"correlation {m['correlation']:.4f}, {lag_text}"
                 if m["correlation"] is not None else f"RMS error {m['rms_error_deg']:.2f}°",
