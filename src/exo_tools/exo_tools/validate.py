@@ -116,11 +116,13 @@ def _check_topics(reader):
 
 def initial_velocity(t_s: np.ndarray, q_rad: np.ndarray):
     """Velocity at t_s[0] from a least-squares quadratic through the positions of the first
-    VELOCITY_FIT_WINDOW_S (at least the first 3 samples; a run has 3 or more): robust to
+    VELOCITY_FIT_WINDOW_S (at least 3 samples; a line through 2, 0 from 1): robust to
     encoder quantisation, unlike a two-point difference (0.088° over 0.5 ms would be ±3 rad/s)."""
     t = np.asarray(t_s, dtype=float)
-    n = max(int(np.searchsorted(t, t[0] + VELOCITY_FIT_WINDOW_S, side="right")), 3)
-    c = np.polyfit(t[:n] - t[0], q_rad[:n, :2], 2)   # both joints at once
+    n = min(max(int(np.searchsorted(t, t[0] + VELOCITY_FIT_WINDOW_S, side="right")), 3), t.size)
+    if n < 2:
+        return (0.0, 0.0)
+    c = np.polyfit(t[:n] - t[0], q_rad[:n, :2], 2 if n >= 3 else 1)   # both joints at once
     return (float(c[-2, 0]), float(c[-2, 1]))
 
 
