@@ -21,6 +21,11 @@ from exo_rig.contract import JOINT_NAMES
 from exo_sim.plant import PlantDiverged, plant_parameters, settled_state
 from exo_sim.replay import at_positions, grid_positions, numeric_model_keys, run_steps, zoh_indices
 
+__all__ = [
+    "IdentifyError", "ParamSpec", "RunData", "ALIASES", "resolve_params", "replay_members",
+    "flatten_config", "identify", "IdentifyResult", "numeric_model_keys",
+]
+
 
 class IdentifyError(ValueError):
     """A user error in an identification request (unknown parameter, nothing to fit, ...)."""
