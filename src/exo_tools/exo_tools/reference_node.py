@@ -107,7 +107,7 @@ class ReferenceNode(Node):
         if self.epoch_ns is None:
             self.epoch_ns = stamp_ns(msg.header.stamp)
             stamp = _STAMP.pack(*divmod(self.epoch_ns, NS_PER_S))   # header.stamp, at byte 4
-            self._ready = {m: data[:4] + stamp + data[12:] for m, data in self._ready.items()}
+            self._ready = {m: data[:4] + stamp + data[4 + _STAMP.size:] for m, data in self._ready.items()}
             self.get_logger().info(f"epoch = first joint_states stamp, {self.epoch_ns / 1e9:.6f} s")
             self._publish_due()
 

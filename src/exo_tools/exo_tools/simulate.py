@@ -341,6 +341,10 @@ def model_replay(result: SimulationResult, *, rig: bool = False, measured_start:
 
 # ---------------------------------------------------------------------- outputs
 
+#: [s] the reference windows of a simulation bag: each this long, one starting every
+#: REFERENCE_PERIOD_S (so they overlap), logged REFERENCE_LEAD_S before its start
+REFERENCE_WINDOW_S, REFERENCE_PERIOD_S, REFERENCE_LEAD_S = 0.1, 0.08, 0.05
+
 
 def write_bag(result: SimulationResult, path, *, overwrite: bool = False) -> dict:
     """Write a run as the live node graph records it, through :class:`exo_tools.bag.BagWriter`:
@@ -353,9 +357,9 @@ def write_bag(result: SimulationResult, path, *, overwrite: bool = False) -> dic
     it).  JointState position = measured angle, velocity = plant velocity, effort = actuator
     torque (plant diagnostics); ValveCommand pressures about the config's nominal P0;
     PlantDiagnostics with every sample, safe_state = False.
-    ``/reference``: windows of 0.1 s starting every 0.08 s (so they overlap), points at the
+    ``/reference``: windows of REFERENCE_WINDOW_S starting every REFERENCE_PERIOD_S, points at the
     controller period holding exactly the samples the controller used; header stamp = window
-    start, logged 0.05 s before it (never before the first sample).
+    start, logged REFERENCE_LEAD_S before it (never before the first sample).
 
     Refuses to overwrite an existing bag unless ``overwrite``.  Returns the writer's
     summary ({"path", "message_count", "topics": {topic: count}, "duration_ns", ...}).
@@ -380,10 +384,10 @@ def write_bag(result: SimulationResult, path, *, overwrite: bool = False) -> dic
         diag.effort_n_m, diag.delta_p_bar, diag.pressure_a_bar, diag.pressure_b_bar, diag.force_a_n,
         diag.force_b_n, diag.stop_torque_n_m))
     ctype = result.controller_type
-    # reference windows (0.1 s every 0.08 s, logged 0.05 s ahead), in rows of the samples
-    per = max(1, int(round(0.08 / result.sample_time_s)))
-    win = max(per, int(round(0.1 / result.sample_time_s)))
-    lead = _ns(0.05)
+    # reference windows, in rows of the samples
+    per = max(1, int(round(REFERENCE_PERIOD_S / result.sample_time_s)))
+    win = max(per, int(round(REFERENCE_WINDOW_S / result.sample_time_s)))
+    lead = _ns(REFERENCE_LEAD_S)
     windows = [(max(t_ns[rows[0]], t_ns[rows[w0]] - lead), w0, min(len(rows), w0 + win))
                for w0 in range(0, len(rows), per)]   # (log_ns, first sample index, last+1)
     writer = bag.BagWriter(path, overwrite=overwrite, custom_data={
