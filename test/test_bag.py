@@ -653,7 +653,7 @@ def test_a_finished_mcap_file_is_not_written_again(tmp_path):
     data = path.read_bytes()
     w.finish()
     assert path.read_bytes() == data
-    with open(tmp_path / "other", "wb") as other:   # likely to get the freed descriptor number
+    with open(tmp_path / "other", "wb"):   # likely to get the freed descriptor number
         with pytest.raises(OSError):
             w.add_metadata("late", {"k": "v"})
     assert (tmp_path / "other").read_bytes() == b""
